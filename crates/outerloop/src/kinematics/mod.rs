@@ -1,0 +1,11 @@
+//! Kinematics of non-redundant 6-axis arms: general chains (forward kinematics, Jacobian,
+//! damped-least-squares IK), the closed-form OPW solver, robot models with limits.
+
+pub mod chain;
+pub mod models;
+pub mod opw;
+pub mod robot;
+
+pub use chain::{DOF, DhRow, DlsOptions, Jacobian, JointSpec, Joints, SerialChain};
+pub use opw::{IkSolutions, OpwParameters, wrap_angle};
+pub use robot::{JointLimit, Robot, SingularityThresholds};

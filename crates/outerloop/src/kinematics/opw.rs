@@ -1,0 +1,270 @@
+//! Closed-form kinematics of ortho-parallel arms with a spherical wrist (OPW).
+//!
+//! Geometry and formulas after M. Brandstötter, A. Angerer, M. Hofbaur, "An Analytical Solution
+//! of the Inverse Kinematics Problem of Industrial Serial Manipulators with an Ortho-parallel
+//! Basis and a Spherical Wrist", Austrian Robotics Workshop 2014. The seven lengths
+//! `a1, a2, b, c1, c2, c3, c4` describe the arm in its *OPW zero posture* (arm upright, all
+//! frames aligned with the base, axes 1, 4, 6 along z and 2, 3, 5 along y).
+//!
+//! Joint conventions follow the ROS-Industrial `opw_kinematics` parameter files so that their
+//! values can be copied verbatim: the model angle is `θ_i = sign_i·q_i − offset_i` for the
+//! controller's joint value `q_i`.
+//!
+//! Why our own solver beside `rs-opw-kinematics`: its `inverse` returns a `Vec` per call, and the
+//! control step must not allocate. This one writes up to eight solutions into a fixed array;
+//! `benches/kinematics.rs` measures both side by side and the tests check both agree.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::kinematics::chain::{DOF, Joints};
+
+/// The OPW parameters of an arm plus its joint-convention map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OpwParameters {
+    /// Shoulder offset along x in the zero posture (m).
+    pub a1: f64,
+    /// Elbow offset: wrist centre offset from the upper-arm line, along x (m).
+    pub a2: f64,
+    /// Lateral offset along y (m).
+    pub b: f64,
+    /// Height of the shoulder axis above the base (m).
+    pub c1: f64,
+    /// Upper-arm length (m).
+    pub c2: f64,
+    /// Forearm length, elbow axis to wrist centre (m).
+    pub c3: f64,
+    /// Wrist centre to flange (m).
+    pub c4: f64,
+    /// `θ = sign·q − offset` (rad).
+    pub offsets: [f64; DOF],
+    /// `±1` per joint.
+    pub signs: [f64; DOF],
+}
+
+/// Up to eight inverse-kinematics solutions, in a fixed array (no allocation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkSolutions {
+    q: [Joints; 8],
+    len: usize,
+}
+
+impl IkSolutions {
+    const EMPTY: IkSolutions = IkSolutions {
+        q: [[0.0; DOF]; 8],
+        len: 0,
+    };
+
+    /// The solutions found, each wrapped into `(−π, π]` per joint.
+    pub fn as_slice(&self) -> &[Joints] {
+        &self.q[..self.len]
+    }
+
+    /// Number of solutions.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when the pose has no solution.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    fn push(&mut self, q: Joints) {
+        if self.len < 8 {
+            self.q[self.len] = q;
+            self.len += 1;
+        }
+    }
+}
+
+/// Wraps an angle into `(−π, π]`.
+pub fn wrap_angle(a: f64) -> f64 {
+    let w = a.rem_euclid(2.0 * PI);
+    if w > PI { w - 2.0 * PI } else { w }
+}
+
+/// Numerical slack for `acos` arguments at the boundary of the workspace.
+const ACOS_SLACK: f64 = 1e-12;
+/// Below this `sin θ5` the wrist is treated as exactly singular (θ4, θ6 coupled).
+const WRIST_EPS: f64 = 1e-12;
+
+impl OpwParameters {
+    /// Model angles θ from controller joints q.
+    pub fn to_model(&self, q: &Joints) -> Joints {
+        std::array::from_fn(|i| self.signs[i] * q[i] - self.offsets[i])
+    }
+
+    /// Controller joints q from model angles θ, wrapped into `(−π, π]`.
+    pub fn from_model(&self, t: &Joints) -> Joints {
+        std::array::from_fn(|i| wrap_angle((t[i] + self.offsets[i]) * self.signs[i]))
+    }
+
+    fn k(&self) -> f64 {
+        self.a2.hypot(self.c3)
+    }
+
+    fn psi3(&self) -> f64 {
+        self.a2.atan2(self.c3)
+    }
+
+    /// Forward kinematics in closed form: flange pose for controller joints `q`.
+    pub fn forward(&self, q: &Joints) -> Pose {
+        let t = self.to_model(q);
+        let c = self.wrist_centre_model(&t);
+        let r = wrist_base_rotation(t[0], t[1] + t[2])
+            * rz(t[3])
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), t[4])
+            * rz(t[5]);
+        let u = c + r * Vector3::new(0.0, 0.0, self.c4);
+        Isometry3::from_parts(Translation3::from(u), UnitQuaternion::from_rotation_matrix(&r))
+    }
+
+    fn wrist_centre_model(&self, t: &Joints) -> Vector3<f64> {
+        let (k, psi3) = (self.k(), self.psi3());
+        let cx1 = self.c2 * t[1].sin() + k * (t[1] + t[2] + psi3).sin() + self.a1;
+        let cy1 = self.b;
+        let cz1 = self.c2 * t[1].cos() + k * (t[1] + t[2] + psi3).cos();
+        let (s1, c1) = t[0].sin_cos();
+        Vector3::new(cx1 * c1 - cy1 * s1, cx1 * s1 + cy1 * c1, cz1 + self.c1)
+    }
+
+    /// Wrist centre (m, base frame) for controller joints `q`.
+    pub fn wrist_centre(&self, q: &Joints) -> Vector3<f64> {
+        self.wrist_centre_model(&self.to_model(q))
+    }
+
+    /// Singularity measures for controller joints `q`: `(wrist, elbow, shoulder)` =
+    /// (`|sin θ5|`, `|sin(θ3 + ψ3)|`, distance of the wrist centre from the A1 axis in m).
+    pub fn singularity_measures(&self, q: &Joints) -> (f64, f64, f64) {
+        let t = self.to_model(q);
+        let c = self.wrist_centre_model(&t);
+        (
+            t[4].sin().abs(),
+            (t[2] + self.psi3()).sin().abs(),
+            (c.x * c.x + c.y * c.y).sqrt(),
+        )
+    }
+
+    /// All inverse-kinematics solutions (up to 8) for the flange pose, in controller joints
+    /// wrapped into `(−π, π]`. Joint limits are not applied here.
+    ///
+    /// At a wrist singularity (`sin θ5 ≈ 0`) only `θ4 ± θ6` is determined; the solver then keeps
+    /// A4 at `wrist_hint_q4` (controller convention, rad) and puts the rest on A6.
+    ///
+    /// Returns [`Error::OutOfReach`] when no solution exists and [`Error::InvalidValue`] for a
+    /// non-finite pose.
+    pub fn inverse(&self, pose: &Pose, wrist_hint_q4: f64) -> Result<IkSolutions> {
+        let u = pose.translation.vector;
+        if !(u.iter().all(|v| v.is_finite()) && pose.rotation.coords.iter().all(|v| v.is_finite()))
+        {
+            return Err(Error::InvalidValue {
+                field: "pose",
+                value: f64::NAN,
+                reason: "pose must be finite",
+            });
+        }
+        let r = pose.rotation.to_rotation_matrix();
+        let rm = r.matrix();
+        let c = u - rm.column(2) * self.c4;
+        let (a1, a2, b, c1, c2) = (self.a1, self.a2, self.b, self.c1, self.c2);
+        let k2 = a2 * a2 + self.c3 * self.c3;
+        let k = k2.sqrt();
+        let psi3 = self.psi3();
+
+        let rho2 = c.x * c.x + c.y * c.y - b * b;
+        let nx1 = rho2.max(0.0).sqrt() - a1;
+        let h = c.z - c1;
+        let s1_2 = nx1 * nx1 + h * h;
+        let s2_2 = (nx1 + 2.0 * a1) * (nx1 + 2.0 * a1) + h * h;
+        let s1 = s1_2.sqrt();
+        let s2 = s2_2.sqrt();
+
+        let base = c.y.atan2(c.x);
+        let phi = b.atan2(nx1 + a1);
+        let theta1 = [base - phi, base + phi - PI];
+
+        let mut out = IkSolutions::EMPTY;
+        let hint4 = self.signs[3] * wrist_hint_q4 - self.offsets[3];
+        // Front (s1) and back (s2) reaching arm, each elbow up and down.
+        for (branch, (s, s_2)) in [(s1, s1_2), (s2, s2_2)].into_iter().enumerate() {
+            let Some(acos2) = clamped_acos((s_2 + c2 * c2 - k2) / (2.0 * s * c2)) else {
+                continue;
+            };
+            let Some(acos3) = clamped_acos((s_2 - c2 * c2 - k2) / (2.0 * c2 * k)) else {
+                continue;
+            };
+            let t1 = theta1[branch];
+            let lead = if branch == 0 {
+                nx1.atan2(h)
+            } else {
+                -(nx1 + 2.0 * a1).atan2(h)
+            };
+            for sgn in [-1.0, 1.0] {
+                let t2 = sgn * acos2 + lead;
+                let t3 = -sgn * acos3 - psi3;
+                self.push_wrist(&mut out, rm, t1, t2, t3, hint4);
+            }
+        }
+        if out.is_empty() {
+            return Err(Error::OutOfReach {
+                distance_m: s1.min(s2),
+                min_m: (c2 - k).abs(),
+                max_m: c2 + k,
+            });
+        }
+        Ok(out)
+    }
+
+    fn push_wrist(
+        &self,
+        out: &mut IkSolutions,
+        rm: &Matrix3<f64>,
+        t1: f64,
+        t2: f64,
+        t3: f64,
+        hint4: f64,
+    ) {
+        let r0c = wrist_base_rotation(t1, t2 + t3);
+        let rce = r0c.matrix().transpose() * rm;
+        let s5 = rce[(0, 2)].hypot(rce[(1, 2)]);
+        let c5 = rce[(2, 2)];
+        if s5 > WRIST_EPS {
+            let t5 = s5.atan2(c5);
+            let t4 = rce[(1, 2)].atan2(rce[(0, 2)]);
+            let t6 = rce[(2, 1)].atan2(-rce[(2, 0)]);
+            out.push(self.from_model(&[t1, t2, t3, t4, t5, t6]));
+            out.push(self.from_model(&[t1, t2, t3, t4 + PI, -t5, t6 + PI]));
+        } else {
+            // Rz(θ4)·Ry(0 or π)·Rz(θ6): only θ4 + θ6 (θ5 = 0) or θ6 − θ4 (θ5 = π) is defined.
+            let t4 = hint4;
+            if c5 > 0.0 {
+                let sum = rce[(1, 0)].atan2(rce[(0, 0)]);
+                out.push(self.from_model(&[t1, t2, t3, t4, 0.0, sum - t4]));
+            } else {
+                let diff = rce[(1, 0)].atan2(-rce[(0, 0)]);
+                out.push(self.from_model(&[t1, t2, t3, t4, PI, diff + t4]));
+            }
+        }
+    }
+}
+
+fn rz(a: f64) -> Rotation3<f64> {
+    Rotation3::from_axis_angle(&Vector3::z_axis(), a)
+}
+
+/// `Rz(θ1)·Ry(θ2 + θ3)`: orientation of the wrist base in the OPW model.
+fn wrist_base_rotation(t1: f64, t23: f64) -> Rotation3<f64> {
+    rz(t1) * Rotation3::from_axis_angle(&Vector3::y_axis(), t23)
+}
+
+fn clamped_acos(x: f64) -> Option<f64> {
+    if !x.is_finite() || x.abs() > 1.0 + ACOS_SLACK {
+        None
+    } else {
+        Some(x.clamp(-1.0, 1.0).acos())
+    }
+}

@@ -1,0 +1,215 @@
+//! A robot model: a serial chain for forward kinematics and the Jacobian, a closed-form OPW
+//! solver for inverse kinematics, joint limits and maximum joint speeds.
+//!
+//! Everything is sized at construction; [`Robot::forward`], [`Robot::jacobian`],
+//! [`Robot::ik_all`] and [`Robot::ik_nearest`] allocate nothing.
+
+use std::f64::consts::TAU;
+
+use crate::error::{Error, Result, SingularityKind};
+use crate::geometry::Pose;
+use crate::kinematics::chain::{DOF, Jacobian, Joints, SerialChain};
+use crate::kinematics::opw::{IkSolutions, OpwParameters};
+
+/// Lower and upper position limit of one joint (rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimit {
+    /// Lowest allowed value (rad).
+    pub min: f64,
+    /// Highest allowed value (rad).
+    pub max: f64,
+}
+
+impl JointLimit {
+    /// Limits given in degrees (as data sheets give them).
+    pub fn deg(min: f64, max: f64) -> Self {
+        JointLimit {
+            min: min.to_radians(),
+            max: max.to_radians(),
+        }
+    }
+
+    /// True when `v` lies within the limits (inclusive).
+    pub fn contains(&self, v: f64) -> bool {
+        v >= self.min && v <= self.max
+    }
+
+    /// True when the range spans more than a full turn, so a value and the value ± 2π may both
+    /// be allowed.
+    pub fn wraps(&self) -> bool {
+        self.max - self.min > TAU
+    }
+}
+
+/// Thresholds below which [`Robot::check_singularity`] reports a singular configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SingularityThresholds {
+    /// Minimum `|sin A5|` (default `sin 2°`).
+    pub wrist: f64,
+    /// Minimum sine of the elbow angle (default `sin 2°`).
+    pub elbow: f64,
+    /// Minimum distance of the wrist centre from the A1 axis, m (default 0.02).
+    pub shoulder_m: f64,
+}
+
+impl Default for SingularityThresholds {
+    fn default() -> Self {
+        SingularityThresholds {
+            wrist: 2f64.to_radians().sin(),
+            elbow: 2f64.to_radians().sin(),
+            shoulder_m: 0.02,
+        }
+    }
+}
+
+/// A 6-axis arm model with limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Robot {
+    /// Short name used on the command line (e.g. `kr6-2`).
+    pub name: &'static str,
+    /// Human-readable description with the public source of the data.
+    pub description: &'static str,
+    /// Chain used for forward kinematics and the Jacobian.
+    pub chain: SerialChain,
+    /// Closed-form parameters used for inverse kinematics.
+    pub opw: OpwParameters,
+    /// Position limits per joint.
+    pub limits: [JointLimit; DOF],
+    /// Maximum joint speed per joint (rad/s).
+    pub max_speed: [f64; DOF],
+}
+
+impl Robot {
+    /// Flange pose in the robot base frame.
+    pub fn forward(&self, q: &Joints) -> Pose {
+        self.chain.forward(q)
+    }
+
+    /// Flange pose and geometric Jacobian (rows `[v; ω]`, base frame).
+    pub fn jacobian(&self, q: &Joints) -> (Pose, Jacobian) {
+        self.chain.jacobian(q)
+    }
+
+    /// All closed-form solutions (up to 8), joints wrapped into `(−π, π]`, limits not applied.
+    pub fn ik_all(&self, pose: &Pose) -> Result<IkSolutions> {
+        self.opw.inverse(pose, 0.0)
+    }
+
+    /// The solution nearest to `current` (Euclidean distance in joint space) that respects the
+    /// joint limits, trying for every joint whose range exceeds a full turn the equivalent
+    /// values ± 2π as well.
+    ///
+    /// Errors: [`Error::OutOfReach`] when no solution exists, [`Error::JointLimit`] naming the
+    /// joint of the least-violating solution when every solution leaves the limits,
+    /// [`Error::InvalidValue`] for a non-finite `current`.
+    pub fn ik_nearest(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        if let Some(&bad) = current.iter().find(|v| !v.is_finite()) {
+            return Err(Error::InvalidValue {
+                field: "current joints",
+                value: bad,
+                reason: "joint values must be finite",
+            });
+        }
+        let sols = self.opw.inverse(pose, current[3])?;
+        let mut best: Option<(f64, Joints)> = None;
+        // Least violation over all solutions: (amount, joint index, value, limit).
+        let mut least: Option<(f64, usize, f64, f64)> = None;
+        'solutions: for s in sols.as_slice() {
+            let mut q = [0.0; DOF];
+            for j in 0..DOF {
+                match self.nearest_within(j, s[j], current[j]) {
+                    Ok(v) => q[j] = v,
+                    Err((v, limit)) => {
+                        let amount = (v - limit).abs();
+                        if least.is_none_or(|l| amount < l.0) {
+                            least = Some((amount, j, v, limit));
+                        }
+                        continue 'solutions;
+                    }
+                }
+            }
+            let d: f64 = q.iter().zip(current).map(|(a, b)| (a - b) * (a - b)).sum();
+            if best.is_none_or(|b| d < b.0) {
+                best = Some((d, q));
+            }
+        }
+        match (best, least) {
+            (Some((_, q)), _) => Ok(q),
+            (None, Some((_, j, value, limit))) => Err(Error::JointLimit {
+                joint: j + 1,
+                value,
+                limit,
+            }),
+            (None, None) => unreachable_no_solutions(),
+        }
+    }
+
+    /// The value `v + n·2π` nearest `near` within joint `j`'s limits, or the nearest value and
+    /// the limit it violates.
+    fn nearest_within(&self, j: usize, v: f64, near: f64) -> Result<f64, (f64, f64)> {
+        let lim = self.limits[j];
+        let n = ((near - v) / TAU).round();
+        let base = v + n * TAU;
+        if lim.contains(base) {
+            return Ok(base);
+        }
+        // The neighbouring turns, nearer one first.
+        let (first, second) = if base > near {
+            (base - TAU, base + TAU)
+        } else {
+            (base + TAU, base - TAU)
+        };
+        for c in [first, second] {
+            if lim.contains(c) {
+                return Ok(c);
+            }
+        }
+        let limit = if base > lim.max { lim.max } else { lim.min };
+        Err((base, limit))
+    }
+
+    /// Joint-limit check: the first joint outside its limits as [`Error::JointLimit`].
+    pub fn check_limits(&self, q: &Joints) -> Result<()> {
+        for (j, (&v, lim)) in q.iter().zip(&self.limits).enumerate() {
+            if !lim.contains(v) {
+                let limit = if v > lim.max { lim.max } else { lim.min };
+                return Err(Error::JointLimit {
+                    joint: j + 1,
+                    value: v,
+                    limit,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Reports the first singularity (wrist, elbow, shoulder) whose distance measure falls below
+    /// its threshold as [`Error::Singular`].
+    pub fn check_singularity(&self, q: &Joints, th: &SingularityThresholds) -> Result<()> {
+        let (w, e, s) = self.opw.singularity_measures(q);
+        for (kind, measure, threshold) in [
+            (SingularityKind::Wrist, w, th.wrist),
+            (SingularityKind::Elbow, e, th.elbow),
+            (SingularityKind::Shoulder, s, th.shoulder_m),
+        ] {
+            if measure < threshold {
+                return Err(Error::Singular {
+                    kind,
+                    measure,
+                    threshold,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `opw.inverse` returns an error instead of an empty set, so an empty set cannot reach here;
+/// answer with the reach error rather than panic should that ever change.
+fn unreachable_no_solutions() -> Result<Joints> {
+    Err(Error::OutOfReach {
+        distance_m: f64::NAN,
+        min_m: f64::NAN,
+        max_m: f64::NAN,
+    })
+}

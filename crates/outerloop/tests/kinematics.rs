@@ -1,0 +1,303 @@
+//! Property tests of the kinematics: FK → IK round trips, Jacobian against finite differences,
+//! our chain FK against the closed-form OPW FK and against the independent `rs-opw-kinematics`.
+//! All randomness is seeded, so every run checks the same configurations.
+
+use std::f64::consts::TAU;
+
+use outerloop::geometry::{Pose, apply_difference, pose_difference};
+use outerloop::kinematics::models::{kr6_2, kr6_r900_sixx};
+use outerloop::kinematics::{DlsOptions, Joints, Robot, SingularityThresholds, wrap_angle};
+use outerloop::{Error, SingularityKind, Vec6};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed, TestRunner};
+
+const POS_TOL: f64 = 1e-9;
+const ROT_TOL: f64 = 1e-9;
+
+fn runner(cases: u32, seed: u64) -> TestRunner {
+    TestRunner::new(Config {
+        cases,
+        failure_persistence: None,
+        rng_seed: RngSeed::Fixed(seed),
+        ..Config::default()
+    })
+}
+
+/// Joint vectors uniformly within the model's limits.
+fn joints_within(robot: &Robot) -> impl Strategy<Value = Joints> + use<> {
+    let l = robot.limits;
+    (
+        l[0].min..=l[0].max,
+        l[1].min..=l[1].max,
+        l[2].min..=l[2].max,
+        l[3].min..=l[3].max,
+        l[4].min..=l[4].max,
+        l[5].min..=l[5].max,
+    )
+        .prop_map(|(a, b, c, d, e, f)| [a, b, c, d, e, f])
+}
+
+fn pose_close(a: &Pose, b: &Pose) -> (f64, f64) {
+    let d = pose_difference(a, b);
+    (d.fixed_rows::<3>(0).norm(), d.fixed_rows::<3>(3).norm())
+}
+
+fn same_mod_2pi(a: &Joints, b: &Joints, tol: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| wrap_angle(x - y).abs() < tol)
+}
+
+fn fk_ik_round_trip(robot: Robot, seed: u64) {
+    let strategy = joints_within(&robot);
+    let thresholds = SingularityThresholds::default();
+    runner(10_000, seed)
+        .run(&strategy, |q| {
+            let pose = robot.forward(&q);
+            let sols = robot.ik_all(&pose).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert!(!sols.is_empty());
+            for s in sols.as_slice() {
+                let (dp, dr) = pose_close(&robot.forward(s), &pose);
+                prop_assert!(dp < POS_TOL && dr < ROT_TOL, "solution {s:?} off by {dp:e} m, {dr:e} rad");
+            }
+            // Near a singularity the individual joint values of the coupled axes are
+            // ill-conditioned; away from them one solution must reproduce q.
+            if robot.check_singularity(&q, &thresholds).is_ok() {
+                prop_assert!(
+                    sols.as_slice().iter().any(|s| same_mod_2pi(s, &q, 1e-7)),
+                    "no solution reproduces {q:?}: {:?}",
+                    sols.as_slice()
+                );
+                // The nearest solution within limits is q itself, not a 2π-shifted copy.
+                let n = robot
+                    .ik_nearest(&pose, &q)
+                    .map_err(|e| TestCaseError::fail(e.to_string()))?;
+                for (a, b) in n.iter().zip(&q) {
+                    prop_assert!((a - b).abs() < 1e-7, "nearest {n:?} differs from {q:?}");
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn kr6_2_fk_ik_round_trip_10k() {
+    fk_ik_round_trip(kr6_2(), 0x6b72_3602);
+}
+
+#[test]
+fn kr6_r900_sixx_fk_ik_round_trip_10k() {
+    fk_ik_round_trip(kr6_r900_sixx(), 0x6b72_3609);
+}
+
+fn jacobian_matches_finite_differences(robot: Robot, seed: u64) {
+    let strategy = joints_within(&robot);
+    runner(1_000, seed)
+        .run(&strategy, |q| {
+            let (x0, jac) = robot.jacobian(&q);
+            let h = 1e-6;
+            for j in 0..6 {
+                let mut qp = q;
+                let mut qm = q;
+                qp[j] += h;
+                qm[j] -= h;
+                // Central difference of the pose difference: [v; ω] per unit joint motion.
+                let dp = pose_difference(&x0, &robot.forward(&qp));
+                let dm = pose_difference(&x0, &robot.forward(&qm));
+                let col: Vec6 = (dp - dm) / (2.0 * h);
+                let err = (col - jac.column(j)).amax();
+                prop_assert!(err < 1e-6, "joint {j}: |J − FD| = {err:e} at {q:?}");
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn kr6_2_jacobian_matches_finite_differences() {
+    jacobian_matches_finite_differences(kr6_2(), 11);
+}
+
+#[test]
+fn kr6_r900_sixx_jacobian_matches_finite_differences() {
+    jacobian_matches_finite_differences(kr6_r900_sixx(), 12);
+}
+
+/// rs-opw-kinematics with the same ROS-Industrial parameters, as an independent implementation.
+fn rs_opw(robot: &Robot) -> rs_opw_kinematics::kinematics_impl::OPWKinematics {
+    use rs_opw_kinematics::parameters::opw_kinematics::Parameters;
+    let p = robot.opw;
+    rs_opw_kinematics::kinematics_impl::OPWKinematics::new(Parameters {
+        a1: p.a1,
+        a2: p.a2,
+        b: p.b,
+        c1: p.c1,
+        c2: p.c2,
+        c3: p.c3,
+        c4: p.c4,
+        offsets: p.offsets,
+        sign_corrections: p.signs.map(|s| s as i8),
+        ..Parameters::new()
+    })
+}
+
+fn three_forward_kinematics_agree(robot: Robot, seed: u64) {
+    use rs_opw_kinematics::kinematic_traits::Kinematics;
+    let other = rs_opw(&robot);
+    let strategy = joints_within(&robot);
+    runner(1_000, seed)
+        .run(&strategy, |q| {
+            let ours = robot.forward(&q);
+            let closed = robot.opw.forward(&q);
+            let theirs = other.forward(&q);
+            let t = theirs.translation;
+            let r = theirs.rotation;
+            let theirs = Pose::from_parts(
+                nalgebra::Translation3::new(t.x, t.y, t.z),
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    r.w, r.x, r.y, r.z,
+                )),
+            );
+            for other in [closed, theirs] {
+                let (dp, dr) = pose_close(&ours, &other);
+                prop_assert!(dp < 1e-9 && dr < 1e-9, "FK differs by {dp:e} m, {dr:e} rad at {q:?}");
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn kr6_2_chain_fk_agrees_with_closed_form_and_rs_opw() {
+    three_forward_kinematics_agree(kr6_2(), 21);
+}
+
+#[test]
+fn kr6_r900_sixx_chain_fk_agrees_with_closed_form_and_rs_opw() {
+    three_forward_kinematics_agree(kr6_r900_sixx(), 22);
+}
+
+#[test]
+fn dls_converges_from_a_nearby_start() {
+    let robot = kr6_2();
+    let strategy = joints_within(&robot);
+    runner(500, 31)
+        .run(&(strategy, proptest::array::uniform6(-0.2..0.2f64)), |(q, dq)| {
+            let target = robot.forward(&q);
+            let start: Joints = std::array::from_fn(|i| q[i] + dq[i]);
+            let opts = DlsOptions::default();
+            match robot.chain.inverse_dls(&target, &start, &opts) {
+                Ok(sol) => {
+                    let (dp, dr) = pose_close(&robot.forward(&sol), &target);
+                    prop_assert!(dp < 1e-9 && dr < 1e-9);
+                }
+                // Allowed only where the arm is (nearly) singular.
+                Err(Error::NoConvergence { .. }) => {
+                    prop_assert!(robot
+                        .check_singularity(&q, &SingularityThresholds::default())
+                        .is_err());
+                }
+                Err(e) => return Err(TestCaseError::fail(e.to_string())),
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn out_of_reach_is_reported_with_distances() {
+    let robot = kr6_2();
+    let far = Pose::translation(3.0, 0.0, 1.0);
+    match robot.ik_nearest(&far, &[0.0; 6]) {
+        Err(Error::OutOfReach {
+            distance_m,
+            min_m,
+            max_m,
+        }) => {
+            assert!(distance_m > max_m, "{distance_m} vs {max_m}");
+            assert!(min_m < max_m);
+        }
+        other => panic!("expected OutOfReach, got {other:?}"),
+    }
+}
+
+#[test]
+fn joint_limit_names_the_joint() {
+    let robot = kr6_2();
+    // A5 = 0 is allowed, but reaching this pose with A2 beyond its +35° limit is not: bend A2
+    // forward past the limit and ask for that pose. The nearest alternative configurations
+    // (other arm/elbow branches) must be rejected too, or be far from the request.
+    let q = [0.0, 50f64.to_radians(), 20f64.to_radians(), 0.0, 30f64.to_radians(), 0.0];
+    let pose = robot.forward(&q);
+    let e = robot.check_limits(&q).unwrap_err();
+    assert_eq!(
+        e,
+        Error::JointLimit {
+            joint: 2,
+            value: q[1],
+            limit: 35f64.to_radians()
+        }
+    );
+    assert!(e.to_string().starts_with("joint limit: joint A2 would be at"));
+    if let Ok(sol) = robot.ik_nearest(&pose, &q) {
+        robot.check_limits(&sol).unwrap();
+    }
+}
+
+#[test]
+fn singularities_are_named_with_their_measure() {
+    let robot = kr6_2();
+    let th = SingularityThresholds::default();
+    let wrist = [0.1, -1.2, 1.4, 0.3, 1e-4, 0.2];
+    match robot.check_singularity(&wrist, &th) {
+        Err(Error::Singular { kind, measure, .. }) => {
+            assert_eq!(kind, SingularityKind::Wrist);
+            assert!((measure - 1e-4).abs() < 1e-9);
+        }
+        other => panic!("expected wrist singularity, got {other:?}"),
+    }
+    // Stretched arm: θ3 + ψ3 = 0, i.e. A3 = −atan2(a2, c3).
+    let psi3 = robot.opw.a2.atan2(robot.opw.c3);
+    let elbow = [0.1, -1.2, -psi3, 0.3, 0.8, 0.2];
+    match robot.check_singularity(&elbow, &th) {
+        Err(Error::Singular { kind, measure, .. }) => {
+            assert_eq!(kind, SingularityKind::Elbow);
+            assert!(measure < 1e-12);
+        }
+        other => panic!("expected elbow singularity, got {other:?}"),
+    }
+    assert!(robot.check_singularity(&[0.1, -1.2, 1.4, 0.3, 0.8, 0.2], &th).is_ok());
+}
+
+#[test]
+fn wrist_singular_pose_keeps_a4_and_reaches_the_pose() {
+    let robot = kr6_2();
+    let q = [0.2, -1.0, 1.3, 0.7, 0.0, -0.4];
+    let pose = robot.forward(&q);
+    let current = [0.2, -1.0, 1.3, 0.5, 0.01, -0.2];
+    let sol = robot.ik_nearest(&pose, &current).unwrap();
+    assert!((sol[3] - 0.5).abs() < 1e-9, "A4 kept at its current value: {sol:?}");
+    let (dp, dr) = pose_close(&robot.forward(&sol), &pose);
+    assert!(dp < 1e-9 && dr < 1e-9);
+}
+
+#[test]
+fn nearest_uses_the_turn_nearest_the_current_value() {
+    // A6 spans ±350°: a target reached with A6 = 170° is also reached with −190°; starting from
+    // −180° the nearest is −190°.
+    let robot = kr6_2();
+    let q = [0.0, -1.2, 1.4, 0.3, 0.8, 170f64.to_radians()];
+    let pose = robot.forward(&q);
+    let near = [0.0, -1.2, 1.4, 0.3, 0.8, -180f64.to_radians()];
+    let sol = robot.ik_nearest(&pose, &near).unwrap();
+    assert!((sol[5] - (170f64.to_radians() - TAU)).abs() < 1e-9, "{sol:?}");
+}
+
+#[test]
+fn non_finite_input_is_an_error_not_a_panic() {
+    let robot = kr6_2();
+    let bad = apply_difference(&robot.forward(&[0.0; 6]), &Vec6::repeat(f64::NAN));
+    assert!(matches!(robot.ik_all(&bad), Err(Error::InvalidValue { .. })));
+    let good = robot.forward(&[0.0, -1.0, 1.0, 0.0, 0.5, 0.0]);
+    let nan = [f64::NAN; 6];
+    assert!(matches!(robot.ik_nearest(&good, &nan), Err(Error::InvalidValue { .. })));
+}

@@ -1,0 +1,77 @@
+//! The real-time paths allocate nothing after construction: a counting global allocator
+//! (counting per thread, so parallel tests do not disturb each other) proves it.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use outerloop::kinematics::DlsOptions;
+use outerloop::kinematics::models::{kr6_2, kr6_r900_sixx};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made on this thread while running `f`.
+fn allocations<R>(f: impl FnOnce() -> R) -> (u64, R) {
+    let before = ALLOCS.with(|c| c.get());
+    let r = f();
+    (ALLOCS.with(|c| c.get()) - before, r)
+}
+
+#[test]
+fn counter_sees_an_allocation() {
+    let (n, v) = allocations(|| vec![1u8; 16]);
+    assert!(n >= 1 && v.len() == 16);
+}
+
+#[test]
+fn kinematics_allocate_nothing() {
+    for robot in [kr6_2(), kr6_r900_sixx()] {
+        let q = [0.3, -1.1, 1.2, 0.4, 0.9, -0.5];
+        let (n, ()) = allocations(|| {
+            for _ in 0..100 {
+                let pose = robot.forward(&q);
+                let (_, jac) = robot.jacobian(&q);
+                assert!(jac[(0, 0)].is_finite());
+                let all = robot.ik_all(&pose).unwrap();
+                assert!(!all.is_empty());
+                let near = robot.ik_nearest(&pose, &q).unwrap();
+                assert!(near.iter().all(|v| v.is_finite()));
+                let start = [0.35, -1.05, 1.15, 0.45, 0.85, -0.45];
+                let sol = robot
+                    .chain
+                    .inverse_dls(&pose, &start, &DlsOptions::default())
+                    .unwrap();
+                assert!(sol.iter().all(|v| v.is_finite()));
+                // Errors carry no heap data on these paths either.
+                let far = outerloop::Pose::translation(5.0, 0.0, 0.0);
+                assert!(robot.ik_nearest(&far, &q).is_err());
+            }
+        });
+        assert_eq!(n, 0, "{}: {n} allocations", robot.name);
+    }
+}
