@@ -18,10 +18,12 @@ fn configurations() -> Vec<Joints> {
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
     (0..64)
-        .map(|_| std::array::from_fn(|j| {
-            let l = robot.limits[j];
-            l.min + (l.max - l.min) * next()
-        }))
+        .map(|_| {
+            std::array::from_fn(|j| {
+                let l = robot.limits[j];
+                l.min + (l.max - l.min) * next()
+            })
+        })
         .collect()
 }
 
@@ -35,12 +37,18 @@ fn bench(c: &mut Criterion) {
         i = (i + 1) % qs.len();
         i
     };
-    g.bench_function("fk_chain", |b| b.iter(|| robot.forward(black_box(&qs[pick()]))));
+    g.bench_function("fk_chain", |b| {
+        b.iter(|| robot.forward(black_box(&qs[pick()])))
+    });
     g.bench_function("fk_opw_closed_form", |b| {
         b.iter(|| robot.opw.forward(black_box(&qs[pick()])))
     });
-    g.bench_function("jacobian", |b| b.iter(|| robot.jacobian(black_box(&qs[pick()]))));
-    g.bench_function("ik_all", |b| b.iter(|| robot.ik_all(black_box(&poses[pick()]))));
+    g.bench_function("jacobian", |b| {
+        b.iter(|| robot.jacobian(black_box(&qs[pick()])))
+    });
+    g.bench_function("ik_all", |b| {
+        b.iter(|| robot.ik_all(black_box(&poses[pick()])))
+    });
     g.bench_function("ik_nearest", |b| {
         b.iter(|| {
             let k = pick();
@@ -76,7 +84,9 @@ fn bench(c: &mut Criterion) {
             ..Parameters::new()
         });
         let their_poses: Vec<_> = qs.iter().map(|q| other.forward(q)).collect();
-        g.bench_function("rs_opw_fk", |b| b.iter(|| other.forward(black_box(&qs[pick()]))));
+        g.bench_function("rs_opw_fk", |b| {
+            b.iter(|| other.forward(black_box(&qs[pick()])))
+        });
         g.bench_function("rs_opw_ik_all", |b| {
             b.iter(|| other.inverse(black_box(&their_poses[pick()])))
         });

@@ -60,7 +60,9 @@ pub enum Error {
         limit: f64,
     },
     /// The configuration is singular or closer to a singularity than allowed.
-    #[error("singular configuration ({kind}): measure {measure:.3e} below threshold {threshold:.3e}")]
+    #[error(
+        "singular configuration ({kind}): measure {measure:.3e} below threshold {threshold:.3e}"
+    )]
     Singular {
         /// Which singularity.
         kind: SingularityKind,

@@ -66,9 +66,21 @@ pub fn pose_from_xyz_abc(x: f64, y: f64, z: f64, a: f64, b: f64, c: f64) -> Pose
 }
 
 /// Splits a pose into position (m) and KUKA `A B C` angles (rad), the inverse of
-/// [`pose_from_xyz_abc`]. At `B = ±90°` (gimbal lock) `C` is reported as 0.
+/// [`pose_from_xyz_abc`], with `B` in `[−π/2, π/2]`. At `B = ±90°` (gimbal lock) only `A ∓ C` is
+/// defined; `C` is then reported as 0.
 pub fn xyz_abc_from_pose(pose: &Pose) -> [f64; 6] {
-    let (c, b, a) = pose.rotation.euler_angles();
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    // R = Rz(A)·Ry(B)·Rx(C): r20 = −sin B, r00 = cos A cos B, r10 = sin A cos B,
+    // r21 = cos B sin C, r22 = cos B cos C.
+    let cos_b = m[(0, 0)].hypot(m[(1, 0)]);
+    let b = (-m[(2, 0)]).atan2(cos_b);
+    let (a, c) = if cos_b > 1e-12 {
+        (m[(1, 0)].atan2(m[(0, 0)]), m[(2, 1)].atan2(m[(2, 2)]))
+    } else {
+        // With C = 0: r01 = −sin A, r11 = cos A for both B = +90° and B = −90°.
+        ((-m[(0, 1)]).atan2(m[(1, 1)]), 0.0)
+    };
     let p = pose.translation.vector;
     [p.x, p.y, p.z, a, b, c]
 }
@@ -153,6 +165,18 @@ mod tests {
         // B = 90° alone turns x onto −z (rotation about y).
         let r = pose_from_xyz_abc(0.0, 0.0, 0.0, 0.0, FRAC_PI_2, 0.0);
         assert_relative_eq!(r * Vector3::x(), -Vector3::z(), epsilon = 1e-15);
+        // Gimbal lock: B = 90° reports C = 0 and puts the whole turn on A.
+        let g = pose_from_xyz_abc(0.0, 0.0, 0.0, 0.4, FRAC_PI_2, 0.0);
+        let v = xyz_abc_from_pose(&g);
+        assert_relative_eq!(v[3], 0.4, epsilon = 1e-12);
+        assert_relative_eq!(v[4], FRAC_PI_2, epsilon = 1e-12);
+        assert_eq!(v[5], 0.0);
+        let g2 = pose_from_xyz_abc(0.0, 0.0, 0.0, v[3], v[4], v[5]);
+        assert_relative_eq!(g.to_homogeneous(), g2.to_homogeneous(), epsilon = 1e-12);
+        let g = pose_from_xyz_abc(0.0, 0.0, 0.0, 0.4, -FRAC_PI_2, 0.3);
+        let v = xyz_abc_from_pose(&g);
+        let g2 = pose_from_xyz_abc(0.0, 0.0, 0.0, v[3], v[4], v[5]);
+        assert_relative_eq!(g.to_homogeneous(), g2.to_homogeneous(), epsilon = 1e-12);
         // Intrinsic order: first A about z, then B about the new y.
         let r = pose_from_xyz_abc(0.0, 0.0, 0.0, FRAC_PI_2, FRAC_PI_2, 0.0);
         assert_relative_eq!(r * Vector3::x(), -Vector3::z(), epsilon = 1e-15);

@@ -52,11 +52,16 @@ fn fk_ik_round_trip(robot: Robot, seed: u64) {
     runner(10_000, seed)
         .run(&strategy, |q| {
             let pose = robot.forward(&q);
-            let sols = robot.ik_all(&pose).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            let sols = robot
+                .ik_all(&pose)
+                .map_err(|e| TestCaseError::fail(e.to_string()))?;
             prop_assert!(!sols.is_empty());
             for s in sols.as_slice() {
                 let (dp, dr) = pose_close(&robot.forward(s), &pose);
-                prop_assert!(dp < POS_TOL && dr < ROT_TOL, "solution {s:?} off by {dp:e} m, {dr:e} rad");
+                prop_assert!(
+                    dp < POS_TOL && dr < ROT_TOL,
+                    "solution {s:?} off by {dp:e} m, {dr:e} rad"
+                );
             }
             // Near a singularity the individual joint values of the coupled axes are
             // ill-conditioned; away from them one solution must reproduce q.
@@ -159,7 +164,10 @@ fn three_forward_kinematics_agree(robot: Robot, seed: u64) {
             );
             for other in [closed, theirs] {
                 let (dp, dr) = pose_close(&ours, &other);
-                prop_assert!(dp < 1e-9 && dr < 1e-9, "FK differs by {dp:e} m, {dr:e} rad at {q:?}");
+                prop_assert!(
+                    dp < 1e-9 && dr < 1e-9,
+                    "FK differs by {dp:e} m, {dr:e} rad at {q:?}"
+                );
             }
             Ok(())
         })
@@ -181,25 +189,30 @@ fn dls_converges_from_a_nearby_start() {
     let robot = kr6_2();
     let strategy = joints_within(&robot);
     runner(500, 31)
-        .run(&(strategy, proptest::array::uniform6(-0.2..0.2f64)), |(q, dq)| {
-            let target = robot.forward(&q);
-            let start: Joints = std::array::from_fn(|i| q[i] + dq[i]);
-            let opts = DlsOptions::default();
-            match robot.chain.inverse_dls(&target, &start, &opts) {
-                Ok(sol) => {
-                    let (dp, dr) = pose_close(&robot.forward(&sol), &target);
-                    prop_assert!(dp < 1e-9 && dr < 1e-9);
+        .run(
+            &(strategy, proptest::array::uniform6(-0.2..0.2f64)),
+            |(q, dq)| {
+                let target = robot.forward(&q);
+                let start: Joints = std::array::from_fn(|i| q[i] + dq[i]);
+                let opts = DlsOptions::default();
+                match robot.chain.inverse_dls(&target, &start, &opts) {
+                    Ok(sol) => {
+                        let (dp, dr) = pose_close(&robot.forward(&sol), &target);
+                        prop_assert!(dp < 1e-9 && dr < 1e-9);
+                    }
+                    // Allowed only where the arm is (nearly) singular.
+                    Err(Error::NoConvergence { .. }) => {
+                        prop_assert!(
+                            robot
+                                .check_singularity(&q, &SingularityThresholds::default())
+                                .is_err()
+                        );
+                    }
+                    Err(e) => return Err(TestCaseError::fail(e.to_string())),
                 }
-                // Allowed only where the arm is (nearly) singular.
-                Err(Error::NoConvergence { .. }) => {
-                    prop_assert!(robot
-                        .check_singularity(&q, &SingularityThresholds::default())
-                        .is_err());
-                }
-                Err(e) => return Err(TestCaseError::fail(e.to_string())),
-            }
-            Ok(())
-        })
+                Ok(())
+            },
+        )
         .unwrap();
 }
 
@@ -226,7 +239,14 @@ fn joint_limit_names_the_joint() {
     // A5 = 0 is allowed, but reaching this pose with A2 beyond its +35° limit is not: bend A2
     // forward past the limit and ask for that pose. The nearest alternative configurations
     // (other arm/elbow branches) must be rejected too, or be far from the request.
-    let q = [0.0, 50f64.to_radians(), 20f64.to_radians(), 0.0, 30f64.to_radians(), 0.0];
+    let q = [
+        0.0,
+        50f64.to_radians(),
+        20f64.to_radians(),
+        0.0,
+        30f64.to_radians(),
+        0.0,
+    ];
     let pose = robot.forward(&q);
     let e = robot.check_limits(&q).unwrap_err();
     assert_eq!(
@@ -237,7 +257,10 @@ fn joint_limit_names_the_joint() {
             limit: 35f64.to_radians()
         }
     );
-    assert!(e.to_string().starts_with("joint limit: joint A2 would be at"));
+    assert!(
+        e.to_string()
+            .starts_with("joint limit: joint A2 would be at")
+    );
     if let Ok(sol) = robot.ik_nearest(&pose, &q) {
         robot.check_limits(&sol).unwrap();
     }
@@ -265,7 +288,11 @@ fn singularities_are_named_with_their_measure() {
         }
         other => panic!("expected elbow singularity, got {other:?}"),
     }
-    assert!(robot.check_singularity(&[0.1, -1.2, 1.4, 0.3, 0.8, 0.2], &th).is_ok());
+    assert!(
+        robot
+            .check_singularity(&[0.1, -1.2, 1.4, 0.3, 0.8, 0.2], &th)
+            .is_ok()
+    );
 }
 
 #[test]
@@ -275,7 +302,10 @@ fn wrist_singular_pose_keeps_a4_and_reaches_the_pose() {
     let pose = robot.forward(&q);
     let current = [0.2, -1.0, 1.3, 0.5, 0.01, -0.2];
     let sol = robot.ik_nearest(&pose, &current).unwrap();
-    assert!((sol[3] - 0.5).abs() < 1e-9, "A4 kept at its current value: {sol:?}");
+    assert!(
+        (sol[3] - 0.5).abs() < 1e-9,
+        "A4 kept at its current value: {sol:?}"
+    );
     let (dp, dr) = pose_close(&robot.forward(&sol), &pose);
     assert!(dp < 1e-9 && dr < 1e-9);
 }
@@ -289,15 +319,24 @@ fn nearest_uses_the_turn_nearest_the_current_value() {
     let pose = robot.forward(&q);
     let near = [0.0, -1.2, 1.4, 0.3, 0.8, -180f64.to_radians()];
     let sol = robot.ik_nearest(&pose, &near).unwrap();
-    assert!((sol[5] - (170f64.to_radians() - TAU)).abs() < 1e-9, "{sol:?}");
+    assert!(
+        (sol[5] - (170f64.to_radians() - TAU)).abs() < 1e-9,
+        "{sol:?}"
+    );
 }
 
 #[test]
 fn non_finite_input_is_an_error_not_a_panic() {
     let robot = kr6_2();
     let bad = apply_difference(&robot.forward(&[0.0; 6]), &Vec6::repeat(f64::NAN));
-    assert!(matches!(robot.ik_all(&bad), Err(Error::InvalidValue { .. })));
+    assert!(matches!(
+        robot.ik_all(&bad),
+        Err(Error::InvalidValue { .. })
+    ));
     let good = robot.forward(&[0.0, -1.0, 1.0, 0.0, 0.5, 0.0]);
     let nan = [f64::NAN; 6];
-    assert!(matches!(robot.ik_nearest(&good, &nan), Err(Error::InvalidValue { .. })));
+    assert!(matches!(
+        robot.ik_nearest(&good, &nan),
+        Err(Error::InvalidValue { .. })
+    ));
 }

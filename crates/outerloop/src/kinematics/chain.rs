@@ -255,13 +255,23 @@ mod tests {
     fn planar_forward_by_hand() {
         let c = planar();
         let x = c.forward(&[FRAC_PI_2, -FRAC_PI_2, 0.0, 0.0, 0.0, 0.0]);
-        assert_relative_eq!(x.translation.vector, Vector3::new(0.5, 1.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            x.translation.vector,
+            Vector3::new(0.5, 1.0, 0.0),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
     fn zero_axis_is_an_error() {
         let e = JointSpec::urdf([0.0; 3], [0.0; 3], [0.0; 3]).unwrap_err();
-        assert!(matches!(e, Error::InvalidValue { field: "joint axis", .. }));
+        assert!(matches!(
+            e,
+            Error::InvalidValue {
+                field: "joint axis",
+                ..
+            }
+        ));
     }
 
     #[test]

@@ -120,7 +120,10 @@ impl OpwParameters {
             * Rotation3::from_axis_angle(&Vector3::y_axis(), t[4])
             * rz(t[5]);
         let u = c + r * Vector3::new(0.0, 0.0, self.c4);
-        Isometry3::from_parts(Translation3::from(u), UnitQuaternion::from_rotation_matrix(&r))
+        Isometry3::from_parts(
+            Translation3::from(u),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
     }
 
     fn wrist_centre_model(&self, t: &Joints) -> Vector3<f64> {
