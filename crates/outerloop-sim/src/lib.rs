@@ -1,0 +1,8 @@
+//! Simulator for outerloop: the robot's position loop, delayed asynchronous sensors,
+//! environments with ground truth, a closed-loop runner with metrics, TOML scenarios.
+//!
+//! Deterministic given a scenario's seed; time in integer nanoseconds.
+
+pub mod plant;
+pub mod rng;
+pub mod time;

@@ -1,0 +1,5 @@
+//! Control laws implementing [`crate::control::ControlLaw`].
+
+mod follow;
+
+pub use follow::FollowReference;
