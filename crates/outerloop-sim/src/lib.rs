@@ -3,6 +3,11 @@
 //!
 //! Deterministic given a scenario's seed; time in integer nanoseconds.
 
+pub mod env;
+pub mod output;
 pub mod plant;
 pub mod rng;
+pub mod runner;
+pub mod scenario;
+pub mod sensor;
 pub mod time;

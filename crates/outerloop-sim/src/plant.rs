@@ -174,6 +174,14 @@ impl RobotPlant {
         }
     }
 
+    /// Displaces the joints by `dq` (rad) as an external push would; the position loop then
+    /// pulls them back towards the command. Used by the runner's stability probe.
+    pub fn displace(&mut self, dq: &Joints) {
+        for j in 0..DOF {
+            self.q[j] += dq[j];
+        }
+    }
+
     /// True joint positions now (with deflection, without measurement noise).
     pub fn actual(&self) -> Joints {
         std::array::from_fn(|j| self.q[j] + self.deflection[j])

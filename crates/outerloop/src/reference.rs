@@ -91,7 +91,7 @@ impl ArcSweep {
         let overshoot = p.speed_m_s * p.reversal_s / PI;
         let s_low = p.angle_min_rad * p.radius_m + overshoot;
         let s_high = p.angle_max_rad * p.radius_m - overshoot;
-        if !(s_high > s_low) {
+        if s_high.partial_cmp(&s_low) != Some(std::cmp::Ordering::Greater) {
             return Err(Error::InvalidValue {
                 field: "angle_max_rad",
                 value: p.angle_max_rad,

@@ -1,0 +1,417 @@
+//! The closed-loop runner: drives any [`ControlLaw`] against the plant, the sensors and the
+//! environment, logs every cycle, and computes metrics and a stability verdict.
+//!
+//! One cycle `k` at `t_k = k·T`:
+//! 1. samples that arrived by `t_k` are handed to the law in arrival order;
+//! 2. the interface reports `q_a(k)` (or nothing);
+//! 3. the law writes `q_c(k)`;
+//! 4. the row of cycle `k` is logged (true actual pose, error against ground truth);
+//! 5. the plant runs through `(t_k, t_{k+1}]` holding `q_c(k)`; every sensor capture that falls
+//!    into that interval is taken on the sub-step trajectory.
+//!
+//! **Stability verdict.** A run is *unstable* if it diverges (a law error, a non-finite value, or
+//! a ground-truth error beyond `divergence_m`) or if the loop does not forget a disturbance:
+//! the scenario is run a second time with the same seed and a small displacement of the robot
+//! (`probe_m` along the primary sensor's measured direction, at the end of the start-up), and
+//! the difference between the two runs' tool positions must decay. This tests the loop itself
+//! (incremental stability, the property eq. 14 is about) independently of how hard the tracking
+//! task is: a bounded tracking error on a rough contour does not fool it, and neither does a
+//! sustained oscillation that stays below the divergence limit.
+
+use nalgebra::Vector3;
+use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
+use outerloop::kinematics::{Joints, Robot};
+use outerloop::{Pose, Vec6};
+use serde::Serialize;
+
+use crate::env::Environment;
+use crate::plant::{PlantConfig, RobotPlant};
+use crate::rng::{SimRng, stream};
+use crate::sensor::{SensorConfig, SensorSim, contact_force, true_reading};
+use crate::time::{NS_PER_S, Periodic, seconds};
+
+/// What the error is measured on: the primary sensor's true reading against its desired value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Task {
+    /// Index of the primary sensor.
+    pub sensor: usize,
+    /// Components of the sensor's reading that count (position x, y, z or wrench f, τ).
+    pub components: [bool; 6],
+    /// Desired sensor value `s_d` (m for cameras, N / N·m for force sensors).
+    pub desired: Vec6,
+}
+
+/// Metric and verdict settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MetricsConfig {
+    /// Cycles before this time are excluded from RMS and maximum error, ns.
+    pub startup_ns: i64,
+    /// A ground-truth error beyond this is divergence, m.
+    pub divergence_m: f64,
+    /// Run the disturbance probe (doubles the run time).
+    pub probe: bool,
+    /// Size of the probe displacement, m.
+    pub probe_m: f64,
+    /// The probe's effect must fall below this fraction of its peak by the end of the run.
+    pub probe_decay: f64,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        MetricsConfig {
+            startup_ns: 2 * NS_PER_S,
+            divergence_m: 0.1,
+            probe: true,
+            probe_m: 1e-3,
+            probe_decay: 0.2,
+        }
+    }
+}
+
+/// Everything a run needs.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    /// Robot model (kinematics, limits).
+    pub robot: Robot,
+    /// Position-loop plant.
+    pub plant: PlantConfig,
+    /// The world.
+    pub env: Environment,
+    /// Sensors, indexed as in [`SensorSample::sensor`].
+    pub sensors: Vec<SensorConfig>,
+    /// Start joints.
+    pub q0: Joints,
+    /// Run length, ns.
+    pub duration_ns: i64,
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// Error definition.
+    pub task: Task,
+    /// Metrics.
+    pub metrics: MetricsConfig,
+}
+
+/// One logged control cycle (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogRow {
+    /// Cycle index.
+    pub k: u64,
+    /// Time, ns.
+    pub t_ns: i64,
+    /// Commanded joints, rad.
+    pub q_command: Joints,
+    /// True actual joints, rad.
+    pub q_actual: Joints,
+    /// Desired flange position, m.
+    pub x_desired: Vector3<f64>,
+    /// True flange position, m.
+    pub x_actual: Vector3<f64>,
+    /// First counted component of the newest sample delivered this cycle (NaN if none).
+    pub sensor_value: f64,
+    /// First counted component of the true reading now.
+    pub true_value: f64,
+    /// Ground-truth error (norm over the counted components), m.
+    pub error_m: f64,
+    /// Law status.
+    pub holding: bool,
+    /// Whether the plant saturated during this cycle.
+    pub saturated: bool,
+}
+
+/// Per-law results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Law name.
+    pub law: String,
+    /// RMS ground-truth error after the start-up, m.
+    pub rms_error_m: f64,
+    /// Largest ground-truth error after the start-up, m.
+    pub max_error_m: f64,
+    /// RMS error over the last quarter of the run, m.
+    pub final_rms_error_m: f64,
+    /// Stability verdict (see the module docs).
+    pub stable: bool,
+    /// Cycles run (up to a fault).
+    pub cycles: u64,
+    /// Cycles in which the plant saturated.
+    pub saturated_cycles: u64,
+    /// Cycles in which the law reported holding.
+    pub holding_cycles: u64,
+    /// Start-up excluded from the error metrics, s.
+    pub startup_s: f64,
+    /// Probe effect at the end relative to its peak (`null` without a probe).
+    pub probe_ratio: Option<f64>,
+    /// What ended the run early, if anything.
+    pub fault: Option<String>,
+}
+
+/// A run's log and summary.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Every cycle up to the end or the fault.
+    pub rows: Vec<LogRow>,
+    /// Metrics.
+    pub summary: Summary,
+}
+
+struct Trace {
+    rows: Vec<LogRow>,
+    fault: Option<String>,
+}
+
+impl Simulation {
+    /// Number of control cycles in the run.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_ns / self.plant.cycle_ns).max(0) as u64
+    }
+
+    /// Runs `law` (and the probe run, if configured) and returns log and summary.
+    pub fn run(&self, law: &mut dyn ControlLaw) -> RunResult {
+        let nominal = self.run_once(law, None);
+        let mut probe_ratio = None;
+        if self.metrics.probe && nominal.fault.is_none() {
+            let k_probe = (self.metrics.startup_ns / self.plant.cycle_ns).max(1) as u64;
+            if k_probe + 10 < nominal.rows.len() as u64 {
+                let perturbed = self.run_once(law, Some(k_probe));
+                probe_ratio = Some(match &perturbed.fault {
+                    Some(_) => f64::INFINITY,
+                    None => probe_effect(&nominal.rows, &perturbed.rows, k_probe as usize),
+                });
+            }
+        }
+        let summary = self.summarize(law.name(), &nominal, probe_ratio);
+        RunResult {
+            rows: nominal.rows,
+            summary,
+        }
+    }
+
+    fn summarize(&self, law: &str, t: &Trace, probe_ratio: Option<f64>) -> Summary {
+        let rows = &t.rows;
+        let start = rows
+            .iter()
+            .position(|r| r.t_ns >= self.metrics.startup_ns)
+            .unwrap_or(rows.len());
+        let after = &rows[start..];
+        let rms = |rs: &[LogRow]| {
+            if rs.is_empty() {
+                f64::NAN
+            } else {
+                (rs.iter().map(|r| r.error_m * r.error_m).sum::<f64>() / rs.len() as f64).sqrt()
+            }
+        };
+        let max_error = after.iter().map(|r| r.error_m).fold(0.0, f64::max);
+        let diverged = t.fault.is_some()
+            || rows
+                .iter()
+                .any(|r| !r.error_m.is_finite() || r.error_m > self.metrics.divergence_m);
+        let forgets = probe_ratio.is_none_or(|p| p <= self.metrics.probe_decay);
+        Summary {
+            law: law.to_owned(),
+            rms_error_m: rms(after),
+            max_error_m: max_error,
+            final_rms_error_m: rms(&after[after.len() * 3 / 4..]),
+            stable: !diverged && forgets,
+            cycles: rows.len() as u64,
+            saturated_cycles: rows.iter().filter(|r| r.saturated).count() as u64,
+            holding_cycles: rows.iter().filter(|r| r.holding).count() as u64,
+            startup_s: seconds(self.metrics.startup_ns),
+            probe_ratio,
+            fault: t.fault.clone(),
+        }
+    }
+
+    /// The ground-truth error for the flange at `flange` at time `t` (s), m, and the first
+    /// counted component of the true reading.
+    fn truth(&self, t: f64, flange: &Pose) -> (f64, f64) {
+        let cfg = &self.sensors[self.task.sensor];
+        let Some(reading) = true_reading(cfg, &self.env, t, flange) else {
+            return (f64::NAN, f64::NAN);
+        };
+        let (value, scale) = match (reading, cfg) {
+            (Reading::Position { s, .. }, _) => {
+                (Vec6::new(s.x, s.y, s.z, 0.0, 0.0, 0.0), Vec6::repeat(1.0))
+            }
+            (Reading::Wrench(w), SensorConfig::Force(f)) => (w, f.compliance.diagonal()),
+            _ => return (f64::NAN, f64::NAN),
+        };
+        let mut e2 = 0.0;
+        let mut first = f64::NAN;
+        for i in 0..6 {
+            if self.task.components[i] {
+                let d = scale[i] * (value[i] - self.task.desired[i]);
+                e2 += d * d;
+                if first.is_nan() {
+                    first = value[i];
+                }
+            }
+        }
+        (e2.sqrt(), first)
+    }
+
+    /// Unit direction (base frame) of the primary sensor's first counted position component.
+    fn probe_direction(&self, flange: &Pose) -> Vector3<f64> {
+        let i = self.task.components.iter().position(|&c| c).unwrap_or(0) % 3;
+        let mount = self.sensors[self.task.sensor].mount();
+        (flange * mount).rotation * Vector3::ith(i, 1.0)
+    }
+
+    fn run_once(&self, law: &mut dyn ControlLaw, probe_at: Option<u64>) -> Trace {
+        let n = self.cycles();
+        let mut rows = Vec::with_capacity(n as usize + 1);
+        let mut fault = None;
+        let mut plant =
+            RobotPlant::new(self.plant, &self.q0, SimRng::new(self.seed, stream::PLANT));
+        let mut sensors: Vec<SensorSim> = self
+            .sensors
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                SensorSim::new(
+                    i,
+                    c.clone(),
+                    SimRng::new(self.seed, stream::SENSOR_BASE + i as u64),
+                )
+            })
+            .collect();
+        let force_on_plant = self.plant.joint_compliance.iter().any(|&c| c != 0.0);
+        let cycle = Periodic {
+            period_ns: self.plant.cycle_ns,
+            phase_ns: 0,
+        };
+        if let Err(e) = law.reset(&self.q0, 0) {
+            return Trace {
+                rows,
+                fault: Some(format!("reset: {e}")),
+            };
+        }
+        // Captures at or before t = 0 see the start pose.
+        let x0 = self.robot.forward(&self.q0);
+        for s in &mut sensors {
+            while s.next_capture_ns() <= 0 {
+                s.capture(s.next_capture_ns(), &self.env, &x0);
+            }
+        }
+        let mut delivered: Vec<SensorSample> = Vec::with_capacity(64);
+        let mut out = CycleOutput::default();
+        for k in 0..=n {
+            let t_k = cycle.at(k);
+            delivered.clear();
+            for s in &mut sensors {
+                s.deliver(t_k, &mut delivered);
+            }
+            delivered.sort_unstable_by_key(|s| (s.arrival_ns, s.sensor, s.capture_ns));
+            let q_actual = plant.actual();
+            let x_actual = self.robot.forward(&q_actual);
+            if probe_at == Some(k) {
+                let (_, jac) = self.robot.jacobian(&q_actual);
+                let d = self.probe_direction(&x_actual) * self.metrics.probe_m;
+                let twist = Vec6::new(d.x, d.y, d.z, 0.0, 0.0, 0.0);
+                if let Some(dq) = jac.lu().solve(&twist) {
+                    plant.displace(&std::array::from_fn(|j| dq[j]));
+                }
+            }
+            let input = CycleInput {
+                k,
+                t_ns: t_k,
+                q_actual: plant.measured(),
+                samples: &delivered,
+            };
+            let stepped = law.step(&input, &mut out);
+            let (error_m, true_value) = self.truth(seconds(t_k), &x_actual);
+            let sensor_value = delivered
+                .iter()
+                .rev()
+                .find(|s| s.sensor == self.task.sensor)
+                .map_or(f64::NAN, |s| self.first_component(&s.reading));
+            rows.push(LogRow {
+                k,
+                t_ns: t_k,
+                q_command: out.q_command,
+                q_actual,
+                x_desired: out.x_desired.translation.vector,
+                x_actual: x_actual.translation.vector,
+                sensor_value,
+                true_value,
+                error_m,
+                holding: out.status == Status::Holding,
+                saturated: plant.saturated(),
+            });
+            if let Err(e) = stepped {
+                fault = Some(format!("cycle {k}: {e}"));
+                break;
+            }
+            if let Some(bad) = out.q_command.iter().find(|v| !v.is_finite()) {
+                fault = Some(format!("cycle {k}: commanded joint is {bad}"));
+                break;
+            }
+            if !error_m.is_finite() || error_m > self.metrics.divergence_m {
+                fault = Some(format!(
+                    "cycle {k}: error {error_m:.4} m beyond divergence limit {} m",
+                    self.metrics.divergence_m
+                ));
+                break;
+            }
+            if k == n {
+                break;
+            }
+            if force_on_plant {
+                self.apply_contact_torque(&mut plant, seconds(t_k), &q_actual, &x_actual);
+            }
+            plant.advance(&out.q_command);
+            let t_next = cycle.at(k + 1);
+            for s in &mut sensors {
+                while s.next_capture_ns() <= t_next {
+                    let tc = s.next_capture_ns();
+                    let frac = (tc - t_k) as f64 / (t_next - t_k) as f64;
+                    let x = self.robot.forward(&plant.actual_within_last_cycle(frac));
+                    s.capture(tc, &self.env, &x);
+                }
+            }
+        }
+        Trace { rows, fault }
+    }
+
+    fn first_component(&self, r: &Reading) -> f64 {
+        let i = self.task.components.iter().position(|&c| c).unwrap_or(0);
+        match r {
+            Reading::Position { s, .. } => s[i % 3],
+            Reading::Wrench(w) => w[i],
+            Reading::Lost => f64::NAN,
+        }
+    }
+
+    fn apply_contact_torque(&self, plant: &mut RobotPlant, t: f64, q: &Joints, x: &Pose) {
+        let mut tau = [0.0; 6];
+        for cfg in &self.sensors {
+            if let SensorConfig::Force(f) = cfg {
+                let (force, tip) = contact_force(f, &self.env, t, x);
+                let arm = tip - x.translation.vector;
+                let m = arm.cross(&force);
+                let w = Vec6::new(force.x, force.y, force.z, m.x, m.y, m.z);
+                let (_, jac) = self.robot.jacobian(q);
+                let t_ext = jac.transpose() * w;
+                for j in 0..6 {
+                    tau[j] += t_ext[j];
+                }
+            }
+        }
+        plant.set_external_torque(&tau);
+    }
+}
+
+/// Peak and final size of the difference between nominal and probed tool positions after the
+/// probe: returns `final / peak` where final is the largest difference over the last quarter.
+fn probe_effect(nominal: &[LogRow], probed: &[LogRow], k_probe: usize) -> f64 {
+    let n = nominal.len().min(probed.len());
+    if n <= k_probe + 4 {
+        return f64::INFINITY;
+    }
+    let diff: Vec<f64> = (k_probe..n)
+        .map(|k| (nominal[k].x_actual - probed[k].x_actual).norm())
+        .collect();
+    let peak = diff.iter().copied().fold(0.0, f64::max);
+    let tail = &diff[diff.len() * 3 / 4..];
+    let last = tail.iter().copied().fold(0.0, f64::max);
+    if peak > 0.0 { last / peak } else { 0.0 }
+}

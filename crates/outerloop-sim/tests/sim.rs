@@ -1,0 +1,253 @@
+//! Closed-loop checks of the simulator: sensor timing, runner determinism and logging, the
+//! stability verdict, scenario validation.
+
+use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
+use outerloop::geometry::{Pose, apply_difference};
+use outerloop::kinematics::{Joints, Robot};
+use outerloop::laws::FollowReference;
+use outerloop::reference::{ArcSweep, Reference};
+use outerloop::{Result, Vec6};
+use outerloop_sim::scenario::{Built, Scenario};
+
+fn paper(duration_s: f64, probe: bool) -> Built {
+    let mut s = Scenario::paper_cable();
+    s.duration_s = duration_s;
+    s.metrics.probe = probe;
+    s.build("<test>").unwrap()
+}
+
+/// Follows the reference and records every delivered sample with the cycle time it was used at.
+struct Recorder {
+    inner: FollowReference<ArcSweep>,
+    seen: Vec<(SensorSample, i64)>,
+}
+
+impl ControlLaw for Recorder {
+    fn name(&self) -> &str {
+        "recorder"
+    }
+    fn reset(&mut self, q0: &Joints, t0: i64) -> Result<()> {
+        self.seen.clear();
+        self.inner.reset(q0, t0)
+    }
+    fn step(&mut self, input: &CycleInput<'_>, out: &mut CycleOutput) -> Result<()> {
+        self.seen
+            .extend(input.samples.iter().map(|s| (*s, input.t_ns)));
+        self.inner.step(input, out)
+    }
+}
+
+#[test]
+fn camera_samples_have_exact_stamps_and_the_configured_delay_and_jitter() {
+    let b = paper(60.0, false);
+    let mut law = Recorder {
+        inner: FollowReference::new(b.sim.robot.clone(), b.reference),
+        seen: Vec::new(),
+    };
+    let r = b.sim.run(&mut law);
+    assert!(r.summary.fault.is_none());
+    let seen = &law.seen;
+    // 60 s of 20 ms fields: captures 0, 20, ..., and every one delivered before the end.
+    assert!(seen.len() >= 2995, "{}", seen.len());
+    for (i, (s, _)) in seen.iter().enumerate() {
+        assert_eq!(
+            s.capture_ns,
+            i as i64 * 20_000_000,
+            "capture stamp of field {i}"
+        );
+    }
+    let delays: Vec<f64> = seen
+        .iter()
+        .map(|(s, _)| (s.arrival_ns - s.capture_ns) as f64 * 1e-6)
+        .collect();
+    let n = delays.len() as f64;
+    let mean = delays.iter().sum::<f64>() / n;
+    let std = (delays.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let (lo, hi) = delays
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &d| (a.min(d), b.max(d)));
+    assert!((mean - 24.0).abs() < 0.1, "mean delay {mean} ms");
+    // Uniform ±2 ms: standard deviation 2/√3 = 1.155 ms.
+    assert!(
+        (std - 2.0 / 3f64.sqrt()).abs() < 0.05,
+        "jitter std {std} ms"
+    );
+    assert!(lo >= 22.0 && hi <= 26.0, "{lo}..{hi}");
+    // Capture to the control step that uses it: the paper's ≈ 30 ms.
+    let to_use: f64 = seen
+        .iter()
+        .map(|(s, t)| (t - s.capture_ns) as f64 * 1e-6)
+        .sum::<f64>()
+        / n;
+    assert!((to_use - 30.0).abs() < 1.0, "capture to use {to_use} ms");
+    // Used no earlier than arrival, and at the first cycle after it.
+    for (s, t) in seen {
+        assert!(*t >= s.arrival_ns && *t - s.arrival_ns < 12_000_000);
+    }
+}
+
+#[test]
+fn runs_are_deterministic_and_log_every_cycle() {
+    let b = paper(5.0, false);
+    let run = || {
+        let mut law = FollowReference::new(b.sim.robot.clone(), b.reference);
+        b.sim.run(&mut law)
+    };
+    let (a, c) = (run(), run());
+    // Rows hold NaN where no sample arrived, so compare the logs as written.
+    let csv = |r: &outerloop_sim::runner::RunResult| {
+        let mut buf = Vec::new();
+        outerloop_sim::output::write_log(&mut buf, "m", &[("law", &r.rows)]).unwrap();
+        String::from_utf8(buf).unwrap()
+    };
+    assert_eq!(csv(&a), csv(&c));
+    assert!(csv(&a).starts_with("law,k,t_s,q_command_a1_rad,"));
+    assert_eq!(a.summary, c.summary);
+    assert_eq!(a.rows.len() as u64, b.sim.cycles() + 1);
+    for (k, r) in a.rows.iter().enumerate() {
+        assert_eq!(r.k, k as u64);
+        assert_eq!(r.t_ns, k as i64 * 12_000_000);
+    }
+    // A different seed gives a different contour and so different errors.
+    let mut s = Scenario::paper_cable();
+    s.duration_s = 5.0;
+    s.metrics.probe = false;
+    s.seed = 2;
+    let b2 = s.build("<test>").unwrap();
+    let mut law = FollowReference::new(b2.sim.robot.clone(), b2.reference);
+    let d = b2.sim.run(&mut law);
+    assert_ne!(a.summary.rms_error_m, d.summary.rms_error_m);
+}
+
+#[test]
+fn open_loop_error_is_the_cable_offset_seen_by_the_robot() {
+    // Without feedback the tool follows the 1 m arc (lagging by the plant), so the error is the
+    // cable's offset from the arc: bounded by the 30 mm amplitude plus the robot's lag error.
+    let b = paper(20.0, true);
+    let mut law = FollowReference::new(b.sim.robot.clone(), b.reference);
+    let r = b.sim.run(&mut law);
+    let s = &r.summary;
+    assert!(s.fault.is_none());
+    assert!(s.stable, "{s:?}");
+    assert!(s.rms_error_m > 0.005 && s.max_error_m < 0.035, "{s:?}");
+    assert!(s.probe_ratio.unwrap() < 0.05);
+    // Ground truth = |r_tool − r_cable| up to noise: check one row by hand.
+    let row = &r.rows[1000];
+    assert!((row.true_value.abs() - row.error_m).abs() < 1e-12);
+}
+
+/// A deliberately simple accumulating law on the camera's x component,
+/// `x_c(k) = x_c(k−1) + g·R_s·(s_d − s_a)` (eq. 1 with K_d = 0), for the verdict tests.
+struct Integrating {
+    robot: Robot,
+    reference: ArcSweep,
+    gain: f64,
+    offset: f64,
+    q: Joints,
+}
+
+impl ControlLaw for Integrating {
+    fn name(&self) -> &str {
+        "integrating"
+    }
+    fn reset(&mut self, q0: &Joints, _t0: i64) -> Result<()> {
+        self.q = *q0;
+        self.offset = 0.0;
+        Ok(())
+    }
+    fn step(&mut self, input: &CycleInput<'_>, out: &mut CycleOutput) -> Result<()> {
+        for s in input.samples {
+            if let Reading::Position { s, .. } = s.reading {
+                self.offset -= self.gain * s.x;
+            }
+        }
+        let xr = self.reference.pose(input.t_ns);
+        // Offset along the flange x axis (radially inwards).
+        let dir = xr.rotation * nalgebra::Vector3::x();
+        let d = dir * self.offset;
+        let xd: Pose = apply_difference(&xr, &Vec6::new(d.x, d.y, d.z, 0.0, 0.0, 0.0));
+        self.q = self.robot.ik_nearest(&xd, &self.q)?;
+        out.q_command = self.q;
+        out.x_desired = xd;
+        out.status = Status::Running;
+        Ok(())
+    }
+}
+
+#[test]
+fn verdict_separates_a_stable_from_an_unstable_gain() {
+    let b = paper(12.0, true);
+    let mut verdicts = Vec::new();
+    for gain in [0.1, 1.5] {
+        let mut law = Integrating {
+            robot: b.sim.robot.clone(),
+            reference: b.reference,
+            gain,
+            offset: 0.0,
+            q: b.sim.q0,
+        };
+        let r = b.sim.run(&mut law);
+        verdicts.push((
+            gain,
+            r.summary.stable,
+            r.summary.probe_ratio,
+            r.summary.fault.clone(),
+        ));
+    }
+    assert!(verdicts[0].1, "gain 0.1 should be stable: {verdicts:?}");
+    assert!(!verdicts[1].1, "gain 1.5 should be unstable: {verdicts:?}");
+}
+
+#[test]
+fn scenario_errors_name_file_field_and_value() {
+    let e = Scenario::parse("duration_s = 10\n[plant]\ncycle_ms = 0\n", "a.toml")
+        .unwrap()
+        .build("a.toml")
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "a.toml: plant.cycle_ms = 0: must be a positive finite number"
+    );
+    let e = Scenario::parse("[plant]\ncycle_mz = 12\n", "b.toml").unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.starts_with("b.toml: line 2:") && text.contains("cycle_mz"),
+        "{text}"
+    );
+    assert!(!text.contains('\n'));
+    let e = Scenario::parse("[[sensor]]\nkind = \"lidar\"\n", "c.toml")
+        .unwrap()
+        .build("c.toml")
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "c.toml: sensor[0].kind = \"lidar\": use camera or force"
+    );
+    let e = Scenario::parse("robot = \"kr5\"\n", "d.toml")
+        .unwrap()
+        .build("d.toml")
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("d.toml: robot = \"kr5\": unknown robot model")
+    );
+    let e = Scenario::parse("[[sensor]]\ndelay_ms = 1\njitter_ms = 3\n", "e.toml")
+        .unwrap()
+        .build("e.toml")
+        .unwrap_err();
+    assert_eq!(e.field, "sensor[0].jitter_ms");
+    let e = Scenario::load(std::path::Path::new("/nonexistent/x.toml")).unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/x.toml: file: cannot read")
+    );
+}
+
+#[test]
+fn built_in_scenario_parses_and_builds() {
+    let s = Scenario::paper_cable();
+    assert_eq!(s.name, "fig5-cable");
+    let b = s.build("<built-in>").unwrap();
+    assert_eq!(b.sim.plant.cycle_ns, 12_000_000);
+    assert!((b.sim.plant.time_constant_s() - 0.080).abs() < 1e-12);
+}
