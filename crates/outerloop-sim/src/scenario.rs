@@ -881,13 +881,11 @@ fn load_contour_csv(
         if let Some(&last) = angle.last()
             && a <= last
         {
-            {
-                return Err(c.err(
-                    field,
-                    format!("\"{path}\""),
-                    &format!("line {line}: angles must increase strictly ({a} after {last})"),
-                ));
-            }
+            return Err(c.err(
+                field,
+                format!("\"{path}\""),
+                &format!("line {line}: angles must increase strictly ({a} after {last})"),
+            ));
         }
         if r <= 0.0 {
             return Err(c.err(
