@@ -93,6 +93,22 @@ pub enum Error {
         /// Why it is invalid.
         reason: &'static str,
     },
+    /// An instant older than the oldest entry of a history.
+    #[error("instant {t_ns} ns is older than the history (oldest {oldest_ns} ns)")]
+    TooOld {
+        /// The instant asked for, ns.
+        t_ns: i64,
+        /// The oldest stored instant, ns.
+        oldest_ns: i64,
+    },
+    /// An instant newer than the newest entry of a history.
+    #[error("instant {t_ns} ns is in the future of the history (newest {newest_ns} ns)")]
+    InFuture {
+        /// The instant asked for, ns.
+        t_ns: i64,
+        /// The newest stored instant, ns.
+        newest_ns: i64,
+    },
     /// A robot model name that is not built in.
     #[error("unknown robot model '{name}' (known: {known})")]
     UnknownRobot {

@@ -3,9 +3,13 @@
 pub mod control;
 pub mod error;
 pub mod geometry;
+pub mod history;
 pub mod kinematics;
 pub mod laws;
+pub mod predict;
 pub mod reference;
+pub mod sensing;
+pub mod stability;
 
 pub use error::{Error, Result, SingularityKind};
 pub use geometry::{Pose, Selection, Vec6};

@@ -1,5 +1,12 @@
 //! Control laws implementing [`crate::control::ControlLaw`].
 
+mod desired;
 mod follow;
+mod pd;
 
+pub use desired::{
+    DesiredPoseConfig, DesiredPoseLaw, Feedforward, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource,
+    Smoothing,
+};
 pub use follow::FollowReference;
+pub use pd::PdLaw;

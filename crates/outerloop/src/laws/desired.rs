@@ -1,0 +1,442 @@
+//! The desired-pose law of the paper (eqs. 6, 9, 10, 16–20): every cycle the desired pose is
+//! *computed* from the actual pose at the sensing instant and the sensed deviation, not
+//! accumulated.
+//!
+//! ```text
+//! on each sample (capture t_c, reading s_a):
+//!     t_s  = t_c + Δt̂                                   assumed sensing instant (eq. 13)
+//!     x_s  = X(t_s)·mount                               sensor pose at t_s from the pose source
+//!     o_i  = u_iᵀ·x_s − κ̂·s_a,i                         object along each measured direction (eq. 18)
+//!     predictor.observe(t_s, o)
+//! every cycle k, for i = 0..n_d:
+//!     ô(t_k + iT)       = predictor                     (hold, eq. 19, eq. 20, model, look-ahead)
+//!     x_d(k+i)          = x_r(k+i) with u_iᵀ·x_s,d = ô_i + s_d,i   (eqs. 9, 17)
+//!     q_d(k+i)          = IK(x_d(k+i)) nearest q_d(k+i−1)
+//! q_c(k) = feedforward(q_d(k..k+n_d))                   (eq. 15; without one: q_c = q_d(k), eq. 5)
+//! ```
+//!
+//! The pose source `X(t)` is the measured actual pose interpolated at `t` (eq. 6 with the known
+//! sensing instant), the measured pose of the current cycle ignoring the stamp (what an unknown
+//! delay costs), the commanded pose `x_c(t − k_Δ·T)` (eq. 16), or a model-based observer of the
+//! actual joints driven by the commands (Sect. III-B).
+
+use nalgebra::Vector3;
+
+use crate::control::{ControlLaw, CycleInput, CycleOutput, Reading, Status};
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::history::PoseHistory;
+use crate::kinematics::{DOF, Joints, Robot};
+use crate::predict::{Coords, Predictor};
+use crate::reference::Reference;
+use crate::sensing::{Observation, SensorModel};
+
+/// Where the law takes the robot pose at the sensing instant from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PoseSource {
+    /// Measured actual pose, interpolated at the sensing instant (eq. 6 with the stamp).
+    Measured,
+    /// Measured actual pose of the current cycle, ignoring the stamp.
+    MeasuredIgnoringStamp,
+    /// Commanded pose `k_delta` cycles before the sensing instant (eq. 16).
+    Commanded {
+        /// `k_Δ`, cycles (≈ the robot's time constant).
+        k_delta: usize,
+    },
+    /// Observer: `q̂(k+1) = q̂(k) + α·(q_c(k−d) − q̂(k))`, `α = 1 − e^(−T/τ)`.
+    Observer {
+        /// Dead time `d`, cycles.
+        dead_time_cycles: usize,
+        /// Lag τ, s.
+        time_constant_s: f64,
+    },
+}
+
+/// Most observer dead-time cycles.
+pub const MAX_OBSERVER_DEAD_TIME: usize = 32;
+
+/// Limits of the set-point smoothing of Sect. IV-D.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Smoothing {
+    /// Largest rate of change of the effective `s_d`, m/s.
+    pub max_speed_m_s: f64,
+    /// Largest acceleration of the effective `s_d`, m/s².
+    pub max_accel_m_s2: f64,
+}
+
+/// A 1-D velocity- and acceleration-limited tracker (time-optimal braking), stepped once a cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Tracker {
+    x: f64,
+    v: f64,
+}
+
+impl Tracker {
+    fn step(&mut self, target: f64, lim: &Smoothing, dt: f64) {
+        let e = target - self.x;
+        let a_step = lim.max_accel_m_s2 * dt;
+        if e.abs() <= 0.5 * a_step * dt && self.v.abs() <= a_step {
+            self.x = target;
+            self.v = 0.0;
+            return;
+        }
+        let v_des = e.signum()
+            * lim
+                .max_speed_m_s
+                .min((2.0 * lim.max_accel_m_s2 * e.abs()).sqrt());
+        self.v += (v_des - self.v).clamp(-a_step, a_step);
+        self.x += self.v * dt;
+    }
+}
+
+/// Counters of a law's run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LawStats {
+    /// Samples turned into observations.
+    pub used: u64,
+    /// Samples without a detection.
+    pub lost: u64,
+    /// Samples whose sensing instant was outside the pose history.
+    pub out_of_history: u64,
+}
+
+/// Settings of [`DesiredPoseLaw`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DesiredPoseConfig {
+    /// Control period, ns.
+    pub cycle_ns: i64,
+    /// Future cycles `n_d` computed each cycle (0: only the current one).
+    pub n_d: usize,
+    /// Pose source at the sensing instant.
+    pub source: PoseSource,
+    /// Length of the pose history, s (must exceed the largest sensing delay).
+    pub history_s: f64,
+    /// Optional smoothing of the desired sensor value (Sect. IV-D).
+    pub smoothing: Option<Smoothing>,
+}
+
+/// Computes the commanded joints from future desired joints (the inner loop's feedforward).
+pub trait Feedforward: Send {
+    /// Resets to rest at `q0`.
+    fn reset(&mut self, q0: &Joints);
+    /// `q_c(k)` from `q_d(k), …, q_d(k + n_d)`.
+    fn command(&mut self, q_desired: &[Joints], out: &mut Joints);
+}
+
+/// The desired-pose law (see the module docs).
+pub struct DesiredPoseLaw<R> {
+    name: String,
+    robot: Robot,
+    reference: R,
+    sensor: SensorModel,
+    desired: Vector3<f64>,
+    cfg: DesiredPoseConfig,
+    predictor: Box<dyn Predictor>,
+    feedforward: Option<Box<dyn Feedforward>>,
+    history: PoseHistory,
+    observer_q: Joints,
+    observer_queue: [Joints; MAX_OBSERVER_DEAD_TIME + 1],
+    observer_head: usize,
+    coords: Vec<Coords>,
+    q_future: Vec<Joints>,
+    last_q: Joints,
+    smoother: [Tracker; 3],
+    smoother_started: bool,
+    stats: LawStats,
+}
+
+impl<R: Reference> DesiredPoseLaw<R> {
+    /// A law named `name` for `robot` following `reference` in the unsensed components, steered
+    /// by the sensor `sensor` towards the desired sensor value `desired` (m, or N for force
+    /// sensors), predicting with `predictor`.
+    pub fn new(
+        name: impl Into<String>,
+        robot: Robot,
+        reference: R,
+        sensor: SensorModel,
+        desired: Vector3<f64>,
+        predictor: Box<dyn Predictor>,
+        cfg: DesiredPoseConfig,
+    ) -> Result<Self> {
+        if cfg.cycle_ns <= 0 {
+            return Err(Error::InvalidValue {
+                field: "cycle_ns",
+                value: cfg.cycle_ns as f64,
+                reason: "must be positive",
+            });
+        }
+        if !(cfg.history_s.is_finite() && cfg.history_s > 0.0) {
+            return Err(Error::InvalidValue {
+                field: "history_s",
+                value: cfg.history_s,
+                reason: "must be positive",
+            });
+        }
+        if let PoseSource::Observer {
+            dead_time_cycles,
+            time_constant_s,
+        } = cfg.source
+            && (dead_time_cycles > MAX_OBSERVER_DEAD_TIME || !(time_constant_s >= 0.0))
+        {
+            return Err(Error::InvalidValue {
+                field: "observer",
+                value: time_constant_s,
+                reason: "dead time at most 32 cycles, time constant ≥ 0",
+            });
+        }
+        let extra = match cfg.source {
+            PoseSource::Commanded { k_delta } => k_delta,
+            _ => 0,
+        };
+        let capacity = (cfg.history_s * 1e9 / cfg.cycle_ns as f64).ceil() as usize + extra + 4;
+        Ok(DesiredPoseLaw {
+            name: name.into(),
+            robot,
+            reference,
+            sensor,
+            desired,
+            cfg,
+            predictor,
+            feedforward: None,
+            history: PoseHistory::new(capacity),
+            observer_q: [0.0; DOF],
+            observer_queue: [[0.0; DOF]; MAX_OBSERVER_DEAD_TIME + 1],
+            observer_head: 0,
+            coords: vec![[0.0; 3]; cfg.n_d + 1],
+            q_future: vec![[0.0; DOF]; cfg.n_d + 1],
+            last_q: [0.0; DOF],
+            smoother: [Tracker::default(); 3],
+            smoother_started: false,
+            stats: LawStats::default(),
+        })
+    }
+
+    /// Adds the inner loop's feedforward (eq. 15).
+    pub fn with_feedforward(mut self, ff: Box<dyn Feedforward>) -> Self {
+        self.feedforward = Some(ff);
+        self
+    }
+
+    /// Changes the desired sensor value `s_d` (a time-varying target, Sect. V).
+    pub fn set_desired(&mut self, desired: Vector3<f64>) {
+        self.desired = desired;
+    }
+
+    /// Counters of the current run.
+    pub fn stats(&self) -> LawStats {
+        self.stats
+    }
+
+    /// The future desired joints of the last cycle, `q_d(k..k+n_d)`.
+    pub fn future_joints(&self) -> &[Joints] {
+        &self.q_future
+    }
+
+    fn observe(&mut self, capture_ns: i64, reading: &Reading, t_k: i64) {
+        let Some(s) = self.sensor.reading_m(reading) else {
+            self.stats.lost += 1;
+            return;
+        };
+        let t_s = capture_ns + self.sensor.time_offset_ns;
+        let flange = match self.cfg.source {
+            PoseSource::MeasuredIgnoringStamp => self.history.newest(),
+            _ => self.history.at(t_s).ok(),
+        };
+        let Some(flange) = flange else {
+            self.stats.out_of_history += 1;
+            return;
+        };
+        let xs = self.sensor.sensor_pose(&flange);
+        let o = self.sensor.object_coordinates(&xs, &s);
+        let mut obs = Observation::at(t_s, o);
+        if let Reading::Position { lookahead, .. } = reading
+            && lookahead.len > 0
+        {
+            self.look_ahead(&mut obs, &xs, lookahead, t_k);
+        }
+        self.predictor.observe(&obs);
+        self.stats.used += 1;
+    }
+
+    /// Maps look-ahead rows to the instants the sensor will be there, using the reference speed
+    /// along the sensor's y axis.
+    fn look_ahead(
+        &self,
+        obs: &mut Observation,
+        xs: &Pose,
+        rows: &crate::control::LookAhead,
+        _t_k: i64,
+    ) {
+        let Some(c) = self.sensor.measured.iter().position(|&m| m) else {
+            return;
+        };
+        let dt = self.cfg.cycle_ns;
+        let a = self.reference.pose(obs.t_ns - dt) * self.sensor.mount;
+        let b = self.reference.pose(obs.t_ns + dt) * self.sensor.mount;
+        let y = xs.rotation * Vector3::y();
+        let speed =
+            y.dot(&(b.translation.vector - a.translation.vector)) / (2.0 * dt as f64 * 1e-9);
+        if speed.abs() < 1e-3 {
+            return;
+        }
+        let u = xs.rotation * Vector3::ith(c, 1.0);
+        let base = u.dot(&xs.translation.vector);
+        for r in 0..rows.len {
+            let t = obs.t_ns + (rows.ahead_m[r] / speed * 1e9) as i64;
+            obs.ahead_t_ns[r] = t;
+            obs.ahead_o[r] = base - self.sensor.kappa * rows.value_m[r];
+        }
+        obs.ahead_len = rows.len;
+    }
+
+    fn record_pose(&mut self, t_ns: i64, q: &Joints) -> Result<()> {
+        let x = self.robot.forward(q);
+        self.history.push(t_ns, x)
+    }
+
+    fn effective_desired(&mut self, first_target: Option<(&Pose, &Coords)>) -> Vector3<f64> {
+        let s_d = self.sensor.desired_m(&self.desired);
+        let Some(lim) = self.cfg.smoothing else {
+            return s_d;
+        };
+        if !self.smoother_started {
+            // Start so that the first target equals the reference: no initial step.
+            let Some((xr, o)) = first_target else {
+                return s_d;
+            };
+            let xs = xr * self.sensor.mount;
+            for i in 0..3 {
+                let u = xs.rotation * Vector3::ith(i, 1.0);
+                self.smoother[i] = Tracker {
+                    x: u.dot(&xs.translation.vector) - o[i],
+                    v: 0.0,
+                };
+            }
+            self.smoother_started = true;
+        }
+        let dt = self.cfg.cycle_ns as f64 * 1e-9;
+        for i in 0..3 {
+            self.smoother[i].step(s_d[i], &lim, dt);
+        }
+        Vector3::new(self.smoother[0].x, self.smoother[1].x, self.smoother[2].x)
+    }
+}
+
+impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn reset(&mut self, q0: &Joints, t0_ns: i64) -> Result<()> {
+        self.history.clear();
+        self.predictor.reset();
+        self.stats = LawStats::default();
+        self.smoother_started = false;
+        self.last_q = *q0;
+        self.observer_q = *q0;
+        self.observer_queue = [*q0; MAX_OBSERVER_DEAD_TIME + 1];
+        self.observer_head = 0;
+        if let Some(ff) = self.feedforward.as_mut() {
+            ff.reset(q0);
+        }
+        // The robot rested at q0 before the start: samples taken just before t0 find it.
+        let lead = match self.cfg.source {
+            PoseSource::Commanded { k_delta } => k_delta as i64 * self.cfg.cycle_ns,
+            _ => 0,
+        };
+        let span = (self.cfg.history_s * 1e9) as i64;
+        self.record_pose(t0_ns - span, q0)?;
+        if lead > 0 {
+            self.record_pose(t0_ns + lead, q0)?;
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, input: &CycleInput<'_>, output: &mut CycleOutput) -> Result<()> {
+        let t_k = input.t_ns;
+        match self.cfg.source {
+            PoseSource::Measured | PoseSource::MeasuredIgnoringStamp => {
+                let q = input.q_actual.ok_or(Error::InvalidValue {
+                    field: "q_actual",
+                    value: f64::NAN,
+                    reason: "the robot reports no actual position; use the commanded or observer pose source",
+                })?;
+                self.record_pose(t_k, &q)?;
+            }
+            PoseSource::Observer { .. } => {
+                let q = self.observer_q;
+                self.record_pose(t_k, &q)?;
+            }
+            PoseSource::Commanded { .. } => {}
+        }
+        for s in input.samples {
+            if s.sensor == self.sensor.sensor {
+                self.observe(s.capture_ns, &s.reading, t_k);
+            }
+        }
+        let n = self.cfg.n_d + 1;
+        let dt = self.cfg.cycle_ns;
+        let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
+        let x_r0 = self.reference.pose(t_k);
+        let first = self.coords[0];
+        let s_d = self.effective_desired(have.then_some((&x_r0, &first)));
+        let mut prev = self.last_q;
+        let mut x_d0 = x_r0;
+        for i in 0..n {
+            let x_r = if i == 0 {
+                x_r0
+            } else {
+                self.reference.pose(t_k + i as i64 * dt)
+            };
+            let x_d = if have {
+                let target: Coords = std::array::from_fn(|c| self.coords[i][c] + s_d[c]);
+                self.sensor.desired_flange(&x_r, &target)
+            } else {
+                x_r
+            };
+            if i == 0 {
+                x_d0 = x_d;
+            }
+            let q = self.robot.ik_nearest(&x_d, &prev)?;
+            self.q_future[i] = q;
+            prev = q;
+        }
+        self.last_q = self.q_future[0];
+        match self.feedforward.as_mut() {
+            Some(ff) => ff.command(&self.q_future, &mut output.q_command),
+            None => output.q_command = self.q_future[0],
+        }
+        output.x_desired = x_d0;
+        output.status = if have {
+            Status::Running
+        } else {
+            Status::Holding
+        };
+        // Pose sources that stand in for the measurement advance on the command.
+        match self.cfg.source {
+            PoseSource::Commanded { k_delta } => {
+                let q = output.q_command;
+                self.record_pose(t_k + k_delta as i64 * dt, &q)?;
+            }
+            PoseSource::Observer {
+                dead_time_cycles,
+                time_constant_s,
+            } => {
+                let d = dead_time_cycles;
+                self.observer_head = (self.observer_head + 1) % (d + 1);
+                self.observer_queue[self.observer_head] = output.q_command;
+                let u = self.observer_queue[(self.observer_head + 1) % (d + 1)];
+                let alpha = if time_constant_s > 0.0 {
+                    1.0 - (-(dt as f64 * 1e-9) / time_constant_s).exp()
+                } else {
+                    1.0
+                };
+                for j in 0..DOF {
+                    self.observer_q[j] += alpha * (u[j] - self.observer_q[j]);
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}

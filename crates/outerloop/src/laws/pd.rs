@@ -1,0 +1,117 @@
+//! The baseline: the accumulating PD law of eq. (1), hybrid with the reference (eq. 9),
+//!
+//! ```text
+//! x_c(0)  = x_a(0)                                                     (eq. 2)
+//! on each new sample:  Δs(k) = s_d − κ̂·s_a(k)                         (sensor frame, measured components)
+//!                      c(k)  = c(k−1) + K_p·Δs(k) + K_d·(Δs(k) − Δs(k−1))
+//! every cycle:         x_c   = x_r(t_k) shifted by Σ_i u_i·c_i,   q_c = IK(x_c)
+//! ```
+//!
+//! The correction `c` accumulates in the sensor frame along the measured directions `u_i`, so a
+//! tool-oriented task frame (the paper's radial component) keeps its meaning while the tool turns.
+//! The law runs its update once per sensor sample; between samples it holds `c`.
+
+use nalgebra::Vector3;
+
+use crate::control::{ControlLaw, CycleInput, CycleOutput, Status};
+use crate::error::Result;
+use crate::kinematics::{Joints, Robot};
+use crate::reference::Reference;
+use crate::sensing::SensorModel;
+
+/// The PD law of eq. (1).
+pub struct PdLaw<R> {
+    name: String,
+    robot: Robot,
+    reference: R,
+    sensor: SensorModel,
+    desired: Vector3<f64>,
+    kp: [f64; 3],
+    kd: [f64; 3],
+    c: [f64; 3],
+    prev: Option<[f64; 3]>,
+    last_q: Joints,
+}
+
+impl<R: Reference> PdLaw<R> {
+    /// A PD law with diagonal gains `kp`, `kd` (per sensor-frame component).
+    pub fn new(
+        name: impl Into<String>,
+        robot: Robot,
+        reference: R,
+        sensor: SensorModel,
+        desired: Vector3<f64>,
+        kp: [f64; 3],
+        kd: [f64; 3],
+    ) -> Self {
+        PdLaw {
+            name: name.into(),
+            robot,
+            reference,
+            sensor,
+            desired,
+            kp,
+            kd,
+            c: [0.0; 3],
+            prev: None,
+            last_q: [0.0; 6],
+        }
+    }
+
+    /// The accumulated correction along the measured directions, m.
+    pub fn correction(&self) -> [f64; 3] {
+        self.c
+    }
+}
+
+impl<R: Reference + Send> ControlLaw for PdLaw<R> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn reset(&mut self, q0: &Joints, _t0_ns: i64) -> Result<()> {
+        self.c = [0.0; 3];
+        self.prev = None;
+        self.last_q = *q0;
+        Ok(())
+    }
+
+    fn step(&mut self, input: &CycleInput<'_>, output: &mut CycleOutput) -> Result<()> {
+        let s_d = self.sensor.desired_m(&self.desired);
+        let mut fresh = false;
+        for sample in input.samples {
+            if sample.sensor != self.sensor.sensor {
+                continue;
+            }
+            let Some(s) = self.sensor.reading_m(&sample.reading) else {
+                continue;
+            };
+            let ds: [f64; 3] = std::array::from_fn(|i| s_d[i] - s[i]);
+            let prev = self.prev.unwrap_or(ds);
+            for i in 0..3 {
+                if self.sensor.measured[i] {
+                    self.c[i] += self.kp[i] * ds[i] + self.kd[i] * (ds[i] - prev[i]);
+                }
+            }
+            self.prev = Some(ds);
+            fresh = true;
+        }
+        let x_r = self.reference.pose(input.t_ns);
+        let xs = x_r * self.sensor.mount;
+        let target: [f64; 3] = std::array::from_fn(|i| {
+            let u = xs.rotation * Vector3::ith(i, 1.0);
+            u.dot(&xs.translation.vector) + self.c[i]
+        });
+        let x_c = self.sensor.desired_flange(&x_r, &target);
+        let q = self.robot.ik_nearest(&x_c, &self.last_q)?;
+        self.last_q = q;
+        output.q_command = q;
+        output.x_desired = x_c;
+        output.status = if fresh || self.prev.is_some() {
+            Status::Running
+        } else {
+            Status::Holding
+        };
+        Ok(())
+    }
+}

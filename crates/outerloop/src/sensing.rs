@@ -1,0 +1,185 @@
+//! From sensor readings to the sensed object (eqs. 3, 4, 8, 11, 18).
+//!
+//! A sensor measures up to three position components of its own frame `S` (mounted on the
+//! flange at `mount`). Following eq. (11), a reading is `s_a = R_sᵀ·(x_s − x_o)`: the sensor's
+//! position relative to the sensed object. A force/torque sensor's wrench becomes such a position
+//! through its compliance, `s_a = C·f` (eq. 4): the sensor's deflection.
+//!
+//! For every measured component `i` with base-frame direction `u_i = R_s·e_i`, the object's
+//! coordinate along `u_i` at the sensing instant follows from eq. (18):
+//!
+//! ```text
+//! o_i(t_s) = u_iᵀ·x_s(t_s) − κ̂·s_a,i(t_s)
+//! ```
+//!
+//! and the desired sensor position for a time `t` is (eq. 17) `u_iᵀ·x_s,d(t) = ô_i(t) + s_d,i`,
+//! the other components coming from the reference (eq. 9). `κ̂` is the law's estimate of the
+//! sensor gain relative to the truth (1: calibrated; 2: the paper's "wrong gain", Fig. 6); the
+//! assumed sensing instant is the capture stamp plus `time_offset_ns` (eq. 13's Δk).
+
+use nalgebra::Vector3;
+
+use crate::control::{MAX_LOOKAHEAD, Reading};
+use crate::geometry::Pose;
+
+/// How a law interprets one sensor's readings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorModel {
+    /// Index of the sensor whose samples this model takes.
+    pub sensor: usize,
+    /// Pose of the sensor frame in the flange frame.
+    pub mount: Pose,
+    /// Measured position components (x, y, z of the sensor frame).
+    pub measured: [bool; 3],
+    /// Estimated gain κ̂ (readings are multiplied by it).
+    pub kappa: f64,
+    /// Assumed sensing instant relative to the capture stamp, ns.
+    pub time_offset_ns: i64,
+    /// Force sensors: compliance along x, y, z of the sensor frame, m/N (eq. 4).
+    pub compliance_m_per_n: [f64; 3],
+}
+
+impl SensorModel {
+    /// A calibrated camera-like sensor measuring `measured`, mounted at `mount`.
+    pub fn position(sensor: usize, mount: Pose, measured: [bool; 3]) -> Self {
+        SensorModel {
+            sensor,
+            mount,
+            measured,
+            kappa: 1.0,
+            time_offset_ns: 0,
+            compliance_m_per_n: [0.0; 3],
+        }
+    }
+
+    /// The reading as a sensor-frame position `s_a` (m), times κ̂; `None` for a lost detection
+    /// or a wrench without compliance.
+    pub fn reading_m(&self, r: &Reading) -> Option<Vector3<f64>> {
+        match r {
+            Reading::Position { s, .. } => Some(s * self.kappa),
+            Reading::Wrench(w) => {
+                if self.compliance_m_per_n.iter().all(|&c| c == 0.0) {
+                    return None;
+                }
+                Some(Vector3::from_fn(|i, _| {
+                    self.kappa * self.compliance_m_per_n[i] * w[i]
+                }))
+            }
+            Reading::Lost => None,
+        }
+    }
+
+    /// Desired sensor value in metres: `s_d` as given for cameras, `C·f_d` for force sensors
+    /// (`desired` in N when the model has a compliance).
+    pub fn desired_m(&self, desired: &Vector3<f64>) -> Vector3<f64> {
+        if self.compliance_m_per_n.iter().all(|&c| c == 0.0) {
+            *desired
+        } else {
+            Vector3::from_fn(|i, _| self.compliance_m_per_n[i] * desired[i])
+        }
+    }
+
+    /// Sensor pose for a flange pose.
+    pub fn sensor_pose(&self, flange: &Pose) -> Pose {
+        flange * self.mount
+    }
+
+    /// Object coordinates (eq. 18) along the measured directions from the sensor pose `x_s` at
+    /// the sensing instant and the reading `s` (already times κ̂); unmeasured entries are 0.
+    pub fn object_coordinates(&self, x_s: &Pose, s: &Vector3<f64>) -> [f64; 3] {
+        let mut o = [0.0; 3];
+        for i in 0..3 {
+            if self.measured[i] {
+                let u = x_s.rotation * Vector3::ith(i, 1.0);
+                o[i] = u.dot(&x_s.translation.vector) - s[i];
+            }
+        }
+        o
+    }
+
+    /// Eqs. (9), (17): the flange pose whose sensor frame has the reference orientation and
+    /// position, except along the measured directions, where its coordinate is `target[i]`.
+    pub fn desired_flange(&self, reference_flange: &Pose, target: &[f64; 3]) -> Pose {
+        let mut xs = reference_flange * self.mount;
+        let mut p = xs.translation.vector;
+        for i in 0..3 {
+            if self.measured[i] {
+                let u = xs.rotation * Vector3::ith(i, 1.0);
+                p += u * (target[i] - u.dot(&p));
+            }
+        }
+        xs.translation.vector = p;
+        xs * self.mount.inverse()
+    }
+}
+
+/// An object observation: the object's coordinates at an instant, plus coordinates seen ahead
+/// (look-ahead rows mapped to the instants the tool will be there).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Assumed sensing instant, ns.
+    pub t_ns: i64,
+    /// Object coordinates along the measured directions, m.
+    pub o: [f64; 3],
+    /// Number of look-ahead points.
+    pub ahead_len: usize,
+    /// Instants of the look-ahead points, ns.
+    pub ahead_t_ns: [i64; MAX_LOOKAHEAD],
+    /// Object coordinate of the first measured component at those instants, m.
+    pub ahead_o: [f64; MAX_LOOKAHEAD],
+}
+
+impl Observation {
+    /// An observation without look-ahead.
+    pub fn at(t_ns: i64, o: [f64; 3]) -> Self {
+        Observation {
+            t_ns,
+            o,
+            ahead_len: 0,
+            ahead_t_ns: [0; MAX_LOOKAHEAD],
+            ahead_o: [0.0; MAX_LOOKAHEAD],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Vec6;
+    use crate::geometry::pose_from_xyz_abc;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn object_and_desired_pose_follow_eqs_17_and_18() {
+        let mount = pose_from_xyz_abc(0.0, 0.0, 0.1, 0.0, 0.0, 0.0);
+        let m = SensorModel::position(0, mount, [true, false, false]);
+        let flange = pose_from_xyz_abc(0.9, 0.2, 0.5, 0.3, 3.1, 0.0);
+        let xs = m.sensor_pose(&flange);
+        let u = xs.rotation * Vector3::x();
+        // An object 0.02 m behind the sensor along u: s_a = uᵀ(x_s − x_o) = 0.02.
+        let s = Vector3::new(0.02, 0.0, 0.0);
+        let o = m.object_coordinates(&xs, &s);
+        assert_relative_eq!(o[0], u.dot(&xs.translation.vector) - 0.02, epsilon = 1e-15);
+        // With s_d = 0 the desired sensor position lies on the object along u, elsewhere on the
+        // reference.
+        let xd = m.desired_flange(&flange, &o);
+        let xds = m.sensor_pose(&xd);
+        assert_relative_eq!(u.dot(&xds.translation.vector), o[0], epsilon = 1e-12);
+        let d = xds.translation.vector - xs.translation.vector;
+        assert_relative_eq!(d, u * -0.02, epsilon = 1e-12);
+        assert_relative_eq!(xd.rotation.angle_to(&flange.rotation), 0.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn force_readings_become_deflections() {
+        let mut m = SensorModel::position(0, Pose::identity(), [false, false, true]);
+        assert_eq!(m.reading_m(&Reading::Wrench(Vec6::repeat(1.0))), None);
+        m.compliance_m_per_n = [1e-4, 1e-4, 2e-4];
+        let s = m
+            .reading_m(&Reading::Wrench(Vec6::new(0.0, 0.0, 10.0, 0.0, 0.0, 0.0)))
+            .unwrap();
+        assert_relative_eq!(s.z, 2e-3);
+        assert_relative_eq!(m.desired_m(&Vector3::new(0.0, 0.0, 5.0)).z, 1e-3);
+        assert_eq!(m.reading_m(&Reading::Lost), None);
+    }
+}

@@ -1,0 +1,297 @@
+//! Stability analysis of the sensed loop (eq. 14): for a plant model, a law, a sensing delay
+//! and the miscalibrations κ and Δk, the poles of the discrete closed loop.
+//!
+//! Everything runs at the control period `T`, one sensor sample per cycle, for one sensed
+//! component (the components are decoupled). With `q = z⁻¹`:
+//!
+//! ```text
+//! plant      A(q)·x_a = q^d·B(q)·x_c          dead time d, ZOH-discretised lags τ_f, τ_p
+//!            (x_c(k) acts from x_a(k+1) on: an ideal inner loop is x_a(k+1) = x_c(k))
+//! sensor     s(k) = x_a(k − D) − x_o          delay D cycles; the law scales it by κ̂
+//! eq. 6/13   x_c(k) = X(k − D + δ) − κ·s(k)    δ = assumed − true instant (cycles, may be fractional),
+//!                                             X = x_a (measured) or x_c(· − k_Δ) (eq. 16)
+//! eq. 1      x_c(k) = x_c(k−1) − κ·[K_p·s(k) + K_d·(s(k) − s(k−1))]
+//! ```
+//!
+//! The characteristic polynomial `Q(q)·A(q) − R(q)·q^d·B(q)` (law `Q·x_c = R·x_a`) gives the
+//! poles `z = 1/q`; the loop is stable when all lie inside the unit circle. With the ideal inner
+//! loop and δ = 0, eq. 13 reduces to `e(k+1) = (1 − κ)·e(k)`: stable exactly for `0 < κ < 2`.
+
+use nalgebra::DMatrix;
+
+use crate::error::{Error, Result};
+
+/// The robot's position loop at the control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantModel {
+    /// Control period, s.
+    pub cycle_s: f64,
+    /// Dead time, cycles.
+    pub dead_time_cycles: usize,
+    /// First lag (built-in filter), s (0: none).
+    pub filter_time_constant_s: f64,
+    /// Second lag (position loop), s (0: none).
+    pub loop_time_constant_s: f64,
+}
+
+impl PlantModel {
+    /// The ideal inner loop `x_a(k+1) = x_c(k)`.
+    pub fn ideal(cycle_s: f64) -> Self {
+        PlantModel {
+            cycle_s,
+            dead_time_cycles: 0,
+            filter_time_constant_s: 0.0,
+            loop_time_constant_s: 0.0,
+        }
+    }
+
+    /// `(A, B)` as polynomials in `q` (coefficient `i` of `q^i`), without the dead time.
+    fn polynomials(&self) -> (Vec<f64>, Vec<f64>) {
+        let t = self.cycle_s;
+        let lags: Vec<f64> = [self.filter_time_constant_s, self.loop_time_constant_s]
+            .into_iter()
+            .filter(|&tau| tau > 0.0)
+            .collect();
+        match lags.as_slice() {
+            [] => (vec![1.0], vec![0.0, 1.0]),
+            [tau] => {
+                let a = (-t / tau).exp();
+                (vec![1.0, -a], vec![0.0, 1.0 - a])
+            }
+            [tf, tp] => {
+                // Exact ZOH of 1/((τf s + 1)(τp s + 1)); nudge equal constants apart.
+                let (tf, tp) = if (tf - tp).abs() < 1e-9 * tf {
+                    (*tf, tp * (1.0 + 1e-6))
+                } else {
+                    (*tf, *tp)
+                };
+                let (af, ap) = ((-t / tf).exp(), (-t / tp).exp());
+                let k1 = tf * (af - ap) / (tf - tp);
+                let bd0 = 1.0 - af;
+                let bd1 = 1.0 - (tf * af - tp * ap) / (tf - tp);
+                let c0 = k1 * bd0 - af * bd1;
+                (vec![1.0, -(af + ap), af * ap], vec![0.0, bd1, c0])
+            }
+            _ => unreachable_lags(),
+        }
+    }
+}
+
+fn unreachable_lags() -> (Vec<f64>, Vec<f64>) {
+    (vec![1.0], vec![0.0, 1.0])
+}
+
+/// The law in the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoopLaw {
+    /// Eqs. 6/13 with the measured pose.
+    DesiredMeasured,
+    /// Eq. 16: the commanded pose `k_delta` cycles earlier stands in for the measured one.
+    DesiredCommanded {
+        /// `k_Δ`, cycles.
+        k_delta: usize,
+    },
+    /// Eq. 1 with gains.
+    Pd {
+        /// Proportional gain.
+        kp: f64,
+        /// Derivative gain.
+        kd: f64,
+    },
+}
+
+/// Result of [`analyse`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Analysis {
+    /// Largest pole magnitude.
+    pub spectral_radius: f64,
+    /// `spectral_radius < 1`.
+    pub stable: bool,
+    /// Degree of the characteristic polynomial.
+    pub order: usize,
+}
+
+fn add(p: &mut Vec<f64>, i: usize, v: f64) {
+    if p.len() <= i {
+        p.resize(i + 1, 0.0);
+    }
+    p[i] += v;
+}
+
+fn mul(a: &[f64], b: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; a.len() + b.len() - 1];
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            out[i + j] += x * y;
+        }
+    }
+    out
+}
+
+/// Adds `w·q^(shift)·I_δ` where `I_δ` picks the instant `δ` cycles *later* than `q^shift` by
+/// linear interpolation (the law interpolates its pose history the same way).
+fn add_interpolated(p: &mut Vec<f64>, shift: f64, w: f64) -> Result<()> {
+    // Instant k − shift: delay `shift` cycles, fractional → between floor and ceil.
+    if shift < 0.0 {
+        return Err(Error::InvalidValue {
+            field: "time offset",
+            value: -shift,
+            reason: "the assumed sensing instant lies after the current cycle",
+        });
+    }
+    let n = shift.floor();
+    let f = shift - n;
+    add(p, n as usize, w * (1.0 - f));
+    if f > 0.0 {
+        add(p, n as usize + 1, w * f);
+    }
+    Ok(())
+}
+
+/// Closed-loop poles for `law` on `plant` with sensing delay `delay_cycles`, estimated gain
+/// `kappa` and timing error `delta_cycles` (assumed sensing instant minus true one).
+pub fn analyse(
+    plant: &PlantModel,
+    law: LoopLaw,
+    delay_cycles: usize,
+    kappa: f64,
+    delta_cycles: f64,
+) -> Result<Analysis> {
+    if !(plant.cycle_s > 0.0 && kappa.is_finite() && delta_cycles.is_finite()) {
+        return Err(Error::InvalidValue {
+            field: "analysis input",
+            value: kappa,
+            reason: "cycle must be positive, κ and δ finite",
+        });
+    }
+    let (a, b) = plant.polynomials();
+    let d = delay_cycles as f64;
+    let (mut qpoly, mut rpoly) = (vec![1.0], Vec::new());
+    match law {
+        LoopLaw::DesiredMeasured => {
+            add_interpolated(&mut rpoly, d - delta_cycles, 1.0)?;
+            add(&mut rpoly, delay_cycles, -kappa);
+        }
+        LoopLaw::DesiredCommanded { k_delta } => {
+            add_interpolated(&mut qpoly, d - delta_cycles + k_delta as f64, -1.0)?;
+            add(&mut rpoly, delay_cycles, -kappa);
+        }
+        LoopLaw::Pd { kp, kd } => {
+            add(&mut qpoly, 1, -1.0);
+            add(&mut rpoly, delay_cycles, -kappa * (kp + kd));
+            add(&mut rpoly, delay_cycles + 1, kappa * kd);
+        }
+    }
+    let mut qb = vec![0.0; plant.dead_time_cycles];
+    qb.extend_from_slice(&b);
+    let left = mul(&qpoly, &a);
+    let right = mul(&rpoly, &qb);
+    let mut c = vec![0.0; left.len().max(right.len())];
+    for (i, v) in left.iter().enumerate() {
+        c[i] += v;
+    }
+    for (i, v) in right.iter().enumerate() {
+        c[i] -= v;
+    }
+    while c.len() > 1 && c.last().is_some_and(|v| v.abs() < 1e-300) {
+        c.pop();
+    }
+    let order = c.len() - 1;
+    if order == 0 {
+        return Ok(Analysis {
+            spectral_radius: 0.0,
+            stable: true,
+            order,
+        });
+    }
+    // Polynomial in z: c0 z^N + c1 z^(N−1) + … + cN; companion matrix of the monic form.
+    let lead = c[0];
+    let mut m = DMatrix::<f64>::zeros(order, order);
+    for j in 0..order {
+        m[(0, j)] = -c[j + 1] / lead;
+    }
+    for i in 1..order {
+        m[(i, i - 1)] = 1.0;
+    }
+    let rho = m
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
+    Ok(Analysis {
+        spectral_radius: rho,
+        stable: rho < 1.0,
+        order,
+    })
+}
+
+/// The smallest delay (cycles, searched up to `max_delay`) at which `law` is unstable, or
+/// `None` if it is stable throughout.
+pub fn critical_delay(
+    plant: &PlantModel,
+    law: LoopLaw,
+    kappa: f64,
+    max_delay: usize,
+) -> Result<Option<usize>> {
+    for d in 0..=max_delay {
+        if !analyse(plant, law, d, kappa, 0.0)?.stable {
+            return Ok(Some(d));
+        }
+    }
+    Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ideal_loop_is_stable_exactly_for_kappa_below_two() {
+        let p = PlantModel::ideal(0.012);
+        for kappa in [0.05, 0.5, 1.0, 1.5, 1.95] {
+            let a = analyse(&p, LoopLaw::DesiredMeasured, 0, kappa, 0.0).unwrap();
+            assert!(a.stable, "κ = {kappa}: {a:?}");
+            assert!((a.spectral_radius - (1.0 - kappa).abs()).abs() < 1e-9);
+        }
+        for kappa in [2.05, 3.0, -0.1] {
+            assert!(
+                !analyse(&p, LoopLaw::DesiredMeasured, 0, kappa, 0.0)
+                    .unwrap()
+                    .stable
+            );
+        }
+    }
+
+    #[test]
+    fn known_delay_of_any_size_is_stable_with_the_desired_pose_law() {
+        let p = PlantModel {
+            cycle_s: 0.012,
+            dead_time_cycles: 1,
+            filter_time_constant_s: 0.024,
+            loop_time_constant_s: 0.044,
+        };
+        for d in [0, 3, 5, 10, 20, 40] {
+            let a = analyse(&p, LoopLaw::DesiredMeasured, d, 1.0, 0.0).unwrap();
+            assert!(a.stable, "delay {d}: {a:?}");
+        }
+        // PD with the paper's gains loses stability as the delay grows.
+        let crit = critical_delay(&p, LoopLaw::Pd { kp: 0.3, kd: 0.2 }, 1.0, 40).unwrap();
+        assert!(crit.is_some_and(|d| d > 0 && d < 20), "{crit:?}");
+    }
+
+    #[test]
+    fn plant_has_unit_dc_gain() {
+        for (tf, tp) in [(0.0, 0.0), (0.0, 0.05), (0.024, 0.044), (0.03, 0.03)] {
+            let p = PlantModel {
+                cycle_s: 0.012,
+                dead_time_cycles: 0,
+                filter_time_constant_s: tf,
+                loop_time_constant_s: tp,
+            };
+            let (a, b) = p.polynomials();
+            let ga: f64 = a.iter().sum();
+            let gb: f64 = b.iter().sum();
+            assert!((gb / ga - 1.0).abs() < 1e-6, "{tf} {tp}: {}", gb / ga);
+        }
+    }
+}
