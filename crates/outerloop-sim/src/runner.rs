@@ -150,12 +150,15 @@ pub struct Summary {
 pub struct RunResult {
     /// Every cycle up to the end or the fault.
     pub rows: Vec<LogRow>,
+    /// Every sensor sample delivered to the law, in delivery order.
+    pub samples: Vec<SensorSample>,
     /// Metrics.
     pub summary: Summary,
 }
 
 struct Trace {
     rows: Vec<LogRow>,
+    samples: Vec<SensorSample>,
     fault: Option<String>,
 }
 
@@ -182,6 +185,7 @@ impl Simulation {
         let summary = self.summarize(law.name(), &nominal, probe_ratio);
         RunResult {
             rows: nominal.rows,
+            samples: nominal.samples,
             summary,
         }
     }
@@ -259,6 +263,7 @@ impl Simulation {
     fn run_once(&self, law: &mut dyn ControlLaw, probe_at: Option<u64>) -> Trace {
         let n = self.cycles();
         let mut rows = Vec::with_capacity(n as usize + 1);
+        let mut all_samples = Vec::new();
         let mut fault = None;
         let mut plant =
             RobotPlant::new(self.plant, &self.q0, SimRng::new(self.seed, stream::PLANT));
@@ -282,6 +287,7 @@ impl Simulation {
         if let Err(e) = law.reset(&self.q0, 0) {
             return Trace {
                 rows,
+                samples: all_samples,
                 fault: Some(format!("reset: {e}")),
             };
         }
@@ -301,6 +307,7 @@ impl Simulation {
                 s.deliver(t_k, &mut delivered);
             }
             delivered.sort_unstable_by_key(|s| (s.arrival_ns, s.sensor, s.capture_ns));
+            all_samples.extend_from_slice(&delivered);
             let q_actual = plant.actual();
             let x_actual = self.robot.forward(&q_actual);
             if probe_at == Some(k) {
@@ -369,7 +376,11 @@ impl Simulation {
                 }
             }
         }
-        Trace { rows, fault }
+        Trace {
+            rows,
+            samples: all_samples,
+            fault,
+        }
     }
 
     fn first_component(&self, r: &Reading) -> f64 {
@@ -397,6 +408,13 @@ impl Simulation {
             }
         }
         plant.set_external_torque(&tau);
+    }
+}
+
+impl RunResult {
+    /// `(t, q_actual)` of every logged cycle, for offline fitting.
+    pub fn actual_joints(&self) -> Vec<(i64, Joints)> {
+        self.rows.iter().map(|r| (r.t_ns, r.q_actual)).collect()
     }
 }
 

@@ -11,11 +11,12 @@ use std::path::Path;
 use nalgebra::{Matrix6, Unit, Vector3};
 use outerloop::geometry::pose_from_xyz_abc;
 use outerloop::kinematics::{Joints, Robot, models};
-use outerloop::reference::{ArcSweep, ArcSweepParams, Reference};
+use outerloop::reference::{ArcSweep, ArcSweepParams, Fixed, Reference};
 use outerloop::{Pose, Vec6};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Contour, ContourParams, Environment, Motion, WallSide};
+use crate::laws::{LawSpec, ScenarioReference};
 use crate::plant::{MAX_DEAD_TIME, MAX_SUBSTEPS, PlantConfig};
 use crate::rng::{SimRng, stream};
 use crate::runner::{MetricsConfig, Simulation, Task};
@@ -77,6 +78,8 @@ pub struct Scenario {
     pub task: TaskSpec,
     /// Metrics and stability verdict.
     pub metrics: MetricsSpec,
+    /// Laws to run (in order).
+    pub law: Vec<LawSpec>,
 }
 
 /// `[plant]`.
@@ -122,10 +125,14 @@ impl Default for PlantSpec {
     }
 }
 
-/// `[reference]`: the paper's back-and-forth arc around the base.
+/// `[reference]`: the paper's back-and-forth arc around the base, or a fixed pose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReferenceSpec {
+    /// `arc` or `fixed`.
+    pub kind: String,
+    /// Fixed: flange position, m.
+    pub xyz_m: [f64; 3],
     /// Arc radius, m.
     pub radius_m: f64,
     /// Flange height above the base, m.
@@ -138,13 +145,15 @@ pub struct ReferenceSpec {
     pub angle_max_deg: f64,
     /// Duration of a reversal, s.
     pub reversal_s: f64,
-    /// Flange orientation at path angle 0 as KUKA A B C, deg.
+    /// Flange orientation (arc: at path angle 0) as KUKA A B C, deg.
     pub tool_abc_deg: [f64; 3],
 }
 
 impl Default for ReferenceSpec {
     fn default() -> Self {
         ReferenceSpec {
+            kind: "arc".into(),
+            xyz_m: [1.0, 0.0, 0.5],
             radius_m: 1.0,
             height_m: 0.5,
             speed_m_s: 0.2,
@@ -353,6 +362,7 @@ impl Default for Scenario {
             sensor: vec![SensorSpec::default()],
             task: TaskSpec::default(),
             metrics: MetricsSpec::default(),
+            law: Vec::new(),
         }
     }
 }
@@ -368,7 +378,7 @@ pub struct Built {
     /// The simulation.
     pub sim: Simulation,
     /// The reference trajectory `x_r(t)`.
-    pub reference: ArcSweep,
+    pub reference: ScenarioReference,
 }
 
 struct Check<'a> {
@@ -545,34 +555,42 @@ impl Scenario {
         c.finite("reference.tool_abc_deg", &r.tool_abc_deg)?;
         let abc = r.tool_abc_deg.map(f64::to_radians);
         let orientation0 = pose_from_xyz_abc(0.0, 0.0, 0.0, abc[0], abc[1], abc[2]).rotation;
-        let reference = ArcSweep::new(&ArcSweepParams {
-            radius_m: r.radius_m,
-            height_m: r.height_m,
-            speed_m_s: r.speed_m_s,
-            angle_min_rad: r.angle_min_deg.to_radians(),
-            angle_max_rad: r.angle_max_deg.to_radians(),
-            reversal_s: r.reversal_s,
-            orientation0,
-        })
-        .map_err(|e| match e {
-            outerloop::Error::InvalidValue {
-                field,
-                value,
-                reason,
-            } => {
-                let field = match field {
-                    "angle_max_rad" => "angle_max_deg",
-                    f => f,
-                };
-                let value = if field == "angle_max_deg" {
-                    value.to_degrees()
-                } else {
-                    value
-                };
-                c.err(&format!("reference.{field}"), value, reason)
+        let reference = match r.kind.as_str() {
+            "arc" => ScenarioReference::Arc(
+                ArcSweep::new(&ArcSweepParams {
+                    radius_m: r.radius_m,
+                    height_m: r.height_m,
+                    speed_m_s: r.speed_m_s,
+                    angle_min_rad: r.angle_min_deg.to_radians(),
+                    angle_max_rad: r.angle_max_deg.to_radians(),
+                    reversal_s: r.reversal_s,
+                    orientation0,
+                })
+                .map_err(|e| match e {
+                    outerloop::Error::InvalidValue {
+                        field,
+                        value,
+                        reason,
+                    } => {
+                        let (field, value) = match field {
+                            "angle_max_rad" => ("angle_max_deg", value.to_degrees()),
+                            f => (f, value),
+                        };
+                        c.err(&format!("reference.{field}"), value, reason)
+                    }
+                    other => c.err("reference", "", &other.to_string()),
+                })?,
+            ),
+            "fixed" => {
+                c.finite("reference.xyz_m", &r.xyz_m)?;
+                let mut x = pose_from_xyz_abc(0.0, 0.0, 0.0, abc[0], abc[1], abc[2]);
+                x.translation.vector = Vector3::from(r.xyz_m);
+                ScenarioReference::Fixed(Fixed(x))
             }
-            other => c.err("reference", "", &other.to_string()),
-        })?;
+            other => {
+                return Err(c.err("reference.kind", format!("\"{other}\""), "use arc or fixed"));
+            }
+        };
 
         let env = self.build_environment(&c, file)?;
         let sensors = self.build_sensors(&c)?;

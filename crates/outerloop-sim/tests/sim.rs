@@ -5,7 +5,8 @@ use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSam
 use outerloop::geometry::{Pose, apply_difference};
 use outerloop::kinematics::{Joints, Robot};
 use outerloop::laws::FollowReference;
-use outerloop::reference::{ArcSweep, Reference};
+use outerloop::reference::Reference;
+use outerloop_sim::laws::ScenarioReference;
 use outerloop::{Result, Vec6};
 use outerloop_sim::scenario::{Built, Scenario};
 
@@ -18,7 +19,7 @@ fn paper(duration_s: f64, probe: bool) -> Built {
 
 /// Follows the reference and records every delivered sample with the cycle time it was used at.
 struct Recorder {
-    inner: FollowReference<ArcSweep>,
+    inner: FollowReference<ScenarioReference>,
     seen: Vec<(SensorSample, i64)>,
 }
 
@@ -140,7 +141,7 @@ fn open_loop_error_is_the_cable_offset_seen_by_the_robot() {
 /// `x_c(k) = x_c(k−1) + g·R_s·(s_d − s_a)` (eq. 1 with K_d = 0), for the verdict tests.
 struct Integrating {
     robot: Robot,
-    reference: ArcSweep,
+    reference: ScenarioReference,
     gain: f64,
     offset: f64,
     q: Joints,

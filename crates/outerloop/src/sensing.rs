@@ -142,6 +142,33 @@ impl Observation {
     }
 }
 
+/// Object observations (eq. 18) recomputed from a logged run: the actual joints of every cycle
+/// and the samples of `model.sensor`, as a law using the measured pose would have seen them.
+/// For fitting predictors offline (e.g. eq. 19 on a test path). Samples outside the logged time
+/// span or without a detection are skipped.
+pub fn observations_from_log(
+    robot: &crate::kinematics::Robot,
+    model: &SensorModel,
+    cycles: &[(i64, crate::kinematics::Joints)],
+    samples: &[crate::control::SensorSample],
+) -> Vec<(i64, [f64; 3])> {
+    let mut history = crate::history::PoseHistory::new(cycles.len().max(2));
+    for (t, q) in cycles {
+        // Stamps of a log increase; a repeated stamp replaces, an older one is skipped.
+        let _ = history.push(*t, robot.forward(q));
+    }
+    samples
+        .iter()
+        .filter(|s| s.sensor == model.sensor)
+        .filter_map(|s| {
+            let reading = model.reading_m(&s.reading)?;
+            let t = s.capture_ns + model.time_offset_ns;
+            let x = model.sensor_pose(&history.at(t).ok()?);
+            Some((t, model.object_coordinates(&x, &reading)))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,383 @@
+//! Laws from scenario files: `[[law]]` tables turned into [`ControlLaw`]s, plus what a
+//! simulation can offer a law that a real cell could not (the environment's true shape for the
+//! eq. 20 oracle) and the offline fit of eq. 19 on a test path.
+
+use nalgebra::Vector3;
+use outerloop::control::ControlLaw;
+use outerloop::geometry::pose_from_xyz_abc;
+use outerloop::laws::{
+    DesiredPoseConfig, DesiredPoseLaw, FollowReference, PdLaw, PoseSource, Smoothing,
+};
+use outerloop::predict::{
+    Coords, Extrapolate, Hold, KnownPath, LookAheadPredictor, MotionKind, MotionModel, Predictor,
+    ReferencePath,
+};
+use outerloop::reference::{ArcSweep, Fixed, Reference};
+use outerloop::sensing::{SensorModel, observations_from_log};
+use outerloop::Pose;
+use serde::{Deserialize, Serialize};
+
+use crate::env::Environment;
+use crate::runner::Simulation;
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sensor::SensorConfig;
+
+/// The reference trajectories a scenario can name.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ScenarioReference {
+    /// The back-and-forth arc.
+    Arc(ArcSweep),
+    /// A fixed pose.
+    Fixed(Fixed),
+}
+
+impl Reference for ScenarioReference {
+    fn pose(&self, t_ns: i64) -> Pose {
+        match self {
+            ScenarioReference::Arc(a) => a.pose(t_ns),
+            ScenarioReference::Fixed(f) => f.pose(t_ns),
+        }
+    }
+}
+
+/// Eq. (20)'s known path taken from the simulated environment itself: the true object
+/// coordinates seen from the reference pose. An oracle no causal law can beat.
+#[derive(Debug, Clone)]
+pub struct EnvironmentPath {
+    env: Environment,
+    reference: ScenarioReference,
+    model: SensorModel,
+}
+
+impl EnvironmentPath {
+    /// The true path of the object seen by `model`'s sensor along `reference`.
+    pub fn new(env: Environment, reference: ScenarioReference, model: SensorModel) -> Self {
+        EnvironmentPath {
+            env,
+            reference,
+            model,
+        }
+    }
+}
+
+impl KnownPath for EnvironmentPath {
+    fn coordinates(&self, t_ns: i64) -> Coords {
+        let xs = self.reference.pose(t_ns) * self.model.mount;
+        let y = xs.rotation * Vector3::y();
+        let Some(o) = self.env.object_point(t_ns as f64 * 1e-9, &xs, &y, 0.0) else {
+            return [0.0; 3];
+        };
+        std::array::from_fn(|i| {
+            if self.model.measured[i] {
+                (xs.rotation * Vector3::ith(i, 1.0)).dot(&o)
+            } else {
+                0.0
+            }
+        })
+    }
+}
+
+/// `[[law]]`: one law to run on the scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LawSpec {
+    /// `pd` (eq. 1), `desired` (eqs. 6, 16–20) or `reference` (no sensor).
+    pub kind: String,
+    /// Name in logs and summaries (default: the kind).
+    pub name: Option<String>,
+    /// PD: proportional gains per sensor-frame component.
+    pub kp: [f64; 3],
+    /// PD: derivative gains.
+    pub kd: [f64; 3],
+    /// Estimated sensor gain κ̂ (readings are multiplied by it).
+    pub kappa: f64,
+    /// Assumed sensing instant relative to the capture stamp, ms (eq. 13's Δk).
+    pub time_offset_ms: f64,
+    /// Desired law: `measured`, `ignore-stamp`, `commanded` (eq. 16) or `observer`.
+    pub source: String,
+    /// Eq. 16: `k_Δ`, cycles.
+    pub k_delta: usize,
+    /// Observer: dead time, cycles.
+    pub observer_dead_time_cycles: usize,
+    /// Observer: lag, ms.
+    pub observer_time_constant_ms: f64,
+    /// Desired law: `hold`, `linear`, `extrapolate` (eq. 19 fitted offline), `reference-path`
+    /// (eq. 20 with the true path), `conveyor`, `parabola`, `oscillation`, `look-ahead`.
+    pub predictor: String,
+    /// Future cycles computed each cycle.
+    pub n_d: usize,
+    /// Eq. 19: past values.
+    pub n_p: usize,
+    /// Eq. 19: grid latency, cycles.
+    pub latency_cycles: usize,
+    /// Eq. 19: contour seed of the test path it is fitted on.
+    pub fit_contour_seed: u64,
+    /// Eq. 19: length of the fitting run, s.
+    pub fit_duration_s: f64,
+    /// Eq. 19: ridge regularisation of the fit.
+    pub ridge: f64,
+    /// Motion models: forgetting factor per observation.
+    pub forgetting: f64,
+    /// Oscillation model: period, s.
+    pub period_s: f64,
+    /// Parabola model: acceleration per sensor-frame component, m/s².
+    pub gravity_m_s2: [f64; 3],
+    /// Smooth the desired sensor value (Sect. IV-D).
+    pub smoothing: bool,
+    /// Smoothing: largest rate, m/s.
+    pub smoothing_max_speed_m_s: f64,
+    /// Smoothing: largest acceleration, m/s².
+    pub smoothing_max_accel_m_s2: f64,
+}
+
+impl Default for LawSpec {
+    fn default() -> Self {
+        LawSpec {
+            kind: "desired".into(),
+            name: None,
+            kp: [0.3; 3],
+            kd: [0.2; 3],
+            kappa: 1.0,
+            time_offset_ms: 0.0,
+            source: "measured".into(),
+            k_delta: 7,
+            observer_dead_time_cycles: 1,
+            observer_time_constant_ms: 68.0,
+            predictor: "hold".into(),
+            n_d: 0,
+            n_p: 10,
+            latency_cycles: 4,
+            fit_contour_seed: 1000,
+            fit_duration_s: 60.0,
+            ridge: 1e-6,
+            forgetting: 0.99,
+            period_s: 1.0,
+            gravity_m_s2: [0.0; 3],
+            smoothing: false,
+            smoothing_max_speed_m_s: 0.1,
+            smoothing_max_accel_m_s2: 1.0,
+        }
+    }
+}
+
+/// The sensor model a law uses for the scenario's primary sensor (mount and measured components
+/// as configured; compliance for force sensors).
+pub fn sensor_model(sim: &Simulation) -> SensorModel {
+    let i = sim.task.sensor;
+    let c = &sim.task.components;
+    let mut m = SensorModel::position(i, *sim.sensors[i].mount(), [c[0], c[1], c[2]]);
+    if let SensorConfig::Force(f) = &sim.sensors[i] {
+        let d = f.compliance.diagonal();
+        m.compliance_m_per_n = [d[0], d[1], d[2]];
+    }
+    m
+}
+
+impl LawSpec {
+    /// The name used in outputs.
+    pub fn display_name(&self) -> String {
+        self.name.clone().unwrap_or_else(|| self.kind.clone())
+    }
+
+    /// Builds the law for a built scenario. `scenario` is needed to fit eq. 19 on a test path
+    /// (the same scenario with another contour seed). `field` prefixes error field names.
+    pub fn build(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        reference: ScenarioReference,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let err = |f: &str, v: String, reason: &str| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason: reason.to_owned(),
+        };
+        if !(self.kappa.is_finite() && self.kappa > 0.0) {
+            return Err(err("kappa", self.kappa.to_string(), "must be positive"));
+        }
+        if !self.time_offset_ms.is_finite() {
+            return Err(err("time_offset_ms", self.time_offset_ms.to_string(), "must be finite"));
+        }
+        let name = self.display_name();
+        let mut model = sensor_model(sim);
+        model.kappa = self.kappa;
+        model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
+        let desired = Vector3::new(sim.task.desired[0], sim.task.desired[1], sim.task.desired[2]);
+        let robot = sim.robot.clone();
+        match self.kind.as_str() {
+            "reference" => Ok(Box::new(Named(name, FollowReference::new(robot, reference)))),
+            "pd" => {
+                for (f, v) in [("kp", self.kp), ("kd", self.kd)] {
+                    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                        return Err(err(f, x.to_string(), "must be finite"));
+                    }
+                }
+                Ok(Box::new(PdLaw::new(
+                    name, robot, reference, model, desired, self.kp, self.kd,
+                )))
+            }
+            "desired" => {
+                let source = match self.source.as_str() {
+                    "measured" => PoseSource::Measured,
+                    "ignore-stamp" => PoseSource::MeasuredIgnoringStamp,
+                    "commanded" => PoseSource::Commanded {
+                        k_delta: self.k_delta,
+                    },
+                    "observer" => PoseSource::Observer {
+                        dead_time_cycles: self.observer_dead_time_cycles,
+                        time_constant_s: self.observer_time_constant_ms * 1e-3,
+                    },
+                    other => {
+                        return Err(err(
+                            "source",
+                            format!("\"{other}\""),
+                            "use measured, ignore-stamp, commanded or observer",
+                        ));
+                    }
+                };
+                let predictor = self.predictor(scenario, sim, reference, &model, file, field)?;
+                let smoothing = self.smoothing.then_some(Smoothing {
+                    max_speed_m_s: self.smoothing_max_speed_m_s,
+                    max_accel_m_s2: self.smoothing_max_accel_m_s2,
+                });
+                let cfg = DesiredPoseConfig {
+                    cycle_ns: sim.plant.cycle_ns,
+                    n_d: self.n_d,
+                    source,
+                    history_s: 2.0,
+                    smoothing,
+                };
+                let law = DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
+                    .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                Ok(Box::new(law))
+            }
+            other => Err(err(
+                "kind",
+                format!("\"{other}\""),
+                "use pd, desired or reference",
+            )),
+        }
+    }
+
+    fn predictor(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        reference: ScenarioReference,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn Predictor>, ScenarioError> {
+        let err = |f: &str, v: String, reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason,
+        };
+        let cycle = sim.plant.cycle_ns;
+        Ok(match self.predictor.as_str() {
+            "hold" => Box::new(Hold::default()),
+            "linear" => Box::new(
+                Extrapolate::linear(self.latency_cycles, cycle, self.n_d)
+                    .map_err(|e| err("latency_cycles", self.latency_cycles.to_string(), e.to_string()))?,
+            ),
+            "extrapolate" => Box::new(self.fit_extrapolation(scenario, model, file, field)?),
+            "reference-path" => Box::new(ReferencePath::new(EnvironmentPath::new(
+                sim.env.clone(),
+                reference,
+                *model,
+            ))),
+            "conveyor" | "parabola" | "oscillation" => {
+                let kind = match self.predictor.as_str() {
+                    "conveyor" => MotionKind::Conveyor,
+                    "parabola" => MotionKind::Parabola {
+                        gravity: self.gravity_m_s2,
+                    },
+                    _ => MotionKind::Oscillation {
+                        period_s: self.period_s,
+                    },
+                };
+                Box::new(
+                    MotionModel::new(kind, self.forgetting)
+                        .map_err(|e| err("predictor", format!("\"{}\"", self.predictor), e.to_string()))?,
+                )
+            }
+            "look-ahead" => Box::new(LookAheadPredictor::default()),
+            other => {
+                return Err(err(
+                    "predictor",
+                    format!("\"{other}\""),
+                    "use hold, linear, extrapolate, reference-path, conveyor, parabola, oscillation or look-ahead".into(),
+                ));
+            }
+        })
+    }
+
+    /// Eq. 19 fitted offline: the scenario is run with the basic desired-pose law on a test path
+    /// (another contour seed), the object observations are recomputed from its log, and `K_e`
+    /// is fitted by least squares.
+    fn fit_extrapolation(
+        &self,
+        scenario: &Scenario,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<Extrapolate, ScenarioError> {
+        let err = |f: &str, v: String, reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason,
+        };
+        let mut test = scenario.clone();
+        test.environment.contour_seed = Some(self.fit_contour_seed);
+        test.duration_s = self.fit_duration_s;
+        test.metrics.probe = false;
+        let built = test.build(file)?;
+        let mut fit_law = LawSpec {
+            kind: "desired".into(),
+            predictor: "hold".into(),
+            ..LawSpec::default()
+        }
+        .build(&test, &built.sim, built.reference, file, field)?;
+        let run = built.sim.run(fit_law.as_mut());
+        let obs = observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
+        Extrapolate::fit(
+            &obs,
+            self.latency_cycles,
+            built.sim.plant.cycle_ns,
+            self.n_p,
+            self.n_d,
+            self.ridge,
+        )
+        .map_err(|e| err("n_p", self.n_p.to_string(), format!("fitting eq. 19 failed: {e}")))
+    }
+}
+
+/// A law under another name.
+struct Named<L>(String, L);
+
+impl<L: ControlLaw> ControlLaw for Named<L> {
+    fn name(&self) -> &str {
+        &self.0
+    }
+    fn reset(&mut self, q0: &outerloop::kinematics::Joints, t0: i64) -> outerloop::Result<()> {
+        self.1.reset(q0, t0)
+    }
+    fn step(
+        &mut self,
+        input: &outerloop::control::CycleInput<'_>,
+        output: &mut outerloop::control::CycleOutput,
+    ) -> outerloop::Result<()> {
+        self.1.step(input, output)
+    }
+}
+
+/// A fixed pose from position (m) and KUKA A B C (deg).
+pub fn fixed_pose(xyz: [f64; 3], abc_deg: [f64; 3]) -> Pose {
+    let a = abc_deg.map(f64::to_radians);
+    pose_from_xyz_abc(xyz[0], xyz[1], xyz[2], a[0], a[1], a[2])
+}
