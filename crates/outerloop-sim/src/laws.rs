@@ -3,6 +3,7 @@
 //! eq. 20 oracle) and the offline fit of eq. 19 on a test path.
 
 use nalgebra::Vector3;
+use outerloop::Pose;
 use outerloop::control::ControlLaw;
 use outerloop::geometry::pose_from_xyz_abc;
 use outerloop::laws::{
@@ -14,10 +15,10 @@ use outerloop::predict::{
 };
 use outerloop::reference::{ArcSweep, Fixed, Reference};
 use outerloop::sensing::{SensorModel, observations_from_log};
-use outerloop::Pose;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Environment;
+use crate::inner::{IdentifySettings, InnerLoopParams, identify_plant};
 use crate::runner::Simulation;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sensor::SensorConfig;
@@ -128,6 +129,16 @@ pub struct LawSpec {
     pub smoothing_max_speed_m_s: f64,
     /// Smoothing: largest acceleration, m/s².
     pub smoothing_max_accel_m_s2: f64,
+    /// Desired law: the inner loop's feedforward (eq. 15): `none`, `identify` (identified on
+    /// the scenario's plant from an excitation run before the law starts), or the path of a
+    /// parameter file written by `outerloop identify` (relative to the scenario file). With
+    /// `source = "observer"` the observer then runs the identified loop model, and `n_d` is
+    /// raised to the feedforward's horizon if smaller.
+    pub feedforward: String,
+    /// `feedforward = "identify"`: excitation length, s.
+    pub identify_duration_s: f64,
+    /// `feedforward = "identify"`: largest horizon scanned.
+    pub identify_max_n_d: usize,
 }
 
 impl Default for LawSpec {
@@ -156,6 +167,9 @@ impl Default for LawSpec {
             smoothing: false,
             smoothing_max_speed_m_s: 0.1,
             smoothing_max_accel_m_s2: 1.0,
+            feedforward: "none".into(),
+            identify_duration_s: 60.0,
+            identify_max_n_d: 20,
         }
     }
 }
@@ -199,16 +213,27 @@ impl LawSpec {
             return Err(err("kappa", self.kappa.to_string(), "must be positive"));
         }
         if !self.time_offset_ms.is_finite() {
-            return Err(err("time_offset_ms", self.time_offset_ms.to_string(), "must be finite"));
+            return Err(err(
+                "time_offset_ms",
+                self.time_offset_ms.to_string(),
+                "must be finite",
+            ));
         }
         let name = self.display_name();
         let mut model = sensor_model(sim);
         model.kappa = self.kappa;
         model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
-        let desired = Vector3::new(sim.task.desired[0], sim.task.desired[1], sim.task.desired[2]);
+        let desired = Vector3::new(
+            sim.task.desired[0],
+            sim.task.desired[1],
+            sim.task.desired[2],
+        );
         let robot = sim.robot.clone();
         match self.kind.as_str() {
-            "reference" => Ok(Box::new(Named(name, FollowReference::new(robot, reference)))),
+            "reference" => Ok(Box::new(Named(
+                name,
+                FollowReference::new(robot, reference),
+            ))),
             "pd" => {
                 for (f, v) in [("kp", self.kp), ("kd", self.kd)] {
                     if let Some(x) = v.iter().find(|x| !x.is_finite()) {
@@ -220,7 +245,8 @@ impl LawSpec {
                 )))
             }
             "desired" => {
-                let source = match self.source.as_str() {
+                let params = self.inner_loop(sim, file, field)?;
+                let mut source = match self.source.as_str() {
                     "measured" => PoseSource::Measured,
                     "ignore-stamp" => PoseSource::MeasuredIgnoringStamp,
                     "commanded" => PoseSource::Commanded {
@@ -238,20 +264,45 @@ impl LawSpec {
                         ));
                     }
                 };
-                let predictor = self.predictor(scenario, sim, reference, &model, file, field)?;
+                let n_d = params.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
+                if let (Some(p), PoseSource::Observer { .. }) = (&params, source) {
+                    source = PoseSource::Observer {
+                        dead_time_cycles: p.observer.dead_time_cycles,
+                        time_constant_s: p.observer.time_constant_ms * 1e-3,
+                    };
+                }
+                let spec = LawSpec {
+                    n_d,
+                    ..self.clone()
+                };
+                let predictor = spec.predictor(scenario, sim, reference, &model, file, field)?;
                 let smoothing = self.smoothing.then_some(Smoothing {
                     max_speed_m_s: self.smoothing_max_speed_m_s,
                     max_accel_m_s2: self.smoothing_max_accel_m_s2,
                 });
                 let cfg = DesiredPoseConfig {
                     cycle_ns: sim.plant.cycle_ns,
-                    n_d: self.n_d,
+                    n_d,
                     source,
                     history_s: 2.0,
                     smoothing,
                 };
-                let law = DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
-                    .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                let mut law =
+                    DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
+                        .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                if let Some(p) = params {
+                    let ff = p
+                        .feedforward()
+                        .and_then(|ff| law.with_feedforward(Box::new(ff)))
+                        .map_err(|e| {
+                            err(
+                                "feedforward",
+                                format!("\"{}\"", self.feedforward),
+                                &e.to_string(),
+                            )
+                        })?;
+                    law = ff;
+                }
                 Ok(Box::new(law))
             }
             other => Err(err(
@@ -259,6 +310,48 @@ impl LawSpec {
                 format!("\"{other}\""),
                 "use pd, desired or reference",
             )),
+        }
+    }
+
+    /// The inner-loop parameters named by `feedforward`, if any.
+    fn inner_loop(
+        &self,
+        sim: &Simulation,
+        file: &str,
+        field: &str,
+    ) -> Result<Option<InnerLoopParams>, ScenarioError> {
+        let err = |reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.feedforward"),
+            value: format!("\"{}\"", self.feedforward),
+            reason,
+        };
+        let cycle_ms = sim.plant.cycle_ns as f64 * 1e-6;
+        match self.feedforward.as_str() {
+            "none" => Ok(None),
+            "identify" => {
+                let settings = IdentifySettings {
+                    duration_s: self.identify_duration_s,
+                    max_n_d: self.identify_max_n_d,
+                    ..IdentifySettings::default()
+                };
+                let (p, _) = identify_plant(&sim.robot, &sim.plant, &sim.q0, &settings, sim.seed)
+                    .map_err(|e| err(format!("identification failed: {e}")))?;
+                Ok(Some(p))
+            }
+            path => {
+                let base = std::path::Path::new(file)
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."));
+                let p = InnerLoopParams::load(&base.join(path)).map_err(err)?;
+                if (p.cycle_ms - cycle_ms).abs() > 1e-9 {
+                    return Err(err(format!(
+                        "parameters are for a {} ms cycle, the scenario runs at {cycle_ms} ms",
+                        p.cycle_ms
+                    )));
+                }
+                Ok(Some(p))
+            }
         }
     }
 
@@ -281,8 +374,13 @@ impl LawSpec {
         Ok(match self.predictor.as_str() {
             "hold" => Box::new(Hold::default()),
             "linear" => Box::new(
-                Extrapolate::linear(self.latency_cycles, cycle, self.n_d)
-                    .map_err(|e| err("latency_cycles", self.latency_cycles.to_string(), e.to_string()))?,
+                Extrapolate::linear(self.latency_cycles, cycle, self.n_d).map_err(|e| {
+                    err(
+                        "latency_cycles",
+                        self.latency_cycles.to_string(),
+                        e.to_string(),
+                    )
+                })?,
             ),
             "extrapolate" => Box::new(self.fit_extrapolation(scenario, model, file, field)?),
             "reference-path" => Box::new(ReferencePath::new(EnvironmentPath::new(
@@ -300,10 +398,13 @@ impl LawSpec {
                         period_s: self.period_s,
                     },
                 };
-                Box::new(
-                    MotionModel::new(kind, self.forgetting)
-                        .map_err(|e| err("predictor", format!("\"{}\"", self.predictor), e.to_string()))?,
-                )
+                Box::new(MotionModel::new(kind, self.forgetting).map_err(|e| {
+                    err(
+                        "predictor",
+                        format!("\"{}\"", self.predictor),
+                        e.to_string(),
+                    )
+                })?)
             }
             "look-ahead" => Box::new(LookAheadPredictor::default()),
             other => {
@@ -344,7 +445,8 @@ impl LawSpec {
         }
         .build(&test, &built.sim, built.reference, file, field)?;
         let run = built.sim.run(fit_law.as_mut());
-        let obs = observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
+        let obs =
+            observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
         Extrapolate::fit(
             &obs,
             self.latency_cycles,
@@ -353,7 +455,13 @@ impl LawSpec {
             self.n_d,
             self.ridge,
         )
-        .map_err(|e| err("n_p", self.n_p.to_string(), format!("fitting eq. 19 failed: {e}")))
+        .map_err(|e| {
+            err(
+                "n_p",
+                self.n_p.to_string(),
+                format!("fitting eq. 19 failed: {e}"),
+            )
+        })
     }
 }
 

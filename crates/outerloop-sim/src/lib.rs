@@ -4,6 +4,7 @@
 //! Deterministic given a scenario's seed; time in integer nanoseconds.
 
 pub mod env;
+pub mod inner;
 pub mod laws;
 pub mod output;
 pub mod plant;

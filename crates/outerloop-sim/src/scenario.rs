@@ -252,6 +252,8 @@ pub struct SensorSpec {
     pub jitter_ms: f64,
     /// Probability of a lost detection per sample.
     pub loss_probability: f64,
+    /// Error of the reported capture stamp (reported − true), ms.
+    pub stamp_error_ms: f64,
     /// Sensor position in the flange frame, m.
     pub mount_xyz_m: [f64; 3],
     /// Sensor orientation in the flange frame, KUKA A B C, deg.
@@ -283,6 +285,7 @@ impl Default for SensorSpec {
             delay_ms: 24.0,
             jitter_ms: 2.0,
             loss_probability: 0.0,
+            stamp_error_ms: 0.0,
             mount_xyz_m: [0.0; 3],
             mount_abc_deg: [0.0; 3],
             measured: vec!["x".into()],
@@ -796,6 +799,10 @@ impl Scenario {
                 delay_ns: ns_from_ms(c.non_negative(&f("delay_ms"), s.delay_ms)?),
                 jitter_ns: ns_from_ms(c.non_negative(&f("jitter_ms"), s.jitter_ms)?),
                 loss_probability: c.probability(&f("loss_probability"), s.loss_probability)?,
+                stamp_error_ns: {
+                    c.finite(&f("stamp_error_ms"), &[s.stamp_error_ms])?;
+                    ns_from_ms(s.stamp_error_ms)
+                },
             };
             if timing.jitter_ns > timing.delay_ns {
                 return Err(c.err(

@@ -28,6 +28,8 @@ pub struct Timing {
     pub jitter_ns: i64,
     /// Probability that a sample carries no detection.
     pub loss_probability: f64,
+    /// Error of the reported capture stamp (reported − true), ns: a badly synchronised clock.
+    pub stamp_error_ns: i64,
 }
 
 /// A camera seeing the object (cable, moving part) relative to itself.
@@ -204,7 +206,7 @@ impl SensorSim {
         };
         let sample = SensorSample {
             sensor: self.index,
-            capture_ns: t_ns,
+            capture_ns: t_ns + timing.stamp_error_ns,
             arrival_ns,
             reading,
         };

@@ -6,8 +6,8 @@ use outerloop::geometry::{Pose, apply_difference};
 use outerloop::kinematics::{Joints, Robot};
 use outerloop::laws::FollowReference;
 use outerloop::reference::Reference;
-use outerloop_sim::laws::ScenarioReference;
 use outerloop::{Result, Vec6};
+use outerloop_sim::laws::ScenarioReference;
 use outerloop_sim::scenario::{Built, Scenario};
 
 fn paper(duration_s: f64, probe: bool) -> Built {

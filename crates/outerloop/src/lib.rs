@@ -1,7 +1,9 @@
 #![doc = include_str!("../../../README.md")]
 
+pub mod calibrate;
 pub mod control;
 pub mod error;
+pub mod feedforward;
 pub mod geometry;
 pub mod history;
 pub mod kinematics;

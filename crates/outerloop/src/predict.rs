@@ -229,7 +229,7 @@ impl Extrapolate {
             track.insert(t, o);
         }
         let (Some((t_end, _)), Some(t_start)) =
-            (track.newest(), (track.len() > 0).then(|| track.t[0]))
+            (track.newest(), (!track.is_empty()).then(|| track.t[0]))
         else {
             return Err(Error::InvalidValue {
                 field: "observations",

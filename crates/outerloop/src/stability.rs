@@ -17,8 +17,6 @@
 //! poles `z = 1/q`; the loop is stable when all lie inside the unit circle. With the ideal inner
 //! loop and δ = 0, eq. 13 reduces to `e(k+1) = (1 − κ)·e(k)`: stable exactly for `0 < κ < 2`.
 
-use nalgebra::DMatrix;
-
 use crate::error::{Error, Result};
 
 /// The robot's position loop at the control period.
@@ -204,25 +202,64 @@ pub fn analyse(
             order,
         });
     }
-    // Polynomial in z: c0 z^N + c1 z^(N−1) + … + cN; companion matrix of the monic form.
-    let lead = c[0];
-    let mut m = DMatrix::<f64>::zeros(order, order);
-    for j in 0..order {
-        m[(0, j)] = -c[j + 1] / lead;
-    }
-    for i in 1..order {
-        m[(i, i - 1)] = 1.0;
-    }
-    let rho = m
-        .complex_eigenvalues()
-        .iter()
-        .map(|z| z.norm())
-        .fold(0.0, f64::max);
+    // Polynomial in z: c0 z^N + c1 z^(N−1) + … + cN, i.e. ascending coefficients c reversed.
+    let ascending: Vec<f64> = c.iter().rev().copied().collect();
+    let rho = spectral_radius(&ascending);
     Ok(Analysis {
         spectral_radius: rho,
         stable: rho < 1.0,
         order,
     })
+}
+
+/// Schur–Cohn–Jury test: are all roots of `Σ p[i]·(r·z)^i` strictly inside the unit circle, i.e.
+/// all roots of `p` strictly inside radius `r`? Roots on the circle count as outside.
+fn roots_inside(p: &[f64], r: f64, work: &mut Vec<f64>, next: &mut Vec<f64>) -> bool {
+    work.clear();
+    let mut s = 1.0;
+    for &v in p {
+        work.push(v * s);
+        s *= r;
+    }
+    while work.len() > 1 {
+        let n = work.len() - 1;
+        let (lo, hi) = (work[0], work[n]);
+        if lo.abs() >= hi.abs() || hi.is_nan() {
+            return false;
+        }
+        // (hi·p(z) − lo·p*(z)) / z: degree n − 1, same roots inside as p by Schur's theorem.
+        next.clear();
+        next.extend((0..n).map(|i| hi * work[i + 1] - lo * work[n - 1 - i]));
+        let scale = next.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if !(scale > 0.0 && scale.is_finite()) {
+            return false;
+        }
+        work.clear();
+        work.extend(next.iter().map(|v| v / scale));
+    }
+    true
+}
+
+/// Largest root magnitude of the polynomial with ascending coefficients `p` (leading one
+/// non-zero), by bisection on the radius with [`roots_inside`]; accurate to 1e-12 relative.
+/// Unlike an eigenvalue solver this cannot stall on the equal-modulus root sets that delayed
+/// loops produce (`z^(D+1) = 1 − κ`).
+fn spectral_radius(p: &[f64]) -> f64 {
+    let n = p.len() - 1;
+    let lead = p[n];
+    // Cauchy bound: every root lies within 1 + max |p_i / p_n|.
+    let mut hi = 1.0 + p[..n].iter().fold(0.0f64, |m, v| m.max((v / lead).abs()));
+    let mut lo = 0.0;
+    let (mut work, mut next) = (Vec::with_capacity(p.len()), Vec::with_capacity(p.len()));
+    while hi - lo > 1e-12 * hi.max(1e-300) {
+        let mid = 0.5 * (lo + hi);
+        if roots_inside(p, mid, &mut work, &mut next) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    hi
 }
 
 /// The smallest delay (cycles, searched up to `max_delay`) at which `law` is unstable, or
@@ -277,6 +314,38 @@ mod tests {
         // PD with the paper's gains loses stability as the delay grows.
         let crit = critical_delay(&p, LoopLaw::Pd { kp: 0.3, kd: 0.2 }, 1.0, 40).unwrap();
         assert!(crit.is_some_and(|d| d > 0 && d < 20), "{crit:?}");
+    }
+
+    #[test]
+    fn radius_of_known_polynomials() {
+        // (z − 0.5)(z + 0.8)(z − 0.3) and z⁴ + 0.25 (four roots of modulus 0.5^½).
+        let p = [0.12, -0.49, 0.0, 1.0];
+        let a = mul(&[-0.5, 1.0], &mul(&[0.8, 1.0], &[-0.3, 1.0]));
+        assert!(a.iter().zip(&p).all(|(x, y)| (x - y).abs() < 1e-12));
+        assert!((spectral_radius(&a) - 0.8).abs() < 1e-9);
+        assert!((spectral_radius(&[0.25, 0.0, 0.0, 0.0, 1.0]) - 0.5f64.sqrt()).abs() < 1e-9);
+        // Roots on the unit circle are not inside.
+        assert!(!roots_inside(
+            &[1.0, 0.0, 1.0],
+            1.0,
+            &mut Vec::new(),
+            &mut Vec::new()
+        ));
+    }
+
+    #[test]
+    fn delayed_ideal_loop_has_the_roots_of_one_minus_kappa() {
+        let p = PlantModel::ideal(0.012);
+        for d in [1, 3, 5] {
+            for kappa in [0.5, 1.9, 2.1] {
+                let a = analyse(&p, LoopLaw::DesiredMeasured, d, kappa, 0.0).unwrap();
+                let expect = (1.0f64 - kappa).abs().powf(1.0 / (d as f64 + 1.0));
+                assert!(
+                    (a.spectral_radius - expect).abs() < 1e-6,
+                    "{d} {kappa}: {a:?}"
+                );
+            }
+        }
     }
 
     #[test]

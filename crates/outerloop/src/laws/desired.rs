@@ -24,6 +24,7 @@ use nalgebra::Vector3;
 
 use crate::control::{ControlLaw, CycleInput, CycleOutput, Reading, Status};
 use crate::error::{Error, Result};
+use crate::feedforward::Feedforward;
 use crate::geometry::Pose;
 use crate::history::PoseHistory;
 use crate::kinematics::{DOF, Joints, Robot};
@@ -115,14 +116,6 @@ pub struct DesiredPoseConfig {
     pub smoothing: Option<Smoothing>,
 }
 
-/// Computes the commanded joints from future desired joints (the inner loop's feedforward).
-pub trait Feedforward: Send {
-    /// Resets to rest at `q0`.
-    fn reset(&mut self, q0: &Joints);
-    /// `q_c(k)` from `q_d(k), …, q_d(k + n_d)`.
-    fn command(&mut self, q_desired: &[Joints], out: &mut Joints);
-}
-
 /// The desired-pose law (see the module docs).
 pub struct DesiredPoseLaw<R> {
     name: String,
@@ -176,7 +169,9 @@ impl<R: Reference> DesiredPoseLaw<R> {
             dead_time_cycles,
             time_constant_s,
         } = cfg.source
-            && (dead_time_cycles > MAX_OBSERVER_DEAD_TIME || !(time_constant_s >= 0.0))
+            && (dead_time_cycles > MAX_OBSERVER_DEAD_TIME
+                || time_constant_s.is_nan()
+                || time_constant_s < 0.0)
         {
             return Err(Error::InvalidValue {
                 field: "observer",
@@ -211,10 +206,18 @@ impl<R: Reference> DesiredPoseLaw<R> {
         })
     }
 
-    /// Adds the inner loop's feedforward (eq. 15).
-    pub fn with_feedforward(mut self, ff: Box<dyn Feedforward>) -> Self {
+    /// Adds the inner loop's feedforward (eq. 15). Its horizon must not exceed `n_d` (the
+    /// future desired joints the law computes).
+    pub fn with_feedforward(mut self, ff: Box<dyn Feedforward>) -> Result<Self> {
+        if ff.horizon() > self.cfg.n_d {
+            return Err(Error::InvalidValue {
+                field: "n_d",
+                value: self.cfg.n_d as f64,
+                reason: "smaller than the feedforward's horizon: raise n_d",
+            });
+        }
         self.feedforward = Some(ff);
-        self
+        Ok(self)
     }
 
     /// Changes the desired sensor value `s_d` (a time-varying target, Sect. V).
@@ -403,7 +406,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         }
         self.last_q = self.q_future[0];
         match self.feedforward.as_mut() {
-            Some(ff) => ff.command(&self.q_future, &mut output.q_command),
+            Some(ff) => ff.command(&self.q_future, &[], &mut output.q_command),
             None => output.q_command = self.q_future[0],
         }
         output.x_desired = x_d0;

@@ -5,8 +5,7 @@ mod follow;
 mod pd;
 
 pub use desired::{
-    DesiredPoseConfig, DesiredPoseLaw, Feedforward, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource,
-    Smoothing,
+    DesiredPoseConfig, DesiredPoseLaw, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource, Smoothing,
 };
 pub use follow::FollowReference;
 pub use pd::PdLaw;

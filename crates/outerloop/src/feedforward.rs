@@ -1,0 +1,711 @@
+//! The inner loop's adaptive feedforward controller (eq. 15) and its identification from a
+//! logged run.
+//!
+//! # Controller
+//!
+//! Per joint (diagonal gains), from the desired joints of the current and next `n_d` cycles and
+//! the contact-torque part of the desired joint torque:
+//!
+//! ```text
+//! q_c(k) = q_d(k) + Σ_{i=1..n_d} K_qi·(q_d(k+i) − q_d(k)) + Σ_{i=0..n_d} K_τi·τ_d(k+i)
+//! ```
+//!
+//! The position part is eq. (15) as printed (its `i = 0` term is zero). The torque part differs:
+//! the paper writes it as differences `τ_d(k+i) − τ_d(k)` like the position part, which leaves
+//! a *constant* contact torque without effect, yet the static deflection `q_a − q_loop = C·τ`
+//! under a steady contact force is exactly what it must compensate. We therefore use the
+//! torques themselves; the `i = 0` gain plays the role of the (negative) joint compliance.
+//!
+//! # Identification
+//!
+//! The controller must invert the robot's closed position loop: if the commands `q_c` of a
+//! logged run had been computed from the *actual* trajectory `q_a` as desired values, the robot
+//! would have executed them exactly. So for every joint the gains come from the linear least
+//! squares problem (ridge-regularised)
+//!
+//! ```text
+//! q_c(k) − q_a(k) = Σ_{i=1..n_d} K_qi·(q_a(k+i) − q_a(k)) + Σ_{i=0..n_d} K_τi·τ(k+i) + r(k)
+//! ```
+//!
+//! over every `k` with `k + n_d` inside the log, `τ` being the measured (or simulated) contact
+//! torque. The residual `r` is reported per joint; [`identify_best`] scans `n_d` and recommends
+//! the smallest horizon whose residual is within 5 % of the best. Noise on `q_a` biases the fit
+//! (errors in variables); log at the robot's resolution and excite well above the noise.
+//!
+//! The observer of Sect. III-B uses a dead-time + first-order-lag model of the same loop,
+//! fitted to the same log by [`fit_lag_model`] (simulation-error minimisation).
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{Error, Result};
+use crate::kinematics::{DOF, Joints};
+
+/// Longest horizon `n_d` supported.
+pub const MAX_HORIZON: usize = 64;
+
+/// Computes the commanded joints from future desired joints (the inner loop's feedforward).
+pub trait Feedforward: Send {
+    /// Resets to rest at `q0`.
+    fn reset(&mut self, q0: &Joints);
+    /// Horizon `n_d`: the controller reads `q_d(k..=k+n_d)`.
+    fn horizon(&self) -> usize;
+    /// `q_c(k)` from `q_desired = q_d(k..=k+n_d)` and `tau_desired = τ_d(k..=k+n_d)` (empty:
+    /// no contact torque).
+    fn command(&mut self, q_desired: &[Joints], tau_desired: &[Joints], out: &mut Joints);
+}
+
+/// Gains of eq. (15), diagonal per joint.
+#[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct FeedforwardGains {
+    /// `K_qi` for `i = 1..=n_d` (`k_q[i − 1]`), per joint.
+    pub k_q: Vec<Joints>,
+    /// `K_τi` for `i = 0..=n_d` (`k_tau[i]`), per joint, rad/(N·m); empty: no force term.
+    pub k_tau: Vec<Joints>,
+}
+
+impl FeedforwardGains {
+    /// Horizon `n_d`.
+    pub fn n_d(&self) -> usize {
+        self.k_q.len()
+    }
+
+    /// Checks lengths and finiteness.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.n_d();
+        if n > MAX_HORIZON {
+            return Err(Error::InvalidValue {
+                field: "k_q",
+                value: n as f64,
+                reason: "horizon n_d exceeds 64",
+            });
+        }
+        if !(self.k_tau.is_empty() || self.k_tau.len() == n + 1) {
+            return Err(Error::InvalidValue {
+                field: "k_tau",
+                value: self.k_tau.len() as f64,
+                reason: "needs n_d + 1 rows (one per i = 0..=n_d) or none",
+            });
+        }
+        for (field, rows) in [("k_q", &self.k_q), ("k_tau", &self.k_tau)] {
+            if let Some(v) = rows.iter().flatten().find(|v| !v.is_finite()) {
+                return Err(Error::InvalidValue {
+                    field,
+                    value: *v,
+                    reason: "gains must be finite",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The controller of eq. (15) with fixed (identified) gains.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointFeedforward {
+    gains: FeedforwardGains,
+}
+
+impl JointFeedforward {
+    /// A controller with `gains` (validated).
+    pub fn new(gains: FeedforwardGains) -> Result<Self> {
+        gains.validate()?;
+        Ok(JointFeedforward { gains })
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &FeedforwardGains {
+        &self.gains
+    }
+}
+
+impl Feedforward for JointFeedforward {
+    fn reset(&mut self, _q0: &Joints) {}
+
+    fn horizon(&self) -> usize {
+        self.gains.n_d()
+    }
+
+    fn command(&mut self, q_desired: &[Joints], tau_desired: &[Joints], out: &mut Joints) {
+        let q0 = q_desired[0];
+        *out = q0;
+        // Shorter inputs than the horizon hold the last desired value.
+        let last = q_desired.len() - 1;
+        for (i, k) in self.gains.k_q.iter().enumerate() {
+            let q = &q_desired[(i + 1).min(last)];
+            for j in 0..DOF {
+                out[j] += k[j] * (q[j] - q0[j]);
+            }
+        }
+        if !tau_desired.is_empty() {
+            let last = tau_desired.len() - 1;
+            for (i, k) in self.gains.k_tau.iter().enumerate() {
+                let t = &tau_desired[i.min(last)];
+                for j in 0..DOF {
+                    out[j] += k[j] * t[j];
+                }
+            }
+        }
+    }
+}
+
+/// A logged run for identification: per cycle, commanded and actual joints and optionally the
+/// contact torque (all equally long, consecutive cycles).
+#[derive(Debug, Clone, Copy)]
+pub struct LoopLog<'a> {
+    /// Commanded joints `q_c(k)`, rad.
+    pub q_command: &'a [Joints],
+    /// Actual joints `q_a(k)`, rad.
+    pub q_actual: &'a [Joints],
+    /// Contact torque `τ(k)`, N·m (`None`: no force term is fitted).
+    pub tau: Option<&'a [Joints]>,
+}
+
+/// Result of [`identify`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Identification {
+    /// Fitted gains.
+    pub gains: FeedforwardGains,
+    /// RMS residual per joint, rad.
+    pub residual_rad: Joints,
+    /// RMS of the regressand `q_c − q_a` per joint, rad (the error feedforward has to supply).
+    pub target_rms_rad: Joints,
+    /// Rows used.
+    pub samples: usize,
+}
+
+impl Identification {
+    /// RMS residual over all joints, rad.
+    pub fn residual_total_rad(&self) -> f64 {
+        (self.residual_rad.iter().map(|r| r * r).sum::<f64>() / DOF as f64).sqrt()
+    }
+}
+
+/// Fits the gains of eq. (15) with horizon `n_d` and ridge `ridge` (relative to the regressor
+/// scale) from `log` (see the module docs).
+pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identification> {
+    let n = log.q_command.len();
+    if log.q_actual.len() != n || log.tau.is_some_and(|t| t.len() != n) {
+        return Err(Error::InvalidValue {
+            field: "log",
+            value: log.q_actual.len() as f64,
+            reason: "q_command, q_actual and tau must have one row per cycle each",
+        });
+    }
+    if n_d == 0 || n_d > MAX_HORIZON {
+        return Err(Error::InvalidValue {
+            field: "n_d",
+            value: n_d as f64,
+            reason: "horizon must be 1..=64",
+        });
+    }
+    if !(ridge >= 0.0 && ridge.is_finite()) {
+        return Err(Error::InvalidValue {
+            field: "ridge",
+            value: ridge,
+            reason: "must be finite and ≥ 0",
+        });
+    }
+    let with_tau = log.tau.is_some();
+    let p = n_d + if with_tau { n_d + 1 } else { 0 };
+    let rows = n.saturating_sub(n_d);
+    if rows < 4 * p + 10 {
+        return Err(Error::InvalidValue {
+            field: "log",
+            value: n as f64,
+            reason: "too few cycles for this horizon (need ≥ 4 per parameter)",
+        });
+    }
+    let mut gains = FeedforwardGains {
+        k_q: vec![[0.0; DOF]; n_d],
+        k_tau: if with_tau {
+            vec![[0.0; DOF]; n_d + 1]
+        } else {
+            Vec::new()
+        },
+    };
+    let (mut residual_rad, mut target_rms_rad) = ([0.0; DOF], [0.0; DOF]);
+    let mut x = DMatrix::<f64>::zeros(rows, p);
+    let mut y = DVector::<f64>::zeros(rows);
+    for j in 0..DOF {
+        for k in 0..rows {
+            let qa = log.q_actual[k][j];
+            y[k] = log.q_command[k][j] - qa;
+            for i in 1..=n_d {
+                x[(k, i - 1)] = log.q_actual[k + i][j] - qa;
+            }
+            if let Some(tau) = log.tau {
+                for i in 0..=n_d {
+                    x[(k, n_d + i)] = tau[k + i][j];
+                }
+            }
+        }
+        let theta = ridge_solve(&x, &y, ridge).ok_or(Error::InvalidValue {
+            field: "log",
+            value: j as f64 + 1.0,
+            reason: "the regression for this joint is singular: the joint (or its torque) was not excited",
+        })?;
+        for i in 0..n_d {
+            gains.k_q[i][j] = theta[i];
+        }
+        if with_tau {
+            for i in 0..=n_d {
+                gains.k_tau[i][j] = theta[n_d + i];
+            }
+        }
+        let r = &y - &x * &theta;
+        residual_rad[j] = (r.norm_squared() / rows as f64).sqrt();
+        target_rms_rad[j] = (y.norm_squared() / rows as f64).sqrt();
+    }
+    gains.validate()?;
+    Ok(Identification {
+        gains,
+        residual_rad,
+        target_rms_rad,
+        samples: rows,
+    })
+}
+
+/// Identifies with every horizon `1..=max_n_d` and returns the recommended one (the smallest
+/// whose total residual is within 5 % of the best) with the residual per horizon.
+pub fn identify_best(
+    log: &LoopLog<'_>,
+    max_n_d: usize,
+    ridge: f64,
+) -> Result<(Identification, Vec<(usize, f64)>)> {
+    let mut fits = Vec::with_capacity(max_n_d);
+    for n_d in 1..=max_n_d {
+        fits.push(identify(log, n_d, ridge)?);
+    }
+    let scan: Vec<(usize, f64)> = fits
+        .iter()
+        .map(|f| (f.gains.n_d(), f.residual_total_rad()))
+        .collect();
+    let best = scan.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+    let pick = scan
+        .iter()
+        .position(|s| s.1 <= 1.05 * best + 1e-15)
+        .unwrap_or(scan.len() - 1);
+    Ok((fits.swap_remove(pick), scan))
+}
+
+/// Ridge least squares `min |X·θ − y|² + λ·s·|θ|²` (`s` the mean squared column norm of
+/// `X`), solved by SVD of the augmented system for accuracy on the nearly collinear regressors
+/// that smooth trajectories give.
+fn ridge_solve(x: &DMatrix<f64>, y: &DVector<f64>, ridge: f64) -> Option<DVector<f64>> {
+    let (rows, p) = x.shape();
+    let scale = x.norm_squared() / p as f64;
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    let mut a = DMatrix::<f64>::zeros(rows + p, p);
+    a.rows_mut(0, rows).copy_from(x);
+    let mut b = DVector::<f64>::zeros(rows + p);
+    b.rows_mut(0, rows).copy_from(y);
+    let l = (ridge * scale).sqrt();
+    for i in 0..p {
+        a[(rows + i, i)] = l;
+    }
+    let svd = a.svd(true, true);
+    // A column without excitation: singular value negligible against the largest.
+    let (smax, smin) = svd
+        .singular_values
+        .iter()
+        .fold((0.0f64, f64::INFINITY), |(hi, lo), &v| {
+            (hi.max(v), lo.min(v))
+        });
+    if smin <= 1e-12 * smax {
+        return None;
+    }
+    svd.solve(&b, 0.0).ok()
+}
+
+/// A dead-time + first-order-lag model of the position loop, as the Sect. III-B observer runs
+/// it: `q̂(k+1) = q̂(k) + α·(q_c(k − d) − q̂(k))`, `α = 1 − e^(−T/τ)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct LagModel {
+    /// Dead time `d`, cycles.
+    pub dead_time_cycles: usize,
+    /// Lag τ, s.
+    pub time_constant_s: f64,
+    /// RMS simulation error of the model on the log, rad.
+    pub rms_error_rad: f64,
+}
+
+/// Fits a [`LagModel`] to `log` (cycle `cycle_s`) by minimising the simulation error over dead
+/// times `0..=max_dead_cycles` and lags up to 2 s.
+pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) -> Result<LagModel> {
+    let n = log.q_command.len();
+    if log.q_actual.len() != n || n < 10 {
+        return Err(Error::InvalidValue {
+            field: "log",
+            value: n as f64,
+            reason: "need ≥ 10 cycles with commanded and actual joints",
+        });
+    }
+    if cycle_s.is_nan() || cycle_s <= 0.0 {
+        return Err(Error::InvalidValue {
+            field: "cycle_s",
+            value: cycle_s,
+            reason: "must be positive",
+        });
+    }
+    let sim_error = |d: usize, tau: f64| -> f64 {
+        let alpha = if tau > 0.0 {
+            1.0 - (-cycle_s / tau).exp()
+        } else {
+            1.0
+        };
+        let mut q = log.q_actual[0];
+        let mut e = 0.0;
+        for k in 0..n - 1 {
+            let u = log.q_command[k.saturating_sub(d)];
+            for j in 0..DOF {
+                q[j] += alpha * (u[j] - q[j]);
+                e += (q[j] - log.q_actual[k + 1][j]).powi(2);
+            }
+        }
+        (e / ((n - 1) * DOF) as f64).sqrt()
+    };
+    let mut best = LagModel {
+        dead_time_cycles: 0,
+        time_constant_s: 0.0,
+        rms_error_rad: f64::INFINITY,
+    };
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    for d in 0..=max_dead_cycles.min(n / 2) {
+        let (mut a, mut b) = (0.0, 2.0);
+        let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
+        let (mut f1, mut f2) = (sim_error(d, x1), sim_error(d, x2));
+        while b - a > 1e-5 {
+            if f1 < f2 {
+                b = x2;
+                x2 = x1;
+                f2 = f1;
+                x1 = b - g * (b - a);
+                f1 = sim_error(d, x1);
+            } else {
+                a = x1;
+                x1 = x2;
+                f1 = f2;
+                x2 = a + g * (b - a);
+                f2 = sim_error(d, x2);
+            }
+        }
+        let tau = 0.5 * (a + b);
+        let e = sim_error(d, tau);
+        if e < best.rms_error_rad {
+            best = LagModel {
+                dead_time_cycles: d,
+                time_constant_s: tau,
+                rms_error_rad: e,
+            };
+        }
+    }
+    Ok(best)
+}
+
+/// Limits the excitation must respect, per joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExcitationLimits {
+    /// Lower joint limits, rad.
+    pub min: Joints,
+    /// Upper joint limits, rad.
+    pub max: Joints,
+    /// Speed limits, rad/s.
+    pub max_speed: Joints,
+    /// Acceleration limits, rad/s².
+    pub max_accel: Joints,
+}
+
+/// A persistently exciting joint trajectory for identification: per joint a multisine of
+/// `harmonics` frequencies (Schroeder phases for a low crest factor; interleaved so that no two
+/// joints share a frequency), over a fundamental period `duration − 2·ramp`, faded in and out
+/// with raised-cosine ramps so that it starts and ends at rest at `q0`. Amplitudes are scaled so
+/// that position, speed and acceleration stay within `fraction` of the limits (checked on a
+/// fine grid).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Excitation {
+    q0: Joints,
+    /// Per joint: (amplitude rad, angular frequency rad/s, phase rad).
+    terms: Vec<[(f64, f64, f64); DOF]>,
+    duration_s: f64,
+    ramp_s: f64,
+}
+
+impl Excitation {
+    /// Builds an excitation around `q0` (see the type docs); `f_max_hz` is the highest frequency.
+    pub fn new(
+        q0: &Joints,
+        limits: &ExcitationLimits,
+        duration_s: f64,
+        harmonics: usize,
+        f_max_hz: f64,
+        fraction: f64,
+    ) -> Result<Self> {
+        let ramp_s = (0.1 * duration_s).min(2.0);
+        if !(duration_s.is_finite() && duration_s > 1.0) {
+            return Err(Error::InvalidValue {
+                field: "duration_s",
+                value: duration_s,
+                reason: "excitation needs more than 1 s",
+            });
+        }
+        if !(fraction > 0.0 && fraction <= 1.0)
+            || harmonics == 0
+            || f_max_hz.is_nan()
+            || f_max_hz <= 0.0
+        {
+            return Err(Error::InvalidValue {
+                field: "excitation",
+                value: fraction,
+                reason: "fraction in (0, 1], at least one harmonic, positive f_max",
+            });
+        }
+        for j in 0..DOF {
+            if !(limits.min[j] < q0[j] && q0[j] < limits.max[j]) {
+                return Err(Error::JointLimit {
+                    joint: j + 1,
+                    value: q0[j],
+                    limit: if q0[j] <= limits.min[j] {
+                        limits.min[j]
+                    } else {
+                        limits.max[j]
+                    },
+                });
+            }
+        }
+        let period = duration_s - 2.0 * ramp_s;
+        let w0 = 2.0 * std::f64::consts::PI / period;
+        // Harmonic numbers: joint j gets j+1, j+1+6, ... capped so the highest is f_max.
+        let top = ((f_max_hz * 2.0 * std::f64::consts::PI / w0).floor() as usize).max(DOF);
+        let m = harmonics.min(top / DOF).max(1);
+        let mut terms = vec![[(0.0, 0.0, 0.0); DOF]; m];
+        for (i, t) in terms.iter_mut().enumerate() {
+            for j in 0..DOF {
+                let h = (1 + j + i * DOF) as f64;
+                let phase = -std::f64::consts::PI * (i * (i + 1)) as f64 / m as f64;
+                t[j] = (1.0, h * w0, phase);
+            }
+        }
+        let mut ex = Excitation {
+            q0: *q0,
+            terms,
+            duration_s,
+            ramp_s,
+        };
+        // Scale each joint to the tightest of its limits, measured on a fine grid.
+        let (peak_q, peak_v, peak_a) = ex.peaks();
+        for j in 0..DOF {
+            let room = (limits.max[j] - q0[j]).min(q0[j] - limits.min[j]);
+            let s = [
+                room / peak_q[j],
+                limits.max_speed[j] / peak_v[j],
+                limits.max_accel[j] / peak_a[j],
+            ]
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
+                * fraction;
+            for t in ex.terms.iter_mut() {
+                t[j].0 *= s;
+            }
+        }
+        Ok(ex)
+    }
+
+    /// Duration, s.
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+    }
+
+    /// Joint positions at `t_s` (q0 outside `[0, duration]`).
+    pub fn at(&self, t_s: f64) -> Joints {
+        self.eval(t_s).0
+    }
+
+    /// Largest |q − q0|, |q̇| and |q̈| per joint over a 1 ms grid.
+    pub fn peaks(&self) -> (Joints, Joints, Joints) {
+        let (mut pq, mut pv, mut pa) = ([0.0f64; DOF], [0.0f64; DOF], [0.0f64; DOF]);
+        let steps = (self.duration_s * 1000.0).ceil() as usize;
+        for s in 0..=steps {
+            let (q, v, a) = self.eval(s as f64 * 1e-3);
+            for j in 0..DOF {
+                pq[j] = pq[j].max((q[j] - self.q0[j]).abs());
+                pv[j] = pv[j].max(v[j].abs());
+                pa[j] = pa[j].max(a[j].abs());
+            }
+        }
+        (pq, pv, pa)
+    }
+
+    /// Position, velocity and acceleration at `t_s`.
+    fn eval(&self, t_s: f64) -> (Joints, Joints, Joints) {
+        let (mut q, mut v, mut a) = (self.q0, [0.0; DOF], [0.0; DOF]);
+        if !(t_s > 0.0 && t_s < self.duration_s) {
+            return (q, v, a);
+        }
+        // Window w(t): raised cosine up over the first ramp, down over the last.
+        let r = self.ramp_s;
+        let pi = std::f64::consts::PI;
+        let (w, dw, ddw) = if t_s < r {
+            let x = pi * t_s / r;
+            (
+                0.5 - 0.5 * x.cos(),
+                0.5 * pi / r * x.sin(),
+                0.5 * (pi / r).powi(2) * x.cos(),
+            )
+        } else if t_s > self.duration_s - r {
+            let x = pi * (self.duration_s - t_s) / r;
+            (
+                0.5 - 0.5 * x.cos(),
+                -0.5 * pi / r * x.sin(),
+                0.5 * (pi / r).powi(2) * x.cos(),
+            )
+        } else {
+            (1.0, 0.0, 0.0)
+        };
+        let t = t_s - r;
+        for term in &self.terms {
+            for j in 0..DOF {
+                let (amp, om, ph) = term[j];
+                let (s, c) = (om * t + ph).sin_cos();
+                let (f, df, ddf) = (amp * s, amp * om * c, -amp * om * om * s);
+                q[j] += w * f;
+                v[j] += dw * f + w * df;
+                a[j] += ddw * f + 2.0 * dw * df + w * ddf;
+            }
+        }
+        (q, v, a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits() -> ExcitationLimits {
+        ExcitationLimits {
+            min: [-3.0; DOF],
+            max: [3.0; DOF],
+            max_speed: [2.0; DOF],
+            max_accel: [10.0; DOF],
+        }
+    }
+
+    #[test]
+    fn excitation_respects_limits_and_starts_and_ends_at_rest() {
+        let q0 = [0.1, -1.5, 1.5, 0.0, 0.5, 0.0];
+        let ex = Excitation::new(&q0, &limits(), 30.0, 5, 2.0, 0.8).unwrap();
+        let (pq, pv, pa) = ex.peaks();
+        for j in 0..DOF {
+            assert!(pv[j] <= 0.8 * 2.0 + 1e-9 && pa[j] <= 0.8 * 10.0 + 1e-9);
+            assert!(q0[j] + pq[j] <= 3.0 && q0[j] - pq[j] >= -3.0);
+            // Some limit is active: the excitation uses the room it has.
+            assert!(pv[j] > 0.79 * 2.0 || pa[j] > 0.79 * 10.0 || pq[j] > 0.79 * 1.4);
+        }
+        assert_eq!(ex.at(0.0), q0);
+        let end = ex.at(30.0 - 1e-6);
+        assert!(end.iter().zip(&q0).all(|(a, b)| (a - b).abs() < 1e-6));
+    }
+
+    #[test]
+    fn excitation_rejects_a_start_outside_the_limits() {
+        let mut q0 = [0.0; DOF];
+        q0[2] = 3.5;
+        let e = Excitation::new(&q0, &limits(), 30.0, 5, 2.0, 0.8).unwrap_err();
+        assert!(matches!(e, Error::JointLimit { joint: 3, .. }), "{e}");
+    }
+
+    /// Identification recovers a known linear plant: a pure delay of one cycle,
+    /// `q_a(k+1) = q_c(k)`, whose exact inverse is `K_q1 = 1`, all other gains 0.
+    #[test]
+    fn identification_recovers_the_inverse_of_a_one_cycle_delay() {
+        let ex = Excitation::new(&[0.0; DOF], &limits(), 20.0, 6, 10.0, 0.5).unwrap();
+        let n = 2000;
+        let qc: Vec<Joints> = (0..n).map(|k| ex.at(k as f64 * 0.01)).collect();
+        let qa: Vec<Joints> = (0..n)
+            .map(|k| if k == 0 { qc[0] } else { qc[k - 1] })
+            .collect();
+        let log = LoopLog {
+            q_command: &qc,
+            q_actual: &qa,
+            tau: None,
+        };
+        let id = identify(&log, 5, 0.0).unwrap();
+        for j in 0..DOF {
+            assert!((id.gains.k_q[0][j] - 1.0).abs() < 1e-6, "{:?}", id.gains);
+            for i in 1..5 {
+                assert!(id.gains.k_q[i][j].abs() < 1e-6, "{:?}", id.gains);
+            }
+        }
+        assert!(id.residual_total_rad() < 1e-9);
+        let (best, scan) = identify_best(&log, 5, 0.0).unwrap();
+        assert_eq!(best.gains.n_d(), 1, "{scan:?}");
+    }
+
+    #[test]
+    fn identification_needs_excitation_and_consistent_lengths() {
+        let qc = vec![[0.0; DOF]; 500];
+        let log = LoopLog {
+            q_command: &qc,
+            q_actual: &qc,
+            tau: None,
+        };
+        assert!(identify(&log, 5, 0.0).is_err());
+        let short = LoopLog {
+            q_command: &qc[..10],
+            ..log
+        };
+        assert!(identify(&short, 5, 0.0).is_err());
+        let ragged = LoopLog {
+            q_actual: &qc[..400],
+            ..log
+        };
+        assert!(identify(&ragged, 5, 0.0).is_err());
+    }
+
+    #[test]
+    fn controller_applies_the_gains() {
+        let gains = FeedforwardGains {
+            k_q: vec![[2.0; DOF], [-0.5; DOF]],
+            k_tau: vec![[-0.01; DOF], [0.0; DOF], [0.0; DOF]],
+        };
+        let mut ff = JointFeedforward::new(gains).unwrap();
+        let qd = [[1.0; DOF], [1.1; DOF], [1.3; DOF]];
+        let tau = [[10.0; DOF]; 3];
+        let mut out = [0.0; DOF];
+        ff.command(&qd, &tau, &mut out);
+        let expect = 1.0 + 2.0 * 0.1 - 0.5 * 0.3 - 0.1;
+        assert!(out.iter().all(|v| (v - expect).abs() < 1e-12), "{out:?}");
+        ff.command(&qd, &[], &mut out);
+        assert!(out.iter().all(|v| (v - expect - 0.1).abs() < 1e-12));
+        let bad = FeedforwardGains {
+            k_q: vec![[f64::NAN; DOF]],
+            k_tau: vec![],
+        };
+        assert!(JointFeedforward::new(bad).is_err());
+    }
+
+    #[test]
+    fn lag_model_fit_recovers_dead_time_and_lag() {
+        let ex = Excitation::new(&[0.0; DOF], &limits(), 20.0, 6, 3.0, 0.5).unwrap();
+        let (n, dt, tau, d) = (1500, 0.012, 0.08, 2);
+        let qc: Vec<Joints> = (0..n).map(|k| ex.at(k as f64 * dt)).collect();
+        let alpha = 1.0 - (-dt / tau).exp();
+        let mut qa = vec![qc[0]; n];
+        for k in 0..n - 1 {
+            for j in 0..DOF {
+                qa[k + 1][j] = qa[k][j] + alpha * (qc[k.saturating_sub(d)][j] - qa[k][j]);
+            }
+        }
+        let log = LoopLog {
+            q_command: &qc,
+            q_actual: &qa,
+            tau: None,
+        };
+        let m = fit_lag_model(&log, dt, 5).unwrap();
+        assert_eq!(m.dead_time_cycles, d, "{m:?}");
+        assert!((m.time_constant_s - tau).abs() < 1e-4, "{m:?}");
+    }
+}
