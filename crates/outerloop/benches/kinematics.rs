@@ -55,6 +55,12 @@ fn bench(c: &mut Criterion) {
             robot.ik_nearest(black_box(&poses[k]), black_box(&qs[k]))
         })
     });
+    g.bench_function("ik_track", |b| {
+        b.iter(|| {
+            let k = pick();
+            robot.ik_track(black_box(&poses[k]), black_box(&qs[k]))
+        })
+    });
     g.bench_function("ik_dls_from_nearby", |b| {
         b.iter(|| {
             let k = pick();

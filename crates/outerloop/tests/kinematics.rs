@@ -340,3 +340,39 @@ fn non_finite_input_is_an_error_not_a_panic() {
         Err(Error::InvalidValue { .. })
     ));
 }
+
+/// Following a path: from a start near the true joints (away from singularities), the same-branch solver returns the
+/// true joints (as `ik_nearest` does) and always a solution that maps back to the pose.
+fn ik_track_matches_ik_nearest(robot: Robot, seed: u64) {
+    let mut runner = runner(5_000, seed);
+    let strategy = (joints_within(&robot), prop::array::uniform6(-0.02f64..0.02));
+    runner
+        .run(&strategy, |(q, dq)| {
+            // Away from singularities, where a 0.02 rad step cannot cross a branch boundary.
+            let (wrist, elbow, shoulder) = robot.opw.singularity_measures(&q);
+            prop_assume!(wrist > 0.05 && elbow > 0.05 && shoulder > 0.05);
+            let pose = robot.forward(&q);
+            let current: Joints = std::array::from_fn(|j| q[j] + dq[j]);
+            prop_assume!(robot.check_limits(&current).is_ok());
+            let t = robot.ik_track(&pose, &current).unwrap();
+            let n = robot.ik_nearest(&pose, &current).unwrap();
+            let (dp, dr) = pose_close(&robot.forward(&t), &pose);
+            prop_assert!(dp < 1e-9 && dr < 1e-9, "{dp} {dr}");
+            prop_assert!(
+                t.iter().zip(&n).all(|(a, b)| (a - b).abs() < 1e-9),
+                "track {t:?} nearest {n:?}"
+            );
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn kr6_2_ik_track_matches_ik_nearest() {
+    ik_track_matches_ik_nearest(kr6_2(), 31);
+}
+
+#[test]
+fn kr6_r900_sixx_ik_track_matches_ik_nearest() {
+    ik_track_matches_ik_nearest(kr6_r900_sixx(), 32);
+}

@@ -75,3 +75,40 @@ fn kinematics_allocate_nothing() {
         assert_eq!(n, 0, "{}: {n} allocations", robot.name);
     }
 }
+
+mod common;
+
+/// Every law's step, with every predictor and the feedforward, allocates nothing after a
+/// warm-up (the horizon n_d = 20 of the benchmark).
+#[test]
+fn every_law_step_allocates_nothing() {
+    let rig = common::rig::rig();
+    for mut law in common::rig::laws(&rig, 20) {
+        let mut d = common::rig::Driver::new(&rig, law.as_mut());
+        for _ in 0..300 {
+            d.step(&rig, law.as_mut());
+        }
+        let (n, ()) = allocations(|| {
+            for _ in 0..500 {
+                d.step(&rig, law.as_mut());
+            }
+        });
+        assert_eq!(n, 0, "{}: {n} allocations in 500 steps", law.name());
+        assert!(d.q.iter().all(|v| v.is_finite()), "{}", law.name());
+    }
+}
+
+#[test]
+fn feedforward_step_allocates_nothing() {
+    use outerloop::feedforward::Feedforward;
+    let mut ff = common::rig::feedforward(20);
+    let qd = [[0.1; 6]; 21];
+    let tau = [[1.0; 6]; 21];
+    let mut out = [0.0; 6];
+    let (n, ()) = allocations(|| {
+        for _ in 0..1000 {
+            ff.command(&qd, &tau, &mut out);
+        }
+    });
+    assert_eq!(n, 0);
+}

@@ -161,6 +161,50 @@ impl OpwParameters {
     /// Returns [`Error::OutOfReach`] when no solution exists and [`Error::InvalidValue`] for a
     /// non-finite pose.
     pub fn inverse(&self, pose: &Pose, wrist_hint_q4: f64) -> Result<IkSolutions> {
+        let p = self.prepare(pose)?;
+        let mut out = IkSolutions::EMPTY;
+        let hint4 = self.signs[3] * wrist_hint_q4 - self.offsets[3];
+        // Front (s1) and back (s2) reaching arm, each elbow up and down.
+        for back in [false, true] {
+            for elbow in [-1.0, 1.0] {
+                if let Some((t1, t2, t3)) = self.arm(&p, back, elbow) {
+                    self.push_wrist(&mut out, &p.rm, t1, t2, t3, hint4, None);
+                }
+            }
+        }
+        if out.is_empty() {
+            return Err(p.out_of_reach(self));
+        }
+        Ok(out)
+    }
+
+    /// The one solution on the same branch (front/back arm, elbow, wrist flip) as the
+    /// controller joints `like`, or `None` if that branch cannot reach the pose. About four
+    /// times cheaper than [`OpwParameters::inverse`]; for following a smooth path.
+    pub fn inverse_on_branch(&self, pose: &Pose, like: &Joints) -> Result<Option<Joints>> {
+        let p = self.prepare(pose)?;
+        let t = self.to_model(like);
+        let psi3 = self.psi3();
+        // Elbow: θ3 = −sgn·acos3 − ψ3 with acos3 ∈ [0, π].
+        let elbow = if wrap_angle(t[2] + psi3) > 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        // Arm: the wrist centre lies in front of axis 1 (along the rotated x) on the front branch.
+        let reach = self.c2 * t[1].sin() + self.k() * (t[1] + t[2] + psi3).sin() + self.a1;
+        let back = reach < 0.0;
+        // Wrist: the unflipped solution has θ5 ∈ [0, π].
+        let flipped = wrap_angle(t[4]) < 0.0;
+        let Some((t1, t2, t3)) = self.arm(&p, back, elbow) else {
+            return Ok(None);
+        };
+        let mut out = IkSolutions::EMPTY;
+        self.push_wrist(&mut out, &p.rm, t1, t2, t3, t[3], Some(flipped));
+        Ok(out.as_slice().first().copied())
+    }
+
+    fn prepare(&self, pose: &Pose) -> Result<Prepared> {
         let u = pose.translation.vector;
         if !(u.iter().all(|v| v.is_finite()) && pose.rotation.coords.iter().all(|v| v.is_finite()))
         {
@@ -170,58 +214,49 @@ impl OpwParameters {
                 reason: "pose must be finite",
             });
         }
-        let r = pose.rotation.to_rotation_matrix();
-        let rm = r.matrix();
+        let rm = *pose.rotation.to_rotation_matrix().matrix();
         let c = u - rm.column(2) * self.c4;
-        let (a1, a2, b, c1, c2) = (self.a1, self.a2, self.b, self.c1, self.c2);
-        let k2 = a2 * a2 + self.c3 * self.c3;
-        let k = k2.sqrt();
-        let psi3 = self.psi3();
-
+        let (a1, b) = (self.a1, self.b);
         let rho2 = c.x * c.x + c.y * c.y - b * b;
         let nx1 = rho2.max(0.0).sqrt() - a1;
-        let h = c.z - c1;
+        let h = c.z - self.c1;
         let s1_2 = nx1 * nx1 + h * h;
         let s2_2 = (nx1 + 2.0 * a1) * (nx1 + 2.0 * a1) + h * h;
-        let s1 = s1_2.sqrt();
-        let s2 = s2_2.sqrt();
-
         let base = c.y.atan2(c.x);
         let phi = b.atan2(nx1 + a1);
-        let theta1 = [base - phi, base + phi - PI];
-
-        let mut out = IkSolutions::EMPTY;
-        let hint4 = self.signs[3] * wrist_hint_q4 - self.offsets[3];
-        // Front (s1) and back (s2) reaching arm, each elbow up and down.
-        for (branch, (s, s_2)) in [(s1, s1_2), (s2, s2_2)].into_iter().enumerate() {
-            let Some(acos2) = clamped_acos((s_2 + c2 * c2 - k2) / (2.0 * s * c2)) else {
-                continue;
-            };
-            let Some(acos3) = clamped_acos((s_2 - c2 * c2 - k2) / (2.0 * c2 * k)) else {
-                continue;
-            };
-            let t1 = theta1[branch];
-            let lead = if branch == 0 {
-                nx1.atan2(h)
-            } else {
-                -(nx1 + 2.0 * a1).atan2(h)
-            };
-            for sgn in [-1.0, 1.0] {
-                let t2 = sgn * acos2 + lead;
-                let t3 = -sgn * acos3 - psi3;
-                self.push_wrist(&mut out, rm, t1, t2, t3, hint4);
-            }
-        }
-        if out.is_empty() {
-            return Err(Error::OutOfReach {
-                distance_m: s1.min(s2),
-                min_m: (c2 - k).abs(),
-                max_m: c2 + k,
-            });
-        }
-        Ok(out)
+        Ok(Prepared {
+            rm,
+            nx1,
+            h,
+            s_2: [s1_2, s2_2],
+            theta1: [base - phi, base + phi - PI],
+        })
     }
 
+    /// θ1..θ3 of one arm branch, if reachable.
+    fn arm(&self, p: &Prepared, back: bool, elbow: f64) -> Option<(f64, f64, f64)> {
+        let (a1, c2) = (self.a1, self.c2);
+        let k2 = self.a2 * self.a2 + self.c3 * self.c3;
+        let k = k2.sqrt();
+        let i = usize::from(back);
+        let s_2 = p.s_2[i];
+        let s = s_2.sqrt();
+        let acos2 = clamped_acos((s_2 + c2 * c2 - k2) / (2.0 * s * c2))?;
+        let acos3 = clamped_acos((s_2 - c2 * c2 - k2) / (2.0 * c2 * k))?;
+        let lead = if back {
+            -(p.nx1 + 2.0 * a1).atan2(p.h)
+        } else {
+            p.nx1.atan2(p.h)
+        };
+        Some((
+            p.theta1[i],
+            elbow * acos2 + lead,
+            -elbow * acos3 - self.psi3(),
+        ))
+    }
+
+    /// Pushes the wrist solutions for an arm: both flips, or only `only_flipped`'s.
+    #[allow(clippy::too_many_arguments)]
     fn push_wrist(
         &self,
         out: &mut IkSolutions,
@@ -230,6 +265,7 @@ impl OpwParameters {
         t2: f64,
         t3: f64,
         hint4: f64,
+        only_flipped: Option<bool>,
     ) {
         let r0c = wrist_base_rotation(t1, t2 + t3);
         let rce = r0c.matrix().transpose() * rm;
@@ -239,8 +275,12 @@ impl OpwParameters {
             let t5 = s5.atan2(c5);
             let t4 = rce[(1, 2)].atan2(rce[(0, 2)]);
             let t6 = rce[(2, 1)].atan2(-rce[(2, 0)]);
-            out.push(self.from_model(&[t1, t2, t3, t4, t5, t6]));
-            out.push(self.from_model(&[t1, t2, t3, t4 + PI, -t5, t6 + PI]));
+            if only_flipped != Some(true) {
+                out.push(self.from_model(&[t1, t2, t3, t4, t5, t6]));
+            }
+            if only_flipped != Some(false) {
+                out.push(self.from_model(&[t1, t2, t3, t4 + PI, -t5, t6 + PI]));
+            }
         } else {
             // Rz(θ4)·Ry(0 or π)·Rz(θ6): only θ4 + θ6 (θ5 = 0) or θ6 − θ4 (θ5 = π) is defined.
             let t4 = hint4;
@@ -251,6 +291,28 @@ impl OpwParameters {
                 let diff = rce[(1, 0)].atan2(-rce[(0, 0)]);
                 out.push(self.from_model(&[t1, t2, t3, t4, PI, diff + t4]));
             }
+        }
+    }
+}
+
+/// Quantities of one pose shared by every branch.
+struct Prepared {
+    rm: Matrix3<f64>,
+    nx1: f64,
+    h: f64,
+    /// Squared shoulder-to-wrist distances of the front and back arm.
+    s_2: [f64; 2],
+    /// θ1 of the front and back arm.
+    theta1: [f64; 2],
+}
+
+impl Prepared {
+    fn out_of_reach(&self, opw: &OpwParameters) -> Error {
+        let k = opw.k();
+        Error::OutOfReach {
+            distance_m: self.s_2[0].min(self.s_2[1]).sqrt(),
+            min_m: (opw.c2 - k).abs(),
+            max_m: opw.c2 + k,
         }
     }
 }

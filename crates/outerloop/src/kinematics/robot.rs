@@ -144,6 +144,32 @@ impl Robot {
         }
     }
 
+    /// Inverse kinematics for following a smooth path from `current`: the solution on
+    /// `current`'s branch (arm, elbow, wrist flip) when it lies within limits and no joint moves
+    /// more than 0.5 rad, else [`Robot::ik_nearest`]. Same result as `ik_nearest` away from
+    /// branch switches, at about a third of the cost.
+    pub fn ik_track(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        if current.iter().all(|v| v.is_finite())
+            && let Some(s) = self.opw.inverse_on_branch(pose, current)?
+        {
+            let mut q = [0.0; DOF];
+            let mut ok = true;
+            for j in 0..DOF {
+                match self.nearest_within(j, s[j], current[j]) {
+                    Ok(v) if (v - current[j]).abs() <= 0.5 => q[j] = v,
+                    _ => {
+                        ok = false;
+                        break;
+                    }
+                }
+            }
+            if ok {
+                return Ok(q);
+            }
+        }
+        self.ik_nearest(pose, current)
+    }
+
     /// The value `v + n·2π` nearest `near` within joint `j`'s limits, or the nearest value and
     /// the limit it violates.
     fn nearest_within(&self, j: usize, v: f64, near: f64) -> Result<f64, (f64, f64)> {

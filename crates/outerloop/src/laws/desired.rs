@@ -400,7 +400,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             if i == 0 {
                 x_d0 = x_d;
             }
-            let q = self.robot.ik_nearest(&x_d, &prev)?;
+            let q = self.robot.ik_track(&x_d, &prev)?;
             self.q_future[i] = q;
             prev = q;
         }
