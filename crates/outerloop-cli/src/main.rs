@@ -3,6 +3,7 @@
 //! Units at this edge follow the KUKA pendant (mm and degrees, `A B C` as Z-Y'-X'' Euler
 //! angles); `--json` prints SI units (m, rad) for machines. Inside, everything is SI.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
@@ -11,6 +12,9 @@ use outerloop::geometry::{pose_from_xyz_abc, xyz_abc_from_pose};
 use outerloop::kinematics::models;
 use outerloop::kinematics::{Joints, Robot};
 use serde::Serialize;
+
+mod plot;
+mod sim;
 
 #[derive(Parser)]
 #[command(
@@ -53,6 +57,85 @@ enum Command {
         #[arg(num_args = 6, value_names = ["X", "Y", "Z", "A", "B", "C"], allow_negative_numbers = true, required = true)]
         pose: Vec<f64>,
     },
+    /// Runs every law of a scenario (default: the paper's Fig. 5 cable experiment, built in)
+    /// and writes log.csv, summary.json and plots (errors.png, errors.svg).
+    Run {
+        /// Scenario file (TOML); without it the built-in fig5_cable.toml.
+        scenario: Option<PathBuf>,
+        /// Output folder (default: out/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Skip the plots.
+        #[arg(long)]
+        no_plot: bool,
+    },
+    /// Runs chosen laws of a scenario side by side.
+    Compare {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Law names (the scenario's `name` fields), comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        laws: Vec<String>,
+        /// Output folder (default: out/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Runs a parameter grid in parallel: one summary row per point and law (sweep.csv,
+    /// sweep.json).
+    Sweep {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// PATH=v1,v2,... with PATH a dotted path into the scenario, array entries by index:
+        /// `sensor.0.delay_ms=0,30,60`, `law.0.kp=[0.1,0.1,0.1],[0.3,0.3,0.3]`. Repeat for a grid.
+        #[arg(long = "param", required = true)]
+        params: Vec<String>,
+        /// Output folder (default: out/<scenario name>-sweep).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Closed-loop poles (eq. 14) of a law on a position-loop model, per sensing delay.
+    Stability(sim::StabilityArgs),
+    /// Writes an identification run (excitation trajectory) of a scenario's simulated robot as
+    /// log.csv for `identify`.
+    Excite {
+        /// Scenario file (TOML); without it the built-in fig5_cable.toml.
+        scenario: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "out/excitation")]
+        out: PathBuf,
+        /// Length, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration_s: f64,
+        /// Peak external joint torque to excite the force term, N·m (0: none).
+        #[arg(long, default_value_t = 0.0)]
+        torque_nm: f64,
+    },
+    /// Fits the feedforward of eq. 15 and the observer model from a joint log (columns
+    /// t_s, q_command_a1_rad..a6, q_actual_a1_rad..a6, optional tau_a1_nm..a6 and law).
+    Identify {
+        /// The log (CSV), e.g. from `outerloop excite` or a real robot.
+        log: PathBuf,
+        /// Parameter file to write (TOML; scenarios load it with `feedforward = "FILE"`).
+        #[arg(long, default_value = "params.toml")]
+        out: PathBuf,
+        /// Use the rows of this law only (default: the first law in the file).
+        #[arg(long)]
+        law: Option<String>,
+        /// Largest horizon n_d scanned.
+        #[arg(long, default_value_t = 20)]
+        max_n_d: usize,
+        /// Ridge regularisation.
+        #[arg(long, default_value_t = 1e-9)]
+        ridge: f64,
+    },
+    /// Plots a log.csv written by `run`.
+    Plot {
+        /// The log.
+        log: PathBuf,
+        /// Output folder (default: the log's folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -80,6 +163,55 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let near = near.map(|n| six("--near", &n)).transpose()?;
             ik(&load_robot(&robot)?, &six("pose", &pose)?, near, json)
+        }
+        Command::Run {
+            scenario,
+            out,
+            no_plot,
+        } => {
+            let out = out.unwrap_or_else(|| sim::default_out(scenario.as_deref()));
+            sim::run(scenario.as_deref(), &out, None, !no_plot)
+        }
+        Command::Compare {
+            scenario,
+            laws,
+            out,
+        } => {
+            let out = out.unwrap_or_else(|| sim::default_out(Some(&scenario)));
+            sim::run(Some(&scenario), &out, Some(&laws), true)
+        }
+        Command::Sweep {
+            scenario,
+            params,
+            out,
+        } => {
+            let out = out.unwrap_or_else(|| {
+                let mut o = sim::default_out(Some(&scenario)).into_os_string();
+                o.push("-sweep");
+                o.into()
+            });
+            sim::sweep(&scenario, &params, &out)
+        }
+        Command::Stability(a) => sim::stability(&a),
+        Command::Excite {
+            scenario,
+            out,
+            duration_s,
+            torque_nm,
+        } => sim::excite(scenario.as_deref(), &out, duration_s, torque_nm),
+        Command::Identify {
+            log,
+            out,
+            law,
+            max_n_d,
+            ridge,
+        } => sim::identify(&log, &out, law.as_deref(), max_n_d, ridge),
+        Command::Plot { log, out } => {
+            let out = out.unwrap_or_else(|| {
+                log.parent()
+                    .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+            });
+            sim::plot_log(&log, &out)
         }
     }
 }

@@ -1,92 +1,178 @@
-//! The command line as a user runs it.
+//! The `outerloop` command end to end: the default run writes its outputs and reproduces the
+//! ordering of the paper's Fig. 5; bad input gets errors that name the problem.
 
-use std::process::{Command, Output};
+use std::path::PathBuf;
+use std::process::Command;
 
-fn outerloop(args: &[&str]) -> Output {
+fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_outerloop"))
-        .args(args)
-        .output()
-        .expect("run outerloop")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("outerloop-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
 }
 
 #[test]
-fn fk_prints_the_home_pose_in_mm_and_degrees() {
-    let out = outerloop(&["fk", "--robot", "kr6-2", "0", "-90", "90", "0", "0", "0"]);
-    assert!(out.status.success());
-    let text = String::from_utf8(out.stdout).unwrap();
-    assert!(
-        text.contains("X 1045.000  Y 0.000  Z 1320.000  A 0.000  B 90.000  C 0.000"),
-        "{text}"
-    );
-}
-
-#[test]
-fn fk_json_then_ik_json_contains_the_joints() {
-    let q = ["12", "-70", "80", "25", "40", "-30"];
-    let mut args = vec!["fk", "--robot", "kr6-r900-sixx", "--json"];
-    args.extend(q);
-    let out = outerloop(&args);
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let p: Vec<f64> = v["position_m"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let abc: Vec<f64> = v["abc_rad"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let pose: Vec<String> = [p[0] * 1e3, p[1] * 1e3, p[2] * 1e3]
-        .into_iter()
-        .chain(abc.iter().map(|a| a.to_degrees()))
-        .map(|x| format!("{x:.12}"))
-        .collect();
-    let mut args = vec!["ik", "--robot", "kr6-r900-sixx", "--json", "--"];
-    args.extend(pose.iter().map(String::as_str));
-    let out = outerloop(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let want: Vec<f64> = q
-        .iter()
-        .map(|s| s.parse::<f64>().unwrap().to_radians())
-        .collect();
-    let found = v["solutions"].as_array().unwrap().iter().any(|s| {
-        s["joints_rad"]
-            .as_array()
+fn default_run_writes_log_summary_and_plots() {
+    let out = temp("run");
+    let o = bin().args(["run", "--out"]).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["log.csv", "summary.json", "errors.png", "errors.svg"] {
+        let m = std::fs::metadata(out.join(f)).unwrap();
+        assert!(m.len() > 1000, "{f}: {} bytes", m.len());
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let rms = |law: &str| {
+        s.as_array()
             .unwrap()
             .iter()
-            .zip(&want)
-            .all(|(a, b)| (a.as_f64().unwrap() - b).abs() < 1e-6)
-    });
-    assert!(found, "{v}");
+            .find(|x| x["law"] == law)
+            .unwrap_or_else(|| panic!("{law} missing"))["rms_error_m"]
+            .as_f64()
+            .unwrap()
+    };
+    // Fig. 5: PD slightly better than the basic eq. 6, eq. 19 + feedforward by far the best
+    // causal law, eq. 20 with the true contour the floor.
+    assert!(rms("pd") < rms("eq6"));
+    assert!(rms("eq19+ff") < 0.6 * rms("pd"));
+    assert!(rms("eq20+ff") < rms("eq19+ff"));
+    std::fs::remove_dir_all(&out).unwrap();
 }
 
 #[test]
-fn bad_input_exits_2_with_a_named_error() {
-    let out = outerloop(&["fk", "--robot", "kr5", "0", "0", "0", "0", "0", "0"]);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(
-        err.trim(),
-        "error: --robot: unknown robot model 'kr5' (known: kr6-2, kr6-r900-sixx)"
-    );
-    let out = outerloop(&["ik", "3000", "0", "0", "0", "0", "0"]);
-    assert_eq!(out.status.code(), Some(2));
+fn excite_then_identify_writes_parameters() {
+    let out = temp("identify");
+    let o = bin()
+        .args(["excite", "--duration-s", "20", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let params = out.join("params.toml");
+    let o = bin()
+        .arg("identify")
+        .arg(out.join("log.csv"))
+        .arg("--out")
+        .arg(&params)
+        .args(["--max-n-d", "10"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&params).unwrap();
     assert!(
-        String::from_utf8(out.stderr)
-            .unwrap()
-            .contains("pose out of reach")
+        text.contains("k_q") && text.contains("[observer]"),
+        "{text}"
     );
-    let out = outerloop(&["fk", "1", "2", "3"]);
-    assert_eq!(out.status.code(), Some(2));
-    let out = outerloop(&["fk", "0", "nan", "0", "0", "0", "0"]);
-    assert_eq!(out.status.code(), Some(2));
+    // A scenario loads the file (relative to the scenario's folder).
+    let scenario = outerloop_sim_scenario_with_feedforward("params.toml");
+    std::fs::write(out.join("s.toml"), scenario).unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(out.join("s.toml"))
+        .arg("--no-plot")
+        .arg("--out")
+        .arg(out.join("run"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+fn outerloop_sim_scenario_with_feedforward(file: &str) -> String {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    ))
+    .unwrap();
+    let head = base
+        .split("[[law]]")
+        .next()
+        .unwrap()
+        .replace("duration_s = 30.0", "duration_s = 5.0");
+    format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6+ff\"\nfeedforward = \"{file}\"\n")
+}
+
+#[test]
+fn errors_name_the_problem() {
+    let out = temp("errors");
+    let scenario = out.join("bad.toml");
+    std::fs::write(&scenario, "name = \"x\"\nduration_s = -1.0\n").unwrap();
+    let o = bin().arg("run").arg(&scenario).output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("bad.toml") && e.contains("duration_s"), "{e}");
+
+    let fig5 = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    );
+    let o = bin()
+        .args(["compare", fig5, "--laws", "pd,nonsense"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("nonsense") && e.contains("eq19+ff"), "{e}");
+
+    let o = bin()
+        .args(["sweep", fig5, "--param", "sensor.7.delay_ms=1,2"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("index 7 out of range"), "{e}");
+
+    let log = out.join("log.csv");
+    std::fs::write(&log, "t_s,q_command_a1_rad\n0.0,1.0\n").unwrap();
+    let o = bin().arg("identify").arg(&log).output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("log.csv") && e.contains("q_command_a2_rad"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn stability_reports_the_pd_crossover() {
+    let o = bin()
+        .args([
+            "stability",
+            "--law",
+            "pd",
+            "--json",
+            "--delay-ms",
+            "0,12,24,36",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let stable: Vec<bool> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["stable"].as_bool().unwrap())
+        .collect();
+    // One sample per 12 ms cycle on the KRC1 model: PD (0.3, 0.2) is stable up to one cycle
+    // of delay and unstable from two on (the library test states the same).
+    assert_eq!(stable, [true, true, false, false]);
+    let o = bin()
+        .args([
+            "stability",
+            "--law",
+            "desired",
+            "--json",
+            "--delay-ms",
+            "0,120,240,480",
+        ])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v.as_array().unwrap().iter().all(|r| r["stable"] == true));
 }

@@ -266,7 +266,11 @@ impl Driver {
                 lookahead,
             },
         }];
-        let samples: &[SensorSample] = if self.k.is_multiple_of(2) { &sample } else { &[] };
+        let samples: &[SensorSample] = if self.k.is_multiple_of(2) {
+            &sample
+        } else {
+            &[]
+        };
         let input = CycleInput {
             k: self.k,
             t_ns: t,

@@ -1,0 +1,204 @@
+//! Plots in the style of the paper's Fig. 5: the radial position of the cable and of the tool,
+//! and the control error over time, one line per law. PNG (with the bundled DejaVu Sans) and
+//! SVG.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, anyhow};
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+
+/// `(t s, tool radius m, cable radius m (NaN: unknown), signed error m)` of one cycle.
+pub type Point = (f64, f64, f64, f64);
+
+/// One law's series.
+pub struct Series {
+    /// Law name.
+    pub law: String,
+    /// One point per cycle.
+    pub points: Vec<Point>,
+}
+
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+fn colour(i: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(0, 114, 178),
+        RGBColor(213, 94, 0),
+        RGBColor(0, 158, 115),
+        RGBColor(204, 121, 167),
+        RGBColor(230, 159, 0),
+        RGBColor(86, 180, 233),
+        RGBColor(120, 120, 120),
+        RGBColor(240, 228, 66),
+    ];
+    C[i % C.len()]
+}
+
+/// Writes `stem.png` and `stem.svg` in `dir`.
+/// The error axis is scaled to the points after `from_s` (the start-up transient may leave it).
+pub fn write(dir: &Path, stem: &str, title: &str, series: &[Series], from_s: f64) -> Result<()> {
+    register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow!("bundled font could not be loaded"))?;
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = BitMapBackend::new(&png, (1200, 800)).into_drawing_area();
+        draw(&root, title, series, from_s).with_context(|| png.display().to_string())?;
+        root.present()
+            .map_err(|e| anyhow!("{}: {e}", png.display()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (1200, 800)).into_drawing_area();
+        draw(&root, title, series, from_s).with_context(|| svg.display().to_string())?;
+        root.present()
+            .map_err(|e| anyhow!("{}: {e}", svg.display()))?;
+    }
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    series: &[Series],
+    from_s: f64,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 26)).map_err(err)?;
+    let (top, bottom) = root.split_vertically(390);
+    let t_max = series
+        .iter()
+        .flat_map(|s| s.points.last().map(|p| p.0))
+        .fold(1e-3, f64::max);
+    let finite = |v: f64| v.is_finite();
+    let range = |f: &dyn Fn(&Point) -> f64| {
+        let (lo, hi) = series
+            .iter()
+            .flat_map(|s| s.points.iter().filter(|p| p.0 >= from_s).map(f))
+            .filter(|v| finite(*v))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            });
+        if lo.is_finite() {
+            let pad = ((hi - lo) * 0.05).max(1e-6);
+            (lo - pad, hi + pad)
+        } else {
+            (-1.0, 1.0)
+        }
+    };
+    // Radial positions in mm.
+    let (r0, r1) = {
+        let a = range(&|p| p.1 * 1e3);
+        let b = range(&|p| p.2 * 1e3);
+        (a.0.min(b.0), a.1.max(b.1))
+    };
+    let mut lines: Vec<Line> = Vec::new();
+    if let Some(first) = series.first() {
+        lines.push(Line {
+            label: "cable (truth)".into(),
+            colour: BLACK,
+            width: 2,
+            points: first
+                .points
+                .iter()
+                .filter(|p| p.2.is_finite())
+                .map(|p| (p.0, p.2 * 1e3))
+                .collect(),
+        });
+    }
+    for (i, s) in series.iter().enumerate() {
+        lines.push(Line {
+            label: format!("tool, {}", s.law),
+            colour: colour(i),
+            width: 1,
+            points: s.points.iter().map(|p| (p.0, p.1 * 1e3)).collect(),
+        });
+    }
+    panel(
+        &top,
+        "radial position",
+        "radius (mm)",
+        t_max,
+        (r0, r1),
+        &lines,
+    )
+    .map_err(err)?;
+    let lines: Vec<Line> = series
+        .iter()
+        .enumerate()
+        .map(|(i, s)| Line {
+            label: s.law.clone(),
+            colour: colour(i),
+            width: 1,
+            points: s
+                .points
+                .iter()
+                .filter(|p| p.3.is_finite())
+                .map(|p| (p.0, p.3 * 1e3))
+                .collect(),
+        })
+        .collect();
+    let caption =
+        format!("control error (true sensor value − desired), scaled from t = {from_s} s");
+    panel(
+        &bottom,
+        &caption,
+        "error (mm)",
+        t_max,
+        range(&|p| p.3 * 1e3),
+        &lines,
+    )
+    .map_err(err)?;
+    Ok(())
+}
+
+/// One labelled line of a panel.
+struct Line {
+    label: String,
+    colour: RGBColor,
+    width: u32,
+    points: Vec<(f64, f64)>,
+}
+
+/// A time plot with labelled axes and a legend.
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    y_desc: &str,
+    t_max: f64,
+    (y0, y1): (f64, f64),
+    lines: &[Line],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut chart = ChartBuilder::on(area)
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(80)
+        .caption(caption, ("sans-serif", 20))
+        .build_cartesian_2d(0.0..t_max, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .draw()?;
+    for l in lines {
+        let c = l.colour;
+        chart
+            .draw_series(LineSeries::new(
+                l.points.iter().copied(),
+                c.stroke_width(l.width),
+            ))?
+            .label(l.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+}

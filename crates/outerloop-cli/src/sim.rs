@@ -1,0 +1,746 @@
+//! Simulation commands: run, compare, sweep, stability, excite, identify, plot.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use outerloop::feedforward::LoopLog;
+use outerloop::kinematics::{DOF, Joints};
+use outerloop::stability::{LoopLaw, PlantModel, analyse};
+use outerloop_sim::inner::{IdentifySettings, InnerLoopParams, excitation_run};
+use outerloop_sim::output::{write_log, write_summary};
+use outerloop_sim::runner::{LogRow, Summary};
+use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
+use rayon::prelude::*;
+
+use crate::plot::{self, Series};
+
+/// A scenario and the name its errors use.
+pub struct Loaded {
+    pub scenario: Scenario,
+    pub file: String,
+}
+
+/// The scenario at `path`, or the built-in Fig. 5 cable experiment.
+pub fn load(path: Option<&Path>) -> Result<Loaded> {
+    match path {
+        Some(p) => Ok(Loaded {
+            scenario: Scenario::load(p)?,
+            file: p.display().to_string(),
+        }),
+        None => {
+            let file = "<built-in fig5_cable.toml>".to_owned();
+            Ok(Loaded {
+                scenario: Scenario::parse(PAPER_CABLE, &file)?,
+                file,
+            })
+        }
+    }
+}
+
+/// Runs the scenario's laws (all, or those named in `only`) and returns rows and summaries.
+pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<(Vec<LogRow>, Summary)>> {
+    let s = &l.scenario;
+    let built = s.build(&l.file)?;
+    if s.law.is_empty() {
+        bail!("{}: the scenario lists no [[law]]", l.file);
+    }
+    if let Some(names) = only {
+        for n in names {
+            if !s.law.iter().any(|x| &x.display_name() == n) {
+                let have: Vec<String> = s.law.iter().map(|x| x.display_name()).collect();
+                bail!(
+                    "{}: no law named \"{n}\" (the scenario has: {})",
+                    l.file,
+                    have.join(", ")
+                );
+            }
+        }
+    }
+    let specs: Vec<(usize, _)> = s
+        .law
+        .iter()
+        .enumerate()
+        .filter(|(_, x)| only.is_none_or(|n| n.contains(&x.display_name())))
+        .collect();
+    specs
+        .par_iter()
+        .map(|(i, spec)| {
+            let mut law = spec.build(
+                s,
+                &built.sim,
+                built.reference,
+                &l.file,
+                &format!("law[{i}]"),
+            )?;
+            let r = built.sim.run(law.as_mut());
+            Ok((r.rows, r.summary))
+        })
+        .collect()
+}
+
+/// Prints the summary table.
+pub fn print_table(summaries: &[Summary]) {
+    println!(
+        "{:<16} {:>10} {:>10} {:>12} {:>7} {:>10}  fault",
+        "law", "rms mm", "max mm", "final rms mm", "stable", "saturated"
+    );
+    for s in summaries {
+        println!(
+            "{:<16} {:>10.3} {:>10.3} {:>12.3} {:>7} {:>10}  {}",
+            s.law,
+            s.rms_error_m * 1e3,
+            s.max_error_m * 1e3,
+            s.final_rms_error_m * 1e3,
+            if s.stable { "yes" } else { "NO" },
+            s.saturated_cycles,
+            s.fault.as_deref().unwrap_or("")
+        );
+    }
+}
+
+fn sensor_unit(s: &Scenario) -> &'static str {
+    match s.sensor.get(s.task.sensor).map(|x| x.kind.as_str()) {
+        Some("force") => "n",
+        _ => "m",
+    }
+}
+
+/// Writes log.csv, summary.json and the plots into `out`.
+pub fn write_outputs(
+    l: &Loaded,
+    out: &Path,
+    runs: &[(Vec<LogRow>, Summary)],
+    plots: bool,
+) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    let log = out.join("log.csv");
+    let f = std::fs::File::create(&log).with_context(|| log.display().to_string())?;
+    let named: Vec<(&str, &[LogRow])> = runs
+        .iter()
+        .map(|(rows, s)| (s.law.as_str(), rows.as_slice()))
+        .collect();
+    write_log(std::io::BufWriter::new(f), sensor_unit(&l.scenario), &named)
+        .with_context(|| log.display().to_string())?;
+    let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
+    write_summary(&out.join("summary.json"), &summaries)
+        .with_context(|| out.join("summary.json").display().to_string())?;
+    if plots {
+        let desired = l.scenario.task.desired[0];
+        let series: Vec<Series> = runs
+            .iter()
+            .map(|(rows, s)| {
+                series_from(
+                    &s.law,
+                    rows.iter()
+                        .map(|r| (r.t_ns as f64 * 1e-9, r.x_actual, r.true_value)),
+                    desired,
+                )
+            })
+            .collect();
+        plot::write(
+            out,
+            "errors",
+            &l.scenario.name,
+            &series,
+            l.scenario.metrics.startup_s,
+        )?;
+    }
+    Ok(())
+}
+
+/// Plot series from `(t, x_actual, true sensor value)`: with the tool's x axis pointing
+/// radially inwards (as in the cable scenarios) the cable lies at `r_tool + s_true`.
+fn series_from(law: &str, rows: impl Iterator<Item = PlotRow>, desired: f64) -> Series {
+    Series {
+        law: law.to_owned(),
+        points: rows
+            .map(|(t, x, s)| {
+                let r = x.x.hypot(x.y);
+                (t, r, r + s, s - desired)
+            })
+            .collect(),
+    }
+}
+
+/// `outerloop run` / `compare`.
+pub fn run(
+    scenario: Option<&Path>,
+    out: &Path,
+    only: Option<&[String]>,
+    plots: bool,
+) -> Result<()> {
+    let l = load(scenario)?;
+    let t = std::time::Instant::now();
+    let runs = run_laws(&l, only)?;
+    let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
+    println!(
+        "{} ({} s simulated, {:.1} s wall)",
+        l.scenario.name,
+        l.scenario.duration_s,
+        t.elapsed().as_secs_f64()
+    );
+    print_table(&summaries);
+    write_outputs(&l, out, &runs, plots)?;
+    println!(
+        "wrote {}/log.csv, summary.json{}",
+        out.display(),
+        if plots {
+            ", errors.png, errors.svg"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}
+
+/// Sets `path` (dotted; array indices as numbers, e.g. `law.0.kp` or `sensor.0.delay_ms`) in a
+/// TOML document to `value` (parsed as TOML: a number, boolean, array or quoted string;
+/// anything else is taken as a string).
+fn set_path(doc: &mut toml::Value, path: &str, value: &str) -> Result<()> {
+    let v: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.to_owned()));
+    let mut cur = doc;
+    let parts: Vec<&str> = path.split('.').collect();
+    for (i, p) in parts.iter().enumerate() {
+        let last = i + 1 == parts.len();
+        cur = match cur {
+            toml::Value::Table(t) => {
+                if last {
+                    t.insert((*p).to_owned(), v);
+                    return Ok(());
+                }
+                t.entry((*p).to_owned())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            }
+            toml::Value::Array(a) => {
+                let idx: usize = p
+                    .parse()
+                    .with_context(|| format!("--param {path}: \"{p}\" must be an array index"))?;
+                let n = a.len();
+                let slot = a.get_mut(idx).with_context(|| {
+                    format!("--param {path}: index {idx} out of range (length {n})")
+                })?;
+                if last {
+                    *slot = v;
+                    return Ok(());
+                }
+                slot
+            }
+            _ => bail!("--param {path}: \"{p}\" is not inside a table or array"),
+        };
+    }
+    bail!("--param: empty path")
+}
+
+/// One grid point's parameter values and the summaries of its laws.
+type SweepPoint = (Vec<(String, String)>, Vec<Summary>);
+
+/// A log row for plotting: time, actual position, true sensor value.
+type PlotRow = (f64, nalgebra::Vector3<f64>, f64);
+
+/// `outerloop sweep`.
+pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(scenario).with_context(|| scenario.display().to_string())?;
+    let base: toml::Value =
+        toml::from_str(&text).with_context(|| format!("{}: not valid TOML", scenario.display()))?;
+    let mut axes: Vec<(String, Vec<String>)> = Vec::new();
+    for p in params {
+        let (path, values) = p
+            .split_once('=')
+            .with_context(|| format!("--param {p}: expected PATH=v1,v2,..."))?;
+        let vals = split_values(values);
+        if vals.is_empty() {
+            bail!("--param {p}: no values");
+        }
+        axes.push((path.to_owned(), vals));
+    }
+    // Cartesian product of the axes.
+    let mut points: Vec<Vec<(String, String)>> = vec![Vec::new()];
+    for (path, vals) in &axes {
+        points = points
+            .into_iter()
+            .flat_map(|pt| {
+                vals.iter().map(move |v| {
+                    let mut q = pt.clone();
+                    q.push((path.clone(), v.clone()));
+                    q
+                })
+            })
+            .collect();
+    }
+    let file = scenario.display().to_string();
+    let mut prepared = Vec::with_capacity(points.len());
+    for pt in &points {
+        let mut doc = base.clone();
+        for (p, v) in pt {
+            set_path(&mut doc, p, v)?;
+        }
+        let text = toml::to_string(&doc)?;
+        let label: Vec<String> = pt.iter().map(|(p, v)| format!("{p}={v}")).collect();
+        let s = Scenario::parse(&text, &format!("{file} [{}]", label.join(", ")))?;
+        prepared.push((pt.clone(), s));
+    }
+    let bar = ProgressBar::new(prepared.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} points, {elapsed} elapsed, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let results: Vec<Result<SweepPoint>> = prepared
+        .into_par_iter()
+        .map(|(pt, s)| {
+            let l = Loaded {
+                file: file.clone(),
+                scenario: s,
+            };
+            let r = run_laws(&l, None).map(|runs| (pt, runs.into_iter().map(|r| r.1).collect()));
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    let csv_path = out.join("sweep.csv");
+    let mut w =
+        csv::Writer::from_path(&csv_path).with_context(|| csv_path.display().to_string())?;
+    let mut head: Vec<String> = axes.iter().map(|a| a.0.clone()).collect();
+    head.extend(
+        [
+            "law",
+            "rms_error_m",
+            "max_error_m",
+            "final_rms_error_m",
+            "stable",
+            "saturated_cycles",
+            "fault",
+        ]
+        .map(str::to_owned),
+    );
+    w.write_record(&head)?;
+    let mut json = Vec::new();
+    println!("{}", head.join("\t"));
+    for r in results {
+        let (pt, sums) = r?;
+        for s in sums {
+            let mut rec: Vec<String> = pt.iter().map(|(_, v)| v.clone()).collect();
+            rec.extend([
+                s.law.clone(),
+                format!("{:.9}", s.rms_error_m),
+                format!("{:.9}", s.max_error_m),
+                format!("{:.9}", s.final_rms_error_m),
+                s.stable.to_string(),
+                s.saturated_cycles.to_string(),
+                s.fault.clone().unwrap_or_default(),
+            ]);
+            println!("{}", rec.join("\t"));
+            w.write_record(&rec)?;
+            let params: BTreeMap<String, String> = pt.iter().cloned().collect();
+            json.push(serde_json::json!({ "params": params, "summary": s }));
+        }
+    }
+    w.flush()?;
+    std::fs::write(
+        out.join("sweep.json"),
+        serde_json::to_string_pretty(&json)? + "\n",
+    )?;
+    println!("wrote {}/sweep.csv, sweep.json", out.display());
+    Ok(())
+}
+
+/// Splits `v1,v2,...` at top-level commas (arrays like `[0.3,0.3,0.3]` stay whole).
+fn split_values(s: &str) -> Vec<String> {
+    let (mut out, mut depth, mut cur) = (Vec::new(), 0i32, String::new());
+    for c in s.chars() {
+        match c {
+            '[' => depth += 1,
+            ']' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(std::mem::take(&mut cur).trim().to_owned());
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(c);
+    }
+    if !cur.trim().is_empty() {
+        out.push(cur.trim().to_owned());
+    }
+    out
+}
+
+/// Settings of `outerloop stability`.
+#[derive(clap::Args)]
+pub struct StabilityArgs {
+    /// `desired` (eq. 6/13 with the measured pose), `commanded` (eq. 16) or `pd` (eq. 1).
+    #[arg(long, default_value = "desired")]
+    pub law: String,
+    /// PD gain K_p.
+    #[arg(long, default_value_t = 0.3)]
+    pub kp: f64,
+    /// PD gain K_d.
+    #[arg(long, default_value_t = 0.2)]
+    pub kd: f64,
+    /// Eq. 16: k_Δ, cycles.
+    #[arg(long, default_value_t = 7)]
+    pub k_delta: usize,
+    /// Sensor gain error κ (true gain × estimate).
+    #[arg(long, default_value_t = 1.0)]
+    pub kappa: f64,
+    /// Timing error of the assumed sensing instant, ms (assumed − true).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub offset_ms: f64,
+    /// Sensing delays, ms (multiples of the cycle), comma-separated.
+    #[arg(
+        long = "delay-ms",
+        value_delimiter = ',',
+        default_value = "0,12,24,36,48,60,120,240"
+    )]
+    pub delays_ms: Vec<f64>,
+    /// Control cycle, ms.
+    #[arg(long, default_value_t = 12.0)]
+    pub cycle_ms: f64,
+    /// Dead time of the position loop, cycles.
+    #[arg(long, default_value_t = 1)]
+    pub dead_time_cycles: usize,
+    /// First lag (filter), ms.
+    #[arg(long, default_value_t = 24.0)]
+    pub filter_ms: f64,
+    /// Second lag (position loop), ms.
+    #[arg(long, default_value_t = 44.0)]
+    pub loop_ms: f64,
+    /// JSON output.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `outerloop stability`.
+pub fn stability(a: &StabilityArgs) -> Result<()> {
+    let plant = PlantModel {
+        cycle_s: a.cycle_ms * 1e-3,
+        dead_time_cycles: a.dead_time_cycles,
+        filter_time_constant_s: a.filter_ms * 1e-3,
+        loop_time_constant_s: a.loop_ms * 1e-3,
+    };
+    if !(a.cycle_ms.is_finite() && a.cycle_ms > 0.0) {
+        bail!("--cycle-ms {}: must be positive", a.cycle_ms);
+    }
+    let law = match a.law.as_str() {
+        "desired" => LoopLaw::DesiredMeasured,
+        "commanded" => LoopLaw::DesiredCommanded { k_delta: a.k_delta },
+        "pd" => LoopLaw::Pd { kp: a.kp, kd: a.kd },
+        other => bail!("--law {other}: use desired, commanded or pd"),
+    };
+    let mut rows = Vec::new();
+    for &d in &a.delays_ms {
+        let cycles = d / a.cycle_ms;
+        if !(cycles >= 0.0 && (cycles - cycles.round()).abs() < 1e-9) {
+            bail!(
+                "--delay-ms {d}: must be a non-negative multiple of the {} ms cycle",
+                a.cycle_ms
+            );
+        }
+        let r = analyse(
+            &plant,
+            law,
+            cycles.round() as usize,
+            a.kappa,
+            a.offset_ms / a.cycle_ms,
+        )?;
+        rows.push((d, r));
+    }
+    if a.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|(d, r)| {
+                serde_json::json!({"delay_ms": d, "spectral_radius": r.spectral_radius, "stable": r.stable, "order": r.order})
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "law {} κ = {} Δt = {} ms on plant: {} ms cycle, {} dead cycles, lags {} + {} ms",
+        a.law, a.kappa, a.offset_ms, a.cycle_ms, a.dead_time_cycles, a.filter_ms, a.loop_ms
+    );
+    println!(
+        "{:>10} {:>16} {:>8}",
+        "delay ms", "spectral radius", "stable"
+    );
+    for (d, r) in rows {
+        println!(
+            "{:>10} {:>16.6} {:>8}",
+            d,
+            r.spectral_radius,
+            if r.stable { "yes" } else { "NO" }
+        );
+    }
+    Ok(())
+}
+
+/// `outerloop excite`: the identification run on the scenario's simulated plant, written as a
+/// log in the format `identify` reads.
+pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f64) -> Result<()> {
+    let l = load(scenario)?;
+    let b = l.scenario.build(&l.file)?;
+    let settings = IdentifySettings {
+        duration_s,
+        with_torque: torque_nm > 0.0,
+        ..IdentifySettings::default()
+    };
+    let rec = excitation_run(
+        &b.sim.robot,
+        &b.sim.plant,
+        &b.sim.q0,
+        &settings,
+        torque_nm,
+        b.sim.seed,
+    )?;
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    let path = out.join("log.csv");
+    let mut w = csv::Writer::from_path(&path).with_context(|| path.display().to_string())?;
+    let mut head = vec!["law".to_owned(), "k".to_owned(), "t_s".to_owned()];
+    for p in ["q_command", "q_actual"] {
+        head.extend((1..=DOF).map(|j| format!("{p}_a{j}_rad")));
+    }
+    head.extend((1..=DOF).map(|j| format!("tau_a{j}_nm")));
+    w.write_record(&head)?;
+    let dt = b.sim.plant.cycle_ns as f64 * 1e-9;
+    for k in 0..rec.q_command.len() {
+        let mut r = vec![
+            "excitation".to_owned(),
+            k.to_string(),
+            format!("{:.6}", k as f64 * dt),
+        ];
+        r.extend(
+            rec.q_command[k]
+                .iter()
+                .chain(&rec.q_actual[k])
+                .chain(&rec.tau[k])
+                .map(|v| format!("{v:.12}")),
+        );
+        w.write_record(&r)?;
+    }
+    w.flush()?;
+    println!(
+        "wrote {} ({} cycles of excitation, {} ms cycle)",
+        path.display(),
+        rec.q_command.len(),
+        dt * 1e3
+    );
+    Ok(())
+}
+
+/// Columns of a joint log: commanded and actual joints, optional torques, times.
+struct JointLog {
+    t_s: Vec<f64>,
+    q_command: Vec<Joints>,
+    q_actual: Vec<Joints>,
+    tau: Option<Vec<Joints>>,
+}
+
+fn read_joint_log(path: &Path, law: Option<&str>) -> Result<JointLog> {
+    let name = path.display().to_string();
+    let mut r = csv::Reader::from_path(path).with_context(|| name.clone())?;
+    let head = r.headers().with_context(|| name.clone())?.clone();
+    let col = |c: &str| head.iter().position(|h| h == c);
+    let need = |c: String| col(&c).with_context(|| format!("{name}: missing column \"{c}\""));
+    let qc: Vec<usize> = (1..=DOF)
+        .map(|j| need(format!("q_command_a{j}_rad")))
+        .collect::<Result<_>>()?;
+    let qa: Vec<usize> = (1..=DOF)
+        .map(|j| need(format!("q_actual_a{j}_rad")))
+        .collect::<Result<_>>()?;
+    let tau: Option<Vec<usize>> = (1..=DOF).map(|j| col(&format!("tau_a{j}_nm"))).collect();
+    let t = need("t_s".to_owned())?;
+    let law_col = col("law");
+    let mut log = JointLog {
+        t_s: Vec::new(),
+        q_command: Vec::new(),
+        q_actual: Vec::new(),
+        tau: tau.as_ref().map(|_| Vec::new()),
+    };
+    let mut first_law: Option<String> = None;
+    for (i, rec) in r.records().enumerate() {
+        let rec = rec.with_context(|| format!("{name}: row {}", i + 2))?;
+        if let Some(c) = law_col {
+            let this = rec.get(c).unwrap_or("");
+            match (law, &first_law) {
+                (Some(want), _) if this != want => continue,
+                (None, Some(f)) if this != f => continue,
+                (None, None) => first_law = Some(this.to_owned()),
+                _ => {}
+            }
+        }
+        let num = |c: usize, what: &str| -> Result<f64> {
+            let s = rec.get(c).unwrap_or("");
+            s.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| {
+                    format!(
+                        "{name}: row {}, column {what}: \"{s}\" is not a finite number",
+                        i + 2
+                    )
+                })
+        };
+        log.t_s.push(num(t, "t_s")?);
+        let mut a = [0.0; DOF];
+        let mut b = [0.0; DOF];
+        for j in 0..DOF {
+            a[j] = num(qc[j], &head[qc[j]])?;
+            b[j] = num(qa[j], &head[qa[j]])?;
+        }
+        log.q_command.push(a);
+        log.q_actual.push(b);
+        if let (Some(cols), Some(v)) = (&tau, log.tau.as_mut()) {
+            let mut x = [0.0; DOF];
+            for j in 0..DOF {
+                x[j] = num(cols[j], &head[cols[j]])?;
+            }
+            v.push(x);
+        }
+    }
+    if log.t_s.len() < 2 {
+        bail!(
+            "{name}: {} rows{}; need a run of many cycles",
+            log.t_s.len(),
+            law.map(|l| format!(" for law \"{l}\"")).unwrap_or_default()
+        );
+    }
+    Ok(log)
+}
+
+/// `outerloop identify`.
+pub fn identify(
+    log_path: &Path,
+    out: &Path,
+    law: Option<&str>,
+    max_n_d: usize,
+    ridge: f64,
+) -> Result<()> {
+    let log = read_joint_log(log_path, law)?;
+    let dt = (log.t_s[log.t_s.len() - 1] - log.t_s[0]) / (log.t_s.len() - 1) as f64;
+    for w in log.t_s.windows(2) {
+        if ((w[1] - w[0]) - dt).abs() > 1e-4 {
+            bail!(
+                "{}: rows at t = {} s and {} s are not one {:.3} ms cycle apart: identification needs consecutive cycles",
+                log_path.display(),
+                w[0],
+                w[1],
+                dt * 1e3
+            );
+        }
+    }
+    let p = InnerLoopParams::fit(
+        &LoopLog {
+            q_command: &log.q_command,
+            q_actual: &log.q_actual,
+            tau: log.tau.as_deref(),
+        },
+        dt,
+        max_n_d,
+        ridge,
+    )
+    .with_context(|| format!("{}: identification", log_path.display()))?;
+    let mut f = std::fs::File::create(out).with_context(|| out.display().to_string())?;
+    f.write_all(p.to_toml().as_bytes())
+        .with_context(|| out.display().to_string())?;
+    println!(
+        "{} cycles at {:.3} ms: recommended n_d = {}{}",
+        log.t_s.len(),
+        dt * 1e3,
+        p.n_d,
+        if p.k_tau.is_empty() {
+            ""
+        } else {
+            " (with force term)"
+        }
+    );
+    println!(
+        "{:>6} {:>16} {:>16}",
+        "joint", "q_c−q_a rms rad", "residual rad"
+    );
+    for j in 0..DOF {
+        println!(
+            "{:>6} {:>16.3e} {:>16.3e}",
+            format!("A{}", j + 1),
+            p.fit.target_rms_rad[j],
+            p.fit.residual_rad[j]
+        );
+    }
+    println!("residual per horizon (n_d: rad):");
+    for (n, r) in &p.fit.scan {
+        print!(" {n}: {r:.2e}");
+    }
+    println!();
+    println!(
+        "observer model: {} dead cycles + {:.1} ms lag (rms {:.2e} rad)",
+        p.observer.dead_time_cycles, p.observer.time_constant_ms, p.observer.rms_error_rad
+    );
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+/// `outerloop plot`: the plots of a `log.csv` written by `run`.
+pub fn plot_log(log_path: &Path, out: &Path) -> Result<()> {
+    let name = log_path.display().to_string();
+    let mut r = csv::Reader::from_path(log_path).with_context(|| name.clone())?;
+    let head = r.headers().with_context(|| name.clone())?.clone();
+    let col = |c: &str| {
+        head.iter()
+            .position(|h| h == c)
+            .with_context(|| format!("{name}: missing column \"{c}\""))
+    };
+    let (cl, ct, cx, cy) = (
+        col("law")?,
+        col("t_s")?,
+        col("x_actual_x_m")?,
+        col("x_actual_y_m")?,
+    );
+    let cs = head
+        .iter()
+        .position(|h| h.starts_with("true_value_"))
+        .with_context(|| format!("{name}: missing column \"true_value_m\""))?;
+    let mut by_law: Vec<(String, Vec<PlotRow>)> = Vec::new();
+    for (i, rec) in r.records().enumerate() {
+        let rec = rec.with_context(|| format!("{name}: row {}", i + 2))?;
+        let f = |c: usize| {
+            rec.get(c)
+                .and_then(|s| s.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        let law = rec.get(cl).unwrap_or("").to_owned();
+        if by_law.last().is_none_or(|l| l.0 != law) {
+            by_law.push((law, Vec::new()));
+        }
+        if let Some(last) = by_law.last_mut() {
+            last.1
+                .push((f(ct), nalgebra::Vector3::new(f(cx), f(cy), 0.0), f(cs)));
+        }
+    }
+    if by_law.is_empty() {
+        bail!("{name}: no rows");
+    }
+    let series: Vec<Series> = by_law
+        .into_iter()
+        .map(|(law, rows)| series_from(&law, rows.into_iter(), 0.0))
+        .collect();
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    plot::write(out, "errors", &name, &series, 0.0)?;
+    println!("wrote {}/errors.png, errors.svg", out.display());
+    Ok(())
+}
+
+/// Default output folder for a scenario.
+pub fn default_out(scenario: Option<&Path>) -> PathBuf {
+    let stem = scenario
+        .and_then(|p| p.file_stem())
+        .map_or("fig5_cable".to_owned(), |s| {
+            s.to_string_lossy().into_owned()
+        });
+    PathBuf::from("out").join(stem)
+}
