@@ -62,7 +62,7 @@ enum Command {
     Run {
         /// Scenario file (TOML); without it the built-in fig5_cable.toml.
         scenario: Option<PathBuf>,
-        /// Output folder (default: out/<scenario name>).
+        /// Output folder (default: `out/<scenario name>`).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Skip the plots.
@@ -76,7 +76,7 @@ enum Command {
         /// Law names (the scenario's `name` fields), comma-separated.
         #[arg(long, value_delimiter = ',', required = true)]
         laws: Vec<String>,
-        /// Output folder (default: out/<scenario name>).
+        /// Output folder (default: `out/<scenario name>`).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -89,7 +89,7 @@ enum Command {
         /// `sensor.0.delay_ms=0,30,60`, `law.0.kp=[0.1,0.1,0.1],[0.3,0.3,0.3]`. Repeat for a grid.
         #[arg(long = "param", required = true)]
         params: Vec<String>,
-        /// Output folder (default: out/<scenario name>-sweep).
+        /// Output folder (default: `out/<scenario name>-sweep`).
         #[arg(long)]
         out: Option<PathBuf>,
     },

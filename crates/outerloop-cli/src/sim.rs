@@ -604,6 +604,14 @@ fn read_joint_log(path: &Path, law: Option<&str>) -> Result<JointLog> {
             v.push(x);
         }
     }
+    // Torque columns that are all zero (a run without contact) carry no force term.
+    if log
+        .tau
+        .as_ref()
+        .is_some_and(|t| t.iter().flatten().all(|v| *v == 0.0))
+    {
+        log.tau = None;
+    }
     if log.t_s.len() < 2 {
         bail!(
             "{name}: {} rows{}; need a run of many cycles",

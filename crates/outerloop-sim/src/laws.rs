@@ -94,7 +94,8 @@ pub struct LawSpec {
     pub kappa: f64,
     /// Assumed sensing instant relative to the capture stamp, ms (eq. 13's Δk).
     pub time_offset_ms: f64,
-    /// Desired law: `measured`, `ignore-stamp`, `commanded` (eq. 16) or `observer`.
+    /// Desired law: `measured`, `ignore-stamp`, `commanded` (eq. 16: x_c(k − k_Δ)), `desired`
+    /// (x_d(k − k_Δ), the feedforward's input) or `observer`.
     pub source: String,
     /// Eq. 16: `k_Δ`, cycles.
     pub k_delta: usize,
@@ -252,6 +253,9 @@ impl LawSpec {
                     "commanded" => PoseSource::Commanded {
                         k_delta: self.k_delta,
                     },
+                    "desired" => PoseSource::Desired {
+                        k_delta: self.k_delta,
+                    },
                     "observer" => PoseSource::Observer {
                         dead_time_cycles: self.observer_dead_time_cycles,
                         time_constant_s: self.observer_time_constant_ms * 1e-3,
@@ -260,7 +264,7 @@ impl LawSpec {
                         return Err(err(
                             "source",
                             format!("\"{other}\""),
-                            "use measured, ignore-stamp, commanded or observer",
+                            "use measured, ignore-stamp, commanded, desired or observer",
                         ));
                     }
                 };

@@ -240,6 +240,14 @@ pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identificat
                 }
             }
         }
+        // A regressor without excitation would be fitted to whatever the ridge leaves.
+        if (0..p).any(|c| x.column(c).norm_squared() == 0.0) {
+            return Err(Error::InvalidValue {
+                field: "log",
+                value: j as f64 + 1.0,
+                reason: "a regressor of this joint is identically zero: the joint (or its torque) was not excited",
+            });
+        }
         let theta = ridge_solve(&x, &y, ridge).ok_or(Error::InvalidValue {
             field: "log",
             value: j as f64 + 1.0,

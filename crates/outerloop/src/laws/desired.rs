@@ -44,6 +44,14 @@ pub enum PoseSource {
         /// `k_Δ`, cycles (≈ the robot's time constant).
         k_delta: usize,
     },
+    /// The desired pose `x_d(t − k_Δ·T)` — the input of the feedforward — stands in: with a
+    /// feedforward that makes the robot ideal, `x_a ≈ x_d` (`k_Δ` = the residual lag, often 0).
+    /// With a feedforward, eq. 16's `x_c` leads `x_a` by the feedforward's phase advance and
+    /// the loop through it can be unstable (see docs/experiments.md, Fig. 6).
+    Desired {
+        /// `k_Δ`, cycles.
+        k_delta: usize,
+    },
     /// Observer: `q̂(k+1) = q̂(k) + α·(q_c(k−d) − q̂(k))`, `α = 1 − e^(−T/τ)`.
     Observer {
         /// Dead time `d`, cycles.
@@ -180,7 +188,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             });
         }
         let extra = match cfg.source {
-            PoseSource::Commanded { k_delta } => k_delta,
+            PoseSource::Commanded { k_delta } | PoseSource::Desired { k_delta } => k_delta,
             _ => 0,
         };
         let capacity = (cfg.history_s * 1e9 / cfg.cycle_ns as f64).ceil() as usize + extra + 4;
@@ -344,7 +352,9 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         }
         // The robot rested at q0 before the start: samples taken just before t0 find it.
         let lead = match self.cfg.source {
-            PoseSource::Commanded { k_delta } => k_delta as i64 * self.cfg.cycle_ns,
+            PoseSource::Commanded { k_delta } | PoseSource::Desired { k_delta } => {
+                k_delta as i64 * self.cfg.cycle_ns
+            }
             _ => 0,
         };
         let span = (self.cfg.history_s * 1e9) as i64;
@@ -370,7 +380,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 let q = self.observer_q;
                 self.record_pose(t_k, &q)?;
             }
-            PoseSource::Commanded { .. } => {}
+            PoseSource::Commanded { .. } | PoseSource::Desired { .. } => {}
         }
         for s in input.samples {
             if s.sensor == self.sensor.sensor {
@@ -419,6 +429,10 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         match self.cfg.source {
             PoseSource::Commanded { k_delta } => {
                 let q = output.q_command;
+                self.record_pose(t_k + k_delta as i64 * dt, &q)?;
+            }
+            PoseSource::Desired { k_delta } => {
+                let q = self.q_future[0];
                 self.record_pose(t_k + k_delta as i64 * dt, &q)?;
             }
             PoseSource::Observer {
