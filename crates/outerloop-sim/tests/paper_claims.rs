@@ -1,0 +1,66 @@
+//! The paper's qualitative claims (Sect. VI, Figs. 5 and 6) on shortened runs of the
+//! experiments' scenarios, asserting what the simulation measures — including where it
+//! disagrees with the paper (eq. 16 with k_Δ = 7; see docs/experiments.md).
+
+use outerloop_sim::runner::Summary;
+use outerloop_sim::scenario::Scenario;
+
+fn run(file: &str, duration_s: f64) -> Vec<Summary> {
+    let path = format!("{}/../../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+    let mut s = Scenario::load(std::path::Path::new(&path)).unwrap();
+    s.duration_s = duration_s;
+    let b = s.build(&path).unwrap();
+    s.law
+        .iter()
+        .enumerate()
+        .map(|(i, spec)| {
+            let mut law = spec
+                .build(&s, &b.sim, b.reference, &path, &format!("law[{i}]"))
+                .unwrap();
+            b.sim.run(law.as_mut()).summary
+        })
+        .collect()
+}
+
+fn get<'a>(s: &'a [Summary], law: &str) -> &'a Summary {
+    s.iter().find(|x| x.law == law).unwrap()
+}
+
+#[test]
+fn fig5_extrapolation_with_feedforward_beats_pd_which_beats_basic_eq6() {
+    let s = run("fig5_cable.toml", 12.0);
+    let (pd, eq6, eq19) = (get(&s, "pd"), get(&s, "eq6"), get(&s, "eq19+ff"));
+    assert!(pd.stable && eq6.stable && eq19.stable, "{s:#?}");
+    // "slightly superior to our basic approach"
+    assert!(pd.rms_error_m < eq6.rms_error_m, "{pd:?} {eq6:?}");
+    // "by far superior when using an extrapolation according to (19)"
+    assert!(eq19.rms_error_m < 0.6 * pd.rms_error_m, "{eq19:?} {pd:?}");
+    assert!(eq19.rms_error_m < 0.7 * get(&s, "pd-best").rms_error_m);
+    assert!(get(&s, "eq20+ff").rms_error_m < eq19.rms_error_m);
+}
+
+#[test]
+fn fig6_kappa_two_is_bounded_and_eq16_with_extrapolation_is_not_in_this_plant() {
+    let s = run("fig6_cable.toml", 12.0);
+    let pd = get(&s, "pd");
+    // κ = 2 with a smoothed start: bounded, about as good as PD (paper: "slightly superior").
+    let k2 = get(&s, "eq6,kappa=2,smooth");
+    assert!(
+        k2.stable && k2.rms_error_m < 1.2 * pd.rms_error_m,
+        "{k2:?} {pd:?}"
+    );
+    // Measured disagreement: eq. 16 (x_c(k − 7)) with eq. 19 and feedforward is unstable on the
+    // dead-time + two-lag KRC1 model, while the identified-model observer matches the
+    // measured-pose result of Fig. 5.
+    assert!(!get(&s, "eq19+ff,eq16").stable);
+    let obs = get(&s, "eq19+ff,observer");
+    let measured = get(&run("fig5_cable.toml", 12.0), "eq19+ff").rms_error_m;
+    assert!(
+        obs.stable && (obs.rms_error_m - measured).abs() < 0.1 * measured,
+        "{obs:?} vs {measured}"
+    );
+    // eq. 16 alone (hold) stays bounded (no divergence), though marginal: the probe verdict
+    // depends on the run length (stable over 30 s, not over 12 s).
+    let e16 = get(&s, "eq6,eq16,smooth");
+    assert!(e16.fault.is_none() && e16.max_error_m < 0.01, "{e16:?}");
+}
