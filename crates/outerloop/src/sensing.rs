@@ -3,7 +3,10 @@
 //! A sensor measures up to three position components of its own frame `S` (mounted on the
 //! flange at `mount`). Following eq. (11), a reading is `s_a = R_sᵀ·(x_s − x_o)`: the sensor's
 //! position relative to the sensed object. A force/torque sensor's wrench becomes such a position
-//! through its compliance, `s_a = C·f` (eq. 4): the sensor's deflection.
+//! through its compliance (eq. 4): `s_a = −C·f`. The force `f` on the tool points out of the
+//! surface it presses into, while `s_a` (tool minus object) points into it: pressing 10 N
+//! against a surface through 1 mm/N of compliance is the tool 10 mm *inside* the undeflected
+//! surface position.
 //!
 //! For every measured component `i` with base-frame direction `u_i = R_s·e_i`, the object's
 //! coordinate along `u_i` at the sensing instant follows from eq. (18):
@@ -62,20 +65,20 @@ impl SensorModel {
                     return None;
                 }
                 Some(Vector3::from_fn(|i, _| {
-                    self.kappa * self.compliance_m_per_n[i] * w[i]
+                    -self.kappa * self.compliance_m_per_n[i] * w[i]
                 }))
             }
             Reading::Lost => None,
         }
     }
 
-    /// Desired sensor value in metres: `s_d` as given for cameras, `C·f_d` for force sensors
+    /// Desired sensor value in metres: `s_d` as given for cameras, `−C·f_d` for force sensors
     /// (`desired` in N when the model has a compliance).
     pub fn desired_m(&self, desired: &Vector3<f64>) -> Vector3<f64> {
         if self.compliance_m_per_n.iter().all(|&c| c == 0.0) {
             *desired
         } else {
-            Vector3::from_fn(|i, _| self.compliance_m_per_n[i] * desired[i])
+            Vector3::from_fn(|i, _| -self.compliance_m_per_n[i] * desired[i])
         }
     }
 
@@ -205,8 +208,8 @@ mod tests {
         let s = m
             .reading_m(&Reading::Wrench(Vec6::new(0.0, 0.0, 10.0, 0.0, 0.0, 0.0)))
             .unwrap();
-        assert_relative_eq!(s.z, 2e-3);
-        assert_relative_eq!(m.desired_m(&Vector3::new(0.0, 0.0, 5.0)).z, 1e-3);
+        assert_relative_eq!(s.z, -2e-3);
+        assert_relative_eq!(m.desired_m(&Vector3::new(0.0, 0.0, 5.0)).z, -1e-3);
         assert_eq!(m.reading_m(&Reading::Lost), None);
     }
 }
