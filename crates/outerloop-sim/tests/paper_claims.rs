@@ -64,3 +64,37 @@ fn fig6_kappa_two_is_bounded_and_eq16_with_extrapolation_is_not_in_this_plant() 
     let e16 = get(&s, "eq6,eq16,smooth");
     assert!(e16.fault.is_none() && e16.max_error_m < 0.01, "{e16:?}");
 }
+
+#[test]
+fn force_contour_and_block_pressing_keep_the_camera_ordering() {
+    let s = run("force_contour.toml", 12.0);
+    let (pd, eq6, eq19) = (get(&s, "pd"), get(&s, "eq6"), get(&s, "eq19+ff"));
+    assert!(pd.stable && eq6.stable && eq19.stable, "{s:#?}");
+    assert!(eq19.rms_error_m < pd.rms_error_m && pd.rms_error_m < eq6.rms_error_m);
+
+    // Pressing: eq. 6 reaches the 20 N set-point without overshoot, PD overshoots.
+    let path = format!(
+        "{}/../../experiments/block_press.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let b = sc.build(&path).unwrap();
+    let peak = |i: usize| {
+        let mut law = sc.law[i]
+            .build(&sc, &b.sim, b.reference, &path, "law")
+            .unwrap();
+        let r = b.sim.run(law.as_mut());
+        assert!(r.summary.stable, "{:?}", r.summary);
+        r.rows
+            .iter()
+            .map(|row| -row.true_value)
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max)
+    };
+    let (pd_peak, eq6_peak) = (peak(0), peak(1));
+    assert!(
+        eq6_peak < 21.0 && eq6_peak > 19.0,
+        "eq. 6 peak {eq6_peak} N"
+    );
+    assert!(pd_peak > 30.0, "PD peak {pd_peak} N");
+}

@@ -252,3 +252,37 @@ fn built_in_scenario_parses_and_builds() {
     assert_eq!(b.sim.plant.cycle_ns, 12_000_000);
     assert!((b.sim.plant.time_constant_s() - 0.080).abs() < 1e-12);
 }
+
+/// docs/scenarios.md names every field a scenario file can hold.
+#[test]
+fn scenario_reference_documents_every_field() {
+    let doc = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../docs/scenarios.md"
+    ))
+    .unwrap();
+    let mut s = outerloop_sim::scenario::Scenario::default();
+    s.law.push(outerloop_sim::laws::LawSpec::default());
+    s.start_joints_deg = Some([0.0; 6]);
+    s.environment.contour_seed = Some(1);
+    s.environment.csv = Some("x.csv".into());
+    s.law[0].name = Some("x".into());
+    let v = toml::Value::try_from(&s).unwrap();
+    let mut missing = Vec::new();
+    fn walk(v: &toml::Value, doc: &str, missing: &mut Vec<String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, x) in t {
+                    if !doc.contains(&format!("| `{k}` |")) {
+                        missing.push(k.clone());
+                    }
+                    walk(x, doc, missing);
+                }
+            }
+            toml::Value::Array(a) => a.iter().for_each(|x| walk(x, doc, missing)),
+            _ => {}
+        }
+    }
+    walk(&v, &doc, &mut missing);
+    assert!(missing.is_empty(), "docs/scenarios.md lacks {missing:?}");
+}
