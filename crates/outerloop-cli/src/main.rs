@@ -128,6 +128,33 @@ enum Command {
         #[arg(long, default_value_t = 1e-9)]
         ridge: f64,
     },
+    /// Fits eq. 19's extrapolation coefficients from a run's log.csv and samples.csv (e.g. the
+    /// basic eq. 6 law on a test path) and writes them for `predictor_file`.
+    FitPredictor {
+        /// Folder with log.csv and samples.csv (an `outerloop run` output).
+        dir: PathBuf,
+        /// The scenario of that run (robot and sensor); default the built-in fig5_cable.toml.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Use the rows of this law (default: the first in the files).
+        #[arg(long)]
+        law: Option<String>,
+        /// Past values n_p.
+        #[arg(long, default_value_t = 10)]
+        n_p: usize,
+        /// Horizon n_d.
+        #[arg(long, default_value_t = 20)]
+        n_d: usize,
+        /// Grid latency, cycles (the sensing delay the prediction bridges).
+        #[arg(long, default_value_t = 4)]
+        latency_cycles: usize,
+        /// Ridge regularisation.
+        #[arg(long, default_value_t = 1e-6)]
+        ridge: f64,
+        /// Output file.
+        #[arg(long, default_value = "predictor.toml")]
+        out: PathBuf,
+    },
     /// Plots a log.csv written by `run`.
     Plot {
         /// The log.
@@ -206,6 +233,25 @@ fn run(cli: Cli) -> Result<()> {
             max_n_d,
             ridge,
         } => sim::identify(&log, &out, law.as_deref(), max_n_d, ridge),
+        Command::FitPredictor {
+            dir,
+            scenario,
+            law,
+            n_p,
+            n_d,
+            latency_cycles,
+            ridge,
+            out,
+        } => sim::fit_predictor(
+            &dir,
+            scenario.as_deref(),
+            law.as_deref(),
+            n_p,
+            n_d,
+            latency_cycles,
+            ridge,
+            &out,
+        ),
         Command::Plot { log, out } => {
             let out = out.unwrap_or_else(|| {
                 log.parent()

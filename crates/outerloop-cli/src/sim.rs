@@ -6,11 +6,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use outerloop::control::SensorSample;
 use outerloop::feedforward::LoopLog;
 use outerloop::kinematics::{DOF, Joints};
+use outerloop::predict::Extrapolate;
+use outerloop::sensing::observations_from_log;
 use outerloop::stability::{LoopLaw, PlantModel, analyse};
 use outerloop_sim::inner::{IdentifySettings, InnerLoopParams, excitation_run};
-use outerloop_sim::output::{write_log, write_summary};
+use outerloop_sim::laws::{ExtrapolationFile, sensor_model};
+use outerloop_sim::output::{read_samples, write_log, write_samples, write_summary};
 use outerloop_sim::runner::{LogRow, Summary};
 use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
 use rayon::prelude::*;
@@ -40,8 +44,11 @@ pub fn load(path: Option<&Path>) -> Result<Loaded> {
     }
 }
 
-/// Runs the scenario's laws (all, or those named in `only`) and returns rows and summaries.
-pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<(Vec<LogRow>, Summary)>> {
+/// One law's run: its log rows, summary and delivered sensor samples.
+pub type LawRun = (Vec<LogRow>, Summary, Vec<SensorSample>);
+
+/// Runs the scenario's laws (all, or those named in `only`).
+pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
     let s = &l.scenario;
     let built = s.build(&l.file)?;
     if s.law.is_empty() {
@@ -76,7 +83,7 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<(Vec<LogRow>,
                 &format!("law[{i}]"),
             )?;
             let r = built.sim.run(law.as_mut());
-            Ok((r.rows, r.summary))
+            Ok((r.rows, r.summary, r.samples))
         })
         .collect()
 }
@@ -109,21 +116,24 @@ fn sensor_unit(s: &Scenario) -> &'static str {
 }
 
 /// Writes log.csv, summary.json and the plots into `out`.
-pub fn write_outputs(
-    l: &Loaded,
-    out: &Path,
-    runs: &[(Vec<LogRow>, Summary)],
-    plots: bool,
-) -> Result<()> {
+pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
     let log = out.join("log.csv");
     let f = std::fs::File::create(&log).with_context(|| log.display().to_string())?;
     let named: Vec<(&str, &[LogRow])> = runs
         .iter()
-        .map(|(rows, s)| (s.law.as_str(), rows.as_slice()))
+        .map(|(rows, s, _)| (s.law.as_str(), rows.as_slice()))
         .collect();
     write_log(std::io::BufWriter::new(f), sensor_unit(&l.scenario), &named)
         .with_context(|| log.display().to_string())?;
+    let path = out.join("samples.csv");
+    let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
+    let named: Vec<(&str, &[SensorSample])> = runs
+        .iter()
+        .map(|(_, s, samples)| (s.law.as_str(), samples.as_slice()))
+        .collect();
+    write_samples(std::io::BufWriter::new(f), &named)
+        .with_context(|| path.display().to_string())?;
     let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
     write_summary(&out.join("summary.json"), &summaries)
         .with_context(|| out.join("summary.json").display().to_string())?;
@@ -131,7 +141,7 @@ pub fn write_outputs(
         let desired = l.scenario.task.desired[0];
         let series: Vec<Series> = runs
             .iter()
-            .map(|(rows, s)| {
+            .map(|(rows, s, _)| {
                 series_from(
                     &s.law,
                     rows.iter()
@@ -185,7 +195,7 @@ pub fn run(
     print_table(&summaries);
     write_outputs(&l, out, &runs, plots)?;
     println!(
-        "wrote {}/log.csv, summary.json{}",
+        "wrote {}/log.csv, samples.csv, summary.json{}",
         out.display(),
         if plots {
             ", errors.png, errors.svg"
@@ -751,4 +761,53 @@ pub fn default_out(scenario: Option<&Path>) -> PathBuf {
             s.to_string_lossy().into_owned()
         });
     PathBuf::from("out").join(stem)
+}
+
+/// `outerloop fit-predictor`: eq. 19's `K_e` by least squares from a run's `log.csv` (actual
+/// joints) and `samples.csv` (stamped sensor samples), with the robot and sensor of `scenario`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_predictor(
+    dir: &Path,
+    scenario: Option<&Path>,
+    law: Option<&str>,
+    n_p: usize,
+    n_d: usize,
+    latency_cycles: usize,
+    ridge: f64,
+    out: &Path,
+) -> Result<()> {
+    let l = load(scenario)?;
+    let b = l.scenario.build(&l.file)?;
+    let log = read_joint_log(&dir.join("log.csv"), law)?;
+    let samples = read_samples(&dir.join("samples.csv"), law).map_err(anyhow::Error::msg)?;
+    let cycles: Vec<(i64, Joints)> = log
+        .t_s
+        .iter()
+        .zip(&log.q_actual)
+        .map(|(t, q)| ((t * 1e9).round() as i64, *q))
+        .collect();
+    let model = sensor_model(&b.sim);
+    let obs = observations_from_log(&b.sim.robot, &model, &cycles, &samples);
+    let cycle_ns = b.sim.plant.cycle_ns;
+    let e = Extrapolate::fit(&obs, latency_cycles, cycle_ns, n_p, n_d, ridge)
+        .with_context(|| format!("{}: fitting eq. 19", dir.display()))?;
+    let file = ExtrapolationFile::from_fit(&e, cycle_ns, obs.len());
+    std::fs::write(out, file.to_toml()).with_context(|| out.display().to_string())?;
+    println!(
+        "{} observations from {} cycles: eq. 19 with n_p = {n_p}, n_d = {n_d}, latency {latency_cycles} cycles",
+        obs.len(),
+        cycles.len()
+    );
+    println!(
+        "K_e for horizon 0, x: {:?}",
+        &file.k[0]
+            .iter()
+            .map(|v| (v[0] * 1e3).round() / 1e3)
+            .collect::<Vec<_>>()
+    );
+    println!(
+        "wrote {} (use it with predictor_file = \"…\")",
+        out.display()
+    );
+    Ok(())
 }

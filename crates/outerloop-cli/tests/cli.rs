@@ -20,7 +20,13 @@ fn default_run_writes_log_summary_and_plots() {
     let out = temp("run");
     let o = bin().args(["run", "--out"]).arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["log.csv", "summary.json", "errors.png", "errors.svg"] {
+    for f in [
+        "log.csv",
+        "samples.csv",
+        "summary.json",
+        "errors.png",
+        "errors.svg",
+    ] {
         let m = std::fs::metadata(out.join(f)).unwrap();
         assert!(m.len() > 1000, "{f}: {} bytes", m.len());
     }
@@ -175,4 +181,66 @@ fn stability_reports_the_pd_crossover() {
         .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v.as_array().unwrap().iter().all(|r| r["stable"] == true));
+}
+
+#[test]
+fn fit_predictor_from_a_logged_run_feeds_a_scenario() {
+    let out = temp("fit");
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    ))
+    .unwrap();
+    let head = base.split("[[law]]").next().unwrap().to_owned();
+    let train = head
+        .replace("duration_s = 30.0", "duration_s = 20.0")
+        .replace("seed = 1", "seed = 7");
+    std::fs::write(
+        out.join("train.toml"),
+        format!("{train}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
+    )
+    .unwrap();
+    let run = |args: &[&str]| {
+        let o = bin().current_dir(&out).args(args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    run(&["run", "train.toml", "--no-plot", "--out", "train"]);
+    run(&[
+        "fit-predictor",
+        "train",
+        "--scenario",
+        "train.toml",
+        "--n-d",
+        "2",
+        "--out",
+        "predictor.toml",
+    ]);
+    let test = head.replace("duration_s = 30.0", "duration_s = 8.0");
+    std::fs::write(
+        out.join("test.toml"),
+        format!("{test}[[law]]\nkind = \"desired\"\nname = \"eq19\"\npredictor = \"extrapolate\"\npredictor_file = \"predictor.toml\"\nn_d = 2\n"),
+    )
+    .unwrap();
+    run(&["run", "test.toml", "--no-plot", "--out", "test"]);
+    // A law needing more horizons than the file holds is refused, naming the field.
+    std::fs::write(
+        out.join("bad.toml"),
+        format!("{test}[[law]]\nkind = \"desired\"\npredictor = \"extrapolate\"\npredictor_file = \"predictor.toml\"\nn_d = 5\n"),
+    )
+    .unwrap();
+    let o = bin()
+        .current_dir(&out)
+        .args(["run", "bad.toml", "--no-plot"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("predictor_file") && e.contains("n_d + 1 = 6"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
 }

@@ -140,6 +140,10 @@ pub struct LawSpec {
     pub identify_duration_s: f64,
     /// `feedforward = "identify"`: largest horizon scanned.
     pub identify_max_n_d: usize,
+    /// `predictor = "extrapolate"`: load `K_e` from this file (written by
+    /// `outerloop fit-predictor`, relative to the scenario file) instead of fitting on a test
+    /// path.
+    pub predictor_file: Option<String>,
 }
 
 impl Default for LawSpec {
@@ -171,6 +175,7 @@ impl Default for LawSpec {
             feedforward: "none".into(),
             identify_duration_s: 60.0,
             identify_max_n_d: 20,
+            predictor_file: None,
         }
     }
 }
@@ -386,7 +391,20 @@ impl LawSpec {
                     )
                 })?,
             ),
-            "extrapolate" => Box::new(self.fit_extrapolation(scenario, model, file, field)?),
+            "extrapolate" => match &self.predictor_file {
+                Some(path) => {
+                    let base = std::path::Path::new(file)
+                        .parent()
+                        .unwrap_or(std::path::Path::new("."));
+                    let f = ExtrapolationFile::load(&base.join(path))
+                        .map_err(|e| err("predictor_file", format!("\"{path}\""), e))?;
+                    Box::new(
+                        f.extrapolate(cycle, self.n_d)
+                            .map_err(|e| err("predictor_file", format!("\"{path}\""), e))?,
+                    )
+                }
+                None => Box::new(self.fit_extrapolation(scenario, model, file, field)?),
+            },
             "reference-path" => Box::new(ReferencePath::new(EnvironmentPath::new(
                 sim.env.clone(),
                 reference,
@@ -492,4 +510,88 @@ impl<L: ControlLaw> ControlLaw for Named<L> {
 pub fn fixed_pose(xyz: [f64; 3], abc_deg: [f64; 3]) -> Pose {
     let a = abc_deg.map(f64::to_radians);
     pose_from_xyz_abc(xyz[0], xyz[1], xyz[2], a[0], a[1], a[2])
+}
+
+/// Eq. 19 coefficients on disk (`outerloop fit-predictor --out predictor.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtrapolationFile {
+    /// Control cycle of the grid, ms.
+    pub cycle_ms: f64,
+    /// Grid latency, cycles.
+    pub latency_cycles: usize,
+    /// Past values used.
+    pub n_p: usize,
+    /// `k[i][j] = [x, y, z]`: coefficient of `x_o(k) − x_o(k−j−1)` for horizon `i = 0..=n_d`.
+    pub k: Vec<Vec<[f64; 3]>>,
+    /// Observations the fit used.
+    pub observations: usize,
+}
+
+impl ExtrapolationFile {
+    /// From a fitted extrapolator.
+    pub fn from_fit(e: &Extrapolate, cycle_ns: i64, observations: usize) -> Self {
+        ExtrapolationFile {
+            cycle_ms: cycle_ns as f64 * 1e-6,
+            latency_cycles: e.latency_cycles(),
+            n_p: e.n_p(),
+            k: e.coefficients()
+                .iter()
+                .map(|row| row[..e.n_p()].to_vec())
+                .collect(),
+            observations,
+        }
+    }
+
+    /// Reads a file; errors name the file.
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))
+    }
+
+    /// The file's text.
+    pub fn to_toml(&self) -> String {
+        let body = toml::to_string(self).expect("coefficients serialise");
+        format!(
+            "# outerloop eq. 19 extrapolation coefficients, fitted by `outerloop fit-predictor`.\n{body}"
+        )
+    }
+
+    /// The predictor for a law at `cycle_ns` needing horizons `0..=n_d`.
+    pub fn extrapolate(&self, cycle_ns: i64, n_d: usize) -> Result<Extrapolate, String> {
+        let cycle_ms = cycle_ns as f64 * 1e-6;
+        if (self.cycle_ms - cycle_ms).abs() > 1e-9 {
+            return Err(format!(
+                "fitted for a {} ms cycle, the scenario runs at {cycle_ms} ms",
+                self.cycle_ms
+            ));
+        }
+        if self.k.len() < n_d + 1 {
+            return Err(format!(
+                "has {} horizons, the law needs n_d + 1 = {}",
+                self.k.len(),
+                n_d + 1
+            ));
+        }
+        if self.n_p == 0 || self.n_p > outerloop::predict::MAX_NP {
+            return Err(format!("n_p = {} must be in 1..=16", self.n_p));
+        }
+        let mut k = Vec::with_capacity(self.k.len());
+        for (i, row) in self.k.iter().enumerate() {
+            if row.len() != self.n_p {
+                return Err(format!(
+                    "k[{i}] has {} entries, n_p = {}",
+                    row.len(),
+                    self.n_p
+                ));
+            }
+            if let Some(v) = row.iter().flatten().find(|v| !v.is_finite()) {
+                return Err(format!("k[{i}] holds {v}"));
+            }
+            let mut r = [[0.0; 3]; outerloop::predict::MAX_NP];
+            r[..self.n_p].copy_from_slice(row);
+            k.push(r);
+        }
+        Extrapolate::new(self.latency_cycles, cycle_ns, self.n_p, k).map_err(|e| e.to_string())
+    }
 }
