@@ -1,46 +1,12 @@
 //! The real-time paths allocate nothing after construction: a counting global allocator
 //! (counting per thread, so parallel tests do not disturb each other) proves it.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use outerloop::kinematics::DlsOptions;
 use outerloop::kinematics::models::{kr6_2, kr6_r900_sixx};
 
-struct Counting;
+mod common;
 
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations made on this thread while running `f`.
-fn allocations<R>(f: impl FnOnce() -> R) -> (u64, R) {
-    let before = ALLOCS.with(|c| c.get());
-    let r = f();
-    (ALLOCS.with(|c| c.get()) - before, r)
-}
+use common::alloc::allocations;
 
 #[test]
 fn counter_sees_an_allocation() {
@@ -75,8 +41,6 @@ fn kinematics_allocate_nothing() {
         assert_eq!(n, 0, "{}: {n} allocations", robot.name);
     }
 }
-
-mod common;
 
 /// Every law's step, with every predictor and the feedforward, allocates nothing after a
 /// warm-up (the horizon n_d = 20 of the benchmark).

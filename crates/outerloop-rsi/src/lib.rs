@@ -1,0 +1,623 @@
+//! KUKA RSI (Robot Sensor Interface) codec: `&[u8]` ⇄ message, no sockets, no allocation.
+//!
+//! The robot sends one `<Rob>` datagram per interface cycle (4 ms on KRC4 / RSI 3, 12 ms on
+//! KRC2 / RSI 2.3) and expects a `<Sen>` answer echoing its `IPOC` within the cycle:
+//!
+//! ```text
+//! <Rob TYPE="KUKA"><RIst X=".." Y=".." Z=".." A=".." B=".." C=".."/><RSol …/>
+//!   <AIPos A1=".." … A6=".."/><ASPos …/><Delay D="0"/><IPOC>4208163541</IPOC></Rob>
+//! <Sen Type="ImFree"><AK A1=".." … A6=".."/><IPOC>4208163541</IPOC></Sen>
+//! ```
+//!
+//! On the wire: millimetres and degrees, `A B C` as KUKA Z-Y'-X'' Euler angles. In the decoded
+//! messages: metres and radians (poses as [`outerloop::Pose`]); conversion happens here only.
+//!
+//! Parsing is tolerant of element order, of whitespace, and of unknown elements and attributes.
+//! Configured extra elements are not interpreted. Parsing is strict about malformed XML,
+//! missing or repeated `IPOC`, and non-finite or non-numeric values of the known elements: an
+//! [`RsiError`] names the element, the attribute and the offending text. It never panics.
+//! Decoding and encoding allocate nothing (`tests/codec.rs` checks it with a counting allocator).
+
+use std::fmt::Write as _;
+
+use outerloop::Pose;
+use outerloop::geometry::{pose_from_xyz_abc, xyz_abc_from_pose};
+use outerloop::kinematics::{DOF, Joints};
+
+/// Largest RSI datagram, bytes.
+pub const MAX_DATAGRAM: usize = 1024;
+
+/// Up to 24 bytes of an offending value, kept without allocation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Snippet {
+    bytes: [u8; 24],
+    len: usize,
+}
+
+impl Snippet {
+    fn new(s: &str) -> Self {
+        let mut bytes = [0u8; 24];
+        // Cut at a character boundary.
+        let mut len = s.len().min(24);
+        while !s.is_char_boundary(len) {
+            len -= 1;
+        }
+        bytes[..len].copy_from_slice(&s.as_bytes()[..len]);
+        Snippet { bytes, len }
+    }
+
+    /// The text.
+    pub fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.bytes[..self.len]).unwrap_or("?")
+    }
+}
+
+impl std::fmt::Display for Snippet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Why a datagram was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RsiError {
+    /// Not UTF-8, or not well-formed XML.
+    #[error("malformed XML at byte {position}")]
+    Malformed {
+        /// Byte offset where reading failed.
+        position: usize,
+    },
+    /// The root element is not the expected one.
+    #[error("root element must be <{expected}>")]
+    WrongRoot {
+        /// `Rob` or `Sen`.
+        expected: &'static str,
+    },
+    /// A known element's attribute or text is not a finite number.
+    #[error("<{element}> {attribute}: \"{value}\" is not a finite number")]
+    BadValue {
+        /// Element name.
+        element: &'static str,
+        /// Attribute name (`text` for element content).
+        attribute: &'static str,
+        /// The text found.
+        value: Snippet,
+    },
+    /// A required element is missing.
+    #[error("<{element}> missing")]
+    Missing {
+        /// Element name.
+        element: &'static str,
+    },
+    /// An element that must appear once appeared twice.
+    #[error("<{element}> repeated")]
+    Repeated {
+        /// Element name.
+        element: &'static str,
+    },
+    /// The encoded message does not fit the buffer.
+    #[error("message does not fit {capacity} bytes")]
+    TooLong {
+        /// Buffer size.
+        capacity: usize,
+    },
+}
+
+/// Result of this crate.
+pub type Result<T> = std::result::Result<T, RsiError>;
+
+/// One robot → controller datagram, in SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotFrame {
+    /// Interpolation cycle counter, echoed in the answer.
+    pub ipoc: u64,
+    /// Actual Cartesian pose `RIst` (flange/TCP in the base, m and rad).
+    pub actual_pose: Option<Pose>,
+    /// Setpoint Cartesian pose `RSol`.
+    pub setpoint_pose: Option<Pose>,
+    /// Actual joints `AIPos`, rad.
+    pub actual_joints: Option<Joints>,
+    /// Setpoint joints `ASPos`, rad.
+    pub setpoint_joints: Option<Joints>,
+    /// Late packets counted by the robot (`Delay D`).
+    pub delay: Option<u32>,
+}
+
+/// The correction a controller sends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Correction {
+    /// `AK A1..A6`: axis corrections, rad.
+    Axis(Joints),
+    /// `RKorr X Y Z A B C`: Cartesian correction as a pose (m, rad).
+    Cartesian(Pose),
+}
+
+/// One controller → robot datagram.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFrame<'a> {
+    /// The `Type` attribute; must equal the robot's configured SENTYPE.
+    pub sen_type: &'a str,
+    /// The correction.
+    pub correction: Correction,
+    /// Digital outputs (`DiO`), if any.
+    pub digital_out: Option<u16>,
+    /// The echoed IPOC of the robot frame being answered.
+    pub ipoc: u64,
+}
+
+const AXES: [&str; DOF] = ["A1", "A2", "A3", "A4", "A5", "A6"];
+const CART: [&str; 6] = ["X", "Y", "Z", "A", "B", "C"];
+
+fn number(element: &'static str, attribute: &'static str, raw: &str) -> Result<f64> {
+    raw.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .ok_or(RsiError::BadValue {
+            element,
+            attribute,
+            value: Snippet::new(raw),
+        })
+}
+
+/// Reads the six named attributes (missing ones are 0, unknown ones ignored).
+fn six(attrs: Attrs<'_>, element: &'static str, names: &[&'static str; 6]) -> Result<[f64; 6]> {
+    let mut v = [0.0; 6];
+    for (key, value) in attrs {
+        if let Some(i) = names.iter().position(|n| *n == key) {
+            v[i] = number(element, names[i], value)?;
+        }
+    }
+    Ok(v)
+}
+
+fn attribute<'i>(attrs: Attrs<'i>, name: &str) -> Option<&'i str> {
+    attrs.into_iter().find(|(k, _)| *k == name).map(|(_, v)| v)
+}
+
+fn pose_from_wire(v: &[f64; 6]) -> Pose {
+    pose_from_xyz_abc(
+        v[0] * 1e-3,
+        v[1] * 1e-3,
+        v[2] * 1e-3,
+        v[3].to_radians(),
+        v[4].to_radians(),
+        v[5].to_radians(),
+    )
+}
+
+fn pose_to_wire(p: &Pose) -> [f64; 6] {
+    let v = xyz_abc_from_pose(p);
+    [
+        v[0] * 1e3,
+        v[1] * 1e3,
+        v[2] * 1e3,
+        v[3].to_degrees(),
+        v[4].to_degrees(),
+        v[5].to_degrees(),
+    ]
+}
+
+/// The attributes of one element: the raw text between its name and `>`, well-formed (checked
+/// when the element was read).
+#[derive(Clone, Copy)]
+struct Attrs<'i>(&'i str);
+
+impl<'i> Iterator for Attrs<'i> {
+    type Item = (&'i str, &'i str);
+    fn next(&mut self) -> Option<Self::Item> {
+        let s = self.0.trim_start();
+        if s.is_empty() {
+            return None;
+        }
+        let eq = s.find('=')?;
+        let key = s[..eq].trim_end();
+        let rest = s[eq + 1..].trim_start();
+        let quote = rest.chars().next()?;
+        let end = rest[1..].find(quote)?;
+        let value = &rest[1..1 + end];
+        self.0 = &rest[end + 2..];
+        Some((key, value))
+    }
+}
+
+/// One element directly below the root.
+struct Child<'i> {
+    name: &'i str,
+    attrs: Attrs<'i>,
+    /// Text content (trimmed), for elements that are not self-closing.
+    text: Option<&'i str>,
+}
+
+/// A small XML reader for the subset RSI uses: an optional prolog, comments, elements with
+/// quoted attributes, text. Entities are passed through undecoded (no known value contains
+/// one); DOCTYPE and CDATA are refused. Nesting deeper than 8 is refused. It allocates nothing.
+///
+/// Why not quick-xml (DESIGN's choice): quick-xml 0.42 records the names of open tags in a
+/// `String` and a `Vec` owned by each `Reader`, even with end-name checks off: 2 allocations per
+/// datagram, measured by the counting-allocator test. A datagram is a new input, so the reader
+/// cannot be reused.
+struct Cursor<'i> {
+    s: &'i str,
+    pos: usize,
+}
+
+impl<'i> Cursor<'i> {
+    fn err(&self) -> RsiError {
+        RsiError::Malformed { position: self.pos }
+    }
+
+    fn rest(&self) -> &'i str {
+        &self.s[self.pos..]
+    }
+
+    fn skip_ws(&mut self) {
+        let r = self.rest();
+        self.pos += r.len() - r.trim_start().len();
+    }
+
+    /// Skips whitespace, comments and processing instructions.
+    fn skip_misc(&mut self) -> Result<()> {
+        loop {
+            self.skip_ws();
+            let r = self.rest();
+            if let Some(body) = r.strip_prefix("<!--") {
+                let end = body.find("-->").ok_or(self.err())?;
+                self.pos += 4 + end + 3;
+            } else if let Some(body) = r.strip_prefix("<?") {
+                let end = body.find("?>").ok_or(self.err())?;
+                self.pos += 2 + end + 2;
+            } else {
+                return Ok(());
+            }
+        }
+    }
+
+    fn name(&mut self) -> Result<&'i str> {
+        let r = self.rest();
+        let n = r
+            .bytes()
+            .take_while(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b':' | b'-' | b'.'))
+            .count();
+        if n == 0 || !r.as_bytes()[0].is_ascii_alphabetic() && r.as_bytes()[0] != b'_' {
+            return Err(self.err());
+        }
+        self.pos += n;
+        Ok(&r[..n])
+    }
+
+    /// Reads `<name attrs…>` or `<name attrs…/>` at the cursor: (name, attrs, self-closing).
+    fn open_tag(&mut self) -> Result<(&'i str, Attrs<'i>, bool)> {
+        if !self.rest().starts_with('<') {
+            return Err(self.err());
+        }
+        self.pos += 1;
+        let name = self.name()?;
+        let start = self.pos;
+        // Validate the attributes: (ws name ws = ws quoted)*
+        loop {
+            let before = self.pos;
+            self.skip_ws();
+            let r = self.rest();
+            if r.starts_with("/>") {
+                let attrs = Attrs(&self.s[start..self.pos]);
+                self.pos += 2;
+                return Ok((name, attrs, true));
+            }
+            if r.starts_with('>') {
+                let attrs = Attrs(&self.s[start..self.pos]);
+                self.pos += 1;
+                return Ok((name, attrs, false));
+            }
+            if self.pos == before {
+                return Err(self.err()); // attributes must be separated by whitespace
+            }
+            self.name()?;
+            self.skip_ws();
+            if !self.rest().starts_with('=') {
+                return Err(self.err());
+            }
+            self.pos += 1;
+            self.skip_ws();
+            let r = self.rest();
+            let q = r.chars().next().ok_or(self.err())?;
+            if q != '"' && q != '\'' {
+                return Err(self.err());
+            }
+            let end = r[1..].find(q).ok_or(self.err())?;
+            if r[1..1 + end].contains('<') {
+                return Err(self.err());
+            }
+            self.pos += end + 2;
+        }
+    }
+
+    /// Reads the content and end tag of an element `name` opened at `depth`; calls `child` for
+    /// elements at depth 1. Returns the element's own trimmed text.
+    fn content(
+        &mut self,
+        name: &str,
+        depth: usize,
+        child: &mut dyn FnMut(Child<'i>) -> Result<()>,
+    ) -> Result<&'i str> {
+        if depth > 8 {
+            return Err(self.err());
+        }
+        let mut text: &'i str = "";
+        loop {
+            let r = self.rest();
+            let lt = r.find('<').ok_or(self.err())?;
+            let t = r[..lt].trim();
+            if !t.is_empty() {
+                if !text.is_empty() {
+                    return Err(self.err()); // text split by elements: not in RSI
+                }
+                text = t;
+            }
+            self.pos += lt;
+            let r = self.rest();
+            if r.starts_with("<!--") || r.starts_with("<?") {
+                self.skip_misc()?;
+            } else if let Some(end) = r.strip_prefix("</") {
+                self.pos += 2;
+                let n = self.name()?;
+                self.skip_ws();
+                if n != name || !self.rest().starts_with('>') {
+                    return Err(self.err());
+                }
+                self.pos += 1;
+                let _ = end;
+                return Ok(text);
+            } else if r.starts_with("<!") {
+                return Err(self.err()); // CDATA, DOCTYPE
+            } else {
+                let (n, attrs, closed) = self.open_tag()?;
+                let t = if closed {
+                    None
+                } else {
+                    Some(self.content(n, depth + 1, child)?)
+                };
+                if depth == 1 {
+                    child(Child {
+                        name: n,
+                        attrs,
+                        text: t,
+                    })?;
+                }
+            }
+        }
+    }
+}
+
+/// Walks the children of the root element `root`: `(root attributes, child callback)`.
+fn walk<'i>(
+    datagram: &'i [u8],
+    root: &'static str,
+    mut child: impl FnMut(Child<'i>) -> Result<()>,
+) -> Result<Attrs<'i>> {
+    let s = std::str::from_utf8(datagram).map_err(|e| RsiError::Malformed {
+        position: e.valid_up_to(),
+    })?;
+    let mut c = Cursor { s, pos: 0 };
+    c.skip_misc()?;
+    let (name, attrs, closed) = c.open_tag()?;
+    if name != root {
+        return Err(RsiError::WrongRoot { expected: root });
+    }
+    if !closed {
+        c.content(name, 1, &mut child)?;
+    }
+    c.skip_misc()?;
+    if c.pos != s.len() {
+        return Err(c.err());
+    }
+    Ok(attrs)
+}
+
+fn ipoc(raw: &str, element: &'static str) -> Result<u64> {
+    raw.trim().parse::<u64>().map_err(|_| RsiError::BadValue {
+        element,
+        attribute: "text",
+        value: Snippet::new(raw),
+    })
+}
+
+impl RobotFrame {
+    /// Decodes a `<Rob>` datagram.
+    pub fn decode(datagram: &[u8]) -> Result<Self> {
+        let mut f = RobotFrame::default();
+        let mut got_ipoc = false;
+        walk(datagram, "Rob", |c| {
+            let a = c.attrs;
+            match c.name {
+                "RIst" => f.actual_pose = Some(pose_from_wire(&six(a, "RIst", &CART)?)),
+                "RSol" => f.setpoint_pose = Some(pose_from_wire(&six(a, "RSol", &CART)?)),
+                "AIPos" => f.actual_joints = Some(six(a, "AIPos", &AXES)?.map(f64::to_radians)),
+                "ASPos" => {
+                    f.setpoint_joints = Some(six(a, "ASPos", &AXES)?.map(f64::to_radians));
+                }
+                "Delay" => {
+                    if let Some(d) = attribute(a, "D") {
+                        f.delay = Some(d.trim().parse().map_err(|_| RsiError::BadValue {
+                            element: "Delay",
+                            attribute: "D",
+                            value: Snippet::new(d),
+                        })?);
+                    }
+                }
+                "IPOC" => {
+                    if got_ipoc {
+                        return Err(RsiError::Repeated { element: "IPOC" });
+                    }
+                    f.ipoc = ipoc(c.text.unwrap_or(""), "IPOC")?;
+                    got_ipoc = true;
+                }
+                _ => {}
+            }
+            Ok(())
+        })?;
+        if !got_ipoc {
+            return Err(RsiError::Missing { element: "IPOC" });
+        }
+        Ok(f)
+    }
+
+    /// Encodes as a `<Rob>` datagram into `buf` (for test peers); returns the length.
+    pub fn encode(&self, buf: &mut [u8]) -> Result<usize> {
+        let mut w = SliceWriter::new(buf);
+        let r = (|| -> std::fmt::Result {
+            w.write_str("<Rob TYPE=\"KUKA\">")?;
+            if let Some(p) = &self.actual_pose {
+                write_six(&mut w, "RIst", &CART, &pose_to_wire(p))?;
+            }
+            if let Some(p) = &self.setpoint_pose {
+                write_six(&mut w, "RSol", &CART, &pose_to_wire(p))?;
+            }
+            if let Some(q) = &self.actual_joints {
+                write_six(&mut w, "AIPos", &AXES, &q.map(f64::to_degrees))?;
+            }
+            if let Some(q) = &self.setpoint_joints {
+                write_six(&mut w, "ASPos", &AXES, &q.map(f64::to_degrees))?;
+            }
+            if let Some(d) = self.delay {
+                write!(w, "<Delay D=\"{d}\"/>")?;
+            }
+            write!(w, "<IPOC>{}</IPOC></Rob>", self.ipoc)
+        })();
+        w.finish(r)
+    }
+}
+
+/// A decoded `<Sen>` datagram (for test peers; `sen_type` borrows from the datagram).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodedSensorFrame {
+    /// `Type` attribute of the root, up to 24 bytes.
+    pub sen_type: Snippet,
+    /// The correction (`AK` wins if both are present; zero axis correction if neither).
+    pub correction: Correction,
+    /// Digital outputs.
+    pub digital_out: Option<u16>,
+    /// Echoed IPOC.
+    pub ipoc: u64,
+}
+
+impl<'a> SensorFrame<'a> {
+    /// Encodes into `buf` (at most [`MAX_DATAGRAM`] bytes make sense); returns the length.
+    pub fn encode(&self, buf: &mut [u8]) -> Result<usize> {
+        let mut w = SliceWriter::new(buf);
+        let r = (|| -> std::fmt::Result {
+            write!(w, "<Sen Type=\"{}\">", self.sen_type)?;
+            match &self.correction {
+                Correction::Axis(q) => write_six(&mut w, "AK", &AXES, &q.map(f64::to_degrees))?,
+                Correction::Cartesian(p) => write_six(&mut w, "RKorr", &CART, &pose_to_wire(p))?,
+            }
+            if let Some(d) = self.digital_out {
+                write!(w, "<DiO>{d}</DiO>")?;
+            }
+            write!(w, "<IPOC>{}</IPOC></Sen>", self.ipoc)
+        })();
+        w.finish(r)
+    }
+
+    /// Decodes a `<Sen>` datagram.
+    pub fn decode(datagram: &[u8]) -> Result<DecodedSensorFrame> {
+        let mut out = DecodedSensorFrame {
+            sen_type: Snippet::new(""),
+            correction: Correction::Axis([0.0; DOF]),
+            digital_out: None,
+            ipoc: 0,
+        };
+        let mut got_ipoc = false;
+        let mut got_ak = false;
+        let root = walk(datagram, "Sen", |c| {
+            let a = c.attrs;
+            match c.name {
+                "AK" => {
+                    out.correction = Correction::Axis(six(a, "AK", &AXES)?.map(f64::to_radians));
+                    got_ak = true;
+                }
+                "RKorr" if !got_ak => {
+                    out.correction =
+                        Correction::Cartesian(pose_from_wire(&six(a, "RKorr", &CART)?));
+                }
+                "DiO" => {
+                    let raw = c.text.unwrap_or("");
+                    out.digital_out = Some(raw.parse().map_err(|_| RsiError::BadValue {
+                        element: "DiO",
+                        attribute: "text",
+                        value: Snippet::new(raw),
+                    })?);
+                }
+                "IPOC" => {
+                    if got_ipoc {
+                        return Err(RsiError::Repeated { element: "IPOC" });
+                    }
+                    out.ipoc = ipoc(c.text.unwrap_or(""), "IPOC")?;
+                    got_ipoc = true;
+                }
+                _ => {}
+            }
+            Ok(())
+        })?;
+        out.sen_type = Snippet::new(attribute(root, "Type").unwrap_or(""));
+        if !got_ipoc {
+            return Err(RsiError::Missing { element: "IPOC" });
+        }
+        Ok(out)
+    }
+}
+
+fn write_six(
+    w: &mut SliceWriter<'_>,
+    element: &str,
+    names: &[&str; 6],
+    v: &[f64; 6],
+) -> std::fmt::Result {
+    write!(w, "<{element}")?;
+    for (n, x) in names.iter().zip(v) {
+        // 4 decimals: 0.1 µm and 0.0001° on the wire; no "-0.0000".
+        let r = if (x * 1e4).round() == 0.0 { 0.0 } else { *x };
+        write!(w, " {n}=\"{r:.4}\"")?;
+    }
+    w.write_str("/>")
+}
+
+/// `fmt::Write` into a byte slice; overflow is remembered, not a panic.
+struct SliceWriter<'a> {
+    buf: &'a mut [u8],
+    len: usize,
+    overflow: bool,
+}
+
+impl<'a> SliceWriter<'a> {
+    fn new(buf: &'a mut [u8]) -> Self {
+        SliceWriter {
+            buf,
+            len: 0,
+            overflow: false,
+        }
+    }
+
+    fn finish(self, r: std::fmt::Result) -> Result<usize> {
+        if self.overflow || r.is_err() {
+            Err(RsiError::TooLong {
+                capacity: self.buf.len(),
+            })
+        } else {
+            Ok(self.len)
+        }
+    }
+}
+
+impl std::fmt::Write for SliceWriter<'_> {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        let end = self.len + s.len();
+        if end > self.buf.len() {
+            self.overflow = true;
+            return Err(std::fmt::Error);
+        }
+        self.buf[self.len..end].copy_from_slice(s.as_bytes());
+        self.len = end;
+        Ok(())
+    }
+}
