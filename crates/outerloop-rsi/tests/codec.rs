@@ -2,8 +2,17 @@
 //! (malformed XML and values give errors naming the problem), round trips, no allocation, and
 //! random and mutated datagrams that must never panic.
 
-/// A `<Rob>` datagram as a KRC4 with RSI 3 sends it (values from a real cell's log format,
-/// with extra configured elements).
+use approx::assert_relative_eq;
+use outerloop::geometry::{pose_from_xyz_abc, xyz_abc_from_pose};
+use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, RsiError, SensorFrame};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngSeed, TestRunner};
+
+#[path = "../../outerloop/tests/common/alloc.rs"]
+mod alloc;
+
+/// A `<Rob>` datagram in the layout a KRC4 with RSI 3 sends (the KR 6/2 at home, with two
+/// extra configured elements).
 const GOLDEN_ROB: &str = r#"<Rob TYPE="KUKA">
   <RIst X="1045.0000" Y="0.0000" Z="1320.0000" A="0.0000" B="90.0000" C="0.0000"/>
   <RSol X="1045.0000" Y="0.0000" Z="1320.0000" A="0.0000" B="90.0000" C="0.0000"/>
