@@ -10,6 +10,7 @@ pub mod kinematics;
 pub mod laws;
 pub mod predict;
 pub mod reference;
+pub mod safety;
 pub mod sensing;
 pub mod stability;
 

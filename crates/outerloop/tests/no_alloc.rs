@@ -76,3 +76,28 @@ fn feedforward_step_allocates_nothing() {
     });
     assert_eq!(n, 0);
 }
+
+#[test]
+fn safety_monitor_allocates_nothing() {
+    use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor};
+    let q0 = [0.0, -1.4, 1.5, 0.0, 0.8, 0.0];
+    let limits = SafetyLimits {
+        max_step: [0.01; 6],
+        max_total: [0.2; 6],
+        max_speed: [1.0; 6],
+        max_accel: [10.0; 6],
+        workspace_min: [-2.0, -2.0, 0.2],
+        workspace_max: [2.0, 2.0, 2.0],
+    };
+    let mut m = SafetyMonitor::new(kr6_2(), limits, &q0).unwrap();
+    let (n, ()) = allocations(|| {
+        for k in 0..1000 {
+            let mut q = q0;
+            q[0] += 0.1 * (k as f64 * 0.01).sin();
+            m.step(&q, 0.004);
+        }
+        m.stop(Cause::External);
+        m.step(&q0, 0.004);
+    });
+    assert_eq!(n, 0);
+}

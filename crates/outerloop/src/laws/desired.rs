@@ -30,6 +30,7 @@ use crate::history::PoseHistory;
 use crate::kinematics::{DOF, Joints, Robot};
 use crate::predict::{Coords, Predictor};
 use crate::reference::Reference;
+use crate::safety::Tracker;
 use crate::sensing::{Observation, SensorModel};
 
 /// Where the law takes the robot pose at the sensing instant from.
@@ -71,31 +72,6 @@ pub struct Smoothing {
     pub max_speed_m_s: f64,
     /// Largest acceleration of the effective `s_d`, m/s².
     pub max_accel_m_s2: f64,
-}
-
-/// A 1-D velocity- and acceleration-limited tracker (time-optimal braking), stepped once a cycle.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Tracker {
-    x: f64,
-    v: f64,
-}
-
-impl Tracker {
-    fn step(&mut self, target: f64, lim: &Smoothing, dt: f64) {
-        let e = target - self.x;
-        let a_step = lim.max_accel_m_s2 * dt;
-        if e.abs() <= 0.5 * a_step * dt && self.v.abs() <= a_step {
-            self.x = target;
-            self.v = 0.0;
-            return;
-        }
-        let v_des = e.signum()
-            * lim
-                .max_speed_m_s
-                .min((2.0 * lim.max_accel_m_s2 * e.abs()).sqrt());
-        self.v += (v_des - self.v).clamp(-a_step, a_step);
-        self.x += self.v * dt;
-    }
 }
 
 /// Counters of a law's run.
@@ -327,7 +303,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
         }
         let dt = self.cfg.cycle_ns as f64 * 1e-9;
         for i in 0..3 {
-            self.smoother[i].step(s_d[i], &lim, dt);
+            self.smoother[i].step(s_d[i], lim.max_speed_m_s, lim.max_accel_m_s2, dt);
         }
         Vector3::new(self.smoother[0].x, self.smoother[1].x, self.smoother[2].x)
     }

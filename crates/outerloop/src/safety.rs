@@ -1,0 +1,478 @@
+//! Safety of the commanded joint stream, independent of the robot protocol: joint limits, a
+//! workspace box, a cap on the total correction relative to the start pose (as KUKA's
+//! AXISCORRMON), a cap per cycle, velocity and acceleration limits (the command stays C¹ in
+//! position and its acceleration bounded), and a sensor watchdog.
+//!
+//! Every decision is returned with its cause so that the caller logs it; nothing is limited
+//! silently. A violation of a hard limit (non-finite value, joint limit, workspace, total
+//! correction) *stops*: from then on the output brakes each joint to rest at the acceleration
+//! limit, without reversing, and stays there.
+
+use crate::error::{Error, Result};
+use crate::kinematics::{DOF, Joints, Robot};
+
+/// A 1-D velocity- and acceleration-limited tracker (time-optimal braking), stepped once a cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Tracker {
+    /// Position.
+    pub x: f64,
+    /// Velocity.
+    pub v: f64,
+}
+
+impl Tracker {
+    /// At rest at `x`.
+    pub fn at(x: f64) -> Self {
+        Tracker { x, v: 0.0 }
+    }
+
+    /// Moves towards `target` for `dt` with `|v| ≤ max_speed`, `|a| ≤ max_accel`.
+    pub fn step(&mut self, target: f64, max_speed: f64, max_accel: f64, dt: f64) {
+        let e = target - self.x;
+        let a_step = max_accel * dt;
+        if e.abs() <= 0.5 * a_step * dt && self.v.abs() <= a_step {
+            self.x = target;
+            self.v = 0.0;
+            return;
+        }
+        // Speed from which braking at max_accel ends at the target (one step of look-ahead).
+        let v_des = e.signum() * max_speed.min((2.0 * max_accel * e.abs()).sqrt());
+        self.v += (v_des - self.v).clamp(-a_step, a_step);
+        self.x += self.v * dt;
+    }
+}
+
+/// The limits the monitor enforces. Angles in rad, positions in m, time in s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyLimits {
+    /// Largest change of the requested command per cycle, per joint.
+    pub max_step: Joints,
+    /// Largest distance of the command from the start pose, per joint (AXISCORRMON).
+    pub max_total: Joints,
+    /// Speed limit per joint, rad/s.
+    pub max_speed: Joints,
+    /// Acceleration limit per joint, rad/s².
+    pub max_accel: Joints,
+    /// Workspace box of the flange position, lower corner (m, base frame).
+    pub workspace_min: [f64; 3],
+    /// Upper corner.
+    pub workspace_max: [f64; 3],
+}
+
+impl SafetyLimits {
+    /// Checks that every limit is positive and the box is not empty.
+    pub fn validate(&self) -> Result<()> {
+        for (field, v) in [
+            ("max_step", &self.max_step),
+            ("max_total", &self.max_total),
+            ("max_speed", &self.max_speed),
+            ("max_accel", &self.max_accel),
+        ] {
+            if let Some(x) = v.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+                return Err(Error::InvalidValue {
+                    field,
+                    value: *x,
+                    reason: "every joint's limit must be positive and finite",
+                });
+            }
+        }
+        for i in 0..3 {
+            let (lo, hi) = (self.workspace_min[i], self.workspace_max[i]);
+            if lo.is_nan() || hi.is_nan() || lo >= hi {
+                return Err(Error::InvalidValue {
+                    field: "workspace",
+                    value: self.workspace_min[i],
+                    reason: "lower corner must lie below the upper corner on every axis",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why the monitor intervened.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cause {
+    /// A requested joint value was NaN or infinite (1-based joint).
+    NonFinite {
+        /// Joint.
+        joint: usize,
+    },
+    /// A joint limit would be violated.
+    JointLimit {
+        /// Joint (1-based).
+        joint: usize,
+        /// Requested value, rad.
+        value: f64,
+        /// The limit, rad.
+        limit: f64,
+    },
+    /// The flange would leave the workspace box.
+    Workspace {
+        /// Axis 0 = x, 1 = y, 2 = z.
+        axis: usize,
+        /// Requested coordinate, m.
+        value: f64,
+    },
+    /// The total correction from the start pose would exceed its cap.
+    TotalCorrection {
+        /// Joint (1-based).
+        joint: usize,
+        /// Requested correction, rad.
+        value: f64,
+    },
+    /// The requested step exceeded the per-cycle cap.
+    Step {
+        /// Joint (1-based).
+        joint: usize,
+        /// Requested step, rad.
+        value: f64,
+    },
+    /// Speed or acceleration limiting changed the command.
+    Dynamics {
+        /// Joint (1-based).
+        joint: usize,
+    },
+    /// Stopped by the caller (sensor watchdog, robot silence, operator).
+    External,
+}
+
+/// What the monitor did this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    /// The request passed unchanged.
+    Passed,
+    /// The request was shaped (cause: the first joint affected).
+    Limited(Cause),
+    /// Stopping (or stopped): the output brakes to rest. The cause is the first violation.
+    Stopping(Cause),
+}
+
+/// Filters the requested joint command each cycle (see the module docs).
+#[derive(Debug, Clone)]
+pub struct SafetyMonitor {
+    robot: Robot,
+    limits: SafetyLimits,
+    start: Joints,
+    last_request: Joints,
+    out: [Tracker; DOF],
+    stopped: Option<Cause>,
+}
+
+impl SafetyMonitor {
+    /// A monitor starting at rest at `start` (the pose RSI was switched on at).
+    pub fn new(robot: Robot, limits: SafetyLimits, start: &Joints) -> Result<Self> {
+        limits.validate()?;
+        robot.check_limits(start)?;
+        Ok(SafetyMonitor {
+            robot,
+            limits,
+            start: *start,
+            last_request: *start,
+            out: start.map(Tracker::at),
+            stopped: None,
+        })
+    }
+
+    /// The current output command.
+    pub fn output(&self) -> Joints {
+        self.out.map(|t| t.x)
+    }
+
+    /// The cause of the stop, if stopping.
+    pub fn stopped(&self) -> Option<Cause> {
+        self.stopped
+    }
+
+    /// Stops from outside (watchdog, robot silence, operator).
+    pub fn stop(&mut self, cause: Cause) {
+        self.stopped.get_or_insert(cause);
+    }
+
+    /// One cycle of `dt` s with the requested command; returns the command to send.
+    pub fn step(&mut self, requested: &Joints, dt: f64) -> (Joints, Verdict) {
+        if self.stopped.is_none()
+            && let Some(cause) = self.violation(requested)
+        {
+            self.stopped = Some(cause);
+        }
+        let l = self.limits;
+        if let Some(cause) = self.stopped {
+            // Brake at the acceleration limit, never reversing.
+            for j in 0..DOF {
+                let t = &mut self.out[j];
+                t.v -= t.v.signum() * t.v.abs().min(l.max_accel[j] * dt);
+                t.x += t.v * dt;
+            }
+            return (self.output(), Verdict::Stopping(cause));
+        }
+        let mut verdict = Verdict::Passed;
+        for j in 0..DOF {
+            let step = requested[j] - self.last_request[j];
+            let mut target = requested[j];
+            if step.abs() > l.max_step[j] {
+                target = self.last_request[j] + step.signum() * l.max_step[j];
+                if verdict == Verdict::Passed {
+                    verdict = Verdict::Limited(Cause::Step {
+                        joint: j + 1,
+                        value: step,
+                    });
+                }
+            }
+            self.last_request[j] = target;
+            let t = &mut self.out[j];
+            // A request reachable within the limits passes exactly; otherwise shape it.
+            let v_req = (target - t.x) / dt;
+            if v_req.abs() <= l.max_speed[j] && (v_req - t.v).abs() <= l.max_accel[j] * dt {
+                t.x = target;
+                t.v = v_req;
+            } else {
+                t.step(target, l.max_speed[j], l.max_accel[j], dt);
+                if verdict == Verdict::Passed {
+                    verdict = Verdict::Limited(Cause::Dynamics { joint: j + 1 });
+                }
+            }
+        }
+        (self.output(), verdict)
+    }
+
+    fn violation(&self, q: &Joints) -> Option<Cause> {
+        if let Some(j) = q.iter().position(|v| !v.is_finite()) {
+            return Some(Cause::NonFinite { joint: j + 1 });
+        }
+        if let Err(Error::JointLimit {
+            joint,
+            value,
+            limit,
+        }) = self.robot.check_limits(q)
+        {
+            return Some(Cause::JointLimit {
+                joint,
+                value,
+                limit,
+            });
+        }
+        for j in 0..DOF {
+            let d = q[j] - self.start[j];
+            if d.abs() > self.limits.max_total[j] {
+                return Some(Cause::TotalCorrection {
+                    joint: j + 1,
+                    value: d,
+                });
+            }
+        }
+        let p = self.robot.forward(q).translation.vector;
+        for i in 0..3 {
+            if p[i] < self.limits.workspace_min[i] || p[i] > self.limits.workspace_max[i] {
+                return Some(Cause::Workspace {
+                    axis: i,
+                    value: p[i],
+                });
+            }
+        }
+        None
+    }
+}
+
+/// State of a sensor as the watchdog sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SensorState {
+    /// A sample arrived within the expected period.
+    Fresh,
+    /// No sample for longer than expected: the law continues on its prediction.
+    Predicting {
+        /// Time since the last sample, ns.
+        age_ns: i64,
+    },
+    /// Silent for longer than the prediction may bridge: bring the correction to hold.
+    Hold,
+}
+
+/// Sensor watchdog: samples are expected every `expected_ns`; after `predict_for_ns` without
+/// one the law's prediction is no longer trusted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorWatchdog {
+    /// Longest normal gap between samples, ns.
+    pub expected_ns: i64,
+    /// How long prediction may bridge a dropout, ns.
+    pub predict_for_ns: i64,
+    last_ns: Option<i64>,
+}
+
+impl SensorWatchdog {
+    /// A watchdog that has seen no sample yet (it reports `Hold` until the first one).
+    pub fn new(expected_ns: i64, predict_for_ns: i64) -> Result<Self> {
+        if expected_ns <= 0 || predict_for_ns < 0 {
+            return Err(Error::InvalidValue {
+                field: "watchdog",
+                value: expected_ns as f64,
+                reason: "expected gap must be positive and the prediction window ≥ 0",
+            });
+        }
+        Ok(SensorWatchdog {
+            expected_ns,
+            predict_for_ns,
+            last_ns: None,
+        })
+    }
+
+    /// A sample arrived at `t_ns`.
+    pub fn sample(&mut self, t_ns: i64) {
+        self.last_ns = Some(self.last_ns.map_or(t_ns, |l| l.max(t_ns)));
+    }
+
+    /// The state at `now_ns`.
+    pub fn state(&self, now_ns: i64) -> SensorState {
+        let Some(last) = self.last_ns else {
+            return SensorState::Hold;
+        };
+        let age = now_ns - last;
+        if age <= self.expected_ns {
+            SensorState::Fresh
+        } else if age <= self.expected_ns + self.predict_for_ns {
+            SensorState::Predicting { age_ns: age }
+        } else {
+            SensorState::Hold
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kinematics::models::kr6_2;
+
+    const DT: f64 = 0.004;
+
+    fn limits() -> SafetyLimits {
+        SafetyLimits {
+            max_step: [0.01; DOF],
+            max_total: [0.2; DOF],
+            max_speed: [1.0; DOF],
+            max_accel: [10.0; DOF],
+            workspace_min: [-2.0, -2.0, 0.2],
+            workspace_max: [2.0, 2.0, 2.0],
+        }
+    }
+
+    const Q0: Joints = [0.0, -1.4, 1.5, 0.0, 0.8, 0.0];
+
+    #[test]
+    fn small_smooth_requests_pass_unchanged() {
+        let mut m = SafetyMonitor::new(kr6_2(), limits(), &Q0).unwrap();
+        for k in 0..500 {
+            let t = k as f64 * DT;
+            let mut q = Q0;
+            q[0] += 0.05 * (1.0 - (t).cos());
+            let (out, v) = m.step(&q, DT);
+            assert_eq!(v, Verdict::Passed, "cycle {k}");
+            assert!((out[0] - q[0]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn steps_are_capped_and_shaped_within_speed_and_acceleration() {
+        let mut m = SafetyMonitor::new(kr6_2(), limits(), &Q0).unwrap();
+        let mut q = Q0;
+        q[1] += 0.15;
+        let (mut prev, mut v_prev) = (Q0, [0.0; DOF]);
+        let mut limited = 0;
+        for _ in 0..200 {
+            let (out, v) = m.step(&q, DT);
+            if matches!(v, Verdict::Limited(_)) {
+                limited += 1;
+            }
+            for j in 0..DOF {
+                let vel = (out[j] - prev[j]) / DT;
+                assert!(vel.abs() <= 1.0 + 1e-9, "speed {vel}");
+                assert!(((vel - v_prev[j]) / DT).abs() <= 10.0 + 1e-6, "accel");
+                v_prev[j] = vel;
+            }
+            prev = out;
+        }
+        assert!(limited > 0);
+        assert!((m.output()[1] - q[1]).abs() < 1e-9, "reaches the request");
+    }
+
+    #[test]
+    fn hard_violations_stop_smoothly_and_name_the_cause() {
+        type Expect = fn(&Cause) -> bool;
+        let cases: [(Joints, Expect); 4] = [
+            ([f64::NAN, -1.4, 1.5, 0.0, 0.8, 0.0], |c| {
+                matches!(c, Cause::NonFinite { joint: 1 })
+            }),
+            ([0.0, -1.4, 1.5, 0.0, 0.8, 0.3], |c| {
+                matches!(c, Cause::TotalCorrection { joint: 6, .. })
+            }),
+            ([0.0, -1.4, 1.5, 0.0, 2.5, 0.0], |c| {
+                matches!(
+                    c,
+                    Cause::JointLimit { joint: 5, .. } | Cause::TotalCorrection { .. }
+                )
+            }),
+            ([0.0, -1.4, 1.5, 0.0, 0.8, 0.0], |_| true),
+        ];
+        for (i, (bad, expect)) in cases.iter().enumerate() {
+            let mut m = SafetyMonitor::new(kr6_2(), limits(), &Q0).unwrap();
+            // Get moving first.
+            let mut q = Q0;
+            for k in 0..50 {
+                q[0] = Q0[0] + 0.002 * k as f64;
+                m.step(&q, DT);
+            }
+            if i == 3 {
+                m.stop(Cause::External);
+            }
+            let (_, v) = m.step(bad, DT);
+            let Verdict::Stopping(cause) = v else {
+                panic!("case {i}: {v:?}");
+            };
+            assert!(expect(&cause), "case {i}: {cause:?}");
+            // Braking: A1 slows monotonically to rest without reversing, then stays.
+            let mut prev = m.output()[0];
+            let mut last_v = f64::INFINITY;
+            for _ in 0..100 {
+                let (out, v) = m.step(&q, DT);
+                assert!(matches!(v, Verdict::Stopping(_)));
+                let vel = (out[0] - prev) / DT;
+                assert!(vel >= -1e-12 && vel <= last_v + 1e-9, "case {i}: {vel}");
+                last_v = vel;
+                prev = out[0];
+            }
+            assert!(last_v.abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn workspace_box_stops() {
+        let mut l = limits();
+        l.workspace_max[0] = 0.5;
+        let mut m = SafetyMonitor::new(kr6_2(), l, &Q0).unwrap();
+        let (_, v) = m.step(&Q0, DT);
+        assert!(
+            matches!(v, Verdict::Stopping(Cause::Workspace { axis: 0, .. })),
+            "{v:?}"
+        );
+        let mut bad = limits();
+        bad.max_speed[2] = 0.0;
+        assert!(SafetyMonitor::new(kr6_2(), bad, &Q0).is_err());
+    }
+
+    #[test]
+    fn watchdog_predicts_then_holds() {
+        let mut w = SensorWatchdog::new(25_000_000, 200_000_000).unwrap();
+        assert_eq!(w.state(0), SensorState::Hold);
+        w.sample(0);
+        assert_eq!(w.state(20_000_000), SensorState::Fresh);
+        assert_eq!(
+            w.state(100_000_000),
+            SensorState::Predicting {
+                age_ns: 100_000_000
+            }
+        );
+        assert_eq!(w.state(300_000_000), SensorState::Hold);
+        w.sample(290_000_000);
+        assert_eq!(w.state(300_000_000), SensorState::Fresh);
+        assert!(SensorWatchdog::new(0, 1).is_err());
+    }
+}
