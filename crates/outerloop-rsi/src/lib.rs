@@ -18,6 +18,8 @@
 //! [`RsiError`] names the element, the attribute and the offending text. It never panics.
 //! Decoding and encoding allocate nothing (`tests/codec.rs` checks it with a counting allocator).
 
+pub mod driver;
+
 use std::fmt::Write as _;
 
 use outerloop::Pose;
@@ -575,9 +577,9 @@ fn write_six(
 ) -> std::fmt::Result {
     write!(w, "<{element}")?;
     for (n, x) in names.iter().zip(v) {
-        // 4 decimals: 0.1 µm and 0.0001° on the wire; no "-0.0000".
-        let r = if (x * 1e4).round() == 0.0 { 0.0 } else { *x };
-        write!(w, " {n}=\"{r:.4}\"")?;
+        // 6 decimals: 1 nm and 1e-6° on the wire (KUKA sends 4; more costs nothing); no "-0".
+        let r = if (x * 1e6).round() == 0.0 { 0.0 } else { *x };
+        write!(w, " {n}=\"{r:.6}\"")?;
     }
     w.write_str("/>")
 }

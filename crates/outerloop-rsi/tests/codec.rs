@@ -61,7 +61,7 @@ fn golden_sensor_frame_encodes_degrees_and_echoes_ipoc() {
     let n = f.encode(&mut buf).unwrap();
     assert_eq!(
         std::str::from_utf8(&buf[..n]).unwrap(),
-        r#"<Sen Type="ImFree"><AK A1="0.0100" A2="-0.5000" A3="0.0000" A4="0.0000" A5="0.0000" A6="1.2500"/><IPOC>4208163541</IPOC></Sen>"#
+        r#"<Sen Type="ImFree"><AK A1="0.010000" A2="-0.500000" A3="0.000000" A4="0.000000" A5="0.000000" A6="1.250000"/><IPOC>4208163541</IPOC></Sen>"#
     );
     let c = SensorFrame {
         correction: Correction::Cartesian(pose_from_xyz_abc(0.001, -0.002, 0.0, 0.0, 0.0, 0.0)),
@@ -71,7 +71,7 @@ fn golden_sensor_frame_encodes_degrees_and_echoes_ipoc() {
     let n = c.encode(&mut buf).unwrap();
     assert_eq!(
         std::str::from_utf8(&buf[..n]).unwrap(),
-        r#"<Sen Type="ImFree"><RKorr X="1.0000" Y="-2.0000" Z="0.0000" A="0.0000" B="0.0000" C="0.0000"/><DiO>5</DiO><IPOC>4208163541</IPOC></Sen>"#
+        r#"<Sen Type="ImFree"><RKorr X="1.000000" Y="-2.000000" Z="0.000000" A="0.000000" B="0.000000" C="0.000000"/><DiO>5</DiO><IPOC>4208163541</IPOC></Sen>"#
     );
     assert!(matches!(
         f.encode(&mut [0u8; 40]),
@@ -175,8 +175,8 @@ fn round_trips_in_both_directions() {
                 prop_assert_eq!(g.ipoc, ipoc);
                 prop_assert_eq!(g.delay, Some(d));
                 for j in 0..6 {
-                    // 4 decimals of a degree on the wire.
-                    prop_assert!((g.actual_joints.unwrap()[j] - q[j]).abs() < 1e-6);
+                    // 6 decimals of a degree on the wire.
+                    prop_assert!((g.actual_joints.unwrap()[j] - q[j]).abs() < 1e-8);
                 }
                 let (dp, dr) = {
                     let a = g.actual_pose.unwrap();
@@ -185,7 +185,7 @@ fn round_trips_in_both_directions() {
                         a.rotation.angle_to(&p.rotation),
                     )
                 };
-                prop_assert!(dp < 1e-7 && dr < 1e-5, "{dp} {dr}");
+                prop_assert!(dp < 1e-8 && dr < 1e-7, "{dp} {dr}");
                 let s = SensorFrame {
                     sen_type: "ImFree",
                     correction: Correction::Axis(q),
@@ -200,7 +200,7 @@ fn round_trips_in_both_directions() {
                 match back.correction {
                     Correction::Axis(b) => {
                         for j in 0..6 {
-                            prop_assert!((b[j] - q[j]).abs() < 1e-6);
+                            prop_assert!((b[j] - q[j]).abs() < 1e-8);
                         }
                     }
                     Correction::Cartesian(_) => prop_assert!(false, "expected AK"),

@@ -1,0 +1,276 @@
+//! The driver's cycle logic end to end without sockets: the simulator's robot talks RSI to
+//! [`DriverCore`] (every `<Rob>` encoded, every `<Sen>` decoded and applied as the robot does),
+//! and the trajectory equals the in-process run of the same law; and the faults of the driver
+//! issue each give their documented safe behaviour with a complete record.
+
+use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
+use outerloop::kinematics::{DOF, Joints};
+use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor, SensorState, SensorWatchdog, Verdict};
+use outerloop_rsi::driver::{DriverCore, Handled, MonitorFactory};
+use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, SensorFrame};
+use outerloop_sim::laws::LawSpec;
+use outerloop_sim::runner::Simulation;
+use outerloop_sim::scenario::Scenario;
+
+const IPOC0: u64 = 4_208_163_541;
+
+fn scenario(duration_s: f64) -> (Scenario, Simulation, outerloop_sim::laws::ScenarioReference) {
+    let mut s = Scenario::paper_cable();
+    s.duration_s = duration_s;
+    s.metrics.probe = false;
+    let b = s.build("<test>").unwrap();
+    (s, b.sim, b.reference)
+}
+
+fn law(
+    s: &Scenario,
+    sim: &Simulation,
+    r: outerloop_sim::laws::ScenarioReference,
+) -> Box<dyn ControlLaw + Send> {
+    LawSpec {
+        name: Some("eq6".into()),
+        ..LawSpec::default()
+    }
+    .build(s, sim, r, "<test>", "law")
+    .unwrap()
+}
+
+fn generous(robot: outerloop::kinematics::Robot) -> MonitorFactory {
+    Box::new(move |q0: &Joints| {
+        SafetyMonitor::new(
+            robot.clone(),
+            SafetyLimits {
+                max_step: [1.0; DOF],
+                max_total: [3.0; DOF],
+                max_speed: [100.0; DOF],
+                max_accel: [1e7; DOF],
+                workspace_min: [-3.0; 3],
+                workspace_max: [3.0; 3],
+            },
+            q0,
+        )
+    })
+}
+
+/// The robot side of RSI wrapped as a law for the simulator's runner: it encodes the cycle as
+/// `<Rob>`, hands it to the driver, decodes `<Sen>` and applies AK to its start pose.
+struct ThroughRsi {
+    core: DriverCore,
+    start: Option<Joints>,
+    rob: [u8; MAX_DATAGRAM],
+    sen: [u8; MAX_DATAGRAM],
+    cycle_ms: u64,
+}
+
+impl ControlLaw for ThroughRsi {
+    fn name(&self) -> &str {
+        "through-rsi"
+    }
+    fn reset(&mut self, _q0: &Joints, _t0: i64) -> outerloop::Result<()> {
+        self.core.restart();
+        self.start = None;
+        Ok(())
+    }
+    fn step(&mut self, input: &CycleInput<'_>, output: &mut CycleOutput) -> outerloop::Result<()> {
+        for s in input.samples {
+            self.core.on_sensor(*s);
+        }
+        let q = input.q_actual.unwrap();
+        let start = *self.start.get_or_insert(q);
+        let frame = RobotFrame {
+            ipoc: IPOC0 + input.k * self.cycle_ms,
+            actual_joints: Some(q),
+            ..RobotFrame::default()
+        };
+        let n = frame.encode(&mut self.rob).unwrap();
+        let Handled::Answered { len, .. } = self.core.on_robot(&self.rob[..n], &mut self.sen)
+        else {
+            panic!("cycle {} not answered", input.k);
+        };
+        let ans = SensorFrame::decode(&self.sen[..len]).unwrap();
+        assert_eq!(ans.ipoc, frame.ipoc);
+        let Correction::Axis(ak) = ans.correction else {
+            panic!("AK expected")
+        };
+        output.q_command = std::array::from_fn(|j| start[j] + ak[j]);
+        output.x_desired = self.core.law_output().x_desired;
+        output.status = Status::Running;
+        Ok(())
+    }
+}
+
+#[test]
+fn trajectory_through_rsi_equals_the_in_process_run() {
+    let (s, sim, r) = scenario(20.0);
+    let mut direct = law(&s, &sim, r);
+    let a = sim.run(direct.as_mut());
+    let core = DriverCore::new(
+        law(&s, &sim, r),
+        generous(sim.robot.clone()),
+        SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
+        0,
+        "ImFree",
+        sim.plant.cycle_ns,
+    );
+    let mut through = ThroughRsi {
+        core,
+        start: None,
+        rob: [0; MAX_DATAGRAM],
+        sen: [0; MAX_DATAGRAM],
+        cycle_ms: (sim.plant.cycle_ns / 1_000_000) as u64,
+    };
+    let b = sim.run(&mut through);
+    assert_eq!(a.rows.len(), b.rows.len());
+    assert!(a.rows.len() > 1600);
+    let worst = a
+        .rows
+        .iter()
+        .zip(&b.rows)
+        .map(|(x, y)| (x.x_actual - y.x_actual).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-6, "largest trajectory difference {worst} m");
+    assert!(b.summary.fault.is_none() && b.summary.stable);
+}
+
+/// A cell driven directly through the core: frames from a fixed pose with a camera sample every
+/// 20 ms; `faults` decides per cycle what the robot sends.
+fn drive(
+    cycles: u64,
+    mut frame_for: impl FnMut(u64, &[u8]) -> Vec<Vec<u8>>,
+    sensor_gap: Option<(i64, i64)>,
+) -> (DriverCore, Vec<Handled>) {
+    let (s, sim, r) = scenario(1.0);
+    let mut core = DriverCore::new(
+        law(&s, &sim, r),
+        generous(sim.robot.clone()),
+        SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
+        0,
+        "ImFree",
+        sim.plant.cycle_ns,
+    );
+    let q0 = sim.q0;
+    let mut out = Vec::new();
+    let mut rob = [0u8; MAX_DATAGRAM];
+    let mut sen = [0u8; MAX_DATAGRAM];
+    for k in 0..cycles {
+        let t = k as i64 * 12_000_000;
+        let silent = sensor_gap.is_some_and(|(a, b)| t >= a && t < b);
+        if k % 2 == 0 && !silent {
+            core.on_sensor(SensorSample {
+                sensor: 0,
+                capture_ns: t - 12_000_000,
+                arrival_ns: t,
+                reading: Reading::Position {
+                    s: nalgebra::Vector3::new(0.001, 0.0, 0.0),
+                    lookahead: outerloop::control::LookAhead::NONE,
+                },
+            });
+        }
+        let n = RobotFrame {
+            ipoc: IPOC0 + k * 12,
+            actual_joints: Some(q0),
+            ..RobotFrame::default()
+        }
+        .encode(&mut rob)
+        .unwrap();
+        for d in frame_for(k, &rob[..n]) {
+            out.push(core.on_robot(&d, &mut sen));
+        }
+    }
+    (core, out)
+}
+
+#[test]
+fn lost_duplicated_reordered_malformed_and_nan_frames_are_counted_never_fatal() {
+    let mut rng = 12345u64;
+    let mut held: Option<Vec<u8>> = None;
+    let (core, handled) = drive(
+        2000,
+        |k, frame| {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let r = (rng >> 33) % 100;
+            match r {
+                0..=9 => Vec::new(),                             // 10 % lost
+                10..=12 => vec![frame.to_vec(), frame.to_vec()], // duplicated
+                13..=15 => {
+                    // held back and delivered after the next one (reordered)
+                    let prev = held.replace(frame.to_vec());
+                    prev.into_iter().collect()
+                }
+                16 => vec![b"<Rob><IPOC>12".to_vec()],
+                17 => {
+                    let s = String::from_utf8(frame.to_vec()).unwrap();
+                    vec![s.replacen("A3=\"", "A3=\"NaN", 1).into_bytes()]
+                }
+                _ => {
+                    let mut v: Vec<Vec<u8>> = held.take().into_iter().collect();
+                    v.insert(0, frame.to_vec());
+                    let _ = k;
+                    v
+                }
+            }
+        },
+        None,
+    );
+    let st = core.stats();
+    assert!(st.lost > 100, "{st:?}");
+    assert!(st.duplicates > 20 && st.reordered > 10, "{st:?}");
+    assert!(st.malformed > 20, "{st:?}");
+    // Every new cycle was answered and none stopped the robot.
+    let answered: Vec<_> = handled
+        .iter()
+        .filter_map(|h| match h {
+            Handled::Answered { record, .. } => Some(*record),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(answered.len() as u64, st.cycles);
+    assert!(
+        answered
+            .iter()
+            .all(|r| !matches!(r.verdict, Verdict::Stopping(_)))
+    );
+    assert!(
+        answered
+            .windows(2)
+            .all(|w| w[1].k == w[0].k + 1 && w[1].ipoc > w[0].ipoc)
+    );
+}
+
+#[test]
+fn sensor_dropout_of_500_ms_predicts_then_brakes_to_hold() {
+    let (_, handled) = drive(
+        200,
+        |_, f| vec![f.to_vec()],
+        Some((600_000_000, 1_100_000_000)),
+    );
+    let recs: Vec<_> = handled
+        .iter()
+        .filter_map(|h| match h {
+            Handled::Answered { record, .. } => Some(*record),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(recs.len(), 200);
+    let at = |t_ms: i64| recs.iter().find(|r| r.t_ns >= t_ms * 1_000_000).unwrap();
+    assert_eq!(at(500).sensor, SensorState::Fresh);
+    assert!(matches!(at(700).sensor, SensorState::Predicting { .. }));
+    assert!(!matches!(at(700).verdict, Verdict::Stopping(_)));
+    assert_eq!(at(1000).sensor, SensorState::Hold);
+    assert!(matches!(
+        at(1000).verdict,
+        Verdict::Stopping(Cause::External)
+    ));
+    // Once stopped it stays stopped, even after the sensor returns, and comes to rest.
+    let last = recs.last().unwrap();
+    assert!(matches!(last.verdict, Verdict::Stopping(_)));
+    let prev = &recs[recs.len() - 2];
+    assert!(
+        last.q_command
+            .iter()
+            .zip(&prev.q_command)
+            .all(|(a, b)| (a - b).abs() < 1e-12)
+    );
+}
