@@ -19,6 +19,8 @@
 //! Decoding and encoding allocate nothing (`tests/codec.rs` checks it with a counting allocator).
 
 pub mod driver;
+pub mod sensor_msg;
+pub mod udp;
 
 use std::fmt::Write as _;
 

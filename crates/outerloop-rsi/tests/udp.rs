@@ -1,0 +1,242 @@
+//! The driver over real UDP sockets on the loopback interface against an in-test robot peer
+//! (the simulator's KR 6 position loop sending `<Rob>` each cycle and applying `AK`) and an
+//! in-test camera sending `OLS1` messages of a static target.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use outerloop::control::{LookAhead, Reading};
+use outerloop::kinematics::{DOF, Joints, models::kr6_2};
+use outerloop::laws::{DesiredPoseConfig, DesiredPoseLaw, PoseSource};
+use outerloop::predict::Hold;
+use outerloop::reference::Fixed;
+use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
+use outerloop::sensing::SensorModel;
+use outerloop_rsi::driver::DriverCore;
+use outerloop_rsi::sensor_msg::SensorMessage;
+use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run};
+use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, SensorFrame};
+use outerloop_sim::plant::{PlantConfig, RobotPlant};
+use outerloop_sim::rng::SimRng;
+
+const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
+
+struct PeerResult {
+    cycles: u64,
+    late: u64,
+    final_error_m: f64,
+}
+
+fn free_addr() -> SocketAddr {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// The robot and the camera: every cycle send `<Rob>`, wait for the answer until the next
+/// cycle is due, apply it; the camera captures every 20 ms and sends 24 ms later.
+fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> PeerResult {
+    let robot = kr6_2();
+    let mut cfg = PlantConfig::krc1(&robot);
+    cfg.cycle_ns = cycle_ms as i64 * 1_000_000;
+    let mut plant = RobotPlant::new(cfg, &Q0, SimRng::new(1, 1));
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let cam = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let x0 = robot.forward(&Q0);
+    let u = x0.rotation * Vector3::x();
+    // The target: 5 mm along the sensed axis from the start.
+    let target = u.dot(&x0.translation.vector) + 0.005;
+    let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+    let mut pending: Vec<(Instant, f64)> = Vec::new();
+    let mut command = Q0;
+    let mut start: Option<Joints> = None;
+    let (mut late, mut answered) = (0u64, 0u64);
+    let t0 = Instant::now();
+    let period = Duration::from_millis(cycle_ms);
+    for k in 0..cycles {
+        let due = t0 + period * k as u32;
+        while Instant::now() < due {
+            std::hint::spin_loop();
+        }
+        let q = plant.actual();
+        let start = *start.get_or_insert(q);
+        // Camera: capture every 20 ms, send 24 ms after the capture.
+        if (k * cycle_ms) % 20 < cycle_ms {
+            let x = robot.forward(&q);
+            pending.push((
+                Instant::now(),
+                x.rotation
+                    .transform_vector(&Vector3::x())
+                    .dot(&x.translation.vector)
+                    - target,
+            ));
+        }
+        pending.retain(|(at, s)| {
+            if at.elapsed() >= Duration::from_millis(24) {
+                let m = SensorMessage {
+                    sensor: 0,
+                    age_ns: at.elapsed().as_nanos() as i64,
+                    reading: Reading::Position {
+                        s: Vector3::new(*s, 0.0, 0.0),
+                        lookahead: LookAhead::NONE,
+                    },
+                };
+                let mut b = [0u8; 256];
+                let n = m.encode(&mut b).unwrap();
+                cam.send_to(&b[..n], sensor).unwrap();
+                false
+            } else {
+                true
+            }
+        });
+        let ipoc = 1000 + k * cycle_ms;
+        let n = RobotFrame {
+            ipoc,
+            actual_joints: Some(q),
+            ..RobotFrame::default()
+        }
+        .encode(&mut rob)
+        .unwrap();
+        sock.send_to(&rob[..n], driver).unwrap();
+        // Wait for the answer until the next cycle is due.
+        let next = due + period;
+        let mut got = false;
+        loop {
+            let left = next.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            sock.set_read_timeout(Some(left)).unwrap();
+            match sock.recv_from(&mut sen) {
+                Ok((m, _)) => {
+                    if let Ok(f) = SensorFrame::decode(&sen[..m])
+                        && f.ipoc == ipoc
+                        && let Correction::Axis(ak) = f.correction
+                    {
+                        command = std::array::from_fn(|j| start[j] + ak[j]);
+                        got = true;
+                        answered += 1;
+                        break;
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+        if !got {
+            late += 1;
+        }
+        plant.advance(&command);
+    }
+    let x = robot.forward(&plant.actual());
+    PeerResult {
+        cycles: answered,
+        late,
+        final_error_m: (x
+            .rotation
+            .transform_vector(&Vector3::x())
+            .dot(&x.translation.vector)
+            - target)
+            .abs(),
+    }
+}
+
+fn driver_core(cycle_ms: u64) -> DriverCore {
+    let robot = kr6_2();
+    let x0 = robot.forward(&Q0);
+    let law = DesiredPoseLaw::new(
+        "eq6",
+        robot.clone(),
+        Fixed(x0),
+        SensorModel::position(0, outerloop::Pose::identity(), [true, false, false]),
+        Vector3::zeros(),
+        Box::new(Hold::default()),
+        DesiredPoseConfig {
+            cycle_ns: cycle_ms as i64 * 1_000_000,
+            n_d: 0,
+            source: PoseSource::Measured,
+            history_s: 2.0,
+            smoothing: None,
+        },
+    )
+    .unwrap();
+    let limits = SafetyLimits {
+        max_step: [0.01; DOF],
+        max_total: [0.2; DOF],
+        max_speed: robot.max_speed,
+        max_accel: robot.max_speed.map(|v| v / 0.2),
+        workspace_min: [-2.0, -2.0, 0.0],
+        workspace_max: [2.0, 2.0, 2.0],
+    };
+    DriverCore::new(
+        Box::new(law),
+        Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
+        SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
+        0,
+        "ImFree",
+        cycle_ms as i64 * 1_000_000,
+    )
+}
+
+fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
+    let (listen, sensor) = (free_addr(), free_addr());
+    let cfg = UdpConfig {
+        listen,
+        robot_ip: "127.0.0.1".parse().unwrap(),
+        sensor_listen: Some(sensor),
+        silence: Duration::from_millis(300),
+    };
+    let drv = std::thread::spawn(move || {
+        let mut core = driver_core(cycle_ms);
+        let stop = AtomicBool::new(false);
+        let mut took = Vec::with_capacity(cycles as usize + 16);
+        let mut records = 0u64;
+        let end = run(&cfg, &mut core, &stop, &mut |e| {
+            if let Event::Cycle(_, ns) = e {
+                took.push(ns);
+                records += 1;
+            }
+        })
+        .unwrap();
+        (took, records, end)
+    });
+    std::thread::sleep(Duration::from_millis(50));
+    let p = peer(listen, sensor, cycle_ms, cycles);
+    let (took, records, end) = drv.join().unwrap();
+    (p, took, records, end)
+}
+
+#[test]
+fn udp_loopback_settles_on_a_static_target_and_logs_every_cycle() {
+    let (p, took, records, end) = loopback(12, 400);
+    assert_eq!(end, RunEnd::RobotSilent);
+    assert_eq!(records, 400, "every robot frame answered and logged");
+    // A loaded CI machine may miss the odd deadline; the loop must still converge.
+    assert!(p.late <= 8, "{} late of 400", p.late);
+    assert!(p.final_error_m < 1e-4, "final error {} m", p.final_error_m);
+    assert_eq!(took.len(), 400);
+}
+
+/// The criterion, for an idle machine:
+/// `cargo test --release -p outerloop-rsi --test udp -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn udp_loopback_10000_cycles_at_4_ms_without_late_replies() {
+    let (p, mut took, records, _) = loopback(4, 10_000);
+    took.sort_unstable();
+    let q = |f: f64| took[((took.len() as f64 - 1.0) * f) as usize] as f64 * 1e-3;
+    eprintln!(
+        "{} cycles, {} late; driver compute µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}; final error {:.2e} m",
+        records,
+        p.late,
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        q(1.0),
+        p.final_error_m
+    );
+    assert_eq!(p.late, 0);
+    assert_eq!(p.cycles, 10_000);
+}
