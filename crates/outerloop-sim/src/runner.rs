@@ -265,25 +265,6 @@ impl Simulation {
         let mut rows = Vec::with_capacity(n as usize + 1);
         let mut all_samples = Vec::new();
         let mut fault = None;
-        let mut plant =
-            RobotPlant::new(self.plant, &self.q0, SimRng::new(self.seed, stream::PLANT));
-        let mut sensors: Vec<SensorSim> = self
-            .sensors
-            .iter()
-            .enumerate()
-            .map(|(i, c)| {
-                SensorSim::new(
-                    i,
-                    c.clone(),
-                    SimRng::new(self.seed, stream::SENSOR_BASE + i as u64),
-                )
-            })
-            .collect();
-        let force_on_plant = self.plant.joint_compliance.iter().any(|&c| c != 0.0);
-        let cycle = Periodic {
-            period_ns: self.plant.cycle_ns,
-            phase_ns: 0,
-        };
         if let Err(e) = law.reset(&self.q0, 0) {
             return Trace {
                 rows,
@@ -291,46 +272,28 @@ impl Simulation {
                 fault: Some(format!("reset: {e}")),
             };
         }
-        // Captures at or before t = 0 see the start pose.
-        let x0 = self.robot.forward(&self.q0);
-        for s in &mut sensors {
-            while s.next_capture_ns() <= 0 {
-                s.capture(s.next_capture_ns(), &self.env, &x0);
-            }
-        }
-        let mut delivered: Vec<SensorSample> = Vec::with_capacity(64);
+        let mut stepper = self.stepper();
         let mut out = CycleOutput::default();
-        for k in 0..=n {
-            let t_k = cycle.at(k);
-            delivered.clear();
-            for s in &mut sensors {
-                s.deliver(t_k, &mut delivered);
-            }
-            delivered.sort_unstable_by_key(|s| (s.arrival_ns, s.sensor, s.capture_ns));
-            all_samples.extend_from_slice(&delivered);
-            let q_actual = plant.actual();
+        loop {
+            let k = stepper.k();
+            let q_actual = stepper.actual();
             let x_actual = self.robot.forward(&q_actual);
             if probe_at == Some(k) {
-                let (_, jac) = self.robot.jacobian(&q_actual);
                 let d = self.probe_direction(&x_actual) * self.metrics.probe_m;
-                let twist = Vec6::new(d.x, d.y, d.z, 0.0, 0.0, 0.0);
-                if let Some(dq) = jac.lu().solve(&twist) {
-                    plant.displace(&std::array::from_fn(|j| dq[j]));
-                }
+                stepper.push(&d);
             }
-            let input = CycleInput {
-                k,
-                t_ns: t_k,
-                q_actual: plant.measured(),
-                samples: &delivered,
-            };
+            let input = stepper.input();
+            all_samples.extend_from_slice(input.samples);
             let stepped = law.step(&input, &mut out);
+            let t_k = input.t_ns;
             let (error_m, true_value) = self.truth(seconds(t_k), &x_actual);
-            let sensor_value = delivered
+            let sensor_value = input
+                .samples
                 .iter()
                 .rev()
                 .find(|s| s.sensor == self.task.sensor)
                 .map_or(f64::NAN, |s| self.first_component(&s.reading));
+            let saturated = stepper.saturated();
             rows.push(LogRow {
                 k,
                 t_ns: t_k,
@@ -342,7 +305,7 @@ impl Simulation {
                 true_value,
                 error_m,
                 holding: out.status == Status::Holding,
-                saturated: plant.saturated(),
+                saturated,
             });
             if let Err(e) = stepped {
                 fault = Some(format!("cycle {k}: {e}"));
@@ -362,19 +325,7 @@ impl Simulation {
             if k == n {
                 break;
             }
-            if force_on_plant {
-                self.apply_contact_torque(&mut plant, seconds(t_k), &q_actual, &x_actual);
-            }
-            plant.advance(&out.q_command);
-            let t_next = cycle.at(k + 1);
-            for s in &mut sensors {
-                while s.next_capture_ns() <= t_next {
-                    let tc = s.next_capture_ns();
-                    let frac = (tc - t_k) as f64 / (t_next - t_k) as f64;
-                    let x = self.robot.forward(&plant.actual_within_last_cycle(frac));
-                    s.capture(tc, &self.env, &x);
-                }
-            }
+            stepper.advance(&out.q_command);
         }
         Trace {
             rows,
@@ -383,6 +334,42 @@ impl Simulation {
         }
     }
 
+    /// The simulated cell cycle by cycle, for drivers outside the runner (e.g. a robot peer
+    /// speaking a real protocol). The runner itself uses it, so both see the same cell.
+    pub fn stepper(&self) -> Stepper<'_> {
+        let plant = RobotPlant::new(self.plant, &self.q0, SimRng::new(self.seed, stream::PLANT));
+        let mut sensors: Vec<SensorSim> = self
+            .sensors
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                SensorSim::new(
+                    i,
+                    c.clone(),
+                    SimRng::new(self.seed, stream::SENSOR_BASE + i as u64),
+                )
+            })
+            .collect();
+        // Captures at or before t = 0 see the start pose.
+        let x0 = self.robot.forward(&self.q0);
+        for s in &mut sensors {
+            while s.next_capture_ns() <= 0 {
+                s.capture(s.next_capture_ns(), &self.env, &x0);
+            }
+        }
+        Stepper {
+            sim: self,
+            plant,
+            sensors,
+            cycle: Periodic {
+                period_ns: self.plant.cycle_ns,
+                phase_ns: 0,
+            },
+            k: 0,
+            delivered: Vec::with_capacity(64),
+            force_on_plant: self.plant.joint_compliance.iter().any(|&c| c != 0.0),
+        }
+    }
     fn first_component(&self, r: &Reading) -> f64 {
         let i = self.task.components.iter().position(|&c| c).unwrap_or(0);
         match r {
@@ -408,6 +395,87 @@ impl Simulation {
             }
         }
         plant.set_external_torque(&tau);
+    }
+}
+
+/// One simulated cell advanced cycle by cycle: [`Stepper::input`] gives what the controller
+/// sees at cycle `k` (measured joints, the sensor samples that arrived), [`Stepper::advance`]
+/// applies the command for the cycle and runs plant and sensors to the next one.
+pub struct Stepper<'s> {
+    sim: &'s Simulation,
+    plant: RobotPlant,
+    sensors: Vec<SensorSim>,
+    cycle: Periodic,
+    k: u64,
+    delivered: Vec<SensorSample>,
+    force_on_plant: bool,
+}
+
+impl Stepper<'_> {
+    /// The current cycle index.
+    pub fn k(&self) -> u64 {
+        self.k
+    }
+
+    /// The true actual joints now.
+    pub fn actual(&self) -> Joints {
+        self.plant.actual()
+    }
+
+    /// Whether the plant saturated in the last cycle.
+    pub fn saturated(&self) -> bool {
+        self.plant.saturated()
+    }
+
+    /// Pushes the flange by `d` (m, base frame), as the runner's stability probe does.
+    pub fn push(&mut self, d: &nalgebra::Vector3<f64>) {
+        let (_, jac) = self.sim.robot.jacobian(&self.plant.actual());
+        let twist = Vec6::new(d.x, d.y, d.z, 0.0, 0.0, 0.0);
+        if let Some(dq) = jac.lu().solve(&twist) {
+            self.plant.displace(&std::array::from_fn(|j| dq[j]));
+        }
+    }
+
+    /// The controller's input at the current cycle (samples in arrival order).
+    pub fn input(&mut self) -> CycleInput<'_> {
+        let t_k = self.cycle.at(self.k);
+        self.delivered.clear();
+        for s in &mut self.sensors {
+            s.deliver(t_k, &mut self.delivered);
+        }
+        self.delivered
+            .sort_unstable_by_key(|s| (s.arrival_ns, s.sensor, s.capture_ns));
+        CycleInput {
+            k: self.k,
+            t_ns: t_k,
+            q_actual: self.plant.measured(),
+            samples: &self.delivered,
+        }
+    }
+
+    /// Applies `q_command` for the current cycle and advances to the next.
+    pub fn advance(&mut self, q_command: &Joints) {
+        let t_k = self.cycle.at(self.k);
+        if self.force_on_plant {
+            let q = self.plant.actual();
+            let x = self.sim.robot.forward(&q);
+            self.sim
+                .apply_contact_torque(&mut self.plant, seconds(t_k), &q, &x);
+        }
+        self.plant.advance(q_command);
+        self.k += 1;
+        let t_next = self.cycle.at(self.k);
+        for s in &mut self.sensors {
+            while s.next_capture_ns() <= t_next {
+                let tc = s.next_capture_ns();
+                let frac = (tc - t_k) as f64 / (t_next - t_k) as f64;
+                let x = self
+                    .sim
+                    .robot
+                    .forward(&self.plant.actual_within_last_cycle(frac));
+                s.capture(tc, &self.sim.env, &x);
+            }
+        }
     }
 }
 
