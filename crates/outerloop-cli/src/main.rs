@@ -13,6 +13,7 @@ use outerloop::kinematics::models;
 use outerloop::kinematics::{Joints, Robot};
 use serde::Serialize;
 
+mod drive;
 mod plot;
 mod sim;
 
@@ -155,6 +156,12 @@ enum Command {
         #[arg(long, default_value = "predictor.toml")]
         out: PathBuf,
     },
+    /// Drives a robot over KUKA RSI (or `outerloop-rsi-peer`) with a scenario's law, safety
+    /// limits and a sensor watchdog (see docs/kuka-rsi.md; example: experiments/drive_peer.toml).
+    Drive {
+        /// The drive configuration (TOML).
+        config: PathBuf,
+    },
     /// Plots a log.csv written by `run`.
     Plot {
         /// The log.
@@ -252,6 +259,7 @@ fn run(cli: Cli) -> Result<()> {
             ridge,
             &out,
         ),
+        Command::Drive { config } => drive::drive(&config),
         Command::Plot { log, out } => {
             let out = out.unwrap_or_else(|| {
                 log.parent()

@@ -89,16 +89,7 @@ fn excite_then_identify_writes_parameters() {
 }
 
 fn outerloop_sim_scenario_with_feedforward(file: &str) -> String {
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../experiments/fig5_cable.toml"
-    ))
-    .unwrap();
-    let head = base
-        .split("[[law]]")
-        .next()
-        .unwrap()
-        .replace("duration_s = 30.0", "duration_s = 5.0");
+    let head = fig5_head(5.0);
     format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6+ff\"\nfeedforward = \"{file}\"\n")
 }
 
@@ -243,4 +234,128 @@ fn fit_predictor_from_a_logged_run_feeds_a_scenario() {
         "{e}"
     );
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// The full stack over UDP: `outerloop drive` against `outerloop-rsi-peer` (the simulated
+/// Fig. 5 cell) for 5 s. With no late answer, the robot's trajectory equals the in-process run
+/// of the same law with the same seed (the safety limits are generous, so they do not act).
+#[test]
+fn drive_against_the_peer_reproduces_the_in_process_run() {
+    let out = temp("drive");
+    let head = fig5_head(5.0);
+    std::fs::write(
+        out.join("cell.toml"),
+        format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
+    )
+    .unwrap();
+    let free = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+    };
+    let (robot, sensor) = (free(), free());
+    std::fs::write(
+        out.join("drive.toml"),
+        format!(
+            r#"scenario = "cell.toml"
+law = "eq6"
+[rsi]
+listen = "{robot}"
+robot_ip = "127.0.0.1"
+sensor_listen = "{sensor}"
+sen_type = "ImFree"
+silence_ms = 1000
+connect_timeout_ms = 30000
+[limits]
+max_step_deg = [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
+max_total_deg = [90.0, 90.0, 90.0, 90.0, 90.0, 90.0]
+speed_fraction = 1.0
+accel_time_s = 0.0001
+workspace_min_mm = [-3000.0, -3000.0, -3000.0]
+workspace_max_mm = [3000.0, 3000.0, 3000.0]
+[watchdog]
+expected_ms = 40.0
+predict_ms = 500.0
+[log]
+file = "drive-log.csv"
+capacity = 100000
+"#
+        ),
+    )
+    .unwrap();
+    let mut drive = bin()
+        .current_dir(&out)
+        .args(["drive", "drive.toml"])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let peer = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
+        .current_dir(&out)
+        .args([
+            "cell.toml",
+            "--driver",
+            &robot.to_string(),
+            "--sensor",
+            &sensor.to_string(),
+            "--out",
+            "peer.csv",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        peer.status.success(),
+        "{}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    let status = drive.wait().unwrap();
+    assert!(status.success());
+    let peer_out = String::from_utf8_lossy(&peer.stdout).to_string();
+    let late: u64 = peer_out
+        .split(", ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap();
+    // Every cycle is in the driver's log.
+    let log = std::fs::read_to_string(out.join("drive-log.csv")).unwrap();
+    let cycles = log.lines().filter(|l| !l.starts_with('#')).count() - 1;
+    assert!(cycles as u64 + late >= 416, "{cycles} logged, {late} late");
+    // The in-process run.
+    let s = outerloop_sim::scenario::Scenario::load(&out.join("cell.toml")).unwrap();
+    let b = s.build("cell.toml").unwrap();
+    let mut law = s.law[0]
+        .build(&s, &b.sim, b.reference, "cell.toml", "law")
+        .unwrap();
+    let direct = b.sim.run(law.as_mut());
+    let mut r = csv::Reader::from_path(out.join("peer.csv")).unwrap();
+    let mut worst = 0.0f64;
+    for (row, rec) in direct.rows.iter().zip(r.records()) {
+        let rec = rec.unwrap();
+        for j in 0..6 {
+            let q: f64 = rec[2 + j].parse().unwrap();
+            worst = worst.max((q - row.q_actual[j]).abs());
+        }
+    }
+    if late == 0 {
+        assert!(worst < 1e-6, "largest joint difference {worst} rad");
+    } else {
+        // A missed deadline on a loaded machine changes the trajectory; it must stay sane.
+        assert!(late < 20, "{late} late answers");
+        eprintln!("{late} late answers; largest joint difference {worst} rad");
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// The Fig. 5 scenario without its laws, shortened to `duration_s`.
+fn fig5_head(duration_s: f64) -> String {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    ))
+    .unwrap();
+    base.split("[[law]]").next().unwrap().replace(
+        "duration_s = 30.0",
+        &format!("duration_s = {duration_s:.1}"),
+    )
 }

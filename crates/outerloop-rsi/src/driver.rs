@@ -175,6 +175,12 @@ impl DriverCore {
             .map(|i0| (ipoc.wrapping_sub(i0) as i64).saturating_mul(1_000_000))
     }
 
+    /// Driver time of a fractional IPOC in ms (a sensor stamped on the robot's clock).
+    pub fn time_of_ipoc_ms(&self, ipoc_ms: f64) -> Option<i64> {
+        self.ipoc0
+            .map(|i0| ((ipoc_ms - i0 as f64) * 1e6).round() as i64)
+    }
+
     /// Queues a sensor sample for the next cycle (dropped and counted if the queue is full).
     pub fn on_sensor(&mut self, sample: SensorSample) {
         if self.n_pending == MAX_PENDING {

@@ -11,7 +11,9 @@
 //! `age_ns` is the time from the capture instant (e.g. the middle of the exposure) to sending,
 //! measured by the sender on its own clock, so no clock synchronisation is needed: the driver
 //! stamps the arrival on its clock and takes `capture = arrival − age`. Transit time on the
-//! local network (tens of µs) is neglected. Values are SI in the sensor frame: `s` in m for
+//! local network (tens of µs) is neglected. A sensor triggered by the robot can instead give the
+//! capture instant on the robot's clock, `capture_ipoc_ms=<IPOC of the capture, fractional>`,
+//! which the driver uses exactly. Values are SI in the sensor frame: `s` in m for
 //! position readings (tool relative to object, eq. 11), force in N and torque in N·m.
 //! Unknown keys are ignored; known ones must be well-formed.
 
@@ -21,13 +23,22 @@ use outerloop::control::{LookAhead, Reading};
 
 use crate::{RsiError, Snippet};
 
+/// How a message states its capture instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Stamp {
+    /// Capture-to-send time on the sender's clock, ns.
+    Age(i64),
+    /// Capture instant on the robot's IPOC clock, ms (fractional).
+    Ipoc(f64),
+}
+
 /// A decoded sensor message.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorMessage {
     /// Sensor index.
     pub sensor: usize,
-    /// Capture-to-send time, ns.
-    pub age_ns: i64,
+    /// When the sample was captured.
+    pub stamp: Stamp,
     /// The reading.
     pub reading: Reading,
 }
@@ -51,7 +62,7 @@ impl SensorMessage {
             return Err(RsiError::WrongRoot { expected: "OLS1" });
         }
         const KEYS: [&str; 9] = ["x", "y", "z", "fx", "fy", "fz", "tx", "ty", "tz"];
-        let (mut sensor, mut age, mut kind) = (None, None, None);
+        let (mut sensor, mut age, mut ipoc, mut kind) = (None, None, None, None);
         let mut v = [None::<f64>; 9];
         for field in it {
             let (k, val) = field
@@ -65,6 +76,14 @@ impl SensorMessage {
                         return Err(bad("age_ns", val));
                     }
                     age = Some(a);
+                }
+                "capture_ipoc_ms" => {
+                    ipoc = Some(
+                        val.parse::<f64>()
+                            .ok()
+                            .filter(|x| x.is_finite() && *x >= 0.0)
+                            .ok_or_else(|| bad("capture_ipoc_ms", val))?,
+                    );
                 }
                 "kind" => kind = Some(val),
                 _ => {
@@ -80,7 +99,11 @@ impl SensorMessage {
             }
         }
         let sensor = sensor.ok_or(RsiError::Missing { element: "sensor" })?;
-        let age_ns = age.ok_or(RsiError::Missing { element: "age_ns" })?;
+        let stamp = match (age, ipoc) {
+            (_, Some(i)) => Stamp::Ipoc(i),
+            (Some(a), None) => Stamp::Age(a),
+            (None, None) => return Err(RsiError::Missing { element: "age_ns" }),
+        };
         let need = |i: usize| v[i].ok_or(RsiError::Missing { element: KEYS[i] });
         let reading = match kind.ok_or(RsiError::Missing { element: "kind" })? {
             "position" => Reading::Position {
@@ -100,7 +123,7 @@ impl SensorMessage {
         };
         Ok(SensorMessage {
             sensor,
-            age_ns,
+            stamp,
             reading,
         })
     }
@@ -110,7 +133,11 @@ impl SensorMessage {
         use std::fmt::Write as _;
         let mut w = crate::SliceWriter::new(buf);
         let r = (|| -> std::fmt::Result {
-            write!(w, "OLS1 sensor={} age_ns={}", self.sensor, self.age_ns)?;
+            write!(w, "OLS1 sensor={}", self.sensor)?;
+            match self.stamp {
+                Stamp::Age(a) => write!(w, " age_ns={a}")?,
+                Stamp::Ipoc(i) => write!(w, " capture_ipoc_ms={i:.6}")?,
+            }
             match &self.reading {
                 Reading::Position { s, .. } => {
                     write!(w, " kind=position x={:e} y={:e} z={:e}", s.x, s.y, s.z)
@@ -135,7 +162,7 @@ mod tests {
     fn messages_round_trip_and_bad_ones_name_the_field() {
         let m = SensorMessage {
             sensor: 1,
-            age_ns: 24_000_000,
+            stamp: Stamp::Age(24_000_000),
             reading: Reading::Wrench(Vec6::new(1.5, 0.0, -20.1, 0.0, 0.01, 1e-9)),
         };
         let mut buf = [0u8; 256];
@@ -145,6 +172,8 @@ mod tests {
             SensorMessage::decode(b"OLS1 sensor=0 age_ns=5 kind=position x=0.001 y=0 z=0 extra=1")
                 .unwrap();
         assert!(matches!(p.reading, Reading::Position { s, .. } if s.x == 0.001));
+        let q = SensorMessage::decode(b"OLS1 sensor=0 capture_ipoc_ms=1000.25 kind=lost").unwrap();
+        assert_eq!(q.stamp, Stamp::Ipoc(1000.25));
         for (input, expect) in [
             ("OLS2 sensor=0", "root element must be <OLS1>"),
             ("OLS1 age_ns=1 kind=lost", "<sensor> missing"),

@@ -16,7 +16,7 @@ use outerloop::control::SensorSample;
 use outerloop::safety::Cause;
 
 use crate::driver::{CycleRecord, DriverCore, Handled};
-use crate::sensor_msg::SensorMessage;
+use crate::sensor_msg::{SensorMessage, Stamp};
 use crate::{MAX_DATAGRAM, RsiError};
 
 /// Where to listen and whom to accept.
@@ -28,8 +28,10 @@ pub struct UdpConfig {
     pub robot_ip: IpAddr,
     /// Address sensor processes send [`SensorMessage`]s to (`None`: no sensor socket).
     pub sensor_listen: Option<SocketAddr>,
-    /// Robot silence after which the loop ends.
+    /// Robot silence after which the loop ends (counted from the first robot frame).
     pub silence: Duration,
+    /// How long to wait for the first robot frame (`None`: until it comes).
+    pub connect_timeout: Option<Duration>,
 }
 
 /// One thing that happened, for the log.
@@ -65,7 +67,8 @@ pub fn run(
     log: &mut dyn FnMut(Event),
 ) -> std::io::Result<RunEnd> {
     let robot = UdpSocket::bind(cfg.listen)?;
-    robot.set_read_timeout(Some(cfg.silence))?;
+    robot.set_read_timeout(cfg.connect_timeout)?;
+    let mut connected = false;
     let sensor = match cfg.sensor_listen {
         Some(a) => {
             let s = UdpSocket::bind(a)?;
@@ -100,6 +103,10 @@ pub fn run(
             log(Event::Rejected(from));
             continue;
         }
+        if !connected {
+            connected = true;
+            robot.set_read_timeout(Some(cfg.silence))?;
+        }
         if let Some(s) = &sensor {
             while let Ok((m, _)) = s.recv_from(&mut sx) {
                 match SensorMessage::decode(&sx[..m]) {
@@ -107,12 +114,18 @@ pub fn run(
                         let arrival = clock.map_or(0, |(t, at)| {
                             t + received.duration_since(at).as_nanos() as i64
                         });
-                        core.on_sensor(SensorSample {
-                            sensor: msg.sensor,
-                            capture_ns: arrival - msg.age_ns,
-                            arrival_ns: arrival,
-                            reading: msg.reading,
-                        });
+                        let capture = match msg.stamp {
+                            Stamp::Age(a) => Some(arrival - a),
+                            Stamp::Ipoc(i) => core.time_of_ipoc_ms(i),
+                        };
+                        if let Some(capture_ns) = capture {
+                            core.on_sensor(SensorSample {
+                                sensor: msg.sensor,
+                                capture_ns,
+                                arrival_ns: arrival.max(capture_ns),
+                                reading: msg.reading,
+                            });
+                        }
                     }
                     Err(e) => log(Event::BadSensorMessage(e)),
                 }
@@ -141,6 +154,43 @@ pub fn run(
                 log(Event::Repeated);
             }
             Handled::Ignored(e) => log(Event::Ignored(e)),
+        }
+    }
+}
+
+/// The robot side of one cycle, for test peers: waits on `sock` until `deadline` for the answer
+/// to the frame with `ipoc`; returns its axis correction (rad), or `None` if it came late or not
+/// at all. Answers to other IPOCs and undecodable datagrams are skipped.
+pub fn await_answer(
+    sock: &UdpSocket,
+    ipoc: u64,
+    deadline: Instant,
+    buf: &mut [u8],
+) -> std::io::Result<Option<[f64; 6]>> {
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(None);
+        }
+        sock.set_read_timeout(Some(left))?;
+        match sock.recv_from(buf) {
+            Ok((m, _)) => {
+                if let Ok(f) = crate::SensorFrame::decode(&buf[..m])
+                    && f.ipoc == ipoc
+                    && let crate::Correction::Axis(ak) = f.correction
+                {
+                    return Ok(Some(ak));
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                return Ok(None);
+            }
+            Err(e) => return Err(e),
         }
     }
 }

@@ -15,9 +15,9 @@ use outerloop::reference::Fixed;
 use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
 use outerloop::sensing::SensorModel;
 use outerloop_rsi::driver::DriverCore;
-use outerloop_rsi::sensor_msg::SensorMessage;
-use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run};
-use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, SensorFrame};
+use outerloop_rsi::sensor_msg::{SensorMessage, Stamp};
+use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, await_answer, run};
+use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 use outerloop_sim::plant::{PlantConfig, RobotPlant};
 use outerloop_sim::rng::SimRng;
 
@@ -78,7 +78,7 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
             if at.elapsed() >= Duration::from_millis(24) {
                 let m = SensorMessage {
                     sensor: 0,
-                    age_ns: at.elapsed().as_nanos() as i64,
+                    stamp: Stamp::Age(at.elapsed().as_nanos() as i64),
                     reading: Reading::Position {
                         s: Vector3::new(*s, 0.0, 0.0),
                         lookahead: LookAhead::NONE,
@@ -102,31 +102,12 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
         .unwrap();
         sock.send_to(&rob[..n], driver).unwrap();
         // Wait for the answer until the next cycle is due.
-        let next = due + period;
-        let mut got = false;
-        loop {
-            let left = next.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                break;
+        match await_answer(&sock, ipoc, due + period, &mut sen).unwrap() {
+            Some(ak) => {
+                command = std::array::from_fn(|j| start[j] + ak[j]);
+                answered += 1;
             }
-            sock.set_read_timeout(Some(left)).unwrap();
-            match sock.recv_from(&mut sen) {
-                Ok((m, _)) => {
-                    if let Ok(f) = SensorFrame::decode(&sen[..m])
-                        && f.ipoc == ipoc
-                        && let Correction::Axis(ak) = f.correction
-                    {
-                        command = std::array::from_fn(|j| start[j] + ak[j]);
-                        got = true;
-                        answered += 1;
-                        break;
-                    }
-                }
-                Err(_) => break,
-            }
-        }
-        if !got {
-            late += 1;
+            None => late += 1,
         }
         plant.advance(&command);
     }
@@ -187,6 +168,7 @@ fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
         robot_ip: "127.0.0.1".parse().unwrap(),
         sensor_listen: Some(sensor),
         silence: Duration::from_millis(300),
+        connect_timeout: Some(Duration::from_secs(10)),
     };
     let drv = std::thread::spawn(move || {
         let mut core = driver_core(cycle_ms);
