@@ -36,6 +36,64 @@ pub struct DriveConfig {
     pub watchdog: WatchdogSection,
     /// Cycle log.
     pub log: LogSection,
+    /// Real-time options of the driver thread (all off by default).
+    #[serde(default)]
+    pub realtime: RealtimeSection,
+}
+
+/// `[realtime]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealtimeSection {
+    /// SCHED_FIFO priority 1..=99 for the driver thread.
+    pub fifo_priority: Option<i32>,
+    /// Lock all memory (mlockall) so that no page fault stalls a cycle.
+    #[serde(default)]
+    pub lock_memory: bool,
+    /// Pin the driver thread to this CPU.
+    pub cpu: Option<usize>,
+}
+
+/// Applies the real-time options to the calling thread; each refusal is reported with what to
+/// do about it, and the run continues without it.
+#[allow(unsafe_code)]
+fn apply_realtime(rt: &RealtimeSection) {
+    if rt.lock_memory {
+        // SAFETY: mlockall has no memory-safety preconditions; it only changes paging.
+        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if r != 0 {
+            eprintln!(
+                "warning: mlockall refused ({}): raise the memlock limit (ulimit -l, limits.conf) or run with CAP_IPC_LOCK; continuing without",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    if let Some(p) = rt.fifo_priority {
+        let param = libc::sched_param { sched_priority: p };
+        // SAFETY: `param` is a valid sched_param for the duration of the call; pid 0 = this thread.
+        let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if r != 0 {
+            eprintln!(
+                "warning: SCHED_FIFO priority {p} refused ({}): run as root, grant CAP_SYS_NICE, or set an rtprio limit in /etc/security/limits.conf; continuing with normal scheduling",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    if let Some(cpu) = rt.cpu {
+        // SAFETY: the cpu_set_t is zero-initialised and filled with the libc macros' equivalents
+        // before the call; its size is passed.
+        let r = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if r != 0 {
+            eprintln!(
+                "warning: pinning to CPU {cpu} refused ({}); continuing unpinned",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
 }
 
 /// `[rsi]`.
@@ -235,7 +293,18 @@ pub fn drive(config: &Path) -> Result<()> {
         w.flush()?;
         Ok((cycles, other))
     });
-    let stop = AtomicBool::new(false);
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        if let Err(e) =
+            ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed))
+        {
+            eprintln!(
+                "warning: Ctrl-C handler not installed ({e}); end the run by stopping the robot"
+            );
+        }
+    }
+    apply_realtime(&cfg.realtime);
     let mut overflow = 0u64;
     eprintln!(
         "outerloop drive: law {} on {} ({} ms cycle); waiting for the robot on {}",
@@ -256,7 +325,7 @@ pub fn drive(config: &Path) -> Result<()> {
     let st = core.stats();
     let why = match &end {
         Ok(RunEnd::RobotSilent) => "robot silent".to_owned(),
-        Ok(RunEnd::Stopped) => "stopped".to_owned(),
+        Ok(RunEnd::Stopped) => "stopped by Ctrl-C, robot braked to rest".to_owned(),
         Err(e) => format!("socket error: {e}"),
     };
     println!(
