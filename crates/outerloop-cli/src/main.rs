@@ -162,6 +162,28 @@ enum Command {
         /// The drive configuration (TOML).
         config: PathBuf,
     },
+    /// Streams an ATI Net F/T sensor (RDT over UDP) to the driver's sensor port as OLS1
+    /// messages, until the sensor falls silent or Ctrl-C.
+    NetftBridge {
+        /// The Net F/T's address (its RDT port is 49152).
+        #[arg(long)]
+        netft: std::net::SocketAddr,
+        /// The driver's sensor port.
+        #[arg(long, default_value = "127.0.0.1:49153")]
+        driver: std::net::SocketAddr,
+        /// Sensor index in the scenario.
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        /// Counts per N (from the sensor's calibration).
+        #[arg(long)]
+        counts_per_force: f64,
+        /// Counts per N·m.
+        #[arg(long)]
+        counts_per_torque: f64,
+        /// The sensor's own latency from measurement to packet, µs.
+        #[arg(long, default_value_t = 300)]
+        latency_us: i64,
+    },
     /// Plots a log.csv written by `run`.
     Plot {
         /// The log.
@@ -260,6 +282,43 @@ fn run(cli: Cli) -> Result<()> {
             &out,
         ),
         Command::Drive { config } => drive::drive(&config),
+        Command::NetftBridge {
+            netft,
+            driver,
+            index,
+            counts_per_force,
+            counts_per_torque,
+            latency_us,
+        } => {
+            for (name, v) in [
+                ("--counts-per-force", counts_per_force),
+                ("--counts-per-torque", counts_per_torque),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    bail!("{name} {v}: must be a positive number (see the sensor's calibration)");
+                }
+            }
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let s2 = stop.clone();
+            let _ =
+                ctrlc::set_handler(move || s2.store(true, std::sync::atomic::Ordering::Relaxed));
+            let st = outerloop_rsi::netft::bridge(
+                netft,
+                driver,
+                index,
+                counts_per_force,
+                counts_per_torque,
+                latency_us * 1000,
+                std::time::Duration::from_millis(500),
+                &stop,
+            )
+            .with_context(|| format!("Net F/T at {netft}"))?;
+            println!(
+                "forwarded {} records; {} lost, {} with a fault status, {} malformed",
+                st.forwarded, st.lost, st.faulty, st.malformed
+            );
+            Ok(())
+        }
         Command::Plot { log, out } => {
             let out = out.unwrap_or_else(|| {
                 log.parent()
