@@ -126,12 +126,7 @@ pub fn bridge(
     while !stop.load(Ordering::Relaxed) {
         let (n, from) = match sock.recv_from(&mut buf) {
             Ok(x) => x,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
+            Err(e) if crate::udp::is_timeout(&e) => {
                 break;
             }
             Err(e) => return Err(e),

@@ -87,12 +87,7 @@ pub fn run(
     loop {
         let (n, from) = match robot.recv_from(&mut rx) {
             Ok(x) => x,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
+            Err(e) if is_timeout(&e) => {
                 core.stop(Cause::External);
                 return Ok(RunEnd::RobotSilent);
             }
@@ -182,15 +177,18 @@ pub fn await_answer(
                     return Ok(Some(ak));
                 }
             }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
+            Err(e) if is_timeout(&e) => {
                 return Ok(None);
             }
             Err(e) => return Err(e),
         }
     }
+}
+
+/// Whether a socket error is a read timeout (platforms report either kind).
+pub fn is_timeout(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+    )
 }
