@@ -1,0 +1,127 @@
+//! `rsi_round_trip`: one `<Rob>` → `<Sen>` exchange over loopback UDP with the driver
+//! (`udp::run` + `DriverCore` with the eq. 6 law) in another thread, as the robot sees it.
+//! Criterion reports the typical time; afterwards 20,000 timed round trips give p50, p99 and
+//! p99.9 (printed), since the tail matters for a cycle deadline.
+
+use std::net::UdpSocket;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use outerloop::kinematics::{DOF, Joints, models::kr6_2};
+use outerloop::laws::{DesiredPoseConfig, DesiredPoseLaw, PoseSource};
+use outerloop::predict::Hold;
+use outerloop::reference::Fixed;
+use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
+use outerloop::sensing::SensorModel;
+use outerloop_rsi::driver::DriverCore;
+use outerloop_rsi::udp::{UdpConfig, await_answer, run};
+use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
+
+const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
+
+fn start_driver() -> std::net::SocketAddr {
+    let listen = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    std::thread::spawn(move || {
+        let robot = kr6_2();
+        let law = DesiredPoseLaw::new(
+            "eq6",
+            robot.clone(),
+            Fixed(robot.forward(&Q0)),
+            SensorModel::position(0, outerloop::Pose::identity(), [true, false, false]),
+            Vector3::zeros(),
+            Box::new(Hold::default()),
+            DesiredPoseConfig {
+                cycle_ns: 4_000_000,
+                n_d: 0,
+                source: PoseSource::Measured,
+                history_s: 2.0,
+                smoothing: None,
+            },
+        )
+        .unwrap();
+        let limits = SafetyLimits {
+            max_step: [0.01; DOF],
+            max_total: [0.5; DOF],
+            max_speed: robot.max_speed,
+            max_accel: robot.max_speed.map(|v| v / 0.2),
+            workspace_min: [-2.0, -2.0, 0.0],
+            workspace_max: [2.0, 2.0, 2.0],
+        };
+        let mut core = DriverCore::new(
+            Box::new(law),
+            Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
+            // A sensorless bench: a long prediction window keeps the law running.
+            SensorWatchdog::new(1_000_000_000, 1_000_000_000_000).unwrap(),
+            0,
+            "ImFree",
+            4_000_000,
+        );
+        let cfg = UdpConfig {
+            listen,
+            robot_ip: "127.0.0.1".parse().unwrap(),
+            sensor_listen: None,
+            silence: Duration::from_secs(2),
+            connect_timeout: Some(Duration::from_secs(30)),
+        };
+        let stop = AtomicBool::new(false);
+        let _ = run(&cfg, &mut core, &stop, &mut |_| {});
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    listen
+}
+
+fn round_trip(c: &mut Criterion) {
+    let driver = start_driver();
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+    let mut ipoc = 1000u64;
+    let mut exchange = |ipoc: u64| {
+        let n = RobotFrame {
+            ipoc,
+            actual_joints: Some(Q0),
+            ..RobotFrame::default()
+        }
+        .encode(&mut rob)
+        .unwrap();
+        sock.send_to(&rob[..n], driver).unwrap();
+        await_answer(
+            &sock,
+            ipoc,
+            Instant::now() + Duration::from_millis(100),
+            &mut sen,
+        )
+        .unwrap()
+        .is_some()
+    };
+    c.bench_function("rsi_round_trip", |b| {
+        b.iter(|| {
+            ipoc += 4;
+            assert!(exchange(ipoc));
+        })
+    });
+    let mut t: Vec<f64> = (0..20_000)
+        .map(|_| {
+            ipoc += 4;
+            let s = Instant::now();
+            assert!(exchange(ipoc));
+            s.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    let q = |f: f64| t[((t.len() - 1) as f64 * f) as usize];
+    println!(
+        "rsi_round_trip over 20,000 exchanges: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        q(1.0)
+    );
+}
+
+criterion_group!(benches, round_trip);
+criterion_main!(benches);
