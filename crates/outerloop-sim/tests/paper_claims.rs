@@ -98,3 +98,26 @@ fn force_contour_and_block_pressing_keep_the_camera_ordering() {
     );
     assert!(pd_peak > 30.0, "PD peak {pd_peak} N");
 }
+
+/// Sect. V, moving objects: an a-priori motion model with online-adapted parameters predicts
+/// an oscillating and a conveyed part far better than eq. 19 (linear extrapolation), which in
+/// turn beats hold.
+#[test]
+fn motion_models_beat_extrapolation_on_moving_objects() {
+    for file in ["moving_oscillation.toml", "moving_conveyor.toml"] {
+        let s = run(file, 8.0);
+        let (hold, linear, model) = (get(&s, "eq6+ff"), get(&s, "linear+ff"), get(&s, "model+ff"));
+        assert!(
+            hold.stable && linear.stable && model.stable,
+            "{file}: {s:#?}"
+        );
+        assert!(
+            model.rms_error_m * 3.0 < linear.rms_error_m,
+            "{file}: {model:?} vs {linear:?}"
+        );
+        assert!(
+            linear.rms_error_m < hold.rms_error_m,
+            "{file}: {linear:?} vs {hold:?}"
+        );
+    }
+}
