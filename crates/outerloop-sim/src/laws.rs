@@ -140,6 +140,9 @@ pub struct LawSpec {
     pub identify_duration_s: f64,
     /// `feedforward = "identify"`: largest horizon scanned.
     pub identify_max_n_d: usize,
+    /// Desired law with a force sensor: desired elasticity `E_d` per sensor-frame component,
+    /// N/m (eq. 21 impedance around the reference; omit for force control).
+    pub impedance_n_per_m: Option<[f64; 3]>,
     /// `predictor = "extrapolate"`: load `K_e` from this file (written by
     /// `outerloop fit-predictor`, relative to the scenario file) instead of fitting on a test
     /// path.
@@ -176,6 +179,7 @@ impl Default for LawSpec {
             identify_duration_s: 60.0,
             identify_max_n_d: 20,
             predictor_file: None,
+            impedance_n_per_m: None,
         }
     }
 }
@@ -299,6 +303,11 @@ impl LawSpec {
                 let mut law =
                     DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
                         .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                if let Some(e) = self.impedance_n_per_m {
+                    law = law.with_impedance(e).map_err(|er| {
+                        err("impedance_n_per_m", format!("{e:?}"), &er.to_string())
+                    })?;
+                }
                 if let Some(p) = params {
                     let ff = p
                         .feedforward()

@@ -121,3 +121,41 @@ fn motion_models_beat_extrapolation_on_moving_objects() {
         );
     }
 }
+
+/// Sect. V impedance (eq. 21): in steady state every law satisfies
+/// `E_d·(x − x_r) + (f − f_d) = 0` along the pressing direction, so E_d = 0 reaches the desired
+/// 20 N, a stiff E_d holds the reference (the force the compliances give there), and E_d in
+/// between lands where the equation says.
+#[test]
+fn impedance_settles_where_eq_21_says() {
+    let path = format!(
+        "{}/../../experiments/block_impedance.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let b = sc.build(&path).unwrap();
+    let z_r = 0.49;
+    let f_d = -20.0;
+    let mut forces = Vec::new();
+    for (i, e_d) in [(0usize, 0.0), (1, 1000.0), (2, 1e6)] {
+        let mut law = sc.law[i]
+            .build(&sc, &b.sim, b.reference, &path, "law")
+            .unwrap();
+        let r = b.sim.run(law.as_mut());
+        assert!(r.summary.stable, "{:?}", r.summary);
+        let tail = &r.rows[r.rows.len() - 200..];
+        let z = tail.iter().map(|x| x.x_actual.z).sum::<f64>() / tail.len() as f64;
+        let f = tail.iter().map(|x| x.true_value).sum::<f64>() / tail.len() as f64;
+        let residual = e_d * (z - z_r) + (f - f_d);
+        assert!(
+            residual.abs() < 0.05,
+            "E_d {e_d}: residual {residual} N (z {z}, f {f})"
+        );
+        forces.push(f);
+    }
+    assert!((forces[0] - f_d).abs() < 0.05);
+    assert!(
+        forces[0] < forces[1] && forces[1] < forces[2] && forces[2] < -4.0,
+        "{forces:?}"
+    );
+}

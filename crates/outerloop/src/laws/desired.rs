@@ -119,6 +119,9 @@ pub struct DesiredPoseLaw<R> {
     last_q: Joints,
     smoother: [Tracker; 3],
     smoother_started: bool,
+    /// Eq. 21: weight of the reference per component, `E_d / (E_d + 1/C)` (0: pure force or
+    /// sensor control, the default).
+    impedance_weight: [f64; 3],
     stats: LawStats,
 }
 
@@ -186,6 +189,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             last_q: [0.0; DOF],
             smoother: [Tracker::default(); 3],
             smoother_started: false,
+            impedance_weight: [0.0; 3],
             stats: LawStats::default(),
         })
     }
@@ -201,6 +205,35 @@ impl<R: Reference> DesiredPoseLaw<R> {
             });
         }
         self.feedforward = Some(ff);
+        Ok(self)
+    }
+
+    /// Impedance (eq. 21): `E_d·(x_d − x_r) + (f − f_d) = 0` along each measured direction, with
+    /// the desired elasticity `e_d` (N/m per sensor-frame component) and the sensor model's
+    /// compliance `C`. Combined with the contact `f = (x − x_o)/C`, the desired position is the
+    /// weighted mean `x_d = w·x_r + (1 − w)·(x_o + s_d)`, `w = E_d/(E_d + 1/C)`: `E_d = 0` is
+    /// force control to the desired force, `E_d → ∞` position control on the reference; in
+    /// between the tool yields like a spring of stiffness `E_d` around the reference.
+    pub fn with_impedance(mut self, e_d_n_per_m: [f64; 3]) -> Result<Self> {
+        for c in 0..3 {
+            let e = e_d_n_per_m[c];
+            let comp = self.sensor.compliance_m_per_n[c];
+            if !(e.is_finite() && e >= 0.0) {
+                return Err(Error::InvalidValue {
+                    field: "impedance",
+                    value: e,
+                    reason: "desired elasticity must be finite and ≥ 0 (N/m)",
+                });
+            }
+            if e > 0.0 && comp <= 0.0 {
+                return Err(Error::InvalidValue {
+                    field: "impedance",
+                    value: e,
+                    reason: "needs a force sensor model with a compliance along that component",
+                });
+            }
+            self.impedance_weight[c] = if e > 0.0 { e / (e + 1.0 / comp) } else { 0.0 };
+        }
         Ok(self)
     }
 
@@ -378,7 +411,18 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 self.reference.pose(t_k + i as i64 * dt)
             };
             let x_d = if have {
-                let target: Coords = std::array::from_fn(|c| self.coords[i][c] + s_d[c]);
+                let xs_r = x_r * self.sensor.mount;
+                let target: Coords = std::array::from_fn(|c| {
+                    let sensed = self.coords[i][c] + s_d[c];
+                    let w = self.impedance_weight[c];
+                    if w > 0.0 {
+                        let r =
+                            (xs_r.rotation * Vector3::ith(c, 1.0)).dot(&xs_r.translation.vector);
+                        w * r + (1.0 - w) * sensed
+                    } else {
+                        sensed
+                    }
+                });
                 self.sensor.desired_flange(&x_r, &target)
             } else {
                 x_r
