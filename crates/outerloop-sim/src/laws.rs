@@ -140,6 +140,9 @@ pub struct LawSpec {
     pub identify_duration_s: f64,
     /// `feedforward = "identify"`: largest horizon scanned.
     pub identify_max_n_d: usize,
+    /// Desired law with `task.desired_profile`: feed the future desired poses with the profile's
+    /// future values (false: every horizon uses the current value).
+    pub profile_look_ahead: bool,
     /// Desired law with a force sensor: desired elasticity `E_d` per sensor-frame component,
     /// N/m (eq. 21 impedance around the reference; omit for force control).
     pub impedance_n_per_m: Option<[f64; 3]>,
@@ -180,6 +183,7 @@ impl Default for LawSpec {
             identify_max_n_d: 20,
             predictor_file: None,
             impedance_n_per_m: None,
+            profile_look_ahead: true,
         }
     }
 }
@@ -303,6 +307,9 @@ impl LawSpec {
                 let mut law =
                     DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
                         .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                if let Some(p) = sim.task.profile {
+                    law = law.with_desired_profile(p, self.profile_look_ahead);
+                }
                 if let Some(e) = self.impedance_n_per_m {
                     law = law.with_impedance(e).map_err(|er| {
                         err("impedance_n_per_m", format!("{e:?}"), &er.to_string())

@@ -39,6 +39,8 @@ pub struct Task {
     pub components: [bool; 6],
     /// Desired sensor value `s_d` (m for cameras, N / N·m for force sensors).
     pub desired: Vec6,
+    /// Time-varying `s_d(t)` instead of `desired`, if set.
+    pub profile: Option<outerloop::reference::Profile>,
 }
 
 /// Metric and verdict settings.
@@ -243,7 +245,11 @@ impl Simulation {
         let mut first = f64::NAN;
         for i in 0..6 {
             if self.task.components[i] {
-                let d = scale[i] * (value[i] - self.task.desired[i]);
+                let want = self
+                    .task
+                    .profile
+                    .map_or(self.task.desired[i], |p| p.at((t * 1e9).round() as i64)[i]);
+                let d = scale[i] * (value[i] - want);
                 e2 += d * d;
                 if first.is_nan() {
                     first = value[i];

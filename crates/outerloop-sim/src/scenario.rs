@@ -310,6 +310,9 @@ pub struct TaskSpec {
     pub components: Vec<String>,
     /// Desired sensor value `s_d`: m for cameras, N and N·m for force sensors.
     pub desired: [f64; 6],
+    /// Time-varying `s_d(t)` (Sect. V): up to 16 `[t_s, [six values]]` points, linear between
+    /// them and constant outside (empty: the constant `desired`).
+    pub desired_profile: Vec<(f64, [f64; 6])>,
 }
 
 impl Default for TaskSpec {
@@ -318,6 +321,7 @@ impl Default for TaskSpec {
             sensor: 0,
             components: vec!["x".into()],
             desired: [0.0; 6],
+            desired_profile: Vec::new(),
         }
     }
 }
@@ -660,6 +664,22 @@ impl Scenario {
             }
         };
 
+        let profile = if t.desired_profile.is_empty() {
+            None
+        } else {
+            let points: Vec<(i64, [f64; 6])> = t
+                .desired_profile
+                .iter()
+                .map(|(ts, v)| (ns_from_ms(ts * 1e3), *v))
+                .collect();
+            Some(outerloop::reference::Profile::new(&points).map_err(|e| {
+                c.err(
+                    "task.desired_profile",
+                    format!("{} points", points.len()),
+                    &e.to_string(),
+                )
+            })?)
+        };
         Ok(Built {
             sim: Simulation {
                 robot,
@@ -673,6 +693,7 @@ impl Scenario {
                     sensor: t.sensor,
                     components,
                     desired: Vec6::from(t.desired),
+                    profile,
                 },
                 metrics,
             },

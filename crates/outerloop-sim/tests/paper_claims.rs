@@ -159,3 +159,16 @@ fn impedance_settles_where_eq_21_says() {
         "{forces:?}"
     );
 }
+
+/// Sect. V time-varying s_d(k): a force profile (10 → 30 → 10 N) is tracked far better when the
+/// future desired poses use the profile's future values than with the current value only.
+#[test]
+fn a_known_force_profile_is_tracked_when_its_future_feeds_the_feedforward() {
+    let s = run("force_profile.toml", 9.0);
+    let (now, ahead) = (get(&s, "current-sd+ff"), get(&s, "profile-sd+ff"));
+    assert!(now.stable && ahead.stable, "{s:#?}");
+    assert!(
+        ahead.rms_error_m * 5.0 < now.rms_error_m,
+        "{ahead:?} vs {now:?}"
+    );
+}

@@ -251,3 +251,83 @@ mod tests {
         ));
     }
 }
+
+/// Most points of a [`Profile`].
+pub const MAX_PROFILE_POINTS: usize = 16;
+
+/// A piecewise-linear profile over time of up to 16 points, constant before the first and after
+/// the last: a time-varying desired sensor value `s_d(k)` (Sect. V), e.g. a force ramp. Fixed
+/// size, so evaluating it allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Profile {
+    t_ns: [i64; MAX_PROFILE_POINTS],
+    v: [[f64; 6]; MAX_PROFILE_POINTS],
+    len: usize,
+}
+
+impl Profile {
+    /// From `(t_ns, value)` points with strictly increasing times.
+    pub fn new(points: &[(i64, [f64; 6])]) -> Result<Self> {
+        if points.is_empty() || points.len() > MAX_PROFILE_POINTS {
+            return Err(Error::InvalidValue {
+                field: "profile",
+                value: points.len() as f64,
+                reason: "needs 1 to 16 points",
+            });
+        }
+        let mut p = Profile {
+            t_ns: [0; MAX_PROFILE_POINTS],
+            v: [[0.0; 6]; MAX_PROFILE_POINTS],
+            len: points.len(),
+        };
+        for (i, (t, v)) in points.iter().enumerate() {
+            if i > 0 && *t <= points[i - 1].0 {
+                return Err(Error::InvalidValue {
+                    field: "profile",
+                    value: *t as f64 * 1e-9,
+                    reason: "times must increase strictly",
+                });
+            }
+            if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                return Err(Error::InvalidValue {
+                    field: "profile",
+                    value: *x,
+                    reason: "values must be finite",
+                });
+            }
+            p.t_ns[i] = *t;
+            p.v[i] = *v;
+        }
+        Ok(p)
+    }
+
+    /// The value at `t_ns`.
+    pub fn at(&self, t_ns: i64) -> [f64; 6] {
+        let n = self.len;
+        if t_ns <= self.t_ns[0] {
+            return self.v[0];
+        }
+        if t_ns >= self.t_ns[n - 1] {
+            return self.v[n - 1];
+        }
+        let i = self.t_ns[..n].partition_point(|&t| t <= t_ns);
+        let (t0, t1) = (self.t_ns[i - 1], self.t_ns[i]);
+        let w = (t_ns - t0) as f64 / (t1 - t0) as f64;
+        std::array::from_fn(|c| self.v[i - 1][c] + w * (self.v[i][c] - self.v[i - 1][c]))
+    }
+}
+
+#[cfg(test)]
+mod profile_tests {
+    use super::*;
+
+    #[test]
+    fn profile_interpolates_and_holds_its_ends() {
+        let p = Profile::new(&[(0, [10.0; 6]), (2_000_000_000, [30.0; 6])]).unwrap();
+        assert_eq!(p.at(-5)[0], 10.0);
+        assert!((p.at(500_000_000)[2] - 15.0).abs() < 1e-12);
+        assert_eq!(p.at(9_000_000_000)[5], 30.0);
+        assert!(Profile::new(&[(1, [0.0; 6]), (1, [1.0; 6])]).is_err());
+        assert!(Profile::new(&[]).is_err());
+    }
+}

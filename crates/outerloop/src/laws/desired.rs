@@ -122,6 +122,9 @@ pub struct DesiredPoseLaw<R> {
     /// Eq. 21: weight of the reference per component, `E_d / (E_d + 1/C)` (0: pure force or
     /// sensor control, the default).
     impedance_weight: [f64; 3],
+    /// Time-varying desired sensor value (Sect. V), overriding `desired` each cycle.
+    profile: Option<crate::reference::Profile>,
+    profile_look_ahead: bool,
     stats: LawStats,
 }
 
@@ -190,6 +193,8 @@ impl<R: Reference> DesiredPoseLaw<R> {
             smoother: [Tracker::default(); 3],
             smoother_started: false,
             impedance_weight: [0.0; 3],
+            profile: None,
+            profile_look_ahead: false,
             stats: LawStats::default(),
         })
     }
@@ -235,6 +240,20 @@ impl<R: Reference> DesiredPoseLaw<R> {
             self.impedance_weight[c] = if e > 0.0 { e / (e + 1.0 / comp) } else { 0.0 };
         }
         Ok(self)
+    }
+
+    /// Follows a time-varying desired sensor value `s_d(t)` (Sect. V); its first three values are
+    /// the sensor-frame components (m, or N for force sensors). With `look_ahead` the future
+    /// desired poses use `s_d(t_k + i·T)`, so the feedforward sees the profile coming; without,
+    /// every horizon uses the current value (the simpler alternative).
+    pub fn with_desired_profile(
+        mut self,
+        profile: crate::reference::Profile,
+        look_ahead: bool,
+    ) -> Self {
+        self.profile = Some(profile);
+        self.profile_look_ahead = look_ahead;
+        self
     }
 
     /// Changes the desired sensor value `s_d` (a time-varying target, Sect. V).
@@ -396,6 +415,10 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 self.observe(s.capture_ns, &s.reading, t_k);
             }
         }
+        if let Some(p) = &self.profile {
+            let v = p.at(t_k);
+            self.desired = Vector3::new(v[0], v[1], v[2]);
+        }
         let n = self.cfg.n_d + 1;
         let dt = self.cfg.cycle_ns;
         let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
@@ -409,6 +432,13 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 x_r0
             } else {
                 self.reference.pose(t_k + i as i64 * dt)
+            };
+            let s_d = match (&self.profile, self.profile_look_ahead && i > 0) {
+                (Some(p), true) => {
+                    let v = p.at(t_k + i as i64 * dt);
+                    self.sensor.desired_m(&Vector3::new(v[0], v[1], v[2]))
+                }
+                _ => s_d,
             };
             let x_d = if have {
                 let xs_r = x_r * self.sensor.mount;
