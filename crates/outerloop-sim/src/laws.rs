@@ -7,7 +7,7 @@ use outerloop::Pose;
 use outerloop::control::ControlLaw;
 use outerloop::geometry::pose_from_xyz_abc;
 use outerloop::laws::{
-    DesiredPoseConfig, DesiredPoseLaw, FollowReference, PdLaw, PoseSource, Smoothing,
+    DesiredPoseConfig, DesiredPoseLaw, FollowReference, FusionChannel, PdLaw, PoseSource, Smoothing,
 };
 use outerloop::predict::{
     Coords, Extrapolate, Hold, KnownPath, LookAheadPredictor, MotionKind, MotionModel, Predictor,
@@ -140,6 +140,12 @@ pub struct LawSpec {
     pub identify_duration_s: f64,
     /// `feedforward = "identify"`: largest horizon scanned.
     pub identify_max_n_d: usize,
+    /// Desired law: further sensors (scenario indices) fused into the object estimate, each
+    /// weighted by the inverse of its declared noise variance (`noise_std²`) and predicted with
+    /// hold. Their mounts must have the primary sensor's orientation.
+    pub fuse: Vec<usize>,
+    /// The sensor the law follows (scenario index; default: `task.sensor`).
+    pub sensor: Option<usize>,
     /// Desired law with `task.desired_profile`: feed the future desired poses with the profile's
     /// future values (false: every horizon uses the current value).
     pub profile_look_ahead: bool,
@@ -184,6 +190,8 @@ impl Default for LawSpec {
             predictor_file: None,
             impedance_n_per_m: None,
             profile_look_ahead: true,
+            fuse: Vec::new(),
+            sensor: None,
         }
     }
 }
@@ -191,7 +199,11 @@ impl Default for LawSpec {
 /// The sensor model a law uses for the scenario's primary sensor (mount and measured components
 /// as configured; compliance for force sensors).
 pub fn sensor_model(sim: &Simulation) -> SensorModel {
-    let i = sim.task.sensor;
+    sensor_model_of(sim, sim.task.sensor)
+}
+
+/// The sensor model of sensor `i` with the task's counted components.
+pub fn sensor_model_of(sim: &Simulation, i: usize) -> SensorModel {
     let c = &sim.task.components;
     let mut m = SensorModel::position(i, *sim.sensors[i].mount(), [c[0], c[1], c[2]]);
     if let SensorConfig::Force(f) = &sim.sensors[i] {
@@ -234,7 +246,15 @@ impl LawSpec {
             ));
         }
         let name = self.display_name();
-        let mut model = sensor_model(sim);
+        let primary = self.sensor.unwrap_or(sim.task.sensor);
+        if primary >= sim.sensors.len() {
+            return Err(err(
+                "sensor",
+                primary.to_string(),
+                "the scenario has no sensor with this index",
+            ));
+        }
+        let mut model = sensor_model_of(sim, primary);
         model.kappa = self.kappa;
         model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
         let desired = Vector3::new(
@@ -307,6 +327,32 @@ impl LawSpec {
                 let mut law =
                     DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
                         .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                if !self.fuse.is_empty() {
+                    let var = |i: usize| {
+                        let sd = sim.sensors[i].noise_std().max(1e-6);
+                        [sd * sd; 3]
+                    };
+                    let mut channels = Vec::new();
+                    for &j in &self.fuse {
+                        if j >= sim.sensors.len() || j == primary {
+                            return Err(err(
+                                "fuse",
+                                j.to_string(),
+                                "must name another sensor of the scenario",
+                            ));
+                        }
+                        let mut m = sensor_model_of(sim, j);
+                        m.kappa = self.kappa;
+                        channels.push(FusionChannel {
+                            model: m,
+                            predictor: Box::new(Hold::default()),
+                            variance_m2: var(j),
+                        });
+                    }
+                    law = law
+                        .with_fusion(var(primary), channels)
+                        .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
+                }
                 if let Some(p) = sim.task.profile {
                     law = law.with_desired_profile(p, self.profile_look_ahead);
                 }

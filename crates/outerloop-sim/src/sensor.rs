@@ -84,6 +84,15 @@ impl SensorConfig {
         }
     }
 
+    /// The declared noise as a position, m: the camera's noise, or the force noise through the
+    /// compliance along x.
+    pub fn noise_std(&self) -> f64 {
+        match self {
+            SensorConfig::Camera(c) => c.noise_std_m,
+            SensorConfig::Force(f) => f.noise_std_n * f.compliance[(0, 0)],
+        }
+    }
+
     /// The sensor's mount on the flange.
     pub fn mount(&self) -> &Pose {
         match self {

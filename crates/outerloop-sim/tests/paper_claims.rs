@@ -172,3 +172,18 @@ fn a_known_force_profile_is_tracked_when_its_future_feeds_the_feedforward() {
         "{ahead:?} vs {now:?}"
     );
 }
+
+/// Sect. V fusion: two equally noisy cameras fused with inverse-variance weights beat the
+/// better of them alone.
+#[test]
+fn fused_cameras_beat_the_better_single_camera() {
+    let s = run("fusion_cameras.toml", 12.0);
+    let best = get(&s, "camera-0")
+        .rms_error_m
+        .min(get(&s, "camera-1").rms_error_m);
+    let fused = get(&s, "fused");
+    assert!(
+        fused.stable && fused.rms_error_m < 0.97 * best,
+        "{fused:?} vs best single {best}"
+    );
+}

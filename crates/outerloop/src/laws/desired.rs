@@ -125,7 +125,25 @@ pub struct DesiredPoseLaw<R> {
     /// Time-varying desired sensor value (Sect. V), overriding `desired` each cycle.
     profile: Option<crate::reference::Profile>,
     profile_look_ahead: bool,
+    fusion: Option<Fusion>,
     stats: LawStats,
+}
+
+/// A further sensor fused into the object estimate (Sect. V).
+pub struct FusionChannel {
+    /// Its sensor model (measured axes aligned with the primary sensor's).
+    pub model: SensorModel,
+    /// Its predictor (its own rate and delay).
+    pub predictor: Box<dyn Predictor>,
+    /// Declared measurement variance per sensor-frame component, m².
+    pub variance_m2: [f64; 3],
+}
+
+struct Fusion {
+    primary_variance_m2: [f64; 3],
+    channels: Vec<FusionChannel>,
+    coords: Vec<Vec<Coords>>,
+    ok: Vec<bool>,
 }
 
 impl<R: Reference> DesiredPoseLaw<R> {
@@ -195,6 +213,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             impedance_weight: [0.0; 3],
             profile: None,
             profile_look_ahead: false,
+            fusion: None,
             stats: LawStats::default(),
         })
     }
@@ -254,6 +273,46 @@ impl<R: Reference> DesiredPoseLaw<R> {
         self.profile = Some(profile);
         self.profile_look_ahead = look_ahead;
         self
+    }
+
+    /// Fuses further sensors into the object estimate (Sect. V): every cycle each sensor's
+    /// prediction is weighted by the inverse of its declared variance, per component (the
+    /// primary sensor has `primary_variance_m2`). No weight depends on the robot's dynamics.
+    /// The channels' measured axes must be those of the primary sensor (same mount orientation).
+    pub fn with_fusion(
+        mut self,
+        primary_variance_m2: [f64; 3],
+        channels: Vec<FusionChannel>,
+    ) -> Result<Self> {
+        for v in primary_variance_m2
+            .iter()
+            .chain(channels.iter().flat_map(|c| c.variance_m2.iter()))
+        {
+            if !(v.is_finite() && *v > 0.0) {
+                return Err(Error::InvalidValue {
+                    field: "variance",
+                    value: *v,
+                    reason: "every declared variance must be positive",
+                });
+            }
+        }
+        for c in &channels {
+            if c.model.mount.rotation.angle_to(&self.sensor.mount.rotation) > 1e-9 {
+                return Err(Error::InvalidValue {
+                    field: "fusion",
+                    value: c.model.sensor as f64,
+                    reason: "a fused sensor must be mounted with the primary sensor's orientation",
+                });
+            }
+        }
+        let n = self.cfg.n_d + 1;
+        self.fusion = Some(Fusion {
+            primary_variance_m2,
+            coords: channels.iter().map(|_| vec![[0.0; 3]; n]).collect(),
+            ok: vec![false; channels.len()],
+            channels,
+        });
+        Ok(self)
     }
 
     /// Changes the desired sensor value `s_d` (a time-varying target, Sect. V).
@@ -369,6 +428,11 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
     fn reset(&mut self, q0: &Joints, t0_ns: i64) -> Result<()> {
         self.history.clear();
         self.predictor.reset();
+        if let Some(f) = self.fusion.as_mut() {
+            for ch in f.channels.iter_mut() {
+                ch.predictor.reset();
+            }
+        }
         self.stats = LawStats::default();
         self.smoother_started = false;
         self.last_q = *q0;
@@ -413,6 +477,22 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         for s in input.samples {
             if s.sensor == self.sensor.sensor {
                 self.observe(s.capture_ns, &s.reading, t_k);
+            } else if let Some(f) = self.fusion.as_mut() {
+                for ch in f.channels.iter_mut().filter(|c| c.model.sensor == s.sensor) {
+                    let Some(r) = ch.model.reading_m(&s.reading) else {
+                        continue;
+                    };
+                    let t_s = s.capture_ns + ch.model.time_offset_ns;
+                    let flange = match self.cfg.source {
+                        PoseSource::MeasuredIgnoringStamp => self.history.newest(),
+                        _ => self.history.at(t_s).ok(),
+                    };
+                    if let Some(flange) = flange {
+                        let xs = ch.model.sensor_pose(&flange);
+                        ch.predictor
+                            .observe(&Observation::at(t_s, ch.model.object_coordinates(&xs, &r)));
+                    }
+                }
             }
         }
         if let Some(p) = &self.profile {
@@ -421,7 +501,34 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         }
         let n = self.cfg.n_d + 1;
         let dt = self.cfg.cycle_ns;
-        let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
+        let mut have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
+        if let Some(f) = self.fusion.as_mut() {
+            for (j, ch) in f.channels.iter_mut().enumerate() {
+                f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
+            }
+            // Inverse-variance weighting of every sensor that has an estimate of a component.
+            for i in 0..n {
+                for c in 0..3 {
+                    let (mut w_sum, mut o_sum) = (0.0, 0.0);
+                    if have && self.sensor.measured[c] {
+                        let w = 1.0 / f.primary_variance_m2[c];
+                        w_sum += w;
+                        o_sum += w * self.coords[i][c];
+                    }
+                    for (j, ch) in f.channels.iter().enumerate() {
+                        if f.ok[j] && ch.model.measured[c] {
+                            let w = 1.0 / ch.variance_m2[c];
+                            w_sum += w;
+                            o_sum += w * f.coords[j][i][c];
+                        }
+                    }
+                    if w_sum > 0.0 {
+                        self.coords[i][c] = o_sum / w_sum;
+                    }
+                }
+            }
+            have = have || f.ok.iter().any(|&o| o);
+        }
         let x_r0 = self.reference.pose(t_k);
         let first = self.coords[0];
         let s_d = self.effective_desired(have.then_some((&x_r0, &first)));

@@ -5,7 +5,8 @@ mod follow;
 mod pd;
 
 pub use desired::{
-    DesiredPoseConfig, DesiredPoseLaw, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource, Smoothing,
+    DesiredPoseConfig, DesiredPoseLaw, FusionChannel, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource,
+    Smoothing,
 };
 pub use follow::FollowReference;
 pub use pd::PdLaw;
