@@ -146,6 +146,12 @@ pub struct LawSpec {
     pub fuse: Vec<usize>,
     /// The sensor the law follows (scenario index; default: `task.sensor`).
     pub sensor: Option<usize>,
+    /// Desired law: switch to this sensor during the run (Sect. V), predicted with hold.
+    pub switch_to: Option<usize>,
+    /// Switching: when, s.
+    pub switch_at_s: f64,
+    /// Switching: blend duration, s (0: an instant switch).
+    pub switch_ramp_s: f64,
     /// Desired law with `task.desired_profile`: feed the future desired poses with the profile's
     /// future values (false: every horizon uses the current value).
     pub profile_look_ahead: bool,
@@ -192,6 +198,9 @@ impl Default for LawSpec {
             profile_look_ahead: true,
             fuse: Vec::new(),
             sensor: None,
+            switch_to: None,
+            switch_at_s: 0.0,
+            switch_ramp_s: 0.0,
         }
     }
 }
@@ -352,6 +361,39 @@ impl LawSpec {
                     law = law
                         .with_fusion(var(primary), channels)
                         .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
+                }
+                if let Some(j) = self.switch_to {
+                    if j >= sim.sensors.len() || j == primary {
+                        return Err(err(
+                            "switch_to",
+                            j.to_string(),
+                            "must name another sensor of the scenario",
+                        ));
+                    }
+                    if !self.fuse.is_empty() {
+                        return Err(err(
+                            "switch_to",
+                            j.to_string(),
+                            "cannot be combined with fuse",
+                        ));
+                    }
+                    let mut m = sensor_model_of(sim, j);
+                    m.kappa = self.kappa;
+                    let ch = FusionChannel {
+                        model: m,
+                        predictor: Box::new(Hold::default()),
+                        variance_m2: [1.0; 3],
+                    };
+                    let ns = |s: f64| (s * 1e9).round() as i64;
+                    law = law
+                        .with_switch(ch, ns(self.switch_at_s), ns(self.switch_ramp_s))
+                        .map_err(|e| {
+                            err(
+                                "switch_ramp_s",
+                                self.switch_ramp_s.to_string(),
+                                &e.to_string(),
+                            )
+                        })?;
                 }
                 if let Some(p) = sim.task.profile {
                     law = law.with_desired_profile(p, self.profile_look_ahead);

@@ -187,3 +187,45 @@ fn fused_cameras_beat_the_better_single_camera() {
         "{fused:?} vs best single {best}"
     );
 }
+
+/// Sect. V switching, mechanics only: until the switch the law is exactly the primary sensor's;
+/// after an instant or a blended switch to the other camera it keeps tracking. (A scenario where
+/// blending measurably beats an instant switch is still to be built: on the Fig. 5 cable the two
+/// cameras' estimates differ less at the switch than hold's own sample-to-sample steps.)
+#[test]
+fn switching_hands_over_between_sensors() {
+    let path = format!(
+        "{}/../../experiments/fusion_cameras.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    sc.duration_s = 12.0;
+    sc.metrics.probe = false;
+    let b = sc.build(&path).unwrap();
+    let run_spec = |spec: &outerloop_sim::laws::LawSpec| {
+        let mut law = spec.build(&sc, &b.sim, b.reference, &path, "law").unwrap();
+        b.sim.run(law.as_mut())
+    };
+    let alone = run_spec(&sc.law[0]);
+    for ramp in [0.0, 0.5] {
+        let spec = outerloop_sim::laws::LawSpec {
+            switch_to: Some(1),
+            switch_at_s: 5.0,
+            switch_ramp_s: ramp,
+            ..sc.law[0].clone()
+        };
+        let r = run_spec(&spec);
+        let k_switch = (5.0 / 0.012) as usize;
+        for k in 0..k_switch {
+            assert_eq!(
+                r.rows[k].q_command, alone.rows[k].q_command,
+                "ramp {ramp}, cycle {k}"
+            );
+        }
+        assert!(
+            r.summary.stable && r.summary.max_error_m < 0.01,
+            "ramp {ramp}: {:?}",
+            r.summary
+        );
+    }
+}

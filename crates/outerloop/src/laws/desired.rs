@@ -144,6 +144,9 @@ struct Fusion {
     channels: Vec<FusionChannel>,
     coords: Vec<Vec<Coords>>,
     ok: Vec<bool>,
+    /// Switching instead of fusion: `(start, ramp)` in ns; the primary's weight falls from 1 to
+    /// 0 over the ramp and the (single) channel's rises.
+    switch: Option<(i64, i64)>,
 }
 
 impl<R: Reference> DesiredPoseLaw<R> {
@@ -311,7 +314,28 @@ impl<R: Reference> DesiredPoseLaw<R> {
             coords: channels.iter().map(|_| vec![[0.0; 3]; n]).collect(),
             ok: vec![false; channels.len()],
             channels,
+            switch: None,
         });
+        Ok(self)
+    }
+
+    /// Switches during motion from the primary sensor to `channel` (Sect. V): from `at_ns` the
+    /// desired pose blends linearly from the primary's object estimate to the channel's over
+    /// `ramp_ns` (0: an instant switch). Works also when the two measure different components:
+    /// each component blends between whichever sensors measure it.
+    pub fn with_switch(mut self, channel: FusionChannel, at_ns: i64, ramp_ns: i64) -> Result<Self> {
+        if ramp_ns < 0 {
+            return Err(Error::InvalidValue {
+                field: "switch ramp",
+                value: ramp_ns as f64 * 1e-9,
+                reason: "must be ≥ 0 s",
+            });
+        }
+        let v = channel.variance_m2;
+        self = self.with_fusion(v, vec![channel])?;
+        if let Some(f) = self.fusion.as_mut() {
+            f.switch = Some((at_ns, ramp_ns));
+        }
         Ok(self)
     }
 
@@ -506,28 +530,41 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             for (j, ch) in f.channels.iter_mut().enumerate() {
                 f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
             }
-            // Inverse-variance weighting of every sensor that has an estimate of a component.
+            // Switching: scheduled weights; fusion: inverse variances.
+            let blend = f.switch.map(|(at, ramp)| {
+                if t_k <= at {
+                    0.0
+                } else if ramp == 0 || t_k >= at + ramp {
+                    1.0
+                } else {
+                    (t_k - at) as f64 / ramp as f64
+                }
+            });
+            // The fused estimate exists when every measured component has some weight.
+            let mut covered = true;
             for i in 0..n {
                 for c in 0..3 {
                     let (mut w_sum, mut o_sum) = (0.0, 0.0);
                     if have && self.sensor.measured[c] {
-                        let w = 1.0 / f.primary_variance_m2[c];
+                        let w = blend.map_or(1.0 / f.primary_variance_m2[c], |b| 1.0 - b);
                         w_sum += w;
                         o_sum += w * self.coords[i][c];
                     }
                     for (j, ch) in f.channels.iter().enumerate() {
                         if f.ok[j] && ch.model.measured[c] {
-                            let w = 1.0 / ch.variance_m2[c];
+                            let w = blend.map_or(1.0 / ch.variance_m2[c], |b| b);
                             w_sum += w;
                             o_sum += w * f.coords[j][i][c];
                         }
                     }
                     if w_sum > 0.0 {
                         self.coords[i][c] = o_sum / w_sum;
+                    } else if i == 0 && self.sensor.measured[c] {
+                        covered = false;
                     }
                 }
             }
-            have = have || f.ok.iter().any(|&o| o);
+            have = covered && (have || f.ok.iter().any(|&o| o));
         }
         let x_r0 = self.reference.pose(t_k);
         let first = self.coords[0];
