@@ -8,18 +8,15 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Vector3;
-use outerloop::kinematics::{DOF, Joints, models::kr6_2};
-use outerloop::laws::{DesiredPoseConfig, DesiredPoseLaw, PoseSource};
-use outerloop::predict::Hold;
-use outerloop::reference::Fixed;
-use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
-use outerloop::sensing::SensorModel;
-use outerloop_rsi::driver::DriverCore;
+
+use outerloop::safety::SensorWatchdog;
 use outerloop_rsi::udp::{UdpConfig, await_answer, run};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 
-const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use common::Q0;
 
 fn start_driver() -> std::net::SocketAddr {
     let listen = UdpSocket::bind("127.0.0.1:0")
@@ -27,39 +24,10 @@ fn start_driver() -> std::net::SocketAddr {
         .local_addr()
         .unwrap();
     std::thread::spawn(move || {
-        let robot = kr6_2();
-        let law = DesiredPoseLaw::new(
-            "eq6",
-            robot.clone(),
-            Fixed(robot.forward(&Q0)),
-            SensorModel::position(0, outerloop::Pose::identity(), [true, false, false]),
-            Vector3::zeros(),
-            Box::new(Hold::default()),
-            DesiredPoseConfig {
-                cycle_ns: 4_000_000,
-                n_d: 0,
-                source: PoseSource::Measured,
-                history_s: 2.0,
-                smoothing: None,
-            },
-        )
-        .unwrap();
-        let limits = SafetyLimits {
-            max_step: [0.01; DOF],
-            max_total: [0.5; DOF],
-            max_speed: robot.max_speed,
-            max_accel: robot.max_speed.map(|v| v / 0.2),
-            workspace_min: [-2.0, -2.0, 0.0],
-            workspace_max: [2.0, 2.0, 2.0],
-        };
-        let mut core = DriverCore::new(
-            Box::new(law),
-            Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
-            // A sensorless bench: a long prediction window keeps the law running.
+        // A sensorless bench: a long prediction window keeps the law running.
+        let mut core = common::eq6_driver(
+            4,
             SensorWatchdog::new(1_000_000_000, 1_000_000_000_000).unwrap(),
-            0,
-            "ImFree",
-            4_000_000,
         );
         let cfg = UdpConfig {
             listen,

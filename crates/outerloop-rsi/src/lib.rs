@@ -363,7 +363,7 @@ impl<'i> Cursor<'i> {
             let r = self.rest();
             if r.starts_with("<!--") || r.starts_with("<?") {
                 self.skip_misc()?;
-            } else if let Some(end) = r.strip_prefix("</") {
+            } else if r.starts_with("</") {
                 self.pos += 2;
                 let n = self.name()?;
                 self.skip_ws();
@@ -371,7 +371,6 @@ impl<'i> Cursor<'i> {
                     return Err(self.err());
                 }
                 self.pos += 1;
-                let _ = end;
                 return Ok(text);
             } else if r.starts_with("<!") {
                 return Err(self.err()); // CDATA, DOCTYPE

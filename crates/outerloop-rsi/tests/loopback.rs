@@ -186,7 +186,7 @@ fn lost_duplicated_reordered_malformed_and_nan_frames_are_counted_never_fatal() 
     let mut held: Option<Vec<u8>> = None;
     let (core, handled) = drive(
         2000,
-        |k, frame| {
+        |_, frame| {
             rng = rng
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
@@ -207,7 +207,6 @@ fn lost_duplicated_reordered_malformed_and_nan_frames_are_counted_never_fatal() 
                 _ => {
                     let mut v: Vec<Vec<u8>> = held.take().into_iter().collect();
                     v.insert(0, frame.to_vec());
-                    let _ = k;
                     v
                 }
             }

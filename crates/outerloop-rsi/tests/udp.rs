@@ -8,20 +8,17 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 use outerloop::control::{LookAhead, Reading};
-use outerloop::kinematics::{DOF, Joints, models::kr6_2};
-use outerloop::laws::{DesiredPoseConfig, DesiredPoseLaw, PoseSource};
-use outerloop::predict::Hold;
-use outerloop::reference::Fixed;
-use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
-use outerloop::sensing::SensorModel;
-use outerloop_rsi::driver::DriverCore;
+use outerloop::kinematics::{Joints, models::kr6_2};
+use outerloop::safety::SensorWatchdog;
 use outerloop_rsi::sensor_msg::{SensorMessage, Stamp};
 use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, await_answer, run};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 use outerloop_sim::plant::{PlantConfig, RobotPlant};
 use outerloop_sim::rng::SimRng;
 
-const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
+mod common;
+
+use common::Q0;
 
 struct PeerResult {
     cycles: u64,
@@ -124,43 +121,6 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
     }
 }
 
-fn driver_core(cycle_ms: u64) -> DriverCore {
-    let robot = kr6_2();
-    let x0 = robot.forward(&Q0);
-    let law = DesiredPoseLaw::new(
-        "eq6",
-        robot.clone(),
-        Fixed(x0),
-        SensorModel::position(0, outerloop::Pose::identity(), [true, false, false]),
-        Vector3::zeros(),
-        Box::new(Hold::default()),
-        DesiredPoseConfig {
-            cycle_ns: cycle_ms as i64 * 1_000_000,
-            n_d: 0,
-            source: PoseSource::Measured,
-            history_s: 2.0,
-            smoothing: None,
-        },
-    )
-    .unwrap();
-    let limits = SafetyLimits {
-        max_step: [0.01; DOF],
-        max_total: [0.2; DOF],
-        max_speed: robot.max_speed,
-        max_accel: robot.max_speed.map(|v| v / 0.2),
-        workspace_min: [-2.0, -2.0, 0.0],
-        workspace_max: [2.0, 2.0, 2.0],
-    };
-    DriverCore::new(
-        Box::new(law),
-        Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
-        SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
-        0,
-        "ImFree",
-        cycle_ms as i64 * 1_000_000,
-    )
-}
-
 fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
     let (listen, sensor) = (free_addr(), free_addr());
     let cfg = UdpConfig {
@@ -171,7 +131,10 @@ fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
         connect_timeout: Some(Duration::from_secs(10)),
     };
     let drv = std::thread::spawn(move || {
-        let mut core = driver_core(cycle_ms);
+        let mut core = common::eq6_driver(
+            cycle_ms,
+            SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
+        );
         let stop = AtomicBool::new(false);
         let mut took = Vec::with_capacity(cycles as usize + 16);
         let mut records = 0u64;

@@ -211,6 +211,12 @@ pub fn sensor_model(sim: &Simulation) -> SensorModel {
     sensor_model_of(sim, sim.task.sensor)
 }
 
+/// Declared measurement variance of sensor `i` per component, m² (floored at (1 µm)²).
+fn noise_variance(sim: &Simulation, i: usize) -> [f64; 3] {
+    let sd = sim.sensors[i].noise_std().max(1e-6);
+    [sd * sd; 3]
+}
+
 /// The sensor model of sensor `i` with the task's counted components.
 pub fn sensor_model_of(sim: &Simulation, i: usize) -> SensorModel {
     let c = &sim.task.components;
@@ -336,40 +342,34 @@ impl LawSpec {
                 let mut law =
                     DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
                         .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
-                if !self.fuse.is_empty() {
-                    let var = |i: usize| {
-                        let sd = sim.sensors[i].noise_std().max(1e-6);
-                        [sd * sd; 3]
-                    };
-                    let mut channels = Vec::new();
-                    for &j in &self.fuse {
-                        if j >= sim.sensors.len() || j == primary {
-                            return Err(err(
-                                "fuse",
-                                j.to_string(),
-                                "must name another sensor of the scenario",
-                            ));
-                        }
-                        let mut m = sensor_model_of(sim, j);
-                        m.kappa = self.kappa;
-                        channels.push(FusionChannel {
-                            model: m,
-                            predictor: Box::new(Hold::default()),
-                            variance_m2: var(j),
-                        });
-                    }
-                    law = law
-                        .with_fusion(var(primary), channels)
-                        .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
-                }
-                if let Some(j) = self.switch_to {
+                // A further sensor, held, weighted by its declared noise variance.
+                let channel = |f: &str, j: usize| {
                     if j >= sim.sensors.len() || j == primary {
                         return Err(err(
-                            "switch_to",
+                            f,
                             j.to_string(),
                             "must name another sensor of the scenario",
                         ));
                     }
+                    let mut model = sensor_model_of(sim, j);
+                    model.kappa = self.kappa;
+                    Ok(FusionChannel {
+                        model,
+                        predictor: Box::new(Hold::default()),
+                        variance_m2: noise_variance(sim, j),
+                    })
+                };
+                if !self.fuse.is_empty() {
+                    let channels = self
+                        .fuse
+                        .iter()
+                        .map(|&j| channel("fuse", j))
+                        .collect::<Result<Vec<_>, _>>()?;
+                    law = law
+                        .with_fusion(noise_variance(sim, primary), channels)
+                        .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
+                }
+                if let Some(j) = self.switch_to {
                     if !self.fuse.is_empty() {
                         return Err(err(
                             "switch_to",
@@ -377,16 +377,13 @@ impl LawSpec {
                             "cannot be combined with fuse",
                         ));
                     }
-                    let mut m = sensor_model_of(sim, j);
-                    m.kappa = self.kappa;
-                    let ch = FusionChannel {
-                        model: m,
-                        predictor: Box::new(Hold::default()),
-                        variance_m2: [1.0; 3],
-                    };
                     let ns = |s: f64| (s * 1e9).round() as i64;
                     law = law
-                        .with_switch(ch, ns(self.switch_at_s), ns(self.switch_ramp_s))
+                        .with_switch(
+                            channel("switch_to", j)?,
+                            ns(self.switch_at_s),
+                            ns(self.switch_ramp_s),
+                        )
                         .map_err(|e| {
                             err(
                                 "switch_ramp_s",

@@ -2,7 +2,7 @@
 //! position loop into a nearly ideal robot on a path it was not identified on, and its force
 //! term compensates the deflection under contact.
 
-use outerloop::feedforward::{Feedforward, JointFeedforward};
+use outerloop::feedforward::JointFeedforward;
 use outerloop::kinematics::{DOF, Joints, models::kr6_2};
 use outerloop_sim::inner::{IdentifySettings, InnerLoopParams, identify_plant, track};
 use outerloop_sim::plant::PlantConfig;
@@ -146,5 +146,4 @@ fn force_term_compensates_the_deflection_under_contact() {
         with.rms_rad * 5.0 <= without.rms_rad,
         "{without:?} vs {with:?}"
     );
-    let _ = ff.horizon();
 }

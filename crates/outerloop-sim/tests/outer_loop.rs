@@ -330,5 +330,4 @@ fn scenario_reference_is_usable_by_every_law() {
     assert!(matches!(b.reference, ScenarioReference::Arc(_)));
     let mut f = FollowReference::new(b.sim.robot.clone(), b.reference);
     assert!(f.reset(&b.sim.q0, 0).is_ok());
-    let _: &dyn Predictor = &Hold::default();
 }

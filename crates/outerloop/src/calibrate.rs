@@ -116,27 +116,9 @@ pub fn calibrate_gain_and_offset(
         value: 0.0,
         reason: "no offset within range leaves enough samples inside the log (or the sensor did not move)",
     })?;
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut a, mut b) = ((t0 - step) as f64, (t0 + step) as f64);
     let eval = |x: f64| fit(x.round() as i64).map_or(f64::INFINITY, |f| f.1);
-    let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
-    let (mut f1, mut f2) = (eval(x1), eval(x2));
-    while b - a > 1_000.0 {
-        if f1 < f2 {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - g * (b - a);
-            f1 = eval(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + g * (b - a);
-            f2 = eval(x2);
-        }
-    }
-    let offset = (0.5 * (a + b)).round() as i64;
+    let offset = crate::numeric::golden_min(eval, (t0 - step) as f64, (t0 + step) as f64, 1_000.0)
+        .round() as i64;
     let (slope, residual, n) = fit(offset).ok_or(Error::InvalidValue {
         field: "samples",
         value: offset as f64,

@@ -381,27 +381,8 @@ pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) ->
         time_constant_s: 0.0,
         rms_error_rad: f64::INFINITY,
     };
-    let g = (5f64.sqrt() - 1.0) / 2.0;
     for d in 0..=max_dead_cycles.min(n / 2) {
-        let (mut a, mut b) = (0.0, 2.0);
-        let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
-        let (mut f1, mut f2) = (sim_error(d, x1), sim_error(d, x2));
-        while b - a > 1e-5 {
-            if f1 < f2 {
-                b = x2;
-                x2 = x1;
-                f2 = f1;
-                x1 = b - g * (b - a);
-                f1 = sim_error(d, x1);
-            } else {
-                a = x1;
-                x1 = x2;
-                f1 = f2;
-                x2 = a + g * (b - a);
-                f2 = sim_error(d, x2);
-            }
-        }
-        let tau = 0.5 * (a + b);
+        let tau = crate::numeric::golden_min(|tau| sim_error(d, tau), 0.0, 2.0, 1e-5);
         let e = sim_error(d, tau);
         if e < best.rms_error_rad {
             best = LagModel {

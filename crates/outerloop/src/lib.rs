@@ -8,6 +8,7 @@ pub mod geometry;
 pub mod history;
 pub mod kinematics;
 pub mod laws;
+mod numeric;
 pub mod predict;
 pub mod reference;
 pub mod safety;

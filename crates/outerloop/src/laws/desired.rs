@@ -85,6 +85,15 @@ pub struct LawStats {
     pub out_of_history: u64,
 }
 
+/// The flange pose the law assumes at the sensing instant `t_s`: interpolated from the history,
+/// or the newest entry when the stamp is ignored.
+fn sensing_pose(source: PoseSource, history: &PoseHistory, t_s: i64) -> Option<Pose> {
+    match source {
+        PoseSource::MeasuredIgnoringStamp => history.newest(),
+        _ => history.at(t_s).ok(),
+    }
+}
+
 /// Settings of [`DesiredPoseLaw`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DesiredPoseConfig {
@@ -360,11 +369,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             return;
         };
         let t_s = capture_ns + self.sensor.time_offset_ns;
-        let flange = match self.cfg.source {
-            PoseSource::MeasuredIgnoringStamp => self.history.newest(),
-            _ => self.history.at(t_s).ok(),
-        };
-        let Some(flange) = flange else {
+        let Some(flange) = sensing_pose(self.cfg.source, &self.history, t_s) else {
             self.stats.out_of_history += 1;
             return;
         };
@@ -507,11 +512,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                         continue;
                     };
                     let t_s = s.capture_ns + ch.model.time_offset_ns;
-                    let flange = match self.cfg.source {
-                        PoseSource::MeasuredIgnoringStamp => self.history.newest(),
-                        _ => self.history.at(t_s).ok(),
-                    };
-                    if let Some(flange) = flange {
+                    if let Some(flange) = sensing_pose(self.cfg.source, &self.history, t_s) {
                         let xs = ch.model.sensor_pose(&flange);
                         ch.predictor
                             .observe(&Observation::at(t_s, ch.model.object_coordinates(&xs, &r)));
@@ -585,18 +586,17 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 _ => s_d,
             };
             let x_d = if have {
-                let xs_r = x_r * self.sensor.mount;
-                let target: Coords = std::array::from_fn(|c| {
-                    let sensed = self.coords[i][c] + s_d[c];
-                    let w = self.impedance_weight[c];
-                    if w > 0.0 {
+                let mut target: Coords = std::array::from_fn(|c| self.coords[i][c] + s_d[c]);
+                if self.impedance_weight.iter().any(|&w| w > 0.0) {
+                    // Eq. 21: blend towards the reference's coordinate along each axis.
+                    let xs_r = x_r * self.sensor.mount;
+                    for (c, t) in target.iter_mut().enumerate() {
+                        let w = self.impedance_weight[c];
                         let r =
                             (xs_r.rotation * Vector3::ith(c, 1.0)).dot(&xs_r.translation.vector);
-                        w * r + (1.0 - w) * sensed
-                    } else {
-                        sensed
+                        *t = w * r + (1.0 - w) * *t;
                     }
-                });
+                }
                 self.sensor.desired_flange(&x_r, &target)
             } else {
                 x_r

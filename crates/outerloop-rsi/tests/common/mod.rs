@@ -1,0 +1,54 @@
+//! The driver used by the UDP tests and the round-trip benchmark: eq. 6 holding a fixed pose of
+//! the KR 6/2 against one camera, with moderate safety limits.
+
+#![allow(dead_code)]
+
+use nalgebra::Vector3;
+use outerloop::kinematics::{DOF, Joints, models::kr6_2};
+use outerloop::laws::{DesiredPoseConfig, DesiredPoseLaw, PoseSource};
+use outerloop::predict::Hold;
+use outerloop::reference::Fixed;
+use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
+use outerloop::sensing::SensorModel;
+use outerloop_rsi::driver::DriverCore;
+
+/// The start (and held) joints.
+pub const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
+
+/// The driver at `cycle_ms` with `watchdog` on sensor 0.
+pub fn eq6_driver(cycle_ms: u64, watchdog: SensorWatchdog) -> DriverCore {
+    let robot = kr6_2();
+    let x0 = robot.forward(&Q0);
+    let law = DesiredPoseLaw::new(
+        "eq6",
+        robot.clone(),
+        Fixed(x0),
+        SensorModel::position(0, outerloop::Pose::identity(), [true, false, false]),
+        Vector3::zeros(),
+        Box::new(Hold::default()),
+        DesiredPoseConfig {
+            cycle_ns: cycle_ms as i64 * 1_000_000,
+            n_d: 0,
+            source: PoseSource::Measured,
+            history_s: 2.0,
+            smoothing: None,
+        },
+    )
+    .unwrap();
+    let limits = SafetyLimits {
+        max_step: [0.01; DOF],
+        max_total: [0.2; DOF],
+        max_speed: robot.max_speed,
+        max_accel: robot.max_speed.map(|v| v / 0.2),
+        workspace_min: [-2.0, -2.0, 0.0],
+        workspace_max: [2.0, 2.0, 2.0],
+    };
+    DriverCore::new(
+        Box::new(law),
+        Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
+        watchdog,
+        0,
+        "ImFree",
+        cycle_ms as i64 * 1_000_000,
+    )
+}
