@@ -191,10 +191,22 @@ enum Command {
         /// Output folder (default: the log's folder).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The Fig. 5 layout: radial position of cable and tool (a camera on a contour).
+        /// Without it: the task sensor's true and desired value.
+        #[arg(long)]
+        radial: bool,
     },
 }
 
 fn main() -> ExitCode {
+    // A closed pipe (`outerloop run | head`) ends the program quietly, as for other Unix tools,
+    // instead of a panic in `println!`.
+    #[cfg(unix)]
+    #[allow(unsafe_code)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -319,12 +331,12 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Plot { log, out } => {
+        Command::Plot { log, out, radial } => {
             let out = out.unwrap_or_else(|| {
                 log.parent()
                     .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
             });
-            sim::plot_log(&log, &out)
+            sim::plot_log(&log, &out, radial)
         }
     }
 }

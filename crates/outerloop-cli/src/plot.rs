@@ -1,6 +1,7 @@
-//! Plots in the style of the paper's Fig. 5: the radial position of the cable and of the tool,
-//! and the control error over time, one line per law. PNG (with the bundled DejaVu Sans) and
-//! SVG.
+//! Time plots of a run, one line per law, PNG (with the bundled DejaVu Sans) and SVG: an upper
+//! panel with a quantity and its reference line, and the control error below. The cable
+//! scenarios use the layout of the paper's Fig. 5 (radial position of cable and tool); the
+//! others the task sensor's value against its desired value.
 
 use std::path::Path;
 
@@ -8,7 +9,8 @@ use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-/// `(t s, tool radius m, cable radius m (NaN: unknown), signed error m)` of one cycle.
+/// `(t s, upper value, reference line (NaN: none), signed error)` of one cycle, in the display
+/// units of the [`Layout`].
 pub type Point = (f64, f64, f64, f64);
 
 /// One law's series.
@@ -17,6 +19,44 @@ pub struct Series {
     pub law: String,
     /// One point per cycle.
     pub points: Vec<Point>,
+}
+
+/// Captions and axis labels of the two panels.
+pub struct Layout {
+    /// Upper panel caption.
+    pub upper: String,
+    /// Upper panel axis label (with unit).
+    pub upper_axis: String,
+    /// Label of the reference line (drawn from the first series, black).
+    pub reference: String,
+    /// Label of each law's line in the upper panel, before the law's name.
+    pub value: String,
+    /// Error panel axis label (with unit).
+    pub error_axis: String,
+}
+
+impl Layout {
+    /// Fig. 5: radial position of the cable and of the tool, mm.
+    pub fn radial() -> Self {
+        Layout {
+            upper: "radial position".into(),
+            upper_axis: "radius (mm)".into(),
+            reference: "cable (truth)".into(),
+            value: "tool".into(),
+            error_axis: "error (mm)".into(),
+        }
+    }
+
+    /// The task sensor's true value against its desired value, in `unit`.
+    pub fn sensed(unit: &str) -> Self {
+        Layout {
+            upper: "task sensor: true value and desired value".into(),
+            upper_axis: format!("value ({unit})"),
+            reference: "desired".into(),
+            value: "true".into(),
+            error_axis: format!("error ({unit})"),
+        }
+    }
 }
 
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
@@ -36,21 +76,28 @@ fn colour(i: usize) -> RGBColor {
 }
 
 /// Writes `stem.png` and `stem.svg` in `dir`.
-/// The error axis is scaled to the points after `from_s` (the start-up transient may leave it).
-pub fn write(dir: &Path, stem: &str, title: &str, series: &[Series], from_s: f64) -> Result<()> {
+/// The axes are scaled to the points after `from_s` (the start-up transient may leave them).
+pub fn write(
+    dir: &Path,
+    stem: &str,
+    title: &str,
+    layout: &Layout,
+    series: &[Series],
+    from_s: f64,
+) -> Result<()> {
     register_font("sans-serif", FontStyle::Normal, FONT)
         .map_err(|_| anyhow!("bundled font could not be loaded"))?;
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
     {
         let root = BitMapBackend::new(&png, (1200, 800)).into_drawing_area();
-        draw(&root, title, series, from_s).with_context(|| png.display().to_string())?;
+        draw(&root, title, layout, series, from_s).with_context(|| png.display().to_string())?;
         root.present()
             .map_err(|e| anyhow!("{}: {e}", png.display()))?;
     }
     {
         let root = SVGBackend::new(&svg, (1200, 800)).into_drawing_area();
-        draw(&root, title, series, from_s).with_context(|| svg.display().to_string())?;
+        draw(&root, title, layout, series, from_s).with_context(|| svg.display().to_string())?;
         root.present()
             .map_err(|e| anyhow!("{}: {e}", svg.display()))?;
     }
@@ -60,6 +107,7 @@ pub fn write(dir: &Path, stem: &str, title: &str, series: &[Series], from_s: f64
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
+    layout: &Layout,
     series: &[Series],
     from_s: f64,
 ) -> Result<()>
@@ -90,38 +138,42 @@ where
             (-1.0, 1.0)
         }
     };
-    // Radial positions in mm.
     let (r0, r1) = {
-        let a = range(&|p| p.1 * 1e3);
-        let b = range(&|p| p.2 * 1e3);
+        let a = range(&|p| p.1);
+        let b = range(&|p| p.2);
         (a.0.min(b.0), a.1.max(b.1))
     };
     let mut lines: Vec<Line> = Vec::new();
     if let Some(first) = series.first() {
         lines.push(Line {
-            label: "cable (truth)".into(),
+            label: layout.reference.clone(),
             colour: BLACK,
             width: 2,
             points: first
                 .points
                 .iter()
                 .filter(|p| p.2.is_finite())
-                .map(|p| (p.0, p.2 * 1e3))
+                .map(|p| (p.0, p.2))
                 .collect(),
         });
     }
     for (i, s) in series.iter().enumerate() {
         lines.push(Line {
-            label: format!("tool, {}", s.law),
+            label: format!("{}, {}", layout.value, s.law),
             colour: colour(i),
             width: 1,
-            points: s.points.iter().map(|p| (p.0, p.1 * 1e3)).collect(),
+            points: s
+                .points
+                .iter()
+                .filter(|p| p.1.is_finite())
+                .map(|p| (p.0, p.1))
+                .collect(),
         });
     }
     panel(
         &top,
-        "radial position",
-        "radius (mm)",
+        &layout.upper,
+        &layout.upper_axis,
         t_max,
         (r0, r1),
         &lines,
@@ -138,18 +190,17 @@ where
                 .points
                 .iter()
                 .filter(|p| p.3.is_finite())
-                .map(|p| (p.0, p.3 * 1e3))
+                .map(|p| (p.0, p.3))
                 .collect(),
         })
         .collect();
-    let caption =
-        format!("control error (true sensor value − desired), scaled from t = {from_s} s");
+    let caption = format!("control error (true value − desired), axes scaled from t = {from_s} s");
     panel(
         &bottom,
         &caption,
-        "error (mm)",
+        &layout.error_axis,
         t_max,
-        range(&|p| p.3 * 1e3),
+        range(&|p| p.3),
         &lines,
     )
     .map_err(err)?;

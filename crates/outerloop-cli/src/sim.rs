@@ -91,27 +91,43 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
 /// Prints the summary table.
 pub fn print_table(summaries: &[Summary]) {
     println!(
-        "{:<16} {:>10} {:>10} {:>12} {:>7} {:>10}  fault",
-        "law", "rms mm", "max mm", "final rms mm", "stable", "saturated"
+        "{:<16} {:>10} {:>10} {:>12} {:>7} {:>10} {:>12} {:>12}  fault",
+        "law",
+        "rms mm",
+        "max mm",
+        "final rms mm",
+        "stable",
+        "saturated",
+        "acc_d m/s²",
+        "acc_a m/s²"
     );
     for s in summaries {
         println!(
-            "{:<16} {:>10.3} {:>10.3} {:>12.3} {:>7} {:>10}  {}",
+            "{:<16} {:>10.3} {:>10.3} {:>12.3} {:>7} {:>10} {:>12.3} {:>12.3}  {}",
             s.law,
             s.rms_error_m * 1e3,
             s.max_error_m * 1e3,
             s.final_rms_error_m * 1e3,
             if s.stable { "yes" } else { "NO" },
             s.saturated_cycles,
+            s.peak_accel_desired_m_s2,
+            s.peak_accel_actual_m_s2,
             s.fault.as_deref().unwrap_or("")
         );
     }
 }
 
-fn sensor_unit(s: &Scenario) -> &'static str {
-    match s.sensor.get(s.task.sensor).map(|x| x.kind.as_str()) {
+/// The unit suffix of the task sensor's columns: `m`, `n`, or e.g. `m_then_n` when the task
+/// switches between sensor kinds.
+fn sensor_unit(s: &Scenario) -> String {
+    let unit = |i: usize| match s.sensor.get(i).map(|x| x.kind.as_str()) {
         Some("force") => "n",
         _ => "m",
+    };
+    let first = unit(s.task.sensor);
+    match s.task.switch.as_ref().map(|w| unit(w.to_sensor)) {
+        Some(then) if then != first => format!("{first}_then_{then}"),
+        _ => first.to_owned(),
     }
 }
 
@@ -124,8 +140,12 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
         .iter()
         .map(|(rows, s, _)| (s.law.as_str(), rows.as_slice()))
         .collect();
-    write_log(std::io::BufWriter::new(f), sensor_unit(&l.scenario), &named)
-        .with_context(|| log.display().to_string())?;
+    write_log(
+        std::io::BufWriter::new(f),
+        &sensor_unit(&l.scenario),
+        &named,
+    )
+    .with_context(|| log.display().to_string())?;
     let path = out.join("samples.csv");
     let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
     let named: Vec<(&str, &[SensorSample])> = runs
@@ -138,38 +158,83 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
     write_summary(&out.join("summary.json"), &summaries)
         .with_context(|| out.join("summary.json").display().to_string())?;
     if plots {
-        let desired = l.scenario.task.desired[0];
+        let sc = &l.scenario;
+        let kind = |i: usize| sc.sensor.get(i).map_or("camera", |x| x.kind.as_str());
+        let radial = sc.environment.kind == "contour"
+            && kind(sc.task.sensor) == "camera"
+            && sc.task.switch.is_none();
+        // Display scale per instant: mm for cameras, N for force sensors.
+        let factor = |i: usize| if kind(i) == "force" { 1.0 } else { 1e3 };
+        let switch = sc
+            .task
+            .switch
+            .as_ref()
+            .map(|w| (w.at_s, factor(w.to_sensor)));
+        let first = factor(sc.task.sensor);
+        let scale = move |t: f64| match switch {
+            Some((at, f)) if t >= at => f,
+            _ => first,
+        };
+        let layout = if radial {
+            plot::Layout::radial()
+        } else {
+            plot::Layout::sensed(match sensor_unit(sc).as_str() {
+                "m" => "mm",
+                "n" => "N",
+                "m_then_n" => "mm, then N",
+                _ => "N, then mm",
+            })
+        };
         let series: Vec<Series> = runs
             .iter()
             .map(|(rows, s, _)| {
                 series_from(
                     &s.law,
-                    rows.iter()
-                        .map(|r| (r.t_ns as f64 * 1e-9, r.x_actual, r.true_value)),
-                    desired,
+                    rows.iter().map(|r| {
+                        (
+                            r.t_ns as f64 * 1e-9,
+                            r.x_actual,
+                            r.true_value,
+                            r.desired_value,
+                        )
+                    }),
+                    radial,
+                    &scale,
                 )
             })
             .collect();
         plot::write(
             out,
             "errors",
-            &l.scenario.name,
+            &sc.name,
+            &layout,
             &series,
-            l.scenario.metrics.startup_s,
+            sc.metrics.startup_s,
         )?;
     }
     Ok(())
 }
 
-/// Plot series from `(t, x_actual, true sensor value)`: with the tool's x axis pointing
-/// radially inwards (as in the cable scenarios) the cable lies at `r_tool + s_true`.
-fn series_from(law: &str, rows: impl Iterator<Item = PlotRow>, desired: f64) -> Series {
+/// Plot series from logged rows. Radial (the cable scenarios, the tool's x axis pointing
+/// radially inwards): the tool's radius, the cable's at `r_tool + s_true`, and the error, in mm.
+/// Otherwise the true and the desired sensor value and their difference, times `scale(t)`.
+fn series_from(
+    law: &str,
+    rows: impl Iterator<Item = PlotRow>,
+    radial: bool,
+    scale: &dyn Fn(f64) -> f64,
+) -> Series {
     Series {
         law: law.to_owned(),
         points: rows
-            .map(|(t, x, s)| {
-                let r = x.x.hypot(x.y);
-                (t, r, r + s, s - desired)
+            .map(|(t, x, s, d)| {
+                if radial {
+                    let r = x.x.hypot(x.y);
+                    (t, r * 1e3, (r + s) * 1e3, (s - d) * 1e3)
+                } else {
+                    let k = scale(t);
+                    (t, s * k, d * k, (s - d) * k)
+                }
             })
             .collect(),
     }
@@ -250,8 +315,8 @@ fn set_path(doc: &mut toml::Value, path: &str, value: &str) -> Result<()> {
 /// One grid point's parameter values and the summaries of its laws.
 type SweepPoint = (Vec<(String, String)>, Vec<Summary>);
 
-/// A log row for plotting: time, actual position, true sensor value.
-type PlotRow = (f64, nalgebra::Vector3<f64>, f64);
+/// A log row for plotting: time, actual flange position, true and desired sensor value.
+type PlotRow = (f64, nalgebra::Vector3<f64>, f64, f64);
 
 /// `outerloop sweep`.
 pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
@@ -704,7 +769,8 @@ pub fn identify(
 }
 
 /// `outerloop plot`: the plots of a `log.csv` written by `run`.
-pub fn plot_log(log_path: &Path, out: &Path) -> Result<()> {
+/// `radial`: the Fig. 5 layout (a camera on a contour); otherwise the task sensor's value.
+pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
     let name = log_path.display().to_string();
     let mut r = csv::Reader::from_path(log_path).with_context(|| name.clone())?;
     let head = r.headers().with_context(|| name.clone())?.clone();
@@ -723,6 +789,9 @@ pub fn plot_log(log_path: &Path, out: &Path) -> Result<()> {
         .iter()
         .position(|h| h.starts_with("true_value_"))
         .with_context(|| format!("{name}: missing column \"true_value_m\""))?;
+    let unit = head[cs].trim_start_matches("true_value_").to_owned();
+    // Logs written before the column existed have a constant zero desired value.
+    let cd = head.iter().position(|h| h.starts_with("desired_value_"));
     let mut by_law: Vec<(String, Vec<PlotRow>)> = Vec::new();
     for (i, rec) in r.records().enumerate() {
         let rec = rec.with_context(|| format!("{name}: row {}", i + 2))?;
@@ -736,19 +805,30 @@ pub fn plot_log(log_path: &Path, out: &Path) -> Result<()> {
             by_law.push((law, Vec::new()));
         }
         if let Some(last) = by_law.last_mut() {
-            last.1
-                .push((f(ct), nalgebra::Vector3::new(f(cx), f(cy), 0.0), f(cs)));
+            last.1.push((
+                f(ct),
+                nalgebra::Vector3::new(f(cx), f(cy), 0.0),
+                f(cs),
+                cd.map_or(0.0, f),
+            ));
         }
     }
     if by_law.is_empty() {
         bail!("{name}: no rows");
     }
+    let (layout, k) = match (radial, unit.as_str()) {
+        (true, _) => (plot::Layout::radial(), 1.0),
+        (false, "m") => (plot::Layout::sensed("mm"), 1e3),
+        (false, "n") => (plot::Layout::sensed("N"), 1.0),
+        // The switch instant is not in the log: SI values throughout.
+        (false, u) => (plot::Layout::sensed(&u.replace("_then_", ", then ")), 1.0),
+    };
     let series: Vec<Series> = by_law
         .into_iter()
-        .map(|(law, rows)| series_from(&law, rows.into_iter(), 0.0))
+        .map(|(law, rows)| series_from(&law, rows.into_iter(), radial, &|_| k))
         .collect();
     std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
-    plot::write(out, "errors", &name, &series, 0.0)?;
+    plot::write(out, "errors", &name, &layout, &series, 0.0)?;
     println!("wrote {}/errors.png, errors.svg", out.display());
     Ok(())
 }

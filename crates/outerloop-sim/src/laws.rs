@@ -146,11 +146,8 @@ pub struct LawSpec {
     pub fuse: Vec<usize>,
     /// The sensor the law follows (scenario index; default: `task.sensor`).
     pub sensor: Option<usize>,
-    /// Desired law: switch to this sensor during the run (Sect. V), predicted with hold.
-    pub switch_to: Option<usize>,
-    /// Switching: when, s.
-    pub switch_at_s: f64,
-    /// Switching: blend duration, s (0: an instant switch).
+    /// Desired law in a task with `[task.switch]`: duration of the C² blend from the first
+    /// sensor's target to the second's, s (0: an instant switch).
     pub switch_ramp_s: f64,
     /// Desired law with `task.desired_profile`: feed the future desired poses with the profile's
     /// future values (false: every horizon uses the current value).
@@ -198,8 +195,6 @@ impl Default for LawSpec {
             profile_look_ahead: true,
             fuse: Vec::new(),
             sensor: None,
-            switch_to: None,
-            switch_at_s: 0.0,
             switch_ramp_s: 0.0,
         }
     }
@@ -208,7 +203,7 @@ impl Default for LawSpec {
 /// The sensor model a law uses for the scenario's primary sensor (mount and measured components
 /// as configured; compliance for force sensors).
 pub fn sensor_model(sim: &Simulation) -> SensorModel {
-    sensor_model_of(sim, sim.task.sensor)
+    sensor_model_of(sim, sim.task.sensor, &sim.task.components)
 }
 
 /// Declared measurement variance of sensor `i` per component, m² (floored at (1 µm)²).
@@ -217,9 +212,8 @@ fn noise_variance(sim: &Simulation, i: usize) -> [f64; 3] {
     [sd * sd; 3]
 }
 
-/// The sensor model of sensor `i` with the task's counted components.
-pub fn sensor_model_of(sim: &Simulation, i: usize) -> SensorModel {
-    let c = &sim.task.components;
+/// The sensor model of sensor `i` measuring the counted `components` (the first three).
+pub fn sensor_model_of(sim: &Simulation, i: usize, c: &[bool; 6]) -> SensorModel {
     let mut m = SensorModel::position(i, *sim.sensors[i].mount(), [c[0], c[1], c[2]]);
     if let SensorConfig::Force(f) = &sim.sensors[i] {
         let d = f.compliance.diagonal();
@@ -269,7 +263,9 @@ impl LawSpec {
                 "the scenario has no sensor with this index",
             ));
         }
-        let mut model = sensor_model_of(sim, primary);
+        let mut model = sensor_model_of(sim, primary, &sim.task.components);
+        // The task's switch applies to laws that follow the task's sensor.
+        let switch = sim.task.switch.filter(|_| primary == sim.task.sensor);
         model.kappa = self.kappa;
         model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
         let desired = Vector3::new(
@@ -284,6 +280,13 @@ impl LawSpec {
                 FollowReference::new(robot, reference),
             ))),
             "pd" => {
+                if switch.is_some() {
+                    return Err(err(
+                        "kind",
+                        "\"pd\"".into(),
+                        "the PD law follows one sensor and cannot switch: set its sensor = i",
+                    ));
+                }
                 for (f, v) in [("kp", self.kp), ("kd", self.kd)] {
                     if let Some(x) = v.iter().find(|x| !x.is_finite()) {
                         return Err(err(f, x.to_string(), "must be finite"));
@@ -343,7 +346,7 @@ impl LawSpec {
                     DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
                         .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
                 // A further sensor, held, weighted by its declared noise variance.
-                let channel = |f: &str, j: usize| {
+                let channel = |f: &str, j: usize, components: &[bool; 6], desired: &[f64]| {
                     if j >= sim.sensors.len() || j == primary {
                         return Err(err(
                             f,
@@ -351,39 +354,49 @@ impl LawSpec {
                             "must name another sensor of the scenario",
                         ));
                     }
-                    let mut model = sensor_model_of(sim, j);
+                    let mut model = sensor_model_of(sim, j, components);
                     model.kappa = self.kappa;
                     Ok(FusionChannel {
                         model,
                         predictor: Box::new(Hold::default()),
                         variance_m2: noise_variance(sim, j),
+                        desired: Vector3::new(desired[0], desired[1], desired[2]),
                     })
                 };
                 if !self.fuse.is_empty() {
+                    if sim.task.profile.is_some() {
+                        return Err(err(
+                            "fuse",
+                            format!("{:?}", self.fuse),
+                            "fused sensors keep task.desired: not combinable with task.desired_profile",
+                        ));
+                    }
                     let channels = self
                         .fuse
                         .iter()
-                        .map(|&j| channel("fuse", j))
+                        .map(|&j| channel("fuse", j, &sim.task.components, desired.as_slice()))
                         .collect::<Result<Vec<_>, _>>()?;
                     law = law
                         .with_fusion(noise_variance(sim, primary), channels)
                         .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
                 }
-                if let Some(j) = self.switch_to {
+                if let Some(w) = switch {
                     if !self.fuse.is_empty() {
                         return Err(err(
-                            "switch_to",
-                            j.to_string(),
-                            "cannot be combined with fuse",
+                            "fuse",
+                            format!("{:?}", self.fuse),
+                            "cannot be combined with a switched task",
                         ));
                     }
                     let ns = |s: f64| (s * 1e9).round() as i64;
+                    let ch = channel(
+                        "task.switch.to_sensor",
+                        w.sensor,
+                        &w.components,
+                        w.desired.as_slice(),
+                    )?;
                     law = law
-                        .with_switch(
-                            channel("switch_to", j)?,
-                            ns(self.switch_at_s),
-                            ns(self.switch_ramp_s),
-                        )
+                        .with_switch(ch, w.at_ns, ns(self.switch_ramp_s))
                         .map_err(|e| {
                             err(
                                 "switch_ramp_s",

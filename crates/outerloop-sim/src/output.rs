@@ -10,7 +10,8 @@ use outerloop::geometry::Vec6;
 
 use crate::runner::{LogRow, Summary};
 
-/// Column names of `log.csv`; `sensor_unit` is `m` for cameras and `n` for force sensors.
+/// Column names of `log.csv`; `sensor_unit` is `m` for cameras and `n` for force sensors
+/// (`m_then_n` and the like for a task that switches between them).
 pub fn header(sensor_unit: &str) -> Vec<String> {
     let mut h = vec!["law".to_owned(), "k".to_owned(), "t_s".to_owned()];
     for prefix in ["q_command", "q_actual"] {
@@ -25,6 +26,7 @@ pub fn header(sensor_unit: &str) -> Vec<String> {
     }
     h.push(format!("sensor_value_{sensor_unit}"));
     h.push(format!("true_value_{sensor_unit}"));
+    h.push(format!("desired_value_{sensor_unit}"));
     h.extend(["error_m", "holding", "saturated"].map(str::to_owned));
     h
 }
@@ -56,7 +58,7 @@ pub fn write_log<W: Write>(
                     .chain(r.x_actual.iter())
                     .map(|v| format!("{v:.9}")),
             );
-            for v in [r.sensor_value, r.true_value, r.error_m] {
+            for v in [r.sensor_value, r.true_value, r.desired_value, r.error_m] {
                 rec.push(if v.is_nan() {
                     String::new()
                 } else {

@@ -41,6 +41,36 @@ pub struct Task {
     pub desired: Vec6,
     /// Time-varying `s_d(t)` instead of `desired`, if set.
     pub profile: Option<outerloop::reference::Profile>,
+    /// From a time on, the task is another sensor's (Sect. V switching).
+    pub switch: Option<TaskSwitch>,
+}
+
+/// The second phase of a switched task: from `at_ns` the error is measured on this sensor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskSwitch {
+    /// Start of the phase, ns.
+    pub at_ns: i64,
+    /// Index of the sensor.
+    pub sensor: usize,
+    /// Counted components of its reading.
+    pub components: [bool; 6],
+    /// Its desired value (m for cameras, N / N·m for force sensors).
+    pub desired: Vec6,
+}
+
+impl Task {
+    /// The task's sensor, counted components and desired value at `t_ns`.
+    pub fn at(&self, t_ns: i64) -> (usize, [bool; 6], Vec6) {
+        match self.switch {
+            Some(s) if t_ns >= s.at_ns => (s.sensor, s.components, s.desired),
+            _ => (
+                self.sensor,
+                self.components,
+                self.profile
+                    .map_or(self.desired, |p| Vec6::from(p.at(t_ns))),
+            ),
+        }
+    }
 }
 
 /// Metric and verdict settings.
@@ -112,6 +142,8 @@ pub struct LogRow {
     pub sensor_value: f64,
     /// First counted component of the true reading now.
     pub true_value: f64,
+    /// First counted component of the desired value now.
+    pub desired_value: f64,
     /// Ground-truth error (norm over the counted components), m.
     pub error_m: f64,
     /// Law status.
@@ -145,6 +177,25 @@ pub struct Summary {
     pub probe_ratio: Option<f64>,
     /// What ended the run early, if anything.
     pub fault: Option<String>,
+    /// Largest acceleration of the desired flange position after the start-up (second
+    /// difference over cycles), m/s².
+    pub peak_accel_desired_m_s2: f64,
+    /// Largest acceleration of the true flange position after the start-up, m/s².
+    pub peak_accel_actual_m_s2: f64,
+}
+
+/// Largest second difference of `x` over consecutive rows, divided by the period², m/s²
+/// (NaN for fewer than three rows).
+fn peak_accel(rows: &[LogRow], x: impl Fn(&LogRow) -> Vector3<f64>) -> f64 {
+    if rows.len() < 3 {
+        return f64::NAN;
+    }
+    rows.windows(3)
+        .map(|w| {
+            let dt = (w[2].t_ns - w[0].t_ns) as f64 * 0.5e-9;
+            (x(&w[2]) - 2.0 * x(&w[1]) + x(&w[0])).norm() / (dt * dt)
+        })
+        .fold(0.0, f64::max)
 }
 
 /// A run's log and summary.
@@ -224,39 +275,36 @@ impl Simulation {
             startup_s: seconds(self.metrics.startup_ns),
             probe_ratio,
             fault: t.fault.clone(),
+            peak_accel_desired_m_s2: peak_accel(after, |r| r.x_desired),
+            peak_accel_actual_m_s2: peak_accel(after, |r| r.x_actual),
         }
     }
 
-    /// The ground-truth error for the flange at `flange` at time `t` (s), m, and the first
-    /// counted component of the true reading.
-    fn truth(&self, t: f64, flange: &Pose) -> (f64, f64) {
-        let cfg = &self.sensors[self.task.sensor];
-        let Some(reading) = true_reading(cfg, &self.env, t, flange) else {
-            return (f64::NAN, f64::NAN);
+    /// The ground-truth error for the flange at `flange` at `t_ns`, m, and the first counted
+    /// component of the true reading and of the desired value (sensor units).
+    fn truth(&self, t_ns: i64, flange: &Pose) -> (f64, f64, f64) {
+        let (sensor, components, desired) = self.task.at(t_ns);
+        let cfg = &self.sensors[sensor];
+        let nan = (f64::NAN, f64::NAN, f64::NAN);
+        let Some(reading) = true_reading(cfg, &self.env, seconds(t_ns), flange) else {
+            return nan;
         };
         let (value, scale) = match (reading, cfg) {
             (Reading::Position { s, .. }, _) => {
                 (Vec6::new(s.x, s.y, s.z, 0.0, 0.0, 0.0), Vec6::repeat(1.0))
             }
             (Reading::Wrench(w), SensorConfig::Force(f)) => (w, f.compliance.diagonal()),
-            _ => return (f64::NAN, f64::NAN),
+            _ => return nan,
         };
         let mut e2 = 0.0;
-        let mut first = f64::NAN;
-        for i in 0..6 {
-            if self.task.components[i] {
-                let want = self
-                    .task
-                    .profile
-                    .map_or(self.task.desired[i], |p| p.at((t * 1e9).round() as i64)[i]);
-                let d = scale[i] * (value[i] - want);
-                e2 += d * d;
-                if first.is_nan() {
-                    first = value[i];
-                }
-            }
+        let mut first = None;
+        for i in (0..6).filter(|&i| components[i]) {
+            let d = scale[i] * (value[i] - desired[i]);
+            e2 += d * d;
+            first.get_or_insert((value[i], desired[i]));
         }
-        (e2.sqrt(), first)
+        let (v, d) = first.unwrap_or((f64::NAN, f64::NAN));
+        (e2.sqrt(), v, d)
     }
 
     /// Unit direction (base frame) of the primary sensor's first counted position component.
@@ -292,13 +340,19 @@ impl Simulation {
             all_samples.extend_from_slice(input.samples);
             let stepped = law.step(&input, &mut out);
             let t_k = input.t_ns;
-            let (error_m, true_value) = self.truth(seconds(t_k), &x_actual);
+            let (error_m, true_value, desired_value) = self.truth(t_k, &x_actual);
+            let (task_sensor, components, _) = self.task.at(t_k);
+            let first = components.iter().position(|&c| c).unwrap_or(0);
             let sensor_value = input
                 .samples
                 .iter()
                 .rev()
-                .find(|s| s.sensor == self.task.sensor)
-                .map_or(f64::NAN, |s| self.first_component(&s.reading));
+                .find(|s| s.sensor == task_sensor)
+                .map_or(f64::NAN, |s| match &s.reading {
+                    Reading::Position { s, .. } => s[first % 3],
+                    Reading::Wrench(w) => w[first],
+                    Reading::Lost => f64::NAN,
+                });
             let saturated = stepper.saturated();
             rows.push(LogRow {
                 k,
@@ -309,6 +363,7 @@ impl Simulation {
                 x_actual: x_actual.translation.vector,
                 sensor_value,
                 true_value,
+                desired_value,
                 error_m,
                 holding: out.status == Status::Holding,
                 saturated,
@@ -376,15 +431,6 @@ impl Simulation {
             force_on_plant: self.plant.joint_compliance.iter().any(|&c| c != 0.0),
         }
     }
-    fn first_component(&self, r: &Reading) -> f64 {
-        let i = self.task.components.iter().position(|&c| c).unwrap_or(0);
-        match r {
-            Reading::Position { s, .. } => s[i % 3],
-            Reading::Wrench(w) => w[i],
-            Reading::Lost => f64::NAN,
-        }
-    }
-
     fn apply_contact_torque(&self, plant: &mut RobotPlant, t: f64, q: &Joints, x: &Pose) {
         let mut tau = [0.0; 6];
         for cfg in &self.sensors {

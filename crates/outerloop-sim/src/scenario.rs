@@ -19,7 +19,7 @@ use crate::env::{Contour, ContourParams, Environment, Motion, WallSide};
 use crate::laws::{LawSpec, ScenarioReference};
 use crate::plant::{MAX_DEAD_TIME, MAX_SUBSTEPS, PlantConfig};
 use crate::rng::{SimRng, stream};
-use crate::runner::{MetricsConfig, Simulation, Task};
+use crate::runner::{MetricsConfig, Simulation, Task, TaskSwitch};
 use crate::sensor::{CameraConfig, ForceConfig, SensorConfig, Timing};
 use crate::time::{Periodic, ns_from_ms};
 
@@ -313,6 +313,8 @@ pub struct TaskSpec {
     /// Time-varying `s_d(t)` (Sect. V): up to 16 `[t_s, [six values]]` points, linear between
     /// them and constant outside (empty: the constant `desired`).
     pub desired_profile: Vec<(f64, [f64; 6])>,
+    /// `[task.switch]`: from a time on, the task is another sensor's (Sect. V switching).
+    pub switch: Option<TaskSwitchSpec>,
 }
 
 impl Default for TaskSpec {
@@ -322,6 +324,32 @@ impl Default for TaskSpec {
             components: vec!["x".into()],
             desired: [0.0; 6],
             desired_profile: Vec::new(),
+            switch: None,
+        }
+    }
+}
+
+/// `[task.switch]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskSwitchSpec {
+    /// Index of the sensor the task switches to.
+    pub to_sensor: usize,
+    /// When, s.
+    pub at_s: f64,
+    /// Its counted components.
+    pub to_components: Vec<String>,
+    /// Its desired value: m for cameras, N and N·m for force sensors.
+    pub to_desired: [f64; 6],
+}
+
+impl Default for TaskSwitchSpec {
+    fn default() -> Self {
+        TaskSwitchSpec {
+            to_sensor: 1,
+            at_s: 0.0,
+            to_components: vec!["x".into()],
+            to_desired: [0.0; 6],
         }
     }
 }
@@ -626,6 +654,46 @@ impl Scenario {
             ));
         }
 
+        let switch = match &t.switch {
+            None => None,
+            Some(w) => {
+                if w.to_sensor >= sensors.len() || w.to_sensor == t.sensor {
+                    return Err(c.err(
+                        "task.switch.to_sensor",
+                        w.to_sensor,
+                        "must name another sensor of the scenario",
+                    ));
+                }
+                if !t.desired_profile.is_empty() {
+                    return Err(c.err(
+                        "task.switch",
+                        "",
+                        "a switched task cannot also have a desired_profile",
+                    ));
+                }
+                c.finite("task.switch.to_desired", &w.to_desired)?;
+                let at_s = c.non_negative("task.switch.at_s", w.at_s)?;
+                let components = c.components(
+                    "task.switch.to_components",
+                    &w.to_components,
+                    &["x", "y", "z", "rx", "ry", "rz"],
+                )?;
+                if components[3..].iter().any(|&b| b) {
+                    return Err(c.err(
+                        "task.switch.to_components",
+                        format!("{:?}", w.to_components),
+                        "a switched task steers positions or forces only (x, y, z)",
+                    ));
+                }
+                Some(TaskSwitch {
+                    at_ns: ns_from_ms(at_s * 1e3),
+                    sensor: w.to_sensor,
+                    components,
+                    desired: Vec6::from(w.to_desired),
+                })
+            }
+        };
+
         let m = &self.metrics;
         let metrics = MetricsConfig {
             startup_ns: ns_from_ms(c.non_negative("metrics.startup_s", m.startup_s)? * 1e3),
@@ -694,6 +762,7 @@ impl Scenario {
                     components,
                     desired: Vec6::from(t.desired),
                     profile,
+                    switch,
                 },
                 metrics,
             },

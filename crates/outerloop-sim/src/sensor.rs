@@ -45,7 +45,7 @@ pub struct CameraConfig {
     pub scale: f64,
     /// Standard deviation of the measurement noise, m.
     pub noise_std_m: f64,
-    /// Half width of the field of view in each measured component, m.
+    /// Half width of the field of view in the image plane (x, y), m.
     pub fov_half_width_m: f64,
     /// Look-ahead rows: signed distances along the camera's y axis, m (at most 8).
     pub lookahead_m: Vec<f64>,
@@ -239,7 +239,8 @@ impl SensorSim {
                 for i in 0..3 {
                     if c.measured[i] {
                         s[i] = c.scale * truth[i] + c.noise_std_m * self.rng.normal();
-                        if s[i].abs() > c.fov_half_width_m {
+                        // The field limits the image plane (x, y); z is the depth.
+                        if i < 2 && s[i].abs() > c.fov_half_width_m {
                             return Reading::Lost;
                         }
                     }

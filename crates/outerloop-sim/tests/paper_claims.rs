@@ -188,10 +188,8 @@ fn fused_cameras_beat_the_better_single_camera() {
     );
 }
 
-/// Sect. V switching, mechanics only: until the switch the law is exactly the primary sensor's;
-/// after an instant or a blended switch to the other camera it keeps tracking. (A scenario where
-/// blending measurably beats an instant switch is still to be built: on the Fig. 5 cable the two
-/// cameras' estimates differ less at the switch than hold's own sample-to-sample steps.)
+/// Sect. V switching, mechanics: until the switch the law is exactly the primary sensor's;
+/// after an instant or a blended switch to the other camera it keeps tracking.
 #[test]
 fn switching_hands_over_between_sensors() {
     let path = format!(
@@ -202,19 +200,25 @@ fn switching_hands_over_between_sensors() {
     sc.duration_s = 12.0;
     sc.metrics.probe = false;
     let b = sc.build(&path).unwrap();
-    let run_spec = |spec: &outerloop_sim::laws::LawSpec| {
-        let mut law = spec.build(&sc, &b.sim, b.reference, &path, "law").unwrap();
+    let alone = {
+        let mut law = sc.law[0]
+            .build(&sc, &b.sim, b.reference, &path, "law")
+            .unwrap();
         b.sim.run(law.as_mut())
     };
-    let alone = run_spec(&sc.law[0]);
+    sc.task.switch = Some(outerloop_sim::scenario::TaskSwitchSpec {
+        to_sensor: 1,
+        at_s: 5.0,
+        ..Default::default()
+    });
+    let b = sc.build(&path).unwrap();
     for ramp in [0.0, 0.5] {
         let spec = outerloop_sim::laws::LawSpec {
-            switch_to: Some(1),
-            switch_at_s: 5.0,
             switch_ramp_s: ramp,
             ..sc.law[0].clone()
         };
-        let r = run_spec(&spec);
+        let mut law = spec.build(&sc, &b.sim, b.reference, &path, "law").unwrap();
+        let r = b.sim.run(law.as_mut());
         let k_switch = (5.0 / 0.012) as usize;
         for k in 0..k_switch {
             assert_eq!(
@@ -228,4 +232,66 @@ fn switching_hands_over_between_sensors() {
             r.summary
         );
     }
+}
+
+/// Sect. V switching from a camera (radial offset and height) to a force sensor (radial force
+/// only) during motion: the C² blend of the two targets over 1 s keeps the desired and the actual
+/// accelerations around the switch far below an instant switch's, and ends in the same contact.
+#[test]
+fn blended_switching_limits_the_acceleration_of_an_instant_switch() {
+    let path = format!(
+        "{}/../../experiments/switch_camera_force.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    sc.duration_s = 14.0;
+    let b = sc.build(&path).unwrap();
+    let at = sc.task.switch.as_ref().unwrap().at_s;
+    // Peak acceleration (second difference) of a position within [at − 0.1 s, at + 1.5 s].
+    let peak = |rows: &[outerloop_sim::runner::LogRow],
+                x: &dyn Fn(usize) -> nalgebra::Vector3<f64>| {
+        (1..rows.len() - 1)
+            .filter(|&i| {
+                let t = rows[i].t_ns as f64 * 1e-9;
+                t >= at - 0.1 && t <= at + 1.5
+            })
+            .map(|i| (x(i + 1) - 2.0 * x(i) + x(i - 1)).norm() / 0.012f64.powi(2))
+            .fold(0.0, f64::max)
+    };
+    let mut out = Vec::new();
+    for spec in &sc.law {
+        let mut law = spec.build(&sc, &b.sim, b.reference, &path, "law").unwrap();
+        let r = b.sim.run(law.as_mut());
+        let a_d = peak(&r.rows, &|i| r.rows[i].x_desired);
+        let a_a = peak(&r.rows, &|i| r.rows[i].x_actual);
+        // Radial force over the last 2 s: compliance-scaled error (1 mm ≙ 1 N).
+        let tail: Vec<f64> = r
+            .rows
+            .iter()
+            .filter(|x| x.t_ns >= 12_000_000_000)
+            .map(|x| x.error_m)
+            .collect();
+        let tail_rms = (tail.iter().map(|e| e * e).sum::<f64>() / tail.len() as f64).sqrt();
+        println!(
+            "{}: peak accel around the switch desired {a_d:.2} m/s², actual {a_a:.2} m/s²; force error after 12 s {:.2} N RMS",
+            spec.display_name(),
+            tail_rms * 1e3
+        );
+        assert!(r.summary.stable, "{:?}", r.summary);
+        out.push((a_d, a_a, tail_rms));
+    }
+    let (instant, blended) = (out[0], out[1]);
+    assert!(
+        instant.0 > 5.0 * blended.0,
+        "desired: {instant:?} vs {blended:?}"
+    );
+    assert!(
+        instant.1 > 2.0 * blended.1,
+        "actual: {instant:?} vs {blended:?}"
+    );
+    // Both press 10 N against the wall in the end (the error is the force's, not the camera's).
+    assert!(
+        instant.2 < 0.002 && blended.2 < 0.002,
+        "{instant:?} vs {blended:?}"
+    );
 }

@@ -267,6 +267,7 @@ fn scenario_reference_documents_every_field() {
     s.environment.contour_seed = Some(1);
     s.environment.csv = Some("x.csv".into());
     s.law[0].name = Some("x".into());
+    s.task.switch = Some(Default::default());
     let v = toml::Value::try_from(&s).unwrap();
     let mut missing = Vec::new();
     fn walk(v: &toml::Value, doc: &str, missing: &mut Vec<String>) {

@@ -103,10 +103,21 @@ impl SensorModel {
     /// Eqs. (9), (17): the flange pose whose sensor frame has the reference orientation and
     /// position, except along the measured directions, where its coordinate is `target[i]`.
     pub fn desired_flange(&self, reference_flange: &Pose, target: &[f64; 3]) -> Pose {
+        self.place_flange(reference_flange, target, &self.measured)
+    }
+
+    /// [`Self::desired_flange`] along the components of `mask` instead of the measured ones
+    /// (several sensors together may set more components than one measures).
+    pub fn place_flange(
+        &self,
+        reference_flange: &Pose,
+        target: &[f64; 3],
+        mask: &[bool; 3],
+    ) -> Pose {
         let mut xs = reference_flange * self.mount;
         let mut p = xs.translation.vector;
         for i in 0..3 {
-            if self.measured[i] {
+            if mask[i] {
                 let u = xs.rotation * Vector3::ith(i, 1.0);
                 p += u * (target[i] - u.dot(&p));
             }

@@ -1,6 +1,8 @@
-//! Fuzz target: both decoders on arbitrary bytes must return, never panic.
-//! Run (needs a nightly toolchain and cargo-fuzz):
-//! `cd crates/outerloop-rsi && cargo +nightly fuzz run decode -- -max_total_time=600`
+//! Fuzz target: every decoder of network input (RSI `<Rob>` and `<Sen>`, the OLS1 sensor
+//! message, ATI Net F/T RDT records) on arbitrary bytes must return, never panic.
+//! Run (cargo-fuzz from crates.io; a stable toolchain needs `RUSTC_BOOTSTRAP=1` for the
+//! sanitizer flags):
+//! `cd crates/outerloop-rsi && RUSTC_BOOTSTRAP=1 cargo fuzz run decode -- -max_total_time=600`
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -8,4 +10,6 @@ use libfuzzer_sys::fuzz_target;
 fuzz_target!(|data: &[u8]| {
     let _ = outerloop_rsi::RobotFrame::decode(data);
     let _ = outerloop_rsi::SensorFrame::decode(data);
+    let _ = outerloop_rsi::sensor_msg::SensorMessage::decode(data);
+    let _ = outerloop_rsi::netft::decode(data, 1_000_000.0, 1_000_000.0);
 });

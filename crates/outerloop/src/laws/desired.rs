@@ -124,6 +124,9 @@ pub struct DesiredPoseLaw<R> {
     observer_queue: [Joints; MAX_OBSERVER_DEAD_TIME + 1],
     observer_head: usize,
     coords: Vec<Coords>,
+    /// Reference poses of the horizon, and their primary sensor-frame coordinates.
+    x_ref: Vec<Pose>,
+    ref_coords: Vec<Coords>,
     q_future: Vec<Joints>,
     last_q: Joints,
     smoother: [Tracker; 3],
@@ -146,16 +149,90 @@ pub struct FusionChannel {
     pub predictor: Box<dyn Predictor>,
     /// Declared measurement variance per sensor-frame component, m².
     pub variance_m2: [f64; 3],
+    /// Its desired sensor value `s_d` (m, or N for force sensors), sensor-frame x, y, z.
+    pub desired: Vector3<f64>,
 }
 
 struct Fusion {
     primary_variance_m2: [f64; 3],
     channels: Vec<FusionChannel>,
+    /// Per channel: `s_d` in metres minus its mount offset from the primary sensor, per
+    /// primary sensor-frame axis: the channel's target for the primary sensor frame is
+    /// `o + offset`.
+    offset: Vec<[f64; 3]>,
     coords: Vec<Vec<Coords>>,
     ok: Vec<bool>,
+    /// Components measured by the primary sensor or any channel.
+    mask: [bool; 3],
     /// Switching instead of fusion: `(start, ramp)` in ns; the primary's weight falls from 1 to
     /// 0 over the ramp and the (single) channel's rises.
     switch: Option<(i64, i64)>,
+}
+
+/// The C²-continuous blend `b(s) = 10s³ − 15s⁴ + 6s⁵` of the switch from `at` over `ramp`:
+/// 0 before, 1 after, with zero slope and curvature at both ends.
+fn switch_weight(t_ns: i64, at_ns: i64, ramp_ns: i64) -> f64 {
+    if t_ns <= at_ns {
+        0.0
+    } else if ramp_ns == 0 || t_ns >= at_ns + ramp_ns {
+        1.0
+    } else {
+        let s = (t_ns - at_ns) as f64 / ramp_ns as f64;
+        s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    }
+}
+
+impl Fusion {
+    /// Replaces the primary's targets `targets[i]` (primary sensor-frame coordinates, valid if
+    /// `have`) by the weighted targets of all sensors, per component of the mask. Fusion weighs
+    /// the sensors that measure a component by inverse variance; switching weighs the primary
+    /// by `1 − b` and the channel by `b`, and a sensor that does not measure a component stands
+    /// for the reference's coordinate `reference[i][c]` there. Returns whether every masked
+    /// component of the current cycle got a weight.
+    fn blend(
+        &mut self,
+        t_k: i64,
+        primary_measured: &[bool; 3],
+        have: bool,
+        targets: &mut [Coords],
+        reference: &[Coords],
+    ) -> bool {
+        let blend = self.switch.map(|(at, ramp)| switch_weight(t_k, at, ramp));
+        let mut covered = true;
+        for (i, target) in targets.iter_mut().enumerate() {
+            for c in (0..3).filter(|&c| self.mask[c]) {
+                let (mut w_sum, mut t_sum) = (0.0, 0.0);
+                let w = blend.map_or(1.0 / self.primary_variance_m2[c], |b| 1.0 - b);
+                if primary_measured[c] {
+                    if have {
+                        w_sum += w;
+                        t_sum += w * target[c];
+                    }
+                } else if blend.is_some() {
+                    w_sum += w;
+                    t_sum += w * reference[i][c];
+                }
+                for (j, ch) in self.channels.iter().enumerate() {
+                    let w = blend.map_or(1.0 / ch.variance_m2[c], |b| b);
+                    if ch.model.measured[c] {
+                        if self.ok[j] {
+                            w_sum += w;
+                            t_sum += w * (self.coords[j][i][c] + self.offset[j][c]);
+                        }
+                    } else if blend.is_some() {
+                        w_sum += w;
+                        t_sum += w * reference[i][c];
+                    }
+                }
+                if w_sum > 0.0 {
+                    target[c] = t_sum / w_sum;
+                } else if i == 0 {
+                    covered = false;
+                }
+            }
+        }
+        covered
+    }
 }
 
 impl<R: Reference> DesiredPoseLaw<R> {
@@ -218,6 +295,8 @@ impl<R: Reference> DesiredPoseLaw<R> {
             observer_queue: [[0.0; DOF]; MAX_OBSERVER_DEAD_TIME + 1],
             observer_head: 0,
             coords: vec![[0.0; 3]; cfg.n_d + 1],
+            x_ref: vec![Pose::identity(); cfg.n_d + 1],
+            ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
             q_future: vec![[0.0; DOF]; cfg.n_d + 1],
             last_q: [0.0; DOF],
             smoother: [Tracker::default(); 3],
@@ -318,10 +397,28 @@ impl<R: Reference> DesiredPoseLaw<R> {
             }
         }
         let n = self.cfg.n_d + 1;
+        let primary = self.sensor.mount;
+        let offset = channels
+            .iter()
+            .map(|ch| {
+                let s_d = ch.model.desired_m(&ch.desired);
+                let d = primary.rotation.inverse()
+                    * (ch.model.mount.translation.vector - primary.translation.vector);
+                std::array::from_fn(|c| s_d[c] - d[c])
+            })
+            .collect();
+        let mut mask = self.sensor.measured;
+        for ch in &channels {
+            for (m, c) in mask.iter_mut().zip(ch.model.measured) {
+                *m |= c;
+            }
+        }
         self.fusion = Some(Fusion {
             primary_variance_m2,
             coords: channels.iter().map(|_| vec![[0.0; 3]; n]).collect(),
             ok: vec![false; channels.len()],
+            offset,
+            mask,
             channels,
             switch: None,
         });
@@ -329,9 +426,12 @@ impl<R: Reference> DesiredPoseLaw<R> {
     }
 
     /// Switches during motion from the primary sensor to `channel` (Sect. V): from `at_ns` the
-    /// desired pose blends linearly from the primary's object estimate to the channel's over
-    /// `ramp_ns` (0: an instant switch). Works also when the two measure different components:
-    /// each component blends between whichever sensors measure it.
+    /// target of the desired pose blends from the primary's (its object estimate plus its
+    /// `s_d`) to the channel's (plus the channel's `s_d`) over `ramp_ns` with the C² weight
+    /// `10s³ − 15s⁴ + 6s⁵` (0: an instant switch). The two may measure different components: a
+    /// sensor that does not measure a component stands for the reference there, so a component
+    /// only the primary measures returns smoothly to the reference trajectory, and one only the
+    /// channel measures leaves it smoothly.
     pub fn with_switch(mut self, channel: FusionChannel, at_ns: i64, ramp_ns: i64) -> Result<Self> {
         if ramp_ns < 0 {
             return Err(Error::InvalidValue {
@@ -527,66 +627,52 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         let n = self.cfg.n_d + 1;
         let dt = self.cfg.cycle_ns;
         let mut have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
-        if let Some(f) = self.fusion.as_mut() {
-            for (j, ch) in f.channels.iter_mut().enumerate() {
-                f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
-            }
-            // Switching: scheduled weights; fusion: inverse variances.
-            let blend = f.switch.map(|(at, ramp)| {
-                if t_k <= at {
-                    0.0
-                } else if ramp == 0 || t_k >= at + ramp {
-                    1.0
-                } else {
-                    (t_k - at) as f64 / ramp as f64
-                }
-            });
-            // The fused estimate exists when every measured component has some weight.
-            let mut covered = true;
-            for i in 0..n {
-                for c in 0..3 {
-                    let (mut w_sum, mut o_sum) = (0.0, 0.0);
-                    if have && self.sensor.measured[c] {
-                        let w = blend.map_or(1.0 / f.primary_variance_m2[c], |b| 1.0 - b);
-                        w_sum += w;
-                        o_sum += w * self.coords[i][c];
-                    }
-                    for (j, ch) in f.channels.iter().enumerate() {
-                        if f.ok[j] && ch.model.measured[c] {
-                            let w = blend.map_or(1.0 / ch.variance_m2[c], |b| b);
-                            w_sum += w;
-                            o_sum += w * f.coords[j][i][c];
-                        }
-                    }
-                    if w_sum > 0.0 {
-                        self.coords[i][c] = o_sum / w_sum;
-                    } else if i == 0 && self.sensor.measured[c] {
-                        covered = false;
-                    }
-                }
-            }
-            have = covered && (have || f.ok.iter().any(|&o| o));
-        }
-        let x_r0 = self.reference.pose(t_k);
-        let first = self.coords[0];
-        let s_d = self.effective_desired(have.then_some((&x_r0, &first)));
-        let mut prev = self.last_q;
-        let mut x_d0 = x_r0;
         for i in 0..n {
-            let x_r = if i == 0 {
-                x_r0
-            } else {
-                self.reference.pose(t_k + i as i64 * dt)
-            };
+            self.x_ref[i] = self.reference.pose(t_k + i as i64 * dt);
+        }
+        let first = self.coords[0];
+        let x_r0 = self.x_ref[0];
+        let s_d0 = self.effective_desired(have.then_some((&x_r0, &first)));
+        // Targets: the sensor-frame coordinates the desired pose puts the sensor at (eq. 17).
+        for i in 0..n {
             let s_d = match (&self.profile, self.profile_look_ahead && i > 0) {
                 (Some(p), true) => {
                     let v = p.at(t_k + i as i64 * dt);
                     self.sensor.desired_m(&Vector3::new(v[0], v[1], v[2]))
                 }
-                _ => s_d,
+                _ => s_d0,
             };
+            for c in 0..3 {
+                self.coords[i][c] += s_d[c];
+            }
+        }
+        let mut mask = self.sensor.measured;
+        if let Some(f) = self.fusion.as_mut() {
+            for (j, ch) in f.channels.iter_mut().enumerate() {
+                f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
+            }
+            for i in 0..n {
+                let xs = self.x_ref[i] * self.sensor.mount;
+                self.ref_coords[i] = std::array::from_fn(|c| {
+                    (xs.rotation * Vector3::ith(c, 1.0)).dot(&xs.translation.vector)
+                });
+            }
+            let covered = f.blend(
+                t_k,
+                &self.sensor.measured,
+                have,
+                &mut self.coords[..n],
+                &self.ref_coords[..n],
+            );
+            have = covered && (have || f.ok.iter().any(|&o| o));
+            mask = f.mask;
+        }
+        let mut prev = self.last_q;
+        let mut x_d0 = x_r0;
+        for i in 0..n {
+            let x_r = self.x_ref[i];
             let x_d = if have {
-                let mut target: Coords = std::array::from_fn(|c| self.coords[i][c] + s_d[c]);
+                let target = &mut self.coords[i];
                 if self.impedance_weight.iter().any(|&w| w > 0.0) {
                     // Eq. 21: blend towards the reference's coordinate along each axis.
                     let xs_r = x_r * self.sensor.mount;
@@ -597,7 +683,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                         *t = w * r + (1.0 - w) * *t;
                     }
                 }
-                self.sensor.desired_flange(&x_r, &target)
+                self.sensor.place_flange(&x_r, target, &mask)
             } else {
                 x_r
             };

@@ -11,7 +11,9 @@ use outerloop::control::{ControlLaw, CycleInput, CycleOutput, LookAhead, Reading
 use outerloop::feedforward::{FeedforwardGains, JointFeedforward};
 use outerloop::geometry::pose_from_xyz_abc;
 use outerloop::kinematics::{DOF, Joints, Robot, models::kr6_2};
-use outerloop::laws::{DesiredPoseConfig, DesiredPoseLaw, PdLaw, PoseSource, Smoothing};
+use outerloop::laws::{
+    DesiredPoseConfig, DesiredPoseLaw, FusionChannel, PdLaw, PoseSource, Smoothing,
+};
 use outerloop::predict::{
     Coords, Extrapolate, Hold, KnownPath, LookAheadPredictor, MAX_NP, MotionKind, MotionModel,
     Predictor, ReferencePath,
@@ -207,6 +209,24 @@ pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
                 .unwrap(),
         ),
     ];
+    let channel = |measured: [bool; 3]| FusionChannel {
+        model: SensorModel::position(1, outerloop::Pose::identity(), measured),
+        predictor: Box::new(Hold::default()),
+        variance_m2: [1e-6; 3],
+        desired: Vector3::new(0.001, 0.0, 0.0),
+    };
+    v.push(Box::new(
+        desired(rig, "fused", Box::new(Hold::default()), m, n_d, false)
+            .with_fusion([4e-6; 3], vec![channel([true, false, false])])
+            .unwrap(),
+    ));
+    // Switched at cycle 400 (inside the allocation test's measured steps) onto a sensor
+    // measuring x and z.
+    v.push(Box::new(
+        desired(rig, "switched", Box::new(Hold::default()), m, n_d, false)
+            .with_switch(channel([true, false, true]), 400 * CYCLE_NS, 50 * CYCLE_NS)
+            .unwrap(),
+    ));
     for (name, kind) in models {
         v.push(Box::new(desired(
             rig,
@@ -257,15 +277,17 @@ impl Driver {
             lookahead.ahead_m[r] = 0.01 * (r + 1) as f64;
             lookahead.value_m[r] = s;
         }
-        let sample = [SensorSample {
-            sensor: 0,
+        let reading = Reading::Position {
+            s: Vector3::new(s, 0.0, 0.0),
+            lookahead,
+        };
+        // The same reading as sensor 1 too, for the fused and switched laws.
+        let sample = [0, 1].map(|sensor| SensorSample {
+            sensor,
             capture_ns: tc,
             arrival_ns: t,
-            reading: Reading::Position {
-                s: Vector3::new(s, 0.0, 0.0),
-                lookahead,
-            },
-        }];
+            reading,
+        });
         let samples: &[SensorSample] = if self.k.is_multiple_of(2) {
             &sample
         } else {
