@@ -2,7 +2,8 @@
 //! message, ATI Net F/T RDT records) on arbitrary bytes must return, never panic.
 //! Run (cargo-fuzz from crates.io; a stable toolchain needs `RUSTC_BOOTSTRAP=1` for the
 //! sanitizer flags):
-//! `cd crates/outerloop-rsi && RUSTC_BOOTSTRAP=1 cargo fuzz run decode -- -max_total_time=600`
+//! `cd crates/outerloop-rsi && RUSTC_BOOTSTRAP=1 cargo fuzz run decode fuzz/corpus/decode fuzz/seeds -- -max_total_time=600`
+//! (docs/kuka-rsi.md).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
