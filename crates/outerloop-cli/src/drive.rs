@@ -52,6 +52,33 @@ pub struct RealtimeSection {
     pub lock_memory: bool,
     /// Pin the driver thread to this CPU.
     pub cpu: Option<usize>,
+    /// Busy-poll the robot socket instead of sleeping in `recv` (a whole core; pair it with
+    /// `cpu` on an isolated core).
+    #[serde(default)]
+    pub busy_poll: bool,
+}
+
+/// Why `busy_poll` must not run as configured, if it must not: a busy-polling SCHED_FIFO thread
+/// never sleeps, so the kernel's real-time throttling (`sched_rt_runtime_us` of every
+/// `sched_rt_period_us`, by default 950 ms of 1 s) stops it for the rest of every period, tens of
+/// ms in which no cycle is answered. `rt_runtime_us` is that setting (`-1`: throttling off).
+fn busy_poll_refusal(rt: &RealtimeSection, rt_runtime_us: Option<i64>) -> Option<String> {
+    if !rt.busy_poll || rt.fifo_priority.is_none() || rt_runtime_us == Some(-1) {
+        return None;
+    }
+    Some(format!(
+        "busy_poll with fifo_priority: the kernel throttles real-time threads (sched_rt_runtime_us = {}), which would stop the spinning driver for tens of ms every second; set /proc/sys/kernel/sched_rt_runtime_us to -1 on a machine with an isolated core for the driver, or drop one of the two. Continuing without busy_poll",
+        rt_runtime_us.map_or("unknown".to_owned(), |v| v.to_string())
+    ))
+}
+
+/// The kernel's real-time throttling budget, µs per period (`-1`: off), if readable.
+fn rt_runtime_us() -> Option<i64> {
+    std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us")
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
 }
 
 /// Applies the real-time options to the calling thread; each refusal is reported with what to
@@ -244,6 +271,13 @@ pub fn drive(config: &Path) -> Result<()> {
             .rsi
             .connect_timeout_ms
             .map(|m| Duration::from_millis(m.max(1))),
+        busy_poll: match busy_poll_refusal(&cfg.realtime, rt_runtime_us()) {
+            Some(why) => {
+                eprintln!("warning: {why}");
+                false
+            }
+            None => cfg.realtime.busy_poll,
+        },
     };
     // The log writer.
     let log_path = base.join(&cfg.log.file);
@@ -342,4 +376,24 @@ pub fn drive(config: &Path) -> Result<()> {
         overflow
     );
     end.map(|_| ()).context("RSI loop")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn busy_poll_under_fifo_is_refused_while_the_kernel_throttles() {
+        let rt = |busy_poll, fifo_priority| RealtimeSection {
+            busy_poll,
+            fifo_priority,
+            ..RealtimeSection::default()
+        };
+        let why = busy_poll_refusal(&rt(true, Some(50)), Some(950_000)).unwrap();
+        assert!(why.contains("sched_rt_runtime_us = 950000"), "{why}");
+        assert!(busy_poll_refusal(&rt(true, Some(50)), None).is_some());
+        assert_eq!(busy_poll_refusal(&rt(true, Some(50)), Some(-1)), None);
+        assert_eq!(busy_poll_refusal(&rt(true, None), Some(950_000)), None);
+        assert_eq!(busy_poll_refusal(&rt(false, Some(50)), Some(950_000)), None);
+    }
 }

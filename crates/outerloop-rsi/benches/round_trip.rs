@@ -1,7 +1,8 @@
 //! `rsi_round_trip`: one `<Rob>` → `<Sen>` exchange over loopback UDP with the driver
 //! (`udp::run` + `DriverCore` with the eq. 6 law) in another thread, as the robot sees it.
 //! Criterion reports the typical time; afterwards 20,000 timed round trips give p50, p99 and
-//! p99.9 (printed), since the tail matters for a cycle deadline.
+//! p99.9 (printed), since the tail matters for a cycle deadline. Twice: with the driver sleeping
+//! in `recv`, and busy-polling its socket.
 
 use std::net::UdpSocket;
 use std::sync::atomic::AtomicBool;
@@ -18,7 +19,7 @@ mod common;
 
 use common::Q0;
 
-fn start_driver() -> std::net::SocketAddr {
+fn start_driver(busy_poll: bool) -> std::net::SocketAddr {
     let listen = UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -35,6 +36,7 @@ fn start_driver() -> std::net::SocketAddr {
             sensor_listen: None,
             silence: Duration::from_secs(2),
             connect_timeout: Some(Duration::from_secs(30)),
+            busy_poll,
         };
         let stop = AtomicBool::new(false);
         let _ = run(&cfg, &mut core, &stop, &mut |_| {});
@@ -43,52 +45,61 @@ fn start_driver() -> std::net::SocketAddr {
     listen
 }
 
+/// Criterion's typical time, then the tail over 20,000 exchanges, with the driver sleeping in
+/// `recv` or busy-polling.
 fn round_trip(c: &mut Criterion) {
-    let driver = start_driver();
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
-    let mut ipoc = 1000u64;
-    let mut exchange = |ipoc: u64| {
-        let n = RobotFrame {
-            ipoc,
-            actual_joints: Some(Q0),
-            ..RobotFrame::default()
-        }
-        .encode(&mut rob)
-        .unwrap();
-        sock.send_to(&rob[..n], driver).unwrap();
-        await_answer(
-            &sock,
-            ipoc,
-            Instant::now() + Duration::from_millis(100),
-            &mut sen,
-        )
-        .unwrap()
-        .is_some()
-    };
-    c.bench_function("rsi_round_trip", |b| {
-        b.iter(|| {
-            ipoc += 4;
-            assert!(exchange(ipoc));
-        })
-    });
-    let mut t: Vec<f64> = (0..20_000)
-        .map(|_| {
-            ipoc += 4;
-            let s = Instant::now();
-            assert!(exchange(ipoc));
-            s.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    let q = |f: f64| t[((t.len() - 1) as f64 * f) as usize];
-    println!(
-        "rsi_round_trip over 20,000 exchanges: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
-        q(0.5),
-        q(0.99),
-        q(0.999),
-        q(1.0)
-    );
+    for (name, busy_poll) in [
+        ("rsi_round_trip", false),
+        ("rsi_round_trip_busy_poll", true),
+    ] {
+        let driver = start_driver(busy_poll);
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+        let mut ipoc = 1000u64;
+        let mut exchange = |ipoc: u64| {
+            let n = RobotFrame {
+                ipoc,
+                actual_joints: Some(Q0),
+                ..RobotFrame::default()
+            }
+            .encode(&mut rob)
+            .unwrap();
+            sock.send_to(&rob[..n], driver).unwrap();
+            await_answer(
+                &sock,
+                ipoc,
+                Instant::now() + Duration::from_millis(100),
+                &mut sen,
+            )
+            .unwrap()
+            .is_some()
+        };
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                ipoc += 4;
+                assert!(exchange(ipoc));
+            })
+        });
+        let mut t: Vec<f64> = (0..20_000)
+            .map(|_| {
+                ipoc += 4;
+                let s = Instant::now();
+                assert!(exchange(ipoc));
+                s.elapsed().as_secs_f64() * 1e6
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        let q = |f: f64| t[((t.len() - 1) as f64 * f) as usize];
+        println!(
+            "{name} over 20,000 exchanges: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+            q(0.5),
+            q(0.99),
+            q(0.999),
+            q(1.0)
+        );
+        // The busy-polling driver thread ends with the robot's silence (2 s).
+        std::thread::sleep(Duration::from_millis(2100));
+    }
 }
 
 criterion_group!(benches, round_trip);

@@ -32,6 +32,35 @@ pub struct UdpConfig {
     pub silence: Duration,
     /// How long to wait for the first robot frame (`None`: until it comes).
     pub connect_timeout: Option<Duration>,
+    /// Poll the robot socket in a busy loop instead of sleeping in `recv`: saves the wake-up
+    /// latency of every cycle at the price of a whole core (pin the thread to an isolated one).
+    pub busy_poll: bool,
+}
+
+/// Receives one robot datagram, sleeping in the kernel or polling; a `TimedOut` error after
+/// `timeout` without one.
+fn receive(
+    sock: &UdpSocket,
+    buf: &mut [u8],
+    busy_poll: bool,
+    timeout: Option<Duration>,
+) -> std::io::Result<(usize, SocketAddr)> {
+    if !busy_poll {
+        sock.set_read_timeout(timeout)?;
+        return sock.recv_from(buf);
+    }
+    let until = timeout.map(|t| Instant::now() + t);
+    loop {
+        match sock.recv_from(buf) {
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if until.is_some_and(|u| Instant::now() >= u) {
+                    return Err(std::io::ErrorKind::TimedOut.into());
+                }
+                std::hint::spin_loop();
+            }
+            r => return r,
+        }
+    }
 }
 
 /// One thing that happened, for the log.
@@ -67,7 +96,7 @@ pub fn run(
     log: &mut dyn FnMut(Event),
 ) -> std::io::Result<RunEnd> {
     let robot = UdpSocket::bind(cfg.listen)?;
-    robot.set_read_timeout(cfg.connect_timeout)?;
+    robot.set_nonblocking(cfg.busy_poll)?;
     let mut connected = false;
     let sensor = match cfg.sensor_listen {
         Some(a) => {
@@ -85,7 +114,12 @@ pub fn run(
     // While stopping: the previous command and how many cycles we have been braking.
     let mut braking: Option<([f64; 6], u32)> = None;
     loop {
-        let (n, from) = match robot.recv_from(&mut rx) {
+        let timeout = if connected {
+            Some(cfg.silence)
+        } else {
+            cfg.connect_timeout
+        };
+        let (n, from) = match receive(&robot, &mut rx, cfg.busy_poll, timeout) {
             Ok(x) => x,
             Err(e) if is_timeout(&e) => {
                 core.stop(Cause::External);
@@ -98,10 +132,7 @@ pub fn run(
             log(Event::Rejected(from));
             continue;
         }
-        if !connected {
-            connected = true;
-            robot.set_read_timeout(Some(cfg.silence))?;
-        }
+        connected = true;
         if let Some(s) = &sensor {
             while let Ok((m, _)) = s.recv_from(&mut sx) {
                 match SensorMessage::decode(&sx[..m]) {
@@ -156,32 +187,161 @@ pub fn run(
 /// The robot side of one cycle, for test peers: waits on `sock` until `deadline` for the answer
 /// to the frame with `ipoc`; returns its axis correction (rad), or `None` if it came late or not
 /// at all. Answers to other IPOCs and undecodable datagrams are skipped.
+///
+/// On Linux, call [`enable_receive_stamps`] on the socket first: an answer then counts by when
+/// the kernel received it, so a peer that the scheduler wakes after the deadline still finds an
+/// answer that arrived in time, as a controller with its own real-time clock would. Without
+/// stamps an answer still queued at the deadline counts as late.
 pub fn await_answer(
     sock: &UdpSocket,
     ipoc: u64,
     deadline: Instant,
     buf: &mut [u8],
 ) -> std::io::Result<Option<[f64; 6]>> {
+    let wall_deadline =
+        std::time::SystemTime::now() + deadline.saturating_duration_since(Instant::now());
+    let answer = |buf: &[u8]| match crate::SensorFrame::decode(buf) {
+        Ok(f) if f.ipoc == ipoc => match f.correction {
+            crate::Correction::Axis(ak) => Some(ak),
+            _ => None,
+        },
+        _ => None,
+    };
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
-            return Ok(None);
+            break;
         }
         sock.set_read_timeout(Some(left))?;
-        match sock.recv_from(buf) {
+        match stamped::recv(sock, buf) {
             Ok((m, _)) => {
-                if let Ok(f) = crate::SensorFrame::decode(&buf[..m])
-                    && f.ipoc == ipoc
-                    && let crate::Correction::Axis(ak) = f.correction
-                {
+                if let Some(ak) = answer(&buf[..m]) {
                     return Ok(Some(ak));
                 }
             }
-            Err(e) if is_timeout(&e) => {
-                return Ok(None);
-            }
+            Err(e) if is_timeout(&e) => break,
             Err(e) => return Err(e),
         }
+    }
+    // Past the deadline: what the kernel queued before it still counts.
+    sock.set_nonblocking(true)?;
+    let mut found = None;
+    loop {
+        match stamped::recv(sock, buf) {
+            Ok((m, Some(at))) if at <= wall_deadline => {
+                if let Some(ak) = answer(&buf[..m]) {
+                    found = Some(ak);
+                    break;
+                }
+            }
+            Ok(_) => {}
+            Err(e) if is_timeout(&e) => break,
+            Err(e) => {
+                sock.set_nonblocking(false)?;
+                return Err(e);
+            }
+        }
+    }
+    sock.set_nonblocking(false)?;
+    Ok(found)
+}
+
+/// Waits until `due`: sleeps to 300 µs before it (the usual wake-up latency), then spins. A
+/// test peer that spun through the whole cycle would take a core from the driver it tests.
+pub fn wait_until(due: Instant) {
+    const SPIN: Duration = Duration::from_micros(300);
+    let wake = due.checked_sub(SPIN).unwrap_or(due);
+    let now = Instant::now();
+    if wake > now {
+        std::thread::sleep(wake - now);
+    }
+    while Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}
+
+/// Asks the kernel to stamp every datagram `sock` receives (Linux `SO_TIMESTAMPNS`; elsewhere
+/// a no-op), for [`await_answer`].
+pub fn enable_receive_stamps(sock: &UdpSocket) -> std::io::Result<()> {
+    stamped::enable(sock)
+}
+
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+mod stamped {
+    use std::net::UdpSocket;
+    use std::os::fd::AsRawFd;
+    use std::time::{Duration, SystemTime};
+
+    pub fn enable(sock: &UdpSocket) -> std::io::Result<()> {
+        let on: libc::c_int = 1;
+        // SAFETY: a valid socket descriptor and a c_int option value of the given size.
+        let r = unsafe {
+            libc::setsockopt(
+                sock.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_TIMESTAMPNS,
+                (&on as *const libc::c_int).cast(),
+                size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+
+    /// One datagram and, if the socket stamps, when the kernel received it.
+    pub fn recv(sock: &UdpSocket, buf: &mut [u8]) -> std::io::Result<(usize, Option<SystemTime>)> {
+        let mut iov = libc::iovec {
+            iov_base: buf.as_mut_ptr().cast(),
+            iov_len: buf.len(),
+        };
+        // Room for one cmsg with a timespec (and alignment).
+        let mut control = [0u64; 8];
+        // SAFETY: an all-zero msghdr is a valid empty header; its pointers are set below.
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.as_mut_ptr().cast();
+        msg.msg_controllen = size_of_val(&control) as _;
+        // SAFETY: msg points at live buffers of the declared sizes for the duration of the call.
+        let n = unsafe { libc::recvmsg(sock.as_raw_fd(), &mut msg, 0) };
+        if n < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        let mut at = None;
+        // SAFETY: the CMSG macros walk the control buffer the kernel filled, within
+        // msg_controllen; the timespec is read unaligned.
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(&msg);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                    let ts: libc::timespec =
+                        std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<libc::timespec>());
+                    at = Some(
+                        SystemTime::UNIX_EPOCH + Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32),
+                    );
+                }
+                c = libc::CMSG_NXTHDR(&msg, c);
+            }
+        }
+        Ok((n as usize, at))
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod stamped {
+    use std::net::UdpSocket;
+    use std::time::SystemTime;
+
+    pub fn enable(_: &UdpSocket) -> std::io::Result<()> {
+        Ok(())
+    }
+
+    pub fn recv(sock: &UdpSocket, buf: &mut [u8]) -> std::io::Result<(usize, Option<SystemTime>)> {
+        sock.recv_from(buf).map(|(n, _)| (n, None))
     }
 }
 

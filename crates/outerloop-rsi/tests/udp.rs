@@ -11,7 +11,9 @@ use outerloop::control::{LookAhead, Reading};
 use outerloop::kinematics::{Joints, models::kr6_2};
 use outerloop::safety::SensorWatchdog;
 use outerloop_rsi::sensor_msg::{SensorMessage, Stamp};
-use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, await_answer, run};
+use outerloop_rsi::udp::{
+    Event, RunEnd, UdpConfig, await_answer, enable_receive_stamps, run, wait_until,
+};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 use outerloop_sim::plant::{PlantConfig, RobotPlant};
 use outerloop_sim::rng::SimRng;
@@ -41,6 +43,7 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
     cfg.cycle_ns = cycle_ms as i64 * 1_000_000;
     let mut plant = RobotPlant::new(cfg, &Q0, SimRng::new(1, 1));
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    enable_receive_stamps(&sock).unwrap();
     let cam = UdpSocket::bind("127.0.0.1:0").unwrap();
     let x0 = robot.forward(&Q0);
     let u = x0.rotation * Vector3::x();
@@ -55,9 +58,7 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
     let period = Duration::from_millis(cycle_ms);
     for k in 0..cycles {
         let due = t0 + period * k as u32;
-        while Instant::now() < due {
-            std::hint::spin_loop();
-        }
+        wait_until(due);
         let q = plant.actual();
         let start = *start.get_or_insert(q);
         // Camera: capture every 20 ms, send 24 ms after the capture.
@@ -98,8 +99,8 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
         .encode(&mut rob)
         .unwrap();
         sock.send_to(&rob[..n], driver).unwrap();
-        // Wait for the answer until the next cycle is due.
-        match await_answer(&sock, ipoc, due + period, &mut sen).unwrap() {
+        // The driver has one period from when the frame left.
+        match await_answer(&sock, ipoc, Instant::now() + period, &mut sen).unwrap() {
             Some(ak) => {
                 command = std::array::from_fn(|j| start[j] + ak[j]);
                 answered += 1;
@@ -121,7 +122,7 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
     }
 }
 
-fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
+fn loopback(cycle_ms: u64, cycles: u64, busy_poll: bool) -> (PeerResult, Vec<u64>, u64, RunEnd) {
     let (listen, sensor) = (free_addr(), free_addr());
     let cfg = UdpConfig {
         listen,
@@ -129,6 +130,7 @@ fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
         sensor_listen: Some(sensor),
         silence: Duration::from_millis(300),
         connect_timeout: Some(Duration::from_secs(10)),
+        busy_poll,
     };
     let drv = std::thread::spawn(move || {
         let mut core = common::eq6_driver(
@@ -155,13 +157,16 @@ fn loopback(cycle_ms: u64, cycles: u64) -> (PeerResult, Vec<u64>, u64, RunEnd) {
 
 #[test]
 fn udp_loopback_settles_on_a_static_target_and_logs_every_cycle() {
-    let (p, took, records, end) = loopback(12, 400);
-    assert_eq!(end, RunEnd::RobotSilent);
-    assert_eq!(records, 400, "every robot frame answered and logged");
-    // A loaded CI machine may miss the odd deadline; the loop must still converge.
-    assert!(p.late <= 8, "{} late of 400", p.late);
-    assert!(p.final_error_m < 1e-4, "final error {} m", p.final_error_m);
-    assert_eq!(took.len(), 400);
+    // Sleeping in recv and busy-polling: the same loop, ending on the robot's silence.
+    for busy_poll in [false, true] {
+        let (p, took, records, end) = loopback(12, 400, busy_poll);
+        assert_eq!(end, RunEnd::RobotSilent, "busy_poll {busy_poll}");
+        assert_eq!(records, 400, "every robot frame answered and logged");
+        // A loaded CI machine may miss the odd deadline; the loop must still converge.
+        assert!(p.late <= 8, "{} late of 400", p.late);
+        assert!(p.final_error_m < 1e-4, "final error {} m", p.final_error_m);
+        assert_eq!(took.len(), 400);
+    }
 }
 
 /// The criterion, for an idle machine:
@@ -169,7 +174,7 @@ fn udp_loopback_settles_on_a_static_target_and_logs_every_cycle() {
 #[test]
 #[ignore]
 fn udp_loopback_10000_cycles_at_4_ms_without_late_replies() {
-    let (p, mut took, records, _) = loopback(4, 10_000);
+    let (p, mut took, records, _) = loopback(4, 10_000, false);
     took.sort_unstable();
     let q = |f: f64| took[((took.len() as f64 - 1.0) * f) as usize] as f64 * 1e-3;
     eprintln!(

@@ -146,6 +146,9 @@ pub struct LawSpec {
     pub fuse: Vec<usize>,
     /// The sensor the law follows (scenario index; default: `task.sensor`).
     pub sensor: Option<usize>,
+    /// Desired law with a feedforward that has a force term, on a force sensor: feed the term
+    /// the desired contact torques `J(q_d)ᵀ·w_d` (false: no torques, the simpler alternative).
+    pub contact_torque: bool,
     /// Desired law in a task with `[task.switch]`: duration of the C² blend from the first
     /// sensor's target to the second's, s (0: an instant switch).
     pub switch_ramp_s: f64,
@@ -196,6 +199,7 @@ impl Default for LawSpec {
             fuse: Vec::new(),
             sensor: None,
             switch_ramp_s: 0.0,
+            contact_torque: true,
         }
     }
 }
@@ -292,9 +296,11 @@ impl LawSpec {
                         return Err(err(f, x.to_string(), "must be finite"));
                     }
                 }
-                Ok(Box::new(PdLaw::new(
-                    name, robot, reference, model, desired, self.kp, self.kd,
-                )))
+                let pd = PdLaw::new(name, robot, reference, model, desired, self.kp, self.kd);
+                Ok(match sim.task.profile {
+                    Some(p) => Box::new(pd.with_desired_profile(p)),
+                    None => Box::new(pd),
+                })
             }
             "desired" => {
                 let params = self.inner_loop(sim, file, field)?;
@@ -414,17 +420,25 @@ impl LawSpec {
                     })?;
                 }
                 if let Some(p) = params {
-                    let ff = p
+                    let ff_err = |e: outerloop::Error| {
+                        err(
+                            "feedforward",
+                            format!("\"{}\"", self.feedforward),
+                            &e.to_string(),
+                        )
+                    };
+                    law = p
                         .feedforward()
                         .and_then(|ff| law.with_feedforward(Box::new(ff)))
-                        .map_err(|e| {
-                            err(
-                                "feedforward",
-                                format!("\"{}\"", self.feedforward),
-                                &e.to_string(),
-                            )
-                        })?;
-                    law = ff;
+                        .map_err(ff_err)?;
+                    // A force term and a force sensor: feed it the desired contact torques.
+                    if let (true, false, SensorConfig::Force(f)) = (
+                        self.contact_torque,
+                        p.k_tau.is_empty(),
+                        &sim.sensors[primary],
+                    ) {
+                        law = law.with_contact_torque(f.tip_m).map_err(ff_err)?;
+                    }
                 }
                 Ok(Box::new(law))
             }
@@ -453,9 +467,11 @@ impl LawSpec {
         match self.feedforward.as_str() {
             "none" => Ok(None),
             "identify" => {
+                // A compliant arm: excite with torques too, so the force term is learned.
                 let settings = IdentifySettings {
                     duration_s: self.identify_duration_s,
                     max_n_d: self.identify_max_n_d,
+                    with_torque: sim.plant.joint_compliance.iter().any(|&c| c != 0.0),
                     ..IdentifySettings::default()
                 };
                 let (p, _) = identify_plant(&sim.robot, &sim.plant, &sim.q0, &settings, sim.seed)

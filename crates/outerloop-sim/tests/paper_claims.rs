@@ -295,3 +295,27 @@ fn blended_switching_limits_the_acceleration_of_an_instant_switch() {
         "{instant:?} vs {blended:?}"
     );
 }
+
+/// Eq. 15's force term on a compliant arm: fed the desired contact torques, the feedforward
+/// pre-deflects the joints and the force follows its profile; without them eq. 6 keeps a
+/// steady offset (it assumes the robot reaches x_d), which PD's integration removes only slowly.
+#[test]
+fn contact_torques_remove_the_deflection_offset_of_a_compliant_arm() {
+    let s = run("compliant_press.toml", 10.0);
+    let (pd, eq6, ff, tau) = (
+        get(&s, "pd"),
+        get(&s, "eq6"),
+        get(&s, "ff"),
+        get(&s, "ff+tau"),
+    );
+    for x in [pd, eq6, ff, tau] {
+        assert!(x.stable, "{x:?}");
+    }
+    // The offset: over 1 N (1 mm ≙ 1 N) at the end without the torques.
+    assert!(
+        eq6.final_rms_error_m > 1e-3 && ff.final_rms_error_m > 1e-3,
+        "{eq6:?} {ff:?}"
+    );
+    assert!(tau.rms_error_m < 0.1 * ff.rms_error_m, "{tau:?} vs {ff:?}");
+    assert!(tau.rms_error_m < 0.5 * pd.rms_error_m, "{tau:?} vs {pd:?}");
+}

@@ -1,7 +1,8 @@
 //! `outerloop-rsi-peer`: a loopback robot that plays a KUKA controller with RSI for testing the
 //! driver. It runs a scenario's simulated cell (position loop, camera or force sensor,
 //! environment). Every cycle it sends `<Rob>` (AIPos, IPOC, Delay) to the driver, waits for
-//! `<Sen>` until the next cycle is due, and applies `AK` to its start pose. The sensor samples
+//! `<Sen>` until the next cycle is due (judged by the kernel's receive stamp, so that its own
+//! scheduling delays do not count against the driver), and applies `AK` to its start pose. The sensor samples
 //! that arrive in the cycle go as `OLS1` messages to the driver's sensor port. A late or missing
 //! answer keeps the previous correction and is counted; after `--timeout` late answers in a row
 //! the peer stops, like RSI.
@@ -16,7 +17,7 @@ use clap::Parser;
 use outerloop::control::SensorSample;
 use outerloop::kinematics::Joints;
 use outerloop_rsi::sensor_msg::{SensorMessage, Stamp};
-use outerloop_rsi::udp::await_answer;
+use outerloop_rsi::udp::{await_answer, enable_receive_stamps, wait_until};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
 
@@ -77,6 +78,7 @@ fn run(a: Args) -> Result<()> {
         s => Some(s.parse().with_context(|| format!("--sensor {s}"))?),
     };
     let sock = UdpSocket::bind("127.0.0.1:0").context("robot socket")?;
+    enable_receive_stamps(&sock).context("robot socket: kernel receive stamps")?;
     let cam = UdpSocket::bind("127.0.0.1:0").context("sensor socket")?;
     let mut out = match &a.out {
         Some(p) => Some(csv::Writer::from_path(p).with_context(|| p.display().to_string())?),
@@ -94,15 +96,13 @@ fn run(a: Args) -> Result<()> {
     let (mut rob, mut sen, mut msg) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM], [0u8; 256]);
     let start: Joints = stepper.actual();
     let mut command = start;
-    let (mut late_total, mut late_run) = (0u32, 0u32);
+    let (mut late_total, mut late_run, mut late_sends) = (0u32, 0u32, 0u32);
     let period = Duration::from_millis(cycle_ms);
     let t0 = Instant::now();
     let mut samples: Vec<SensorSample> = Vec::with_capacity(64);
     for k in 0..cycles {
         let due = t0 + period * k as u32;
-        while Instant::now() < due {
-            std::hint::spin_loop();
-        }
+        wait_until(due);
         let input = stepper.input();
         let t_k = input.t_ns;
         let measured = input.q_actual;
@@ -131,7 +131,13 @@ fn run(a: Args) -> Result<()> {
         }
         .encode(&mut rob)?;
         sock.send_to(&rob[..n], a.driver)?;
-        let answer = await_answer(&sock, ipoc, due + period, &mut sen)?;
+        // The driver has one period from when the frame left; a frame this peer sent late
+        // (its own scheduling) is counted apart.
+        let sent = Instant::now();
+        if sent > due + period / 4 {
+            late_sends += 1;
+        }
+        let answer = await_answer(&sock, ipoc, sent + period, &mut sen)?;
         let got = answer.is_some();
         if let Some(ak) = answer {
             command = std::array::from_fn(|j| start[j] + ak[j]);
@@ -160,6 +166,9 @@ fn run(a: Args) -> Result<()> {
     if let Some(w) = out.as_mut() {
         w.flush()?;
     }
-    println!("{cycles} cycles of {cycle_ms} ms, {late_total} late or missing answers");
+    println!(
+        "{cycles} cycles of {cycle_ms} ms, {late_total} late or missing answers; \
+         {late_sends} frames sent more than a quarter cycle late by this peer"
+    );
     Ok(())
 }

@@ -138,6 +138,10 @@ pub struct DesiredPoseLaw<R> {
     profile: Option<crate::reference::Profile>,
     profile_look_ahead: bool,
     fusion: Option<Fusion>,
+    /// Tool tip in the sensor frame, m, when the feedforward's force term gets the desired
+    /// contact torques.
+    contact_tip: Option<Vector3<f64>>,
+    tau_future: Vec<Joints>,
     stats: LawStats,
 }
 
@@ -305,6 +309,8 @@ impl<R: Reference> DesiredPoseLaw<R> {
             profile: None,
             profile_look_ahead: false,
             fusion: None,
+            contact_tip: None,
+            tau_future: vec![[0.0; DOF]; cfg.n_d + 1],
             stats: LawStats::default(),
         })
     }
@@ -350,6 +356,60 @@ impl<R: Reference> DesiredPoseLaw<R> {
             self.impedance_weight[c] = if e > 0.0 { e / (e + 1.0 / comp) } else { 0.0 };
         }
         Ok(self)
+    }
+
+    /// Feeds the feedforward's force term (eq. 15) with the desired contact torques
+    /// `τ_d(k+i) = J(q_d(k+i))ᵀ·w_d`: the desired force `f_d` (the force sensor's desired value
+    /// along its measured components, N, following a profile if one is set) acting on the tool
+    /// at `tip_m` (sensor frame, m), as a wrench at the flange. This is what the joints feel in
+    /// the desired contact, so a compliant arm is pre-deflected for it. Without this call the
+    /// force term gets no torques.
+    pub fn with_contact_torque(mut self, tip_m: Vector3<f64>) -> Result<Self> {
+        if self.sensor.compliance_m_per_n.iter().all(|&c| c == 0.0) {
+            return Err(Error::InvalidValue {
+                field: "contact torque",
+                value: 0.0,
+                reason: "needs a force sensor model (with a compliance)",
+            });
+        }
+        if !tip_m.iter().all(|v| v.is_finite()) {
+            return Err(Error::InvalidValue {
+                field: "contact torque tip",
+                value: f64::NAN,
+                reason: "must be finite",
+            });
+        }
+        self.contact_tip = Some(tip_m);
+        Ok(self)
+    }
+
+    /// The desired contact torques `τ_d(k..=k+n_d)` of the last cycle (zero without
+    /// [`Self::with_contact_torque`]).
+    pub fn future_torques(&self) -> &[Joints] {
+        &self.tau_future
+    }
+
+    /// Fills `tau_future[..n]` from `q_future` (see [`Self::with_contact_torque`]).
+    fn contact_torques(&mut self, tip: Vector3<f64>, t_k: i64, n: usize) {
+        let dt = self.cfg.cycle_ns;
+        for i in 0..n {
+            let f_d = match (&self.profile, self.profile_look_ahead && i > 0) {
+                (Some(p), true) => {
+                    let v = p.at(t_k + i as i64 * dt);
+                    Vector3::new(v[0], v[1], v[2])
+                }
+                _ => self.desired,
+            };
+            let f_s = Vector3::from_fn(|c, _| if self.sensor.measured[c] { f_d[c] } else { 0.0 });
+            let (flange, jac) = self.robot.jacobian(&self.q_future[i]);
+            let xs = flange * self.sensor.mount;
+            let f = xs.rotation * f_s;
+            let arm = xs.transform_point(&tip.into()).coords - flange.translation.vector;
+            let m = arm.cross(&f);
+            let w = crate::geometry::Vec6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+            let tau = jac.transpose() * w;
+            self.tau_future[i] = std::array::from_fn(|j| tau[j]);
+        }
     }
 
     /// Follows a time-varying desired sensor value `s_d(t)` (Sect. V); its first three values are
@@ -695,8 +755,22 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             prev = q;
         }
         self.last_q = self.q_future[0];
+        let with_torque = match self.contact_tip {
+            Some(tip) if self.feedforward.is_some() => {
+                self.contact_torques(tip, t_k, n);
+                true
+            }
+            _ => false,
+        };
         match self.feedforward.as_mut() {
-            Some(ff) => ff.command(&self.q_future, &[], &mut output.q_command),
+            Some(ff) => {
+                let tau: &[Joints] = if with_torque {
+                    &self.tau_future[..n]
+                } else {
+                    &[]
+                };
+                ff.command(&self.q_future, tau, &mut output.q_command);
+            }
             None => output.q_command = self.q_future[0],
         }
         output.x_desired = x_d0;

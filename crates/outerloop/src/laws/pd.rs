@@ -31,6 +31,7 @@ pub struct PdLaw<R> {
     c: [f64; 3],
     prev: Option<[f64; 3]>,
     last_q: Joints,
+    profile: Option<crate::reference::Profile>,
 }
 
 impl<R: Reference> PdLaw<R> {
@@ -55,7 +56,15 @@ impl<R: Reference> PdLaw<R> {
             c: [0.0; 3],
             prev: None,
             last_q: [0.0; 6],
+            profile: None,
         }
+    }
+
+    /// Follows a time-varying desired sensor value `s_d(t)` (its first three values, the
+    /// sensor-frame components) instead of the constant one.
+    pub fn with_desired_profile(mut self, profile: crate::reference::Profile) -> Self {
+        self.profile = Some(profile);
+        self
     }
 
     /// The accumulated correction along the measured directions, m.
@@ -77,6 +86,10 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
     }
 
     fn step(&mut self, input: &CycleInput<'_>, output: &mut CycleOutput) -> Result<()> {
+        if let Some(p) = &self.profile {
+            let v = p.at(input.t_ns);
+            self.desired = Vector3::new(v[0], v[1], v[2]);
+        }
         let s_d = self.sensor.desired_m(&self.desired);
         let mut fresh = false;
         for sample in input.samples {

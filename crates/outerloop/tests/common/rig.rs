@@ -98,11 +98,23 @@ fn desired(
     n_d: usize,
     smoothing: bool,
 ) -> DesiredPoseLaw<ArcSweep> {
+    desired_with(rig, rig.model, name, predictor, source, n_d, smoothing)
+}
+
+fn desired_with(
+    rig: &Rig,
+    model: SensorModel,
+    name: &str,
+    predictor: Box<dyn Predictor>,
+    source: PoseSource,
+    n_d: usize,
+    smoothing: bool,
+) -> DesiredPoseLaw<ArcSweep> {
     DesiredPoseLaw::new(
         name,
         rig.robot.clone(),
         rig.reference,
-        rig.model,
+        model,
         Vector3::zeros(),
         predictor,
         DesiredPoseConfig {
@@ -209,6 +221,27 @@ pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
                 .unwrap(),
         ),
     ];
+    // The force term fed desired contact torques (a force sensor model; the rig's readings pass
+    // through it as positions).
+    let force_model = SensorModel {
+        compliance_m_per_n: [1e-3; 3],
+        ..rig.model
+    };
+    let force = desired_with(
+        rig,
+        force_model,
+        "ff+tau",
+        Box::new(Hold::default()),
+        m,
+        n_d,
+        false,
+    );
+    v.push(Box::new(
+        force
+            .with_feedforward(Box::new(feedforward(n_d)))
+            .and_then(|l| l.with_contact_torque(Vector3::new(0.0, 0.0, 0.1)))
+            .unwrap(),
+    ));
     let channel = |measured: [bool; 3]| FusionChannel {
         model: SensorModel::position(1, outerloop::Pose::identity(), measured),
         predictor: Box::new(Hold::default()),
