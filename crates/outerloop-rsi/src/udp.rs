@@ -214,9 +214,11 @@ pub fn await_answer(
         }
         sock.set_read_timeout(Some(left))?;
         match stamped::recv(sock, buf) {
-            Ok((m, _)) => {
+            Ok((m, at)) => {
+                // After a stall of this process, `recv` may return an answer that came late.
+                let in_time = at.map_or(Instant::now() <= deadline, |a| a <= wall_deadline);
                 if let Some(ak) = answer(&buf[..m]) {
-                    return Ok(Some(ak));
+                    return Ok(in_time.then_some(ak));
                 }
             }
             Err(e) if is_timeout(&e) => break,

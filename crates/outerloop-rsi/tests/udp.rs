@@ -98,9 +98,10 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
         }
         .encode(&mut rob)
         .unwrap();
-        sock.send_to(&rob[..n], driver).unwrap();
         // The driver has one period from when the frame left.
-        match await_answer(&sock, ipoc, Instant::now() + period, &mut sen).unwrap() {
+        let sent = Instant::now();
+        sock.send_to(&rob[..n], driver).unwrap();
+        match await_answer(&sock, ipoc, sent + period, &mut sen).unwrap() {
             Some(ak) => {
                 command = std::array::from_fn(|j| start[j] + ak[j]);
                 answered += 1;

@@ -142,7 +142,7 @@ pub struct LawSpec {
     pub identify_max_n_d: usize,
     /// Desired law: further sensors (scenario indices) fused into the object estimate, each
     /// weighted by the inverse of its declared noise variance (`noise_std²`) and predicted with
-    /// hold. Their mounts must have the primary sensor's orientation.
+    /// the law's predictor. Their mounts must have the primary sensor's orientation.
     pub fuse: Vec<usize>,
     /// The sensor the law follows (scenario index; default: `task.sensor`).
     pub sensor: Option<usize>,
@@ -351,7 +351,8 @@ impl LawSpec {
                 let mut law =
                     DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
                         .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
-                // A further sensor, held, weighted by its declared noise variance.
+                // A further sensor with the law's predictor (fitted on that sensor for eq. 19),
+                // weighted by its declared noise variance.
                 let channel = |f: &str, j: usize, components: &[bool; 6], desired: &[f64]| {
                     if j >= sim.sensors.len() || j == primary {
                         return Err(err(
@@ -364,7 +365,7 @@ impl LawSpec {
                     model.kappa = self.kappa;
                     Ok(FusionChannel {
                         model,
-                        predictor: Box::new(Hold::default()),
+                        predictor: spec.predictor(scenario, sim, reference, &model, file, field)?,
                         variance_m2: noise_variance(sim, j),
                         desired: Vector3::new(desired[0], desired[1], desired[2]),
                     })

@@ -319,3 +319,20 @@ fn contact_torques_remove_the_deflection_offset_of_a_compliant_arm() {
     assert!(tau.rms_error_m < 0.1 * ff.rms_error_m, "{tau:?} vs {ff:?}");
     assert!(tau.rms_error_m < 0.5 * pd.rms_error_m, "{tau:?} vs {pd:?}");
 }
+
+/// Fusion of unequal sensors (a fast noisy camera, a slow accurate one with a longer delay):
+/// with eq. 19's linear prediction the fused estimate beats the better single sensor; with hold,
+/// inverse-variance weights favour the accurate but staler camera and the fusion loses to the
+/// fresh one (the weights know the noise, not the age: asserted as measured).
+#[test]
+fn fusion_of_unequal_sensors_needs_prediction() {
+    let s = run("fusion_unequal.toml", 15.0);
+    for x in &s {
+        assert!(x.stable, "{x:?}");
+    }
+    let rms = |law: &str| get(&s, law).rms_error_m;
+    let best_linear = rms("camera-0-linear").min(rms("camera-1-linear"));
+    assert!(rms("fused-linear") < 0.97 * best_linear, "{s:?}");
+    let best_hold = rms("camera-0-hold").min(rms("camera-1-hold"));
+    assert!(rms("fused-hold") > best_hold, "{s:?}");
+}

@@ -130,10 +130,11 @@ fn run(a: Args) -> Result<()> {
             ..RobotFrame::default()
         }
         .encode(&mut rob)?;
-        sock.send_to(&rob[..n], a.driver)?;
-        // The driver has one period from when the frame left; a frame this peer sent late
-        // (its own scheduling) is counted apart.
+        // The driver has one period from when the frame left (the instant is taken just before
+        // sending, so that a stall of this process after the send counts against the driver);
+        // a frame this peer sent late (its own scheduling) is counted apart.
         let sent = Instant::now();
+        sock.send_to(&rob[..n], a.driver)?;
         if sent > due + period / 4 {
             late_sends += 1;
         }
