@@ -144,6 +144,9 @@ pub struct LawSpec {
     /// weighted by the inverse of its declared noise variance (`noise_std²`) and predicted with
     /// the law's predictor. Their mounts must have the primary sensor's orientation.
     pub fuse: Vec<usize>,
+    /// Fusion: declared rate at which a sensor's estimate ages, m/s; weights become
+    /// `1/(σ² + (rate·age)²)` (omit: weights from the noise alone).
+    pub fusion_aging_m_per_s: Option<f64>,
     /// The sensor the law follows (scenario index; default: `task.sensor`).
     pub sensor: Option<usize>,
     /// Desired law with a feedforward that has a force term, on a force sensor: feed the term
@@ -197,6 +200,7 @@ impl Default for LawSpec {
             impedance_n_per_m: None,
             profile_look_ahead: true,
             fuse: Vec::new(),
+            fusion_aging_m_per_s: None,
             sensor: None,
             switch_ramp_s: 0.0,
             contact_torque: true,
@@ -386,6 +390,17 @@ impl LawSpec {
                     law = law
                         .with_fusion(noise_variance(sim, primary), channels)
                         .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
+                    if let Some(a) = self.fusion_aging_m_per_s {
+                        law = law.with_fusion_aging(a).map_err(|e| {
+                            err("fusion_aging_m_per_s", a.to_string(), &e.to_string())
+                        })?;
+                    }
+                } else if let Some(a) = self.fusion_aging_m_per_s {
+                    return Err(err(
+                        "fusion_aging_m_per_s",
+                        a.to_string(),
+                        "needs fused sensors (fuse = [...])",
+                    ));
                 }
                 if let Some(w) = switch {
                     if !self.fuse.is_empty() {

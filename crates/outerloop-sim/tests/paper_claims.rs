@@ -323,7 +323,8 @@ fn contact_torques_remove_the_deflection_offset_of_a_compliant_arm() {
 /// Fusion of unequal sensors (a fast noisy camera, a slow accurate one with a longer delay):
 /// with eq. 19's linear prediction the fused estimate beats the better single sensor; with hold,
 /// inverse-variance weights favour the accurate but staler camera and the fusion loses to the
-/// fresh one (the weights know the noise, not the age: asserted as measured).
+/// fresh one (the weights know the noise, not the age: asserted as measured), unless the weights
+/// let each estimate age.
 #[test]
 fn fusion_of_unequal_sensors_needs_prediction() {
     let s = run("fusion_unequal.toml", 15.0);
@@ -335,4 +336,7 @@ fn fusion_of_unequal_sensors_needs_prediction() {
     assert!(rms("fused-linear") < 0.97 * best_linear, "{s:?}");
     let best_hold = rms("camera-0-hold").min(rms("camera-1-hold"));
     assert!(rms("fused-hold") > best_hold, "{s:?}");
+    // Weights that let the estimates age remove most of that loss.
+    assert!(rms("fused-hold-aging") < rms("fused-hold"), "{s:?}");
+    assert!(rms("fused-hold-aging") < 1.02 * best_hold, "{s:?}");
 }

@@ -171,6 +171,11 @@ struct Fusion {
     /// Switching instead of fusion: `(start, ramp)` in ns; the primary's weight falls from 1 to
     /// 0 over the ramp and the (single) channel's rises.
     switch: Option<(i64, i64)>,
+    /// Declared rate at which an estimate ages, m/s (0: weights from the noise alone).
+    aging_m_per_s: f64,
+    /// Sensing instant of the primary's and of each channel's newest observation, ns.
+    last_primary_ns: Option<i64>,
+    last_ns: Vec<Option<i64>>,
 }
 
 /// The C²-continuous blend `b(s) = 10s³ − 15s⁴ + 6s⁵` of the switch from `at` over `ramp`:
@@ -187,6 +192,14 @@ fn switch_weight(t_ns: i64, at_ns: i64, ramp_ns: i64) -> f64 {
 }
 
 impl Fusion {
+    /// Inverse of the variance of an estimate at `t_ns` whose newest observation is from
+    /// `last_ns`: the declared noise plus `(aging · age)²`.
+    fn weight(&self, variance_m2: f64, last_ns: Option<i64>, t_ns: i64) -> f64 {
+        let age_s = last_ns.map_or(0.0, |l| (t_ns - l).max(0) as f64 * 1e-9);
+        let drift = self.aging_m_per_s * age_s;
+        1.0 / (variance_m2 + drift * drift)
+    }
+
     /// Replaces the primary's targets `targets[i]` (primary sensor-frame coordinates, valid if
     /// `have`) by the weighted targets of all sensors, per component of the mask. Fusion weighs
     /// the sensors that measure a component by inverse variance; switching weighs the primary
@@ -196,6 +209,7 @@ impl Fusion {
     fn blend(
         &mut self,
         t_k: i64,
+        dt_ns: i64,
         primary_measured: &[bool; 3],
         have: bool,
         targets: &mut [Coords],
@@ -204,9 +218,13 @@ impl Fusion {
         let blend = self.switch.map(|(at, ramp)| switch_weight(t_k, at, ramp));
         let mut covered = true;
         for (i, target) in targets.iter_mut().enumerate() {
+            let t_i = t_k + i as i64 * dt_ns;
             for c in (0..3).filter(|&c| self.mask[c]) {
                 let (mut w_sum, mut t_sum) = (0.0, 0.0);
-                let w = blend.map_or(1.0 / self.primary_variance_m2[c], |b| 1.0 - b);
+                let w = blend.map_or_else(
+                    || self.weight(self.primary_variance_m2[c], self.last_primary_ns, t_i),
+                    |b| 1.0 - b,
+                );
                 if primary_measured[c] {
                     if have {
                         w_sum += w;
@@ -217,7 +235,8 @@ impl Fusion {
                     t_sum += w * reference[i][c];
                 }
                 for (j, ch) in self.channels.iter().enumerate() {
-                    let w = blend.map_or(1.0 / ch.variance_m2[c], |b| b);
+                    let w = blend
+                        .unwrap_or_else(|| self.weight(ch.variance_m2[c], self.last_ns[j], t_i));
                     if ch.model.measured[c] {
                         if self.ok[j] {
                             w_sum += w;
@@ -479,9 +498,36 @@ impl<R: Reference> DesiredPoseLaw<R> {
             ok: vec![false; channels.len()],
             offset,
             mask,
+            last_ns: vec![None; channels.len()],
             channels,
             switch: None,
+            aging_m_per_s: 0.0,
+            last_primary_ns: None,
         });
+        Ok(self)
+    }
+
+    /// Lets fused estimates age (after [`Self::with_fusion`]): each sensor's weight becomes
+    /// `1/(σ² + (a·age)²)`, where `age` is the time from its newest observation to the instant
+    /// predicted and `a` (m/s) a declared rate at which an estimate loses accuracy, such as the
+    /// object's unpredicted speed. Like the noise it describes the sensors and the task, not the
+    /// robot. Without it a slow, accurate sensor outweighs a fresh one however old its estimate.
+    pub fn with_fusion_aging(mut self, a_m_per_s: f64) -> Result<Self> {
+        let Some(f) = self.fusion.as_mut().filter(|f| f.switch.is_none()) else {
+            return Err(Error::InvalidValue {
+                field: "fusion aging",
+                value: a_m_per_s,
+                reason: "needs fused sensors (with_fusion)",
+            });
+        };
+        if !(a_m_per_s.is_finite() && a_m_per_s >= 0.0) {
+            return Err(Error::InvalidValue {
+                field: "fusion aging",
+                value: a_m_per_s,
+                reason: "must be finite and ≥ 0 (m/s)",
+            });
+        }
+        f.aging_m_per_s = a_m_per_s;
         Ok(self)
     }
 
@@ -542,6 +588,9 @@ impl<R: Reference> DesiredPoseLaw<R> {
             self.look_ahead(&mut obs, &xs, lookahead, t_k);
         }
         self.predictor.observe(&obs);
+        if let Some(f) = self.fusion.as_mut() {
+            f.last_primary_ns = Some(t_s);
+        }
         self.stats.used += 1;
     }
 
@@ -621,6 +670,8 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             for ch in f.channels.iter_mut() {
                 ch.predictor.reset();
             }
+            f.last_primary_ns = None;
+            f.last_ns.fill(None);
         }
         self.stats = LawStats::default();
         self.smoother_started = false;
@@ -667,7 +718,10 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             if s.sensor == self.sensor.sensor {
                 self.observe(s.capture_ns, &s.reading, t_k);
             } else if let Some(f) = self.fusion.as_mut() {
-                for ch in f.channels.iter_mut().filter(|c| c.model.sensor == s.sensor) {
+                for (j, ch) in f.channels.iter_mut().enumerate() {
+                    if ch.model.sensor != s.sensor {
+                        continue;
+                    }
                     let Some(r) = ch.model.reading_m(&s.reading) else {
                         continue;
                     };
@@ -676,6 +730,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                         let xs = ch.model.sensor_pose(&flange);
                         ch.predictor
                             .observe(&Observation::at(t_s, ch.model.object_coordinates(&xs, &r)));
+                        f.last_ns[j] = Some(t_s);
                     }
                 }
             }
@@ -719,6 +774,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             }
             let covered = f.blend(
                 t_k,
+                dt,
                 &self.sensor.measured,
                 have,
                 &mut self.coords[..n],

@@ -251,6 +251,7 @@ pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
     v.push(Box::new(
         desired(rig, "fused", Box::new(Hold::default()), m, n_d, false)
             .with_fusion([4e-6; 3], vec![channel([true, false, false])])
+            .and_then(|l| l.with_fusion_aging(0.05))
             .unwrap(),
     ));
     // Switched at cycle 400 (inside the allocation test's measured steps) onto a sensor
