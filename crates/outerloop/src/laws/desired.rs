@@ -402,8 +402,8 @@ impl<R: Reference> DesiredPoseLaw<R> {
         Ok(self)
     }
 
-    /// The desired contact torques `τ_d(k..=k+n_d)` of the last cycle (zero without
-    /// [`Self::with_contact_torque`]).
+    /// The desired contact torques of the last cycle, `τ_d(k..=k+h)` for the feedforward's
+    /// horizon `h` (zero without [`Self::with_contact_torque`]).
     pub fn future_torques(&self) -> &[Joints] {
         &self.tau_future
     }
@@ -811,20 +811,18 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             prev = q;
         }
         self.last_q = self.q_future[0];
-        let with_torque = match self.contact_tip {
-            Some(tip) if self.feedforward.is_some() => {
-                self.contact_torques(tip, t_k, n);
-                true
+        // The feedforward reads τ_d(k..=k+horizon) only.
+        let n_tau = match (self.contact_tip, &self.feedforward) {
+            (Some(tip), Some(ff)) => {
+                let m = (ff.horizon() + 1).min(n);
+                self.contact_torques(tip, t_k, m);
+                m
             }
-            _ => false,
+            _ => 0,
         };
         match self.feedforward.as_mut() {
             Some(ff) => {
-                let tau: &[Joints] = if with_torque {
-                    &self.tau_future[..n]
-                } else {
-                    &[]
-                };
+                let tau: &[Joints] = &self.tau_future[..n_tau];
                 ff.command(&self.q_future, tau, &mut output.q_command);
             }
             None => output.q_command = self.q_future[0],
