@@ -104,8 +104,12 @@ fn force_contour_and_block_pressing_keep_the_camera_ordering() {
 /// turn beats hold.
 #[test]
 fn motion_models_beat_extrapolation_on_moving_objects() {
-    for file in ["moving_oscillation.toml", "moving_conveyor.toml"] {
-        let s = run(file, 8.0);
+    for (file, duration_s) in [
+        ("moving_oscillation.toml", 8.0),
+        ("moving_conveyor.toml", 8.0),
+        ("moving_parabola.toml", 4.0),
+    ] {
+        let s = run(file, duration_s);
         let (hold, linear, model) = (get(&s, "eq6+ff"), get(&s, "linear+ff"), get(&s, "model+ff"));
         assert!(
             hold.stable && linear.stable && model.stable,
