@@ -402,12 +402,6 @@ impl<R: Reference> DesiredPoseLaw<R> {
         Ok(self)
     }
 
-    /// The desired contact torques of the last cycle, `τ_d(k..=k+h)` for the feedforward's
-    /// horizon `h` (zero without [`Self::with_contact_torque`]).
-    pub fn future_torques(&self) -> &[Joints] {
-        &self.tau_future
-    }
-
     /// Fills `tau_future[..n]` from `q_future` (see [`Self::with_contact_torque`]).
     fn contact_torques(&mut self, tip: Vector3<f64>, t_k: i64, n: usize) {
         let dt = self.cfg.cycle_ns;
