@@ -143,18 +143,21 @@ where
         let b = range(&|p| p.2);
         (a.0.min(b.0), a.1.max(b.1))
     };
+    // `(t, value)` of the finite values of one column of a series.
+    let column = |s: &Series, f: fn(&Point) -> f64| -> Vec<(f64, f64)> {
+        s.points
+            .iter()
+            .map(|p| (p.0, f(p)))
+            .filter(|p| p.1.is_finite())
+            .collect()
+    };
     let mut lines: Vec<Line> = Vec::new();
     if let Some(first) = series.first() {
         lines.push(Line {
             label: layout.reference.clone(),
             colour: BLACK,
             width: 2,
-            points: first
-                .points
-                .iter()
-                .filter(|p| p.2.is_finite())
-                .map(|p| (p.0, p.2))
-                .collect(),
+            points: column(first, |p| p.2),
         });
     }
     for (i, s) in series.iter().enumerate() {
@@ -162,12 +165,7 @@ where
             label: format!("{}, {}", layout.value, s.law),
             colour: colour(i),
             width: 1,
-            points: s
-                .points
-                .iter()
-                .filter(|p| p.1.is_finite())
-                .map(|p| (p.0, p.1))
-                .collect(),
+            points: column(s, |p| p.1),
         });
     }
     panel(
@@ -186,12 +184,7 @@ where
             label: s.law.clone(),
             colour: colour(i),
             width: 1,
-            points: s
-                .points
-                .iter()
-                .filter(|p| p.3.is_finite())
-                .map(|p| (p.0, p.3))
-                .collect(),
+            points: column(s, |p| p.3),
         })
         .collect();
     let caption = format!("control error (true value − desired), axes scaled from t = {from_s} s");

@@ -117,15 +117,19 @@ pub fn print_table(summaries: &[Summary]) {
     }
 }
 
+/// The unit suffix of sensor `i`'s values: `n` for force sensors, `m` otherwise.
+fn unit_of(s: &Scenario, i: usize) -> &'static str {
+    match s.sensor.get(i).map(|x| x.kind.as_str()) {
+        Some("force") => "n",
+        _ => "m",
+    }
+}
+
 /// The unit suffix of the task sensor's columns: `m`, `n`, or e.g. `m_then_n` when the task
 /// switches between sensor kinds.
 fn sensor_unit(s: &Scenario) -> String {
-    let unit = |i: usize| match s.sensor.get(i).map(|x| x.kind.as_str()) {
-        Some("force") => "n",
-        _ => "m",
-    };
-    let first = unit(s.task.sensor);
-    match s.task.switch.as_ref().map(|w| unit(w.to_sensor)) {
+    let first = unit_of(s, s.task.sensor);
+    match s.task.switch.as_ref().map(|w| unit_of(s, w.to_sensor)) {
         Some(then) if then != first => format!("{first}_then_{then}"),
         _ => first.to_owned(),
     }
@@ -159,12 +163,11 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
         .with_context(|| out.join("summary.json").display().to_string())?;
     if plots {
         let sc = &l.scenario;
-        let kind = |i: usize| sc.sensor.get(i).map_or("camera", |x| x.kind.as_str());
         let radial = sc.environment.kind == "contour"
-            && kind(sc.task.sensor) == "camera"
+            && sc.sensor.get(sc.task.sensor).map(|x| x.kind.as_str()) == Some("camera")
             && sc.task.switch.is_none();
         // Display scale per instant: mm for cameras, N for force sensors.
-        let factor = |i: usize| if kind(i) == "force" { 1.0 } else { 1e3 };
+        let factor = |i: usize| if unit_of(sc, i) == "n" { 1.0 } else { 1e3 };
         let switch = sc
             .task
             .switch

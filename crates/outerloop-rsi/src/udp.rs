@@ -207,45 +207,36 @@ pub fn await_answer(
         },
         _ => None,
     };
-    loop {
+    // Past the deadline the socket is drained without waiting: what the kernel queued before it
+    // still counts.
+    let mut draining = false;
+    let result = loop {
         let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            break;
+        if !draining {
+            if left.is_zero() {
+                sock.set_nonblocking(true)?;
+                draining = true;
+            } else {
+                sock.set_read_timeout(Some(left))?;
+            }
         }
-        sock.set_read_timeout(Some(left))?;
         match stamped::recv(sock, buf) {
             Ok((m, at)) => {
-                // After a stall of this process, `recv` may return an answer that came late.
-                let in_time = at.map_or(Instant::now() <= deadline, |a| a <= wall_deadline);
                 if let Some(ak) = answer(&buf[..m]) {
-                    return Ok(in_time.then_some(ak));
+                    // After a stall of this process, `recv` may return an answer that came late.
+                    let in_time = at.map_or(Instant::now() <= deadline, |a| a <= wall_deadline);
+                    break Ok(in_time.then_some(ak));
                 }
             }
-            Err(e) if is_timeout(&e) => break,
-            Err(e) => return Err(e),
+            Err(e) if is_timeout(&e) && !draining => {}
+            Err(e) if is_timeout(&e) => break Ok(None),
+            Err(e) => break Err(e),
         }
+    };
+    if draining {
+        sock.set_nonblocking(false)?;
     }
-    // Past the deadline: what the kernel queued before it still counts.
-    sock.set_nonblocking(true)?;
-    let mut found = None;
-    loop {
-        match stamped::recv(sock, buf) {
-            Ok((m, Some(at))) if at <= wall_deadline => {
-                if let Some(ak) = answer(&buf[..m]) {
-                    found = Some(ak);
-                    break;
-                }
-            }
-            Ok(_) => {}
-            Err(e) if is_timeout(&e) => break,
-            Err(e) => {
-                sock.set_nonblocking(false)?;
-                return Err(e);
-            }
-        }
-    }
-    sock.set_nonblocking(false)?;
-    Ok(found)
+    result
 }
 
 /// Waits until `due`: sleeps to 300 µs before it (the usual wake-up latency), then spins. A

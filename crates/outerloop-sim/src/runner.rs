@@ -280,10 +280,11 @@ impl Simulation {
         }
     }
 
-    /// The ground-truth error for the flange at `flange` at `t_ns`, m, and the first counted
-    /// component of the true reading and of the desired value (sensor units).
-    fn truth(&self, t_ns: i64, flange: &Pose) -> (f64, f64, f64) {
-        let (sensor, components, desired) = self.task.at(t_ns);
+    /// The ground-truth error for the flange at `flange` at `t_ns` under the task `phase`
+    /// ([`Task::at`]), m, and the first counted component of the true reading and of the
+    /// desired value (sensor units).
+    fn truth(&self, phase: (usize, [bool; 6], Vec6), t_ns: i64, flange: &Pose) -> (f64, f64, f64) {
+        let (sensor, components, desired) = phase;
         let cfg = &self.sensors[sensor];
         let nan = (f64::NAN, f64::NAN, f64::NAN);
         let Some(reading) = true_reading(cfg, &self.env, seconds(t_ns), flange) else {
@@ -340,8 +341,9 @@ impl Simulation {
             all_samples.extend_from_slice(input.samples);
             let stepped = law.step(&input, &mut out);
             let t_k = input.t_ns;
-            let (error_m, true_value, desired_value) = self.truth(t_k, &x_actual);
-            let (task_sensor, components, _) = self.task.at(t_k);
+            let phase = self.task.at(t_k);
+            let (error_m, true_value, desired_value) = self.truth(phase, t_k, &x_actual);
+            let (task_sensor, components, _) = phase;
             let first = components.iter().position(|&c| c).unwrap_or(0);
             let sensor_value = input
                 .samples

@@ -5,9 +5,14 @@
 use outerloop_sim::runner::Summary;
 use outerloop_sim::scenario::Scenario;
 
-fn run(file: &str, duration_s: f64) -> Vec<Summary> {
+/// An experiment's scenario and its path.
+fn load(file: &str) -> (Scenario, String) {
     let path = format!("{}/../../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
-    let mut s = Scenario::load(std::path::Path::new(&path)).unwrap();
+    (Scenario::load(std::path::Path::new(&path)).unwrap(), path)
+}
+
+fn run(file: &str, duration_s: f64) -> Vec<Summary> {
+    let (mut s, path) = load(file);
     s.duration_s = duration_s;
     let b = s.build(&path).unwrap();
     s.law
@@ -73,11 +78,7 @@ fn force_contour_and_block_pressing_keep_the_camera_ordering() {
     assert!(eq19.rms_error_m < pd.rms_error_m && pd.rms_error_m < eq6.rms_error_m);
 
     // Pressing: eq. 6 reaches the 20 N set-point without overshoot, PD overshoots.
-    let path = format!(
-        "{}/../../experiments/block_press.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let (sc, path) = load("block_press.toml");
     let b = sc.build(&path).unwrap();
     let peak = |i: usize| {
         let mut law = sc.law[i]
@@ -132,11 +133,7 @@ fn motion_models_beat_extrapolation_on_moving_objects() {
 /// between lands where the equation says.
 #[test]
 fn impedance_settles_where_eq_21_says() {
-    let path = format!(
-        "{}/../../experiments/block_impedance.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let (sc, path) = load("block_impedance.toml");
     let b = sc.build(&path).unwrap();
     let z_r = 0.49;
     let f_d = -20.0;
@@ -196,11 +193,7 @@ fn fused_cameras_beat_the_better_single_camera() {
 /// after an instant or a blended switch to the other camera it keeps tracking.
 #[test]
 fn switching_hands_over_between_sensors() {
-    let path = format!(
-        "{}/../../experiments/fusion_cameras.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let (mut sc, path) = load("fusion_cameras.toml");
     sc.duration_s = 12.0;
     sc.metrics.probe = false;
     let b = sc.build(&path).unwrap();
@@ -243,11 +236,7 @@ fn switching_hands_over_between_sensors() {
 /// accelerations around the switch far below an instant switch's, and ends in the same contact.
 #[test]
 fn blended_switching_limits_the_acceleration_of_an_instant_switch() {
-    let path = format!(
-        "{}/../../experiments/switch_camera_force.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let mut sc = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let (mut sc, path) = load("switch_camera_force.toml");
     sc.duration_s = 14.0;
     let b = sc.build(&path).unwrap();
     let at = sc.task.switch.as_ref().unwrap().at_s;

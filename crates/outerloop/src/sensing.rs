@@ -100,6 +100,13 @@ impl SensorModel {
         o
     }
 
+    /// Coordinates of the sensor frame's origin along its own axes (base frame) for the flange
+    /// at `flange`: the values [`Self::desired_flange`] targets, here for a given pose.
+    pub fn frame_coordinates(&self, flange: &Pose) -> [f64; 3] {
+        let xs = flange * self.mount;
+        std::array::from_fn(|i| (xs.rotation * Vector3::ith(i, 1.0)).dot(&xs.translation.vector))
+    }
+
     /// Eqs. (9), (17): the flange pose whose sensor frame has the reference orientation and
     /// position, except along the measured directions, where its coordinate is `target[i]`.
     pub fn desired_flange(&self, reference_flange: &Pose, target: &[f64; 3]) -> Pose {

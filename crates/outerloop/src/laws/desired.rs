@@ -124,7 +124,8 @@ pub struct DesiredPoseLaw<R> {
     observer_queue: [Joints; MAX_OBSERVER_DEAD_TIME + 1],
     observer_head: usize,
     coords: Vec<Coords>,
-    /// Reference poses of the horizon, and their primary sensor-frame coordinates.
+    /// Reference poses of the horizon, and their primary sensor-frame coordinates (switching
+    /// only).
     x_ref: Vec<Pose>,
     ref_coords: Vec<Coords>,
     q_future: Vec<Joints>,
@@ -204,8 +205,8 @@ impl Fusion {
     /// `have`) by the weighted targets of all sensors, per component of the mask. Fusion weighs
     /// the sensors that measure a component by inverse variance; switching weighs the primary
     /// by `1 − b` and the channel by `b`, and a sensor that does not measure a component stands
-    /// for the reference's coordinate `reference[i][c]` there. Returns whether every masked
-    /// component of the current cycle got a weight.
+    /// for the reference's coordinate `reference[i][c]` there (read only when switching).
+    /// Returns whether every masked component of the current cycle got a weight.
     fn blend(
         &mut self,
         t_k: i64,
@@ -634,11 +635,10 @@ impl<R: Reference> DesiredPoseLaw<R> {
             let Some((xr, o)) = first_target else {
                 return s_d;
             };
-            let xs = xr * self.sensor.mount;
+            let r = self.sensor.frame_coordinates(xr);
             for i in 0..3 {
-                let u = xs.rotation * Vector3::ith(i, 1.0);
                 self.smoother[i] = Tracker {
-                    x: u.dot(&xs.translation.vector) - o[i],
+                    x: r[i] - o[i],
                     v: 0.0,
                 };
             }
@@ -760,11 +760,11 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             for (j, ch) in f.channels.iter_mut().enumerate() {
                 f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
             }
-            for i in 0..n {
-                let xs = self.x_ref[i] * self.sensor.mount;
-                self.ref_coords[i] = std::array::from_fn(|c| {
-                    (xs.rotation * Vector3::ith(c, 1.0)).dot(&xs.translation.vector)
-                });
+            // Switching stands in the reference where a sensor does not measure.
+            if f.switch.is_some() {
+                for i in 0..n {
+                    self.ref_coords[i] = self.sensor.frame_coordinates(&self.x_ref[i]);
+                }
             }
             let covered = f.blend(
                 t_k,
@@ -785,12 +785,10 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 let target = &mut self.coords[i];
                 if self.impedance_weight.iter().any(|&w| w > 0.0) {
                     // Eq. 21: blend towards the reference's coordinate along each axis.
-                    let xs_r = x_r * self.sensor.mount;
+                    let r = self.sensor.frame_coordinates(&x_r);
                     for (c, t) in target.iter_mut().enumerate() {
                         let w = self.impedance_weight[c];
-                        let r =
-                            (xs_r.rotation * Vector3::ith(c, 1.0)).dot(&xs_r.translation.vector);
-                        *t = w * r + (1.0 - w) * *t;
+                        *t = w * r[c] + (1.0 - w) * *t;
                     }
                 }
                 self.sensor.place_flange(&x_r, target, &mask)

@@ -110,11 +110,8 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
             fresh = true;
         }
         let x_r = self.reference.pose(input.t_ns);
-        let xs = x_r * self.sensor.mount;
-        let target: [f64; 3] = std::array::from_fn(|i| {
-            let u = xs.rotation * Vector3::ith(i, 1.0);
-            u.dot(&xs.translation.vector) + self.c[i]
-        });
+        let r = self.sensor.frame_coordinates(&x_r);
+        let target: [f64; 3] = std::array::from_fn(|i| r[i] + self.c[i]);
         let x_c = self.sensor.desired_flange(&x_r, &target);
         let q = self.robot.ik_nearest(&x_c, &self.last_q)?;
         self.last_q = q;
