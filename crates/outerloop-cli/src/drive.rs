@@ -14,7 +14,9 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use outerloop::kinematics::DOF;
 use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
-use outerloop_rsi::driver::DriverCore;
+use outerloop_rsi::driver::{
+    AkReference, DriverCore, DriverSettings, FollowingSettings, IpocSetting, IpocUnit,
+};
 use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run};
 use serde::Deserialize;
 
@@ -39,6 +41,54 @@ pub struct DriveConfig {
     /// Real-time options of the driver thread (all off by default).
     #[serde(default)]
     pub realtime: RealtimeSection,
+    /// Following monitor (on by default with a generic loop model).
+    #[serde(default)]
+    pub following: FollowingSection,
+}
+
+/// `[following]`: the robot must be where the commands should have brought it.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FollowingSection {
+    /// Whether the monitor runs.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Dead time of the robot's loop, cycles.
+    #[serde(default = "default_dead_time")]
+    pub dead_time_cycles: usize,
+    /// Lag of the robot's loop, ms.
+    #[serde(default = "default_lag_ms")]
+    pub time_constant_ms: f64,
+    /// Inner-loop parameter file (`outerloop identify`) whose observer model to use instead.
+    pub params: Option<PathBuf>,
+    /// Largest |actual − expected| per joint, deg.
+    #[serde(default = "default_following_tolerance")]
+    pub tolerance_deg: [f64; DOF],
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_dead_time() -> usize {
+    2
+}
+fn default_lag_ms() -> f64 {
+    60.0
+}
+fn default_following_tolerance() -> [f64; DOF] {
+    [1.0; DOF]
+}
+
+impl Default for FollowingSection {
+    fn default() -> Self {
+        FollowingSection {
+            enabled: true,
+            dead_time_cycles: default_dead_time(),
+            time_constant_ms: default_lag_ms(),
+            params: None,
+            tolerance_deg: default_following_tolerance(),
+        }
+    }
 }
 
 /// `[realtime]`.
@@ -139,6 +189,46 @@ pub struct RsiSection {
     pub silence_ms: u64,
     /// How long to wait for the robot's first frame, ms (omit: until it comes).
     pub connect_timeout_ms: Option<u64>,
+    /// The interface cycle, ms (4 or 12; omit: the scenario's cycle, with a note).
+    pub cycle_ms: Option<u64>,
+    /// The robot's source port (omit: learned from its first frame).
+    pub robot_port: Option<u16>,
+    /// IPOC unit: `auto` (detected at the handshake), `ms` (KRC) or `cycle`.
+    #[serde(default = "default_auto")]
+    pub ipoc_unit: String,
+    /// What AK is relative to: `auto` (ASPos if sent, else AIPos), `ASPos` or `AIPos`.
+    #[serde(default = "default_auto")]
+    pub ak_reference: String,
+    /// IPOC gap that starts a new session unless the robot's Delay counted it, ms.
+    #[serde(default = "default_session_gap_ms")]
+    pub session_gap_ms: f64,
+    /// Frames in a row a new IPOC sequence needs before it is adopted.
+    #[serde(default = "default_confirm")]
+    pub confirm_frames: u32,
+    /// BOOL receive element that ends RSI_MOVECORR, sent as 1 once a stop came to rest.
+    pub stop_element: Option<String>,
+    /// Answers carrying the stop element before the driver gives up waiting for silence.
+    #[serde(default = "default_stop_frames")]
+    pub stop_frames: u32,
+    /// Late frames in a row (driver stalled) before it brakes.
+    #[serde(default = "default_max_late")]
+    pub max_late_cycles: u64,
+}
+
+fn default_auto() -> String {
+    "auto".to_owned()
+}
+fn default_session_gap_ms() -> f64 {
+    100.0
+}
+fn default_confirm() -> u32 {
+    3
+}
+fn default_stop_frames() -> u32 {
+    50
+}
+fn default_max_late() -> u64 {
+    25
 }
 
 /// `[limits]`: degrees and millimetres, as on the pendant.
@@ -254,23 +344,27 @@ pub fn drive(config: &Path) -> Result<()> {
     if cfg.log.capacity == 0 {
         bail!("{}: log.capacity = 0: must be positive", config.display());
     }
+    let settings = driver_settings(config, base, &cfg, built.sim.plant.cycle_ns)?;
+    let cycle_ns = settings.cycle_ns;
     let mut core = DriverCore::new(
         law,
         Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
         watchdog,
         built.sim.task.sensor,
-        &cfg.rsi.sen_type,
-        built.sim.plant.cycle_ns,
-    );
+        settings,
+    )
+    .map_err(|e| field_err(config, "rsi/following", "…", &e.to_string()))?;
     let udp = UdpConfig {
         listen: cfg.rsi.listen,
         robot_ip: cfg.rsi.robot_ip,
+        robot_port: cfg.rsi.robot_port,
         sensor_listen: cfg.rsi.sensor_listen,
         silence: Duration::from_millis(cfg.rsi.silence_ms.max(1)),
         connect_timeout: cfg
             .rsi
             .connect_timeout_ms
             .map(|m| Duration::from_millis(m.max(1))),
+        stop_frames: cfg.rsi.stop_frames,
         busy_poll: match busy_poll_refusal(&cfg.realtime, rt_runtime_us()) {
             Some(why) => {
                 eprintln!("warning: {why}");
@@ -279,40 +373,45 @@ pub fn drive(config: &Path) -> Result<()> {
             None => cfg.realtime.busy_poll,
         },
     };
-    // The log writer.
+    // The log writer: every cycle as a CSV row, every event as a `#` line with its IPOC, and
+    // the stop causes also on the console.
     let log_path = base.join(&cfg.log.file);
     let (tx, rx) = sync_channel::<Event>(cfg.log.capacity);
     let path = log_path.clone();
-    let writer = std::thread::spawn(move || -> Result<(u64, u64)> {
+    let writer = std::thread::spawn(move || -> Result<(std::io::BufWriter<std::fs::File>, u64, u64)> {
         let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
         let mut w = std::io::BufWriter::new(f);
-        let mut head = "k,ipoc,t_s,compute_us".to_owned();
-        for p in ["q_actual", "q_request", "q_command"] {
+        let mut head = "k,ipoc,t_s,compute_us,robot_delay".to_owned();
+        for p in ["q_actual", "q_request", "q_command", "ak"] {
             for j in 1..=DOF {
                 head.push_str(&format!(",{p}_a{j}_rad"));
             }
         }
-        head.push_str(",verdict,sensor,law_failed");
+        head.push_str(",following_error_rad,verdict,sensor,law_failed");
         writeln!(w, "{head}")?;
         let (mut cycles, mut other) = (0u64, 0u64);
+        let mut t_s = 0.0;
         for e in rx {
             match e {
                 Event::Cycle(r, ns) => {
                     cycles += 1;
+                    t_s = r.t_ns as f64 * 1e-9;
                     write!(
                         w,
-                        "{},{},{:.6},{:.1}",
+                        "{},{},{:.6},{:.1},{}",
                         r.k,
                         r.ipoc,
-                        r.t_ns as f64 * 1e-9,
-                        ns as f64 * 1e-3
+                        t_s,
+                        ns as f64 * 1e-3,
+                        r.robot_delay.map_or(String::new(), |d| d.to_string())
                     )?;
-                    for v in r.q_actual.iter().chain(&r.q_request).chain(&r.q_command) {
+                    for v in r.q_actual.iter().chain(&r.q_request).chain(&r.q_command).chain(&r.ak) {
                         write!(w, ",{v:.9}")?;
                     }
                     writeln!(
                         w,
-                        ",\"{:?}\",\"{:?}\",{}",
+                        ",{:.6},\"{:?}\",\"{:?}\",{}",
+                        r.following_error,
                         r.verdict,
                         r.sensor,
                         u8::from(r.law_failed)
@@ -320,12 +419,15 @@ pub fn drive(config: &Path) -> Result<()> {
                 }
                 other_event => {
                     other += 1;
-                    writeln!(w, "# {other_event:?}")?;
+                    let line = describe(&other_event);
+                    if let Event::Stop { .. } | Event::Session(_) | Event::IpocUnit(_) = other_event {
+                        eprintln!("outerloop drive: t = {t_s:.3} s: {line}");
+                    }
+                    writeln!(w, "# {line}")?;
                 }
             }
         }
-        w.flush()?;
-        Ok((cycles, other))
+        Ok((w, cycles, other))
     });
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     {
@@ -341,10 +443,12 @@ pub fn drive(config: &Path) -> Result<()> {
     apply_realtime(&cfg.realtime);
     let mut overflow = 0u64;
     eprintln!(
-        "outerloop drive: law {} on {} ({} ms cycle); waiting for the robot on {}",
+        "outerloop drive: law {} on {} ({} ms cycle, IPOC unit {}, AK reference {}); waiting for the robot on {}",
         cfg.law,
         l.file,
-        built.sim.plant.cycle_ns / 1_000_000,
+        cycle_ns / 1_000_000,
+        cfg.rsi.ipoc_unit,
+        cfg.rsi.ak_reference,
         cfg.rsi.listen
     );
     let end = run(&udp, &mut core, &stop, &mut |e| {
@@ -353,29 +457,173 @@ pub fn drive(config: &Path) -> Result<()> {
         }
     });
     drop(tx);
-    let logged = writer
+    let (mut w, cycles, events) = writer
         .join()
         .map_err(|_| anyhow::anyhow!("log writer panicked"))??;
     let st = core.stats();
     let why = match &end {
         Ok(RunEnd::RobotSilent) => "robot silent".to_owned(),
-        Ok(RunEnd::Stopped) => "stopped by Ctrl-C, robot braked to rest".to_owned(),
+        Ok(RunEnd::Stopped) => "stopped by the operator, robot braked to rest".to_owned(),
+        Ok(RunEnd::Halted) => "stopped by the monitor, robot braked to rest, stop element sent".to_owned(),
+        Ok(RunEnd::NoRobot(None)) => "no frame from the robot within connect_timeout_ms".to_owned(),
+        Ok(RunEnd::NoRobot(Some(a))) => format!(
+            "no frame from the robot ({}) within connect_timeout_ms; datagrams came from {a} instead: check robot_ip / robot_port",
+            cfg.rsi.robot_ip
+        ),
         Err(e) => format!("socket error: {e}"),
     };
-    println!(
-        "ended ({why}): {} cycles answered, {} lost, {} duplicated, {} reordered, {} malformed; robot-reported late count {}; log {} cycles + {} events in {}, {} dropped (channel full)",
+    let stop_cause = core.stop_cause().map(|c| c.to_string());
+    let totals = format!(
+        "ended ({why}): {} cycles answered in {} session(s), {} lost, {} late, {} duplicated, {} reordered, {} malformed, {} rejected, {} foreign; robot-reported Delay {}; stop cause: {}; log {} cycles + {} events, {} dropped (channel full)",
         st.cycles,
+        st.sessions,
         st.lost,
+        st.late,
         st.duplicates,
         st.reordered,
         st.malformed,
+        st.rejected,
+        st.foreign,
         st.robot_delay,
-        logged.0,
-        logged.1,
-        log_path.display(),
+        stop_cause.as_deref().unwrap_or("none"),
+        cycles,
+        events,
         overflow
     );
-    end.map(|_| ()).context("RSI loop")
+    writeln!(w, "# end: {totals}")?;
+    w.flush()?;
+    println!("{totals}; log {}", log_path.display());
+    match end {
+        Ok(RunEnd::NoRobot(_)) => bail!("{why}"),
+        Ok(_) => Ok(()),
+        Err(e) => Err(e).context("RSI loop"),
+    }
+}
+
+/// One log event as a line (IPOC first where the event has one; angles in degrees).
+fn describe(e: &Event) -> String {
+    match e {
+        Event::Cycle(r, _) => format!("ipoc={} cycle {}", r.ipoc, r.k),
+        Event::Session(s) => format!(
+            "ipoc={} session start ({:?}): AK relative to {} = [{}] deg",
+            s.ipoc,
+            s.cause,
+            if s.setpoint { "ASPos" } else { "AIPos" },
+            s.reference
+                .iter()
+                .map(|v| format!("{:.4}", v.to_degrees()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        Event::IpocUnit(u) => format!("IPOC unit {u:?} (from the handshake)"),
+        Event::Lost { ipoc, frames } => format!("ipoc={ipoc} lost {frames} frame(s) before it"),
+        Event::Repeated { ipoc } => format!("ipoc={ipoc} repeated, answered again"),
+        Event::Late { ipoc } => format!("ipoc={} late: skipped for a newer frame", opt(ipoc)),
+        Event::Ignored { ipoc, why } => format!("ipoc={} ignored: {why:?}", opt(ipoc)),
+        Event::Foreign(a) => format!("ipoc= foreign datagram from {a}, rejected"),
+        Event::BadSensorMessage(e) => format!("ipoc= bad sensor message: {e}"),
+        Event::Stop { ipoc, cause } => format!("ipoc={ipoc} stop: {cause}"),
+    }
+}
+
+fn opt(v: &Option<u64>) -> String {
+    v.map_or("?".to_owned(), |v| v.to_string())
+}
+
+/// The driver settings of `cfg` (`scenario_cycle_ns` stands in for a missing `cycle_ms`).
+fn driver_settings(
+    file: &Path,
+    base: &Path,
+    cfg: &DriveConfig,
+    scenario_cycle_ns: i64,
+) -> Result<DriverSettings> {
+    let r = &cfg.rsi;
+    let cycle_ns = match r.cycle_ms {
+        Some(ms) if ms == 4 || ms == 12 || (1..=100).contains(&ms) => ms as i64 * 1_000_000,
+        Some(ms) => return Err(field_err(file, "rsi.cycle_ms", ms, "must be 1..=100 (RSI: 4 or 12)")),
+        None => {
+            eprintln!(
+                "note: {}: rsi.cycle_ms not set; using the scenario's {} ms (write cycle_ms = {} to make it explicit)",
+                file.display(),
+                scenario_cycle_ns / 1_000_000,
+                scenario_cycle_ns / 1_000_000
+            );
+            scenario_cycle_ns
+        }
+    };
+    let mut s = DriverSettings::new(&r.sen_type, cycle_ns);
+    s.ipoc = match r.ipoc_unit.as_str() {
+        "auto" => IpocSetting::Auto,
+        "ms" => IpocSetting::Fixed(IpocUnit::Ms),
+        "cycle" => IpocSetting::Fixed(IpocUnit::Cycle),
+        other => {
+            return Err(field_err(file, "rsi.ipoc_unit", format!("\"{other}\""), "must be \"auto\", \"ms\" or \"cycle\""));
+        }
+    };
+    s.ak_reference = match r.ak_reference.as_str() {
+        "auto" => AkReference::Auto,
+        "ASPos" => AkReference::Setpoint,
+        "AIPos" => AkReference::Actual,
+        other => {
+            return Err(field_err(file, "rsi.ak_reference", format!("\"{other}\""), "must be \"auto\", \"ASPos\" or \"AIPos\""));
+        }
+    };
+    if !(r.session_gap_ms.is_finite() && r.session_gap_ms >= 2.0 * cycle_ns as f64 * 1e-6 && r.session_gap_ms <= 60_000.0) {
+        return Err(field_err(file, "rsi.session_gap_ms", r.session_gap_ms, "must be between two cycles and 60000 ms"));
+    }
+    s.session_gap_cycles = (r.session_gap_ms * 1e6 / cycle_ns as f64).floor() as u64;
+    if !(1..=100).contains(&r.confirm_frames) {
+        return Err(field_err(file, "rsi.confirm_frames", r.confirm_frames, "must be 1..=100"));
+    }
+    s.confirm_frames = r.confirm_frames;
+    if let Some(name) = &r.stop_element
+        && (name.is_empty() || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'))
+    {
+        return Err(field_err(file, "rsi.stop_element", format!("\"{name}\""), "must be an XML element name (letters, digits, _)"));
+    }
+    s.stop_element = r.stop_element.clone();
+    if !(1..=10_000).contains(&r.max_late_cycles) {
+        return Err(field_err(file, "rsi.max_late_cycles", r.max_late_cycles, "must be 1..=10000"));
+    }
+    s.max_late_cycles = r.max_late_cycles;
+    let f = &cfg.following;
+    if f.enabled {
+        let model = match &f.params {
+            Some(p) => {
+                let p = base.join(p);
+                let params = outerloop_sim::inner::InnerLoopParams::load(&p).map_err(|e| anyhow::anyhow!("{}: following.params: {e}", file.display()))?;
+                if (params.cycle_ms - cycle_ns as f64 * 1e-6).abs() > 1e-6 {
+                    return Err(field_err(file, "following.params", p.display(), &format!("identified at {} ms, the drive runs at {} ms", params.cycle_ms, cycle_ns / 1_000_000)));
+                }
+                outerloop::feedforward::LagModel {
+                    dead_time_cycles: params.observer.dead_time_cycles,
+                    time_constant_s: params.observer.time_constant_ms * 1e-3,
+                    rms_error_rad: params.observer.rms_error_rad,
+                }
+            }
+            None => {
+                if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms)) {
+                    return Err(field_err(file, "following.time_constant_ms", f.time_constant_ms, "must be 0..=2000"));
+                }
+                outerloop::feedforward::LagModel {
+                    dead_time_cycles: f.dead_time_cycles,
+                    time_constant_s: f.time_constant_ms * 1e-3,
+                    rms_error_rad: 0.0,
+                }
+            }
+        };
+        if let Some(t) = f.tolerance_deg.iter().find(|t| !(t.is_finite() && **t > 0.0 && **t <= 90.0)) {
+            return Err(field_err(file, "following.tolerance_deg", t, "every joint's tolerance must be in (0, 90]"));
+        }
+        if model.dead_time_cycles > outerloop::safety::MAX_FOLLOWING_DEAD_TIME {
+            return Err(field_err(file, "following.dead_time_cycles", model.dead_time_cycles, "must be ≤ 32"));
+        }
+        s.following = Some(FollowingSettings {
+            model,
+            tolerance: f.tolerance_deg.map(f64::to_radians),
+        });
+    }
+    Ok(s)
 }
 
 #[cfg(test)]

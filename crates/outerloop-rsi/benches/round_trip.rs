@@ -31,6 +31,8 @@ fn start_driver(busy_poll: bool) -> std::net::SocketAddr {
             SensorWatchdog::new(1_000_000_000, 1_000_000_000_000).unwrap(),
         );
         let cfg = UdpConfig {
+            robot_port: None,
+            stop_frames: 0,
             listen,
             robot_ip: "127.0.0.1".parse().unwrap(),
             sensor_listen: None,

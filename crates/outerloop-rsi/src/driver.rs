@@ -1,32 +1,139 @@
 //! The driver's cycle logic, without sockets: one robot datagram in, one answer out.
 //!
 //! ```text
-//! <Rob> datagram ──decode──► IPOC, AIPos ──► law.step (pending sensor samples)
-//!        ──► safety monitor (limits, shaping, watchdog stop) ──► AK = q_c − q_start ──► <Sen>
+//! <Rob> datagram ──decode──► session & IPOC checks ──► IPOC, AIPos ──► law.step (sensor samples)
+//!        ──► safety monitor (limits, shaping, watchdog stop) ──► following monitor
+//!        ──► AK = q_c − q_ref ──► <Sen>
 //! ```
 //!
-//! Time: RSI's IPOC counts milliseconds on the robot; the driver's clock is
-//! `t = (IPOC − IPOC₀)·1 ms` in ns, so lost robot packets do not shift time. Sensor samples must
-//! carry capture and arrival stamps on that clock. AK is sent as the correction relative to the
-//! joints of the first frame (RSI_ON #ABSOLUTE with axis corrections, as the ROS drivers use it).
+//! **Time.** RSI's IPOC is the robot's clock. It counts milliseconds on a KRC (`IpocUnit::Ms`);
+//! some simulators count frames (`IpocUnit::Cycle`). The unit is configured or detected from the
+//! first two frames ([`IpocSetting::Auto`]), and the first step must equal one configured cycle,
+//! otherwise the robot is held ([`Cause::Handshake`]). Driver time is
+//! `t = t_base + (IPOC − IPOC_base)·tick`, so lost robot frames do not shift time. Sensor samples
+//! carry capture and arrival stamps on that clock.
 //!
-//! Bad or odd robot datagrams are counted and never reach the law: a malformed one gets no
+//! **Sessions.** Each `RSI_ON` starts a session; AK is the correction relative to the pose at
+//! its start (RSI_ON #ABSOLUTE with axis corrections): the first frame's `ASPos` (the setpoint
+//! the controller adds AK to) when the robot sends it, else its `AIPos` ([`AkReference`]). A
+//! new session is recognised by the robot's clock and pose, never adopted from one frame:
+//!
+//! - the IPOC goes back by more than [`REORDER_WINDOW`] cycles, or
+//! - it jumps ahead by two cycles or more and either the `Delay` count went down (RSI resets it
+//!   at RSI_ON), or the gap is longer than `session_gap_cycles` while `Delay` (if sent) did not
+//!   count the missing answers, or the robot now stands farther from where the commands should
+//!   have brought it than the following tolerance;
+//!
+//! and then `confirm_frames` frames in a row continue the new sequence. Frames of an unconfirmed
+//! sequence are not answered and are counted as rejected (one spoofed frame with a far IPOC is
+//! never adopted; the genuine sequence goes on being answered). A confirmed session re-anchors:
+//! new reference pose, zero correction, the law restarted at the new pose, the monitor at rest
+//! there, so the command ramps in within the limits.
+//!
+//! **Bad or odd robot datagrams** are counted and never reach the law: a malformed one gets no
 //! answer (it has no IPOC to echo); a repeated IPOC gets the previous answer again; an older one
 //! is ignored. Everything runs without allocation after construction.
 
 use outerloop::control::{ControlLaw, CycleInput, CycleOutput, SensorSample};
 use outerloop::kinematics::{DOF, Joints};
-use outerloop::safety::{Cause, SafetyMonitor, SensorState, SensorWatchdog, Verdict};
+use outerloop::safety::{
+    Cause, FollowingMonitor, SafetyMonitor, SensorState, SensorWatchdog, Verdict,
+};
 
 use crate::{Correction, RobotFrame, RsiError, SensorFrame};
 
 /// Most sensor samples queued between two robot cycles.
 pub const MAX_PENDING: usize = 32;
 
+/// Frames an IPOC may lag the newest one and still count as reordered (not a new session).
+pub const REORDER_WINDOW: u64 = 16;
+
+/// What one IPOC tick is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IpocUnit {
+    /// Milliseconds (KRC2, KRC4, KRC5).
+    Ms,
+    /// One interface cycle per tick (some simulators).
+    Cycle,
+}
+
+/// The IPOC unit to assume.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum IpocSetting {
+    /// Detected from the first step: one cycle in ms → `Ms`, 1 → `Cycle`.
+    #[default]
+    Auto,
+    /// Fixed.
+    Fixed(IpocUnit),
+}
+
+/// Which joints of a session's first frame AK is relative to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AkReference {
+    /// `ASPos` if the robot sends it, else `AIPos`.
+    #[default]
+    Auto,
+    /// `ASPos`, the setpoint RSI adds AK to (as the ROS-Industrial hardware interface does).
+    Setpoint,
+    /// `AIPos`, the measured joints.
+    Actual,
+}
+
+/// The following monitor's settings (see [`FollowingMonitor`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowingSettings {
+    /// The loop model the expectation comes from.
+    pub model: outerloop::feedforward::LagModel,
+    /// Largest `|q_actual − expected|` per joint, rad.
+    pub tolerance: Joints,
+}
+
+/// How the driver talks RSI (all but `sen_type` and `cycle_ns` have documented defaults).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriverSettings {
+    /// The configured SENTYPE.
+    pub sen_type: String,
+    /// The interface cycle, ns (4 ms or 12 ms).
+    pub cycle_ns: i64,
+    /// IPOC unit.
+    pub ipoc: IpocSetting,
+    /// AK reference.
+    pub ak_reference: AkReference,
+    /// An IPOC gap longer than this (cycles) starts a new session unless `Delay` shows the
+    /// controller counted the missing answers (default: 100 ms worth).
+    pub session_gap_cycles: u64,
+    /// Frames in a row a new IPOC sequence needs before it is adopted (default 3).
+    pub confirm_frames: u32,
+    /// Following monitor (`None`: off).
+    pub following: Option<FollowingSettings>,
+    /// Name of the receive element that ends `RSI_MOVECORR` (e.g. `Stop`), sent as `1` in the
+    /// answers after a stop has braked to rest (`None`: not sent).
+    pub stop_element: Option<String>,
+    /// Frames in a row answered late before the driver brakes ([`Cause::Late`], default 25).
+    pub max_late_cycles: u64,
+}
+
+impl DriverSettings {
+    /// Defaults for `sen_type` at `cycle_ns`.
+    pub fn new(sen_type: &str, cycle_ns: i64) -> Self {
+        DriverSettings {
+            sen_type: sen_type.to_owned(),
+            cycle_ns,
+            ipoc: IpocSetting::Auto,
+            ak_reference: AkReference::Auto,
+            session_gap_cycles: (100_000_000 / cycle_ns.max(1)).max(2) as u64,
+            confirm_frames: 3,
+            following: None,
+            stop_element: None,
+            max_late_cycles: 25,
+        }
+    }
+}
+
 /// Counters of a driver run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DriverStats {
-    /// Robot frames answered.
+    /// Robot frames answered with a new command.
     pub cycles: u64,
     /// Malformed robot datagrams (not answered).
     pub malformed: u64,
@@ -34,14 +141,22 @@ pub struct DriverStats {
     pub duplicates: u64,
     /// IPOCs older than the newest seen (ignored).
     pub reordered: u64,
-    /// Robot frames lost (gaps in the IPOC sequence).
+    /// Robot frames never received (gaps in the IPOC sequence within a session).
     pub lost: u64,
+    /// Frames of an IPOC sequence not (yet) adopted: jumps, spoofs, an unconfirmed new session.
+    pub rejected: u64,
+    /// Frames that arrived while the driver was behind and were skipped for a newer one.
+    pub late: u64,
+    /// Datagrams from an address other than the robot's (counted by the socket loop).
+    pub foreign: u64,
     /// Sensor samples dropped because the queue was full.
     pub sensor_overflow: u64,
     /// Robot frames without actual joints (the law then cannot run).
     pub missing_joints: u64,
     /// The `Delay` count the robot last reported (its late-answer counter).
     pub robot_delay: u32,
+    /// Sessions started (1 for a run without RSI restarts).
+    pub sessions: u32,
 }
 
 /// One answered cycle, for the log.
@@ -53,18 +168,65 @@ pub struct CycleRecord {
     pub ipoc: u64,
     /// Driver time, ns.
     pub t_ns: i64,
+    /// The robot's `Delay` count in this frame, if sent.
+    pub robot_delay: Option<u32>,
     /// Actual joints reported, rad.
     pub q_actual: Joints,
     /// What the law asked for, rad.
     pub q_request: Joints,
     /// What was sent (after the safety monitor), rad.
     pub q_command: Joints,
+    /// The correction sent, rad (`q_command − reference`, or zero increments).
+    pub ak: Joints,
+    /// Largest `|q_actual − expected|` of the following monitor, rad (NaN when it is off).
+    pub following_error: f64,
     /// The monitor's decision.
     pub verdict: Verdict,
     /// The sensor watchdog's view.
     pub sensor: SensorState,
     /// Whether the law failed this cycle (the monitor then stops).
     pub law_failed: bool,
+}
+
+/// Why a new session began.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SessionCause {
+    /// The first frame of the run.
+    First,
+    /// The IPOC went back.
+    IpocBack,
+    /// The IPOC jumped ahead by this many cycles.
+    IpocGap(u64),
+    /// The robot's `Delay` count was reset.
+    DelayReset,
+    /// The robot stands elsewhere than the commands should have brought it.
+    Moved,
+}
+
+/// A session's start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionStart {
+    /// Its first adopted IPOC.
+    pub ipoc: u64,
+    /// Why.
+    pub cause: SessionCause,
+    /// The AK reference joints, rad.
+    pub reference: Joints,
+    /// Whether the reference is `ASPos` (else `AIPos`).
+    pub setpoint: bool,
+}
+
+/// Why a robot datagram got no new command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Ignore {
+    /// Not a valid `<Rob>` datagram.
+    Malformed(RsiError),
+    /// No `AIPos`.
+    MissingJoints,
+    /// Older than the newest IPOC seen.
+    Reordered,
+    /// Part of an IPOC sequence not adopted (yet).
+    Rejected,
 }
 
 /// What [`DriverCore::on_robot`] did with a datagram.
@@ -76,65 +238,115 @@ pub enum Handled {
         len: usize,
         /// The cycle's record.
         record: CycleRecord,
+        /// Set when this frame began a session.
+        session: Option<SessionStart>,
+        /// Frames lost before this one.
+        lost: u64,
     },
     /// Answered a repeated IPOC with the previous command.
     Repeated {
         /// Answer length.
         len: usize,
+        /// The IPOC.
+        ipoc: u64,
     },
-    /// Ignored (older IPOC, or malformed: see the error).
-    Ignored(Option<RsiError>),
+    /// Not answered.
+    Ignored {
+        /// The IPOC, if the datagram had one.
+        ipoc: Option<u64>,
+        /// Why.
+        why: Ignore,
+    },
 }
 
-/// Builds the safety monitor at the joints of the first robot frame.
+/// Builds the safety monitor at the reference joints of a session.
 pub type MonitorFactory = Box<dyn Fn(&Joints) -> outerloop::Result<SafetyMonitor> + Send>;
+
+/// A new IPOC sequence waiting for confirmation.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    last_ipoc: u64,
+    frames: u32,
+    cause: SessionCause,
+}
 
 /// The driver's per-cycle logic (see the module docs).
 pub struct DriverCore {
     law: Box<dyn ControlLaw + Send>,
     monitor: Option<SafetyMonitor>,
     make_monitor: MonitorFactory,
+    following: Option<FollowingMonitor>,
     watchdog: SensorWatchdog,
     watchdog0: SensorWatchdog,
     sensor: usize,
-    sen_type: String,
-    cycle_ns: i64,
-    ipoc0: Option<u64>,
+    cfg: DriverSettings,
+    unit: Option<IpocUnit>,
+    /// (IPOC, driver time ns) the clock is counted from.
+    base: Option<(u64, i64)>,
     last_ipoc: u64,
-    start: Joints,
+    last_delay: Option<u32>,
+    handshake_done: bool,
+    candidate: Option<Candidate>,
+    reference: Joints,
     last_command: Joints,
+    last_ak: Joints,
+    stop_reported: bool,
     pending: [Option<SensorSample>; MAX_PENDING],
     n_pending: usize,
     batch: [SensorSample; MAX_PENDING],
     out: CycleOutput,
     stats: DriverStats,
+    late_run: u64,
 }
 
 impl DriverCore {
-    /// A driver running `law`, answering with `<Sen Type="sen_type">`, watching sensor
-    /// `sensor` with `watchdog`; the safety monitor is built by `make_monitor` at the joints of
-    /// the first robot frame.
+    /// A driver running `law` with `cfg`, watching sensor `sensor` with `watchdog`; the safety
+    /// monitor is built by `make_monitor` at each session's reference joints.
     pub fn new(
         law: Box<dyn ControlLaw + Send>,
         make_monitor: MonitorFactory,
         watchdog: SensorWatchdog,
         sensor: usize,
-        sen_type: &str,
-        cycle_ns: i64,
-    ) -> Self {
-        DriverCore {
+        cfg: DriverSettings,
+    ) -> outerloop::Result<Self> {
+        let following = match &cfg.following {
+            Some(f) => Some(FollowingMonitor::new(
+                &f.model,
+                cfg.cycle_ns as f64 * 1e-9,
+                f.tolerance,
+            )?),
+            None => None,
+        };
+        if cfg.cycle_ns < 1_000_000 || cfg.cycle_ns % 1_000_000 != 0 {
+            return Err(outerloop::Error::InvalidValue {
+                field: "cycle",
+                value: cfg.cycle_ns as f64 * 1e-6,
+                reason: "RSI cycles are whole milliseconds (4 or 12)",
+            });
+        }
+        let unit = match cfg.ipoc {
+            IpocSetting::Auto => None,
+            IpocSetting::Fixed(u) => Some(u),
+        };
+        Ok(DriverCore {
             law,
             monitor: None,
             make_monitor,
+            following,
             watchdog,
             watchdog0: watchdog,
             sensor,
-            sen_type: sen_type.to_owned(),
-            cycle_ns,
-            ipoc0: None,
+            unit,
+            cfg,
+            base: None,
             last_ipoc: 0,
-            start: [0.0; DOF],
+            last_delay: None,
+            handshake_done: false,
+            candidate: None,
+            reference: [0.0; DOF],
             last_command: [0.0; DOF],
+            last_ak: [0.0; DOF],
+            stop_reported: false,
             pending: [None; MAX_PENDING],
             n_pending: 0,
             batch: [SensorSample {
@@ -145,7 +357,8 @@ impl DriverCore {
             }; MAX_PENDING],
             out: CycleOutput::default(),
             stats: DriverStats::default(),
-        }
+            late_run: 0,
+        })
     }
 
     /// Counters so far.
@@ -153,15 +366,39 @@ impl DriverCore {
         self.stats
     }
 
-    /// Forgets the run: the next robot frame starts a new one (new start pose, new IPOC₀).
+    /// Counts datagrams from a foreign address (the socket loop sees them, the core does not).
+    pub fn count_foreign(&mut self) {
+        self.stats.foreign += 1;
+    }
+
+    /// The IPOC unit in use (`None` until detected).
+    pub fn ipoc_unit(&self) -> Option<IpocUnit> {
+        self.unit
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &DriverSettings {
+        &self.cfg
+    }
+
+    /// Forgets the run: the next robot frame starts a new one.
     pub fn restart(&mut self) {
         self.monitor = None;
         self.watchdog = self.watchdog0;
-        self.ipoc0 = None;
+        self.base = None;
         self.last_ipoc = 0;
+        self.last_delay = None;
+        self.handshake_done = false;
+        self.candidate = None;
         self.n_pending = 0;
         self.pending = [None; MAX_PENDING];
         self.stats = DriverStats::default();
+        self.stop_reported = false;
+        self.late_run = 0;
+        self.unit = match self.cfg.ipoc {
+            IpocSetting::Auto => None,
+            IpocSetting::Fixed(u) => Some(u),
+        };
     }
 
     /// The law's last output (desired pose for logs).
@@ -169,16 +406,53 @@ impl DriverCore {
         &self.out
     }
 
-    /// Driver time of an IPOC (ns since the first frame), if started.
-    pub fn time_of(&self, ipoc: u64) -> Option<i64> {
-        self.ipoc0
-            .map(|i0| (ipoc.wrapping_sub(i0) as i64).saturating_mul(1_000_000))
+    /// The stop cause, the first time it is asked after the monitor stopped (for the console).
+    pub fn take_stop_cause(&mut self) -> Option<Cause> {
+        if self.stop_reported {
+            return None;
+        }
+        let c = self.stop_cause()?;
+        self.stop_reported = true;
+        Some(c)
     }
 
-    /// Driver time of a fractional IPOC in ms (a sensor stamped on the robot's clock).
-    pub fn time_of_ipoc_ms(&self, ipoc_ms: f64) -> Option<i64> {
-        self.ipoc0
-            .map(|i0| ((ipoc_ms - i0 as f64) * 1e6).round() as i64)
+    /// The monitor's stop cause, if stopping.
+    pub fn stop_cause(&self) -> Option<Cause> {
+        match &self.monitor {
+            Some(m) => m.stopped(),
+            None => self.base.map(|_| Cause::StartPose),
+        }
+    }
+
+    /// Whether the robot has been braked to rest after a stop (the last command repeated).
+    pub fn at_rest(&self) -> bool {
+        self.stop_cause().is_some() && self.monitor.as_ref().is_none_or(SafetyMonitor::at_rest)
+    }
+
+    fn tick_ns(&self) -> i64 {
+        match self.unit.unwrap_or(IpocUnit::Ms) {
+            IpocUnit::Ms => 1_000_000,
+            IpocUnit::Cycle => self.cfg.cycle_ns,
+        }
+    }
+
+    fn ticks_per_cycle(&self) -> u64 {
+        match self.unit.unwrap_or(IpocUnit::Ms) {
+            IpocUnit::Ms => (self.cfg.cycle_ns / 1_000_000) as u64,
+            IpocUnit::Cycle => 1,
+        }
+    }
+
+    /// Driver time of an IPOC (ns), once started.
+    pub fn time_of(&self, ipoc: u64) -> Option<i64> {
+        let (i0, t0) = self.base?;
+        Some(t0.saturating_add((ipoc.wrapping_sub(i0) as i64).saturating_mul(self.tick_ns())))
+    }
+
+    /// Driver time of a fractional IPOC (a sensor stamped on the robot's clock, in its unit).
+    pub fn time_of_ipoc(&self, ipoc: f64) -> Option<i64> {
+        let (i0, t0) = self.base?;
+        Some(t0 + ((ipoc - i0 as f64) * self.tick_ns() as f64).round() as i64)
     }
 
     /// Queues a sensor sample for the next cycle (dropped and counted if the queue is full).
@@ -191,12 +465,41 @@ impl DriverCore {
         self.n_pending += 1;
     }
 
-    /// Stops the robot smoothly from outside (robot silence is handled by the caller's socket
-    /// timeout; operator stop).
+    /// Stops the robot smoothly from outside (robot silence, operator).
     pub fn stop(&mut self, cause: Cause) {
         if let Some(m) = self.monitor.as_mut() {
             m.stop(cause);
         }
+    }
+
+    /// A frame that arrived while the driver was behind (a newer one is queued): no answer.
+    /// If it continues the session's IPOC sequence it is taken into it (so it is not counted as
+    /// lost) and counted as late; otherwise (a jump, a spoof) it is counted as rejected.
+    pub fn skip_late(&mut self, datagram: &[u8]) {
+        let Ok(frame) = RobotFrame::decode(datagram) else {
+            self.stats.malformed += 1;
+            return;
+        };
+        let tpc = self.ticks_per_cycle().max(1);
+        let continues = self.base.is_some()
+            && self.candidate.is_none()
+            && frame.ipoc > self.last_ipoc
+            && (frame.ipoc - self.last_ipoc).div_ceil(tpc) <= self.cfg.session_gap_cycles;
+        if !continues {
+            self.stats.rejected += 1;
+            return;
+        }
+        let gap = (frame.ipoc - self.last_ipoc).div_ceil(tpc);
+        self.stats.lost += gap - 1;
+        if let Some(f) = self.following.as_mut() {
+            f.advance(&self.last_command, gap);
+        }
+        self.last_ipoc = frame.ipoc;
+        if frame.delay.is_some() {
+            self.last_delay = frame.delay;
+        }
+        self.stats.late += 1;
+        self.late_run += 1;
     }
 
     /// Handles one robot datagram; writes the answer into `answer`.
@@ -205,7 +508,10 @@ impl DriverCore {
             Ok(f) => f,
             Err(e) => {
                 self.stats.malformed += 1;
-                return Handled::Ignored(Some(e));
+                return Handled::Ignored {
+                    ipoc: None,
+                    why: Ignore::Malformed(e),
+                };
             }
         };
         if let Some(d) = frame.delay {
@@ -213,44 +519,88 @@ impl DriverCore {
         }
         let Some(q_actual) = frame.actual_joints else {
             self.stats.missing_joints += 1;
-            return Handled::Ignored(Some(RsiError::Missing { element: "AIPos" }));
+            return Handled::Ignored {
+                ipoc: Some(frame.ipoc),
+                why: Ignore::MissingJoints,
+            };
         };
-        let first = self.ipoc0.is_none();
-        if !first {
+        let mut session = None;
+        let mut lost = 0;
+        if self.base.is_none() {
+            session = Some(self.start_session(&frame, &q_actual, SessionCause::First, 0));
+        } else {
             if frame.ipoc == self.last_ipoc {
                 self.stats.duplicates += 1;
-                return match self.answer(self.last_command, frame.ipoc, answer) {
-                    Ok(len) => Handled::Repeated { len },
-                    Err(e) => Handled::Ignored(Some(e)),
+                return match self.answer(self.last_ak, frame.ipoc, false, answer) {
+                    Ok(len) => Handled::Repeated {
+                        len,
+                        ipoc: frame.ipoc,
+                    },
+                    Err(e) => Handled::Ignored {
+                        ipoc: Some(frame.ipoc),
+                        why: Ignore::Malformed(e),
+                    },
                 };
             }
-            if frame.ipoc < self.last_ipoc {
-                self.stats.reordered += 1;
-                return Handled::Ignored(None);
+            if !self.handshake_done && frame.ipoc > self.last_ipoc && self.candidate.is_none() {
+                self.handshake(frame.ipoc - self.last_ipoc);
             }
-        }
-        let ms_per_cycle = (self.cycle_ns / 1_000_000).max(1) as u64;
-        if first {
-            self.ipoc0 = Some(frame.ipoc);
-            self.start = q_actual;
-            self.last_command = q_actual;
-            match (self.make_monitor)(&q_actual) {
-                Ok(m) => self.monitor = Some(m),
-                Err(_) => {
-                    // Without a monitor nothing may move: hold the start pose.
-                    self.monitor = None;
+            let tpc = self.ticks_per_cycle().max(1);
+            match self.classify(&frame, &q_actual, tpc) {
+                Step::Continue { gap } => {
+                    self.candidate = None;
+                    lost = gap.saturating_sub(1);
+                    self.stats.lost += lost;
+                    if let Some(f) = self.following.as_mut() {
+                        // The controller held the last correction through the lost frames.
+                        f.advance(&self.last_command, lost);
+                    }
+                }
+                Step::Reordered => {
+                    self.stats.reordered += 1;
+                    return Handled::Ignored {
+                        ipoc: Some(frame.ipoc),
+                        why: Ignore::Reordered,
+                    };
+                }
+                Step::Suspect(cause) => {
+                    let c = match self.candidate {
+                        Some(c) if frame.ipoc == c.last_ipoc + tpc => Candidate {
+                            last_ipoc: frame.ipoc,
+                            frames: c.frames + 1,
+                            cause: c.cause,
+                        },
+                        _ => Candidate {
+                            last_ipoc: frame.ipoc,
+                            frames: 1,
+                            cause,
+                        },
+                    };
+                    if c.frames <= self.cfg.confirm_frames {
+                        self.candidate = Some(c);
+                        self.stats.rejected += 1;
+                        return Handled::Ignored {
+                            ipoc: Some(frame.ipoc),
+                            why: Ignore::Rejected,
+                        };
+                    }
+                    self.candidate = None;
+                    // Time goes on: by the robot's clock when it went forward.
+                    let t = if frame.ipoc > self.last_ipoc {
+                        self.time_of(frame.ipoc).unwrap_or(0)
+                    } else {
+                        self.time_of(self.last_ipoc).unwrap_or(0) + self.cfg.cycle_ns
+                    };
+                    session = Some(self.start_session(&frame, &q_actual, c.cause, t));
                 }
             }
-            if self.law.reset(&q_actual, 0).is_err() {
-                self.monitor = None;
-            }
-            // The prediction window also covers the wait for the first sample.
-            self.watchdog.sample(0);
-        } else {
-            let gap = (frame.ipoc - self.last_ipoc) / ms_per_cycle;
-            self.stats.lost += gap.saturating_sub(1);
         }
-        self.last_ipoc = frame.ipoc;
+        if session.is_none() {
+            self.last_ipoc = frame.ipoc;
+        }
+        if frame.delay.is_some() {
+            self.last_delay = frame.delay;
+        }
         let t_ns = self.time_of(frame.ipoc).unwrap_or(0);
         // Deliver the samples that have arrived by now, in arrival order.
         let mut n = 0;
@@ -280,42 +630,194 @@ impl DriverCore {
             self.out.q_command
         };
         let sensor = self.watchdog.state(t_ns);
+        // The robot must be where the commands so far should have brought it.
+        let following = self.following.as_ref().and_then(|f| f.check(&q_actual));
+        let following_error = self.following.as_ref().map_or(f64::NAN, |f| f.error(&q_actual));
+        let late = (self.late_run >= self.cfg.max_late_cycles).then_some(Cause::Late {
+            cycles: self.late_run,
+        });
+        self.late_run = 0;
         let (q_command, verdict) = match self.monitor.as_mut() {
             Some(m) => {
-                if law_failed || sensor == SensorState::Hold {
-                    m.stop(Cause::External);
+                let external = following.or(late).or(if law_failed {
+                    Some(Cause::LawFailed)
+                } else if sensor == SensorState::Hold {
+                    Some(Cause::SensorLost)
+                } else {
+                    None
+                });
+                if let Some(c) = external {
+                    m.stop(c);
                 }
-                m.step(&q_request, self.cycle_ns as f64 * 1e-9)
+                m.step(&q_request, self.cfg.cycle_ns as f64 * 1e-9)
             }
-            None => (self.start, Verdict::Stopping(Cause::External)),
+            None => (self.reference, Verdict::Stopping(Cause::StartPose)),
         };
+        // A robot that adds corrections up (RSI #RELATIVE) is held with zero increments.
+        let relative = matches!(
+            verdict,
+            Verdict::Stopping(Cause::Following { relative: true, .. })
+        );
+        let ak: Joints = if relative {
+            [0.0; DOF]
+        } else {
+            std::array::from_fn(|j| q_command[j] - self.reference[j])
+        };
+        if let Some(f) = self.following.as_mut() {
+            f.advance(&q_command, 1);
+        }
         self.last_command = q_command;
+        self.last_ak = ak;
         let record = CycleRecord {
             k: self.stats.cycles,
             ipoc: frame.ipoc,
             t_ns,
+            robot_delay: frame.delay,
             q_actual,
             q_request,
             q_command,
+            ak,
+            following_error,
             verdict,
             sensor,
             law_failed,
         };
         self.stats.cycles += 1;
-        match self.answer(q_command, frame.ipoc, answer) {
-            Ok(len) => Handled::Answered { len, record },
-            Err(e) => Handled::Ignored(Some(e)),
+        let stop = matches!(verdict, Verdict::Stopping(_)) && self.at_rest();
+        match self.answer(ak, frame.ipoc, stop, answer) {
+            Ok(len) => Handled::Answered {
+                len,
+                record,
+                session,
+                lost,
+            },
+            Err(e) => Handled::Ignored {
+                ipoc: Some(frame.ipoc),
+                why: Ignore::Malformed(e),
+            },
         }
     }
 
-    fn answer(&self, q: Joints, ipoc: u64, buf: &mut [u8]) -> Result<usize, RsiError> {
-        let ak: Joints = std::array::from_fn(|j| q[j] - self.start[j]);
+    /// The first IPOC step of the run fixes or checks the unit.
+    fn handshake(&mut self, step: u64) {
+        self.handshake_done = true;
+        let cycle_ms = (self.cfg.cycle_ns / 1_000_000) as u64;
+        if self.unit.is_none() {
+            self.unit = Some(if step == 1 && cycle_ms != 1 {
+                IpocUnit::Cycle
+            } else {
+                IpocUnit::Ms
+            });
+        }
+        let expected = self.ticks_per_cycle();
+        if step != expected {
+            if let Some(m) = self.monitor.as_mut() {
+                m.stop(Cause::Handshake { step, expected });
+            }
+        }
+    }
+
+    fn classify(&self, frame: &RobotFrame, q_actual: &Joints, tpc: u64) -> Step {
+        if frame.ipoc < self.last_ipoc {
+            return if self.last_ipoc - frame.ipoc <= REORDER_WINDOW * tpc {
+                Step::Reordered
+            } else {
+                Step::Suspect(SessionCause::IpocBack)
+            };
+        }
+        let gap = (frame.ipoc - self.last_ipoc).div_ceil(tpc);
+        if gap < 2 {
+            return Step::Continue { gap };
+        }
+        if let (Some(now), Some(before)) = (frame.delay, self.last_delay) {
+            if now < before {
+                return Step::Suspect(SessionCause::DelayReset);
+            }
+        }
+        if let Some(f) = &self.following {
+            // Where the robot should be after holding the last command through the gap.
+            let mut expect = *f;
+            expect.advance(&self.last_command, gap - 1);
+            if expect.check(q_actual).is_some() {
+                return Step::Suspect(SessionCause::Moved);
+            }
+        }
+        if gap > self.cfg.session_gap_cycles {
+            // The controller counts every unanswered frame; if it did, it is the same session.
+            let counted = match (frame.delay, self.last_delay) {
+                (Some(now), Some(before)) => u64::from(now - before) + 1 >= gap,
+                _ => false,
+            };
+            if !counted {
+                return Step::Suspect(SessionCause::IpocGap(gap));
+            }
+        }
+        Step::Continue { gap }
+    }
+
+    fn start_session(
+        &mut self,
+        frame: &RobotFrame,
+        q_actual: &Joints,
+        cause: SessionCause,
+        t_ns: i64,
+    ) -> SessionStart {
+        let (reference, setpoint) = match (self.cfg.ak_reference, frame.setpoint_joints) {
+            (AkReference::Actual, _) | (_, None) => (*q_actual, false),
+            (_, Some(sp)) => (sp, true),
+        };
+        let first = self.base.is_none();
+        self.base = Some((frame.ipoc, t_ns));
+        self.last_ipoc = frame.ipoc;
+        self.reference = reference;
+        self.last_command = reference;
+        self.last_ak = [0.0; DOF];
+        self.stats.sessions += 1;
+        self.stop_reported = false;
+        let mut monitor = (self.cfg.ak_reference != AkReference::Setpoint || setpoint)
+            .then(|| (self.make_monitor)(&reference).ok())
+            .flatten();
+        if self.law.reset(q_actual, t_ns).is_err() {
+            monitor = None;
+        }
+        self.monitor = monitor;
+        if let Some(f) = self.following.as_mut() {
+            f.reset(q_actual);
+        }
+        if first {
+            // The prediction window also covers the wait for the first sample.
+            self.watchdog.sample(0);
+        }
+        SessionStart {
+            ipoc: frame.ipoc,
+            cause,
+            reference,
+            setpoint,
+        }
+    }
+
+    fn answer(&self, ak: Joints, ipoc: u64, stop: bool, buf: &mut [u8]) -> Result<usize, RsiError> {
         SensorFrame {
-            sen_type: &self.sen_type,
+            sen_type: &self.cfg.sen_type,
             correction: Correction::Axis(ak),
             digital_out: None,
+            stop: if stop {
+                self.cfg.stop_element.as_deref()
+            } else {
+                None
+            },
             ipoc,
         }
         .encode(buf)
     }
+}
+
+/// How a frame relates to the current session.
+enum Step {
+    /// Next in the sequence after `gap` cycles (1: none lost).
+    Continue { gap: u64 },
+    /// Older than the newest.
+    Reordered,
+    /// Possibly a new session.
+    Suspect(SessionCause),
 }

@@ -146,6 +146,9 @@ pub struct SensorFrame<'a> {
     pub correction: Correction,
     /// Digital outputs (`DiO`), if any.
     pub digital_out: Option<u16>,
+    /// A stop element to send as `<name>1</name>` (a BOOL receive element of the controller's
+    /// ETHERNET configuration that ends `RSI_MOVECORR`), if any.
+    pub stop: Option<&'a str>,
     /// The echoed IPOC of the robot frame being answered.
     pub ipoc: u64,
 }
@@ -501,6 +504,8 @@ pub struct DecodedSensorFrame {
     pub correction: Correction,
     /// Digital outputs.
     pub digital_out: Option<u16>,
+    /// Whether a `<Stop>` element with a non-zero value was present.
+    pub stop: bool,
     /// Echoed IPOC.
     pub ipoc: u64,
 }
@@ -518,6 +523,9 @@ impl<'a> SensorFrame<'a> {
             if let Some(d) = self.digital_out {
                 write!(w, "<DiO>{d}</DiO>")?;
             }
+            if let Some(name) = self.stop {
+                write!(w, "<{name}>1</{name}>")?;
+            }
             write!(w, "<IPOC>{}</IPOC></Sen>", self.ipoc)
         })();
         w.finish(r)
@@ -529,6 +537,7 @@ impl<'a> SensorFrame<'a> {
             sen_type: Snippet::new(""),
             correction: Correction::Axis([0.0; DOF]),
             digital_out: None,
+            stop: false,
             ipoc: 0,
         };
         let mut got_ipoc = false;
@@ -552,6 +561,7 @@ impl<'a> SensorFrame<'a> {
                         value: Snippet::new(raw),
                     })?);
                 }
+                "Stop" => out.stop = c.text.is_some_and(|t| t.trim() != "0"),
                 "IPOC" => {
                     if got_ipoc {
                         return Err(RsiError::Repeated { element: "IPOC" });

@@ -2,11 +2,20 @@
 //! to the sender, all within the cycle. Sensor messages ([`crate::sensor_msg`]) arrive on a
 //! second socket and are drained before each robot cycle.
 //!
-//! Datagrams from any address other than the configured robot's are dropped and counted. When
-//! the robot falls silent for `silence` the loop ends cleanly, because there is nobody left to
-//! answer. The caller's `log` callback gets every event; it must not block (push into a bounded
-//! channel and write from another thread). The loop allocates nothing after its sockets are set
-//! up.
+//! - **Source.** Only the configured robot IP and port are accepted; the port is learned from the
+//!   first frame unless configured. Other datagrams are counted as foreign and logged.
+//! - **Signals.** Every socket call is retried on `EINTR`, so Ctrl-C, SIGTERM and
+//!   SIGSTOP/SIGCONT never end the loop; the caller's `stop` flag brakes to rest first.
+//! - **Stalls.** When the driver falls behind (a stall, a long page fault) and finds several
+//!   robot frames queued, only the newest is answered; the older ones are counted as late
+//!   ([`DriverCore::skip_late`]). After `max_late_cycles` late frames in a row the monitor brakes.
+//! - **End.** Robot silence for `silence` (counted from the last accepted frame) ends the loop,
+//!   because there is nobody left to answer; so does a connect timeout, which also fires while
+//!   only foreign traffic arrives. After a stop has braked to rest, the answers carry the stop
+//!   element (if configured) for up to `stop_frames` frames so that RSI_MOVECORR ends.
+//!
+//! The caller's `log` callback gets every event; it must not block (push into a bounded channel
+//! and write from another thread). The loop allocates nothing after its sockets are set up.
 
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,7 +24,7 @@ use std::time::{Duration, Instant};
 use outerloop::control::SensorSample;
 use outerloop::safety::Cause;
 
-use crate::driver::{CycleRecord, DriverCore, Handled};
+use crate::driver::{CycleRecord, DriverCore, Handled, Ignore, IpocUnit, SessionStart};
 use crate::sensor_msg::{SensorMessage, Stamp};
 use crate::{MAX_DATAGRAM, RsiError};
 
@@ -26,40 +35,100 @@ pub struct UdpConfig {
     pub listen: SocketAddr,
     /// The only source address accepted for robot datagrams.
     pub robot_ip: IpAddr,
+    /// The only source port accepted (`None`: learned from the first frame).
+    pub robot_port: Option<u16>,
     /// Address sensor processes send [`SensorMessage`]s to (`None`: no sensor socket).
     pub sensor_listen: Option<SocketAddr>,
-    /// Robot silence after which the loop ends (counted from the first robot frame).
+    /// Robot silence after which the loop ends (counted from the last accepted frame).
     pub silence: Duration,
     /// How long to wait for the first robot frame (`None`: until it comes).
     pub connect_timeout: Option<Duration>,
-    /// Poll the robot socket in a busy loop instead of sleeping in `recv`: saves the wake-up
-    /// latency of every cycle at the price of a whole core (pin the thread to an isolated one).
+    /// Poll the robot socket in a busy loop instead of sleeping: saves the wake-up latency of
+    /// every cycle at the price of a whole core (pin the thread to an isolated one).
     pub busy_poll: bool,
+    /// Frames answered with the stop element after a stop has come to rest, before the loop
+    /// returns (the controller should end RSI_MOVECORR and fall silent before).
+    pub stop_frames: u32,
 }
 
-/// Receives one robot datagram, sleeping in the kernel or polling; a `TimedOut` error after
-/// `timeout` without one.
+/// Retries `f` while it fails with `EINTR` (a signal arrived during the call).
+fn retry<T>(mut f: impl FnMut() -> std::io::Result<T>) -> std::io::Result<T> {
+    loop {
+        match f() {
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            r => return r,
+        }
+    }
+}
+
+/// Receives one datagram from the non-blocking `sock` by `deadline` (`None`: no deadline);
+/// `Ok(None)` at the deadline. Sleeps in the kernel (`poll`) unless `busy_poll`.
 fn receive(
     sock: &UdpSocket,
     buf: &mut [u8],
     busy_poll: bool,
-    timeout: Option<Duration>,
-) -> std::io::Result<(usize, SocketAddr)> {
-    if !busy_poll {
-        sock.set_read_timeout(timeout)?;
-        return sock.recv_from(buf);
-    }
-    let until = timeout.map(|t| Instant::now() + t);
+    deadline: Option<Instant>,
+) -> std::io::Result<Option<(usize, SocketAddr)>> {
     loop {
-        match sock.recv_from(buf) {
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                if until.is_some_and(|u| Instant::now() >= u) {
-                    return Err(std::io::ErrorKind::TimedOut.into());
-                }
-                std::hint::spin_loop();
-            }
-            r => return r,
+        match retry(|| sock.recv_from(buf)) {
+            Ok(x) => return Ok(Some(x)),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(e) => return Err(e),
         }
+        let left = deadline.map(|d| d.saturating_duration_since(Instant::now()));
+        if left.is_some_and(|l| l.is_zero()) {
+            return Ok(None);
+        }
+        if busy_poll {
+            std::hint::spin_loop();
+        } else {
+            readable::wait(sock, left)?;
+        }
+    }
+}
+
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+mod readable {
+    use std::net::UdpSocket;
+    use std::os::fd::AsRawFd;
+    use std::time::Duration;
+
+    /// Sleeps until `sock` is readable or `timeout` passed (a signal also wakes it).
+    pub fn wait(sock: &UdpSocket, timeout: Option<Duration>) -> std::io::Result<()> {
+        let mut fd = libc::pollfd {
+            fd: sock.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = timeout.map(|t| libc::timespec {
+            tv_sec: t.as_secs() as libc::time_t,
+            tv_nsec: t.subsec_nanos() as libc::c_long,
+        });
+        let tp = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
+        // SAFETY: one valid pollfd, a timespec that outlives the call or null, no signal mask.
+        let r = unsafe { libc::ppoll(&mut fd, 1, tp, std::ptr::null()) };
+        if r < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod readable {
+    use std::net::UdpSocket;
+    use std::time::Duration;
+
+    /// Polls in 100 µs naps (no `ppoll` here).
+    pub fn wait(_: &UdpSocket, timeout: Option<Duration>) -> std::io::Result<()> {
+        std::thread::sleep(timeout.map_or(Duration::from_micros(100), |t| {
+            t.min(Duration::from_micros(100))
+        }));
+        Ok(())
     }
 }
 
@@ -68,14 +137,45 @@ fn receive(
 pub enum Event {
     /// An answered cycle and the time from receipt to answer, ns.
     Cycle(CycleRecord, u64),
+    /// A session began (RSI_ON): the reference the corrections count from.
+    Session(SessionStart),
+    /// The IPOC unit, at the handshake.
+    IpocUnit(IpocUnit),
+    /// Robot frames never received before this IPOC.
+    Lost {
+        /// The IPOC after the gap.
+        ipoc: u64,
+        /// Frames missing.
+        frames: u64,
+    },
     /// A repeated IPOC answered again.
-    Repeated,
-    /// A robot datagram refused (malformed or out of order).
-    Ignored(Option<RsiError>),
-    /// A datagram from another address.
-    Rejected(SocketAddr),
+    Repeated {
+        /// The IPOC.
+        ipoc: u64,
+    },
+    /// A robot frame skipped because a newer one was queued (the driver was behind).
+    Late {
+        /// Its IPOC, if it decoded.
+        ipoc: Option<u64>,
+    },
+    /// A robot datagram not answered.
+    Ignored {
+        /// Its IPOC, if it had one.
+        ipoc: Option<u64>,
+        /// Why.
+        why: Ignore,
+    },
+    /// A datagram from another address than the robot's.
+    Foreign(SocketAddr),
     /// A sensor message that did not decode.
     BadSensorMessage(RsiError),
+    /// The monitor began to stop the robot.
+    Stop {
+        /// The IPOC of the cycle.
+        ipoc: u64,
+        /// Why.
+        cause: Cause,
+    },
 }
 
 /// How the loop ended.
@@ -85,6 +185,10 @@ pub enum RunEnd {
     RobotSilent,
     /// The `stop` flag was raised (Ctrl-C, operator); the robot was braked first.
     Stopped,
+    /// A monitor stop braked to rest and the stop element was sent (RSI_MOVECORR ended).
+    Halted,
+    /// No frame from the robot within the connect timeout; the last foreign source seen, if any.
+    NoRobot(Option<SocketAddr>),
 }
 
 /// Runs until robot silence or `stop`. On `stop` the monitor brakes first: the loop keeps
@@ -96,8 +200,7 @@ pub fn run(
     log: &mut dyn FnMut(Event),
 ) -> std::io::Result<RunEnd> {
     let robot = UdpSocket::bind(cfg.listen)?;
-    robot.set_nonblocking(cfg.busy_poll)?;
-    let mut connected = false;
+    robot.set_nonblocking(true)?;
     let sensor = match cfg.sensor_listen {
         Some(a) => {
             let s = UdpSocket::bind(a)?;
@@ -107,34 +210,68 @@ pub fn run(
         None => None,
     };
     let mut rx = [0u8; MAX_DATAGRAM];
+    let mut next = [0u8; MAX_DATAGRAM];
     let mut tx = [0u8; MAX_DATAGRAM];
     let mut sx = [0u8; 512];
+    let mut source: Option<SocketAddr> = cfg.robot_port.map(|p| SocketAddr::new(cfg.robot_ip, p));
+    let mut connected = false;
+    let mut foreign_seen: Option<SocketAddr> = None;
+    let mut unit_logged = false;
+    let accept = |from: &SocketAddr, source: &Option<SocketAddr>| {
+        from.ip() == cfg.robot_ip && source.is_none_or(|s| s.port() == from.port())
+    };
     // Driver time of the last robot frame and when it arrived, to stamp sensor arrivals.
     let mut clock: Option<(i64, Instant)> = None;
-    // While stopping: the previous command and how many cycles we have been braking.
-    let mut braking: Option<([f64; 6], u32)> = None;
+    let connect_deadline = cfg.connect_timeout.map(|t| Instant::now() + t);
+    let mut last_accepted = Instant::now();
+    // Frames answered with the stop element so far.
+    let mut stop_sent = 0u32;
     loop {
-        let timeout = if connected {
-            Some(cfg.silence)
+        let deadline = if connected {
+            Some(last_accepted + cfg.silence)
         } else {
-            cfg.connect_timeout
+            connect_deadline
         };
-        let (n, from) = match receive(&robot, &mut rx, cfg.busy_poll, timeout) {
-            Ok(x) => x,
-            Err(e) if is_timeout(&e) => {
-                core.stop(Cause::External);
-                return Ok(RunEnd::RobotSilent);
-            }
-            Err(e) => return Err(e),
+        let Some((mut n, from)) = receive(&robot, &mut rx, cfg.busy_poll, deadline)? else {
+            core.stop(Cause::RobotSilent);
+            return Ok(if connected {
+                RunEnd::RobotSilent
+            } else {
+                RunEnd::NoRobot(foreign_seen)
+            });
         };
         let received = Instant::now();
-        if from.ip() != cfg.robot_ip {
-            log(Event::Rejected(from));
+        if !accept(&from, &source) {
+            core.count_foreign();
+            foreign_seen = Some(from);
+            log(Event::Foreign(from));
             continue;
         }
+        source.get_or_insert(from);
         connected = true;
+        last_accepted = received;
+        // Behind? Answer only the newest queued frame; the older ones are late.
+        loop {
+            match retry(|| robot.recv_from(&mut next)) {
+                Ok((m, f)) if accept(&f, &source) => {
+                    core.skip_late(&rx[..n]);
+                    log(Event::Late {
+                        ipoc: crate::RobotFrame::decode(&rx[..n]).ok().map(|r| r.ipoc),
+                    });
+                    rx[..m].copy_from_slice(&next[..m]);
+                    n = m;
+                }
+                Ok((_, f)) => {
+                    core.count_foreign();
+                    foreign_seen = Some(f);
+                    log(Event::Foreign(f));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) => return Err(e),
+            }
+        }
         if let Some(s) = &sensor {
-            while let Ok((m, _)) = s.recv_from(&mut sx) {
+            while let Ok((m, _)) = retry(|| s.recv_from(&mut sx)) {
                 match SensorMessage::decode(&sx[..m]) {
                     Ok(msg) => {
                         let arrival = clock.map_or(0, |(t, at)| {
@@ -142,7 +279,7 @@ pub fn run(
                         });
                         let capture = match msg.stamp {
                             Stamp::Age(a) => Some(arrival - a),
-                            Stamp::Ipoc(i) => core.time_of_ipoc_ms(i),
+                            Stamp::Ipoc(i) => core.time_of_ipoc(i),
                         };
                         if let Some(capture_ns) = capture {
                             core.on_sensor(SensorSample {
@@ -158,28 +295,59 @@ pub fn run(
             }
         }
         if stop.load(Ordering::Relaxed) {
-            core.stop(Cause::External);
+            core.stop(Cause::Operator);
         }
         match core.on_robot(&rx[..n], &mut tx) {
-            Handled::Answered { len, record } => {
-                robot.send_to(&tx[..len], from)?;
+            Handled::Answered {
+                len,
+                record,
+                session,
+                lost,
+            } => {
+                retry(|| robot.send_to(&tx[..len], from))?;
                 let took = received.elapsed().as_nanos() as u64;
                 clock = Some((record.t_ns, received));
+                if let Some(s) = session {
+                    log(Event::Session(s));
+                }
+                if lost > 0 {
+                    log(Event::Lost {
+                        ipoc: record.ipoc,
+                        frames: lost,
+                    });
+                }
+                if !unit_logged && let Some(u) = core.ipoc_unit() {
+                    unit_logged = true;
+                    log(Event::IpocUnit(u));
+                }
                 log(Event::Cycle(record, took));
-                if stop.load(Ordering::Relaxed) {
-                    // Return once the braking command has come to rest (or after 1000 cycles).
-                    let (prev, cycles) = braking.unwrap_or((record.q_command, 0));
-                    if (cycles > 0 && prev == record.q_command) || cycles >= 1000 {
+                if let Some(cause) = core.take_stop_cause() {
+                    log(Event::Stop {
+                        ipoc: record.ipoc,
+                        cause,
+                    });
+                }
+                if core.at_rest() {
+                    let operator = stop.load(Ordering::Relaxed);
+                    if core.settings().stop_element.is_some() {
+                        stop_sent += 1;
+                        if stop_sent > cfg.stop_frames {
+                            return Ok(if operator {
+                                RunEnd::Stopped
+                            } else {
+                                RunEnd::Halted
+                            });
+                        }
+                    } else if operator {
                         return Ok(RunEnd::Stopped);
                     }
-                    braking = Some((record.q_command, cycles + 1));
                 }
             }
-            Handled::Repeated { len } => {
-                robot.send_to(&tx[..len], from)?;
-                log(Event::Repeated);
+            Handled::Repeated { len, ipoc } => {
+                retry(|| robot.send_to(&tx[..len], from))?;
+                log(Event::Repeated { ipoc });
             }
-            Handled::Ignored(e) => log(Event::Ignored(e)),
+            Handled::Ignored { ipoc, why } => log(Event::Ignored { ipoc, why }),
         }
     }
 }
@@ -198,11 +366,21 @@ pub fn await_answer(
     deadline: Instant,
     buf: &mut [u8],
 ) -> std::io::Result<Option<[f64; 6]>> {
+    Ok(await_answer_frame(sock, ipoc, deadline, buf)?.map(|(ak, _)| ak))
+}
+
+/// [`await_answer`], also telling whether the answer carried a stop element.
+pub fn await_answer_frame(
+    sock: &UdpSocket,
+    ipoc: u64,
+    deadline: Instant,
+    buf: &mut [u8],
+) -> std::io::Result<Option<([f64; 6], bool)>> {
     let wall_deadline =
         std::time::SystemTime::now() + deadline.saturating_duration_since(Instant::now());
     let answer = |buf: &[u8]| match crate::SensorFrame::decode(buf) {
         Ok(f) if f.ipoc == ipoc => match f.correction {
-            crate::Correction::Axis(ak) => Some(ak),
+            crate::Correction::Axis(ak) => Some((ak, f.stop)),
             _ => None,
         },
         _ => None,
@@ -228,6 +406,7 @@ pub fn await_answer(
                     break Ok(in_time.then_some(ak));
                 }
             }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) if is_timeout(&e) && !draining => {}
             Err(e) if is_timeout(&e) => break Ok(None),
             Err(e) => break Err(e),

@@ -56,6 +56,7 @@ fn golden_sensor_frame_encodes_degrees_and_echoes_ipoc() {
             1.25f64.to_radians(),
         ]),
         digital_out: None,
+        stop: None,
         ipoc: 4_208_163_541,
     };
     let n = f.encode(&mut buf).unwrap();
@@ -73,6 +74,19 @@ fn golden_sensor_frame_encodes_degrees_and_echoes_ipoc() {
         std::str::from_utf8(&buf[..n]).unwrap(),
         r#"<Sen Type="ImFree"><RKorr X="1.000000" Y="-2.000000" Z="0.000000" A="0.000000" B="0.000000" C="0.000000"/><DiO>5</DiO><IPOC>4208163541</IPOC></Sen>"#
     );
+    // The stop element that ends RSI_MOVECORR.
+    let s = SensorFrame {
+        stop: Some("Stop"),
+        ..f
+    };
+    let n = s.encode(&mut buf).unwrap();
+    let text = std::str::from_utf8(&buf[..n]).unwrap();
+    assert!(
+        text.ends_with("<Stop>1</Stop><IPOC>4208163541</IPOC></Sen>"),
+        "{text}"
+    );
+    assert!(SensorFrame::decode(&buf[..n]).unwrap().stop);
+    assert!(!SensorFrame::decode(br#"<Sen Type="x"><Stop>0</Stop><IPOC>1</IPOC></Sen>"#).unwrap().stop);
     assert!(matches!(
         f.encode(&mut [0u8; 40]),
         Err(RsiError::TooLong { capacity: 40 })
@@ -190,6 +204,7 @@ fn round_trips_in_both_directions() {
                     sen_type: "ImFree",
                     correction: Correction::Axis(q),
                     digital_out: Some(d as u16),
+                    stop: None,
                     ipoc,
                 };
                 let n = s.encode(&mut buf).unwrap();
@@ -221,6 +236,7 @@ fn decoding_and_encoding_allocate_nothing() {
                 sen_type: "ImFree",
                 correction: Correction::Axis(f.actual_joints.unwrap()),
                 digital_out: None,
+                stop: Some("Stop"),
                 ipoc: f.ipoc + i,
             };
             let n = s.encode(&mut buf).unwrap();

@@ -6,7 +6,7 @@
 use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
 use outerloop::kinematics::{DOF, Joints};
 use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor, SensorState, SensorWatchdog, Verdict};
-use outerloop_rsi::driver::{DriverCore, Handled, MonitorFactory};
+use outerloop_rsi::driver::{DriverCore, DriverSettings, Handled, MonitorFactory};
 use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, SensorFrame};
 use outerloop_sim::laws::LawSpec;
 use outerloop_sim::runner::Simulation;
@@ -109,9 +109,9 @@ fn trajectory_through_rsi_equals_the_in_process_run() {
         generous(sim.robot.clone()),
         SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
         0,
-        "ImFree",
-        sim.plant.cycle_ns,
-    );
+        DriverSettings::new("ImFree", sim.plant.cycle_ns),
+    )
+    .unwrap();
     let mut through = ThroughRsi {
         core,
         start: None,
@@ -145,9 +145,9 @@ fn drive(
         generous(sim.robot.clone()),
         SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
         0,
-        "ImFree",
-        sim.plant.cycle_ns,
-    );
+        DriverSettings::new("ImFree", sim.plant.cycle_ns),
+    )
+    .unwrap();
     let q0 = sim.q0;
     let mut out = Vec::new();
     let mut rob = [0u8; MAX_DATAGRAM];
@@ -260,7 +260,7 @@ fn sensor_dropout_of_500_ms_predicts_then_brakes_to_hold() {
     assert_eq!(at(1000).sensor, SensorState::Hold);
     assert!(matches!(
         at(1000).verdict,
-        Verdict::Stopping(Cause::External)
+        Verdict::Stopping(Cause::SensorLost)
     ));
     // Once stopped it stays stopped, even after the sensor returns, and comes to rest.
     let last = recs.last().unwrap();

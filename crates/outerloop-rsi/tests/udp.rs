@@ -126,6 +126,8 @@ fn peer(driver: SocketAddr, sensor: SocketAddr, cycle_ms: u64, cycles: u64) -> P
 fn loopback(cycle_ms: u64, cycles: u64, busy_poll: bool) -> (PeerResult, Vec<u64>, u64, RunEnd) {
     let (listen, sensor) = (free_addr(), free_addr());
     let cfg = UdpConfig {
+        robot_port: None,
+        stop_frames: 0,
         listen,
         robot_ip: "127.0.0.1".parse().unwrap(),
         sensor_listen: Some(sensor),

@@ -182,6 +182,16 @@ impl RobotPlant {
         }
     }
 
+    /// Puts the robot at rest at `q` with every internal state there (an operator moved it
+    /// while the interface was off).
+    pub fn rest_at(&mut self, q: &Joints) {
+        self.queue = [*q; MAX_DEAD_TIME + 1];
+        self.filt = *q;
+        self.q = *q;
+        self.v = [0.0; DOF];
+        self.trace = [*q; MAX_SUBSTEPS + 1];
+    }
+
     /// True joint positions now (with deflection, without measurement noise).
     pub fn actual(&self) -> Joints {
         std::array::from_fn(|j| self.q[j] + self.deflection[j])

@@ -490,6 +490,11 @@ impl Stepper<'_> {
         }
     }
 
+    /// Puts the robot at rest at `q` (an operator moved it while the interface was off).
+    pub fn rest_at(&mut self, q: &Joints) {
+        self.plant.rest_at(q);
+    }
+
     /// The controller's input at the current cycle (samples in arrival order).
     pub fn input(&mut self) -> CycleInput<'_> {
         let t_k = self.cycle.at(self.k);

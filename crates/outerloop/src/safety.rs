@@ -90,7 +90,8 @@ impl SafetyLimits {
     }
 }
 
-/// Why the monitor intervened.
+/// Why the monitor intervened. Joints are 1-based (A1..A6), angles in rad, positions in m;
+/// [`std::fmt::Display`] says it as a sentence in the pendant's units (A1..A6, degrees, mm).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Cause {
     /// A requested joint value was NaN or infinite (1-based joint).
@@ -120,6 +121,8 @@ pub enum Cause {
         joint: usize,
         /// Requested correction, rad.
         value: f64,
+        /// The cap, rad.
+        limit: f64,
     },
     /// The requested step exceeded the per-cycle cap.
     Step {
@@ -133,8 +136,107 @@ pub enum Cause {
         /// Joint (1-based).
         joint: usize,
     },
-    /// Stopped by the caller (sensor watchdog, robot silence, operator).
+    /// The robot does not do what was commanded (see [`FollowingMonitor`]).
+    Following {
+        /// Joint (1-based).
+        joint: usize,
+        /// Actual minus expected position, rad.
+        error: f64,
+        /// The tolerance, rad.
+        tolerance: f64,
+        /// The robot moves as if it added each correction to the last one (RSI `#RELATIVE`).
+        relative: bool,
+    },
+    /// The law's sensor has been silent for longer than prediction may bridge.
+    SensorLost,
+    /// The law failed or returned a non-finite command.
+    LawFailed,
+    /// The operator stopped the run (Ctrl-C, SIGTERM).
+    Operator,
+    /// The robot stopped sending.
+    RobotSilent,
+    /// This many robot frames in a row were answered late or not at all (the driver stalled).
+    Late {
+        /// Frames in a row.
+        cycles: u64,
+    },
+    /// The robot's clock does not advance by the configured cycle.
+    Handshake {
+        /// IPOC change per frame seen.
+        step: u64,
+        /// IPOC change per frame expected.
+        expected: u64,
+    },
+    /// The pose the robot started at is outside the robot model's joint limits: nothing may move.
+    StartPose,
+    /// Stopped by the caller for another reason.
     External,
+}
+
+impl std::fmt::Display for Cause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let deg = f64::to_degrees;
+        match *self {
+            Cause::NonFinite { joint } => write!(f, "the law asked for a non-finite value on A{joint}"),
+            Cause::JointLimit { joint, value, limit } => write!(
+                f,
+                "A{joint} would reach {:.3}°, beyond its joint limit of {:.3}°",
+                deg(value),
+                deg(limit)
+            ),
+            Cause::Workspace { axis, value } => write!(
+                f,
+                "the flange would leave the workspace box: {} = {:.1} mm",
+                ["x", "y", "z"][axis.min(2)],
+                value * 1e3
+            ),
+            Cause::TotalCorrection { joint, value, limit } => write!(
+                f,
+                "the correction on A{joint} would be {:.3}° from the start pose, beyond max_total_deg = {:.3}°",
+                deg(value),
+                deg(limit)
+            ),
+            Cause::Step { joint, value } => write!(
+                f,
+                "the law asked A{joint} to move {:.4}° in one cycle (capped at max_step_deg)",
+                deg(value)
+            ),
+            Cause::Dynamics { joint } => {
+                write!(f, "A{joint} was shaped to the speed and acceleration limits")
+            }
+            Cause::Following { joint, error, tolerance, relative } => {
+                write!(
+                    f,
+                    "A{joint} is {:.3}° away from where the commands should have brought it (tolerance {:.3}°)",
+                    deg(error),
+                    deg(tolerance)
+                )?;
+                if relative {
+                    f.write_str(": the robot adds each correction to the last one, as RSI does with #RELATIVE; configure RSI_ON(#ABSOLUTE)")
+                } else {
+                    f.write_str(": a blocked axis, a wrong RSI mode or a wrong loop model")
+                }
+            }
+            Cause::SensorLost => f.write_str(
+                "the sensor has been silent for longer than the watchdog lets prediction bridge",
+            ),
+            Cause::LawFailed => f.write_str("the control law failed or returned a non-finite command"),
+            Cause::Operator => f.write_str("stopped by the operator (Ctrl-C or SIGTERM)"),
+            Cause::RobotSilent => f.write_str("the robot stopped sending"),
+            Cause::Late { cycles } => write!(
+                f,
+                "{cycles} robot frames in a row were not answered in time (the driver stalled)"
+            ),
+            Cause::Handshake { step, expected } => write!(
+                f,
+                "the robot's IPOC advances by {step} per frame, but the configured cycle and IPOC unit expect {expected}: check cycle_ms and ipoc_unit"
+            ),
+            Cause::StartPose => f.write_str(
+                "the robot's start pose is outside the robot model's joint limits (or the monitor could not be built): holding it",
+            ),
+            Cause::External => f.write_str("stopped by the caller"),
+        }
+    }
 }
 
 /// What the monitor did this cycle.
@@ -184,6 +286,11 @@ impl SafetyMonitor {
         self.stopped
     }
 
+    /// Whether the output is at rest (every joint's velocity zero).
+    pub fn at_rest(&self) -> bool {
+        self.out.iter().all(|t| t.v == 0.0)
+    }
+
     /// Stops from outside (watchdog, robot silence, operator).
     pub fn stop(&mut self, cause: Cause) {
         self.stopped.get_or_insert(cause);
@@ -221,13 +328,15 @@ impl SafetyMonitor {
             }
             self.last_request[j] = target;
             let t = &mut self.out[j];
+            // The output, too, moves at most `max_step` per cycle.
+            let v_max = l.max_speed[j].min(l.max_step[j] / dt);
             // A request reachable within the limits passes exactly; otherwise shape it.
             let v_req = (target - t.x) / dt;
-            if v_req.abs() <= l.max_speed[j] && (v_req - t.v).abs() <= l.max_accel[j] * dt {
+            if v_req.abs() <= v_max && (v_req - t.v).abs() <= l.max_accel[j] * dt {
                 t.x = target;
                 t.v = v_req;
             } else {
-                t.step(target, l.max_speed[j], l.max_accel[j], dt);
+                t.step(target, v_max, l.max_accel[j], dt);
                 if verdict == Verdict::Passed {
                     verdict = Verdict::Limited(Cause::Dynamics { joint: j + 1 });
                 }
@@ -258,6 +367,7 @@ impl SafetyMonitor {
                 return Some(Cause::TotalCorrection {
                     joint: j + 1,
                     value: d,
+                    limit: self.limits.max_total[j],
                 });
             }
         }
@@ -271,6 +381,156 @@ impl SafetyMonitor {
             }
         }
         None
+    }
+}
+
+/// Most dead-time cycles a [`FollowingMonitor`] models.
+pub const MAX_FOLLOWING_DEAD_TIME: usize = 32;
+
+/// A lagged copy of a command stream: `q̂(k+1) = q̂(k) + α·(u(k − d) − q̂(k))`.
+#[derive(Debug, Clone, Copy)]
+struct Lagged {
+    q: Joints,
+    queue: [Joints; MAX_FOLLOWING_DEAD_TIME + 1],
+    head: usize,
+}
+
+impl Lagged {
+    fn at(q: &Joints) -> Self {
+        Lagged {
+            q: *q,
+            queue: [*q; MAX_FOLLOWING_DEAD_TIME + 1],
+            head: 0,
+        }
+    }
+
+    fn advance(&mut self, u: &Joints, d: usize, alpha: f64) {
+        self.head = (self.head + 1) % (MAX_FOLLOWING_DEAD_TIME + 1);
+        self.queue[self.head] = *u;
+        let delayed = self.queue[(self.head + MAX_FOLLOWING_DEAD_TIME + 1 - d) % (MAX_FOLLOWING_DEAD_TIME + 1)];
+        for j in 0..DOF {
+            self.q[j] += alpha * (delayed[j] - self.q[j]);
+        }
+    }
+}
+
+/// Following monitor: where the robot should be, given what was commanded, against where it
+/// says it is. It catches a robot that does not execute the commands as absolute positions: RSI
+/// in `#RELATIVE` mode (each correction added to the last: a run-away), a blocked axis, a
+/// wrong interface mode.
+///
+/// The expected position comes from the loop's model ([`crate::feedforward::LagModel`], the
+/// observer model `identify` fits, or a declared one): `q̂(k+1) = q̂(k) + α·(q_c(k − d) − q̂(k))`,
+/// `α = 1 − e^(−T/τ)`. A joint whose `|q_a(k) − q̂(k)|` exceeds its tolerance stops the robot.
+/// Beside it runs the relative hypothesis (`u = q_start + Σ (q_c − q_start)`); the stop cause
+/// says which one explains the robot's motion better, so a driver can answer a robot in
+/// relative mode with zero increments instead of braking corrections it would add up.
+/// Allocation-free.
+#[derive(Debug, Clone, Copy)]
+pub struct FollowingMonitor {
+    dead_time: usize,
+    alpha: f64,
+    tolerance: Joints,
+    start: Joints,
+    absolute: Lagged,
+    relative: Lagged,
+    sum: Joints,
+}
+
+impl FollowingMonitor {
+    /// A monitor for a loop with `model` at cycle `cycle_s`, stopping beyond `tolerance` (rad,
+    /// per joint).
+    pub fn new(model: &crate::feedforward::LagModel, cycle_s: f64, tolerance: Joints) -> Result<Self> {
+        if model.dead_time_cycles > MAX_FOLLOWING_DEAD_TIME {
+            return Err(Error::InvalidValue {
+                field: "dead_time_cycles",
+                value: model.dead_time_cycles as f64,
+                reason: "the following monitor models at most 32 dead-time cycles",
+            });
+        }
+        if !(model.time_constant_s.is_finite() && model.time_constant_s >= 0.0) {
+            return Err(Error::InvalidValue {
+                field: "time_constant",
+                value: model.time_constant_s,
+                reason: "must be finite and ≥ 0",
+            });
+        }
+        if !(cycle_s.is_finite() && cycle_s > 0.0) {
+            return Err(Error::InvalidValue {
+                field: "cycle",
+                value: cycle_s,
+                reason: "must be positive",
+            });
+        }
+        if let Some(t) = tolerance.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+            return Err(Error::InvalidValue {
+                field: "tolerance",
+                value: *t,
+                reason: "every joint's tolerance must be positive and finite",
+            });
+        }
+        let alpha = if model.time_constant_s > 0.0 {
+            1.0 - (-cycle_s / model.time_constant_s).exp()
+        } else {
+            1.0
+        };
+        let z = [0.0; DOF];
+        Ok(FollowingMonitor {
+            dead_time: model.dead_time_cycles,
+            alpha,
+            tolerance,
+            start: z,
+            absolute: Lagged::at(&z),
+            relative: Lagged::at(&z),
+            sum: z,
+        })
+    }
+
+    /// Starts over with the robot at rest at `q` (a new session).
+    pub fn reset(&mut self, q: &Joints) {
+        self.start = *q;
+        self.absolute = Lagged::at(q);
+        self.relative = Lagged::at(q);
+        self.sum = [0.0; DOF];
+    }
+
+    /// Where the robot is expected now, rad.
+    pub fn expected(&self) -> Joints {
+        self.absolute.q
+    }
+
+    /// The largest `|q_actual − expected|` over the joints, rad.
+    pub fn error(&self, q_actual: &Joints) -> f64 {
+        (0..DOF)
+            .map(|j| (q_actual[j] - self.absolute.q[j]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Compares the reported joints with the expectation; the first joint beyond its tolerance.
+    pub fn check(&self, q_actual: &Joints) -> Option<Cause> {
+        let (j, error) = (0..DOF)
+            .map(|j| (j, q_actual[j] - self.absolute.q[j]))
+            .find(|(j, e)| e.abs() > self.tolerance[*j])?;
+        let miss = |m: &Lagged| (0..DOF).map(|i| (q_actual[i] - m.q[i]).abs()).sum::<f64>();
+        Some(Cause::Following {
+            joint: j + 1,
+            error,
+            tolerance: self.tolerance[j],
+            relative: miss(&self.relative) < 0.5 * miss(&self.absolute),
+        })
+    }
+
+    /// The robot holds `q_command` for the next `cycles` cycles (more than 1 when frames were
+    /// lost: the controller keeps the last correction).
+    pub fn advance(&mut self, q_command: &Joints, cycles: u64) {
+        for _ in 0..cycles.min(1000) {
+            for j in 0..DOF {
+                self.sum[j] += q_command[j] - self.start[j];
+            }
+            let u_rel: Joints = std::array::from_fn(|j| self.start[j] + self.sum[j]);
+            self.absolute.advance(q_command, self.dead_time, self.alpha);
+            self.relative.advance(&u_rel, self.dead_time, self.alpha);
+        }
     }
 }
 
@@ -474,5 +734,72 @@ mod tests {
         w.sample(290_000_000);
         assert_eq!(w.state(300_000_000), SensorState::Fresh);
         assert!(SensorWatchdog::new(0, 1).is_err());
+    }
+}
+
+#[cfg(test)]
+mod following_tests {
+    use super::*;
+    use crate::feedforward::LagModel;
+
+    const DT: f64 = 0.012;
+
+    /// A dead-time + lag robot fed `u`, as the monitor models it.
+    fn plant(model: &LagModel) -> impl FnMut(&Joints) -> Joints {
+        let mut l = Lagged::at(&[0.0; DOF]);
+        let alpha = 1.0 - (-DT / model.time_constant_s).exp();
+        let d = model.dead_time_cycles;
+        move |u| {
+            let q = l.q;
+            l.advance(u, d, alpha);
+            q
+        }
+    }
+
+    fn model(d: usize, tau: f64) -> LagModel {
+        LagModel {
+            dead_time_cycles: d,
+            time_constant_s: tau,
+            rms_error_rad: 0.0,
+        }
+    }
+
+    /// A law that commands 2 mrad beyond wherever the robot is (as eq. 6 does with an offset),
+    /// against a robot that adds each correction to the last (RSI #RELATIVE): stopped, and
+    /// recognised as relative, within 10 cycles; the same law on an absolute robot passes.
+    #[test]
+    fn relative_mode_is_caught_and_recognised() {
+        for relative in [true, false] {
+            let m = model(1, 0.07);
+            let mut mon = FollowingMonitor::new(&model(2, 0.06), DT, [0.0175; DOF]).unwrap();
+            mon.reset(&[0.0; DOF]);
+            let mut robot = plant(&m);
+            let mut r = [0.0; DOF];
+            let mut q = robot(&r);
+            let mut caught = None;
+            for k in 0..200 {
+                if let Some(c) = mon.check(&q) {
+                    caught = Some((k, c));
+                    break;
+                }
+                let cmd: Joints = std::array::from_fn(|j| q[j] + 0.002 * (j + 1) as f64);
+                mon.advance(&cmd, 1);
+                if relative {
+                    for j in 0..DOF {
+                        r[j] += cmd[j];
+                    }
+                } else {
+                    r = cmd;
+                }
+                q = robot(&r);
+            }
+            if relative {
+                let (k, c) = caught.expect("relative mode not caught");
+                assert!(k <= 10, "caught at cycle {k}");
+                assert!(matches!(c, Cause::Following { relative: true, .. }), "{c:?}");
+            } else {
+                assert!(caught.is_none(), "{caught:?}");
+            }
+        }
     }
 }

@@ -1,11 +1,19 @@
 //! `outerloop-rsi-peer`: a loopback robot that plays a KUKA controller with RSI for testing the
 //! driver. It runs a scenario's simulated cell (position loop, camera or force sensor,
-//! environment). Every cycle it sends `<Rob>` (AIPos, IPOC, Delay) to the driver, waits for
-//! `<Sen>` until the next cycle is due (judged by the kernel's receive stamp, so that its own
-//! scheduling delays do not count against the driver), and applies `AK` to its start pose. The sensor samples
-//! that arrive in the cycle go as `OLS1` messages to the driver's sensor port. A late or missing
-//! answer keeps the previous correction and is counted; after `--timeout` late answers in a row
-//! the peer stops, like RSI.
+//! environment). Every cycle it sends `<Rob>` (AIPos, ASPos, IPOC, Delay) to the driver, waits
+//! for `<Sen>` until the next cycle is due (judged by the kernel's receive stamp, so that its own
+//! scheduling delays do not count against the driver), and applies `AK` to its session's start
+//! pose. The sensor samples that arrive in the cycle go as `OLS1` messages to the driver's sensor
+//! port. A late or missing answer keeps the previous correction and is counted; after
+//! `--timeout` late answers in a row the peer stops, like RSI.
+//!
+//! Fault switches play what a real controller and its operator do: an RSI restart after the
+//! robot was moved (`--restart-at`), `#RELATIVE` corrections (`--relative`), a spoofed frame
+//! (`--spoof-at`), frames from another port (`--foreign-at`), an IPOC that counts frames
+//! (`--ipoc-unit cycle`), a silent spell in the same session (`--stall-at`). With
+//! `--stop-element` an answer carrying that element set ends the run as RSI_MOVECORR would.
+//! The summary line reports, per run, the largest per-cycle change of the robot's command and
+//! the largest excursion from the first start pose (degrees).
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -17,7 +25,7 @@ use clap::Parser;
 use outerloop::control::SensorSample;
 use outerloop::kinematics::Joints;
 use outerloop_rsi::sensor_msg::{SensorMessage, Stamp};
-use outerloop_rsi::udp::{await_answer, enable_receive_stamps, wait_until};
+use outerloop_rsi::udp::{await_answer_frame, enable_receive_stamps, wait_until};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
 
@@ -46,6 +54,42 @@ struct Args {
     /// Write the trajectory (k, t_s, q_actual, q_command, late) as CSV here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// What one IPOC tick is: `ms` (a KRC) or `cycle` (kuka_experimental's simulator).
+    #[arg(long, default_value = "ms")]
+    ipoc_unit: String,
+    /// Apply AK as increments to the last command (RSI_ON #RELATIVE) instead of absolute.
+    #[arg(long)]
+    relative: bool,
+    /// Do not send ASPos.
+    #[arg(long)]
+    no_aspos: bool,
+    /// Switch RSI off at this cycle for `--restart-gap-ms`, with the robot moved by
+    /// `--restart-move-deg` on A1 meanwhile, then on again (new session: new start pose, Delay 0).
+    #[arg(long)]
+    restart_at: Option<u64>,
+    /// The silent time of the restart, ms.
+    #[arg(long, default_value_t = 500)]
+    restart_gap_ms: u64,
+    /// How far the operator moves A1 while RSI is off, deg.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    restart_move_deg: f64,
+    /// At this cycle send one extra frame, IPOC + 100 cycles and all joints + 5°.
+    #[arg(long)]
+    spoof_at: Option<u64>,
+    /// From this cycle on, for 20 cycles, send an extra frame from another port (IPOC + 50
+    /// cycles); answers to it are counted.
+    #[arg(long)]
+    foreign_at: Option<u64>,
+    /// Fall silent at this cycle for `--stall-ms` without leaving the session (the robot holds
+    /// the last correction; Delay counts the missing answers).
+    #[arg(long)]
+    stall_at: Option<u64>,
+    /// The silent time, ms.
+    #[arg(long, default_value_t = 200)]
+    stall_ms: u64,
+    /// An answer with this element set to 1 ends the run (RSI_MOVECORR returns).
+    #[arg(long)]
+    stop_element: Option<String>,
 }
 
 /// IPOC of the first frame.
@@ -61,6 +105,10 @@ fn main() -> ExitCode {
     }
 }
 
+fn deg(v: f64) -> f64 {
+    v.to_degrees()
+}
+
 fn run(a: Args) -> Result<()> {
     let (scenario, file) = match &a.scenario {
         Some(p) => (Scenario::load(p)?, p.display().to_string()),
@@ -69,9 +117,15 @@ fn run(a: Args) -> Result<()> {
             "<built-in fig5_cable.toml>".to_owned(),
         ),
     };
+    let ipoc_per_cycle_ms = match a.ipoc_unit.as_str() {
+        "ms" => true,
+        "cycle" => false,
+        other => anyhow::bail!("--ipoc-unit {other}: must be ms or cycle"),
+    };
     let built = scenario.build(&file)?;
     let sim = built.sim;
     let cycle_ms = (sim.plant.cycle_ns / 1_000_000) as u64;
+    let ticks = if ipoc_per_cycle_ms { cycle_ms } else { 1 };
     let cycles = a.cycles.unwrap_or(sim.cycles());
     let sensor: Option<SocketAddr> = match a.sensor.as_str() {
         "none" => None,
@@ -79,6 +133,8 @@ fn run(a: Args) -> Result<()> {
     };
     let sock = UdpSocket::bind("127.0.0.1:0").context("robot socket")?;
     enable_receive_stamps(&sock).context("robot socket: kernel receive stamps")?;
+    let other = UdpSocket::bind("127.0.0.1:0").context("second robot socket")?;
+    other.set_nonblocking(true)?;
     let cam = UdpSocket::bind("127.0.0.1:0").context("sensor socket")?;
     let mut out = match &a.out {
         Some(p) => Some(csv::Writer::from_path(p).with_context(|| p.display().to_string())?),
@@ -94,14 +150,49 @@ fn run(a: Args) -> Result<()> {
     }
     let mut stepper = sim.stepper();
     let (mut rob, mut sen, mut msg) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM], [0u8; 256]);
-    let start: Joints = stepper.actual();
+    let first_start: Joints = stepper.actual();
+    let mut start = first_start;
     let mut command = start;
-    let (mut late_total, mut late_run, mut late_sends) = (0u32, 0u32, 0u32);
+    let (mut late_total, mut late_run, mut late_sends, mut delay) = (0u32, 0u32, 0u32, 0u32);
+    let (mut max_step, mut max_excursion) = ([0.0f64; 6], 0.0f64);
+    let (mut foreign_answers, mut sessions, mut stopped_by_element) = (0u32, 1u32, false);
+    let mut session_first = true;
     let period = Duration::from_millis(cycle_ms);
     let t0 = Instant::now();
     let mut samples: Vec<SensorSample> = Vec::with_capacity(64);
+    // Time shift of the wall clock after silent spells, cycles.
+    let mut silent_cycles = 0u64;
+    let mut k_sent = 0u64;
     for k in 0..cycles {
-        let due = t0 + period * k as u32;
+        // RSI off, operator moves the robot, RSI on: a new session.
+        if a.restart_at == Some(k) || a.stall_at == Some(k) {
+            let restart = a.restart_at == Some(k);
+            let gap_ms = if restart { a.restart_gap_ms } else { a.stall_ms };
+            let n = (gap_ms / cycle_ms).max(1);
+            let from = command;
+            let mut to = from;
+            if restart {
+                to[0] += a.restart_move_deg.to_radians();
+            }
+            for _ in 0..n {
+                let _ = stepper.input();
+                stepper.advance(&from);
+            }
+            if restart {
+                // The operator moved the robot; it stands at rest there when RSI comes on.
+                stepper.rest_at(&to);
+                start = to;
+                command = to;
+                delay = 0;
+                sessions += 1;
+                session_first = true;
+            } else {
+                delay += n as u32;
+            }
+            silent_cycles += n;
+            wait_until(t0 + period * (k + silent_cycles) as u32);
+        }
+        let due = t0 + period * (k + silent_cycles) as u32;
         wait_until(due);
         let input = stepper.input();
         let t_k = input.t_ns;
@@ -109,12 +200,16 @@ fn run(a: Args) -> Result<()> {
         samples.clear();
         samples.extend_from_slice(input.samples);
         let q = measured.unwrap_or_else(|| stepper.actual());
+        let ipoc = IPOC0 + (k + silent_cycles) * ticks;
         if let Some(addr) = sensor {
             for s in &samples {
                 // Stamped on the robot's clock, as a camera triggered by the controller would be.
                 let m = SensorMessage {
                     sensor: s.sensor,
-                    stamp: Stamp::Ipoc(IPOC0 as f64 + s.capture_ns as f64 * 1e-6),
+                    stamp: Stamp::Ipoc(
+                        IPOC0 as f64
+                            + s.capture_ns as f64 / sim.plant.cycle_ns as f64 * ticks as f64,
+                    ),
                     reading: s.reading,
                 };
                 // Lost detections are sent too: the driver counts them.
@@ -122,11 +217,34 @@ fn run(a: Args) -> Result<()> {
                 cam.send_to(&msg[..n], addr)?;
             }
         }
-        let ipoc = IPOC0 + k * cycle_ms;
+        if a.spoof_at == Some(k) {
+            let n = RobotFrame {
+                ipoc: ipoc + 100 * ticks,
+                actual_joints: Some(q.map(|v| v + 5f64.to_radians())),
+                delay: Some(delay),
+                ..RobotFrame::default()
+            }
+            .encode(&mut rob)?;
+            sock.send_to(&rob[..n], a.driver)?;
+        }
+        if a.foreign_at.is_some_and(|f| (f..f + 20).contains(&k)) {
+            let n = RobotFrame {
+                ipoc: ipoc + 50 * ticks,
+                actual_joints: Some(q),
+                delay: Some(delay),
+                ..RobotFrame::default()
+            }
+            .encode(&mut rob)?;
+            other.send_to(&rob[..n], a.driver)?;
+        }
+        while let Ok((_, _)) = other.recv_from(&mut sen) {
+            foreign_answers += 1;
+        }
         let n = RobotFrame {
             ipoc,
             actual_joints: Some(q),
-            delay: Some(late_total),
+            setpoint_joints: (!a.no_aspos).then_some(command),
+            delay: Some(delay),
             ..RobotFrame::default()
         }
         .encode(&mut rob)?;
@@ -135,25 +253,48 @@ fn run(a: Args) -> Result<()> {
         // a frame this peer sent late (its own scheduling) is counted apart.
         let sent = Instant::now();
         sock.send_to(&rob[..n], a.driver)?;
+        k_sent += 1;
         if sent > due + period / 4 {
             late_sends += 1;
         }
-        let answer = await_answer(&sock, ipoc, sent + period, &mut sen)?;
+        let answer = await_answer_frame(&sock, ipoc, sent + period, &mut sen)?;
         let got = answer.is_some();
-        if let Some(ak) = answer {
-            command = std::array::from_fn(|j| start[j] + ak[j]);
+        if let Some((ak, stop)) = answer {
+            let before = command;
+            command = if a.relative {
+                std::array::from_fn(|j| command[j] + ak[j])
+            } else {
+                std::array::from_fn(|j| start[j] + ak[j])
+            };
+            if !session_first {
+                for j in 0..6 {
+                    max_step[j] = max_step[j].max(deg((command[j] - before[j]).abs()));
+                }
+            }
+            session_first = false;
+            if stop && a.stop_element.is_some() {
+                stopped_by_element = true;
+            }
+        }
+        for j in 0..6 {
+            max_excursion = max_excursion.max(deg((q[j] - first_start[j]).abs()));
         }
         if got {
             late_run = 0;
         } else {
             late_total += 1;
             late_run += 1;
+            delay += 1;
         }
         if let Some(w) = out.as_mut() {
             let mut r = vec![k.to_string(), format!("{:.6}", t_k as f64 * 1e-9)];
             r.extend(q.iter().chain(&command).map(|v| format!("{v:.12}")));
             r.push(u8::from(!got).to_string());
             w.write_record(&r)?;
+        }
+        if stopped_by_element {
+            eprintln!("RSI_MOVECORR ended by the stop element at cycle {k}");
+            break;
         }
         if late_run >= a.timeout {
             eprintln!(
@@ -168,8 +309,11 @@ fn run(a: Args) -> Result<()> {
         w.flush()?;
     }
     println!(
-        "{cycles} cycles of {cycle_ms} ms, {late_total} late or missing answers; \
-         {late_sends} frames sent more than a quarter cycle late by this peer"
+        "{k_sent} cycles of {cycle_ms} ms, {late_total} late or missing answers; \
+         {late_sends} frames sent more than a quarter cycle late by this peer; \
+         sessions {sessions}; max command step {} deg; max excursion {max_excursion:.3} deg; \
+         foreign answers {foreign_answers}; stopped by element {stopped_by_element}",
+        max_step.map(|v| format!("{v:.4}")).join(" ")
     );
     Ok(())
 }

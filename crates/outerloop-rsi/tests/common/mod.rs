@@ -10,7 +10,7 @@ use outerloop::predict::Hold;
 use outerloop::reference::Fixed;
 use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
 use outerloop::sensing::SensorModel;
-use outerloop_rsi::driver::DriverCore;
+use outerloop_rsi::driver::{DriverCore, DriverSettings};
 
 /// The start (and held) joints.
 pub const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
@@ -48,7 +48,7 @@ pub fn eq6_driver(cycle_ms: u64, watchdog: SensorWatchdog) -> DriverCore {
         Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
         watchdog,
         0,
-        "ImFree",
-        cycle_ms as i64 * 1_000_000,
+        DriverSettings::new("ImFree", cycle_ms as i64 * 1_000_000),
     )
+    .unwrap()
 }
