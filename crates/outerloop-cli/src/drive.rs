@@ -76,7 +76,7 @@ fn default_lag_ms() -> f64 {
     60.0
 }
 fn default_following_tolerance() -> [f64; DOF] {
-    [1.0; DOF]
+    [0.5; DOF]
 }
 
 impl Default for FollowingSection {
@@ -378,57 +378,67 @@ pub fn drive(config: &Path) -> Result<()> {
     let log_path = base.join(&cfg.log.file);
     let (tx, rx) = sync_channel::<Event>(cfg.log.capacity);
     let path = log_path.clone();
-    let writer = std::thread::spawn(move || -> Result<(std::io::BufWriter<std::fs::File>, u64, u64)> {
-        let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
-        let mut w = std::io::BufWriter::new(f);
-        let mut head = "k,ipoc,t_s,compute_us,robot_delay".to_owned();
-        for p in ["q_actual", "q_request", "q_command", "ak"] {
-            for j in 1..=DOF {
-                head.push_str(&format!(",{p}_a{j}_rad"));
-            }
-        }
-        head.push_str(",following_error_rad,verdict,sensor,law_failed");
-        writeln!(w, "{head}")?;
-        let (mut cycles, mut other) = (0u64, 0u64);
-        let mut t_s = 0.0;
-        for e in rx {
-            match e {
-                Event::Cycle(r, ns) => {
-                    cycles += 1;
-                    t_s = r.t_ns as f64 * 1e-9;
-                    write!(
-                        w,
-                        "{},{},{:.6},{:.1},{}",
-                        r.k,
-                        r.ipoc,
-                        t_s,
-                        ns as f64 * 1e-3,
-                        r.robot_delay.map_or(String::new(), |d| d.to_string())
-                    )?;
-                    for v in r.q_actual.iter().chain(&r.q_request).chain(&r.q_command).chain(&r.ak) {
-                        write!(w, ",{v:.9}")?;
-                    }
-                    writeln!(
-                        w,
-                        ",{:.6},\"{:?}\",\"{:?}\",{}",
-                        r.following_error,
-                        r.verdict,
-                        r.sensor,
-                        u8::from(r.law_failed)
-                    )?;
-                }
-                other_event => {
-                    other += 1;
-                    let line = describe(&other_event);
-                    if let Event::Stop { .. } | Event::Session(_) | Event::IpocUnit(_) = other_event {
-                        eprintln!("outerloop drive: t = {t_s:.3} s: {line}");
-                    }
-                    writeln!(w, "# {line}")?;
+    let writer = std::thread::spawn(
+        move || -> Result<(std::io::BufWriter<std::fs::File>, u64, u64)> {
+            let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
+            let mut w = std::io::BufWriter::new(f);
+            let mut head = "k,ipoc,t_s,compute_us,robot_delay".to_owned();
+            for p in ["q_actual", "q_request", "q_command", "ak"] {
+                for j in 1..=DOF {
+                    head.push_str(&format!(",{p}_a{j}_rad"));
                 }
             }
-        }
-        Ok((w, cycles, other))
-    });
+            head.push_str(",following_error_rad,verdict,sensor,law_failed");
+            writeln!(w, "{head}")?;
+            let (mut cycles, mut other) = (0u64, 0u64);
+            let mut t_s = 0.0;
+            for e in rx {
+                match e {
+                    Event::Cycle(r, ns) => {
+                        cycles += 1;
+                        t_s = r.t_ns as f64 * 1e-9;
+                        write!(
+                            w,
+                            "{},{},{:.6},{:.1},{}",
+                            r.k,
+                            r.ipoc,
+                            t_s,
+                            ns as f64 * 1e-3,
+                            r.robot_delay.map_or(String::new(), |d| d.to_string())
+                        )?;
+                        for v in r
+                            .q_actual
+                            .iter()
+                            .chain(&r.q_request)
+                            .chain(&r.q_command)
+                            .chain(&r.ak)
+                        {
+                            write!(w, ",{v:.9}")?;
+                        }
+                        writeln!(
+                            w,
+                            ",{:.6},\"{:?}\",\"{:?}\",{}",
+                            r.following_error,
+                            r.verdict,
+                            r.sensor,
+                            u8::from(r.law_failed)
+                        )?;
+                    }
+                    other_event => {
+                        other += 1;
+                        let line = describe(&other_event);
+                        if let Event::Stop { .. } | Event::Session(_) | Event::IpocUnit(_) =
+                            other_event
+                        {
+                            eprintln!("outerloop drive: t = {t_s:.3} s: {line}");
+                        }
+                        writeln!(w, "# {line}")?;
+                    }
+                }
+            }
+            Ok((w, cycles, other))
+        },
+    );
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -464,7 +474,9 @@ pub fn drive(config: &Path) -> Result<()> {
     let why = match &end {
         Ok(RunEnd::RobotSilent) => "robot silent".to_owned(),
         Ok(RunEnd::Stopped) => "stopped by the operator, robot braked to rest".to_owned(),
-        Ok(RunEnd::Halted) => "stopped by the monitor, robot braked to rest, stop element sent".to_owned(),
+        Ok(RunEnd::Halted) => {
+            "stopped by the monitor, robot braked to rest, stop element sent".to_owned()
+        }
         Ok(RunEnd::NoRobot(None)) => "no frame from the robot within connect_timeout_ms".to_owned(),
         Ok(RunEnd::NoRobot(Some(a))) => format!(
             "no frame from the robot ({}) within connect_timeout_ms; datagrams came from {a} instead: check robot_ip / robot_port",
@@ -540,7 +552,14 @@ fn driver_settings(
     let r = &cfg.rsi;
     let cycle_ns = match r.cycle_ms {
         Some(ms) if ms == 4 || ms == 12 || (1..=100).contains(&ms) => ms as i64 * 1_000_000,
-        Some(ms) => return Err(field_err(file, "rsi.cycle_ms", ms, "must be 1..=100 (RSI: 4 or 12)")),
+        Some(ms) => {
+            return Err(field_err(
+                file,
+                "rsi.cycle_ms",
+                ms,
+                "must be 1..=100 (RSI: 4 or 12)",
+            ));
+        }
         None => {
             eprintln!(
                 "note: {}: rsi.cycle_ms not set; using the scenario's {} ms (write cycle_ms = {} to make it explicit)",
@@ -557,7 +576,12 @@ fn driver_settings(
         "ms" => IpocSetting::Fixed(IpocUnit::Ms),
         "cycle" => IpocSetting::Fixed(IpocUnit::Cycle),
         other => {
-            return Err(field_err(file, "rsi.ipoc_unit", format!("\"{other}\""), "must be \"auto\", \"ms\" or \"cycle\""));
+            return Err(field_err(
+                file,
+                "rsi.ipoc_unit",
+                format!("\"{other}\""),
+                "must be \"auto\", \"ms\" or \"cycle\"",
+            ));
         }
     };
     s.ak_reference = match r.ak_reference.as_str() {
@@ -565,25 +589,53 @@ fn driver_settings(
         "ASPos" => AkReference::Setpoint,
         "AIPos" => AkReference::Actual,
         other => {
-            return Err(field_err(file, "rsi.ak_reference", format!("\"{other}\""), "must be \"auto\", \"ASPos\" or \"AIPos\""));
+            return Err(field_err(
+                file,
+                "rsi.ak_reference",
+                format!("\"{other}\""),
+                "must be \"auto\", \"ASPos\" or \"AIPos\"",
+            ));
         }
     };
-    if !(r.session_gap_ms.is_finite() && r.session_gap_ms >= 2.0 * cycle_ns as f64 * 1e-6 && r.session_gap_ms <= 60_000.0) {
-        return Err(field_err(file, "rsi.session_gap_ms", r.session_gap_ms, "must be between two cycles and 60000 ms"));
+    if !(r.session_gap_ms.is_finite()
+        && r.session_gap_ms >= 2.0 * cycle_ns as f64 * 1e-6
+        && r.session_gap_ms <= 60_000.0)
+    {
+        return Err(field_err(
+            file,
+            "rsi.session_gap_ms",
+            r.session_gap_ms,
+            "must be between two cycles and 60000 ms",
+        ));
     }
     s.session_gap_cycles = (r.session_gap_ms * 1e6 / cycle_ns as f64).floor() as u64;
     if !(1..=100).contains(&r.confirm_frames) {
-        return Err(field_err(file, "rsi.confirm_frames", r.confirm_frames, "must be 1..=100"));
+        return Err(field_err(
+            file,
+            "rsi.confirm_frames",
+            r.confirm_frames,
+            "must be 1..=100",
+        ));
     }
     s.confirm_frames = r.confirm_frames;
     if let Some(name) = &r.stop_element
         && (name.is_empty() || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'))
     {
-        return Err(field_err(file, "rsi.stop_element", format!("\"{name}\""), "must be an XML element name (letters, digits, _)"));
+        return Err(field_err(
+            file,
+            "rsi.stop_element",
+            format!("\"{name}\""),
+            "must be an XML element name (letters, digits, _)",
+        ));
     }
     s.stop_element = r.stop_element.clone();
     if !(1..=10_000).contains(&r.max_late_cycles) {
-        return Err(field_err(file, "rsi.max_late_cycles", r.max_late_cycles, "must be 1..=10000"));
+        return Err(field_err(
+            file,
+            "rsi.max_late_cycles",
+            r.max_late_cycles,
+            "must be 1..=10000",
+        ));
     }
     s.max_late_cycles = r.max_late_cycles;
     let f = &cfg.following;
@@ -591,9 +643,19 @@ fn driver_settings(
         let model = match &f.params {
             Some(p) => {
                 let p = base.join(p);
-                let params = outerloop_sim::inner::InnerLoopParams::load(&p).map_err(|e| anyhow::anyhow!("{}: following.params: {e}", file.display()))?;
+                let params = outerloop_sim::inner::InnerLoopParams::load(&p)
+                    .map_err(|e| anyhow::anyhow!("{}: following.params: {e}", file.display()))?;
                 if (params.cycle_ms - cycle_ns as f64 * 1e-6).abs() > 1e-6 {
-                    return Err(field_err(file, "following.params", p.display(), &format!("identified at {} ms, the drive runs at {} ms", params.cycle_ms, cycle_ns / 1_000_000)));
+                    return Err(field_err(
+                        file,
+                        "following.params",
+                        p.display(),
+                        &format!(
+                            "identified at {} ms, the drive runs at {} ms",
+                            params.cycle_ms,
+                            cycle_ns / 1_000_000
+                        ),
+                    ));
                 }
                 outerloop::feedforward::LagModel {
                     dead_time_cycles: params.observer.dead_time_cycles,
@@ -602,8 +664,14 @@ fn driver_settings(
                 }
             }
             None => {
-                if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms)) {
-                    return Err(field_err(file, "following.time_constant_ms", f.time_constant_ms, "must be 0..=2000"));
+                if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms))
+                {
+                    return Err(field_err(
+                        file,
+                        "following.time_constant_ms",
+                        f.time_constant_ms,
+                        "must be 0..=2000",
+                    ));
                 }
                 outerloop::feedforward::LagModel {
                     dead_time_cycles: f.dead_time_cycles,
@@ -612,11 +680,25 @@ fn driver_settings(
                 }
             }
         };
-        if let Some(t) = f.tolerance_deg.iter().find(|t| !(t.is_finite() && **t > 0.0 && **t <= 90.0)) {
-            return Err(field_err(file, "following.tolerance_deg", t, "every joint's tolerance must be in (0, 90]"));
+        if let Some(t) = f
+            .tolerance_deg
+            .iter()
+            .find(|t| !(t.is_finite() && **t > 0.0 && **t <= 90.0))
+        {
+            return Err(field_err(
+                file,
+                "following.tolerance_deg",
+                t,
+                "every joint's tolerance must be in (0, 90]",
+            ));
         }
         if model.dead_time_cycles > outerloop::safety::MAX_FOLLOWING_DEAD_TIME {
-            return Err(field_err(file, "following.dead_time_cycles", model.dead_time_cycles, "must be ≤ 32"));
+            return Err(field_err(
+                file,
+                "following.dead_time_cycles",
+                model.dead_time_cycles,
+                "must be ≤ 32",
+            ));
         }
         s.following = Some(FollowingSettings {
             model,

@@ -632,7 +632,10 @@ impl DriverCore {
         let sensor = self.watchdog.state(t_ns);
         // The robot must be where the commands so far should have brought it.
         let following = self.following.as_ref().and_then(|f| f.check(&q_actual));
-        let following_error = self.following.as_ref().map_or(f64::NAN, |f| f.error(&q_actual));
+        let following_error = self
+            .following
+            .as_ref()
+            .map_or(f64::NAN, |f| f.error(&q_actual));
         let late = (self.late_run >= self.cfg.max_late_cycles).then_some(Cause::Late {
             cycles: self.late_run,
         });

@@ -105,7 +105,9 @@ mod readable {
             tv_sec: t.as_secs() as libc::time_t,
             tv_nsec: t.subsec_nanos() as libc::c_long,
         });
-        let tp = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
+        let tp = ts
+            .as_ref()
+            .map_or(std::ptr::null(), |t| t as *const libc::timespec);
         // SAFETY: one valid pollfd, a timespec that outlives the call or null, no signal mask.
         let r = unsafe { libc::ppoll(&mut fd, 1, tp, std::ptr::null()) };
         if r < 0 {
@@ -234,10 +236,14 @@ pub fn run(
         };
         let Some((mut n, from)) = receive(&robot, &mut rx, cfg.busy_poll, deadline)? else {
             core.stop(Cause::RobotSilent);
-            return Ok(if connected {
-                RunEnd::RobotSilent
-            } else {
+            return Ok(if !connected {
                 RunEnd::NoRobot(foreign_seen)
+            } else if stop.load(Ordering::Relaxed) {
+                RunEnd::Stopped
+            } else if stop_sent > 0 {
+                RunEnd::Halted
+            } else {
+                RunEnd::RobotSilent
             });
         };
         let received = Instant::now();

@@ -86,7 +86,11 @@ fn golden_sensor_frame_encodes_degrees_and_echoes_ipoc() {
         "{text}"
     );
     assert!(SensorFrame::decode(&buf[..n]).unwrap().stop);
-    assert!(!SensorFrame::decode(br#"<Sen Type="x"><Stop>0</Stop><IPOC>1</IPOC></Sen>"#).unwrap().stop);
+    assert!(
+        !SensorFrame::decode(br#"<Sen Type="x"><Stop>0</Stop><IPOC>1</IPOC></Sen>"#)
+            .unwrap()
+            .stop
+    );
     assert!(matches!(
         f.encode(&mut [0u8; 40]),
         Err(RsiError::TooLong { capacity: 40 })

@@ -407,7 +407,8 @@ impl Lagged {
     fn advance(&mut self, u: &Joints, d: usize, alpha: f64) {
         self.head = (self.head + 1) % (MAX_FOLLOWING_DEAD_TIME + 1);
         self.queue[self.head] = *u;
-        let delayed = self.queue[(self.head + MAX_FOLLOWING_DEAD_TIME + 1 - d) % (MAX_FOLLOWING_DEAD_TIME + 1)];
+        let delayed = self.queue
+            [(self.head + MAX_FOLLOWING_DEAD_TIME + 1 - d) % (MAX_FOLLOWING_DEAD_TIME + 1)];
         for j in 0..DOF {
             self.q[j] += alpha * (delayed[j] - self.q[j]);
         }
@@ -440,7 +441,11 @@ pub struct FollowingMonitor {
 impl FollowingMonitor {
     /// A monitor for a loop with `model` at cycle `cycle_s`, stopping beyond `tolerance` (rad,
     /// per joint).
-    pub fn new(model: &crate::feedforward::LagModel, cycle_s: f64, tolerance: Joints) -> Result<Self> {
+    pub fn new(
+        model: &crate::feedforward::LagModel,
+        cycle_s: f64,
+        tolerance: Joints,
+    ) -> Result<Self> {
         if model.dead_time_cycles > MAX_FOLLOWING_DEAD_TIME {
             return Err(Error::InvalidValue {
                 field: "dead_time_cycles",
@@ -796,7 +801,10 @@ mod following_tests {
             if relative {
                 let (k, c) = caught.expect("relative mode not caught");
                 assert!(k <= 10, "caught at cycle {k}");
-                assert!(matches!(c, Cause::Following { relative: true, .. }), "{c:?}");
+                assert!(
+                    matches!(c, Cause::Following { relative: true, .. }),
+                    "{c:?}"
+                );
             } else {
                 assert!(caught.is_none(), "{caught:?}");
             }

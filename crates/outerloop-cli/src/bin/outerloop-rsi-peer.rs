@@ -167,7 +167,11 @@ fn run(a: Args) -> Result<()> {
         // RSI off, operator moves the robot, RSI on: a new session.
         if a.restart_at == Some(k) || a.stall_at == Some(k) {
             let restart = a.restart_at == Some(k);
-            let gap_ms = if restart { a.restart_gap_ms } else { a.stall_ms };
+            let gap_ms = if restart {
+                a.restart_gap_ms
+            } else {
+                a.stall_ms
+            };
             let n = (gap_ms / cycle_ms).max(1);
             let from = command;
             let mut to = from;

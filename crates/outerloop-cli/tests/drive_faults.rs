@@ -1,0 +1,470 @@
+//! `outerloop drive` against `outerloop-rsi-peer` with the peer's fault switches and signals
+//! sent to the driver: what a real KUKA controller and its operator do. Each run is the Fig. 5
+//! cell at 12 ms over loopback UDP; the runs are serialised so that timing on a 2-core machine
+//! stays honest.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::Duration;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+const IPOC0: u64 = 1_000_000;
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("outerloop-faults-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn free() -> std::net::SocketAddr {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// The Fig. 5 cell without its laws, `duration_s` long, with eq. 6.
+fn cell(dir: &Path, duration_s: f64) {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    ))
+    .unwrap();
+    let head = base.split("[[law]]").next().unwrap().replace(
+        "duration_s = 30.0",
+        &format!("duration_s = {duration_s:.1}"),
+    );
+    std::fs::write(
+        dir.join("cell.toml"),
+        format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
+    )
+    .unwrap();
+}
+
+struct Run {
+    drive: Output,
+    peer: Output,
+    log: String,
+}
+
+impl Run {
+    fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.drive.stderr).into_owned()
+    }
+    fn stdout(&self) -> String {
+        String::from_utf8_lossy(&self.drive.stdout).into_owned()
+    }
+    fn peer_out(&self) -> String {
+        String::from_utf8_lossy(&self.peer.stdout).into_owned()
+    }
+    /// A number after `key` in the peer's summary line.
+    fn peer_value(&self, key: &str) -> f64 {
+        let s = self.peer_out();
+        let rest = &s[s.find(key).unwrap_or_else(|| panic!("{key} in {s}")) + key.len()..];
+        rest.split_whitespace()
+            .next()
+            .unwrap()
+            .trim_end_matches(';')
+            .parse()
+            .unwrap()
+    }
+    /// The peer's largest per-cycle command change per joint, deg.
+    fn peer_steps(&self) -> Vec<f64> {
+        let s = self.peer_out();
+        let rest = &s[s.find("max command step ").unwrap() + 17..];
+        rest.split(" deg")
+            .next()
+            .unwrap()
+            .split(' ')
+            .map(|v| v.parse().unwrap())
+            .collect()
+    }
+    /// A count from the driver's end line (`N name`).
+    fn count(&self, name: &str) -> u64 {
+        let s = self.stdout();
+        let i = s
+            .find(&format!(" {name}"))
+            .unwrap_or_else(|| panic!("{name} in {s}"));
+        s[..i].rsplit(' ').next().unwrap().parse().unwrap()
+    }
+    fn cycles(&self) -> Vec<Vec<String>> {
+        self.log
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .skip(1)
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect()
+    }
+}
+
+const LIMITS: &str = r#"[limits]
+max_step_deg = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
+max_total_deg = [70.0, 20.0, 20.0, 30.0, 30.0, 30.0]
+speed_fraction = 0.5
+accel_time_s = 0.2
+workspace_min_mm = [-1500.0, -1500.0, 200.0]
+workspace_max_mm = [1500.0, 1500.0, 1500.0]
+"#;
+
+/// Starts the driver with `rsi_extra` lines in `[rsi]` and `extra` sections.
+fn start_drive(
+    dir: &Path,
+    rsi_extra: &str,
+    patch: &dyn Fn(String) -> String,
+) -> (Child, std::net::SocketAddr) {
+    let (robot, sensor) = (free(), free());
+    std::fs::write(
+        dir.join("drive.toml"),
+        patch(format!(
+            r#"scenario = "cell.toml"
+law = "eq6"
+[rsi]
+listen = "{robot}"
+robot_ip = "127.0.0.1"
+sensor_listen = "{sensor}"
+sen_type = "ImFree"
+cycle_ms = 12
+silence_ms = 1000
+connect_timeout_ms = 20000
+{rsi_extra}
+{LIMITS}
+[watchdog]
+expected_ms = 40.0
+predict_ms = 500.0
+[log]
+file = "drive-log.csv"
+capacity = 100000
+"#
+        )),
+    )
+    .unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_outerloop"))
+        .current_dir(dir)
+        .args(["drive", "drive.toml"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    // The sensor port is in the config; the peer needs both.
+    (child, robot)
+}
+
+fn sensor_of(dir: &Path) -> String {
+    let t = std::fs::read_to_string(dir.join("drive.toml")).unwrap();
+    let l = t.lines().find(|l| l.starts_with("sensor_listen")).unwrap();
+    l.split('"').nth(1).unwrap().to_owned()
+}
+
+fn peer(dir: &Path, robot: std::net::SocketAddr, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
+        .current_dir(dir)
+        .args([
+            "cell.toml",
+            "--driver",
+            &robot.to_string(),
+            "--sensor",
+            &sensor_of(dir),
+        ])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// One run: driver, then the peer with `args`; `during` acts on the driver's process while
+/// the peer runs.
+fn run(name: &str, rsi_extra: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {
+    run_patched(name, rsi_extra, &|t| t, args, during)
+}
+
+fn run_patched(
+    name: &str,
+    rsi_extra: &str,
+    patch: &dyn Fn(String) -> String,
+    args: &[&str],
+    during: impl FnOnce(u32),
+) -> Run {
+    let dir = temp(name);
+    cell(&dir, 6.0);
+    let (drive, robot) = start_drive(&dir, rsi_extra, patch);
+    let p = peer(&dir, robot, args);
+    during(drive.id());
+    let peer = p.wait_with_output().unwrap();
+    let drive = drive.wait_with_output().unwrap();
+    let log = std::fs::read_to_string(dir.join("drive-log.csv")).unwrap_or_default();
+    let r = Run { drive, peer, log };
+    assert!(
+        r.peer.status.success(),
+        "peer: {}",
+        String::from_utf8_lossy(&r.peer.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    r
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY-free: the `kill` command.
+    let name = match sig {
+        2 => "INT",
+        15 => "TERM",
+        19 => "STOP",
+        18 => "CONT",
+        _ => unreachable!(),
+    };
+    assert!(
+        Command::new("kill")
+            .args([&format!("-{name}"), &pid.to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+}
+
+fn steps_within_limits(r: &Run) {
+    let limit = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0];
+    for (j, s) in r.peer_steps().iter().enumerate() {
+        assert!(
+            *s <= limit[j] + 1e-6,
+            "A{}: {s}° per cycle; {}",
+            j + 1,
+            r.peer_out()
+        );
+    }
+}
+
+#[test]
+fn restart_with_the_robot_moved_30_degrees_re_anchors_without_a_jump() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for (gap, moved) in [("200", "30"), ("200", "-30"), ("300", "0")] {
+        let r = run(
+            "restart",
+            "",
+            &[
+                "--cycles",
+                "450",
+                "--restart-at",
+                "150",
+                "--restart-gap-ms",
+                gap,
+                "--restart-move-deg",
+                moved,
+            ],
+            |_| {},
+        );
+        assert!(r.drive.status.success(), "{}", r.stderr());
+        assert_eq!(r.count("session(s)"), 2, "{}", r.stdout());
+        steps_within_limits(&r);
+        assert!(r.log.contains("session start ("), "{}", r.log);
+        // Not adopted from one frame: a few frames were rejected first.
+        assert!(r.count("rejected") >= 3, "{}", r.stdout());
+    }
+}
+
+#[test]
+fn relative_mode_is_stopped_within_10_cycles_and_held_with_zero_increments() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run("relative", "", &["--cycles", "300", "--relative"], |_| {});
+    let stop = r
+        .log
+        .lines()
+        .find(|l| l.contains("stop: A"))
+        .unwrap_or_else(|| panic!("no stop in the log: {}", r.stderr()));
+    let ipoc: u64 = stop
+        .trim_start_matches("# ipoc=")
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(ipoc <= IPOC0 + 10 * 12, "{stop}");
+    assert!(stop.contains("#RELATIVE"), "{stop}");
+    // The console says it as a sentence.
+    assert!(
+        r.stderr().contains("configure RSI_ON(#ABSOLUTE)"),
+        "{}",
+        r.stderr()
+    );
+    // The excursion stays inside the smallest total-correction cap (20°).
+    let excursion = r.peer_value("max excursion ");
+    assert!(excursion < 20.0, "{}", r.peer_out());
+    // After the stop every answer carries zero increments.
+    let head: Vec<&str> = r
+        .log
+        .lines()
+        .find(|l| !l.starts_with('#'))
+        .unwrap()
+        .split(',')
+        .collect();
+    let ak_a1 = head.iter().position(|h| *h == "ak_a1_rad").unwrap();
+    let last = r.cycles().pop().unwrap();
+    assert!(
+        last[ak_a1..ak_a1 + 6]
+            .iter()
+            .all(|v| v.parse::<f64>().unwrap() == 0.0),
+        "{last:?}"
+    );
+}
+
+#[test]
+fn a_spoofed_frame_and_frames_from_another_port_are_rejected() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run(
+        "spoof",
+        "",
+        &[
+            "--cycles",
+            "300",
+            "--spoof-at",
+            "100",
+            "--foreign-at",
+            "150",
+        ],
+        |_| {},
+    );
+    assert!(r.drive.status.success(), "{}", r.stderr());
+    assert_eq!(r.count("session(s)"), 1, "{}", r.stdout());
+    assert!(r.count("rejected") >= 1, "{}", r.stdout());
+    assert_eq!(r.count("foreign"), 20, "{}", r.stdout());
+    assert_eq!(r.peer_value("foreign answers "), 0.0, "{}", r.peer_out());
+    // Every genuine frame answered, no stop.
+    assert!(r.cycles().len() >= 295, "{}", r.stdout());
+    assert!(!r.log.contains("stop: A"), "{}", r.stderr());
+}
+
+#[test]
+fn an_ipoc_counting_frames_is_detected_and_time_runs_right() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run(
+        "count",
+        "",
+        &["--cycles", "250", "--ipoc-unit", "cycle"],
+        |_| {},
+    );
+    assert!(r.stderr().contains("IPOC unit Cycle"), "{}", r.stderr());
+    let rows = r.cycles();
+    let last_t: f64 = rows.last().unwrap()[2].parse().unwrap();
+    assert!((last_t - 249.0 * 0.012).abs() < 1e-6, "{last_t}");
+    // Configured as ms, the same robot is refused at the handshake.
+    let r = run(
+        "count-ms",
+        "ipoc_unit = \"ms\"",
+        &["--cycles", "100", "--ipoc-unit", "cycle"],
+        |_| {},
+    );
+    assert!(
+        r.stderr().contains("IPOC advances by 1 per frame"),
+        "{}",
+        r.stderr()
+    );
+}
+
+#[test]
+fn silence_within_the_session_is_bridged_and_counted() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run(
+        "stall",
+        "",
+        &["--cycles", "300", "--stall-at", "100", "--stall-ms", "240"],
+        |_| {},
+    );
+    assert!(r.drive.status.success(), "{}", r.stderr());
+    assert_eq!(r.count("session(s)"), 1, "{}", r.stdout());
+    assert_eq!(r.count("lost"), 20, "{}", r.stdout());
+    assert!(r.log.contains("lost 20 frame(s)"), "{}", r.log);
+    steps_within_limits(&r);
+}
+
+#[test]
+fn ctrl_c_and_sigterm_brake_to_rest_and_the_stop_element_ends_movecorr() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for sig in [2, 15] {
+        let r = run(
+            "sigint",
+            "stop_element = \"Stop\"",
+            &["--cycles", "600", "--stop-element", "Stop"],
+            |pid| {
+                std::thread::sleep(Duration::from_millis(2500));
+                signal(pid, sig);
+            },
+        );
+        assert!(r.drive.status.success(), "{} {}", r.stdout(), r.stderr());
+        assert!(
+            r.stdout().contains("stopped by the operator"),
+            "{}",
+            r.stdout()
+        );
+        assert!(r.log.contains("stop: stopped by the operator"), "{}", r.log);
+        let braking = r
+            .cycles()
+            .iter()
+            .filter(|c| c.iter().any(|v| v.contains("Operator")))
+            .count();
+        assert!(braking >= 2, "{braking} braking cycles");
+        assert!(
+            r.peer_out().contains("stopped by element true"),
+            "{}",
+            r.peer_out()
+        );
+        steps_within_limits(&r);
+    }
+}
+
+#[test]
+fn sigstop_and_sigcont_do_not_end_the_run() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run("sigstop", "", &["--cycles", "400"], |pid| {
+        std::thread::sleep(Duration::from_millis(1500));
+        signal(pid, 19);
+        std::thread::sleep(Duration::from_millis(150));
+        signal(pid, 18);
+    });
+    assert!(r.drive.status.success(), "{} {}", r.stdout(), r.stderr());
+    assert!(!r.stdout().contains("socket error"), "{}", r.stdout());
+    assert!(r.count("late") >= 5, "{}", r.stdout());
+    assert_eq!(r.count("session(s)"), 1, "{}", r.stdout());
+    steps_within_limits(&r);
+}
+
+#[test]
+fn a_wrong_robot_ip_times_out_naming_the_source_seen() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp("wrong-ip");
+    cell(&dir, 6.0);
+    let (drive, robot) = start_drive(&dir, "", &|t| {
+        t.replace("robot_ip = \"127.0.0.1\"", "robot_ip = \"127.0.0.2\"")
+            .replace("connect_timeout_ms = 20000", "connect_timeout_ms = 1500")
+    });
+    let mut p = peer(&dir, robot, &["--cycles", "300", "--timeout", "1000"]);
+    let out = drive.wait_with_output().unwrap();
+    let _ = p.kill();
+    let _ = p.wait();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("datagrams came from 127.0.0.1:"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_start_pose_beyond_the_total_cap_is_said_as_a_sentence() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // A1 may move only 5° from the start: the Fig. 5 sweep needs 60°.
+    let r = run_patched(
+        "cap",
+        "",
+        &|t| t.replace("max_total_deg = [70.0,", "max_total_deg = [5.0,"),
+        &["--cycles", "300"],
+        |_| {},
+    );
+    let err = r.stderr();
+    assert!(
+        err.contains("the correction on A1 would be")
+            && err.contains("beyond max_total_deg = 5.000°"),
+        "{err}"
+    );
+    steps_within_limits(&r);
+}
