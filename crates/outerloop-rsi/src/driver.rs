@@ -229,7 +229,9 @@ pub enum Ignore {
     Rejected,
 }
 
-/// What [`DriverCore::on_robot`] did with a datagram.
+/// What [`DriverCore::on_robot`] did with a datagram. (The record is kept inline: boxing it
+/// would allocate in the cycle.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Handled {
     /// Answered a new cycle: `len` bytes of answer in the buffer.
@@ -713,10 +715,10 @@ impl DriverCore {
             });
         }
         let expected = self.ticks_per_cycle();
-        if step != expected {
-            if let Some(m) = self.monitor.as_mut() {
-                m.stop(Cause::Handshake { step, expected });
-            }
+        if step != expected
+            && let Some(m) = self.monitor.as_mut()
+        {
+            m.stop(Cause::Handshake { step, expected });
         }
     }
 
@@ -732,10 +734,10 @@ impl DriverCore {
         if gap < 2 {
             return Step::Continue { gap };
         }
-        if let (Some(now), Some(before)) = (frame.delay, self.last_delay) {
-            if now < before {
-                return Step::Suspect(SessionCause::DelayReset);
-            }
+        if let (Some(now), Some(before)) = (frame.delay, self.last_delay)
+            && now < before
+        {
+            return Step::Suspect(SessionCause::DelayReset);
         }
         if let Some(f) = &self.following {
             // Where the robot should be after holding the last command through the gap.

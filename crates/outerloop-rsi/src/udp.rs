@@ -134,7 +134,8 @@ mod readable {
     }
 }
 
-/// One thing that happened, for the log.
+/// One thing that happened, for the log. (Records inline: boxing would allocate in the cycle.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
     /// An answered cycle and the time from receipt to answer, ns.

@@ -6,11 +6,14 @@
 use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
 use outerloop::kinematics::{DOF, Joints};
 use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor, SensorState, SensorWatchdog, Verdict};
-use outerloop_rsi::driver::{DriverCore, DriverSettings, Handled, MonitorFactory};
+use outerloop_rsi::driver::{CycleRecord, DriverCore, DriverSettings, Handled, MonitorFactory};
 use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, SensorFrame};
 use outerloop_sim::laws::LawSpec;
 use outerloop_sim::runner::Simulation;
 use outerloop_sim::scenario::Scenario;
+
+#[path = "../../outerloop/tests/common/alloc.rs"]
+mod alloc;
 
 const IPOC0: u64 = 4_208_163_541;
 
@@ -272,4 +275,180 @@ fn sensor_dropout_of_500_ms_predicts_then_brakes_to_hold() {
             .zip(&prev.q_command)
             .all(|(a, b)| (a - b).abs() < 1e-12)
     );
+}
+
+/// Settings with the following monitor on (the KRC1 loop's dead time and an approximate lag).
+fn watched(cycle_ns: i64) -> DriverSettings {
+    let mut cfg = DriverSettings::new("ImFree", cycle_ns);
+    cfg.following = Some(outerloop_rsi::driver::FollowingSettings {
+        model: outerloop::feedforward::LagModel {
+            dead_time_cycles: 2,
+            time_constant_s: 0.06,
+            rms_error_rad: 0.0,
+        },
+        tolerance: [0.5f64.to_radians(); DOF],
+    });
+    cfg
+}
+
+/// The simulated robot through the codec and the core, frames built by `frame` from
+/// (k, q_actual, reference of the session); returns the records. `restart_at`: the robot's
+/// session restarts there after 30 silent cycles with A1 moved by 30° (IPOC continues).
+fn session_run(
+    cycles: u64,
+    restart_at: Option<u64>,
+    relative: bool,
+) -> (DriverCore, Vec<CycleRecord>, Vec<Joints>) {
+    let (s, sim, r) = scenario(cycles as f64 * 0.012);
+    let robot = sim.robot.clone();
+    // The example drive config's limits (half the robot's speed, 0.2 s to reach it).
+    let limits = SafetyLimits {
+        max_step: [0.5f64.to_radians(); DOF],
+        max_total: [70f64.to_radians(); DOF],
+        max_speed: robot.max_speed.map(|v| 0.5 * v),
+        max_accel: robot.max_speed.map(|v| 0.5 * v / 0.2),
+        workspace_min: [-3.0; 3],
+        workspace_max: [3.0; 3],
+    };
+    let mut core = DriverCore::new(
+        law(&s, &sim, r),
+        Box::new(move |q0: &Joints| SafetyMonitor::new(robot.clone(), limits, q0)),
+        SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
+        0,
+        watched(sim.plant.cycle_ns),
+    )
+    .unwrap();
+    let mut stepper = sim.stepper();
+    let mut start = stepper.actual();
+    let mut command = start;
+    let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+    let mut recs = Vec::new();
+    let mut commands = Vec::new();
+    let mut shift = 0;
+    for k in 0..cycles {
+        if restart_at == Some(k) {
+            for _ in 0..30 {
+                let _ = stepper.input();
+                stepper.advance(&command);
+            }
+            let mut to = command;
+            to[0] += 30f64.to_radians();
+            stepper.rest_at(&to);
+            start = to;
+            command = to;
+            shift += 30;
+        }
+        let input = stepper.input();
+        for smp in input.samples {
+            core.on_sensor(*smp);
+        }
+        let q = input.q_actual.unwrap();
+        let n = RobotFrame {
+            ipoc: IPOC0 + (k + shift) * 12,
+            actual_joints: Some(q),
+            setpoint_joints: Some(command),
+            ..RobotFrame::default()
+        }
+        .encode(&mut rob)
+        .unwrap();
+        if let Handled::Answered { len, record, .. } = core.on_robot(&rob[..n], &mut sen) {
+            let Correction::Axis(ak) = SensorFrame::decode(&sen[..len]).unwrap().correction else {
+                panic!()
+            };
+            command = if relative {
+                std::array::from_fn(|j| command[j] + ak[j])
+            } else {
+                std::array::from_fn(|j| start[j] + ak[j])
+            };
+            recs.push(record);
+        }
+        commands.push(command);
+        stepper.advance(&command);
+    }
+    (core, recs, commands)
+}
+
+#[test]
+fn a_restarted_session_with_the_robot_moved_is_re_anchored_and_ramps_in() {
+    let (core, recs, commands) = session_run(400, Some(150), false);
+    assert_eq!(core.stats().sessions, 2, "{:?}", core.stats());
+    assert_eq!(core.stats().rejected, 3, "{:?}", core.stats());
+    // The robot's command never moves by more than the monitor's step cap in one cycle,
+    // except across the operator's own 30° move.
+    let worst = commands
+        .windows(2)
+        .enumerate()
+        .filter(|(k, _)| *k + 1 != 150)
+        .map(|(_, w)| (w[1][0] - w[0][0]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst <= 0.5f64.to_radians() + 1e-9,
+        "largest A1 step {worst} rad"
+    );
+    let stop = recs
+        .iter()
+        .find(|r| matches!(r.verdict, Verdict::Stopping(_)));
+    assert!(stop.is_none(), "{stop:?}");
+}
+
+#[test]
+fn relative_mode_is_caught_by_the_following_monitor_in_process() {
+    let (_, recs, _) = session_run(60, None, true);
+    let k = recs
+        .iter()
+        .position(|r| {
+            matches!(
+                r.verdict,
+                Verdict::Stopping(Cause::Following { relative: true, .. })
+            )
+        })
+        .expect("not caught");
+    assert!(k <= 10, "caught at cycle {k}");
+    // The same law on an absolute robot passes the monitor.
+    let (_, recs, _) = session_run(400, None, false);
+    assert!(
+        recs.iter()
+            .all(|r| !matches!(r.verdict, Verdict::Stopping(_)))
+    );
+    let worst = recs.iter().map(|r| r.following_error).fold(0.0, f64::max);
+    assert!(worst < 0.5f64.to_radians(), "following error {worst}");
+}
+
+#[test]
+fn the_driver_cycle_allocates_nothing() {
+    let (s, sim, r) = scenario(1.0);
+    let mut core = DriverCore::new(
+        law(&s, &sim, r),
+        generous(sim.robot.clone()),
+        SensorWatchdog::new(30_000_000, 300_000_000).unwrap(),
+        0,
+        watched(sim.plant.cycle_ns),
+    )
+    .unwrap();
+    let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+    let frame = |k: u64, rob: &mut [u8]| {
+        RobotFrame {
+            ipoc: IPOC0 + k * 12,
+            actual_joints: Some(sim.q0),
+            setpoint_joints: Some(sim.q0),
+            delay: Some(0),
+            ..RobotFrame::default()
+        }
+        .encode(rob)
+        .unwrap()
+    };
+    for k in 0..10 {
+        let n = frame(k, &mut rob);
+        core.on_robot(&rob[..n], &mut sen);
+    }
+    let (allocs, ()) = alloc::allocations(|| {
+        for k in 10..300 {
+            let n = frame(k, &mut rob);
+            core.on_robot(&rob[..n], &mut sen);
+            if k % 50 == 0 {
+                core.skip_late(&rob[..n]);
+            }
+        }
+    });
+    assert_eq!(allocs, 0);
 }
