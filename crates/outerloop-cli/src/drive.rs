@@ -44,6 +44,36 @@ pub struct DriveConfig {
     /// Following monitor (on by default with a generic loop model).
     #[serde(default)]
     pub following: FollowingSection,
+    /// Let the law learn its parts on the *simulated* cell (`feedforward = "identify"`, the
+    /// built-in eq. 19 fit, an observer from the scenario's plant). Right only against
+    /// `outerloop-rsi-peer`, which simulates the same cell; on a robot, identify and fit on
+    /// the robot's own logs and give the files.
+    #[serde(default)]
+    pub simulated_artifacts: bool,
+}
+
+/// Why `spec` cannot drive a real robot as it stands, if it cannot: an oracle predictor never,
+/// parts learned on the simulated plant only with `simulated_artifacts`.
+fn refusal(spec: &outerloop_sim::laws::LawSpec, simulated_ok: bool) -> Option<String> {
+    if spec.predictor == "reference-path" {
+        return Some(
+            "predictor = \"reference-path\" is the oracle (eq. 20 with the simulated environment's true path): it cannot run on a robot. Use \"extrapolate\" with predictor_file (outerloop fit-predictor on a logged run), \"linear\" or \"hold\"".to_owned(),
+        );
+    }
+    if simulated_ok {
+        return None;
+    }
+    if spec.feedforward == "identify" {
+        return Some(
+            "feedforward = \"identify\" identifies the scenario's simulated plant, not the robot being driven: excite the robot, run `outerloop identify` on its log and write feedforward = \"inner.toml\" (or set simulated_artifacts = true in the drive config to drive outerloop-rsi-peer)".to_owned(),
+        );
+    }
+    if spec.predictor == "extrapolate" && spec.predictor_file.is_none() {
+        return Some(
+            "predictor = \"extrapolate\" without predictor_file fits eq. 19 on a simulated run: run the robot with eq. 6 + hold, fit with `outerloop fit-predictor` and write predictor_file = \"predictor.toml\" (or set simulated_artifacts = true to drive outerloop-rsi-peer)".to_owned(),
+        );
+    }
+    None
 }
 
 /// `[following]`: the robot must be where the commands should have brought it.
@@ -300,6 +330,9 @@ pub fn drive(config: &Path) -> Result<()> {
                 "no [[law]] of that name in the scenario",
             )
         })?;
+    if let Some(why) = refusal(spec, cfg.simulated_artifacts) {
+        bail!("{}: law \"{}\": {why}", config.display(), cfg.law);
+    }
     let law = spec.build(
         &l.scenario,
         &built.sim,

@@ -468,3 +468,46 @@ fn a_start_pose_beyond_the_total_cap_is_said_as_a_sentence() {
     );
     steps_within_limits(&r);
 }
+
+#[test]
+fn drive_refuses_an_oracle_predictor_and_parts_learned_on_the_simulated_plant() {
+    let dir = temp("refuse");
+    cell(&dir, 6.0);
+    let text = std::fs::read_to_string(dir.join("cell.toml")).unwrap();
+    std::fs::write(
+        dir.join("cell.toml"),
+        format!(
+            "{text}[[law]]\nkind = \"desired\"\nname = \"oracle\"\npredictor = \"reference-path\"\n\
+             [[law]]\nkind = \"desired\"\nname = \"ff\"\nfeedforward = \"identify\"\n"
+        ),
+    )
+    .unwrap();
+    let (drive, _) = start_drive(&dir, "", &|t| {
+        t.replace("law = \"eq6\"", "law = \"oracle\"")
+    });
+    let out = drive.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("is the oracle") && err.contains("law \"oracle\""),
+        "{err}"
+    );
+    // Even with simulated artifacts allowed, the oracle stays refused.
+    let (drive, _) = start_drive(&dir, "", &|t| {
+        t.replace(
+            "law = \"eq6\"",
+            "law = \"oracle\"\nsimulated_artifacts = true",
+        )
+    });
+    let out = drive.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let (drive, _) = start_drive(&dir, "", &|t| t.replace("law = \"eq6\"", "law = \"ff\""));
+    let out = drive.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("identifies the scenario's simulated plant"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
