@@ -208,7 +208,7 @@ fn run_patched(
 }
 
 fn signal(pid: u32, sig: i32) {
-    // SAFETY-free: the `kill` command.
+    // The `kill` command: no unsafe code in the test.
     let name = match sig {
         2 => "INT",
         15 => "TERM",

@@ -67,6 +67,16 @@ pub enum IpocSetting {
     Fixed(IpocUnit),
 }
 
+impl IpocSetting {
+    /// The unit, if fixed.
+    fn fixed(self) -> Option<IpocUnit> {
+        match self {
+            IpocSetting::Auto => None,
+            IpocSetting::Fixed(u) => Some(u),
+        }
+    }
+}
+
 /// Which joints of a session's first frame AK is relative to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum AkReference {
@@ -326,10 +336,7 @@ impl DriverCore {
                 reason: "RSI cycles are whole milliseconds (4 or 12)",
             });
         }
-        let unit = match cfg.ipoc {
-            IpocSetting::Auto => None,
-            IpocSetting::Fixed(u) => Some(u),
-        };
+        let unit = cfg.ipoc.fixed();
         Ok(DriverCore {
             law,
             monitor: None,
@@ -397,10 +404,7 @@ impl DriverCore {
         self.stats = DriverStats::default();
         self.stop_reported = false;
         self.late_run = 0;
-        self.unit = match self.cfg.ipoc {
-            IpocSetting::Auto => None,
-            IpocSetting::Fixed(u) => Some(u),
-        };
+        self.unit = self.cfg.ipoc.fixed();
     }
 
     /// The law's last output (desired pose for logs).
