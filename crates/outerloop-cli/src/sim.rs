@@ -502,6 +502,7 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
         dead_time_cycles: a.dead_time_cycles,
         filter_time_constant_s: a.filter_ms * 1e-3,
         loop_time_constant_s: a.loop_ms * 1e-3,
+        substeps: 1,
     };
     if !(a.cycle_ms.is_finite() && a.cycle_ms > 0.0) {
         bail!("--cycle-ms {}: must be positive", a.cycle_ms);

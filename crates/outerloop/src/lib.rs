@@ -1,6 +1,7 @@
 #![doc = include_str!("../../../README.md")]
 
 pub mod calibrate;
+pub mod certify;
 pub mod control;
 pub mod error;
 pub mod feedforward;

@@ -30,6 +30,10 @@ pub struct PlantModel {
     pub filter_time_constant_s: f64,
     /// Second lag (position loop), s (0: none).
     pub loop_time_constant_s: f64,
+    /// Sub-steps per cycle of the lag recursion `f ← f + α_f·(u − f)`, `q ← q + α_p·(f − q)` as
+    /// the simulator integrates it ([`crate::certify`]; 1: the cycle-level recursion, which is
+    /// the exact ZOH of a single lag). [`analyse`] uses the exact ZOH of both lags and ignores it.
+    pub substeps: usize,
 }
 
 impl PlantModel {
@@ -40,6 +44,7 @@ impl PlantModel {
             dead_time_cycles: 0,
             filter_time_constant_s: 0.0,
             loop_time_constant_s: 0.0,
+            substeps: 1,
         }
     }
 
@@ -306,6 +311,7 @@ mod tests {
             dead_time_cycles: 1,
             filter_time_constant_s: 0.024,
             loop_time_constant_s: 0.044,
+            substeps: 1,
         };
         for d in [0, 3, 5, 10, 20, 40] {
             let a = analyse(&p, LoopLaw::DesiredMeasured, d, 1.0, 0.0).unwrap();
@@ -356,6 +362,7 @@ mod tests {
                 dead_time_cycles: 0,
                 filter_time_constant_s: tf,
                 loop_time_constant_s: tp,
+                substeps: 1,
             };
             let (a, b) = p.polynomials();
             let ga: f64 = a.iter().sum();

@@ -1,0 +1,991 @@
+//! Certification of a sensed loop *as built*: the linear, periodically time-varying model of one
+//! sensed component with everything the law does to it, and its spectral radius.
+//!
+//! [`crate::stability`] analyses a textbook loop (one sample per cycle, hold, no feedforward) by
+//! its characteristic polynomial. A law as it runs differs in every block, and each block moves
+//! the stability limit: the sensor samples on its own period with its own delay, the predictor
+//! (hold or the fitted coefficients of eq. 19, on a grid resampled from the observations) feeds
+//! the horizon, the feedforward of eq. 15 advances the command, and the pose source may be the
+//! measured pose, a command or desired value `k_Δ` cycles back (eq. 16) or an observer. This
+//! module models each of them exactly as the law and the simulator compute them, for the
+//! unsaturated, small-signal loop (the object at rest, the reference at rest; both enter the
+//! loop only as inputs and do not change its stability):
+//!
+//! ```text
+//! plant       per sub-step h = T/S:  f ← f + α_f·(u − f),  q ← q + α_p·(f − q),  u = x_c(k − d)
+//! sensor      capture n at t_n = φ + n·P: y_n = q(t_n) (linear between sub-steps),
+//!             delivered at the first cycle with t_k ≥ t_n + D, stamped t_n + e
+//! eq. 13/18   o_n = X(t_n + e + Δt̂) − κ̂·g·y_n          g: the sensor's true gain
+//! pose source X: x_a(t_k) measured | x_a(t_k) of the newest cycle (stamp ignored) |
+//!             x_c(k − k_Δ) (eq. 16) | x_d(k − k_Δ) | observer x̂(k+1) = x̂ + α_o·(x_c(k − d_o) − x̂)
+//! predictor   hold: x̂_o(k+i) = o_newest;  eq. 19: grid g_j = o(t_k − (L + j)·T) from the
+//!             observations (linear between them, extrapolated past the newest),
+//!             x̂_o(k+i) = g_0 + Σ_j K_ij·(g_0 − g_j+1)
+//! eq. 21      x_d(k+i) = (1 − w)·x̂_o(k+i)              w = E_d / (E_d + 1/C), 0 without impedance
+//! eq. 15      x_c(k) = x_d(k) + Σ_i K_qi·(x_d(k+i) − x_d(k))
+//! eq. 1       per delivered sample: c ← c − κ̂·g·[K_p·y_n + K_d·(y_n − y_n−1)],  x_c = c
+//! ```
+//!
+//! The cycle `T` and the sensor period `P` repeat together every `N = lcm(T, P)/T` cycles; the
+//! state (plant, command and pose histories, pending captures, observations) after `N` cycles is
+//! a linear map `M` of the state before. The loop is stable iff every eigenvalue of `M` lies
+//! inside the unit circle; the per-cycle spectral radius is `ρ(M)^(1/N)` and is comparable with
+//! the growth per cycle of a disturbance in a simulation. [`certify`] also finds the range of
+//! the gain estimate κ̂ that stays stable and the extra, *unknown* sensing delay (the true capture
+//! earlier than its stamp says) the loop tolerates.
+//!
+//! Not modelled (reported by callers as not certifiable): jitter and lost samples (the nominal
+//! timing is analysed), saturation, the motion models and look-ahead (nonlinear or
+//! data-dependent), fusion and switching.
+
+use crate::error::{Error, Result};
+use crate::laws::PoseSource;
+use crate::stability::PlantModel;
+
+/// Longest common period of cycle and sensor analysed, cycles.
+pub const MAX_PERIOD_CYCLES: usize = 2_000;
+/// Largest state analysed (pose and observation histories included).
+pub const MAX_STATE: usize = 600;
+/// The unknown extra delay searched up to, ms.
+pub const DELAY_SEARCH_MS: f64 = 500.0;
+
+/// When the sensor samples and how its data reach the law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorTiming {
+    /// Sampling period `P`, ns.
+    pub period_ns: i64,
+    /// First capture `φ`, ns.
+    pub phase_ns: i64,
+    /// Delay from capture to arrival `D`, ns.
+    pub delay_ns: i64,
+    /// Error of the capture stamp (stamped − true), ns.
+    pub stamp_error_ns: i64,
+    /// True gain `g` of the measurement (1: calibrated).
+    pub gain: f64,
+}
+
+/// The predictor of the desired-pose law, as a linear map of the observations.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PredictorModel {
+    /// Order zero: the newest observation.
+    Hold,
+    /// Eq. 19 on the grid at latency `L`: `k[i][j]`, horizon `i = 0..`, past value `j = 0..n_p`
+    /// (linear extrapolation is `n_p = 1`, `k[i][0] = L + i`).
+    Extrapolate {
+        /// Grid latency `L`, cycles.
+        latency_cycles: usize,
+        /// Coefficients per horizon.
+        k: Vec<Vec<f64>>,
+    },
+}
+
+/// The law in the loop, for one sensed component.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LawModel {
+    /// Eq. 1, applied once per delivered sample.
+    Pd {
+        /// Estimated gain κ̂.
+        kappa: f64,
+        /// Proportional gain.
+        kp: f64,
+        /// Derivative gain.
+        kd: f64,
+    },
+    /// Eqs. 6, 13, 15–19, 21.
+    Desired(DesiredModel),
+}
+
+/// The desired-pose law's blocks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DesiredModel {
+    /// Estimated gain κ̂.
+    pub kappa: f64,
+    /// Assumed sensing instant relative to the stamp `Δt̂`, ns.
+    pub time_offset_ns: i64,
+    /// Pose source.
+    pub source: PoseSource,
+    /// Predictor.
+    pub predictor: PredictorModel,
+    /// Horizons computed each cycle, `n_d`.
+    pub n_d: usize,
+    /// Feedforward `K_qi`, `i = 1..` (empty: none, `x_c = x_d(k)`).
+    pub k_q: Vec<f64>,
+    /// Eq. 21 weight of the reference `w` (0: none).
+    pub impedance_weight: f64,
+}
+
+impl LawModel {
+    /// The estimated gain κ̂.
+    pub fn kappa(&self) -> f64 {
+        match self {
+            LawModel::Pd { kappa, .. } => *kappa,
+            LawModel::Desired(d) => d.kappa,
+        }
+    }
+
+    fn with_kappa(&self, kappa: f64) -> LawModel {
+        let mut l = self.clone();
+        match &mut l {
+            LawModel::Pd { kappa: k, .. } => *k = kappa,
+            LawModel::Desired(d) => d.kappa = kappa,
+        }
+        l
+    }
+}
+
+/// A loop to analyse.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopModel {
+    /// The robot's position loop (its `substeps` are the sub-steps of the lag recursion).
+    pub plant: PlantModel,
+    /// The sensor.
+    pub sensor: SensorTiming,
+    /// The law.
+    pub law: LawModel,
+}
+
+/// Result of [`certify`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Certificate {
+    /// Per-cycle spectral radius of the loop as configured.
+    pub spectral_radius: f64,
+    /// `spectral_radius < 1`.
+    pub stable: bool,
+    /// Smallest κ̂ of the stable range around the configured one (`None`: κ̂ itself unstable).
+    pub kappa_min: Option<f64>,
+    /// Largest κ̂ of that range.
+    pub kappa_max: Option<f64>,
+    /// Largest extra unknown sensing delay that stays stable, ms (capped at
+    /// [`DELAY_SEARCH_MS`]; `None`: unstable without one).
+    pub delay_margin_ms: Option<f64>,
+}
+
+fn invalid(field: &'static str, value: f64, reason: &'static str) -> Error {
+    Error::InvalidValue {
+        field,
+        value,
+        reason,
+    }
+}
+
+fn gcd(a: i64, b: i64) -> i64 {
+    if b == 0 { a.abs() } else { gcd(b, a % b) }
+}
+
+fn div_floor(a: i64, b: i64) -> i64 {
+    a.div_euclid(b)
+}
+
+fn div_ceil(a: i64, b: i64) -> i64 {
+    -(-a).div_euclid(b)
+}
+
+/// The schedule of captures, deliveries and history entries (independent of the state).
+struct Schedule {
+    t: i64,
+    p: i64,
+    phase: i64,
+    delay: i64,
+    /// Stamp error plus the law's time offset: `t_s = t_n + shift`.
+    shift: i64,
+    /// Newest pose-history entry after the pose of cycle `k` is recorded is at `t_k + lead·T`
+    /// (0 for the measured pose and the observer, `k_Δ − 1` for eq. 16's stand-ins, whose
+    /// entry of cycle `k` is written after the command).
+    lead: i64,
+    ignore_stamp: bool,
+}
+
+impl Schedule {
+    fn capture_time(&self, n: i64) -> i64 {
+        self.phase + n * self.p
+    }
+    fn stamp(&self, n: i64) -> i64 {
+        self.capture_time(n) + self.shift
+    }
+    /// Captures with `t_n ≤ t`.
+    fn captured_by(&self, t: i64) -> i64 {
+        div_floor(t - self.phase, self.p) + 1
+    }
+    /// Captures delivered by cycle `k` (arrival ≤ t_k).
+    fn delivered_by(&self, k: i64) -> i64 {
+        self.captured_by(k * self.t - self.delay)
+    }
+    /// The cycle that delivers capture `n`.
+    fn delivery_cycle(&self, n: i64) -> i64 {
+        div_ceil(self.capture_time(n) + self.delay, self.t)
+    }
+    /// Newest history time when cycle `k` forms its observations.
+    fn newest_entry(&self, k: i64) -> i64 {
+        (k + self.lead) * self.t
+    }
+    /// Whether the law can use capture `n` (its sensing instant is not after the newest pose).
+    fn used(&self, n: i64) -> bool {
+        self.ignore_stamp || self.stamp(n) <= self.newest_entry(self.delivery_cycle(n))
+    }
+}
+
+/// The state of the linear loop. Every history is newest first.
+#[derive(Debug, Clone)]
+struct State {
+    /// `x_c(k − 1 − m)`.
+    cmd: Vec<f64>,
+    f: f64,
+    q: f64,
+    /// Pose history values, `xh[m]` at `newest − m·T`.
+    xh: Vec<f64>,
+    /// Captured, not yet delivered (oldest first).
+    pending: Vec<f64>,
+    /// Used observations, newest first, and their capture numbers.
+    obs: Vec<f64>,
+    /// Eq. 1: previous sample value (eq. 1 only; a state the law never writes would count
+    /// as an eigenvalue 1).
+    y_prev: Vec<f64>,
+    /// Observer value (observer only).
+    ob: Vec<f64>,
+}
+
+impl State {
+    fn flatten(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend_from_slice(&self.cmd);
+        out.push(self.f);
+        out.push(self.q);
+        out.extend_from_slice(&self.xh);
+        out.extend_from_slice(&self.pending);
+        out.extend_from_slice(&self.obs);
+        out.extend_from_slice(&self.y_prev);
+        out.extend_from_slice(&self.ob);
+    }
+}
+
+/// The analysed loop with its buffer sizes.
+struct Engine<'m> {
+    m: &'m LoopModel,
+    s: Schedule,
+    n_cycles: usize,
+    k0: i64,
+    len_cmd: usize,
+    len_xh: usize,
+    len_obs: usize,
+    alpha_f: f64,
+    alpha_p: f64,
+    alpha_o: f64,
+    d_obs: usize,
+}
+
+fn alpha(tau_s: f64, h_s: f64) -> f64 {
+    if tau_s > 0.0 {
+        1.0 - (-h_s / tau_s).exp()
+    } else {
+        1.0
+    }
+}
+
+impl<'m> Engine<'m> {
+    fn new(m: &'m LoopModel) -> Result<Self> {
+        let pl = &m.plant;
+        let t = (pl.cycle_s * 1e9).round() as i64;
+        let sen = &m.sensor;
+        if t <= 0 {
+            return Err(invalid(
+                "cycle",
+                pl.cycle_s,
+                "must be positive (at least 1 ns)",
+            ));
+        }
+        if pl.substeps == 0 || pl.substeps > 1000 {
+            return Err(invalid(
+                "substeps",
+                pl.substeps as f64,
+                "must be in 1..=1000",
+            ));
+        }
+        if !(pl.filter_time_constant_s >= 0.0 && pl.loop_time_constant_s >= 0.0) {
+            return Err(invalid(
+                "plant time constant",
+                pl.filter_time_constant_s.min(pl.loop_time_constant_s),
+                "must be ≥ 0",
+            ));
+        }
+        if sen.period_ns <= 0 || sen.delay_ns < 0 {
+            return Err(invalid(
+                "sensor period / delay",
+                sen.period_ns as f64,
+                "the period must be positive and the delay ≥ 0",
+            ));
+        }
+        if !(sen.gain.is_finite() && m.law.kappa().is_finite()) {
+            return Err(invalid(
+                "gain",
+                sen.gain,
+                "κ̂ and the sensor gain must be finite",
+            ));
+        }
+        let period = t / gcd(t, sen.period_ns) * sen.period_ns;
+        let n_cycles = (period / t) as usize;
+        if n_cycles > MAX_PERIOD_CYCLES {
+            return Err(invalid(
+                "sensor period",
+                sen.period_ns as f64 * 1e-6,
+                "cycle and sensor period have no common period within 2000 cycles: round the period (ms) so that the two share one",
+            ));
+        }
+        let (shift, lead, ignore_stamp, d_obs, alpha_o, k_delta) = match &m.law {
+            LawModel::Pd { .. } => (0, 0, false, 0, 0.0, 0),
+            LawModel::Desired(d) => {
+                let shift = sen.stamp_error_ns + d.time_offset_ns;
+                match d.source {
+                    PoseSource::Measured => (shift, 0, false, 0, 0.0, 0),
+                    PoseSource::MeasuredIgnoringStamp => (shift, 0, true, 0, 0.0, 0),
+                    PoseSource::Commanded { k_delta } | PoseSource::Desired { k_delta } => {
+                        (shift, k_delta as i64 - 1, false, 0, 0.0, k_delta)
+                    }
+                    PoseSource::Observer {
+                        dead_time_cycles,
+                        time_constant_s,
+                    } => (
+                        shift,
+                        0,
+                        false,
+                        dead_time_cycles,
+                        alpha(time_constant_s, pl.cycle_s),
+                        0,
+                    ),
+                }
+            }
+        };
+        let s = Schedule {
+            t,
+            p: sen.period_ns,
+            phase: sen.phase_ns,
+            delay: sen.delay_ns,
+            shift,
+            lead,
+            ignore_stamp,
+        };
+        // Far enough from the start that every history is in steady state.
+        let k0 =
+            (n_cycles as i64) * (1 + (sen.delay_ns.abs() + shift.abs() + 4 * period) / period) + 64;
+        // Pose history: back to the oldest sensing instant read in a period, plus the
+        // interpolation neighbour.
+        let mut back = 0i64;
+        let (mut obs_need, mut any) = (1usize, false);
+        for k in k0..k0 + n_cycles as i64 {
+            let hi = s.delivered_by(k);
+            let lo = s.delivered_by(k - 1);
+            for n in lo..hi {
+                if s.used(n) {
+                    any = true;
+                    back = back.max(div_ceil(s.newest_entry(k) - s.stamp(n), t));
+                }
+            }
+            if let LawModel::Desired(DesiredModel {
+                predictor:
+                    PredictorModel::Extrapolate {
+                        latency_cycles,
+                        k: coeffs,
+                    },
+                ..
+            }) = &m.law
+            {
+                let n_p = coeffs.iter().map(Vec::len).max().unwrap_or(0) as i64;
+                let oldest_query = (k - *latency_cycles as i64 - n_p) * t;
+                // Used observations at or after the oldest query, plus the one below it.
+                let newest_n = hi - 1;
+                let mut count = 0usize;
+                let mut n = newest_n;
+                while n >= newest_n - 100_000 {
+                    if s.used(n) {
+                        count += 1;
+                        if s.stamp(n) <= oldest_query && count >= 2 {
+                            break;
+                        }
+                    }
+                    n -= 1;
+                }
+                obs_need = obs_need.max(count + 1);
+            }
+        }
+        if !any && !matches!(m.law, LawModel::Pd { .. }) {
+            return Err(invalid(
+                "sensing instant",
+                shift as f64 * 1e-6,
+                "no sample is ever usable: every sensing instant lies after the newest pose the law has when the sample arrives",
+            ));
+        }
+        let pd = matches!(m.law, LawModel::Pd { .. });
+        let len_xh = if pd { 0 } else { (back.max(0) as usize) + 3 };
+        let len_cmd = pl.dead_time_cycles.max(d_obs).max(k_delta) + 2;
+        let len_obs = if pd { 0 } else { obs_need };
+        let pending_max = (sen.delay_ns / sen.period_ns) as usize + 2;
+        if len_cmd + len_xh + len_obs + pending_max + 4 > MAX_STATE {
+            return Err(invalid(
+                "loop state",
+                (len_cmd + len_xh + len_obs) as f64,
+                "too many cycles of history to analyse (delay, k_Δ or eq. 19's window too long)",
+            ));
+        }
+        let h = pl.cycle_s / pl.substeps as f64;
+        Ok(Engine {
+            m,
+            s,
+            n_cycles,
+            k0,
+            len_cmd,
+            len_xh,
+            len_obs,
+            alpha_f: alpha(pl.filter_time_constant_s, h),
+            alpha_p: alpha(pl.loop_time_constant_s, h),
+            alpha_o,
+            d_obs,
+        })
+    }
+
+    fn zero_state(&self) -> State {
+        let pd = matches!(self.m.law, LawModel::Pd { .. });
+        let observer = matches!(
+            self.m.law,
+            LawModel::Desired(DesiredModel {
+                source: PoseSource::Observer { .. },
+                ..
+            })
+        );
+        let pending = (self.s.delivered_by(self.k0 - 1)..self.s.captured_by(self.k0 * self.s.t))
+            .map(|_| 0.0)
+            .collect();
+        State {
+            cmd: vec![0.0; self.len_cmd],
+            f: 0.0,
+            q: 0.0,
+            xh: vec![0.0; self.len_xh],
+            pending,
+            obs: vec![0.0; self.len_obs],
+            y_prev: vec![0.0; usize::from(pd)],
+            ob: vec![0.0; usize::from(observer)],
+        }
+    }
+
+    fn unflatten(&self, v: &[f64], st: &mut State) {
+        let mut i = 0;
+        let mut take = |dst: &mut [f64]| {
+            dst.copy_from_slice(&v[i..i + dst.len()]);
+            i += dst.len();
+        };
+        take(&mut st.cmd);
+        let mut two = [0.0; 2];
+        take(&mut two);
+        st.f = two[0];
+        st.q = two[1];
+        take(&mut st.xh);
+        take(&mut st.pending);
+        take(&mut st.obs);
+        take(&mut st.y_prev);
+        take(&mut st.ob);
+    }
+
+    /// `X(t)` from the pose history at cycle `k` (linear between entries).
+    fn pose_at(&self, st: &State, k: i64, t_s: i64) -> f64 {
+        if self.s.ignore_stamp {
+            return st.xh[0];
+        }
+        let t = self.s.t;
+        let newest = self.s.newest_entry(k);
+        let back = (newest - t_s) as f64 / t as f64;
+        let m = back.floor().max(0.0) as usize;
+        let w = back - m as f64;
+        let a = st.xh[m.min(self.len_xh - 1)];
+        let b = st.xh[(m + 1).min(self.len_xh - 1)];
+        a + w * (b - a)
+    }
+
+    /// Observation value at `t` as the law's track interpolates it (linear between
+    /// observations, extrapolated from the newest two after the newest).
+    fn track_at(&self, st: &State, newest_n: i64, t: i64) -> f64 {
+        // Used observations, newest first: their capture numbers.
+        let mut n = newest_n;
+        let mut slot = 0usize;
+        let mut prev: Option<(usize, i64)> = None;
+        while slot < self.len_obs {
+            if self.s.used(n) {
+                let ts = self.s.stamp(n);
+                if ts <= t {
+                    // Bracket: this one and the newer one (or the two newest when t is after
+                    // the newest).
+                    return match prev {
+                        Some((ps, pn)) => {
+                            let (t0, t1) = (ts as f64, self.s.stamp(pn) as f64);
+                            let w = (t as f64 - t0) / (t1 - t0);
+                            st.obs[slot] + w * (st.obs[ps] - st.obs[slot])
+                        }
+                        None => {
+                            // After the newest: extrapolate from the newest two.
+                            let mut m = n - 1;
+                            while !self.s.used(m) {
+                                m -= 1;
+                            }
+                            if self.len_obs < 2 {
+                                return st.obs[0];
+                            }
+                            let (t0, t1) = (self.s.stamp(m) as f64, ts as f64);
+                            let w = (t as f64 - t0) / (t1 - t0);
+                            st.obs[1] + w * (st.obs[0] - st.obs[1])
+                        }
+                    };
+                }
+                prev = Some((slot, n));
+                slot += 1;
+            }
+            n -= 1;
+        }
+        // Older than the stored window: the oldest value (sized so that this does not occur).
+        st.obs[self.len_obs - 1]
+    }
+
+    /// Newest used capture delivered by cycle `k`.
+    fn newest_used(&self, k: i64) -> i64 {
+        let mut n = self.s.delivered_by(k) - 1;
+        while !self.s.used(n) {
+            n -= 1;
+        }
+        n
+    }
+
+    /// One cycle `k` of the law and the plant.
+    fn cycle(&self, st: &mut State, k: i64, scratch: &mut Vec<f64>, subs: &mut Vec<f64>) {
+        let t = self.s.t;
+        let law = &self.m.law;
+        let g = self.m.sensor.gain * law.kappa();
+        // 1. The pose of this cycle enters the history.
+        let source = match law {
+            LawModel::Desired(d) => Some(d.source),
+            LawModel::Pd { .. } => None,
+        };
+        match source {
+            Some(PoseSource::Measured | PoseSource::MeasuredIgnoringStamp) => {
+                st.xh.rotate_right(1);
+                st.xh[0] = st.q;
+            }
+            Some(PoseSource::Observer { .. }) => {
+                st.xh.rotate_right(1);
+                st.xh[0] = st.ob[0];
+            }
+            _ => {}
+        }
+        // 2. Deliveries, oldest first.
+        let (lo, hi) = (self.s.delivered_by(k - 1), self.s.delivered_by(k));
+        let mut c = st.cmd[0];
+        for n in lo..hi {
+            let y = st.pending.remove(0);
+            match law {
+                LawModel::Pd { kp, kd, .. } => {
+                    c -= g * (kp * y + kd * (y - st.y_prev[0]));
+                    st.y_prev[0] = y;
+                }
+                LawModel::Desired(_) => {
+                    if self.s.used(n) {
+                        let o = self.pose_at(st, k, self.s.stamp(n)) - g * y;
+                        st.obs.rotate_right(1);
+                        st.obs[0] = o;
+                    }
+                }
+            }
+        }
+        // 3.–5. Desired values over the horizon and the command.
+        let (x_c, x_d0) = match law {
+            LawModel::Pd { .. } => (c, c),
+            LawModel::Desired(d) => {
+                let n = d.n_d + 1;
+                scratch.clear();
+                let newest = self.newest_used(k);
+                match &d.predictor {
+                    PredictorModel::Hold => scratch.resize(n, st.obs[0]),
+                    PredictorModel::Extrapolate {
+                        latency_cycles,
+                        k: coeffs,
+                    } => {
+                        let base = (k - *latency_cycles as i64) * t;
+                        let n_p = coeffs.iter().map(Vec::len).max().unwrap_or(0);
+                        let g0 = self.track_at(st, newest, base);
+                        subs.clear();
+                        for j in 1..=n_p {
+                            subs.push(self.track_at(st, newest, base - j as i64 * t));
+                        }
+                        let last = coeffs.len() - 1;
+                        for i in 0..n {
+                            let row = &coeffs[i.min(last)];
+                            let mut v = g0;
+                            for (j, kij) in row.iter().enumerate() {
+                                v += kij * (g0 - subs[j]);
+                            }
+                            scratch.push(v);
+                        }
+                    }
+                }
+                for v in scratch.iter_mut() {
+                    *v *= 1.0 - d.impedance_weight;
+                }
+                let x0 = scratch[0];
+                let last = n - 1;
+                let mut xc = x0;
+                for (i, kq) in d.k_q.iter().enumerate() {
+                    xc += kq * (scratch[(i + 1).min(last)] - x0);
+                }
+                (xc, x0)
+            }
+        };
+        st.cmd.rotate_right(1);
+        st.cmd[0] = x_c;
+        match source {
+            Some(PoseSource::Commanded { .. }) => {
+                st.xh.rotate_right(1);
+                st.xh[0] = x_c;
+            }
+            Some(PoseSource::Desired { .. }) => {
+                st.xh.rotate_right(1);
+                st.xh[0] = x_d0;
+            }
+            Some(PoseSource::Observer { .. }) => {
+                st.ob[0] += self.alpha_o * (st.cmd[self.d_obs] - st.ob[0]);
+            }
+            _ => {}
+        }
+        // 6. The plant through (t_k, t_k+1], captures on its sub-step trajectory.
+        let u = st.cmd[self.m.plant.dead_time_cycles];
+        let sub = self.m.plant.substeps;
+        subs.clear();
+        subs.push(st.q);
+        for _ in 0..sub {
+            st.f += self.alpha_f * (u - st.f);
+            st.q += self.alpha_p * (st.f - st.q);
+            subs.push(st.q);
+        }
+        let (t_k, t_next) = (k * t, (k + 1) * t);
+        for n in self.s.captured_by(t_k)..self.s.captured_by(t_next) {
+            let frac = (self.s.capture_time(n) - t_k) as f64 / t as f64;
+            let x = frac * sub as f64;
+            let i = (x.floor() as usize).min(sub - 1);
+            let w = x - i as f64;
+            st.pending.push(subs[i] + w * (subs[i + 1] - subs[i]));
+        }
+    }
+
+    /// The monodromy matrix over one common period.
+    fn monodromy(&self) -> nalgebra::DMatrix<f64> {
+        let mut st = self.zero_state();
+        let mut v = Vec::new();
+        st.flatten(&mut v);
+        let n = v.len();
+        let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let (mut scratch, mut subs) = (Vec::new(), Vec::new());
+        let mut basis = vec![0.0; n];
+        for col in 0..n {
+            basis.fill(0.0);
+            basis[col] = 1.0;
+            self.unflatten(&basis, &mut st);
+            for k in self.k0..self.k0 + self.n_cycles as i64 {
+                self.cycle(&mut st, k, &mut scratch, &mut subs);
+            }
+            st.flatten(&mut v);
+            debug_assert_eq!(v.len(), n);
+            for (row, x) in v.iter().enumerate() {
+                m[(row, col)] = *x;
+            }
+        }
+        m
+    }
+}
+
+/// Largest eigenvalue magnitude of a square matrix, as the limit `‖Mᵏ‖^(1/k)` (Gelfand) by
+/// repeated squaring with normalisation, `k = 2⁶⁰`. Unlike a QR eigenvalue iteration this cannot
+/// stall on the equal-modulus eigenvalue sets delayed loops produce, and a Jordan block of size
+/// `n` biases it by only `(n − 1)·ln k / k`.
+fn matrix_radius(mut m: nalgebra::DMatrix<f64>) -> f64 {
+    if m.nrows() == 0 {
+        return 0.0;
+    }
+    if m.iter().any(|v| !v.is_finite()) {
+        return f64::INFINITY;
+    }
+    let mut log_rho = 0.0;
+    let mut weight = 1.0;
+    for _ in 0..=60 {
+        let c = m.amax();
+        if c == 0.0 {
+            return 0.0;
+        }
+        m /= c;
+        log_rho += weight * c.ln();
+        weight *= 0.5;
+        m = &m * &m;
+    }
+    log_rho.exp()
+}
+
+/// Per-cycle spectral radius of the loop.
+pub fn spectral_radius(model: &LoopModel) -> Result<f64> {
+    let e = Engine::new(model)?;
+    let rho = matrix_radius(e.monodromy());
+    Ok(rho.powf(1.0 / e.n_cycles as f64))
+}
+
+fn stable_at(model: &LoopModel, kappa: f64) -> Result<bool> {
+    let m = LoopModel {
+        law: model.law.with_kappa(kappa),
+        ..model.clone()
+    };
+    Ok(spectral_radius(&m)? < 1.0)
+}
+
+/// Bisects the boundary between `good` (stable) and `bad` (unstable) to 0.1 % relative.
+fn bisect(mut good: f64, mut bad: f64, mut stable: impl FnMut(f64) -> Result<bool>) -> Result<f64> {
+    while (bad - good).abs() > 1e-3 * good.abs().max(bad.abs()).max(1e-9) {
+        let mid = 0.5 * (good + bad);
+        if stable(mid)? {
+            good = mid;
+        } else {
+            bad = mid;
+        }
+    }
+    Ok(good)
+}
+
+/// The model with an extra unknown sensing delay: the true capture `extra_ns` earlier than the
+/// stamp says, arrival unchanged.
+pub fn with_unknown_delay(model: &LoopModel, extra_ns: i64) -> LoopModel {
+    let mut m = model.clone();
+    m.sensor.phase_ns -= extra_ns;
+    m.sensor.delay_ns += extra_ns;
+    m.sensor.stamp_error_ns += extra_ns;
+    m
+}
+
+/// Spectral radius, stability, the stable κ̂ range around the configured κ̂ and the delay margin.
+pub fn certify(model: &LoopModel) -> Result<Certificate> {
+    let rho = spectral_radius(model)?;
+    let stable = rho < 1.0;
+    if !stable {
+        return Ok(Certificate {
+            spectral_radius: rho,
+            stable,
+            kappa_min: None,
+            kappa_max: None,
+            delay_margin_ms: None,
+        });
+    }
+    let kappa = model.law.kappa();
+    // κ̂ range: step geometrically out from κ̂, then bisect the first change.
+    let mut lo = kappa;
+    let kappa_min = loop {
+        let next = lo / 1.25;
+        if next < 1e-3 * kappa {
+            break 0.0;
+        }
+        if !stable_at(model, next)? {
+            break bisect(lo, next, |k| stable_at(model, k))?;
+        }
+        lo = next;
+    };
+    let mut hi = kappa;
+    let kappa_max = loop {
+        let next = hi * 1.25;
+        if next > 1e3 * kappa {
+            break f64::INFINITY;
+        }
+        if !stable_at(model, next)? {
+            break bisect(hi, next, |k| stable_at(model, k))?;
+        }
+        hi = next;
+    };
+    // Unknown delay: 0.5 ms, growing by half, up to the search limit.
+    let stable_with = |ms: f64| -> Result<bool> {
+        Ok(spectral_radius(&with_unknown_delay(model, (ms * 1e6).round() as i64))? < 1.0)
+    };
+    let (mut good, mut step) = (0.0f64, 0.5f64);
+    let margin = loop {
+        let next = (good + step).min(DELAY_SEARCH_MS);
+        if !stable_with(next)? {
+            break bisect(good, next, stable_with)?;
+        }
+        if next >= DELAY_SEARCH_MS {
+            break DELAY_SEARCH_MS;
+        }
+        good = next;
+        step *= 1.5;
+    };
+    Ok(Certificate {
+        spectral_radius: rho,
+        stable,
+        kappa_min: Some(kappa_min),
+        kappa_max: Some(kappa_max),
+        delay_margin_ms: Some(margin),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stability::{LoopLaw, analyse};
+
+    fn camera_every_cycle(cycle_ns: i64, delay_cycles: i64) -> SensorTiming {
+        SensorTiming {
+            period_ns: cycle_ns,
+            phase_ns: 0,
+            delay_ns: delay_cycles * cycle_ns,
+            stamp_error_ns: 0,
+            gain: 1.0,
+        }
+    }
+
+    fn desired(kappa: f64, source: PoseSource) -> LawModel {
+        LawModel::Desired(DesiredModel {
+            kappa,
+            time_offset_ns: 0,
+            source,
+            predictor: PredictorModel::Hold,
+            n_d: 0,
+            k_q: Vec::new(),
+            impedance_weight: 0.0,
+        })
+    }
+
+    fn krc1_cycle_level() -> PlantModel {
+        PlantModel {
+            cycle_s: 0.012,
+            dead_time_cycles: 1,
+            filter_time_constant_s: 0.0,
+            loop_time_constant_s: 0.044,
+            substeps: 1,
+        }
+    }
+
+    #[test]
+    fn ideal_loop_has_radius_one_minus_kappa_to_the_one_over_delay_plus_one() {
+        let t = 12_000_000;
+        for d in [0, 1, 3, 5] {
+            // (κ = 1 is nilpotent: its eigenvalue 0 is found only to ε^(1/n).)
+            for kappa in [0.5, 1.5, 1.9, 2.1] {
+                let m = LoopModel {
+                    plant: PlantModel::ideal(0.012),
+                    sensor: camera_every_cycle(t, d),
+                    law: desired(kappa, PoseSource::Measured),
+                };
+                let rho = spectral_radius(&m).unwrap();
+                let expect = (1.0f64 - kappa).abs().powf(1.0 / (d as f64 + 1.0));
+                assert!(
+                    (rho - expect).abs() < 1e-6,
+                    "d {d} κ {kappa}: {rho} vs {expect}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn agrees_with_the_characteristic_polynomial_where_both_apply() {
+        // Cycle-level plant with one lag, one sample per cycle: the polynomial analysis of
+        // `stability` (exact ZOH of the lag = the sub-step recursion with one sub-step).
+        let plant = krc1_cycle_level();
+        let t = 12_000_000;
+        for d in [0usize, 2, 5] {
+            for kappa in [0.4, 1.0, 1.6, 2.4] {
+                for (law, poly) in [
+                    (
+                        desired(kappa, PoseSource::Measured),
+                        LoopLaw::DesiredMeasured,
+                    ),
+                    (
+                        desired(kappa, PoseSource::Commanded { k_delta: 4 }),
+                        LoopLaw::DesiredCommanded { k_delta: 4 },
+                    ),
+                    (
+                        LawModel::Pd {
+                            kappa,
+                            kp: 0.3,
+                            kd: 0.2,
+                        },
+                        LoopLaw::Pd { kp: 0.3, kd: 0.2 },
+                    ),
+                ] {
+                    let m = LoopModel {
+                        plant,
+                        sensor: camera_every_cycle(t, d as i64),
+                        law,
+                    };
+                    let a = spectral_radius(&m).unwrap();
+                    let b = analyse(&plant, poly, d, kappa, 0.0)
+                        .unwrap()
+                        .spectral_radius;
+                    assert!((a - b).abs() < 1e-6, "d {d} κ {kappa} {poly:?}: {a} vs {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_slower_sensor_changes_the_pd_limit_and_not_the_desired_law() {
+        let plant = krc1_cycle_level();
+        let pd = LawModel::Pd {
+            kappa: 1.0,
+            kp: 0.3,
+            kd: 0.2,
+        };
+        let every = LoopModel {
+            plant,
+            sensor: camera_every_cycle(12_000_000, 2),
+            law: pd.clone(),
+        };
+        let slow = LoopModel {
+            sensor: SensorTiming {
+                period_ns: 20_000_000,
+                ..every.sensor
+            },
+            ..every.clone()
+        };
+        let (a, b) = (
+            spectral_radius(&every).unwrap(),
+            spectral_radius(&slow).unwrap(),
+        );
+        assert!((a - b).abs() > 1e-3, "{a} {b}");
+        let d = LoopModel {
+            law: desired(1.0, PoseSource::Measured),
+            ..slow
+        };
+        assert!(spectral_radius(&d).unwrap() < 1.0);
+    }
+
+    #[test]
+    fn certificate_finds_the_kappa_limit_two_on_the_ideal_loop_and_can_say_no() {
+        let t = 12_000_000;
+        let m = LoopModel {
+            plant: PlantModel::ideal(0.012),
+            sensor: camera_every_cycle(t, 0),
+            law: desired(1.0, PoseSource::Measured),
+        };
+        let c = certify(&m).unwrap();
+        assert!(c.stable);
+        assert!((c.kappa_max.unwrap() - 2.0).abs() < 0.01, "{c:?}");
+        assert!(c.kappa_min.unwrap() < 0.01, "{c:?}");
+        // An unknown delay of a whole cycle at κ = 1: e(k+1) = e(k) − e(k−1): |z| = 1 —
+        // marginal; the margin lies below one cycle.
+        let margin = c.delay_margin_ms.unwrap();
+        assert!(margin > 0.0 && margin < 12.0, "{c:?}");
+        let bad = LoopModel {
+            law: desired(2.5, PoseSource::Measured),
+            ..m
+        };
+        let c = certify(&bad).unwrap();
+        assert!(!c.stable && c.kappa_max.is_none() && c.delay_margin_ms.is_none());
+    }
+
+    #[test]
+    fn refuses_what_it_cannot_analyse() {
+        let mut m = LoopModel {
+            plant: PlantModel::ideal(0.012),
+            sensor: camera_every_cycle(12_000_000, 0),
+            law: desired(1.0, PoseSource::Measured),
+        };
+        m.sensor.period_ns = 12_000_001;
+        assert!(spectral_radius(&m).is_err());
+        m.sensor.period_ns = 0;
+        assert!(spectral_radius(&m).is_err());
+    }
+}
