@@ -308,32 +308,164 @@ fn field_err(
     anyhow::anyhow!("{}: {field} = {value}: {reason}", file.display())
 }
 
-/// `outerloop drive`.
-pub fn drive(config: &Path) -> Result<()> {
-    let text = std::fs::read_to_string(config).with_context(|| config.display().to_string())?;
-    let cfg: DriveConfig = toml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}: {}", config.display(), e.message()))?;
-    let base = config.parent().unwrap_or(Path::new("."));
-    let l = load(Some(&base.join(&cfg.scenario)))?;
-    let built = l.scenario.build(&l.file)?;
-    let (i, spec) = l
-        .scenario
-        .law
-        .iter()
-        .enumerate()
-        .find(|(_, s)| s.display_name() == cfg.law)
-        .ok_or_else(|| {
-            field_err(
-                config,
-                "law",
-                format!("\"{}\"", cfg.law),
-                "no [[law]] of that name in the scenario",
-            )
-        })?;
-    if let Some(why) = refusal(spec, cfg.simulated_artifacts) {
-        bail!("{}: law \"{}\": {why}", config.display(), cfg.law);
+/// A drive configuration with its cell and its law, prepared (not yet built).
+pub struct DriveSetup {
+    /// The configuration.
+    pub cfg: DriveConfig,
+    /// Its folder.
+    pub base: PathBuf,
+    /// The cell's scenario.
+    pub loaded: crate::sim::Loaded,
+    /// The scenario built.
+    pub built: outerloop_sim::scenario::Built,
+    /// Index of the law in the scenario.
+    pub index: usize,
+    /// What the law learned.
+    pub prepared: outerloop_sim::laws::Prepared,
+}
+
+impl DriveSetup {
+    /// Reads `config`, checks that its law may drive a robot and prepares it.
+    pub fn load(config: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(config).with_context(|| config.display().to_string())?;
+        let cfg: DriveConfig = toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {}", config.display(), e.message()))?;
+        let base = config.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let loaded = load(Some(&base.join(&cfg.scenario)))?;
+        let built = loaded.scenario.build(&loaded.file)?;
+        let (index, spec) = loaded
+            .scenario
+            .law
+            .iter()
+            .enumerate()
+            .find(|(_, s)| s.display_name() == cfg.law)
+            .ok_or_else(|| {
+                field_err(
+                    config,
+                    "law",
+                    format!("\"{}\"", cfg.law),
+                    "no [[law]] of that name in the scenario",
+                )
+            })?;
+        if let Some(why) = refusal(spec, cfg.simulated_artifacts) {
+            bail!("{}: law \"{}\": {why}", config.display(), cfg.law);
+        }
+        let prepared = spec.prepare(
+            &loaded.scenario,
+            &built.sim,
+            &loaded.file,
+            &format!("law[{index}]"),
+        )?;
+        Ok(DriveSetup {
+            cfg,
+            base,
+            loaded,
+            built,
+            index,
+            prepared,
+        })
     }
-    let law = spec.build(
+
+    /// The law's spec.
+    pub fn spec(&self) -> &outerloop_sim::laws::LawSpec {
+        &self.loaded.scenario.law[self.index]
+    }
+
+    /// The robot's position loop the certificate assumes: with `simulated_artifacts` the
+    /// scenario's simulated plant (the peer runs it); else the loop model identified on the
+    /// robot (the law's feedforward file, else `[following] params`), else the declared
+    /// `[following]` model.
+    pub fn plant(&self, config: &Path) -> Result<(outerloop::stability::PlantModel, String)> {
+        let cycle_s = self.built.sim.plant.cycle_ns as f64 * 1e-9;
+        if self.cfg.simulated_artifacts {
+            return Ok((
+                outerloop_sim::certify::plant_model(&self.built.sim.plant),
+                "the scenario's simulated plant (simulated_artifacts)".into(),
+            ));
+        }
+        let f = &self.cfg.following;
+        let (lag, what) = match (&self.prepared.inner, &f.params) {
+            (Some(p), _) => (
+                p.observer,
+                "the loop model of the law's feedforward file".into(),
+            ),
+            (None, Some(file)) => {
+                let p = outerloop_sim::inner::InnerLoopParams::load(&self.base.join(file))
+                    .map_err(|e| anyhow::anyhow!("{}: following.params: {e}", config.display()))?;
+                (p.observer, format!("the loop model of {}", file.display()))
+            }
+            (None, None) => (
+                outerloop_sim::inner::ObserverParams {
+                    dead_time_cycles: f.dead_time_cycles,
+                    time_constant_ms: f.time_constant_ms,
+                    rms_error_rad: 0.0,
+                },
+                "the declared [following] model (identify the robot for a better one)".into(),
+            ),
+        };
+        Ok((
+            outerloop::stability::PlantModel {
+                cycle_s,
+                dead_time_cycles: lag.dead_time_cycles,
+                filter_time_constant_s: 0.0,
+                loop_time_constant_s: lag.time_constant_ms * 1e-3,
+                substeps: 1,
+            },
+            what,
+        ))
+    }
+
+    /// The law's certificate on [`DriveSetup::plant`].
+    pub fn certificate(
+        &self,
+        config: &Path,
+    ) -> Result<(outerloop_sim::certify::LawCertificate, String)> {
+        let (plant, what) = self.plant(config)?;
+        Ok((
+            outerloop_sim::certify::certify_law(
+                self.spec(),
+                &self.prepared,
+                &self.built.sim,
+                plant,
+            ),
+            what,
+        ))
+    }
+}
+
+/// `outerloop drive`: certifies the law (refusing an uncertified one unless
+/// `allow_uncertified`), then drives.
+pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
+    let setup = DriveSetup::load(config)?;
+    let (cert, plant) = setup.certificate(config)?;
+    eprintln!(
+        "outerloop drive: certificate on {plant}: {}",
+        crate::sim::describe_certificate(&cert)
+    );
+    if !cert.certified() {
+        if allow_uncertified {
+            eprintln!("warning: driving an uncertified law (--allow-uncertified)");
+        } else {
+            bail!(
+                "{}: law \"{}\" is not certified ({}); fix the law or the artifacts, or pass --allow-uncertified to drive it anyway",
+                config.display(),
+                setup.cfg.law,
+                crate::sim::describe_certificate(&cert)
+            );
+        }
+    }
+    let DriveSetup {
+        cfg,
+        base,
+        loaded: l,
+        built,
+        index: i,
+        prepared,
+    } = setup;
+    let base = base.as_path();
+    let spec = &l.scenario.law[i];
+    let law = spec.build_prepared(
+        &prepared,
         &l.scenario,
         &built.sim,
         built.reference,
@@ -379,6 +511,17 @@ pub fn drive(config: &Path) -> Result<()> {
     }
     let settings = driver_settings(config, base, &cfg, built.sim.plant.cycle_ns)?;
     let cycle_ns = settings.cycle_ns;
+    if cycle_ns != built.sim.plant.cycle_ns {
+        return Err(field_err(
+            config,
+            "rsi.cycle_ms",
+            cycle_ns / 1_000_000,
+            &format!(
+                "the law is built for the scenario's {} ms cycle: set the scenario's [plant] cycle_ms to the interface's",
+                built.sim.plant.cycle_ns as f64 * 1e-6
+            ),
+        ));
+    }
     let mut core = DriverCore::new(
         law,
         Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),

@@ -161,6 +161,21 @@ enum Command {
     Drive {
         /// The drive configuration (TOML).
         config: PathBuf,
+        /// Drive even if the law is not certified stable (the margins are printed either way).
+        #[arg(long)]
+        allow_uncertified: bool,
+    },
+    /// Certifies each law as built (a scenario's laws on its simulated plant, or a drive
+    /// config's law on the robot's identified or declared loop): spectral radius of the linear
+    /// loop, stable or not, the κ̂ range that stays stable and the unknown extra sensing delay
+    /// that does.
+    Certify {
+        /// A scenario or a drive configuration (TOML).
+        file: PathBuf,
+        /// Print a JSON list with law, spectral_radius, stable, kappa_min, kappa_max,
+        /// delay_margin_ms (and note).
+        #[arg(long)]
+        json: bool,
     },
     /// Streams an ATI Net F/T sensor (RDT over UDP) to the driver's sensor port as OLS1
     /// messages, until the sensor falls silent or Ctrl-C.
@@ -293,7 +308,11 @@ fn run(cli: Cli) -> Result<()> {
             ridge,
             &out,
         ),
-        Command::Drive { config } => drive::drive(&config),
+        Command::Drive {
+            config,
+            allow_uncertified,
+        } => drive::drive(&config, allow_uncertified),
+        Command::Certify { file, json } => sim::certify(&file, json),
         Command::NetftBridge {
             netft,
             driver,

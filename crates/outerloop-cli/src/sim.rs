@@ -91,24 +91,24 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
 /// Prints the summary table.
 pub fn print_table(summaries: &[Summary]) {
     println!(
-        "{:<16} {:>10} {:>10} {:>12} {:>7} {:>10} {:>12} {:>12}  fault",
+        "{:<16} {:>10} {:>10} {:>12} {:>11} {:>10} {:>12} {:>12}  fault",
         "law",
         "rms mm",
         "max mm",
         "final rms mm",
-        "stable",
+        "verdict",
         "saturated",
         "acc_d m/s²",
         "acc_a m/s²"
     );
     for s in summaries {
         println!(
-            "{:<16} {:>10.3} {:>10.3} {:>12.3} {:>7} {:>10} {:>12.3} {:>12.3}  {}",
+            "{:<16} {:>10.3} {:>10.3} {:>12.3} {:>11} {:>10} {:>12.3} {:>12.3}  {}",
             s.law,
             s.rms_error_m * 1e3,
             s.max_error_m * 1e3,
             s.final_rms_error_m * 1e3,
-            if s.stable { "yes" } else { "NO" },
+            s.verdict.as_str(),
             s.saturated_cycles,
             s.peak_accel_desired_m_s2,
             s.peak_accel_actual_m_s2,
@@ -393,6 +393,7 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
             "max_error_m",
             "final_rms_error_m",
             "stable",
+            "verdict",
             "saturated_cycles",
             "fault",
         ]
@@ -411,6 +412,7 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
                 format!("{:.9}", s.max_error_m),
                 format!("{:.9}", s.final_rms_error_m),
                 s.stable.to_string(),
+                s.verdict.as_str().to_owned(),
                 s.saturated_cycles.to_string(),
                 s.fault.clone().unwrap_or_default(),
             ]);
@@ -893,5 +895,102 @@ pub fn fit_predictor(
         "wrote {} (use it with predictor_file = \"…\")",
         out.display()
     );
+    Ok(())
+}
+
+/// One certificate as a line: radius, verdict, κ̂ range, delay margin, note.
+pub fn describe_certificate(c: &outerloop_sim::certify::LawCertificate) -> String {
+    let note = c
+        .note
+        .as_deref()
+        .map_or(String::new(), |n| format!(" ({n})"));
+    let Some(k) = &c.certificate else {
+        return format!("NOT CERTIFIED{note}");
+    };
+    let range = match (k.kappa_min, k.kappa_max) {
+        (Some(lo), Some(hi)) if hi.is_finite() => format!("κ̂ stable in [{lo:.3}, {hi:.3}]"),
+        (Some(lo), Some(_)) => format!("κ̂ stable from {lo:.3} up"),
+        _ => "κ̂ range: none".to_owned(),
+    };
+    let margin = match k.delay_margin_ms {
+        Some(m) if m >= outerloop::certify::DELAY_SEARCH_MS => {
+            format!("unknown delay tolerated ≥ {m:.0} ms")
+        }
+        Some(m) => format!("unknown delay tolerated {m:.1} ms"),
+        None => "no delay margin".to_owned(),
+    };
+    format!(
+        "ρ = {:.6} per cycle, {}, {range}, {margin}{note}",
+        k.spectral_radius,
+        if k.stable { "stable" } else { "UNSTABLE" }
+    )
+}
+
+#[derive(serde::Serialize)]
+struct CertificateJson {
+    law: String,
+    spectral_radius: Option<f64>,
+    stable: bool,
+    kappa_min: Option<f64>,
+    kappa_max: Option<f64>,
+    delay_margin_ms: Option<f64>,
+    note: Option<String>,
+}
+
+/// `outerloop certify FILE`.
+pub fn certify(file: &Path, json: bool) -> Result<()> {
+    let text = std::fs::read_to_string(file).with_context(|| file.display().to_string())?;
+    let is_drive = toml::from_str::<toml::Table>(&text)
+        .map(|t| t.contains_key("rsi"))
+        .unwrap_or(false);
+    let (certs, plant) = if is_drive {
+        let setup = crate::drive::DriveSetup::load(file)?;
+        let (c, plant) = setup.certificate(file)?;
+        (vec![c], plant)
+    } else {
+        let l = load(Some(file))?;
+        let built = l.scenario.build(&l.file)?;
+        if l.scenario.law.is_empty() {
+            bail!("{}: the scenario lists no [[law]]", l.file);
+        }
+        let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
+        let mut certs = Vec::new();
+        for (i, spec) in l.scenario.law.iter().enumerate() {
+            let prepared = spec.prepare(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+            certs.push(outerloop_sim::certify::certify_law(
+                spec, &prepared, &built.sim, plant,
+            ));
+        }
+        (certs, "the scenario's simulated plant".to_owned())
+    };
+    if json {
+        let rows: Vec<CertificateJson> = certs
+            .iter()
+            .map(|c| CertificateJson {
+                law: c.law.clone(),
+                spectral_radius: c.certificate.map(|k| k.spectral_radius),
+                stable: c.certified(),
+                kappa_min: c.certificate.and_then(|k| k.kappa_min),
+                kappa_max: c
+                    .certificate
+                    .and_then(|k| k.kappa_max)
+                    .filter(|v| v.is_finite()),
+                delay_margin_ms: c.certificate.and_then(|k| k.delay_margin_ms),
+                note: c.note.clone(),
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        println!("{}: linear loop on {plant}", file.display());
+        let w = certs
+            .iter()
+            .map(|c| c.law.chars().count())
+            .max()
+            .unwrap_or(4)
+            .max(4);
+        for c in &certs {
+            println!("  {:<w$}  {}", c.law, describe_certificate(c));
+        }
+    }
     Ok(())
 }

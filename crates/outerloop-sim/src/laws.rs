@@ -236,16 +236,14 @@ impl LawSpec {
         self.name.clone().unwrap_or_else(|| self.kind.clone())
     }
 
-    /// Builds the law for a built scenario. `scenario` is needed to fit eq. 19 on a test path
-    /// (the same scenario with another contour seed). `field` prefixes error field names.
-    pub fn build(
+    /// The law's primary sensor and its model (κ̂ and Δt̂ applied), after checking the fields
+    /// every kind shares.
+    fn primary_model(
         &self,
-        scenario: &Scenario,
         sim: &Simulation,
-        reference: ScenarioReference,
         file: &str,
         field: &str,
-    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+    ) -> Result<(usize, SensorModel), ScenarioError> {
         let err = |f: &str, v: String, reason: &str| ScenarioError {
             file: file.to_owned(),
             field: format!("{field}.{f}"),
@@ -262,7 +260,6 @@ impl LawSpec {
                 "must be finite",
             ));
         }
-        let name = self.display_name();
         let primary = self.sensor.unwrap_or(sim.task.sensor);
         if primary >= sim.sensors.len() {
             return Err(err(
@@ -272,10 +269,78 @@ impl LawSpec {
             ));
         }
         let mut model = sensor_model_of(sim, primary, &sim.task.components);
-        // The task's switch applies to laws that follow the task's sensor.
-        let switch = sim.task.switch.filter(|_| primary == sim.task.sensor);
         model.kappa = self.kappa;
         model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
+        Ok((primary, model))
+    }
+
+    /// The prepare step: everything the law learns before it runs, from the files it names
+    /// or — the shorthands `feedforward = "identify"` and `predictor = "extrapolate"` without
+    /// `predictor_file` — on the simulated cell (an excitation run; a run of eq. 6 + hold on a
+    /// test path). `scenario` is needed for that test path.
+    pub fn prepare(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        file: &str,
+        field: &str,
+    ) -> Result<Prepared, ScenarioError> {
+        if self.kind != "desired" {
+            return Ok(Prepared::default());
+        }
+        let (_, model) = self.primary_model(sim, file, field)?;
+        let inner = self.inner_loop(sim, file, field)?;
+        let n_d = inner.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
+        let extrapolation = if self.predictor == "extrapolate" {
+            let spec = LawSpec {
+                n_d,
+                ..self.clone()
+            };
+            Some(spec.extrapolation(scenario, sim, &model, file, field)?)
+        } else {
+            None
+        };
+        Ok(Prepared {
+            inner,
+            extrapolation,
+        })
+    }
+
+    /// Builds the law for a built scenario: [`LawSpec::prepare`], then
+    /// [`LawSpec::build_prepared`]. `field` prefixes error field names.
+    pub fn build(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        reference: ScenarioReference,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let prepared = self.prepare(scenario, sim, file, field)?;
+        self.build_prepared(&prepared, scenario, sim, reference, file, field)
+    }
+
+    /// Builds the law from what [`LawSpec::prepare`] learned. `scenario` is still needed for
+    /// the eq. 19 fit of fused sensors' predictors.
+    pub fn build_prepared(
+        &self,
+        prepared: &Prepared,
+        scenario: &Scenario,
+        sim: &Simulation,
+        reference: ScenarioReference,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let err = |f: &str, v: String, reason: &str| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason: reason.to_owned(),
+        };
+        let name = self.display_name();
+        let (primary, model) = self.primary_model(sim, file, field)?;
+        // The task's switch applies to laws that follow the task's sensor.
+        let switch = sim.task.switch.filter(|_| primary == sim.task.sensor);
         let desired = Vector3::new(
             sim.task.desired[0],
             sim.task.desired[1],
@@ -307,40 +372,23 @@ impl LawSpec {
                 })
             }
             "desired" => {
-                let params = self.inner_loop(sim, file, field)?;
-                let mut source = match self.source.as_str() {
-                    "measured" => PoseSource::Measured,
-                    "ignore-stamp" => PoseSource::MeasuredIgnoringStamp,
-                    "commanded" => PoseSource::Commanded {
-                        k_delta: self.k_delta,
-                    },
-                    "desired" => PoseSource::Desired {
-                        k_delta: self.k_delta,
-                    },
-                    "observer" => PoseSource::Observer {
-                        dead_time_cycles: self.observer_dead_time_cycles,
-                        time_constant_s: self.observer_time_constant_ms * 1e-3,
-                    },
-                    other => {
-                        return Err(err(
-                            "source",
-                            format!("\"{other}\""),
-                            "use measured, ignore-stamp, commanded, desired or observer",
-                        ));
-                    }
-                };
-                let n_d = params.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
-                if let (Some(p), PoseSource::Observer { .. }) = (&params, source) {
-                    source = PoseSource::Observer {
-                        dead_time_cycles: p.observer.dead_time_cycles,
-                        time_constant_s: p.observer.time_constant_ms * 1e-3,
-                    };
-                }
+                let params = prepared.inner.clone();
+                let (source, n_d) = self
+                    .source_and_horizon(prepared)
+                    .map_err(|why| err("source", format!("\"{}\"", self.source), why))?;
                 let spec = LawSpec {
                     n_d,
                     ..self.clone()
                 };
-                let predictor = spec.predictor(scenario, sim, reference, &model, file, field)?;
+                let predictor = spec.predictor(
+                    prepared.extrapolation.as_ref(),
+                    scenario,
+                    sim,
+                    reference,
+                    &model,
+                    file,
+                    field,
+                )?;
                 let smoothing = self.smoothing.then_some(Smoothing {
                     max_speed_m_s: self.smoothing_max_speed_m_s,
                     max_accel_m_s2: self.smoothing_max_accel_m_s2,
@@ -369,7 +417,8 @@ impl LawSpec {
                     model.kappa = self.kappa;
                     Ok(FusionChannel {
                         model,
-                        predictor: spec.predictor(scenario, sim, reference, &model, file, field)?,
+                        predictor: spec
+                            .predictor(None, scenario, sim, reference, &model, file, field)?,
                         variance_m2: noise_variance(sim, j),
                         desired: Vector3::new(desired[0], desired[1], desired[2]),
                     })
@@ -466,6 +515,38 @@ impl LawSpec {
         }
     }
 
+    /// The desired-pose law's pose source and horizon `n_d` with what `prepared` holds: an
+    /// identified loop model replaces the observer's declared one, and the feedforward's
+    /// horizon raises `n_d`.
+    pub fn source_and_horizon(
+        &self,
+        prepared: &Prepared,
+    ) -> Result<(PoseSource, usize), &'static str> {
+        let inner = prepared.inner.as_ref();
+        let source = match self.source.as_str() {
+            "measured" => PoseSource::Measured,
+            "ignore-stamp" => PoseSource::MeasuredIgnoringStamp,
+            "commanded" => PoseSource::Commanded {
+                k_delta: self.k_delta,
+            },
+            "desired" => PoseSource::Desired {
+                k_delta: self.k_delta,
+            },
+            "observer" => match inner {
+                Some(p) => PoseSource::Observer {
+                    dead_time_cycles: p.observer.dead_time_cycles,
+                    time_constant_s: p.observer.time_constant_ms * 1e-3,
+                },
+                None => PoseSource::Observer {
+                    dead_time_cycles: self.observer_dead_time_cycles,
+                    time_constant_s: self.observer_time_constant_ms * 1e-3,
+                },
+            },
+            _ => return Err("use measured, ignore-stamp, commanded, desired or observer"),
+        };
+        Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
+    }
+
     /// The inner-loop parameters named by `feedforward`, if any.
     fn inner_loop(
         &self,
@@ -510,8 +591,11 @@ impl LawSpec {
         }
     }
 
+    /// The predictor; `extrapolation` is the prepared eq. 19 (else it is loaded or fitted).
+    #[allow(clippy::too_many_arguments)]
     fn predictor(
         &self,
+        extrapolation: Option<&Extrapolate>,
         scenario: &Scenario,
         sim: &Simulation,
         reference: ScenarioReference,
@@ -537,19 +621,9 @@ impl LawSpec {
                     )
                 })?,
             ),
-            "extrapolate" => match &self.predictor_file {
-                Some(path) => {
-                    let base = std::path::Path::new(file)
-                        .parent()
-                        .unwrap_or(std::path::Path::new("."));
-                    let f = ExtrapolationFile::load(&base.join(path))
-                        .map_err(|e| err("predictor_file", format!("\"{path}\""), e))?;
-                    Box::new(
-                        f.extrapolate(cycle, self.n_d)
-                            .map_err(|e| err("predictor_file", format!("\"{path}\""), e))?,
-                    )
-                }
-                None => Box::new(self.fit_extrapolation(scenario, model, file, field)?),
+            "extrapolate" => match extrapolation {
+                Some(e) => Box::new(e.clone()),
+                None => Box::new(self.extrapolation(scenario, sim, model, file, field)?),
             },
             "reference-path" => Box::new(ReferencePath::new(EnvironmentPath::new(
                 sim.env.clone(),
@@ -583,6 +657,32 @@ impl LawSpec {
                 ));
             }
         })
+    }
+
+    /// Eq. 19's coefficients: from `predictor_file`, or fitted on the simulated cell.
+    fn extrapolation(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<Extrapolate, ScenarioError> {
+        let Some(path) = &self.predictor_file else {
+            return self.fit_extrapolation(scenario, model, file, field);
+        };
+        let err = |reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.predictor_file"),
+            value: format!("\"{path}\""),
+            reason,
+        };
+        let base = std::path::Path::new(file)
+            .parent()
+            .unwrap_or(std::path::Path::new("."));
+        ExtrapolationFile::load(&base.join(path))
+            .and_then(|f| f.extrapolate(sim.plant.cycle_ns, self.n_d))
+            .map_err(err)
     }
 
     /// Eq. 19 fitted offline: the scenario is run with the basic desired-pose law on a test path
@@ -631,6 +731,15 @@ impl LawSpec {
             )
         })
     }
+}
+
+/// What a law learned before it runs (see [`LawSpec::prepare`]).
+#[derive(Debug, Clone, Default)]
+pub struct Prepared {
+    /// The inner loop's feedforward gains and loop model (`feedforward` not `none`).
+    pub inner: Option<InnerLoopParams>,
+    /// The primary sensor's eq. 19 coefficients (`predictor = "extrapolate"`).
+    pub extrapolation: Option<Extrapolate>,
 }
 
 /// A law under another name.

@@ -15,8 +15,22 @@
 //! (`probe_m` along the primary sensor's measured direction, at the end of the start-up), and
 //! the difference between the two runs' tool positions must decay. This tests the loop itself
 //! (incremental stability, the property eq. 14 is about) independently of how hard the tracking
-//! task is: a bounded tracking error on a rough contour does not fool it, and neither does a
-//! sustained oscillation that stays below the divergence limit.
+//! task is: a bounded tracking error on a rough contour does not fool it.
+//!
+//! The probe alone cannot see two failures, which the verdict names separately:
+//! - **limit-cycle**: an unstable loop whose growth the plant's velocity and acceleration
+//!   limits bound. Both runs settle on the same oscillation, so the probe's effect may decay.
+//!   When the plant saturates in more than [`LIMIT_CYCLE_SATURATION`] of the cycles of the
+//!   last quarter, the run is repeated with the limits lifted: if it then diverges or does not
+//!   forget the probe, the limits were what bounded it. (Saturation from noise amplified by a
+//!   prediction, on a loop that is stable without limits, is not a limit cycle.)
+//! - **target-lost**: the task sensor's samples after the start-up carry no detection more
+//!   often than its declared loss probability plus [`TARGET_LOST_EXCESS`], or every sample of
+//!   the last [`TARGET_LOST_TAIL`] of the run is lost (the object out of the field of view):
+//!   the loop is open, and whatever the error it is not tracking.
+//!
+//! The verdict is `unstable` (diverged, or not forgetting without saturation), `limit-cycle`,
+//! `target-lost` or `stable`; `stable` is true only for the last.
 
 use nalgebra::Vector3;
 use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
@@ -152,6 +166,39 @@ pub struct LogRow {
     pub saturated: bool,
 }
 
+/// Fraction of saturated cycles in the last quarter beyond which a bounded run is a limit cycle.
+pub const LIMIT_CYCLE_SATURATION: f64 = 0.02;
+/// Lost detections beyond the declared loss probability by this fraction: the target is lost.
+pub const TARGET_LOST_EXCESS: f64 = 0.25;
+/// The fraction of the run at its end in which every lost sample means the target is gone.
+pub const TARGET_LOST_TAIL: f64 = 0.1;
+
+/// What a run's loop did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Verdict {
+    /// Bounded, forgets disturbances, tracks its target.
+    Stable,
+    /// Diverged, or does not forget a disturbance.
+    Unstable,
+    /// Bounded only by the plant's limits.
+    LimitCycle,
+    /// The sensor lost the target.
+    TargetLost,
+}
+
+impl Verdict {
+    /// The name in summaries.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Stable => "stable",
+            Verdict::Unstable => "unstable",
+            Verdict::LimitCycle => "limit-cycle",
+            Verdict::TargetLost => "target-lost",
+        }
+    }
+}
+
 /// Per-law results.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -163,8 +210,14 @@ pub struct Summary {
     pub max_error_m: f64,
     /// RMS error over the last quarter of the run, m.
     pub final_rms_error_m: f64,
-    /// Stability verdict (see the module docs).
+    /// `verdict == stable`.
     pub stable: bool,
+    /// The verdict (see the module docs).
+    pub verdict: Verdict,
+    /// Fraction of the task sensor's samples after the start-up without a detection.
+    pub lost_fraction: f64,
+    /// Fraction of the last quarter's cycles in which the plant saturated.
+    pub final_saturated_fraction: f64,
     /// Cycles run (up to a fault).
     pub cycles: u64,
     /// Cycles in which the plant saturated.
@@ -235,7 +288,13 @@ impl Simulation {
                 });
             }
         }
-        let summary = self.summarize(law.name(), &nominal, probe_ratio);
+        let mut summary = self.summarize(law.name(), &nominal, probe_ratio, false);
+        if summary.final_saturated_fraction > LIMIT_CYCLE_SATURATION
+            && matches!(summary.verdict, Verdict::Stable | Verdict::Unstable)
+            && self.unstable_without_limits(law)
+        {
+            summary = self.summarize(law.name(), &nominal, probe_ratio, true);
+        }
         RunResult {
             rows: nominal.rows,
             samples: nominal.samples,
@@ -243,7 +302,38 @@ impl Simulation {
         }
     }
 
-    fn summarize(&self, law: &str, t: &Trace, probe_ratio: Option<f64>) -> Summary {
+    /// Whether `law` diverges or keeps a disturbance once the plant's speed and acceleration
+    /// limits are lifted.
+    fn unstable_without_limits(&self, law: &mut dyn ControlLaw) -> bool {
+        let mut free = self.clone();
+        free.plant.max_speed = [f64::INFINITY; 6];
+        free.plant.max_accel = [f64::INFINITY; 6];
+        let nominal = free.run_once(law, None);
+        let diverged = nominal.fault.is_some()
+            || nominal
+                .rows
+                .iter()
+                .any(|r| !r.error_m.is_finite() || r.error_m > self.metrics.divergence_m);
+        if diverged {
+            return true;
+        }
+        let k_probe = (self.metrics.startup_ns / self.plant.cycle_ns).max(1) as u64;
+        if k_probe + 10 >= nominal.rows.len() as u64 {
+            return false;
+        }
+        let perturbed = free.run_once(law, Some(k_probe));
+        perturbed.fault.is_some()
+            || probe_effect(&nominal.rows, &perturbed.rows, k_probe as usize)
+                > self.metrics.probe_decay
+    }
+
+    fn summarize(
+        &self,
+        law: &str,
+        t: &Trace,
+        probe_ratio: Option<f64>,
+        limits_bound_it: bool,
+    ) -> Summary {
         let rows = &t.rows;
         let start = rows
             .iter()
@@ -263,12 +353,34 @@ impl Simulation {
                 .iter()
                 .any(|r| !r.error_m.is_finite() || r.error_m > self.metrics.divergence_m);
         let forgets = probe_ratio.is_none_or(|p| p <= self.metrics.probe_decay);
+        let last_quarter = &after[after.len() * 3 / 4..];
+        let final_saturated_fraction = if last_quarter.is_empty() {
+            0.0
+        } else {
+            last_quarter.iter().filter(|r| r.saturated).count() as f64 / last_quarter.len() as f64
+        };
+        let (lost_fraction, tail_lost) = self.target_losses(&t.samples);
+        let loss_declared = self.sensors[self.task.sensor].timing().loss_probability;
+        let verdict = if diverged {
+            Verdict::Unstable
+        } else if tail_lost || lost_fraction > loss_declared + TARGET_LOST_EXCESS {
+            Verdict::TargetLost
+        } else if limits_bound_it {
+            Verdict::LimitCycle
+        } else if !forgets {
+            Verdict::Unstable
+        } else {
+            Verdict::Stable
+        };
         Summary {
             law: law.to_owned(),
             rms_error_m: rms(after),
             max_error_m: max_error,
-            final_rms_error_m: rms(&after[after.len() * 3 / 4..]),
-            stable: !diverged && forgets,
+            final_rms_error_m: rms(last_quarter),
+            stable: verdict == Verdict::Stable,
+            verdict,
+            lost_fraction,
+            final_saturated_fraction,
             cycles: rows.len() as u64,
             saturated_cycles: rows.iter().filter(|r| r.saturated).count() as u64,
             holding_cycles: rows.iter().filter(|r| r.holding).count() as u64,
@@ -306,6 +418,28 @@ impl Simulation {
         }
         let (v, d) = first.unwrap_or((f64::NAN, f64::NAN));
         (e2.sqrt(), v, d)
+    }
+
+    /// Of the task sensor's samples captured after the start-up: the fraction without a
+    /// detection, and whether every one captured in the last [`TARGET_LOST_TAIL`] of the run
+    /// was lost (false when there are none).
+    fn target_losses(&self, samples: &[SensorSample]) -> (f64, bool) {
+        let tail_from = self.duration_ns - (self.duration_ns as f64 * TARGET_LOST_TAIL) as i64;
+        let (mut n, mut lost, mut tail_n, mut tail_lost) = (0u64, 0u64, 0u64, 0u64);
+        for s in samples
+            .iter()
+            .filter(|s| s.sensor == self.task.sensor && s.capture_ns >= self.metrics.startup_ns)
+        {
+            let l = matches!(s.reading, Reading::Lost);
+            n += 1;
+            lost += u64::from(l);
+            if s.capture_ns >= tail_from {
+                tail_n += 1;
+                tail_lost += u64::from(l);
+            }
+        }
+        let frac = if n == 0 { 0.0 } else { lost as f64 / n as f64 };
+        (frac, tail_n > 0 && tail_lost == tail_n)
     }
 
     /// Unit direction (base frame) of the primary sensor's first counted position component.

@@ -1,0 +1,225 @@
+//! A scenario's laws *as built*, turned into the linear loop models of
+//! [`outerloop::certify`] and certified.
+//!
+//! Per sensed component (and, with a feedforward, per joint: the gains are diagonal and the
+//! model takes one joint's gains) one [`LoopModel`]; a law's certificate is that of its worst
+//! model. What the linear model cannot represent is named, and such a law is *not certified*:
+//! fused and switched sensors, the motion models and look-ahead (adaptive or data-dependent),
+//! and force sensors (whose loop gain depends on the contact stiffness).
+
+use outerloop::certify::{
+    Certificate, DesiredModel, LawModel, LoopModel, PredictorModel, SensorTiming, certify,
+    spectral_radius,
+};
+use outerloop::stability::PlantModel;
+
+use crate::laws::{LawSpec, Prepared};
+use crate::plant::PlantConfig;
+use crate::runner::Simulation;
+use crate::sensor::SensorConfig;
+
+/// The certificate of one law.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LawCertificate {
+    /// Law name.
+    pub law: String,
+    /// The analysis, if the law could be modelled (`None`: see `note`).
+    pub certificate: Option<Certificate>,
+    /// What limits the analysis (not modelled, nominal timing only), if anything.
+    pub note: Option<String>,
+}
+
+impl LawCertificate {
+    /// Whether the law may drive a robot: modelled and stable.
+    pub fn certified(&self) -> bool {
+        self.certificate.is_some_and(|c| c.stable)
+    }
+}
+
+/// The position-loop model of a simulated plant (its own sub-step recursion).
+pub fn plant_model(p: &PlantConfig) -> PlantModel {
+    PlantModel {
+        cycle_s: p.cycle_ns as f64 * 1e-9,
+        dead_time_cycles: p.dead_time_cycles,
+        filter_time_constant_s: p.filter_time_constant_s,
+        loop_time_constant_s: p.loop_time_constant_s,
+        substeps: p.substeps,
+    }
+}
+
+/// The loop models of `spec` as built with `prepared` on `sim`'s cell, with `plant` as the
+/// robot's position loop. `Ok(empty)`: no sensed loop (the reference law). `Err`: what the
+/// model cannot represent.
+pub fn loop_models(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    sim: &Simulation,
+    plant: PlantModel,
+) -> Result<Vec<LoopModel>, String> {
+    let primary = spec.sensor.unwrap_or(sim.task.sensor);
+    let cfg = sim
+        .sensors
+        .get(primary)
+        .ok_or_else(|| format!("no sensor {primary}"))?;
+    let gain = match cfg {
+        SensorConfig::Camera(c) => c.scale,
+        SensorConfig::Force(_) => {
+            return Err(
+                "a force sensor's loop gain depends on the contact stiffness, which the linear model does not know yet"
+                    .into(),
+            );
+        }
+    };
+    let t = cfg.timing();
+    let sensor = SensorTiming {
+        period_ns: t.schedule.period_ns,
+        phase_ns: t.schedule.phase_ns,
+        delay_ns: t.delay_ns,
+        stamp_error_ns: t.stamp_error_ns,
+        gain,
+    };
+    let components: Vec<usize> = (0..3).filter(|&c| sim.task.components[c]).collect();
+    let mut out = Vec::new();
+    match spec.kind.as_str() {
+        "reference" => return Ok(out),
+        "pd" => {
+            for &c in &components {
+                out.push(LoopModel {
+                    plant,
+                    sensor,
+                    law: LawModel::Pd {
+                        kappa: spec.kappa,
+                        kp: spec.kp[c],
+                        kd: spec.kd[c],
+                    },
+                });
+            }
+            return Ok(out);
+        }
+        "desired" => {}
+        other => return Err(format!("law kind \"{other}\"")),
+    }
+    if !spec.fuse.is_empty() {
+        return Err("fused sensors are not modelled".into());
+    }
+    if sim.task.switch.is_some() && primary == sim.task.sensor {
+        return Err("a switched task is not modelled".into());
+    }
+    let (source, n_d) = spec.source_and_horizon(prepared)?;
+    let joints: Vec<Vec<f64>> = match &prepared.inner {
+        None => vec![Vec::new()],
+        Some(p) => (0..6)
+            .map(|j| p.k_q.iter().map(|row| row[j]).collect())
+            .collect(),
+    };
+    for &c in &components {
+        let predictor = match spec.predictor.as_str() {
+            // Eq. 20's path term is an input of the loop: it predicts like hold.
+            "hold" | "reference-path" => PredictorModel::Hold,
+            "linear" => PredictorModel::Extrapolate {
+                latency_cycles: spec.latency_cycles,
+                k: (0..=n_d)
+                    .map(|i| vec![(spec.latency_cycles + i) as f64])
+                    .collect(),
+            },
+            "extrapolate" => {
+                let e = prepared
+                    .extrapolation
+                    .as_ref()
+                    .ok_or("eq. 19 was not prepared")?;
+                PredictorModel::Extrapolate {
+                    latency_cycles: e.latency_cycles(),
+                    k: e.coefficients()
+                        .iter()
+                        .map(|row| row[..e.n_p()].iter().map(|k| k[c]).collect())
+                        .collect(),
+                }
+            }
+            other => {
+                return Err(format!(
+                    "predictor \"{other}\" adapts to the data and is not a fixed linear map"
+                ));
+            }
+        };
+        for k_q in &joints {
+            out.push(LoopModel {
+                plant,
+                sensor,
+                law: LawModel::Desired(DesiredModel {
+                    kappa: spec.kappa,
+                    time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
+                    source,
+                    predictor: predictor.clone(),
+                    n_d,
+                    k_q: k_q.clone(),
+                    impedance_weight: 0.0,
+                }),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Certifies `spec` as built with `prepared` on `sim`'s cell and `plant`.
+pub fn certify_law(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    sim: &Simulation,
+    plant: PlantModel,
+) -> LawCertificate {
+    let law = spec.display_name();
+    let models = match loop_models(spec, prepared, sim, plant) {
+        Ok(m) => m,
+        Err(why) => {
+            return LawCertificate {
+                law,
+                certificate: None,
+                note: Some(format!("not modelled: {why}")),
+            };
+        }
+    };
+    if models.is_empty() {
+        return LawCertificate {
+            law,
+            certificate: Some(Certificate {
+                spectral_radius: 0.0,
+                stable: true,
+                kappa_min: None,
+                kappa_max: None,
+                delay_margin_ms: None,
+            }),
+            note: Some("no sensor in the loop".into()),
+        };
+    }
+    let mut worst: Option<(f64, &LoopModel)> = None;
+    for m in &models {
+        match spectral_radius(m) {
+            Ok(r) if worst.is_none_or(|(w, _)| r > w) => worst = Some((r, m)),
+            Ok(_) => {}
+            Err(e) => {
+                return LawCertificate {
+                    law,
+                    certificate: None,
+                    note: Some(format!("not analysable: {e}")),
+                };
+            }
+        }
+    }
+    let (_, m) = worst.expect("at least one model");
+    let t = sim.sensors[spec.sensor.unwrap_or(sim.task.sensor)].timing();
+    let note = (t.jitter_ns > 0 || t.loss_probability > 0.0).then(|| {
+        "nominal timing: the sensor's jitter and lost samples are not in the analysis".to_owned()
+    });
+    match certify(m) {
+        Ok(c) => LawCertificate {
+            law,
+            certificate: Some(c),
+            note,
+        },
+        Err(e) => LawCertificate {
+            law,
+            certificate: None,
+            note: Some(format!("not analysable: {e}")),
+        },
+    }
+}

@@ -1,0 +1,81 @@
+//! The run verdict must be able to say no in each of its ways, and the certificate of the law
+//! as built must agree with it where the linear model applies.
+
+use outerloop_sim::certify::{certify_law, plant_model};
+use outerloop_sim::runner::{Summary, Verdict};
+use outerloop_sim::scenario::Scenario;
+
+fn load(file: &str) -> (Scenario, String) {
+    let path = format!("{}/../../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+    (Scenario::load(std::path::Path::new(&path)).unwrap(), path)
+}
+
+/// Runs the named laws of `s`.
+fn run(s: &Scenario, path: &str, laws: &[&str]) -> Vec<Summary> {
+    let b = s.build(path).unwrap();
+    laws.iter()
+        .map(|name| {
+            let spec = s.law.iter().find(|l| l.display_name() == *name).unwrap();
+            let mut law = spec.build(s, &b.sim, b.reference, path, "law").unwrap();
+            b.sim.run(law.as_mut()).summary
+        })
+        .collect()
+}
+
+#[test]
+fn eq16_with_hold_at_k_delta_7_is_a_limit_cycle_not_stable() {
+    // Fig. 6's eq. 16 + hold: linearly unstable (ρ ≈ 1.0036 per cycle), bounded by the plant's
+    // limits; both the nominal and the probed run settle on the same oscillation.
+    let (s, path) = load("fig6_cable.toml");
+    let r = run(&s, &path, &["eq6,eq16,smooth", "eq19+ff,observer"]);
+    assert_eq!(r[0].verdict, Verdict::LimitCycle, "{:?}", r[0]);
+    assert!(!r[0].stable);
+    assert_eq!(r[1].verdict, Verdict::Stable, "{:?}", r[1]);
+    assert!(r[1].stable);
+    // The certificate says the same before running.
+    let b = s.build(&path).unwrap();
+    let plant = plant_model(&b.sim.plant);
+    for (name, stable) in [("eq6,eq16,smooth", false), ("eq19+ff,observer", true)] {
+        let spec = s.law.iter().find(|l| l.display_name() == name).unwrap();
+        let prepared = spec.prepare(&s, &b.sim, &path, "law").unwrap();
+        let c = certify_law(spec, &prepared, &b.sim, plant);
+        assert_eq!(c.certified(), stable, "{name}: {c:?}");
+    }
+}
+
+#[test]
+fn pd_with_a_long_camera_delay_loses_the_cable_and_says_so() {
+    // The paper's PD gains with the camera's delay raised from 24 to 96 ms: the oscillation
+    // carries the cable out of the field of view; most samples carry no detection.
+    let (mut s, path) = load("fig5_cable.toml");
+    s.duration_s = 20.0;
+    s.sensor[0].delay_ms = 96.0;
+    let r = run(&s, &path, &["pd", "eq6"]);
+    assert_eq!(r[0].verdict, Verdict::TargetLost, "{:?}", r[0]);
+    assert!(r[0].lost_fraction > 0.25, "{:?}", r[0]);
+    assert!(!r[0].stable);
+    // Eq. 6 with the stamp keeps it at the same delay.
+    assert_eq!(r[1].verdict, Verdict::Stable, "{:?}", r[1]);
+    assert!(r[1].lost_fraction < 0.01, "{:?}", r[1]);
+}
+
+#[test]
+fn saturation_from_amplified_noise_is_not_a_limit_cycle() {
+    // Linear extrapolation of a 2 mm-noise camera saturates the plant most of the time, but the
+    // loop is stable without the limits: not a limit cycle.
+    let (mut s, path) = load("fusion_unequal.toml");
+    s.duration_s = 12.0;
+    let r = run(&s, &path, &["camera-0-linear"]);
+    assert!(r[0].final_saturated_fraction > 0.1, "{:?}", r[0]);
+    assert_eq!(r[0].verdict, Verdict::Stable, "{:?}", r[0]);
+}
+
+#[test]
+fn verdict_is_written_to_the_summary_in_kebab_case() {
+    let (mut s, path) = load("fig6_cable.toml");
+    s.duration_s = 20.0;
+    let r = run(&s, &path, &["eq6,eq16,smooth"]);
+    let j = serde_json::to_value(&r[0]).unwrap();
+    assert_eq!(j["verdict"], "limit-cycle");
+    assert_eq!(j["stable"], false);
+}
