@@ -359,3 +359,135 @@ fn fig5_head(duration_s: f64) -> String {
         &format!("duration_s = {duration_s:.1}"),
     )
 }
+
+#[test]
+fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
+    let o = bin()
+        .args(["certify", "--json"])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../experiments/fig6_cable.toml"
+        ))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let law = |name: &str| {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["law"] == name)
+            .unwrap_or_else(|| panic!("{name} missing: {v}"))
+            .clone()
+    };
+    for key in [
+        "law",
+        "spectral_radius",
+        "stable",
+        "kappa_min",
+        "kappa_max",
+        "delay_margin_ms",
+    ] {
+        assert!(law("pd").get(key).is_some(), "{key}");
+    }
+    for unstable in ["eq19,eq16", "eq19+ff,eq16", "eq6,eq16,smooth"] {
+        let l = law(unstable);
+        assert_eq!(l["stable"], false, "{l}");
+        assert!(l["spectral_radius"].as_f64().unwrap() > 1.0, "{l}");
+    }
+    let obs = law("eq19+ff,observer");
+    assert_eq!(obs["stable"], true, "{obs}");
+    assert!(obs["delay_margin_ms"].as_f64().unwrap() > 5.0, "{obs}");
+    // The κ limit at the simulator's timing (eq. 6 with the measured pose): ≈ 3.18.
+    let k = law("eq6,kappa=2")["kappa_max"].as_f64().unwrap();
+    assert!((k - 3.18).abs() < 0.03, "{k}");
+}
+
+/// A drive config for `law` of `cell.toml` in `dir`, listening on `robot`.
+fn drive_config(dir: &std::path::Path, law: &str, robot: std::net::SocketAddr) {
+    std::fs::write(
+        dir.join("drive.toml"),
+        format!(
+            r#"scenario = "cell.toml"
+law = "{law}"
+[rsi]
+listen = "{robot}"
+robot_ip = "127.0.0.1"
+sen_type = "ImFree"
+silence_ms = 500
+cycle_ms = 12
+connect_timeout_ms = 300
+[limits]
+max_step_deg = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
+max_total_deg = [70.0, 20.0, 20.0, 30.0, 30.0, 30.0]
+speed_fraction = 0.5
+accel_time_s = 0.2
+workspace_min_mm = [-1500.0, -1500.0, 200.0]
+workspace_max_mm = [1500.0, 1500.0, 1500.0]
+[watchdog]
+expected_ms = 40.0
+predict_ms = 300.0
+[log]
+file = "log.csv"
+capacity = 1000
+"#
+        ),
+    )
+    .unwrap();
+}
+
+#[test]
+fn drive_refuses_an_uncertified_law_before_any_cycle() {
+    let out = temp("uncertified");
+    let head = fig5_head(5.0);
+    std::fs::write(
+        out.join("cell.toml"),
+        format!(
+            "{head}[[law]]\nkind = \"desired\"\nname = \"eq16\"\nsource = \"commanded\"\nk_delta = 7\n[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"
+        ),
+    )
+    .unwrap();
+    let robot = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    // Eq. 16 with k_Δ = 7 on the declared loop model (2 cycles + 60 ms): unstable, refused
+    // with exit 2 before the socket is even opened.
+    drive_config(&out, "eq16", robot);
+    let o = bin()
+        .current_dir(&out)
+        .args(["drive", "drive.toml"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("not certified") && err.contains("UNSTABLE"),
+        "{err}"
+    );
+    assert!(err.contains("--allow-uncertified"), "{err}");
+    assert!(!out.join("log.csv").exists());
+    // With the override it goes on to wait for the robot (none comes: exit 2 on the timeout).
+    let o = bin()
+        .current_dir(&out)
+        .args(["drive", "drive.toml", "--allow-uncertified"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("driving an uncertified law"), "{err}");
+    assert!(err.contains("no frame from the robot"), "{err}");
+    // Eq. 6 is certified on the same model, and the margins are printed.
+    drive_config(&out, "eq6", robot);
+    let o = bin()
+        .current_dir(&out)
+        .args(["certify", "drive.toml"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && text.contains("stable, κ̂ stable in"),
+        "{text}"
+    );
+    assert!(text.contains("declared [following] model"), "{text}");
+    std::fs::remove_dir_all(&out).unwrap();
+}

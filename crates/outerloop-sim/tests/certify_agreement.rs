@@ -137,7 +137,11 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
             desired("observer", 0, "extrapolate"),
             &prepared,
         ),
-        ("eq19+ff x_d", desired("desired", 0, "extrapolate"), &prepared),
+        (
+            "eq19+ff x_d",
+            desired("desired", 0, "extrapolate"),
+            &prepared,
+        ),
     ];
     let mut points = 0;
     let mut disagree = Vec::new();
@@ -202,7 +206,10 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
     }
     assert!(points >= 200, "{points}");
     // The grid must exercise both answers.
-    assert!(n_stable >= 50 && n_unstable >= 50, "{n_stable} {n_unstable}");
+    assert!(
+        n_stable >= 50 && n_unstable >= 50,
+        "{n_stable} {n_unstable}"
+    );
     assert!(
         disagree.is_empty(),
         "{} of {points} disagree:\n{}",
