@@ -12,7 +12,7 @@ use std::sync::mpsc::{TrySendError, sync_channel};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use outerloop::kinematics::DOF;
+use outerloop::kinematics::{DOF, Joints};
 use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
 use outerloop_rsi::driver::{
     AkReference, DriverCore, DriverSettings, FollowingSettings, IpocSetting, IpocUnit,
@@ -472,6 +472,110 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
         &l.file,
         &format!("law[{i}]"),
     )?;
+    let robot = built.sim.robot.clone();
+    run_law(RunSpec {
+        config,
+        cfg: &cfg,
+        base,
+        law,
+        law_name: &cfg.law,
+        robot,
+        scenario_cycle_ns: built.sim.plant.cycle_ns,
+        sensor: built.sim.task.sensor,
+        watchdog: None,
+        log_path: base.join(&cfg.log.file),
+        cell: &l.file,
+    })
+}
+
+/// `outerloop excite --drive CONFIG`: the identification motion on the robot over RSI, around
+/// the pose it stands at when RSI starts, within the config's limits; the cycle log is written
+/// to `out/log.csv` (the format `identify` reads).
+pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Result<()> {
+    let text = std::fs::read_to_string(config).with_context(|| config.display().to_string())?;
+    let cfg: DriveConfig = toml::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}: {}", config.display(), e.message()))?;
+    let base = config.parent().unwrap_or(Path::new("."));
+    if !(fraction > 0.0 && fraction <= 1.0) {
+        bail!("--fraction {fraction}: must be in (0, 1]");
+    }
+    if !(duration_s.is_finite() && (2.0..=3600.0).contains(&duration_s)) {
+        bail!("--duration-s {duration_s}: must be 2..=3600 s");
+    }
+    let l = load(Some(&base.join(&cfg.scenario)))?;
+    let built = l.scenario.build(&l.file)?;
+    let robot = built.sim.robot.clone();
+    let lim = &cfg.limits;
+    let dt = built.sim.plant.cycle_ns as f64 * 1e-9;
+    // The allowed speed: the monitor's (a fraction of the model's) and one max step per cycle.
+    let speed: Joints = std::array::from_fn(|j| {
+        (robot.max_speed[j] * lim.speed_fraction).min(lim.max_step_deg[j].to_radians() / dt)
+    });
+    let law = outerloop::laws::ExcitationLaw::new(
+        lim.max_total_deg.map(f64::to_radians),
+        robot.limits.map(|l| l.min),
+        robot.limits.map(|l| l.max),
+        speed,
+        speed.map(|v| v / lim.accel_time_s.max(1e-6)),
+        duration_s,
+        2.0,
+        fraction,
+    );
+    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    // No sensor: the watchdog's window covers the whole motion.
+    let ns = |s: f64| (s * 1e9) as i64;
+    let watchdog = SensorWatchdog::new(ns(dt), ns(duration_s + 10.0))?;
+    eprintln!(
+        "outerloop excite: {duration_s} s of excitation at {fraction} of the [limits] of {}",
+        config.display()
+    );
+    run_law(RunSpec {
+        config,
+        cfg: &cfg,
+        base,
+        law: Box::new(law),
+        law_name: "excitation",
+        robot,
+        scenario_cycle_ns: built.sim.plant.cycle_ns,
+        sensor: usize::MAX,
+        watchdog: Some(watchdog),
+        log_path: out.join("log.csv"),
+        cell: &l.file,
+    })
+}
+
+/// What [`run_law`] drives.
+struct RunSpec<'a> {
+    config: &'a Path,
+    cfg: &'a DriveConfig,
+    base: &'a Path,
+    law: Box<dyn outerloop::control::ControlLaw + Send>,
+    law_name: &'a str,
+    robot: outerloop::kinematics::Robot,
+    scenario_cycle_ns: i64,
+    sensor: usize,
+    /// Replaces the config's watchdog (a run without a sensor).
+    watchdog: Option<SensorWatchdog>,
+    log_path: PathBuf,
+    cell: &'a str,
+}
+
+/// Runs `law` over RSI with the config's limits, watchdog, following monitor and sockets;
+/// writes the cycle log (and the sensor samples beside it, `<log stem>.samples.csv`).
+fn run_law(r: RunSpec<'_>) -> Result<()> {
+    let RunSpec {
+        config,
+        cfg,
+        base,
+        law,
+        law_name,
+        robot,
+        scenario_cycle_ns,
+        sensor,
+        watchdog: watchdog_override,
+        log_path,
+        cell,
+    } = r;
     let lim = &cfg.limits;
     if !(lim.speed_fraction > 0.0 && lim.speed_fraction <= 1.0) {
         return Err(field_err(
@@ -489,7 +593,6 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
             "must be positive",
         ));
     }
-    let robot = built.sim.robot.clone();
     let max_speed = robot.max_speed.map(|v| v * lim.speed_fraction);
     let limits = SafetyLimits {
         max_step: lim.max_step_deg.map(f64::to_radians),
@@ -503,22 +606,24 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
         .validate()
         .map_err(|e| field_err(config, "limits", "…", &e.to_string()))?;
     let ms = |v: f64| (v * 1e6).round() as i64;
-    let watchdog =
-        SensorWatchdog::new(ms(cfg.watchdog.expected_ms), ms(cfg.watchdog.predict_ms))
-            .map_err(|e| field_err(config, "watchdog", cfg.watchdog.expected_ms, &e.to_string()))?;
+    let watchdog = match watchdog_override {
+        Some(w) => w,
+        None => SensorWatchdog::new(ms(cfg.watchdog.expected_ms), ms(cfg.watchdog.predict_ms))
+            .map_err(|e| field_err(config, "watchdog", cfg.watchdog.expected_ms, &e.to_string()))?,
+    };
     if cfg.log.capacity == 0 {
         bail!("{}: log.capacity = 0: must be positive", config.display());
     }
-    let settings = driver_settings(config, base, &cfg, built.sim.plant.cycle_ns)?;
+    let settings = driver_settings(config, base, cfg, scenario_cycle_ns)?;
     let cycle_ns = settings.cycle_ns;
-    if cycle_ns != built.sim.plant.cycle_ns {
+    if cycle_ns != scenario_cycle_ns {
         return Err(field_err(
             config,
             "rsi.cycle_ms",
             cycle_ns / 1_000_000,
             &format!(
                 "the law is built for the scenario's {} ms cycle: set the scenario's [plant] cycle_ms to the interface's",
-                built.sim.plant.cycle_ns as f64 * 1e-6
+                scenario_cycle_ns as f64 * 1e-6
             ),
         ));
     }
@@ -526,7 +631,7 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
         law,
         Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
         watchdog,
-        built.sim.task.sensor,
+        sensor,
         settings,
     )
     .map_err(|e| field_err(config, "rsi/following", "…", &e.to_string()))?;
@@ -551,13 +656,17 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
     };
     // The log writer: every cycle as a CSV row, every event as a `#` line with its IPOC, and
     // the stop causes also on the console.
-    let log_path = base.join(&cfg.log.file);
+    let samples_path = log_path.with_extension("samples.csv");
     let (tx, rx) = sync_channel::<Event>(cfg.log.capacity);
     let path = log_path.clone();
+    let sample_law = law_name.to_owned();
     let writer = std::thread::spawn(
         move || -> Result<(std::io::BufWriter<std::fs::File>, u64, u64)> {
             let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
             let mut w = std::io::BufWriter::new(f);
+            let mut samples = csv::Writer::from_path(&samples_path)
+                .with_context(|| samples_path.display().to_string())?;
+            samples.write_record(outerloop_sim::output::SAMPLE_HEADER)?;
             let mut head = "k,ipoc,t_s,compute_us,robot_delay".to_owned();
             for p in ["q_actual", "q_request", "q_command", "ak"] {
                 for j in 1..=DOF {
@@ -600,6 +709,10 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
                             u8::from(r.law_failed)
                         )?;
                     }
+                    Event::Sample(s) => {
+                        samples
+                            .write_record(outerloop_sim::output::sample_record(&sample_law, &s))?;
+                    }
                     other_event => {
                         other += 1;
                         let line = describe(&other_event);
@@ -612,6 +725,7 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
                     }
                 }
             }
+            samples.flush()?;
             Ok((w, cycles, other))
         },
     );
@@ -630,8 +744,8 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
     let mut overflow = 0u64;
     eprintln!(
         "outerloop drive: law {} on {} ({} ms cycle, IPOC unit {}, AK reference {}); waiting for the robot on {}",
-        cfg.law,
-        l.file,
+        law_name,
+        cell,
         cycle_ns / 1_000_000,
         cfg.rsi.ipoc_unit,
         cfg.rsi.ak_reference,
@@ -650,6 +764,7 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
     let why = match &end {
         Ok(RunEnd::RobotSilent) => "robot silent".to_owned(),
         Ok(RunEnd::Stopped) => "stopped by the operator, robot braked to rest".to_owned(),
+        Ok(RunEnd::Finished) => "the motion is complete, robot at rest".to_owned(),
         Ok(RunEnd::Halted) => {
             "stopped by the monitor, robot braked to rest, stop element sent".to_owned()
         }
@@ -710,6 +825,10 @@ fn describe(e: &Event) -> String {
         Event::Ignored { ipoc, why } => format!("ipoc={} ignored: {why:?}", opt(ipoc)),
         Event::Foreign(a) => format!("ipoc= foreign datagram from {a}, rejected"),
         Event::BadSensorMessage(e) => format!("ipoc= bad sensor message: {e}"),
+        Event::Sample(s) => format!(
+            "sample of sensor {} captured at {} ns",
+            s.sensor, s.capture_ns
+        ),
         Event::Stop { ipoc, cause } => format!("ipoc={ipoc} stop: {cause}"),
     }
 }

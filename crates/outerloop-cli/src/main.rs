@@ -96,11 +96,20 @@ enum Command {
     },
     /// Closed-loop poles (eq. 14) of a law on a position-loop model, per sensing delay.
     Stability(sim::StabilityArgs),
-    /// Writes an identification run (excitation trajectory) of a scenario's simulated robot as
-    /// log.csv for `identify`.
+    /// Writes an identification run (excitation trajectory) as log.csv for `identify`: of a
+    /// scenario's simulated robot, or with `--drive CONFIG` of the robot over RSI, within the
+    /// config's safety limits.
     Excite {
         /// Scenario file (TOML); without it the built-in fig5_cable.toml.
         scenario: Option<PathBuf>,
+        /// Excite the robot of this drive configuration over RSI instead (its [limits] bound
+        /// the motion: `--fraction` of max_total_deg, of the allowed speed and acceleration,
+        /// and of max_step_deg per cycle).
+        #[arg(long, conflicts_with = "scenario")]
+        drive: Option<PathBuf>,
+        /// Fraction of the allowed room, speed and acceleration the motion uses (`--drive`).
+        #[arg(long, default_value_t = 0.5)]
+        fraction: f64,
         /// Output folder.
         #[arg(long, default_value = "out/excitation")]
         out: PathBuf,
@@ -132,7 +141,8 @@ enum Command {
     /// Fits eq. 19's extrapolation coefficients from a run's log.csv and samples.csv (e.g. the
     /// basic eq. 6 law on a test path) and writes them for `predictor_file`.
     FitPredictor {
-        /// Folder with log.csv and samples.csv (an `outerloop run` output).
+        /// Folder with log.csv and samples.csv (an `outerloop run` output), or a drive log
+        /// (`outerloop drive`: X.csv with X.samples.csv beside it).
         dir: PathBuf,
         /// The scenario of that run (robot and sensor); default the built-in fig5_cable.toml.
         #[arg(long)]
@@ -277,10 +287,18 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Stability(a) => sim::stability(&a),
         Command::Excite {
+            drive: Some(config),
+            out,
+            duration_s,
+            fraction,
+            ..
+        } => drive::excite(&config, &out, duration_s, fraction),
+        Command::Excite {
             scenario,
             out,
             duration_s,
             torque_nm,
+            ..
         } => sim::excite(scenario.as_deref(), &out, duration_s, torque_nm),
         Command::Identify {
             log,

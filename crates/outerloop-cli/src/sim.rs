@@ -625,7 +625,11 @@ struct JointLog {
 
 fn read_joint_log(path: &Path, law: Option<&str>) -> Result<JointLog> {
     let name = path.display().to_string();
-    let mut r = csv::Reader::from_path(path).with_context(|| name.clone())?;
+    // `#` lines are a drive log's events.
+    let mut r = csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .from_path(path)
+        .with_context(|| name.clone())?;
     let head = r.headers().with_context(|| name.clone())?.clone();
     let col = |c: &str| head.iter().position(|h| h == c);
     let need = |c: String| col(&c).with_context(|| format!("{name}: missing column \"{c}\""));
@@ -711,17 +715,52 @@ pub fn identify(
     max_n_d: usize,
     ridge: f64,
 ) -> Result<()> {
-    let log = read_joint_log(log_path, law)?;
-    let dt = (log.t_s[log.t_s.len() - 1] - log.t_s[0]) / (log.t_s.len() - 1) as f64;
-    for w in log.t_s.windows(2) {
-        if ((w[1] - w[0]) - dt).abs() > 1e-4 {
-            bail!(
-                "{}: rows at t = {} s and {} s are not one {:.3} ms cycle apart: identification needs consecutive cycles",
-                log_path.display(),
-                w[0],
-                w[1],
-                dt * 1e3
-            );
+    let mut log = read_joint_log(log_path, law)?;
+    // The cycle: the most common step. A robot log may miss frames (lost, late): the fit
+    // needs consecutive cycles, so it takes the longest run of them.
+    let mut steps: Vec<i64> = log
+        .t_s
+        .windows(2)
+        .map(|w| ((w[1] - w[0]) * 1e6).round() as i64)
+        .collect();
+    steps.sort_unstable();
+    let dt = steps[steps.len() / 2] as f64 * 1e-6;
+    if dt <= 0.0 {
+        bail!("{}: t_s does not increase", log_path.display());
+    }
+    let (mut best, mut start) = ((0usize, 0usize), 0usize);
+    for i in 1..=log.t_s.len() {
+        let broken = i == log.t_s.len() || ((log.t_s[i] - log.t_s[i - 1]) - dt).abs() > 1e-4;
+        if broken {
+            if i - start > best.1 - best.0 {
+                best = (start, i);
+            }
+            start = i;
+        }
+    }
+    let (a, b) = best;
+    if b - a < log.t_s.len() / 2 {
+        bail!(
+            "{}: the longest run of consecutive {:.3} ms cycles has {} of {} rows: identification needs a log without gaps",
+            log_path.display(),
+            dt * 1e3,
+            b - a,
+            log.t_s.len()
+        );
+    }
+    if b - a < log.t_s.len() {
+        eprintln!(
+            "note: {}: using the longest run of consecutive cycles, rows {}..{} of {}",
+            log_path.display(),
+            a + 2,
+            b + 1,
+            log.t_s.len()
+        );
+        log.t_s = log.t_s[a..b].to_vec();
+        log.q_command = log.q_command[a..b].to_vec();
+        log.q_actual = log.q_actual[a..b].to_vec();
+        if let Some(t) = log.tau.as_mut() {
+            *t = t[a..b].to_vec();
         }
     }
     let p = InnerLoopParams::fit(
@@ -864,8 +903,14 @@ pub fn fit_predictor(
 ) -> Result<()> {
     let l = load(scenario)?;
     let b = l.scenario.build(&l.file)?;
-    let log = read_joint_log(&dir.join("log.csv"), law)?;
-    let samples = read_samples(&dir.join("samples.csv"), law).map_err(anyhow::Error::msg)?;
+    // A run folder (log.csv, samples.csv) or a drive log (X.csv beside X.samples.csv).
+    let (log_path, samples_path) = if dir.is_file() {
+        (dir.to_path_buf(), dir.with_extension("samples.csv"))
+    } else {
+        (dir.join("log.csv"), dir.join("samples.csv"))
+    };
+    let log = read_joint_log(&log_path, law)?;
+    let samples = read_samples(&samples_path, law).map_err(anyhow::Error::msg)?;
     let cycles: Vec<(i64, Joints)> = log
         .t_s
         .iter()

@@ -650,6 +650,8 @@ impl DriverCore {
             Some(m) => {
                 let external = following.or(late).or(if law_failed {
                     Some(Cause::LawFailed)
+                } else if self.law.finished() {
+                    Some(Cause::Finished)
                 } else if sensor == SensorState::Hold {
                     Some(Cause::SensorLost)
                 } else {

@@ -172,6 +172,8 @@ pub enum Event {
     Foreign(SocketAddr),
     /// A sensor message that did not decode.
     BadSensorMessage(RsiError),
+    /// A sensor sample handed to the driver (logged beside the cycles).
+    Sample(SensorSample),
     /// The monitor began to stop the robot.
     Stop {
         /// The IPOC of the cycle.
@@ -190,6 +192,9 @@ pub enum RunEnd {
     Stopped,
     /// A monitor stop braked to rest and the stop element was sent (RSI_MOVECORR ended).
     Halted,
+    /// The law's motion completed and the robot came to rest (with the stop element sent, if
+    /// one is configured).
+    Finished,
     /// No frame from the robot within the connect timeout; the last foreign source seen, if any.
     NoRobot(Option<SocketAddr>),
 }
@@ -289,12 +294,14 @@ pub fn run(
                             Stamp::Ipoc(i) => core.time_of_ipoc(i),
                         };
                         if let Some(capture_ns) = capture {
-                            core.on_sensor(SensorSample {
+                            let sample = SensorSample {
                                 sensor: msg.sensor,
                                 capture_ns,
                                 arrival_ns: arrival.max(capture_ns),
                                 reading: msg.reading,
-                            });
+                            };
+                            core.on_sensor(sample);
+                            log(Event::Sample(sample));
                         }
                     }
                     Err(e) => log(Event::BadSensorMessage(e)),
@@ -336,17 +343,21 @@ pub fn run(
                 }
                 if core.at_rest() {
                     let operator = stop.load(Ordering::Relaxed);
+                    let finished = core.stop_cause() == Some(Cause::Finished);
+                    let end = if finished {
+                        RunEnd::Finished
+                    } else if operator {
+                        RunEnd::Stopped
+                    } else {
+                        RunEnd::Halted
+                    };
                     if core.settings().stop_element.is_some() {
                         stop_sent += 1;
                         if stop_sent > cfg.stop_frames {
-                            return Ok(if operator {
-                                RunEnd::Stopped
-                            } else {
-                                RunEnd::Halted
-                            });
+                            return Ok(end);
                         }
-                    } else if operator {
-                        return Ok(RunEnd::Stopped);
+                    } else if operator || finished {
+                        return Ok(end);
                     }
                 }
             }

@@ -103,24 +103,29 @@ pub fn write_samples<W: Write>(w: W, runs: &[(&str, &[SensorSample])]) -> Result
     out.write_record(SAMPLE_HEADER)?;
     for (law, samples) in runs {
         for s in samples.iter() {
-            let (kind, v): (&str, [f64; 6]) = match &s.reading {
-                Reading::Position { s, .. } => ("position", [s.x, s.y, s.z, 0.0, 0.0, 0.0]),
-                Reading::Wrench(w) => ("wrench", std::array::from_fn(|i| w[i])),
-                Reading::Lost => ("lost", [0.0; 6]),
-            };
-            let mut rec = vec![
-                (*law).to_owned(),
-                s.sensor.to_string(),
-                s.capture_ns.to_string(),
-                s.arrival_ns.to_string(),
-                kind.to_owned(),
-            ];
-            rec.extend(v.iter().map(|x| format!("{x:.9}")));
-            out.write_record(&rec)?;
+            out.write_record(sample_record(law, s))?;
         }
     }
     out.flush()?;
     Ok(())
+}
+
+/// One sample as a `samples.csv` record of law `law`.
+pub fn sample_record(law: &str, s: &SensorSample) -> Vec<String> {
+    let (kind, v): (&str, [f64; 6]) = match &s.reading {
+        Reading::Position { s, .. } => ("position", [s.x, s.y, s.z, 0.0, 0.0, 0.0]),
+        Reading::Wrench(w) => ("wrench", std::array::from_fn(|i| w[i])),
+        Reading::Lost => ("lost", [0.0; 6]),
+    };
+    let mut rec = vec![
+        law.to_owned(),
+        s.sensor.to_string(),
+        s.capture_ns.to_string(),
+        s.arrival_ns.to_string(),
+        kind.to_owned(),
+    ];
+    rec.extend(v.iter().map(|x| format!("{x:.9}")));
+    rec
 }
 
 /// Reads `samples.csv` rows of law `law` (or the first law in the file). Errors name the row.

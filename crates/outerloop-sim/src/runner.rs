@@ -442,6 +442,12 @@ impl Simulation {
         (frac, tail_n > 0 && tail_lost == tail_n)
     }
 
+    /// The task's ground-truth error for the flange at `flange` at `t_ns`, m (NaN where the
+    /// sensor has no reading): what the run's `error_m` holds, for drivers outside the runner.
+    pub fn error_at(&self, t_ns: i64, flange: &Pose) -> f64 {
+        self.truth(self.task.at(t_ns), t_ns, flange).0
+    }
+
     /// Unit direction (base frame) of the primary sensor's first counted position component.
     fn probe_direction(&self, flange: &Pose) -> Vector3<f64> {
         let i = self.task.components.iter().position(|&c| c).unwrap_or(0) % 3;

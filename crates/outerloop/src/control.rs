@@ -121,4 +121,10 @@ pub trait ControlLaw {
 
     /// One control cycle. Must not allocate.
     fn step(&mut self, input: &CycleInput<'_>, output: &mut CycleOutput) -> crate::Result<()>;
+
+    /// Whether a law with an end (an identification motion) has completed; a driver then
+    /// brings the robot to rest and ends the run.
+    fn finished(&self) -> bool {
+        false
+    }
 }

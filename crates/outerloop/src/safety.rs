@@ -171,6 +171,8 @@ pub enum Cause {
     StartPose,
     /// Stopped by the caller for another reason.
     External,
+    /// The law's motion is complete (an identification run).
+    Finished,
 }
 
 impl std::fmt::Display for Cause {
@@ -235,6 +237,7 @@ impl std::fmt::Display for Cause {
                 "the robot's start pose is outside the robot model's joint limits (or the monitor could not be built): holding it",
             ),
             Cause::External => f.write_str("stopped by the caller"),
+            Cause::Finished => f.write_str("the motion is complete"),
         }
     }
 }

@@ -51,7 +51,8 @@ struct Args {
     /// Late answers in a row after which the peer stops (RSI's Timeout).
     #[arg(long, default_value_t = 100)]
     timeout: u32,
-    /// Write the trajectory (k, t_s, q_actual, q_command, late) as CSV here.
+    /// Write the trajectory (k, t_s, q_actual, q_command, late, error_m: the task's
+    /// ground-truth error) as CSV here.
     #[arg(long)]
     out: Option<PathBuf>,
     /// What one IPOC tick is: `ms` (a KRC) or `cycle` (kuka_experimental's simulator).
@@ -146,6 +147,7 @@ fn run(a: Args) -> Result<()> {
             h.extend((1..=6).map(|j| format!("{p}_a{j}_rad")));
         }
         h.push("late".to_owned());
+        h.push("error_m".to_owned());
         w.write_record(&h)?;
     }
     let mut stepper = sim.stepper();
@@ -294,6 +296,9 @@ fn run(a: Args) -> Result<()> {
             let mut r = vec![k.to_string(), format!("{:.6}", t_k as f64 * 1e-9)];
             r.extend(q.iter().chain(&command).map(|v| format!("{v:.12}")));
             r.push(u8::from(!got).to_string());
+            // The ground truth at the true pose of this cycle (the robot's report may be noisy).
+            let x = sim.robot.forward(&stepper.actual());
+            r.push(format!("{:.9}", sim.error_at(t_k, &x)));
             w.write_record(&r)?;
         }
         if stopped_by_element {

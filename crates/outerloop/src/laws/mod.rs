@@ -1,6 +1,7 @@
 //! Control laws implementing [`crate::control::ControlLaw`].
 
 mod desired;
+mod excite;
 mod follow;
 mod pd;
 
@@ -8,5 +9,6 @@ pub use desired::{
     DesiredPoseConfig, DesiredPoseLaw, FusionChannel, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource,
     Smoothing,
 };
+pub use excite::ExcitationLaw;
 pub use follow::FollowReference;
 pub use pd::PdLaw;
