@@ -4,6 +4,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+mod common;
+use common::{LIMITS, fig5_head};
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_outerloop"))
 }
@@ -347,19 +350,6 @@ capacity = 100000
     std::fs::remove_dir_all(&out).unwrap();
 }
 
-/// The Fig. 5 scenario without its laws, shortened to `duration_s`.
-fn fig5_head(duration_s: f64) -> String {
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../experiments/fig5_cable.toml"
-    ))
-    .unwrap();
-    base.split("[[law]]").next().unwrap().replace(
-        "duration_s = 30.0",
-        &format!("duration_s = {duration_s:.1}"),
-    )
-}
-
 #[test]
 fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
     let o = bin()
@@ -417,14 +407,7 @@ sen_type = "ImFree"
 silence_ms = 500
 cycle_ms = 12
 connect_timeout_ms = 300
-[limits]
-max_step_deg = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
-max_total_deg = [70.0, 20.0, 20.0, 30.0, 30.0, 30.0]
-speed_fraction = 0.5
-accel_time_s = 0.2
-workspace_min_mm = [-1500.0, -1500.0, 200.0]
-workspace_max_mm = [1500.0, 1500.0, 1500.0]
-[watchdog]
+{LIMITS}[watchdog]
 expected_ms = 40.0
 predict_ms = 300.0
 [log]

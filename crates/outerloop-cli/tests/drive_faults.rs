@@ -8,6 +8,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::Mutex;
 use std::time::Duration;
 
+mod common;
+use common::{LIMITS, free};
+
 static SERIAL: Mutex<()> = Mutex::new(());
 
 const IPOC0: u64 = 1_000_000;
@@ -19,24 +22,9 @@ fn temp(name: &str) -> PathBuf {
     d
 }
 
-fn free() -> std::net::SocketAddr {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-}
-
 /// The Fig. 5 cell without its laws, `duration_s` long, with eq. 6.
 fn cell(dir: &Path, duration_s: f64) {
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../experiments/fig5_cable.toml"
-    ))
-    .unwrap();
-    let head = base.split("[[law]]").next().unwrap().replace(
-        "duration_s = 30.0",
-        &format!("duration_s = {duration_s:.1}"),
-    );
+    let head = common::fig5_head(duration_s);
     std::fs::write(
         dir.join("cell.toml"),
         format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
@@ -99,15 +87,6 @@ impl Run {
             .collect()
     }
 }
-
-const LIMITS: &str = r#"[limits]
-max_step_deg = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
-max_total_deg = [70.0, 20.0, 20.0, 30.0, 30.0, 30.0]
-speed_fraction = 0.5
-accel_time_s = 0.2
-workspace_min_mm = [-1500.0, -1500.0, 200.0]
-workspace_max_mm = [1500.0, 1500.0, 1500.0]
-"#;
 
 /// Starts the driver with `rsi_extra` lines in `[rsi]` and `extra` sections.
 fn start_drive(

@@ -9,15 +9,11 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+mod common;
+use common::{LIMITS, fig5_head, free};
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_outerloop"))
-}
-
-fn free() -> std::net::SocketAddr {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
 }
 
 fn ok(o: &Output, what: &str) -> String {
@@ -32,15 +28,7 @@ fn ok(o: &Output, what: &str) -> String {
 
 /// The Fig. 5 cell without its laws; `plant` replaces the KRC1 plant lines.
 fn cell(duration_s: f64, peer_plant: bool, contour_seed: Option<u64>) -> String {
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../experiments/fig5_cable.toml"
-    ))
-    .unwrap();
-    let mut head = base.split("[[law]]").next().unwrap().replace(
-        "duration_s = 30.0",
-        &format!("duration_s = {duration_s:.1}"),
-    );
+    let mut head = fig5_head(duration_s);
     if peer_plant {
         for (a, b) in [
             ("dead_time_cycles = 1", "dead_time_cycles = 2"),
@@ -108,14 +96,7 @@ sen_type = "ImFree"
 silence_ms = 500
 cycle_ms = 12
 connect_timeout_ms = 20000
-[limits]
-max_step_deg = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
-max_total_deg = [70.0, 20.0, 20.0, 30.0, 30.0, 30.0]
-speed_fraction = 0.5
-accel_time_s = 0.2
-workspace_min_mm = [-1500.0, -1500.0, 200.0]
-workspace_max_mm = [1500.0, 1500.0, 1500.0]
-[watchdog]
+{LIMITS}[watchdog]
 expected_ms = 40.0
 predict_ms = 300.0
 {following}[log]

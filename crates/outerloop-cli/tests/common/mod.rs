@@ -1,0 +1,35 @@
+//! What the driver tests share: a free UDP port, the Fig. 5 cell without its laws, the safety
+//! limits of the peer examples.
+
+#![allow(dead_code)]
+
+/// A free loopback UDP address.
+pub fn free() -> std::net::SocketAddr {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
+
+/// The Fig. 5 scenario without its laws, `duration_s` long.
+pub fn fig5_head(duration_s: f64) -> String {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    ))
+    .unwrap();
+    base.split("[[law]]").next().unwrap().replace(
+        "duration_s = 30.0",
+        &format!("duration_s = {duration_s:.1}"),
+    )
+}
+
+/// `[limits]` of experiments/drive_peer.toml.
+pub const LIMITS: &str = r#"[limits]
+max_step_deg = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0]
+max_total_deg = [70.0, 20.0, 20.0, 30.0, 30.0, 30.0]
+speed_fraction = 0.5
+accel_time_s = 0.2
+workspace_min_mm = [-1500.0, -1500.0, 200.0]
+workspace_max_mm = [1500.0, 1500.0, 1500.0]
+"#;
