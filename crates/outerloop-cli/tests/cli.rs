@@ -388,9 +388,10 @@ fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
     let obs = law("eq19+ff,observer");
     assert_eq!(obs["stable"], true, "{obs}");
     assert!(obs["delay_margin_ms"].as_f64().unwrap() > 5.0, "{obs}");
-    // The κ limit at the simulator's timing (eq. 6 with the measured pose): ≈ 3.18.
+    // The κ limit at the simulator's timing (eq. 6 with the measured pose): 3.18 at the nominal
+    // delay, 3.08 for the worse of 24 ± 2 ms; the simulation is stable at 3.1, not at 3.15.
     let k = law("eq6,kappa=2")["kappa_max"].as_f64().unwrap();
-    assert!((k - 3.18).abs() < 0.03, "{k}");
+    assert!((k - 3.08).abs() < 0.03, "{k}");
 }
 
 /// A drive config for `law` of `cell.toml` in `dir`, listening on `robot`.

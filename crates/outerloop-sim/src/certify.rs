@@ -2,8 +2,8 @@
 //! [`outerloop::certify`] and certified.
 //!
 //! Per sensed component (and, with a feedforward, per joint: the gains are diagonal and the
-//! model takes one joint's gains) one [`LoopModel`]; a law's certificate is that of its worst
-//! model. What the linear model cannot represent is named, and such a law is *not certified*:
+//! model takes one joint's gains), and with sensor jitter per delay (nominal, − jitter,
+//! + jitter), one [`LoopModel`]; a law's certificate is that of its worst model. What the linear model cannot represent is named, and such a law is *not certified*:
 //! fused and switched sensors, the motion models and look-ahead (adaptive or data-dependent),
 //! and force sensors (whose loop gain depends on the contact stiffness).
 
@@ -78,12 +78,27 @@ pub fn loop_models(
         stamp_error_ns: t.stamp_error_ns,
         gain,
     };
+    // With jitter: the nominal delay and both ends of its range (the worst counts).
+    let sensors: Vec<SensorTiming> = if t.jitter_ns > 0 {
+        [0, -t.jitter_ns, t.jitter_ns]
+            .iter()
+            .map(|j| SensorTiming {
+                delay_ns: (t.delay_ns + j).max(0),
+                ..sensor
+            })
+            .collect()
+    } else {
+        vec![sensor]
+    };
     let components: Vec<usize> = (0..3).filter(|&c| sim.task.components[c]).collect();
     let mut out = Vec::new();
     match spec.kind.as_str() {
         "reference" => return Ok(out),
         "pd" => {
-            for &c in &components {
+            for (&c, &sensor) in components
+                .iter()
+                .flat_map(|c| sensors.iter().map(move |s| (c, s)))
+            {
                 out.push(LoopModel {
                     plant,
                     sensor,
@@ -91,6 +106,7 @@ pub fn loop_models(
                         kappa: spec.kappa,
                         kp: spec.kp[c],
                         kd: spec.kd[c],
+                        per_cycle: spec.pd_per_cycle,
                     },
                 });
             }
@@ -141,7 +157,10 @@ pub fn loop_models(
                 ));
             }
         };
-        for k_q in &joints {
+        for (k_q, &sensor) in joints
+            .iter()
+            .flat_map(|k| sensors.iter().map(move |s| (k, s)))
+        {
             out.push(LoopModel {
                 plant,
                 sensor,
@@ -207,9 +226,15 @@ pub fn certify_law(
     }
     let (_, m) = worst.expect("at least one model");
     let t = sim.sensors[spec.sensor.unwrap_or(sim.task.sensor)].timing();
-    let note = (t.jitter_ns > 0 || t.loss_probability > 0.0).then(|| {
-        "nominal timing: the sensor's jitter and lost samples are not in the analysis".to_owned()
-    });
+    let note = match (t.jitter_ns > 0, t.loss_probability > 0.0) {
+        (true, true) => {
+            Some("the worse of the nominal delay and delay ± jitter; lost samples not analysed")
+        }
+        (true, false) => Some("the worse of the nominal delay and delay ± jitter"),
+        (false, true) => Some("lost samples not analysed"),
+        (false, false) => None,
+    }
+    .map(str::to_owned);
     match certify(m) {
         Ok(c) => LawCertificate {
             law,

@@ -90,6 +90,9 @@ pub struct LawSpec {
     pub kp: [f64; 3],
     /// PD: derivative gains.
     pub kd: [f64; 3],
+    /// PD: apply eq. 1 every control cycle with the newest sample (false: once per new
+    /// sample, our reading of the paper; see docs/scenarios.md).
+    pub pd_per_cycle: bool,
     /// Estimated sensor gain κ̂ (readings are multiplied by it).
     pub kappa: f64,
     /// Assumed sensing instant relative to the capture stamp, ms (eq. 13's Δk).
@@ -174,6 +177,7 @@ impl Default for LawSpec {
             name: None,
             kp: [0.3; 3],
             kd: [0.2; 3],
+            pd_per_cycle: false,
             kappa: 1.0,
             time_offset_ms: 0.0,
             source: "measured".into(),
@@ -365,7 +369,10 @@ impl LawSpec {
                         return Err(err(f, x.to_string(), "must be finite"));
                     }
                 }
-                let pd = PdLaw::new(name, robot, reference, model, desired, self.kp, self.kd);
+                let mut pd = PdLaw::new(name, robot, reference, model, desired, self.kp, self.kd);
+                if self.pd_per_cycle {
+                    pd = pd.per_cycle();
+                }
                 Ok(match sim.task.profile {
                     Some(p) => Box::new(pd.with_desired_profile(p)),
                     None => Box::new(pd),

@@ -333,3 +333,39 @@ fn fusion_of_unequal_sensors_needs_prediction() {
     assert!(rms("fused-hold-aging") < rms("fused-hold"), "{s:?}");
     assert!(rms("fused-hold-aging") < 1.02 * best_hold, "{s:?}");
 }
+
+#[test]
+fn fig6_comes_out_on_a_near_pure_delay_plant() {
+    // The same ≈ 80 ms as 6 dead cycles + 8 ms: eq. 16 with k_Δ = 7, eq. 19 and the
+    // feedforward is "only slightly affected" (as good as the observer), and κ = 2 is bounded.
+    let s = run("fig6_pure_delay.toml", 20.0);
+    let e16 = get(&s, "eq19+ff,eq16,smooth");
+    let obs = get(&s, "eq19+ff,observer");
+    assert!(e16.stable && obs.stable, "{e16:?} {obs:?}");
+    assert!(e16.rms_error_m < 1.2 * obs.rms_error_m, "{e16:?} {obs:?}");
+    assert!(get(&s, "eq6,kappa=2,smooth").stable);
+    // x_d(k) as the stand-in stays unstable on either plant.
+    assert!(!get(&s, "eq19+ff,x_d,smooth").stable);
+}
+
+#[test]
+fn pd_applied_every_cycle_with_the_paper_gains_diverges_once_per_sample_it_does_not() {
+    let (mut s, path) = load("fig5_cable.toml");
+    s.duration_s = 12.0;
+    s.law.retain(|l| l.display_name() == "pd");
+    let mut per_cycle = s.law[0].clone();
+    per_cycle.name = Some("pd-per-cycle".into());
+    per_cycle.pd_per_cycle = true;
+    s.law.push(per_cycle);
+    let b = s.build(&path).unwrap();
+    let r: Vec<Summary> = s
+        .law
+        .iter()
+        .map(|spec| {
+            let mut law = spec.build(&s, &b.sim, b.reference, &path, "law").unwrap();
+            b.sim.run(law.as_mut()).summary
+        })
+        .collect();
+    assert!(r[0].stable, "{:?}", r[0]);
+    assert!(!r[1].stable && r[1].fault.is_some(), "{:?}", r[1]);
+}

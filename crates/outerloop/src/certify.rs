@@ -82,7 +82,8 @@ pub enum PredictorModel {
 /// The law in the loop, for one sensed component.
 #[derive(Debug, Clone, PartialEq)]
 pub enum LawModel {
-    /// Eq. 1, applied once per delivered sample.
+    /// Eq. 1, applied once per delivered sample (or, `per_cycle`, every cycle with the newest
+    /// sample).
     Pd {
         /// Estimated gain κ̂.
         kappa: f64,
@@ -90,6 +91,8 @@ pub enum LawModel {
         kp: f64,
         /// Derivative gain.
         kd: f64,
+        /// The update every cycle instead of once per sample.
+        per_cycle: bool,
     },
     /// Eqs. 6, 13, 15–19, 21.
     Desired(DesiredModel),
@@ -240,6 +243,8 @@ struct State {
     /// Eq. 1: previous sample value (eq. 1 only; a state the law never writes would count
     /// as an eigenvalue 1).
     y_prev: Vec<f64>,
+    /// Eq. 1 per cycle: the newest sample value.
+    y_new: Vec<f64>,
     /// Observer value (observer only).
     ob: Vec<f64>,
 }
@@ -254,6 +259,7 @@ impl State {
         out.extend_from_slice(&self.pending);
         out.extend_from_slice(&self.obs);
         out.extend_from_slice(&self.y_prev);
+        out.extend_from_slice(&self.y_new);
         out.extend_from_slice(&self.ob);
     }
 }
@@ -443,6 +449,13 @@ impl<'m> Engine<'m> {
 
     fn zero_state(&self) -> State {
         let pd = matches!(self.m.law, LawModel::Pd { .. });
+        let per_cycle = matches!(
+            self.m.law,
+            LawModel::Pd {
+                per_cycle: true,
+                ..
+            }
+        );
         let observer = matches!(
             self.m.law,
             LawModel::Desired(DesiredModel {
@@ -461,6 +474,7 @@ impl<'m> Engine<'m> {
             pending,
             obs: vec![0.0; self.len_obs],
             y_prev: vec![0.0; usize::from(pd)],
+            y_new: vec![0.0; usize::from(per_cycle)],
             ob: vec![0.0; usize::from(observer)],
         }
     }
@@ -480,6 +494,7 @@ impl<'m> Engine<'m> {
         take(&mut st.pending);
         take(&mut st.obs);
         take(&mut st.y_prev);
+        take(&mut st.y_new);
         take(&mut st.ob);
     }
 
@@ -577,6 +592,9 @@ impl<'m> Engine<'m> {
         for n in lo..hi {
             let y = st.pending.remove(0);
             match law {
+                LawModel::Pd {
+                    per_cycle: true, ..
+                } => st.y_new[0] = y,
                 LawModel::Pd { kp, kd, .. } => {
                     c -= g * (kp * y + kd * (y - st.y_prev[0]));
                     st.y_prev[0] = y;
@@ -591,6 +609,17 @@ impl<'m> Engine<'m> {
             }
         }
         // 3.–5. Desired values over the horizon and the command.
+        if let LawModel::Pd {
+            kp,
+            kd,
+            per_cycle: true,
+            ..
+        } = law
+        {
+            let y = st.y_new[0];
+            c -= g * (kp * y + kd * (y - st.y_prev[0]));
+            st.y_prev[0] = y;
+        }
         let (x_c, x_d0) = match law {
             LawModel::Pd { .. } => (c, c),
             LawModel::Desired(d) => {
@@ -901,6 +930,7 @@ mod tests {
                             kappa,
                             kp: 0.3,
                             kd: 0.2,
+                            per_cycle: false,
                         },
                         LoopLaw::Pd { kp: 0.3, kd: 0.2 },
                     ),
@@ -927,6 +957,7 @@ mod tests {
             kappa: 1.0,
             kp: 0.3,
             kd: 0.2,
+            per_cycle: false,
         };
         let every = LoopModel {
             plant,
@@ -950,6 +981,40 @@ mod tests {
             ..slow
         };
         assert!(spectral_radius(&d).unwrap() < 1.0);
+    }
+
+    #[test]
+    fn per_cycle_pd_equals_per_sample_when_a_sample_comes_every_cycle_and_differs_otherwise() {
+        let plant = krc1_cycle_level();
+        let pd = |per_cycle| LawModel::Pd {
+            kappa: 1.0,
+            kp: 0.3,
+            kd: 0.2,
+            per_cycle,
+        };
+        let every = |law| LoopModel {
+            plant,
+            sensor: camera_every_cycle(12_000_000, 2),
+            law,
+        };
+        let (a, b) = (
+            spectral_radius(&every(pd(false))).unwrap(),
+            spectral_radius(&every(pd(true))).unwrap(),
+        );
+        assert!((a - b).abs() < 1e-9, "{a} {b}");
+        let slow = |law| LoopModel {
+            sensor: SensorTiming {
+                period_ns: 20_000_000,
+                ..camera_every_cycle(12_000_000, 2)
+            },
+            ..every(law)
+        };
+        let (a, b) = (
+            spectral_radius(&slow(pd(false))).unwrap(),
+            spectral_radius(&slow(pd(true))).unwrap(),
+        );
+        // Counting a 20 ms sample in every 12 ms cycle raises the loop gain.
+        assert!(b > a + 1e-3, "{a} {b}");
     }
 
     #[test]

@@ -32,6 +32,8 @@ pub struct PdLaw<R> {
     prev: Option<[f64; 3]>,
     last_q: Joints,
     profile: Option<crate::reference::Profile>,
+    per_cycle: bool,
+    newest: Option<[f64; 3]>,
 }
 
 impl<R: Reference> PdLaw<R> {
@@ -57,7 +59,18 @@ impl<R: Reference> PdLaw<R> {
             prev: None,
             last_q: [0.0; 6],
             profile: None,
+            per_cycle: false,
+            newest: None,
         }
+    }
+
+    /// The other reading of eq. 1: the update every control cycle with the newest sample,
+    /// also when no new one arrived (the same deviation counted again each cycle until the
+    /// next sample). Not the default: with the paper's gains it diverges on Fig. 5 (see
+    /// docs/scenarios.md).
+    pub fn per_cycle(mut self) -> Self {
+        self.per_cycle = true;
+        self
     }
 
     /// Follows a time-varying desired sensor value `s_d(t)` (its first three values, the
@@ -73,6 +86,19 @@ impl<R: Reference> PdLaw<R> {
     }
 }
 
+impl<R> PdLaw<R> {
+    /// `c += K_p·Δs + K_d·(Δs − Δs_prev)` along the measured components.
+    fn accumulate(&mut self, ds: [f64; 3]) {
+        let prev = self.prev.unwrap_or(ds);
+        for i in 0..3 {
+            if self.sensor.measured[i] {
+                self.c[i] += self.kp[i] * ds[i] + self.kd[i] * (ds[i] - prev[i]);
+            }
+        }
+        self.prev = Some(ds);
+    }
+}
+
 impl<R: Reference + Send> ControlLaw for PdLaw<R> {
     fn name(&self) -> &str {
         &self.name
@@ -81,6 +107,7 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
     fn reset(&mut self, q0: &Joints, _t0_ns: i64) -> Result<()> {
         self.c = [0.0; 3];
         self.prev = None;
+        self.newest = None;
         self.last_q = *q0;
         Ok(())
     }
@@ -100,14 +127,14 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
                 continue;
             };
             let ds: [f64; 3] = std::array::from_fn(|i| s_d[i] - s[i]);
-            let prev = self.prev.unwrap_or(ds);
-            for i in 0..3 {
-                if self.sensor.measured[i] {
-                    self.c[i] += self.kp[i] * ds[i] + self.kd[i] * (ds[i] - prev[i]);
-                }
+            self.newest = Some(ds);
+            if !self.per_cycle {
+                self.accumulate(ds);
             }
-            self.prev = Some(ds);
             fresh = true;
+        }
+        if let (true, Some(ds)) = (self.per_cycle, self.newest) {
+            self.accumulate(ds);
         }
         let x_r = self.reference.pose(input.t_ns);
         let r = self.sensor.frame_coordinates(&x_r);
