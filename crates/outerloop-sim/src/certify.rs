@@ -2,10 +2,11 @@
 //! [`outerloop::certify`] and certified.
 //!
 //! Per sensed component (and, with a feedforward, per joint: the gains are diagonal and the
-//! model takes one joint's gains), and with sensor jitter per delay (nominal, − jitter,
-//! + jitter), one [`LoopModel`]; a law's certificate is that of its worst model. What the linear model cannot represent is named, and such a law is *not certified*:
-//! fused and switched sensors, the motion models and look-ahead (adaptive or data-dependent),
-//! and force sensors (whose loop gain depends on the contact stiffness).
+//! model takes one joint's gains), and with sensor jitter per delay (the nominal one and both
+//! ends of its range), one [`LoopModel`]; a law's certificate is that of its worst model. What
+//! the linear model cannot represent is named, and such a law is *not certified*: fused and
+//! switched sensors, the motion models and look-ahead (adaptive or data-dependent), and force
+//! sensors (whose loop gain depends on the contact stiffness).
 
 use outerloop::certify::{
     Certificate, DesiredModel, LawModel, LoopModel, PredictorModel, SensorTiming, certify,
