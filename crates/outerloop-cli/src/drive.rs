@@ -437,6 +437,9 @@ impl DriveSetup {
 /// `allow_uncertified`), then drives.
 pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
     let setup = DriveSetup::load(config)?;
+    for o in &setup.prepared.origins {
+        eprintln!("outerloop drive: {o}");
+    }
     let (cert, plant) = setup.certificate(config)?;
     eprintln!(
         "outerloop drive: certificate on {plant}: {}",
@@ -593,6 +596,7 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             "must be positive",
         ));
     }
+    let robot_name = robot.name;
     let max_speed = robot.max_speed.map(|v| v * lim.speed_fraction);
     let limits = SafetyLimits {
         max_step: lim.max_step_deg.map(f64::to_radians),
@@ -660,6 +664,8 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
     let (tx, rx) = sync_channel::<Event>(cfg.log.capacity);
     let path = log_path.clone();
     let sample_law = law_name.to_owned();
+    let robot_name = robot_name.to_owned();
+    let cell_name = cell.to_owned();
     let writer = std::thread::spawn(
         move || -> Result<(std::io::BufWriter<std::fs::File>, u64, u64)> {
             let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
@@ -667,6 +673,11 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             let mut samples = csv::Writer::from_path(&samples_path)
                 .with_context(|| samples_path.display().to_string())?;
             samples.write_record(outerloop_sim::output::SAMPLE_HEADER)?;
+            writeln!(
+                w,
+                "# outerloop drive: robot {robot_name}, cell {cell_name}, law {sample_law}, cycle {} ms",
+                cycle_ns as f64 * 1e-6
+            )?;
             let mut head = "k,ipoc,t_s,compute_us,robot_delay".to_owned();
             for p in ["q_actual", "q_request", "q_command", "ak"] {
                 for j in 1..=DOF {

@@ -94,7 +94,9 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Closed-loop poles (eq. 14) of a law on a position-loop model, per sensing delay.
+    /// Closed-loop poles (eq. 14) of a textbook loop (one sample per cycle, hold, no feedforward)
+    /// on a position-loop model, per sensing delay. For a law as built — its sensor period,
+    /// predictor, feedforward, pose source — use `certify`.
     Stability(sim::StabilityArgs),
     /// Writes an identification run (excitation trajectory) as log.csv for `identify`: of a
     /// scenario's simulated robot, or with `--drive CONFIG` of the robot over RSI, within the

@@ -615,6 +615,39 @@ pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f
     Ok(())
 }
 
+/// What a log says about where it came from.
+struct LogOrigin {
+    /// `robot` (a drive log), `simulation` (an `outerloop run` or `excite` log) or `log`.
+    kind: &'static str,
+    /// The robot model, if the log names it.
+    robot: Option<String>,
+}
+
+/// Reads the head of a log: a drive log starts with `# outerloop drive: robot NAME, …` and has
+/// an `ipoc` column; the simulator's logs have a `law` column.
+fn log_origin(path: &Path) -> LogOrigin {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let mut robot = None;
+    let mut header = "";
+    for line in text.lines().take(20) {
+        if let Some(rest) = line.strip_prefix("# outerloop drive: robot ") {
+            robot = rest.split(',').next().map(str::to_owned);
+        } else if !line.starts_with('#') {
+            header = line;
+            break;
+        }
+    }
+    let cols: Vec<&str> = header.split(',').collect();
+    let kind = if cols.contains(&"ipoc") {
+        "robot"
+    } else if cols.contains(&"law") {
+        "simulation"
+    } else {
+        "log"
+    };
+    LogOrigin { kind, robot }
+}
+
 /// Columns of a joint log: commanded and actual joints, optional torques, times.
 struct JointLog {
     t_s: Vec<f64>,
@@ -774,6 +807,13 @@ pub fn identify(
         ridge,
     )
     .with_context(|| format!("{}: identification", log_path.display()))?;
+    let origin = log_origin(log_path);
+    let p = p.with_provenance(
+        "outerloop identify",
+        &log_path.display().to_string(),
+        origin.kind,
+        origin.robot.as_deref(),
+    );
     let mut f = std::fs::File::create(out).with_context(|| out.display().to_string())?;
     f.write_all(p.to_toml().as_bytes())
         .with_context(|| out.display().to_string())?;
@@ -922,7 +962,18 @@ pub fn fit_predictor(
     let cycle_ns = b.sim.plant.cycle_ns;
     let e = Extrapolate::fit(&obs, latency_cycles, cycle_ns, n_p, n_d, ridge)
         .with_context(|| format!("{}: fitting eq. 19", dir.display()))?;
-    let file = ExtrapolationFile::from_fit(&e, cycle_ns, obs.len());
+    let origin = log_origin(&log_path);
+    let mut file = ExtrapolationFile::from_fit(&e, cycle_ns, obs.len());
+    file.provenance = Some(outerloop_sim::artifact::Provenance {
+        tool: format!("outerloop fit-predictor {}", env!("CARGO_PKG_VERSION")),
+        source: format!("{} with {}", log_path.display(), samples_path.display()),
+        source_kind: origin.kind.to_owned(),
+        robot: origin.robot.or_else(|| Some(l.scenario.robot.clone())),
+        cycle_ms: cycle_ns as f64 * 1e-6,
+        rows: obs.len(),
+        residual: None,
+        created_utc: outerloop_sim::artifact::utc_now(),
+    });
     std::fs::write(out, file.to_toml()).with_context(|| out.display().to_string())?;
     println!(
         "{} observations from {} cycles: eq. 19 with n_p = {n_p}, n_d = {n_d}, latency {latency_cycles} cycles",

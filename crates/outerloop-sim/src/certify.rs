@@ -5,8 +5,9 @@
 //! model takes one joint's gains), and with sensor jitter per delay (the nominal one and both
 //! ends of its range), one [`LoopModel`]; a law's certificate is that of its worst model. What
 //! the linear model cannot represent is named, and such a law is *not certified*: fused and
-//! switched sensors, the motion models and look-ahead (adaptive or data-dependent), and force
-//! sensors (whose loop gain depends on the contact stiffness).
+//! switched sensors, the motion models and look-ahead (adaptive or data-dependent), a compliant
+//! arm. A force sensor is analysed in contact: its loop gain is its compliance in series with
+//! the environment's stiffness, `C / (C + 1/k)` (the scenario's block or wall).
 
 use outerloop::certify::{
     Certificate, DesiredModel, LawModel, LoopModel, PredictorModel, SensorTiming, certify,
@@ -14,6 +15,7 @@ use outerloop::certify::{
 };
 use outerloop::stability::PlantModel;
 
+use crate::env::Environment;
 use crate::laws::{LawSpec, Prepared};
 use crate::plant::PlantConfig;
 use crate::runner::Simulation;
@@ -62,13 +64,25 @@ pub fn loop_models(
         .sensors
         .get(primary)
         .ok_or_else(|| format!("no sensor {primary}"))?;
-    let gain = match cfg {
-        SensorConfig::Camera(c) => c.scale,
-        SensorConfig::Force(_) => {
-            return Err(
-                "a force sensor's loop gain depends on the contact stiffness, which the linear model does not know yet"
-                    .into(),
-            );
+    // The loop gain per sensed component: a camera's true scale; a force sensor's compliance in
+    // series with the contact (f = depth / (C + 1/k), read back as C·f), in contact.
+    let gains: [f64; 3] = match cfg {
+        SensorConfig::Camera(c) => [c.scale; 3],
+        SensorConfig::Force(f) => {
+            if sim.plant.joint_compliance.iter().any(|&c| c != 0.0) {
+                return Err("a compliant arm (joint compliance) is not modelled".into());
+            }
+            let k = match &sim.env {
+                Environment::Block { stiffness_n_m, .. } => *stiffness_n_m,
+                Environment::Contour {
+                    wall: Some((_, k)), ..
+                } => *k,
+                _ => return Err("a force sensor without a contact surface".into()),
+            };
+            std::array::from_fn(|c| {
+                let comp = f.compliance[(c, c)];
+                comp / (comp + 1.0 / k)
+            })
         }
     };
     let t = cfg.timing();
@@ -77,7 +91,7 @@ pub fn loop_models(
         phase_ns: t.schedule.phase_ns,
         delay_ns: t.delay_ns,
         stamp_error_ns: t.stamp_error_ns,
-        gain,
+        gain: 1.0,
     };
     // With jitter: the nominal delay and both ends of its range (the worst counts).
     let sensors: Vec<SensorTiming> = if t.jitter_ns > 0 {
@@ -102,7 +116,10 @@ pub fn loop_models(
             {
                 out.push(LoopModel {
                     plant,
-                    sensor,
+                    sensor: SensorTiming {
+                        gain: gains[c],
+                        ..sensor
+                    },
                     law: LawModel::Pd {
                         kappa: spec.kappa,
                         kp: spec.kp[c],
@@ -128,6 +145,18 @@ pub fn loop_models(
         Some(p) => (0..6)
             .map(|j| p.k_q.iter().map(|row| row[j]).collect())
             .collect(),
+    };
+    // Eq. 21: the reference's weight per component, as the law computes it.
+    let impedance: [f64; 3] = match (spec.impedance_n_per_m, cfg) {
+        (Some(e), SensorConfig::Force(f)) => std::array::from_fn(|c| {
+            let comp = f.compliance[(c, c)];
+            if e[c] > 0.0 {
+                e[c] / (e[c] + 1.0 / comp)
+            } else {
+                0.0
+            }
+        }),
+        _ => [0.0; 3],
     };
     for &c in &components {
         let predictor = match spec.predictor.as_str() {
@@ -164,7 +193,10 @@ pub fn loop_models(
         {
             out.push(LoopModel {
                 plant,
-                sensor,
+                sensor: SensorTiming {
+                    gain: gains[c],
+                    ..sensor
+                },
                 law: LawModel::Desired(DesiredModel {
                     kappa: spec.kappa,
                     time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
@@ -172,7 +204,7 @@ pub fn loop_models(
                     predictor: predictor.clone(),
                     n_d,
                     k_q: k_q.clone(),
-                    impedance_weight: 0.0,
+                    impedance_weight: impedance[c],
                 }),
             });
         }

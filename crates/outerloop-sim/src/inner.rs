@@ -232,6 +232,9 @@ pub struct InnerLoopParams {
     pub observer: ObserverParams,
     /// Fit statistics.
     pub fit: FitStats,
+    /// Where the parameters came from (absent in files of older versions).
+    #[serde(default)]
+    pub provenance: Option<crate::artifact::Provenance>,
 }
 
 /// Observer model in the parameter file.
@@ -286,7 +289,31 @@ impl InnerLoopParams {
                 target_rms_rad: id.target_rms_rad,
                 scan,
             },
+            provenance: None,
         })
+    }
+
+    /// The same parameters with their provenance: fitted on `source` (of `source_kind`, see
+    /// [`crate::artifact::Provenance`]) by `tool`.
+    pub fn with_provenance(
+        mut self,
+        tool: &str,
+        source: &str,
+        source_kind: &str,
+        robot: Option<&str>,
+    ) -> Self {
+        let residual = (self.fit.residual_rad.iter().map(|r| r * r).sum::<f64>() / 6.0).sqrt();
+        self.provenance = Some(crate::artifact::Provenance {
+            tool: format!("{tool} {}", env!("CARGO_PKG_VERSION")),
+            source: source.to_owned(),
+            source_kind: source_kind.to_owned(),
+            robot: robot.map(str::to_owned),
+            cycle_ms: self.cycle_ms,
+            rows: self.fit.samples,
+            residual: Some(residual),
+            created_utc: crate::artifact::utc_now(),
+        });
+        self
     }
 
     /// The controller.
@@ -340,6 +367,12 @@ pub fn identify_plant(
         cfg.cycle_ns as f64 * 1e-9,
         settings.max_n_d,
         settings.ridge,
-    )?;
+    )?
+    .with_provenance(
+        "outerloop (feedforward = \"identify\")",
+        "an excitation run of the simulated plant",
+        "simulation",
+        Some(robot.name),
+    );
     Ok((p, rec))
 }

@@ -295,18 +295,32 @@ impl LawSpec {
         let (_, model) = self.primary_model(sim, file, field)?;
         let inner = self.inner_loop(sim, file, field)?;
         let n_d = inner.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
+        let mut origins = Vec::new();
+        if let Some(p) = &inner {
+            origins.push(format!(
+                "feedforward and loop model ({}): {}",
+                self.feedforward,
+                p.provenance.as_ref().map_or(
+                    "no provenance (an older or hand-written file)".into(),
+                    |v| v.describe()
+                )
+            ));
+        }
         let extrapolation = if self.predictor == "extrapolate" {
             let spec = LawSpec {
                 n_d,
                 ..self.clone()
             };
-            Some(spec.extrapolation(scenario, sim, &model, file, field)?)
+            let (e, origin) = spec.extrapolation(scenario, sim, &model, file, field)?;
+            origins.push(format!("eq. 19: {origin}"));
+            Some(e)
         } else {
             None
         };
         Ok(Prepared {
             inner,
             extrapolation,
+            origins,
         })
     }
 
@@ -630,7 +644,7 @@ impl LawSpec {
             ),
             "extrapolate" => match extrapolation {
                 Some(e) => Box::new(e.clone()),
-                None => Box::new(self.extrapolation(scenario, sim, model, file, field)?),
+                None => Box::new(self.extrapolation(scenario, sim, model, file, field)?.0),
             },
             "reference-path" => Box::new(ReferencePath::new(EnvironmentPath::new(
                 sim.env.clone(),
@@ -674,9 +688,15 @@ impl LawSpec {
         model: &SensorModel,
         file: &str,
         field: &str,
-    ) -> Result<Extrapolate, ScenarioError> {
+    ) -> Result<(Extrapolate, String), ScenarioError> {
         let Some(path) = &self.predictor_file else {
-            return self.fit_extrapolation(scenario, model, file, field);
+            return Ok((
+                self.fit_extrapolation(scenario, model, file, field)?,
+                format!(
+                    "fitted on a simulated run (contour seed {}, {} s)",
+                    self.fit_contour_seed, self.fit_duration_s
+                ),
+            ));
         };
         let err = |reason: String| ScenarioError {
             file: file.to_owned(),
@@ -687,9 +707,13 @@ impl LawSpec {
         let base = std::path::Path::new(file)
             .parent()
             .unwrap_or(std::path::Path::new("."));
-        ExtrapolationFile::load(&base.join(path))
-            .and_then(|f| f.extrapolate(sim.plant.cycle_ns, self.n_d))
-            .map_err(err)
+        let f = ExtrapolationFile::load(&base.join(path)).map_err(err)?;
+        let e = f.extrapolate(sim.plant.cycle_ns, self.n_d).map_err(err)?;
+        let origin = f.provenance.as_ref().map_or(
+            format!("{path}: no provenance (an older or hand-written file)"),
+            |p| format!("{path}: {}", p.describe()),
+        );
+        Ok((e, origin))
     }
 
     /// Eq. 19 fitted offline: the scenario is run with the basic desired-pose law on a test path
@@ -747,6 +771,8 @@ pub struct Prepared {
     pub inner: Option<InnerLoopParams>,
     /// The primary sensor's eq. 19 coefficients (`predictor = "extrapolate"`).
     pub extrapolation: Option<Extrapolate>,
+    /// Where each part came from, one line each (provenance of the files, or the simulation).
+    pub origins: Vec<String>,
 }
 
 /// A law under another name.
@@ -788,6 +814,9 @@ pub struct ExtrapolationFile {
     pub k: Vec<Vec<[f64; 3]>>,
     /// Observations the fit used.
     pub observations: usize,
+    /// Where the coefficients came from (absent in files of older versions).
+    #[serde(default)]
+    pub provenance: Option<crate::artifact::Provenance>,
 }
 
 impl ExtrapolationFile {
@@ -802,6 +831,7 @@ impl ExtrapolationFile {
                 .map(|row| row[..e.n_p()].to_vec())
                 .collect(),
             observations,
+            provenance: None,
         }
     }
 

@@ -3,6 +3,7 @@
 //!
 //! Deterministic given a scenario's seed; time in integer nanoseconds.
 
+pub mod artifact;
 pub mod certify;
 pub mod env;
 pub mod inner;

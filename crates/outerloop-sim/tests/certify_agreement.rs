@@ -102,7 +102,7 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
     let prepared = learned.prepare(&base, &b0.sim, &path, "law").unwrap();
     let without_ff = Prepared {
         inner: None,
-        extrapolation: prepared.extrapolation.clone(),
+        ..prepared.clone()
     };
     let desired = |source: &str, k_delta: usize, predictor: &str| LawSpec {
         kind: "desired".into(),

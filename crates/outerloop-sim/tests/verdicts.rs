@@ -79,3 +79,25 @@ fn verdict_is_written_to_the_summary_in_kebab_case() {
     assert_eq!(j["verdict"], "limit-cycle");
     assert_eq!(j["stable"], false);
 }
+
+#[test]
+fn force_sensor_certificate_puts_the_kappa_limit_where_the_simulation_finds_it() {
+    // Pressing against a block: the loop gain is the sensor's compliance in series with the
+    // block's stiffness, so κ̂ may go beyond the camera's limit; the certificate's κ_max must
+    // lie between a stable and an unstable simulated κ̂.
+    let (mut s, path) = load("block_press.toml");
+    s.duration_s = 8.0;
+    s.law.retain(|l| l.display_name() == "eq6-smooth");
+    let b = s.build(&path).unwrap();
+    let spec = s.law[0].clone();
+    let prepared = spec.prepare(&s, &b.sim, &path, "law").unwrap();
+    let c = certify_law(&spec, &prepared, &b.sim, plant_model(&b.sim.plant));
+    let k_max = c.certificate.and_then(|k| k.kappa_max).unwrap();
+    assert!(k_max > 3.5 && k_max < 8.0, "{c:?}");
+    for (kappa, stable) in [(0.95 * k_max, true), (1.08 * k_max, false)] {
+        let mut t = s.clone();
+        t.law[0].kappa = kappa;
+        let r = run(&t, &path, &["eq6-smooth"]);
+        assert_eq!(r[0].stable, stable, "κ̂ {kappa} (limit {k_max}): {:?}", r[0]);
+    }
+}
