@@ -55,7 +55,8 @@ pub struct DriveConfig {
 /// Why `spec` cannot drive a real robot as it stands, if it cannot: an oracle predictor never,
 /// parts learned on the simulated plant only with `simulated_artifacts`.
 fn refusal(spec: &outerloop_sim::laws::LawSpec, simulated_ok: bool) -> Option<String> {
-    if spec.predictor == "reference-path" {
+    use outerloop_sim::laws::{FeedforwardSpec, PredictorKind};
+    if spec.predictor == PredictorKind::ReferencePath {
         return Some(
             "predictor = \"reference-path\" is the oracle (eq. 20 with the simulated environment's true path): it cannot run on a robot. Use \"extrapolate\" with predictor_file (outerloop fit-predictor on a logged run), \"linear\" or \"hold\"".to_owned(),
         );
@@ -63,12 +64,12 @@ fn refusal(spec: &outerloop_sim::laws::LawSpec, simulated_ok: bool) -> Option<St
     if simulated_ok {
         return None;
     }
-    if spec.feedforward == "identify" {
+    if spec.feedforward == FeedforwardSpec::Identify {
         return Some(
             "feedforward = \"identify\" identifies the scenario's simulated plant, not the robot being driven: excite the robot, run `outerloop identify` on its log and write feedforward = \"inner.toml\" (or set simulated_artifacts = true in the drive config to drive outerloop-rsi-peer)".to_owned(),
         );
     }
-    if spec.predictor == "extrapolate" && spec.predictor_file.is_none() {
+    if spec.predictor == PredictorKind::Extrapolate && spec.predictor_file.is_none() {
         return Some(
             "predictor = \"extrapolate\" without predictor_file fits eq. 19 on a simulated run: run the robot with eq. 6 + hold, fit with `outerloop fit-predictor` and write predictor_file = \"predictor.toml\" (or set simulated_artifacts = true to drive outerloop-rsi-peer)".to_owned(),
         );

@@ -16,7 +16,7 @@ use outerloop::certify::{
 use outerloop::stability::PlantModel;
 
 use crate::env::Environment;
-use crate::laws::{LawSpec, Prepared};
+use crate::laws::{LawKind, LawSpec, PredictorKind, Prepared};
 use crate::plant::PlantConfig;
 use crate::runner::Simulation;
 use crate::sensor::SensorConfig;
@@ -107,9 +107,9 @@ pub fn loop_models(
     };
     let components: Vec<usize> = (0..3).filter(|&c| sim.task.components[c]).collect();
     let mut out = Vec::new();
-    match spec.kind.as_str() {
-        "reference" => return Ok(out),
-        "pd" => {
+    match spec.kind {
+        LawKind::Reference => return Ok(out),
+        LawKind::Pd => {
             for (&c, &sensor) in components
                 .iter()
                 .flat_map(|c| sensors.iter().map(move |s| (c, s)))
@@ -130,8 +130,7 @@ pub fn loop_models(
             }
             return Ok(out);
         }
-        "desired" => {}
-        other => return Err(format!("law kind \"{other}\"")),
+        LawKind::Desired => {}
     }
     if !spec.fuse.is_empty() {
         return Err("fused sensors are not modelled".into());
@@ -159,16 +158,16 @@ pub fn loop_models(
         _ => [0.0; 3],
     };
     for &c in &components {
-        let predictor = match spec.predictor.as_str() {
+        let predictor = match spec.predictor {
             // Eq. 20's path term is an input of the loop: it predicts like hold.
-            "hold" | "reference-path" => PredictorModel::Hold,
-            "linear" => PredictorModel::Extrapolate {
+            PredictorKind::Hold | PredictorKind::ReferencePath => PredictorModel::Hold,
+            PredictorKind::Linear => PredictorModel::Extrapolate {
                 latency_cycles: spec.latency_cycles,
                 k: (0..=n_d)
                     .map(|i| vec![(spec.latency_cycles + i) as f64])
                     .collect(),
             },
-            "extrapolate" => {
+            PredictorKind::Extrapolate => {
                 let e = prepared
                     .extrapolation
                     .as_ref()

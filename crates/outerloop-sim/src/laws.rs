@@ -78,12 +78,125 @@ impl KnownPath for EnvironmentPath {
     }
 }
 
+/// `kind`: which law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LawKind {
+    /// Eq. 1.
+    Pd,
+    /// Eqs. 6, 16–20.
+    #[default]
+    Desired,
+    /// The reference alone (no sensor).
+    Reference,
+}
+
+/// `predictor`: how the desired-pose law predicts the sensed object (Sect. IV).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PredictorKind {
+    /// Order zero (eq. 5).
+    #[default]
+    Hold,
+    /// Linear extrapolation over the grid latency.
+    Linear,
+    /// Eq. 19 with fitted coefficients.
+    Extrapolate,
+    /// Eq. 20 with the simulated environment's true path (an oracle).
+    ReferencePath,
+    /// A-priori model: constant velocity.
+    Conveyor,
+    /// A-priori model: parabola under gravity.
+    Parabola,
+    /// A-priori model: oscillation of known period.
+    Oscillation,
+    /// Sensors that see ahead (Sect. IV-C).
+    LookAhead,
+}
+
+/// `source`: where the desired-pose law takes the pose at the sensing instant from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceKind {
+    /// The measured pose at the sensing instant (eq. 6).
+    #[default]
+    Measured,
+    /// The measured pose of the current cycle.
+    IgnoreStamp,
+    /// Eq. 16: `x_c(k − k_Δ)`.
+    Commanded,
+    /// `x_d(k − k_Δ)`.
+    Desired,
+    /// A loop model driven by the commands.
+    Observer,
+}
+
+/// `feedforward`: `none`, `identify` (on the simulated plant) or a parameter file.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(from = "String", into = "String")]
+pub enum FeedforwardSpec {
+    /// No feedforward: `x_c = x_d(k)`.
+    #[default]
+    None,
+    /// Identified on the scenario's simulated plant before the law starts.
+    Identify,
+    /// A file written by `outerloop identify` (relative to the scenario).
+    File(String),
+}
+
+impl From<String> for FeedforwardSpec {
+    fn from(s: String) -> Self {
+        match s.as_str() {
+            "none" => FeedforwardSpec::None,
+            "identify" => FeedforwardSpec::Identify,
+            _ => FeedforwardSpec::File(s),
+        }
+    }
+}
+
+impl From<FeedforwardSpec> for String {
+    fn from(f: FeedforwardSpec) -> Self {
+        f.to_string()
+    }
+}
+
+/// The names as written in scenario files.
+macro_rules! names {
+    ($t:ty { $($v:ident => $n:literal),* $(,)? }) => {
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(match self { $(<$t>::$v => $n),* })
+            }
+        }
+    };
+}
+names!(LawKind { Pd => "pd", Desired => "desired", Reference => "reference" });
+names!(PredictorKind {
+    Hold => "hold", Linear => "linear", Extrapolate => "extrapolate",
+    ReferencePath => "reference-path", Conveyor => "conveyor", Parabola => "parabola",
+    Oscillation => "oscillation", LookAhead => "look-ahead",
+});
+names!(SourceKind {
+    Measured => "measured", IgnoreStamp => "ignore-stamp", Commanded => "commanded",
+    Desired => "desired", Observer => "observer",
+});
+
+impl std::fmt::Display for FeedforwardSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FeedforwardSpec::None => f.write_str("none"),
+            FeedforwardSpec::Identify => f.write_str("identify"),
+            FeedforwardSpec::File(p) => f.write_str(p),
+        }
+    }
+}
+
 /// `[[law]]`: one law to run on the scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LawSpec {
     /// `pd` (eq. 1), `desired` (eqs. 6, 16–20) or `reference` (no sensor).
-    pub kind: String,
+    pub kind: LawKind,
     /// Name in logs and summaries (default: the kind).
     pub name: Option<String>,
     /// PD: proportional gains per sensor-frame component.
@@ -99,7 +212,7 @@ pub struct LawSpec {
     pub time_offset_ms: f64,
     /// Desired law: `measured`, `ignore-stamp`, `commanded` (eq. 16: x_c(k − k_Δ)), `desired`
     /// (x_d(k − k_Δ), the feedforward's input) or `observer`.
-    pub source: String,
+    pub source: SourceKind,
     /// Eq. 16: `k_Δ`, cycles.
     pub k_delta: usize,
     /// Observer: dead time, cycles.
@@ -108,7 +221,7 @@ pub struct LawSpec {
     pub observer_time_constant_ms: f64,
     /// Desired law: `hold`, `linear`, `extrapolate` (eq. 19 fitted offline), `reference-path`
     /// (eq. 20 with the true path), `conveyor`, `parabola`, `oscillation`, `look-ahead`.
-    pub predictor: String,
+    pub predictor: PredictorKind,
     /// Future cycles computed each cycle.
     pub n_d: usize,
     /// Eq. 19: past values.
@@ -138,7 +251,7 @@ pub struct LawSpec {
     /// parameter file written by `outerloop identify` (relative to the scenario file). With
     /// `source = "observer"` the observer then runs the identified loop model, and `n_d` is
     /// raised to the feedforward's horizon if smaller.
-    pub feedforward: String,
+    pub feedforward: FeedforwardSpec,
     /// `feedforward = "identify"`: excitation length, s.
     pub identify_duration_s: f64,
     /// `feedforward = "identify"`: largest horizon scanned.
@@ -173,18 +286,18 @@ pub struct LawSpec {
 impl Default for LawSpec {
     fn default() -> Self {
         LawSpec {
-            kind: "desired".into(),
+            kind: LawKind::Desired,
             name: None,
             kp: [0.3; 3],
             kd: [0.2; 3],
             pd_per_cycle: false,
             kappa: 1.0,
             time_offset_ms: 0.0,
-            source: "measured".into(),
+            source: SourceKind::Measured,
             k_delta: 7,
             observer_dead_time_cycles: 1,
             observer_time_constant_ms: 68.0,
-            predictor: "hold".into(),
+            predictor: PredictorKind::Hold,
             n_d: 0,
             n_p: 10,
             latency_cycles: 4,
@@ -197,7 +310,7 @@ impl Default for LawSpec {
             smoothing: false,
             smoothing_max_speed_m_s: 0.1,
             smoothing_max_accel_m_s2: 1.0,
-            feedforward: "none".into(),
+            feedforward: FeedforwardSpec::None,
             identify_duration_s: 60.0,
             identify_max_n_d: 20,
             predictor_file: None,
@@ -237,7 +350,7 @@ pub fn sensor_model_of(sim: &Simulation, i: usize, c: &[bool; 6]) -> SensorModel
 impl LawSpec {
     /// The name used in outputs.
     pub fn display_name(&self) -> String {
-        self.name.clone().unwrap_or_else(|| self.kind.clone())
+        self.name.clone().unwrap_or_else(|| self.kind.to_string())
     }
 
     /// The law's primary sensor and its model (κ̂ and Δt̂ applied), after checking the fields
@@ -289,7 +402,7 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<Prepared, ScenarioError> {
-        if self.kind != "desired" {
+        if self.kind != LawKind::Desired {
             return Ok(Prepared::default());
         }
         let (_, model) = self.primary_model(sim, file, field)?;
@@ -306,7 +419,7 @@ impl LawSpec {
                 )
             ));
         }
-        let extrapolation = if self.predictor == "extrapolate" {
+        let extrapolation = if self.predictor == PredictorKind::Extrapolate {
             let spec = LawSpec {
                 n_d,
                 ..self.clone()
@@ -365,12 +478,12 @@ impl LawSpec {
             sim.task.desired[2],
         );
         let robot = sim.robot.clone();
-        match self.kind.as_str() {
-            "reference" => Ok(Box::new(Named(
+        match self.kind {
+            LawKind::Reference => Ok(Box::new(Named(
                 name,
                 FollowReference::new(robot, reference),
             ))),
-            "pd" => {
+            LawKind::Pd => {
                 if switch.is_some() {
                     return Err(err(
                         "kind",
@@ -392,7 +505,7 @@ impl LawSpec {
                     None => Box::new(pd),
                 })
             }
-            "desired" => {
+            LawKind::Desired => {
                 let params = prepared.inner.clone();
                 let (source, n_d) = self
                     .source_and_horizon(prepared)
@@ -528,11 +641,6 @@ impl LawSpec {
                 }
                 Ok(Box::new(law))
             }
-            other => Err(err(
-                "kind",
-                format!("\"{other}\""),
-                "use pd, desired or reference",
-            )),
         }
     }
 
@@ -544,16 +652,16 @@ impl LawSpec {
         prepared: &Prepared,
     ) -> Result<(PoseSource, usize), &'static str> {
         let inner = prepared.inner.as_ref();
-        let source = match self.source.as_str() {
-            "measured" => PoseSource::Measured,
-            "ignore-stamp" => PoseSource::MeasuredIgnoringStamp,
-            "commanded" => PoseSource::Commanded {
+        let source = match self.source {
+            SourceKind::Measured => PoseSource::Measured,
+            SourceKind::IgnoreStamp => PoseSource::MeasuredIgnoringStamp,
+            SourceKind::Commanded => PoseSource::Commanded {
                 k_delta: self.k_delta,
             },
-            "desired" => PoseSource::Desired {
+            SourceKind::Desired => PoseSource::Desired {
                 k_delta: self.k_delta,
             },
-            "observer" => match inner {
+            SourceKind::Observer => match inner {
                 Some(p) => PoseSource::Observer {
                     dead_time_cycles: p.observer.dead_time_cycles,
                     time_constant_s: p.observer.time_constant_ms * 1e-3,
@@ -563,7 +671,6 @@ impl LawSpec {
                     time_constant_s: self.observer_time_constant_ms * 1e-3,
                 },
             },
-            _ => return Err("use measured, ignore-stamp, commanded, desired or observer"),
         };
         Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
     }
@@ -582,9 +689,9 @@ impl LawSpec {
             reason,
         };
         let cycle_ms = sim.plant.cycle_ns as f64 * 1e-6;
-        match self.feedforward.as_str() {
-            "none" => Ok(None),
-            "identify" => {
+        match &self.feedforward {
+            FeedforwardSpec::None => Ok(None),
+            FeedforwardSpec::Identify => {
                 // A compliant arm: excite with torques too, so the force term is learned.
                 let settings = IdentifySettings {
                     duration_s: self.identify_duration_s,
@@ -596,7 +703,7 @@ impl LawSpec {
                     .map_err(|e| err(format!("identification failed: {e}")))?;
                 Ok(Some(p))
             }
-            path => {
+            FeedforwardSpec::File(path) => {
                 let base = std::path::Path::new(file)
                     .parent()
                     .unwrap_or(std::path::Path::new("."));
@@ -631,9 +738,9 @@ impl LawSpec {
             reason,
         };
         let cycle = sim.plant.cycle_ns;
-        Ok(match self.predictor.as_str() {
-            "hold" => Box::new(Hold::default()),
-            "linear" => Box::new(
+        Ok(match self.predictor {
+            PredictorKind::Hold => Box::new(Hold::default()),
+            PredictorKind::Linear => Box::new(
                 Extrapolate::linear(self.latency_cycles, cycle, self.n_d).map_err(|e| {
                     err(
                         "latency_cycles",
@@ -642,19 +749,19 @@ impl LawSpec {
                     )
                 })?,
             ),
-            "extrapolate" => match extrapolation {
+            PredictorKind::Extrapolate => match extrapolation {
                 Some(e) => Box::new(e.clone()),
                 None => Box::new(self.extrapolation(scenario, sim, model, file, field)?.0),
             },
-            "reference-path" => Box::new(ReferencePath::new(EnvironmentPath::new(
+            PredictorKind::ReferencePath => Box::new(ReferencePath::new(EnvironmentPath::new(
                 sim.env.clone(),
                 reference,
                 *model,
             ))),
-            "conveyor" | "parabola" | "oscillation" => {
-                let kind = match self.predictor.as_str() {
-                    "conveyor" => MotionKind::Conveyor,
-                    "parabola" => MotionKind::Parabola {
+            PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
+                let kind = match self.predictor {
+                    PredictorKind::Conveyor => MotionKind::Conveyor,
+                    PredictorKind::Parabola => MotionKind::Parabola {
                         gravity: self.gravity_m_s2,
                     },
                     _ => MotionKind::Oscillation {
@@ -669,14 +776,7 @@ impl LawSpec {
                     )
                 })?)
             }
-            "look-ahead" => Box::new(LookAheadPredictor::default()),
-            other => {
-                return Err(err(
-                    "predictor",
-                    format!("\"{other}\""),
-                    "use hold, linear, extrapolate, reference-path, conveyor, parabola, oscillation or look-ahead".into(),
-                ));
-            }
+            PredictorKind::LookAhead => Box::new(LookAheadPredictor::default()),
         })
     }
 
@@ -738,8 +838,8 @@ impl LawSpec {
         test.metrics.probe = false;
         let built = test.build(file)?;
         let mut fit_law = LawSpec {
-            kind: "desired".into(),
-            predictor: "hold".into(),
+            kind: LawKind::Desired,
+            predictor: PredictorKind::Hold,
             ..LawSpec::default()
         }
         .build(&test, &built.sim, built.reference, file, field)?;

@@ -10,7 +10,7 @@
 
 use outerloop::control::CycleOutput;
 use outerloop_sim::certify::{certify_law, plant_model};
-use outerloop_sim::laws::{LawSpec, Prepared};
+use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
 use outerloop_sim::scenario::Scenario;
 
 const PUSH_M: f64 = 1e-10;
@@ -104,11 +104,11 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         inner: None,
         ..prepared.clone()
     };
-    let desired = |source: &str, k_delta: usize, predictor: &str| LawSpec {
-        kind: "desired".into(),
-        source: source.into(),
+    let desired = |source: SourceKind, k_delta: usize, predictor: PredictorKind| LawSpec {
+        kind: LawKind::Desired,
+        source,
         k_delta,
-        predictor: predictor.into(),
+        predictor,
         n_p: 10,
         ..LawSpec::default()
     };
@@ -117,29 +117,49 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         (
             "pd",
             LawSpec {
-                kind: "pd".into(),
+                kind: LawKind::Pd,
                 ..LawSpec::default()
             },
             &hold,
         ),
-        ("eq6", desired("measured", 0, "hold"), &hold),
-        ("eq16 k4 hold", desired("commanded", 4, "hold"), &hold),
-        ("eq16 k7 hold", desired("commanded", 7, "hold"), &hold),
-        ("eq19", desired("measured", 0, "extrapolate"), &without_ff),
-        ("eq19+ff", desired("measured", 0, "extrapolate"), &prepared),
+        (
+            "eq6",
+            desired(SourceKind::Measured, 0, PredictorKind::Hold),
+            &hold,
+        ),
+        (
+            "eq16 k4 hold",
+            desired(SourceKind::Commanded, 4, PredictorKind::Hold),
+            &hold,
+        ),
+        (
+            "eq16 k7 hold",
+            desired(SourceKind::Commanded, 7, PredictorKind::Hold),
+            &hold,
+        ),
+        (
+            "eq19",
+            desired(SourceKind::Measured, 0, PredictorKind::Extrapolate),
+            &without_ff,
+        ),
+        (
+            "eq19+ff",
+            desired(SourceKind::Measured, 0, PredictorKind::Extrapolate),
+            &prepared,
+        ),
         (
             "eq19+ff eq16 k5",
-            desired("commanded", 5, "extrapolate"),
+            desired(SourceKind::Commanded, 5, PredictorKind::Extrapolate),
             &prepared,
         ),
         (
             "eq19+ff observer",
-            desired("observer", 0, "extrapolate"),
+            desired(SourceKind::Observer, 0, PredictorKind::Extrapolate),
             &prepared,
         ),
         (
             "eq19+ff x_d",
-            desired("desired", 0, "extrapolate"),
+            desired(SourceKind::Desired, 0, PredictorKind::Extrapolate),
             &prepared,
         ),
     ];

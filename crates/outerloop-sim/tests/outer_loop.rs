@@ -229,7 +229,8 @@ fn fitted_extrapolation_predicts_a_held_out_contour_better_than_hold() {
 /// stays within 1.5× the noise, and without noise it vanishes (< 1 % of what hold leaves).
 #[test]
 fn reference_path_with_the_true_contour_leaves_noise_level_error() {
-    let run = |noise: f64, predictor: &str| {
+    use outerloop_sim::laws::PredictorKind;
+    let run = |noise: f64, predictor: PredictorKind| {
         let mut s = Scenario::paper_cable();
         s.duration_s = 20.0;
         s.metrics.probe = false;
@@ -241,8 +242,8 @@ fn reference_path_with_the_true_contour_leaves_noise_level_error() {
         s.sensor[0].noise_std = noise;
         let b = s.build("<test>").unwrap();
         let spec = LawSpec {
-            predictor: predictor.into(),
-            feedforward: "identify".into(),
+            predictor,
+            feedforward: outerloop_sim::laws::FeedforwardSpec::Identify,
             identify_duration_s: 20.0,
             identify_max_n_d: 4,
             ..LawSpec::default()
@@ -252,9 +253,12 @@ fn reference_path_with_the_true_contour_leaves_noise_level_error() {
             .unwrap();
         b.sim.run(law.as_mut()).summary
     };
-    let noisy = run(2e-4, "reference-path");
+    let noisy = run(2e-4, PredictorKind::ReferencePath);
     assert!(noisy.rms_error_m < 1.5 * 2e-4, "{noisy:?}");
-    let (oracle, hold) = (run(0.0, "reference-path"), run(0.0, "hold"));
+    let (oracle, hold) = (
+        run(0.0, PredictorKind::ReferencePath),
+        run(0.0, PredictorKind::Hold),
+    );
     assert!(
         oracle.rms_error_m < 0.01 * hold.rms_error_m,
         "{oracle:?} vs {hold:?}"

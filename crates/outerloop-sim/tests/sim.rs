@@ -224,6 +224,20 @@ fn scenario_errors_name_file_field_and_value() {
         e.to_string(),
         "c.toml: sensor[0].kind = \"lidar\": use camera or force"
     );
+    // Law specs are typed: a misspelt predictor, pose source or kind is refused at parse time
+    // with its line and the valid names.
+    for (field, bad, valid) in [
+        ("predictor", "extrapolat", "`extrapolate`"),
+        ("source", "comanded", "`commanded`"),
+        ("kind", "pid", "`pd`"),
+    ] {
+        let text = format!("[[law]]\n{field} = \"{bad}\"\n");
+        let e = Scenario::parse(&text, "l.toml").unwrap_err().to_string();
+        assert!(
+            e.starts_with("l.toml: line 2:") && e.contains(bad) && e.contains(valid),
+            "{e}"
+        );
+    }
     let e = Scenario::parse("robot = \"kr5\"\n", "d.toml")
         .unwrap()
         .build("d.toml")
