@@ -470,7 +470,6 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
     let spec = &l.scenario.law[i];
     let law = spec.build_prepared(
         &prepared,
-        &l.scenario,
         &built.sim,
         built.reference,
         &l.file,

@@ -14,13 +14,13 @@ use outerloop::predict::{
     ReferencePath,
 };
 use outerloop::reference::{ArcSweep, Fixed, Reference};
-use outerloop::sensing::{SensorModel, observations_from_log};
+use outerloop::sensing::SensorModel;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Environment;
-use crate::inner::{IdentifySettings, InnerLoopParams, identify_plant};
+use crate::error::ScenarioError;
+use crate::inner::InnerLoopParams;
 use crate::runner::Simulation;
-use crate::scenario::{Scenario, ScenarioError};
 use crate::sensor::SensorConfig;
 
 /// The reference trajectories a scenario can name.
@@ -355,7 +355,7 @@ impl LawSpec {
 
     /// The law's primary sensor and its model (κ̂ and Δt̂ applied), after checking the fields
     /// every kind shares.
-    fn primary_model(
+    pub(crate) fn primary_model(
         &self,
         sim: &Simulation,
         file: &str,
@@ -391,72 +391,11 @@ impl LawSpec {
         Ok((primary, model))
     }
 
-    /// The prepare step: everything the law learns before it runs, from the files it names
-    /// or — the shorthands `feedforward = "identify"` and `predictor = "extrapolate"` without
-    /// `predictor_file` — on the simulated cell (an excitation run; a run of eq. 6 + hold on a
-    /// test path). `scenario` is needed for that test path.
-    pub fn prepare(
-        &self,
-        scenario: &Scenario,
-        sim: &Simulation,
-        file: &str,
-        field: &str,
-    ) -> Result<Prepared, ScenarioError> {
-        if self.kind != LawKind::Desired {
-            return Ok(Prepared::default());
-        }
-        let (_, model) = self.primary_model(sim, file, field)?;
-        let inner = self.inner_loop(sim, file, field)?;
-        let n_d = inner.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
-        let mut origins = Vec::new();
-        if let Some(p) = &inner {
-            origins.push(format!(
-                "feedforward and loop model ({}): {}",
-                self.feedforward,
-                p.provenance.as_ref().map_or(
-                    "no provenance (an older or hand-written file)".into(),
-                    |v| v.describe()
-                )
-            ));
-        }
-        let extrapolation = if self.predictor == PredictorKind::Extrapolate {
-            let spec = LawSpec {
-                n_d,
-                ..self.clone()
-            };
-            let (e, origin) = spec.extrapolation(scenario, sim, &model, file, field)?;
-            origins.push(format!("eq. 19: {origin}"));
-            Some(e)
-        } else {
-            None
-        };
-        Ok(Prepared {
-            inner,
-            extrapolation,
-            origins,
-        })
-    }
-
-    /// Builds the law for a built scenario: [`LawSpec::prepare`], then
-    /// [`LawSpec::build_prepared`]. `field` prefixes error field names.
-    pub fn build(
-        &self,
-        scenario: &Scenario,
-        sim: &Simulation,
-        reference: ScenarioReference,
-        file: &str,
-        field: &str,
-    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
-        let prepared = self.prepare(scenario, sim, file, field)?;
-        self.build_prepared(&prepared, scenario, sim, reference, file, field)
-    }
-
-    /// Builds the law from what [`LawSpec::prepare`] learned. `scenario` is still needed for
-    /// the eq. 19 fit of fused sensors' predictors.
+    /// Builds the law from what [`LawSpec::prepare`] learned (no scenario: everything learned
+    /// is in `prepared`).
     pub fn build_prepared(
         &self,
         prepared: &Prepared,
-        scenario: &Scenario,
         sim: &Simulation,
         reference: ScenarioReference,
         file: &str,
@@ -516,7 +455,6 @@ impl LawSpec {
                 };
                 let predictor = spec.predictor(
                     prepared.extrapolation.as_ref(),
-                    scenario,
                     sim,
                     reference,
                     &model,
@@ -551,8 +489,14 @@ impl LawSpec {
                     model.kappa = self.kappa;
                     Ok(FusionChannel {
                         model,
-                        predictor: spec
-                            .predictor(None, scenario, sim, reference, &model, file, field)?,
+                        predictor: spec.predictor(
+                            prepared.channel(j),
+                            sim,
+                            reference,
+                            &model,
+                            file,
+                            field,
+                        )?,
                         variance_m2: noise_variance(sim, j),
                         desired: Vector3::new(desired[0], desired[1], desired[2]),
                     })
@@ -675,56 +619,10 @@ impl LawSpec {
         Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
     }
 
-    /// The inner-loop parameters named by `feedforward`, if any.
-    fn inner_loop(
-        &self,
-        sim: &Simulation,
-        file: &str,
-        field: &str,
-    ) -> Result<Option<InnerLoopParams>, ScenarioError> {
-        let err = |reason: String| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.feedforward"),
-            value: format!("\"{}\"", self.feedforward),
-            reason,
-        };
-        let cycle_ms = sim.plant.cycle_ns as f64 * 1e-6;
-        match &self.feedforward {
-            FeedforwardSpec::None => Ok(None),
-            FeedforwardSpec::Identify => {
-                // A compliant arm: excite with torques too, so the force term is learned.
-                let settings = IdentifySettings {
-                    duration_s: self.identify_duration_s,
-                    max_n_d: self.identify_max_n_d,
-                    with_torque: sim.plant.joint_compliance.iter().any(|&c| c != 0.0),
-                    ..IdentifySettings::default()
-                };
-                let (p, _) = identify_plant(&sim.robot, &sim.plant, &sim.q0, &settings, sim.seed)
-                    .map_err(|e| err(format!("identification failed: {e}")))?;
-                Ok(Some(p))
-            }
-            FeedforwardSpec::File(path) => {
-                let base = std::path::Path::new(file)
-                    .parent()
-                    .unwrap_or(std::path::Path::new("."));
-                let p = InnerLoopParams::load(&base.join(path)).map_err(err)?;
-                if (p.cycle_ms - cycle_ms).abs() > 1e-9 {
-                    return Err(err(format!(
-                        "parameters are for a {} ms cycle, the scenario runs at {cycle_ms} ms",
-                        p.cycle_ms
-                    )));
-                }
-                Ok(Some(p))
-            }
-        }
-    }
-
-    /// The predictor; `extrapolation` is the prepared eq. 19 (else it is loaded or fitted).
-    #[allow(clippy::too_many_arguments)]
+    /// The predictor; `extrapolation` is the prepared eq. 19 of this sensor.
     fn predictor(
         &self,
         extrapolation: Option<&Extrapolate>,
-        scenario: &Scenario,
         sim: &Simulation,
         reference: ScenarioReference,
         model: &SensorModel,
@@ -751,7 +649,13 @@ impl LawSpec {
             ),
             PredictorKind::Extrapolate => match extrapolation {
                 Some(e) => Box::new(e.clone()),
-                None => Box::new(self.extrapolation(scenario, sim, model, file, field)?.0),
+                None => {
+                    return Err(err(
+                        "predictor",
+                        "\"extrapolate\"".into(),
+                        "eq. 19 was not prepared for this sensor (build with LawSpec::prepare first)".into(),
+                    ));
+                }
             },
             PredictorKind::ReferencePath => Box::new(ReferencePath::new(EnvironmentPath::new(
                 sim.env.clone(),
@@ -779,89 +683,6 @@ impl LawSpec {
             PredictorKind::LookAhead => Box::new(LookAheadPredictor::default()),
         })
     }
-
-    /// Eq. 19's coefficients: from `predictor_file`, or fitted on the simulated cell.
-    fn extrapolation(
-        &self,
-        scenario: &Scenario,
-        sim: &Simulation,
-        model: &SensorModel,
-        file: &str,
-        field: &str,
-    ) -> Result<(Extrapolate, String), ScenarioError> {
-        let Some(path) = &self.predictor_file else {
-            return Ok((
-                self.fit_extrapolation(scenario, model, file, field)?,
-                format!(
-                    "fitted on a simulated run (contour seed {}, {} s)",
-                    self.fit_contour_seed, self.fit_duration_s
-                ),
-            ));
-        };
-        let err = |reason: String| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.predictor_file"),
-            value: format!("\"{path}\""),
-            reason,
-        };
-        let base = std::path::Path::new(file)
-            .parent()
-            .unwrap_or(std::path::Path::new("."));
-        let f = ExtrapolationFile::load(&base.join(path)).map_err(err)?;
-        let e = f.extrapolate(sim.plant.cycle_ns, self.n_d).map_err(err)?;
-        let origin = f.provenance.as_ref().map_or(
-            format!("{path}: no provenance (an older or hand-written file)"),
-            |p| format!("{path}: {}", p.describe()),
-        );
-        Ok((e, origin))
-    }
-
-    /// Eq. 19 fitted offline: the scenario is run with the basic desired-pose law on a test path
-    /// (another contour seed), the object observations are recomputed from its log, and `K_e`
-    /// is fitted by least squares.
-    fn fit_extrapolation(
-        &self,
-        scenario: &Scenario,
-        model: &SensorModel,
-        file: &str,
-        field: &str,
-    ) -> Result<Extrapolate, ScenarioError> {
-        let err = |f: &str, v: String, reason: String| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason,
-        };
-        let mut test = scenario.clone();
-        test.environment.contour_seed = Some(self.fit_contour_seed);
-        test.duration_s = self.fit_duration_s;
-        test.metrics.probe = false;
-        let built = test.build(file)?;
-        let mut fit_law = LawSpec {
-            kind: LawKind::Desired,
-            predictor: PredictorKind::Hold,
-            ..LawSpec::default()
-        }
-        .build(&test, &built.sim, built.reference, file, field)?;
-        let run = built.sim.run(fit_law.as_mut());
-        let obs =
-            observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
-        Extrapolate::fit(
-            &obs,
-            self.latency_cycles,
-            built.sim.plant.cycle_ns,
-            self.n_p,
-            self.n_d,
-            self.ridge,
-        )
-        .map_err(|e| {
-            err(
-                "n_p",
-                self.n_p.to_string(),
-                format!("fitting eq. 19 failed: {e}"),
-            )
-        })
-    }
 }
 
 /// What a law learned before it runs (see [`LawSpec::prepare`]).
@@ -871,8 +692,17 @@ pub struct Prepared {
     pub inner: Option<InnerLoopParams>,
     /// The primary sensor's eq. 19 coefficients (`predictor = "extrapolate"`).
     pub extrapolation: Option<Extrapolate>,
+    /// Eq. 19 of each fused or switched-to sensor, by scenario index.
+    pub channels: Vec<(usize, Extrapolate)>,
     /// Where each part came from, one line each (provenance of the files, or the simulation).
     pub origins: Vec<String>,
+}
+
+impl Prepared {
+    /// Eq. 19 prepared for sensor `j` (a fused or switched-to sensor).
+    pub fn channel(&self, j: usize) -> Option<&Extrapolate> {
+        self.channels.iter().find(|(k, _)| *k == j).map(|(_, e)| e)
+    }
 }
 
 /// A law under another name.

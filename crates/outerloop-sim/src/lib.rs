@@ -6,10 +6,12 @@
 pub mod artifact;
 pub mod certify;
 pub mod env;
+pub mod error;
 pub mod inner;
 pub mod laws;
 pub mod output;
 pub mod plant;
+pub mod prepare;
 pub mod rng;
 pub mod runner;
 pub mod scenario;

@@ -33,7 +33,7 @@ fn simulated_growth(s: &Scenario, path: &str, spec: &LawSpec, prepared: &Prepare
     let mut runs = Vec::new();
     for push in [false, true] {
         let mut law = spec
-            .build_prepared(prepared, s, &b.sim, b.reference, path, "law")
+            .build_prepared(prepared, &b.sim, b.reference, path, "law")
             .unwrap();
         law.reset(&b.sim.q0, 0).unwrap();
         let mut st = b.sim.stepper();

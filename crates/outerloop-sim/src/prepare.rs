@@ -1,0 +1,237 @@
+//! The prepare step of a law, apart from building it: everything the law learns before it
+//! runs — the inner loop's feedforward gains and loop model (eq. 15), eq. 19's coefficients for
+//! its primary sensor and for every fused or switched-to sensor — from the files it names or,
+//! in simulation, on the simulated cell (an excitation run; a run of eq. 6 + hold on a test
+//! path, which is why this step needs the [`Scenario`]). Building
+//! ([`LawSpec::build_prepared`]) then needs only the cell and what was prepared, so the laws
+//! module never sees a scenario.
+
+use outerloop::control::ControlLaw;
+use outerloop::predict::Extrapolate;
+use outerloop::sensing::{SensorModel, observations_from_log};
+
+use crate::error::ScenarioError;
+use crate::inner::{IdentifySettings, InnerLoopParams, identify_plant};
+use crate::laws::{
+    ExtrapolationFile, FeedforwardSpec, LawKind, LawSpec, PredictorKind, Prepared,
+    ScenarioReference, sensor_model_of,
+};
+use crate::runner::Simulation;
+use crate::scenario::Scenario;
+
+impl LawSpec {
+    /// The prepare step: everything the law learns before it runs, from the files it names
+    /// or — the shorthands `feedforward = "identify"` and `predictor = "extrapolate"` without
+    /// `predictor_file` — on the simulated cell (an excitation run; a run of eq. 6 + hold on a
+    /// test path). `scenario` is needed for that test path.
+    pub fn prepare(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        file: &str,
+        field: &str,
+    ) -> Result<Prepared, ScenarioError> {
+        if self.kind != LawKind::Desired {
+            return Ok(Prepared::default());
+        }
+        let (_, model) = self.primary_model(sim, file, field)?;
+        let inner = self.inner_loop(sim, file, field)?;
+        let n_d = inner.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
+        let mut origins = Vec::new();
+        if let Some(p) = &inner {
+            origins.push(format!(
+                "feedforward and loop model ({}): {}",
+                self.feedforward,
+                p.provenance.as_ref().map_or(
+                    "no provenance (an older or hand-written file)".into(),
+                    |v| v.describe()
+                )
+            ));
+        }
+        let extrapolation = if self.predictor == PredictorKind::Extrapolate {
+            let spec = LawSpec {
+                n_d,
+                ..self.clone()
+            };
+            let (e, origin) = spec.extrapolation(scenario, sim, &model, file, field)?;
+            origins.push(format!("eq. 19: {origin}"));
+            Some(e)
+        } else {
+            None
+        };
+        // Fused sensors and the switch's second sensor get eq. 19 fitted on their own samples.
+        let mut channels = Vec::new();
+        if self.predictor == PredictorKind::Extrapolate {
+            let primary = self.sensor.unwrap_or(sim.task.sensor);
+            let mut sensors: Vec<(usize, [bool; 6])> = self
+                .fuse
+                .iter()
+                .map(|&j| (j, sim.task.components))
+                .collect();
+            if let Some(w) = sim.task.switch.filter(|_| primary == sim.task.sensor) {
+                sensors.push((w.sensor, w.components));
+            }
+            for (j, components) in sensors {
+                if j >= sim.sensors.len() || channels.iter().any(|(k, _)| *k == j) {
+                    continue; // refused with its field when the law is built
+                }
+                let mut model = sensor_model_of(sim, j, &components);
+                model.kappa = self.kappa;
+                let spec = LawSpec {
+                    n_d,
+                    ..self.clone()
+                };
+                let (e, origin) = spec.extrapolation(scenario, sim, &model, file, field)?;
+                origins.push(format!("eq. 19 of sensor {j}: {origin}"));
+                channels.push((j, e));
+            }
+        }
+        Ok(Prepared {
+            inner,
+            extrapolation,
+            channels,
+            origins,
+        })
+    }
+
+    /// Builds the law for a built scenario: [`LawSpec::prepare`], then
+    /// [`LawSpec::build_prepared`]. `field` prefixes error field names.
+    pub fn build(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        reference: ScenarioReference,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let prepared = self.prepare(scenario, sim, file, field)?;
+        self.build_prepared(&prepared, sim, reference, file, field)
+    }
+
+    /// The inner-loop parameters named by `feedforward`, if any.
+    fn inner_loop(
+        &self,
+        sim: &Simulation,
+        file: &str,
+        field: &str,
+    ) -> Result<Option<InnerLoopParams>, ScenarioError> {
+        let err = |reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.feedforward"),
+            value: format!("\"{}\"", self.feedforward),
+            reason,
+        };
+        let cycle_ms = sim.plant.cycle_ns as f64 * 1e-6;
+        match &self.feedforward {
+            FeedforwardSpec::None => Ok(None),
+            FeedforwardSpec::Identify => {
+                // A compliant arm: excite with torques too, so the force term is learned.
+                let settings = IdentifySettings {
+                    duration_s: self.identify_duration_s,
+                    max_n_d: self.identify_max_n_d,
+                    with_torque: sim.plant.joint_compliance.iter().any(|&c| c != 0.0),
+                    ..IdentifySettings::default()
+                };
+                let (p, _) = identify_plant(&sim.robot, &sim.plant, &sim.q0, &settings, sim.seed)
+                    .map_err(|e| err(format!("identification failed: {e}")))?;
+                Ok(Some(p))
+            }
+            FeedforwardSpec::File(path) => {
+                let base = std::path::Path::new(file)
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."));
+                let p = InnerLoopParams::load(&base.join(path)).map_err(err)?;
+                if (p.cycle_ms - cycle_ms).abs() > 1e-9 {
+                    return Err(err(format!(
+                        "parameters are for a {} ms cycle, the scenario runs at {cycle_ms} ms",
+                        p.cycle_ms
+                    )));
+                }
+                Ok(Some(p))
+            }
+        }
+    }
+
+    /// Eq. 19's coefficients: from `predictor_file`, or fitted on the simulated cell.
+    fn extrapolation(
+        &self,
+        scenario: &Scenario,
+        sim: &Simulation,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<(Extrapolate, String), ScenarioError> {
+        let Some(path) = &self.predictor_file else {
+            return Ok((
+                self.fit_extrapolation(scenario, model, file, field)?,
+                format!(
+                    "fitted on a simulated run (contour seed {}, {} s)",
+                    self.fit_contour_seed, self.fit_duration_s
+                ),
+            ));
+        };
+        let err = |reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.predictor_file"),
+            value: format!("\"{path}\""),
+            reason,
+        };
+        let base = std::path::Path::new(file)
+            .parent()
+            .unwrap_or(std::path::Path::new("."));
+        let f = ExtrapolationFile::load(&base.join(path)).map_err(err)?;
+        let e = f.extrapolate(sim.plant.cycle_ns, self.n_d).map_err(err)?;
+        let origin = f.provenance.as_ref().map_or(
+            format!("{path}: no provenance (an older or hand-written file)"),
+            |p| format!("{path}: {}", p.describe()),
+        );
+        Ok((e, origin))
+    }
+
+    /// Eq. 19 fitted offline: the scenario is run with the basic desired-pose law on a test path
+    /// (another contour seed), the object observations are recomputed from its log, and `K_e`
+    /// is fitted by least squares.
+    fn fit_extrapolation(
+        &self,
+        scenario: &Scenario,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<Extrapolate, ScenarioError> {
+        let err = |f: &str, v: String, reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason,
+        };
+        let mut test = scenario.clone();
+        test.environment.contour_seed = Some(self.fit_contour_seed);
+        test.duration_s = self.fit_duration_s;
+        test.metrics.probe = false;
+        let built = test.build(file)?;
+        let mut fit_law = LawSpec {
+            kind: LawKind::Desired,
+            predictor: PredictorKind::Hold,
+            ..LawSpec::default()
+        }
+        .build(&test, &built.sim, built.reference, file, field)?;
+        let run = built.sim.run(fit_law.as_mut());
+        let obs =
+            observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
+        Extrapolate::fit(
+            &obs,
+            self.latency_cycles,
+            built.sim.plant.cycle_ns,
+            self.n_p,
+            self.n_d,
+            self.ridge,
+        )
+        .map_err(|e| {
+            err(
+                "n_p",
+                self.n_p.to_string(),
+                format!("fitting eq. 19 failed: {e}"),
+            )
+        })
+    }
+}
