@@ -963,11 +963,7 @@ fn driver_settings(
                         ),
                     ));
                 }
-                outerloop::feedforward::LagModel {
-                    dead_time_cycles: params.observer.dead_time_cycles,
-                    time_constant_s: params.observer.time_constant_ms * 1e-3,
-                    rms_error_rad: params.observer.rms_error_rad,
-                }
+                params.observer.model()
             }
             None => {
                 if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms))

@@ -237,6 +237,17 @@ pub struct InnerLoopParams {
     pub provenance: Option<crate::artifact::Provenance>,
 }
 
+impl ObserverParams {
+    /// The loop model (in SI units).
+    pub fn model(&self) -> LagModel {
+        LagModel {
+            dead_time_cycles: self.dead_time_cycles,
+            time_constant_s: self.time_constant_ms * 1e-3,
+            rms_error_rad: self.rms_error_rad,
+        }
+    }
+}
+
 /// Observer model in the parameter file.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -605,16 +605,14 @@ impl LawSpec {
             SourceKind::Desired => PoseSource::Desired {
                 k_delta: self.k_delta,
             },
-            SourceKind::Observer => match inner {
-                Some(p) => PoseSource::Observer {
-                    dead_time_cycles: p.observer.dead_time_cycles,
-                    time_constant_s: p.observer.time_constant_ms * 1e-3,
-                },
-                None => PoseSource::Observer {
+            SourceKind::Observer => PoseSource::Observer(match inner {
+                Some(p) => p.observer.model(),
+                None => outerloop::feedforward::LagModel {
                     dead_time_cycles: self.observer_dead_time_cycles,
                     time_constant_s: self.observer_time_constant_ms * 1e-3,
+                    rms_error_rad: 0.0,
                 },
-            },
+            }),
         };
         Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
     }

@@ -110,13 +110,7 @@ impl RobotPlant {
             ..cfg
         };
         let h = cfg.cycle_ns as f64 * 1e-9 / substeps as f64;
-        let alpha = |tau: f64| {
-            if tau > 0.0 {
-                1.0 - (-h / tau).exp()
-            } else {
-                1.0
-            }
-        };
+        let alpha = |tau: f64| outerloop::feedforward::lag_alpha(tau, h);
         RobotPlant {
             cfg,
             h,

@@ -39,6 +39,7 @@
 //! data-dependent), fusion and switching.
 
 use crate::error::{Error, Result};
+use crate::feedforward::lag_alpha as alpha;
 use crate::laws::PoseSource;
 use crate::stability::PlantModel;
 
@@ -279,14 +280,6 @@ struct Engine<'m> {
     d_obs: usize,
 }
 
-fn alpha(tau_s: f64, h_s: f64) -> f64 {
-    if tau_s > 0.0 {
-        1.0 - (-h_s / tau_s).exp()
-    } else {
-        1.0
-    }
-}
-
 impl<'m> Engine<'m> {
     fn new(m: &'m LoopModel) -> Result<Self> {
         let pl = &m.plant;
@@ -346,17 +339,9 @@ impl<'m> Engine<'m> {
                     PoseSource::Commanded { k_delta } | PoseSource::Desired { k_delta } => {
                         (shift, k_delta as i64 - 1, false, 0, 0.0, k_delta)
                     }
-                    PoseSource::Observer {
-                        dead_time_cycles,
-                        time_constant_s,
-                    } => (
-                        shift,
-                        0,
-                        false,
-                        dead_time_cycles,
-                        alpha(time_constant_s, pl.cycle_s),
-                        0,
-                    ),
+                    PoseSource::Observer(m) => {
+                        (shift, 0, false, m.dead_time_cycles, m.alpha(pl.cycle_s), 0)
+                    }
                 }
             }
         };
@@ -459,7 +444,7 @@ impl<'m> Engine<'m> {
         let observer = matches!(
             self.m.law,
             LawModel::Desired(DesiredModel {
-                source: PoseSource::Observer { .. },
+                source: PoseSource::Observer(_),
                 ..
             })
         );
@@ -580,7 +565,7 @@ impl<'m> Engine<'m> {
                 st.xh.rotate_right(1);
                 st.xh[0] = st.q;
             }
-            Some(PoseSource::Observer { .. }) => {
+            Some(PoseSource::Observer(_)) => {
                 st.xh.rotate_right(1);
                 st.xh[0] = st.ob[0];
             }
@@ -673,7 +658,7 @@ impl<'m> Engine<'m> {
                 st.xh.rotate_right(1);
                 st.xh[0] = x_d0;
             }
-            Some(PoseSource::Observer { .. }) => {
+            Some(PoseSource::Observer(_)) => {
                 st.ob[0] += self.alpha_o * (st.cmd[self.d_obs] - st.ob[0]);
             }
             _ => {}

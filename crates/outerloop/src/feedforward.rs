@@ -341,6 +341,66 @@ pub struct LagModel {
     pub rms_error_rad: f64,
 }
 
+/// Most dead-time cycles a [`LagState`] holds.
+pub const MAX_LAG_DEAD_TIME: usize = 32;
+
+impl LagModel {
+    /// The lag's step per cycle of `cycle_s`, `α = 1 − e^(−T/τ)` (1 without a lag).
+    pub fn alpha(&self, cycle_s: f64) -> f64 {
+        lag_alpha(self.time_constant_s, cycle_s)
+    }
+}
+
+/// The step `α = 1 − e^(−h/τ)` of a first-order lag `τ` over a step `h` (1 without a lag):
+/// `x ← x + α·(u − x)`.
+pub fn lag_alpha(tau_s: f64, step_s: f64) -> f64 {
+    if tau_s > 0.0 {
+        1.0 - (-step_s / tau_s).exp()
+    } else {
+        1.0
+    }
+}
+
+/// The state of a [`LagModel`] driven by commands — the one recursion behind the observer of
+/// Sect. III-B, the following monitor and the model's fit: after `advance(q_c(k))`,
+/// `position()` is `q̂(k+1) = q̂(k) + α·(q_c(k − d) − q̂(k))`. Allocation-free; `d` up to
+/// [`MAX_LAG_DEAD_TIME`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LagState {
+    q: Joints,
+    queue: [Joints; MAX_LAG_DEAD_TIME + 1],
+    head: usize,
+}
+
+impl LagState {
+    /// At rest at `q`, with every queued command `q`.
+    pub fn at(q: &Joints) -> Self {
+        LagState {
+            q: *q,
+            queue: [*q; MAX_LAG_DEAD_TIME + 1],
+            head: 0,
+        }
+    }
+
+    /// The modelled position now.
+    pub fn position(&self) -> &Joints {
+        &self.q
+    }
+
+    /// Takes the command of this cycle and steps the model by one cycle: the command `d`
+    /// cycles old drives the lag with step `alpha` ([`LagModel::alpha`]). `d` is capped at
+    /// [`MAX_LAG_DEAD_TIME`].
+    pub fn advance(&mut self, u: &Joints, d: usize, alpha: f64) {
+        let d = d.min(MAX_LAG_DEAD_TIME);
+        self.head = (self.head + 1) % (MAX_LAG_DEAD_TIME + 1);
+        self.queue[self.head] = *u;
+        let delayed = self.queue[(self.head + MAX_LAG_DEAD_TIME + 1 - d) % (MAX_LAG_DEAD_TIME + 1)];
+        for j in 0..DOF {
+            self.q[j] += alpha * (delayed[j] - self.q[j]);
+        }
+    }
+}
+
 /// Fits a [`LagModel`] to `log` (cycle `cycle_s`) by minimising the simulation error over dead
 /// times `0..=max_dead_cycles` and lags up to 2 s.
 pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) -> Result<LagModel> {
@@ -360,18 +420,15 @@ pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) ->
         });
     }
     let sim_error = |d: usize, tau: f64| -> f64 {
-        let alpha = if tau > 0.0 {
-            1.0 - (-cycle_s / tau).exp()
-        } else {
-            1.0
-        };
-        let mut q = log.q_actual[0];
+        let alpha = lag_alpha(tau, cycle_s);
+        // Before the log, the robot rested at its first command.
+        let mut m = LagState::at(&log.q_command[0]);
+        m.q = log.q_actual[0];
         let mut e = 0.0;
         for k in 0..n - 1 {
-            let u = log.q_command[k.saturating_sub(d)];
+            m.advance(&log.q_command[k], d, alpha);
             for j in 0..DOF {
-                q[j] += alpha * (u[j] - q[j]);
-                e += (q[j] - log.q_actual[k + 1][j]).powi(2);
+                e += (m.q[j] - log.q_actual[k + 1][j]).powi(2);
             }
         }
         (e / ((n - 1) * DOF) as f64).sqrt()
@@ -381,7 +438,7 @@ pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) ->
         time_constant_s: 0.0,
         rms_error_rad: f64::INFINITY,
     };
-    for d in 0..=max_dead_cycles.min(n / 2) {
+    for d in 0..=max_dead_cycles.min(n / 2).min(MAX_LAG_DEAD_TIME) {
         let tau = crate::numeric::golden_min(|tau| sim_error(d, tau), 0.0, 2.0, 1e-5);
         let e = sim_error(d, tau);
         if e < best.rms_error_rad {

@@ -9,6 +9,7 @@
 //! limit, without reversing, and stays there.
 
 use crate::error::{Error, Result};
+use crate::feedforward::LagState;
 use crate::kinematics::{DOF, Joints, Robot};
 
 /// A 1-D velocity- and acceleration-limited tracker (time-optimal braking), stepped once a cycle.
@@ -388,35 +389,7 @@ impl SafetyMonitor {
 }
 
 /// Most dead-time cycles a [`FollowingMonitor`] models.
-pub const MAX_FOLLOWING_DEAD_TIME: usize = 32;
-
-/// A lagged copy of a command stream: `q̂(k+1) = q̂(k) + α·(u(k − d) − q̂(k))`.
-#[derive(Debug, Clone, Copy)]
-struct Lagged {
-    q: Joints,
-    queue: [Joints; MAX_FOLLOWING_DEAD_TIME + 1],
-    head: usize,
-}
-
-impl Lagged {
-    fn at(q: &Joints) -> Self {
-        Lagged {
-            q: *q,
-            queue: [*q; MAX_FOLLOWING_DEAD_TIME + 1],
-            head: 0,
-        }
-    }
-
-    fn advance(&mut self, u: &Joints, d: usize, alpha: f64) {
-        self.head = (self.head + 1) % (MAX_FOLLOWING_DEAD_TIME + 1);
-        self.queue[self.head] = *u;
-        let delayed = self.queue
-            [(self.head + MAX_FOLLOWING_DEAD_TIME + 1 - d) % (MAX_FOLLOWING_DEAD_TIME + 1)];
-        for j in 0..DOF {
-            self.q[j] += alpha * (delayed[j] - self.q[j]);
-        }
-    }
-}
+pub const MAX_FOLLOWING_DEAD_TIME: usize = crate::feedforward::MAX_LAG_DEAD_TIME;
 
 /// Following monitor: where the robot should be, given what was commanded, against where it
 /// says it is. It catches a robot that does not execute the commands as absolute positions: RSI
@@ -436,8 +409,8 @@ pub struct FollowingMonitor {
     alpha: f64,
     tolerance: Joints,
     start: Joints,
-    absolute: Lagged,
-    relative: Lagged,
+    absolute: LagState,
+    relative: LagState,
     sum: Joints,
 }
 
@@ -477,19 +450,15 @@ impl FollowingMonitor {
                 reason: "every joint's tolerance must be positive and finite",
             });
         }
-        let alpha = if model.time_constant_s > 0.0 {
-            1.0 - (-cycle_s / model.time_constant_s).exp()
-        } else {
-            1.0
-        };
+        let alpha = model.alpha(cycle_s);
         let z = [0.0; DOF];
         Ok(FollowingMonitor {
             dead_time: model.dead_time_cycles,
             alpha,
             tolerance,
             start: z,
-            absolute: Lagged::at(&z),
-            relative: Lagged::at(&z),
+            absolute: LagState::at(&z),
+            relative: LagState::at(&z),
             sum: z,
         })
     }
@@ -497,29 +466,33 @@ impl FollowingMonitor {
     /// Starts over with the robot at rest at `q` (a new session).
     pub fn reset(&mut self, q: &Joints) {
         self.start = *q;
-        self.absolute = Lagged::at(q);
-        self.relative = Lagged::at(q);
+        self.absolute = LagState::at(q);
+        self.relative = LagState::at(q);
         self.sum = [0.0; DOF];
     }
 
     /// Where the robot is expected now, rad.
     pub fn expected(&self) -> Joints {
-        self.absolute.q
+        *self.absolute.position()
     }
 
     /// The largest `|q_actual − expected|` over the joints, rad.
     pub fn error(&self, q_actual: &Joints) -> f64 {
         (0..DOF)
-            .map(|j| (q_actual[j] - self.absolute.q[j]).abs())
+            .map(|j| (q_actual[j] - self.absolute.position()[j]).abs())
             .fold(0.0, f64::max)
     }
 
     /// Compares the reported joints with the expectation; the first joint beyond its tolerance.
     pub fn check(&self, q_actual: &Joints) -> Option<Cause> {
         let (j, error) = (0..DOF)
-            .map(|j| (j, q_actual[j] - self.absolute.q[j]))
+            .map(|j| (j, q_actual[j] - self.absolute.position()[j]))
             .find(|(j, e)| e.abs() > self.tolerance[*j])?;
-        let miss = |m: &Lagged| (0..DOF).map(|i| (q_actual[i] - m.q[i]).abs()).sum::<f64>();
+        let miss = |m: &LagState| {
+            (0..DOF)
+                .map(|i| (q_actual[i] - m.position()[i]).abs())
+                .sum::<f64>()
+        };
         Some(Cause::Following {
             joint: j + 1,
             error,
@@ -754,11 +727,11 @@ mod following_tests {
 
     /// A dead-time + lag robot fed `u`, as the monitor models it.
     fn plant(model: &LagModel) -> impl FnMut(&Joints) -> Joints {
-        let mut l = Lagged::at(&[0.0; DOF]);
-        let alpha = 1.0 - (-DT / model.time_constant_s).exp();
+        let mut l = LagState::at(&[0.0; DOF]);
+        let alpha = model.alpha(DT);
         let d = model.dead_time_cycles;
         move |u| {
-            let q = l.q;
+            let q = *l.position();
             l.advance(u, d, alpha);
             q
         }

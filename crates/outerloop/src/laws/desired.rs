@@ -24,7 +24,7 @@ use nalgebra::Vector3;
 
 use crate::control::{ControlLaw, CycleInput, CycleOutput, Reading, Status};
 use crate::error::{Error, Result};
-use crate::feedforward::Feedforward;
+use crate::feedforward::{Feedforward, LagModel, LagState};
 use crate::geometry::Pose;
 use crate::history::PoseHistory;
 use crate::kinematics::{DOF, Joints, Robot};
@@ -53,17 +53,13 @@ pub enum PoseSource {
         /// `k_Δ`, cycles.
         k_delta: usize,
     },
-    /// Observer: `q̂(k+1) = q̂(k) + α·(q_c(k−d) − q̂(k))`, `α = 1 − e^(−T/τ)`.
-    Observer {
-        /// Dead time `d`, cycles.
-        dead_time_cycles: usize,
-        /// Lag τ, s.
-        time_constant_s: f64,
-    },
+    /// Observer: the loop model `q̂(k+1) = q̂(k) + α·(q_c(k−d) − q̂(k))`, `α = 1 − e^(−T/τ)`
+    /// ([`LagModel`], as `identify` fits it; its `rms_error_rad` is not used).
+    Observer(LagModel),
 }
 
 /// Most observer dead-time cycles.
-pub const MAX_OBSERVER_DEAD_TIME: usize = 32;
+pub const MAX_OBSERVER_DEAD_TIME: usize = crate::feedforward::MAX_LAG_DEAD_TIME;
 
 /// Limits of the set-point smoothing of Sect. IV-D.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,9 +116,8 @@ pub struct DesiredPoseLaw<R> {
     predictor: Box<dyn Predictor>,
     feedforward: Option<Box<dyn Feedforward>>,
     history: PoseHistory,
-    observer_q: Joints,
-    observer_queue: [Joints; MAX_OBSERVER_DEAD_TIME + 1],
-    observer_head: usize,
+    /// The observer's loop model (Sect. III-B), the one recursion of [`LagState`].
+    observer: LagState,
     coords: Vec<Coords>,
     /// Reference poses of the horizon, and their primary sensor-frame coordinates (switching
     /// only).
@@ -286,17 +281,14 @@ impl<R: Reference> DesiredPoseLaw<R> {
                 reason: "must be positive",
             });
         }
-        if let PoseSource::Observer {
-            dead_time_cycles,
-            time_constant_s,
-        } = cfg.source
-            && (dead_time_cycles > MAX_OBSERVER_DEAD_TIME
-                || time_constant_s.is_nan()
-                || time_constant_s < 0.0)
+        if let PoseSource::Observer(m) = cfg.source
+            && (m.dead_time_cycles > MAX_OBSERVER_DEAD_TIME
+                || m.time_constant_s.is_nan()
+                || m.time_constant_s < 0.0)
         {
             return Err(Error::InvalidValue {
                 field: "observer",
-                value: time_constant_s,
+                value: m.time_constant_s,
                 reason: "dead time at most 32 cycles, time constant ≥ 0",
             });
         }
@@ -315,9 +307,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             predictor,
             feedforward: None,
             history: PoseHistory::new(capacity),
-            observer_q: [0.0; DOF],
-            observer_queue: [[0.0; DOF]; MAX_OBSERVER_DEAD_TIME + 1],
-            observer_head: 0,
+            observer: LagState::at(&[0.0; DOF]),
             coords: vec![[0.0; 3]; cfg.n_d + 1],
             x_ref: vec![Pose::identity(); cfg.n_d + 1],
             ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
@@ -670,9 +660,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         self.stats = LawStats::default();
         self.smoother_started = false;
         self.last_q = *q0;
-        self.observer_q = *q0;
-        self.observer_queue = [*q0; MAX_OBSERVER_DEAD_TIME + 1];
-        self.observer_head = 0;
+        self.observer = LagState::at(q0);
         if let Some(ff) = self.feedforward.as_mut() {
             ff.reset(q0);
         }
@@ -702,8 +690,8 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 })?;
                 self.record_pose(t_k, &q)?;
             }
-            PoseSource::Observer { .. } => {
-                let q = self.observer_q;
+            PoseSource::Observer(_) => {
+                let q = *self.observer.position();
                 self.record_pose(t_k, &q)?;
             }
             PoseSource::Commanded { .. } | PoseSource::Desired { .. } => {}
@@ -835,22 +823,10 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 let q = self.q_future[0];
                 self.record_pose(t_k + k_delta as i64 * dt, &q)?;
             }
-            PoseSource::Observer {
-                dead_time_cycles,
-                time_constant_s,
-            } => {
-                let d = dead_time_cycles;
-                self.observer_head = (self.observer_head + 1) % (d + 1);
-                self.observer_queue[self.observer_head] = output.q_command;
-                let u = self.observer_queue[(self.observer_head + 1) % (d + 1)];
-                let alpha = if time_constant_s > 0.0 {
-                    1.0 - (-(dt as f64 * 1e-9) / time_constant_s).exp()
-                } else {
-                    1.0
-                };
-                for j in 0..DOF {
-                    self.observer_q[j] += alpha * (u[j] - self.observer_q[j]);
-                }
+            PoseSource::Observer(m) => {
+                let alpha = m.alpha(dt as f64 * 1e-9);
+                self.observer
+                    .advance(&output.q_command, m.dead_time_cycles, alpha);
             }
             _ => {}
         }

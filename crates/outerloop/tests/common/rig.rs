@@ -183,10 +183,11 @@ pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
             rig,
             "observer",
             Box::new(Hold::default()),
-            PoseSource::Observer {
+            PoseSource::Observer(outerloop::feedforward::LagModel {
                 dead_time_cycles: 0,
                 time_constant_s: 0.0,
-            },
+                rms_error_rad: 0.0,
+            }),
             n_d,
             false,
         )),
