@@ -680,6 +680,33 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
     }
 
     fn step(&mut self, input: &CycleInput<'_>, output: &mut CycleOutput) -> Result<()> {
+        // The paper's data path, one block per equation.
+        let t_k = input.t_ns;
+        self.pose_source_before(input)?; // X(t_k) into the history (eq. 6 / observer)
+        self.observe_samples(input); // o = X(t_s)·u − κ̂·s (eqs. 13, 18)
+        let mut have = self.predict(t_k); // x̂_o(k..k+n_d) (Sect. IV) + s_d (eq. 17)
+        let mut mask = self.sensor.measured;
+        if let Some((covered, m)) = self.fuse_channels(t_k, have) {
+            // fusion / switching (Sect. V)
+            have = covered;
+            mask = m;
+        }
+        let x_d0 = self.desired_joints(have, &mask)?; // eqs. 9, 21; IK
+        self.feed_forward(t_k, output); // eq. 15
+        output.x_desired = x_d0;
+        output.status = if have {
+            Status::Running
+        } else {
+            Status::Holding
+        };
+        self.pose_source_after(t_k, output) // eq. 16 stand-ins, observer
+    }
+}
+
+impl<R: Reference + Send> DesiredPoseLaw<R> {
+    /// The pose source before the law acts: the measured pose (eq. 6) or the observer's
+    /// estimate enters the history at `t_k`.
+    fn pose_source_before(&mut self, input: &CycleInput<'_>) -> Result<()> {
         let t_k = input.t_ns;
         match self.cfg.source {
             PoseSource::Measured | PoseSource::MeasuredIgnoringStamp => {
@@ -688,14 +715,20 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                     value: f64::NAN,
                     reason: "the robot reports no actual position; use the commanded or observer pose source",
                 })?;
-                self.record_pose(t_k, &q)?;
+                self.record_pose(t_k, &q)
             }
             PoseSource::Observer(_) => {
                 let q = *self.observer.position();
-                self.record_pose(t_k, &q)?;
+                self.record_pose(t_k, &q)
             }
-            PoseSource::Commanded { .. } | PoseSource::Desired { .. } => {}
+            PoseSource::Commanded { .. } | PoseSource::Desired { .. } => Ok(()),
         }
+    }
+
+    /// Every sample turned into an object observation at its sensing instant (eqs. 13, 18):
+    /// the primary sensor's into the predictor, fused sensors' into theirs.
+    fn observe_samples(&mut self, input: &CycleInput<'_>) {
+        let t_k = input.t_ns;
         for s in input.samples {
             if s.sensor == self.sensor.sensor {
                 self.observe(s.capture_ns, &s.reading, t_k);
@@ -717,20 +750,25 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 }
             }
         }
+    }
+
+    /// The predicted object over the horizon plus the desired sensor value: the sensor-frame
+    /// targets of eq. 17, in `coords[..=n_d]` (and the reference poses in `x_ref`). False while
+    /// nothing has been observed.
+    fn predict(&mut self, t_k: i64) -> bool {
         if let Some(p) = &self.profile {
             let v = p.at(t_k);
             self.desired = Vector3::new(v[0], v[1], v[2]);
         }
         let n = self.cfg.n_d + 1;
         let dt = self.cfg.cycle_ns;
-        let mut have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
+        let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
         for i in 0..n {
             self.x_ref[i] = self.reference.pose(t_k + i as i64 * dt);
         }
         let first = self.coords[0];
         let x_r0 = self.x_ref[0];
         let s_d0 = self.effective_desired(have.then_some((&x_r0, &first)));
-        // Targets: the sensor-frame coordinates the desired pose puts the sensor at (eq. 17).
         for i in 0..n {
             let s_d = match (&self.profile, self.profile_look_ahead && i > 0) {
                 (Some(p), true) => {
@@ -743,30 +781,43 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                 self.coords[i][c] += s_d[c];
             }
         }
-        let mut mask = self.sensor.measured;
-        if let Some(f) = self.fusion.as_mut() {
-            for (j, ch) in f.channels.iter_mut().enumerate() {
-                f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
-            }
-            // Switching stands in the reference where a sensor does not measure.
-            if f.switch.is_some() {
-                for i in 0..n {
-                    self.ref_coords[i] = self.sensor.frame_coordinates(&self.x_ref[i]);
-                }
-            }
-            let covered = f.blend(
-                t_k,
-                dt,
-                &self.sensor.measured,
-                have,
-                &mut self.coords[..n],
-                &self.ref_coords[..n],
-            );
-            have = covered && (have || f.ok.iter().any(|&o| o));
-            mask = f.mask;
+        have
+    }
+
+    /// Fusion and switching (Sect. V): the fused sensors' targets blended into `coords`.
+    /// Returns whether every component is covered and the components now measured, or `None`
+    /// without fused sensors.
+    fn fuse_channels(&mut self, t_k: i64, have: bool) -> Option<(bool, [bool; 3])> {
+        let n = self.cfg.n_d + 1;
+        let dt = self.cfg.cycle_ns;
+        let f = self.fusion.as_mut()?;
+        for (j, ch) in f.channels.iter_mut().enumerate() {
+            f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
         }
+        // Switching stands in the reference where a sensor does not measure.
+        if f.switch.is_some() {
+            for i in 0..n {
+                self.ref_coords[i] = self.sensor.frame_coordinates(&self.x_ref[i]);
+            }
+        }
+        let covered = f.blend(
+            t_k,
+            dt,
+            &self.sensor.measured,
+            have,
+            &mut self.coords[..n],
+            &self.ref_coords[..n],
+        );
+        Some((covered && (have || f.ok.iter().any(|&o| o)), f.mask))
+    }
+
+    /// The desired poses of the horizon (eq. 9: the targets along the measured components
+    /// `mask`, the reference elsewhere; eq. 21's impedance blend towards the reference) and
+    /// their joints by IK, each nearest the previous; `q_future[..=n_d]`. Returns `x_d(k)`.
+    fn desired_joints(&mut self, have: bool, mask: &[bool; 3]) -> Result<Pose> {
+        let n = self.cfg.n_d + 1;
         let mut prev = self.last_q;
-        let mut x_d0 = x_r0;
+        let mut x_d0 = self.x_ref[0];
         for i in 0..n {
             let x_r = self.x_ref[i];
             let x_d = if have {
@@ -779,7 +830,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
                         *t = w * r[c] + (1.0 - w) * *t;
                     }
                 }
-                self.sensor.place_flange(&x_r, target, &mask)
+                self.sensor.place_flange(&x_r, target, mask)
             } else {
                 x_r
             };
@@ -791,6 +842,13 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             prev = q;
         }
         self.last_q = self.q_future[0];
+        Ok(x_d0)
+    }
+
+    /// The inner loop's feedforward (eq. 15) on `q_future` (and the desired contact torques),
+    /// or `q_c = q_d(k)` without one.
+    fn feed_forward(&mut self, t_k: i64, output: &mut CycleOutput) {
+        let n = self.cfg.n_d + 1;
         // The feedforward reads τ_d(k..=k+horizon) only.
         let n_tau = match (self.contact_tip, &self.feedforward) {
             (Some(tip), Some(ff)) => {
@@ -807,29 +865,28 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             }
             None => output.q_command = self.q_future[0],
         }
-        output.x_desired = x_d0;
-        output.status = if have {
-            Status::Running
-        } else {
-            Status::Holding
-        };
-        // Pose sources that stand in for the measurement advance on the command.
+    }
+
+    /// Pose sources that stand in for the measurement advance on the command: x_c or x_d
+    /// enters the history `k_Δ` cycles ahead (eq. 16), the observer steps its loop model.
+    fn pose_source_after(&mut self, t_k: i64, output: &CycleOutput) -> Result<()> {
+        let dt = self.cfg.cycle_ns;
         match self.cfg.source {
             PoseSource::Commanded { k_delta } => {
                 let q = output.q_command;
-                self.record_pose(t_k + k_delta as i64 * dt, &q)?;
+                self.record_pose(t_k + k_delta as i64 * dt, &q)
             }
             PoseSource::Desired { k_delta } => {
                 let q = self.q_future[0];
-                self.record_pose(t_k + k_delta as i64 * dt, &q)?;
+                self.record_pose(t_k + k_delta as i64 * dt, &q)
             }
             PoseSource::Observer(m) => {
                 let alpha = m.alpha(dt as f64 * 1e-9);
                 self.observer
                     .advance(&output.q_command, m.dead_time_cycles, alpha);
+                Ok(())
             }
-            _ => {}
+            PoseSource::Measured | PoseSource::MeasuredIgnoringStamp => Ok(()),
         }
-        Ok(())
     }
 }
