@@ -191,6 +191,9 @@ impl std::fmt::Display for FeedforwardSpec {
     }
 }
 
+/// Grid latency of eq. 19 when a law gives none, cycles.
+pub const DEFAULT_LATENCY_CYCLES: usize = 4;
+
 /// `[[law]]`: one law to run on the scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -226,8 +229,9 @@ pub struct LawSpec {
     pub n_d: usize,
     /// Eq. 19: past values.
     pub n_p: usize,
-    /// Eq. 19: grid latency, cycles.
-    pub latency_cycles: usize,
+    /// Eq. 19 and linear: grid latency, cycles (omit: 4, or the latency a `predictor_file` was
+    /// fitted at; given with a file, it must agree with it).
+    pub latency_cycles: Option<usize>,
     /// Eq. 19: contour seed of the test path it is fitted on.
     pub fit_contour_seed: u64,
     /// Eq. 19: length of the fitting run, s.
@@ -300,7 +304,7 @@ impl Default for LawSpec {
             predictor: PredictorKind::Hold,
             n_d: 0,
             n_p: 10,
-            latency_cycles: 4,
+            latency_cycles: None,
             fit_contour_seed: 1000,
             fit_duration_s: 60.0,
             ridge: 1e-6,
@@ -348,6 +352,12 @@ pub fn sensor_model_of(sim: &Simulation, i: usize, c: &[bool; 6]) -> SensorModel
 }
 
 impl LawSpec {
+    /// The grid latency of eq. 19 and linear extrapolation, cycles: `latency_cycles` or
+    /// [`DEFAULT_LATENCY_CYCLES`].
+    pub fn latency(&self) -> usize {
+        self.latency_cycles.unwrap_or(DEFAULT_LATENCY_CYCLES)
+    }
+
     /// The name used in outputs.
     pub fn display_name(&self) -> String {
         self.name.clone().unwrap_or_else(|| self.kind.to_string())
@@ -637,12 +647,8 @@ impl LawSpec {
         Ok(match self.predictor {
             PredictorKind::Hold => Box::new(Hold::default()),
             PredictorKind::Linear => Box::new(
-                Extrapolate::linear(self.latency_cycles, cycle, self.n_d).map_err(|e| {
-                    err(
-                        "latency_cycles",
-                        self.latency_cycles.to_string(),
-                        e.to_string(),
-                    )
+                Extrapolate::linear(self.latency(), cycle, self.n_d).map_err(|e| {
+                    err("latency_cycles", self.latency().to_string(), e.to_string())
                 })?,
             ),
             PredictorKind::Extrapolate => match extrapolation {

@@ -180,6 +180,19 @@ impl LawSpec {
             .parent()
             .unwrap_or(std::path::Path::new("."));
         let f = ExtrapolationFile::load(&base.join(path)).map_err(err)?;
+        if let Some(l) = self.latency_cycles
+            && l != f.latency_cycles
+        {
+            return Err(ScenarioError {
+                file: file.to_owned(),
+                field: format!("{field}.latency_cycles"),
+                value: l.to_string(),
+                reason: format!(
+                    "{path} was fitted at a latency of {} cycles, which the coefficients belong to: remove latency_cycles or refit with `outerloop fit-predictor --latency-cycles {l}`",
+                    f.latency_cycles
+                ),
+            });
+        }
         let e = f.extrapolate(sim.plant.cycle_ns, self.n_d).map_err(err)?;
         let origin = f.provenance.as_ref().map_or(
             format!("{path}: no provenance (an older or hand-written file)"),
@@ -204,15 +217,58 @@ impl LawSpec {
             value: v,
             reason,
         };
+        // The test path must be another instance than the one evaluated: a generated contour
+        // of several components with another seed. Anything else would fit on the evaluated
+        // path itself.
+        let env = &scenario.environment;
+        let in_sample = if env.kind != "contour" {
+            Some(format!(
+                "the environment \"{}\" has no other instance to fit on",
+                env.kind
+            ))
+        } else if env.csv.is_some() {
+            Some("a CSV contour has no other instance to fit on".to_owned())
+        } else if env.components < 2 {
+            Some("another seed only shifts the phase of a one-component contour".to_owned())
+        } else if env.contour_seed.unwrap_or(scenario.seed) == self.fit_contour_seed {
+            Some(format!(
+                "fit_contour_seed {} is the evaluated contour's own seed",
+                self.fit_contour_seed
+            ))
+        } else {
+            None
+        };
+        if let Some(why) = in_sample {
+            return Err(err(
+                "predictor",
+                "\"extrapolate\"".into(),
+                format!(
+                    "the built-in eq. 19 fit would fit on the evaluated path ({why}): fit on another run with `outerloop fit-predictor` and give predictor_file"
+                ),
+            ));
+        }
         let mut test = scenario.clone();
         test.environment.contour_seed = Some(self.fit_contour_seed);
         test.duration_s = self.fit_duration_s;
         test.metrics.probe = false;
         let built = test.build(file)?;
+        // Eq. 6 + hold, the safe first run; a robot that reports no actual pose runs it with
+        // the law's own stand-in for the pose.
+        let own = LawSpec {
+            source: self.source,
+            k_delta: self.k_delta,
+            observer_dead_time_cycles: self.observer_dead_time_cycles,
+            observer_time_constant_ms: self.observer_time_constant_ms,
+            ..LawSpec::default()
+        };
         let mut fit_law = LawSpec {
             kind: LawKind::Desired,
             predictor: PredictorKind::Hold,
-            ..LawSpec::default()
+            ..if scenario.plant.reports_actual {
+                LawSpec::default()
+            } else {
+                own
+            }
         }
         .build(&test, &built.sim, built.reference, file, field)?;
         let run = built.sim.run(fit_law.as_mut());
@@ -220,7 +276,7 @@ impl LawSpec {
             observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
         Extrapolate::fit(
             &obs,
-            self.latency_cycles,
+            self.latency(),
             built.sim.plant.cycle_ns,
             self.n_p,
             self.n_d,

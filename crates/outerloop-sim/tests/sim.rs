@@ -301,3 +301,77 @@ fn scenario_reference_documents_every_field() {
     walk(&v, &doc, &mut missing);
     assert!(missing.is_empty(), "docs/scenarios.md lacks {missing:?}");
 }
+
+/// The built-in eq. 19 fit must not fit on the evaluated path, `latency_cycles` must not be
+/// silently ignored next to a predictor file, and a robot without actual positions can still
+/// use the built-in fit (its test path runs with the law's own pose stand-in).
+#[test]
+fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
+    use outerloop_sim::laws::{ExtrapolationFile, LawSpec, PredictorKind, SourceKind};
+    let try_build = |s: &Scenario, spec: &LawSpec, file: &str| {
+        let b = s.build(file).unwrap();
+        spec.build(s, &b.sim, b.reference, file, "law[0]")
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    let eq19 = LawSpec {
+        predictor: PredictorKind::Extrapolate,
+        n_p: 4,
+        fit_duration_s: 10.0,
+        ..LawSpec::default()
+    };
+    let mut s = Scenario::paper_cable();
+    s.duration_s = 2.0;
+    // One component: another seed only shifts the phase.
+    s.environment.components = 1;
+    let e = try_build(&s, &eq19, "a.toml").unwrap_err();
+    assert!(
+        e.contains("one-component") && e.contains("predictor_file"),
+        "{e}"
+    );
+    // The fit seed equal to the contour's own seed.
+    s.environment.components = 6;
+    s.environment.contour_seed = Some(1000);
+    let e = try_build(&s, &eq19, "a.toml").unwrap_err();
+    assert!(e.contains("own seed"), "{e}");
+    s.environment.contour_seed = None;
+    assert!(try_build(&s, &eq19, "a.toml").is_ok());
+    // No actual positions: the fit runs with eq. 16 too.
+    let mut blind = s.clone();
+    blind.plant.reports_actual = false;
+    let eq16 = LawSpec {
+        source: SourceKind::Commanded,
+        k_delta: 4,
+        ..eq19.clone()
+    };
+    try_build(&blind, &eq16, "a.toml").unwrap();
+    // A predictor file fitted at latency 4, and a law that says 6.
+    let dir = std::env::temp_dir().join(format!("outerloop-latency-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = ExtrapolationFile {
+        cycle_ms: 12.0,
+        latency_cycles: 4,
+        n_p: 1,
+        k: vec![vec![[4.0; 3]]; 1],
+        observations: 100,
+        provenance: None,
+    };
+    std::fs::write(dir.join("p.toml"), f.to_toml()).unwrap();
+    let scenario_file = dir.join("s.toml").display().to_string();
+    let with_file = LawSpec {
+        predictor_file: Some("p.toml".into()),
+        latency_cycles: Some(6),
+        ..eq19.clone()
+    };
+    let e = try_build(&s, &with_file, &scenario_file).unwrap_err();
+    assert!(
+        e.contains("latency_cycles = 6") && e.contains("latency of 4 cycles"),
+        "{e}"
+    );
+    let agreeing = LawSpec {
+        latency_cycles: Some(4),
+        ..with_file
+    };
+    try_build(&s, &agreeing, &scenario_file).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+}
