@@ -320,6 +320,13 @@ impl<'m> Engine<'m> {
                 "κ̂ and the sensor gain must be finite",
             ));
         }
+        if sen.period_ns.saturating_mul(64) < t {
+            return Err(invalid(
+                "sensor period",
+                sen.period_ns as f64 * 1e-6,
+                "more than 64 samples per cycle: a law sees only the newest; give the period it delivers at",
+            ));
+        }
         let period = t / gcd(t, sen.period_ns) * sen.period_ns;
         let n_cycles = (period / t) as usize;
         if n_cycles > MAX_PERIOD_CYCLES {
@@ -1036,6 +1043,14 @@ mod tests {
         m.sensor.period_ns = 12_000_001;
         assert!(spectral_radius(&m).is_err());
         m.sensor.period_ns = 0;
+        assert!(spectral_radius(&m).is_err());
+        m.sensor.period_ns = 1; // 12 million samples per cycle
+        assert!(spectral_radius(&m).is_err());
+        m.sensor.period_ns = 12_000_000;
+        m.sensor.delay_ns = 1_000_000_000_000; // 1000 s of history
+        assert!(spectral_radius(&m).is_err());
+        m.sensor.delay_ns = 0;
+        m.law = desired(1.0, PoseSource::Commanded { k_delta: 1_000_000 });
         assert!(spectral_radius(&m).is_err());
     }
 }
