@@ -369,3 +369,33 @@ fn pd_applied_every_cycle_with_the_paper_gains_diverges_once_per_sample_it_does_
     assert!(r[0].stable, "{:?}", r[0]);
     assert!(!r[1].stable && r[1].fault.is_some(), "{:?}", r[1]);
 }
+
+#[test]
+fn smoothed_force_steps_do_not_overshoot() {
+    // s_d steps 25 → 5 → 18 N. The smoothing now runs over the whole horizon of s_d, so the
+    // feedforward's future targets agree with the current one: the force stays within the
+    // steps' range to 0.5 N (before: 64 N after the 25 → 5 step, and lift-off to 0 N).
+    let (mut s, path) = load("force_steps.toml");
+    s.duration_s = 8.0;
+    let b = s.build(&path).unwrap();
+    let spec = s
+        .law
+        .iter()
+        .find(|l| l.display_name() == "stepped+ff,smooth")
+        .unwrap();
+    let mut law = spec.build(&s, &b.sim, b.reference, &path, "law").unwrap();
+    let r = b.sim.run(law.as_mut());
+    let force = |a: f64, z: f64| -> (f64, f64) {
+        r.rows
+            .iter()
+            .filter(|x| x.t_ns as f64 * 1e-9 >= a && (x.t_ns as f64 * 1e-9) < z)
+            .map(|x| -x.true_value)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v), hi.max(v))
+            })
+    };
+    let (lo, hi) = force(3.0, 5.0); // 25 → 5 N
+    assert!(lo > 4.5 && hi < 25.5, "{lo} {hi}");
+    let (lo, hi) = force(5.0, 8.0); // 5 → 18 N
+    assert!(lo > 4.5 && hi < 18.5, "{lo} {hi}");
+}

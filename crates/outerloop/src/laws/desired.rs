@@ -769,11 +769,25 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         let first = self.coords[0];
         let x_r0 = self.x_ref[0];
         let s_d0 = self.effective_desired(have.then_some((&x_r0, &first)));
+        // The future s_d: the profile's future values, through the same smoothing as the
+        // current one (a copy of the smoother run ahead), so that the horizon and the current
+        // cycle agree (Sect. IV-D applied to the whole future of s_d).
+        let mut ahead = self.smoother;
+        let dt_s = dt as f64 * 1e-9;
         for i in 0..n {
             let s_d = match (&self.profile, self.profile_look_ahead && i > 0) {
                 (Some(p), true) => {
                     let v = p.at(t_k + i as i64 * dt);
-                    self.sensor.desired_m(&Vector3::new(v[0], v[1], v[2]))
+                    let raw = self.sensor.desired_m(&Vector3::new(v[0], v[1], v[2]));
+                    match (self.cfg.smoothing, self.smoother_started) {
+                        (Some(lim), true) => {
+                            for (c, tr) in ahead.iter_mut().enumerate() {
+                                tr.step(raw[c], lim.max_speed_m_s, lim.max_accel_m_s2, dt_s);
+                            }
+                            Vector3::new(ahead[0].x, ahead[1].x, ahead[2].x)
+                        }
+                        _ => raw,
+                    }
                 }
                 _ => s_d0,
             };
