@@ -31,6 +31,14 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<Prepared, ScenarioError> {
+        if let Some((f, v, why)) = self.silent_field(sim) {
+            return Err(ScenarioError {
+                file: file.to_owned(),
+                field: format!("{field}.{f}"),
+                value: v,
+                reason: why,
+            });
+        }
         if self.kind != LawKind::Desired {
             return Ok(Prepared::default());
         }

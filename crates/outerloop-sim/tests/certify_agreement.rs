@@ -109,7 +109,11 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         source,
         k_delta,
         predictor,
-        n_p: 10,
+        n_p: if predictor == PredictorKind::Extrapolate {
+            10
+        } else {
+            LawSpec::default().n_p
+        },
         ..LawSpec::default()
     };
     let hold = Prepared::default();
@@ -124,7 +128,7 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         ),
         (
             "eq6",
-            desired(SourceKind::Measured, 0, PredictorKind::Hold),
+            desired(SourceKind::Measured, 7, PredictorKind::Hold),
             &hold,
         ),
         (
@@ -139,12 +143,12 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         ),
         (
             "eq19",
-            desired(SourceKind::Measured, 0, PredictorKind::Extrapolate),
+            desired(SourceKind::Measured, 7, PredictorKind::Extrapolate),
             &without_ff,
         ),
         (
             "eq19+ff",
-            desired(SourceKind::Measured, 0, PredictorKind::Extrapolate),
+            desired(SourceKind::Measured, 7, PredictorKind::Extrapolate),
             &prepared,
         ),
         (
@@ -154,7 +158,7 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         ),
         (
             "eq19+ff observer",
-            desired(SourceKind::Observer, 0, PredictorKind::Extrapolate),
+            desired(SourceKind::Observer, 7, PredictorKind::Extrapolate),
             &prepared,
         ),
         (

@@ -361,6 +361,7 @@ fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
     let with_file = LawSpec {
         predictor_file: Some("p.toml".into()),
         latency_cycles: Some(6),
+        fit_duration_s: LawSpec::default().fit_duration_s,
         ..eq19.clone()
     };
     let e = try_build(&s, &with_file, &scenario_file).unwrap_err();
@@ -374,4 +375,67 @@ fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
     };
     try_build(&s, &agreeing, &scenario_file).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A field that cannot act where it is written is refused with the reason, never ignored.
+#[test]
+fn fields_that_cannot_act_are_refused() {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    ))
+    .unwrap();
+    let head = base.split("[[law]]").next().unwrap().to_owned();
+    for (law, field, why) in [
+        (
+            "kind = \"pd\"\npredictor = \"linear\"",
+            "predictor",
+            "kind = \"pd\"",
+        ),
+        ("kp = [0.5, 0.5, 0.5]", "kp", "only the PD law"),
+        (
+            "smoothing_max_speed_m_s = 0.5",
+            "smoothing_max_speed_m_s",
+            "smoothing = true",
+        ),
+        (
+            "profile_look_ahead = false",
+            "profile_look_ahead",
+            "desired_profile",
+        ),
+        ("n_p = 4", "n_p", "extrapolate"),
+        ("k_delta = 3", "k_delta", "commanded"),
+        ("period_s = 2.0", "period_s", "oscillation"),
+        ("switch_ramp_s = 1.0", "switch_ramp_s", "task.switch"),
+    ] {
+        let text = format!("{head}[[law]]\n{law}\n");
+        let s = Scenario::parse(&text, "f.toml").unwrap();
+        let b = s.build("f.toml").unwrap();
+        let e = match s.law[0].build(&s, &b.sim, b.reference, "f.toml", "law[0]") {
+            Ok(_) => panic!("{law}: accepted"),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            e.contains(&format!("law[0].{field}")) && e.contains(why),
+            "{law}: {e}"
+        );
+    }
+    // An impedance on a component the task does not sense (force sensor, z only).
+    let force = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/block_impedance.toml"
+    ))
+    .unwrap();
+    let head = force.split("[[law]]").next().unwrap().to_owned();
+    let text = format!("{head}[[law]]\nimpedance_n_per_m = [1000.0, 0.0, 0.0]\n");
+    let s = Scenario::parse(&text, "g.toml").unwrap();
+    let b = s.build("g.toml").unwrap();
+    let e = match s.law[0].build(&s, &b.sim, b.reference, "g.toml", "law[0]") {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("impedance_n_per_m") && e.contains("not in task.components"),
+        "{e}"
+    );
 }
