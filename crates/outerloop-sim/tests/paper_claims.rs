@@ -399,3 +399,36 @@ fn smoothed_force_steps_do_not_overshoot() {
     let (lo, hi) = force(5.0, 8.0); // 5 → 18 N
     assert!(lo > 4.5 && hi < 18.5, "{lo} {hi}");
 }
+
+#[test]
+fn impedance_on_a_compliant_arm_settles_where_eq_21_says() {
+    // The force term is fed the torques of the force each target implies: eq. 21 holds to
+    // 0.02 N for E_d ≤ 2000 N/m (before: −0.87 and −3.97 N), and to 10 µm of position at
+    // 10⁶ N/m (before: 3.7 mm); without torques the deflection stays (3.7 N).
+    let (sc, path) = load("compliant_impedance.toml");
+    let b = sc.build(&path).unwrap();
+    let (z_r, f_d) = (0.49, -20.0);
+    for (name, e_d, ok) in [
+        ("force+tau", 0.0, 0.02),
+        ("impedance-1000+tau", 1000.0, 0.02),
+        ("impedance-2000+tau", 2000.0, 0.02),
+        ("impedance-1e6+tau", 1e6, 10.0),
+        ("impedance-2000,no-tau", 2000.0, -1.0),
+    ] {
+        let spec = sc.law.iter().find(|l| l.display_name() == name).unwrap();
+        let mut law = spec.build(&sc, &b.sim, b.reference, &path, "law").unwrap();
+        let r = b.sim.run(law.as_mut());
+        assert!(r.summary.stable, "{name}: {:?}", r.summary);
+        let tail = &r.rows[r.rows.len() - 200..];
+        let z = tail.iter().map(|x| x.x_actual.z).sum::<f64>() / tail.len() as f64;
+        let f = tail.iter().map(|x| x.true_value).sum::<f64>() / tail.len() as f64;
+        let residual = e_d * (z - z_r) + (f - f_d);
+        if ok < 0.0 {
+            assert!(residual.abs() > 1.0, "{name}: {residual} N");
+        } else if e_d > 1e5 {
+            assert!((residual / e_d).abs() < ok * 1e-6, "{name}: {residual} N");
+        } else {
+            assert!(residual.abs() < ok, "{name}: {residual} N (z {z}, f {f})");
+        }
+    }
+}

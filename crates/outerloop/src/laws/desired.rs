@@ -119,6 +119,8 @@ pub struct DesiredPoseLaw<R> {
     /// The observer's loop model (Sect. III-B), the one recursion of [`LagState`].
     observer: LagState,
     coords: Vec<Coords>,
+    /// The predicted object over the horizon, before the desired value is added.
+    object: Vec<Coords>,
     /// Reference poses of the horizon, and their primary sensor-frame coordinates (switching
     /// only).
     x_ref: Vec<Pose>,
@@ -309,6 +311,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             history: PoseHistory::new(capacity),
             observer: LagState::at(&[0.0; DOF]),
             coords: vec![[0.0; 3]; cfg.n_d + 1],
+            object: vec![[0.0; 3]; cfg.n_d + 1],
             x_ref: vec![Pose::identity(); cfg.n_d + 1],
             ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
             q_future: vec![[0.0; DOF]; cfg.n_d + 1],
@@ -393,7 +396,11 @@ impl<R: Reference> DesiredPoseLaw<R> {
         Ok(self)
     }
 
-    /// Fills `tau_future[..n]` from `q_future` (see [`Self::with_contact_torque`]).
+    /// Fills `tau_future[..n]` from `q_future` (see [`Self::with_contact_torque`]). The force
+    /// at each horizon is the one its target implies: the target's offset from the predicted
+    /// object, read back through the sensor's compliance (`s = −C·f`). That is `f_d` for force
+    /// control and the eq. 21 equilibrium force with an impedance, whose target lies between
+    /// `f_d`'s and the reference.
     fn contact_torques(&mut self, tip: Vector3<f64>, t_k: i64, n: usize) {
         let dt = self.cfg.cycle_ns;
         for i in 0..n {
@@ -404,7 +411,16 @@ impl<R: Reference> DesiredPoseLaw<R> {
                 }
                 _ => self.desired,
             };
-            let f_s = Vector3::from_fn(|c, _| if self.sensor.measured[c] { f_d[c] } else { 0.0 });
+            let (target, object) = (self.coords[i], self.object[i]);
+            let compliance = self.sensor.compliance_m_per_n;
+            let f_s =
+                Vector3::from_fn(
+                    |c, _| match (self.sensor.measured[c], compliance[c] > 0.0) {
+                        (false, _) => 0.0,
+                        (true, true) => -(target[c] - object[c]) / compliance[c],
+                        (true, false) => f_d[c],
+                    },
+                );
             let (flange, jac) = self.robot.jacobian(&self.q_future[i]);
             let xs = flange * self.sensor.mount;
             let f = xs.rotation * f_s;
@@ -763,6 +779,7 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         let n = self.cfg.n_d + 1;
         let dt = self.cfg.cycle_ns;
         let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
+        self.object[..n].copy_from_slice(&self.coords[..n]);
         for i in 0..n {
             self.x_ref[i] = self.reference.pose(t_k + i as i64 * dt);
         }
