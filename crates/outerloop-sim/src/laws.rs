@@ -264,6 +264,10 @@ pub struct LawSpec {
     /// weighted by the inverse of its declared noise variance (`noise_std²`) and predicted with
     /// the law's predictor. Their mounts must have the primary sensor's orientation.
     pub fuse: Vec<usize>,
+    /// Fusion: the desired value of each fused sensor, in its own units (m for cameras, N for
+    /// force sensors), sensor-frame x, y, z (omit: `task.desired`, for sensors of the
+    /// primary's kind only).
+    pub fuse_desired: Vec<[f64; 3]>,
     /// Fusion: declared rate at which a sensor's estimate ages, m/s; weights become
     /// `1/(σ² + (rate·age)²)` (omit: weights from the noise alone).
     pub fusion_aging_m_per_s: Option<f64>,
@@ -321,6 +325,7 @@ impl Default for LawSpec {
             impedance_n_per_m: None,
             profile_look_ahead: true,
             fuse: Vec::new(),
+            fuse_desired: Vec::new(),
             fusion_aging_m_per_s: None,
             sensor: None,
             switch_ramp_s: 0.0,
@@ -433,6 +438,7 @@ impl LawSpec {
                 ("identify_duration_s", self.identify_duration_s != d.identify_duration_s && self.feedforward != FeedforwardSpec::Identify, self.identify_duration_s.to_string(), needs("feedforward = \"identify\"")),
                 ("identify_max_n_d", self.identify_max_n_d != d.identify_max_n_d && self.feedforward != FeedforwardSpec::Identify, self.identify_max_n_d.to_string(), needs("feedforward = \"identify\"")),
                 ("switch_ramp_s", self.switch_ramp_s != d.switch_ramp_s && sim.task.switch.is_none(), self.switch_ramp_s.to_string(), needs("a [task.switch]")),
+                ("fuse_desired", !self.fuse_desired.is_empty() && self.fuse.is_empty(), format!("{:?}", self.fuse_desired), needs("fused sensors (fuse = [...])")),
                 ("profile_look_ahead", !self.profile_look_ahead && sim.task.profile.is_none(), "false".into(), needs("task.desired_profile")),
             ]);
             if let Some(e) = self.impedance_n_per_m
@@ -615,6 +621,12 @@ impl LawSpec {
                         )?,
                         variance_m2: noise_variance(sim, j),
                         desired: Vector3::new(desired[0], desired[1], desired[2]),
+                        // Out of contact a force sensor says nothing about the surface: below
+                        // three noise deviations a reading is not an observation.
+                        contact_threshold_n: match &sim.sensors[j] {
+                            SensorConfig::Force(f) => Some(3.0 * f.noise_std_n),
+                            SensorConfig::Camera(_) => None,
+                        },
                     })
                 };
                 if !self.fuse.is_empty() {
@@ -625,10 +637,54 @@ impl LawSpec {
                             "fused sensors keep task.desired: not combinable with task.desired_profile",
                         ));
                     }
+                    // Fusion weighs by the declared noise: every fused sensor and the primary
+                    // must declare one (a 0 would take all the weight).
+                    for &j in std::iter::once(&primary).chain(&self.fuse) {
+                        if sim.sensors.get(j).is_some_and(|c| c.noise_std() <= 0.0) {
+                            return Err(err(
+                                "fuse",
+                                format!("{:?}", self.fuse),
+                                &format!(
+                                    "sensor {j} declares noise_std = 0: fusion weighs sensors by their declared noise, so give each fused sensor its noise_std"
+                                ),
+                            ));
+                        }
+                    }
+                    if !self.fuse_desired.is_empty() && self.fuse_desired.len() != self.fuse.len() {
+                        return Err(err(
+                            "fuse_desired",
+                            format!("{:?}", self.fuse_desired),
+                            &format!(
+                                "needs one value per fused sensor ({} for fuse = {:?})",
+                                self.fuse.len(),
+                                self.fuse
+                            ),
+                        ));
+                    }
+                    let is_force =
+                        |j: usize| matches!(sim.sensors.get(j), Some(SensorConfig::Force(_)));
                     let channels = self
                         .fuse
                         .iter()
-                        .map(|&j| channel("fuse", j, &sim.task.components, desired.as_slice()))
+                        .enumerate()
+                        .map(|(n, &j)| {
+                            let own = match self.fuse_desired.get(n) {
+                                Some(v) => *v,
+                                None if is_force(j) != is_force(primary) => {
+                                    return Err(err(
+                                        "fuse_desired",
+                                        "[]".into(),
+                                        &format!(
+                                            "sensor {j} is a {} and the primary a {}: its desired value has other units (N or m), give fuse_desired",
+                                            if is_force(j) { "force sensor" } else { "camera" },
+                                            if is_force(primary) { "force sensor" } else { "camera" }
+                                        ),
+                                    ));
+                                }
+                                None => [desired[0], desired[1], desired[2]],
+                            };
+                            channel("fuse", j, &sim.task.components, &own)
+                        })
                         .collect::<Result<Vec<_>, _>>()?;
                     law = law
                         .with_fusion(noise_variance(sim, primary), channels)
@@ -654,12 +710,17 @@ impl LawSpec {
                         ));
                     }
                     let ns = |s: f64| (s * 1e9).round() as i64;
-                    let ch = channel(
-                        "task.switch.to_sensor",
-                        w.sensor,
-                        &w.components,
-                        w.desired.as_slice(),
-                    )?;
+                    // A switched-to force sensor approaches the surface on its out-of-contact
+                    // readings (the force law's approach), so no contact gating here.
+                    let ch = FusionChannel {
+                        contact_threshold_n: None,
+                        ..channel(
+                            "task.switch.to_sensor",
+                            w.sensor,
+                            &w.components,
+                            w.desired.as_slice(),
+                        )?
+                    };
                     law = law
                         .with_switch(ch, w.at_ns, ns(self.switch_ramp_s))
                         .map_err(|e| {

@@ -432,3 +432,52 @@ fn impedance_on_a_compliant_arm_settles_where_eq_21_says() {
         }
     }
 }
+
+#[test]
+fn a_force_sensor_fused_with_a_camera_counts_only_in_contact() {
+    // Clear of the wall the force sensor carries no information: the fused law equals the
+    // camera alone (before: 2.05 mm against 1.16, the force channel's zero readings pulling
+    // the estimate). Pressing 10 mm into the wall, with the force sensor's own target in N,
+    // fusion helps.
+    let (mut s, path) = load("fusion_camera_force.toml");
+    s.duration_s = 12.0;
+    let rms = |s: &Scenario| -> (f64, f64) {
+        let b = s.build(&path).unwrap();
+        let r: Vec<f64> = ["camera", "camera+force"]
+            .iter()
+            .map(|n| {
+                let spec = s.law.iter().find(|l| l.display_name() == *n).unwrap();
+                let mut law = spec.build(s, &b.sim, b.reference, &path, "law").unwrap();
+                let r = b.sim.run(law.as_mut()).summary;
+                assert!(r.stable, "{n}: {r:?}");
+                r.rms_error_m
+            })
+            .collect();
+        (r[0], r[1])
+    };
+    let (camera, fused) = rms(&s);
+    assert!(
+        (fused - camera).abs() < 0.02 * camera,
+        "clear: {fused} vs {camera}"
+    );
+    s.task.desired[0] = -0.01;
+    let (camera, fused) = rms(&s);
+    assert!(fused < 0.95 * camera, "pressing: {fused} vs {camera}");
+    // Across kinds the force sensor needs its own target; every fused sensor a noise.
+    let mut t = s.clone();
+    t.law[1].fuse_desired.clear();
+    let b = t.build(&path).unwrap();
+    let e = match t.law[1].build(&t, &b.sim, b.reference, &path, "law[1]") {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("fuse_desired") && e.contains("units"), "{e}");
+    let mut t = s.clone();
+    t.sensor[1].noise_std = 0.0;
+    let b = t.build(&path).unwrap();
+    let e = match t.law[1].build(&t, &b.sim, b.reference, &path, "law[1]") {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("noise_std = 0"), "{e}");
+}

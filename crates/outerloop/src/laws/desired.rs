@@ -153,6 +153,11 @@ pub struct FusionChannel {
     pub variance_m2: [f64; 3],
     /// Its desired sensor value `s_d` (m, or N for force sensors), sensor-frame x, y, z.
     pub desired: Vector3<f64>,
+    /// A force sensor's contact threshold, N: a reading below it along every measured
+    /// component carries no information about the surface (out of contact) and is not an
+    /// observation; the channel then has no weight until contact returns. `None`: every
+    /// reading counts (cameras).
+    pub contact_threshold_n: Option<f64>,
 }
 
 struct Fusion {
@@ -164,6 +169,8 @@ struct Fusion {
     offset: Vec<[f64; 3]>,
     coords: Vec<Vec<Coords>>,
     ok: Vec<bool>,
+    /// Per channel: whether its newest sample saw contact (always true without a threshold).
+    contact: Vec<bool>,
     /// Components measured by the primary sensor or any channel.
     mask: [bool; 3],
     /// Switching instead of fusion: `(start, ramp)` in ns; the primary's weight falls from 1 to
@@ -497,6 +504,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             primary_variance_m2,
             coords: channels.iter().map(|_| vec![[0.0; 3]; n]).collect(),
             ok: vec![false; channels.len()],
+            contact: vec![true; channels.len()],
             offset,
             mask,
             last_ns: vec![None; channels.len()],
@@ -753,6 +761,13 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
                     if ch.model.sensor != s.sensor {
                         continue;
                     }
+                    if let (Some(th), Reading::Wrench(w)) = (ch.contact_threshold_n, &s.reading) {
+                        let touching = (0..3).any(|c| ch.model.measured[c] && w[c].abs() > th);
+                        f.contact[j] = touching;
+                        if !touching {
+                            continue;
+                        }
+                    }
                     let Some(r) = ch.model.reading_m(&s.reading) else {
                         continue;
                     };
@@ -823,7 +838,7 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         let dt = self.cfg.cycle_ns;
         let f = self.fusion.as_mut()?;
         for (j, ch) in f.channels.iter_mut().enumerate() {
-            f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]);
+            f.ok[j] = ch.predictor.predict(t_k, dt, &mut f.coords[j][..n]) && f.contact[j];
         }
         // Switching stands in the reference where a sensor does not measure.
         if f.switch.is_some() {

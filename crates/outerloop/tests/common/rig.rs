@@ -248,6 +248,7 @@ pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
         predictor: Box::new(Hold::default()),
         variance_m2: [1e-6; 3],
         desired: Vector3::new(0.001, 0.0, 0.0),
+        contact_threshold_n: None,
     };
     v.push(Box::new(
         desired(rig, "fused", Box::new(Hold::default()), m, n_d, false)
