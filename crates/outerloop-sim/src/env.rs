@@ -186,15 +186,24 @@ fn catmull_rom(x: &[f64], y: &[f64], t: f64) -> f64 {
         + (s3 - s2) * h * m2
 }
 
+/// Most velocity changes of a conveyor.
+pub const MAX_SPEED_CHANGES: usize = 8;
+
 /// Motion of a point object over time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Motion {
-    /// Conveyor: `p(t) = p0 + v·t`.
+    /// Conveyor: `p(t) = p0 + ∫ v`, the belt velocity `velocity` until the first change, then
+    /// each `changes[i] = (t_i, v_i)` from `t_i` on (a speed change, a stop with `v = 0`, a
+    /// restart).
     Conveyor {
         /// Start position, m.
         p0: Vector3<f64>,
         /// Belt velocity, m/s.
         velocity: Vector3<f64>,
+        /// Velocity changes, time-ordered; the first `n_changes` are used.
+        changes: [(f64, Vector3<f64>); MAX_SPEED_CHANGES],
+        /// Number of changes.
+        n_changes: usize,
     },
     /// Free flight: `p(t) = p0 + v0·t + ½·g·t²`.
     Parabola {
@@ -205,16 +214,20 @@ pub enum Motion {
         /// Gravity, m/s² (e.g. `[0, 0, −9.81]`).
         gravity: Vector3<f64>,
     },
-    /// Oscillation: `p(t) = centre + amplitude·sin(2π t/T + phase)`.
+    /// Oscillation: `p(t) = centre + amplitude·sin(φ(t) + phase)` with a period drifting
+    /// linearly, `T(t) = T₀ + r·t`: `φ(t) = 2π ∫ dt/T = (2π/r)·ln(1 + r·t/T₀)` (`2π t/T₀` for
+    /// `r = 0`).
     Oscillation {
         /// Centre, m.
         centre: Vector3<f64>,
         /// Amplitude vector, m.
         amplitude: Vector3<f64>,
-        /// Period T, s.
+        /// Period T₀ at t = 0, s.
         period_s: f64,
         /// Phase, rad.
         phase_rad: f64,
+        /// Drift of the period `r`, s per s (0: a steady oscillation).
+        period_drift: f64,
     },
 }
 
@@ -222,14 +235,37 @@ impl Motion {
     /// Position at time `t` (s).
     pub fn position(&self, t: f64) -> Vector3<f64> {
         match *self {
-            Motion::Conveyor { p0, velocity } => p0 + velocity * t,
+            Motion::Conveyor {
+                p0,
+                velocity,
+                changes,
+                n_changes,
+            } => {
+                let (mut p, mut v, mut from) = (p0, velocity, 0.0);
+                for &(at, next) in &changes[..n_changes] {
+                    if t <= at {
+                        break;
+                    }
+                    p += v * (at - from);
+                    (v, from) = (next, at);
+                }
+                p + v * (t - from)
+            }
             Motion::Parabola { p0, v0, gravity } => p0 + v0 * t + gravity * (0.5 * t * t),
             Motion::Oscillation {
                 centre,
                 amplitude,
                 period_s,
                 phase_rad,
-            } => centre + amplitude * (TAU * t / period_s + phase_rad).sin(),
+                period_drift,
+            } => {
+                let phi = if period_drift.abs() < 1e-12 {
+                    TAU * t / period_s
+                } else {
+                    TAU / period_drift * (1.0 + period_drift * t / period_s).ln()
+                };
+                centre + amplitude * (phi + phase_rad).sin()
+            }
         }
     }
 }
@@ -421,12 +457,45 @@ mod tests {
             amplitude: Vector3::new(0.0, 0.01, 0.0),
             period_s: 0.8,
             phase_rad: 0.0,
+            period_drift: 0.0,
         };
         assert_relative_eq!(o.position(0.2).y, 0.01, epsilon = 1e-15);
-        let c = Motion::Conveyor {
+        let mut c = Motion::Conveyor {
             p0: Vector3::zeros(),
             velocity: Vector3::new(0.1, 0.0, 0.0),
+            changes: [(0.0, Vector3::zeros()); MAX_SPEED_CHANGES],
+            n_changes: 0,
         };
         assert_relative_eq!(c.position(3.0).x, 0.3, epsilon = 1e-15);
+        // Speed 0.1 → stop at 2 s → 0.3 m/s from 4 s.
+        if let Motion::Conveyor {
+            changes, n_changes, ..
+        } = &mut c
+        {
+            changes[0] = (2.0, Vector3::zeros());
+            changes[1] = (4.0, Vector3::new(0.3, 0.0, 0.0));
+            *n_changes = 2;
+        }
+        assert_relative_eq!(c.position(1.0).x, 0.1, epsilon = 1e-15);
+        assert_relative_eq!(c.position(3.0).x, 0.2, epsilon = 1e-15);
+        assert_relative_eq!(c.position(5.0).x, 0.5, epsilon = 1e-15);
+        // A period drifting from 2 s by 0.05 s/s: the phase advances by 2π per current period.
+        let d = Motion::Oscillation {
+            centre: Vector3::zeros(),
+            amplitude: Vector3::new(0.0, 1.0, 0.0),
+            period_s: 2.0,
+            phase_rad: 0.0,
+            period_drift: 0.05,
+        };
+        // φ(t) = ∫ 2π/T(τ) dτ, integrated numerically.
+        let (mut phi, dt) = (0.0, 1e-4);
+        for k in 0..100_000 {
+            let tau = (k as f64 + 0.5) * dt;
+            phi += TAU / (2.0 + 0.05 * tau) * dt;
+            if (k + 1) % 25_000 == 0 {
+                let t = (k + 1) as f64 * dt;
+                assert_relative_eq!(d.position(t).y, phi.sin(), epsilon = 1e-6);
+            }
+        }
     }
 }

@@ -15,7 +15,7 @@ use outerloop::reference::{ArcSweep, ArcSweepParams, Fixed, Reference};
 use outerloop::{Pose, Vec6};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{Contour, ContourParams, Environment, Motion, WallSide};
+use crate::env::{Contour, ContourParams, Environment, MAX_SPEED_CHANGES, Motion, WallSide};
 use crate::laws::{LawSpec, ScenarioReference};
 use crate::plant::{MAX_DEAD_TIME, MAX_SUBSTEPS, PlantConfig};
 use crate::rng::{SimRng, stream};
@@ -181,6 +181,11 @@ pub struct EnvironmentSpec {
     pub period_s: f64,
     /// Oscillation: phase, deg.
     pub phase_deg: f64,
+    /// Oscillation: drift of the period, s per s (the period at t is `period_s + r·t`).
+    pub period_drift_s_per_s: f64,
+    /// Conveyor: velocity changes `[[t_s, [vx, vy, vz]], …]` (speed changes, stops, restarts;
+    /// at most 8, times increasing).
+    pub speed_changes: Vec<(f64, [f64; 3])>,
 }
 
 impl Default for EnvironmentSpec {
@@ -205,6 +210,8 @@ impl Default for EnvironmentSpec {
             amplitude_vec_m: [0.0, 0.0, 0.0],
             period_s: 1.0,
             phase_deg: 0.0,
+            period_drift_s_per_s: 0.0,
+            speed_changes: Vec::new(),
         }
     }
 }
@@ -823,10 +830,34 @@ impl Scenario {
                     stiffness_n_m: stiffness()?,
                 })
             }
-            "conveyor" => Ok(Environment::Moving(Motion::Conveyor {
-                p0: v3("point_m", e.point_m)?,
-                velocity: v3("velocity_m_s", e.velocity_m_s)?,
-            })),
+            "conveyor" => {
+                if e.speed_changes.len() > MAX_SPEED_CHANGES {
+                    return Err(c.err(
+                        "environment.speed_changes",
+                        e.speed_changes.len(),
+                        "at most 8 velocity changes",
+                    ));
+                }
+                let mut changes = [(0.0, Vector3::zeros()); MAX_SPEED_CHANGES];
+                let mut last = 0.0;
+                for (i, (t, v)) in e.speed_changes.iter().enumerate() {
+                    if !(t.is_finite() && *t > last) {
+                        return Err(c.err(
+                            &format!("environment.speed_changes[{i}]"),
+                            t,
+                            "change times must be finite, positive and increasing (s)",
+                        ));
+                    }
+                    last = *t;
+                    changes[i] = (*t, v3(&format!("speed_changes[{i}]"), *v)?);
+                }
+                Ok(Environment::Moving(Motion::Conveyor {
+                    p0: v3("point_m", e.point_m)?,
+                    velocity: v3("velocity_m_s", e.velocity_m_s)?,
+                    changes,
+                    n_changes: e.speed_changes.len(),
+                }))
+            }
             "parabola" => Ok(Environment::Moving(Motion::Parabola {
                 p0: v3("point_m", e.point_m)?,
                 v0: v3("velocity_m_s", e.velocity_m_s)?,
@@ -837,6 +868,19 @@ impl Scenario {
                 amplitude: v3("amplitude_vec_m", e.amplitude_vec_m)?,
                 period_s: c.positive("environment.period_s", e.period_s)?,
                 phase_rad: e.phase_deg.to_radians(),
+                period_drift: {
+                    let r = e.period_drift_s_per_s;
+                    // The period must stay positive over the run.
+                    let end = e.period_s + r * self.duration_s;
+                    if !(r.is_finite() && end > 0.0) {
+                        return Err(c.err(
+                            "environment.period_drift_s_per_s",
+                            r,
+                            "must be finite and keep the period positive over the run",
+                        ));
+                    }
+                    r
+                },
             })),
             other => Err(c.err(
                 "environment.kind",
