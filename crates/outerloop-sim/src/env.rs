@@ -190,6 +190,8 @@ fn catmull_rom(x: &[f64], y: &[f64], t: f64) -> f64 {
 pub const MAX_SPEED_CHANGES: usize = 8;
 
 /// Motion of a point object over time.
+// Copy and allocation-free: the conveyor's fixed list of changes (≈ 260 bytes) is the price.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Motion {
     /// Conveyor: `p(t) = p0 + ∫ v`, the belt velocity `velocity` until the first change, then
