@@ -293,6 +293,8 @@ pub enum WallSide {
 }
 
 /// The world around the robot.
+// `Moving` carries the conveyor's fixed list of changes (see [`Motion`]).
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Environment {
     /// A cable on the table (seen by cameras) which may also be a wall (felt by force sensors).
