@@ -11,7 +11,7 @@ use outerloop::laws::{
 };
 use outerloop::predict::{
     Coords, Extrapolate, Hold, KnownPath, LookAheadPredictor, MotionKind, MotionModel, Predictor,
-    ReferencePath,
+    ReferencePath, Supervised,
 };
 use outerloop::reference::{ArcSweep, Fixed, Reference};
 use outerloop::sensing::SensorModel;
@@ -240,6 +240,10 @@ pub struct LawSpec {
     pub ridge: f64,
     /// Motion models: forgetting factor per observation.
     pub forgetting: f64,
+    /// Motion models: supervise the model against linear extrapolation (at
+    /// `latency_cycles`), each judged by how well it predicted what the sensor later saw; the
+    /// better one predicts ([`outerloop::predict::Supervised`]).
+    pub supervise: bool,
     /// Oscillation model: period, s.
     pub period_s: f64,
     /// Parabola model: acceleration per sensor-frame component, m/s².
@@ -313,6 +317,7 @@ impl Default for LawSpec {
             fit_duration_s: 60.0,
             ridge: 1e-6,
             forgetting: 0.99,
+            supervise: false,
             period_s: 1.0,
             gravity_m_s2: [0.0; 3],
             smoothing: false,
@@ -425,12 +430,13 @@ impl LawSpec {
                 ("observer_dead_time_cycles", self.observer_dead_time_cycles != d.observer_dead_time_cycles && self.source != SourceKind::Observer, self.observer_dead_time_cycles.to_string(), needs("source = \"observer\"")),
                 ("observer_time_constant_ms", self.observer_time_constant_ms != d.observer_time_constant_ms && self.source != SourceKind::Observer, self.observer_time_constant_ms.to_string(), needs("source = \"observer\"")),
                 ("n_p", self.n_p != d.n_p && !fitted, self.n_p.to_string(), needs("predictor = \"extrapolate\"")),
-                ("latency_cycles", self.latency_cycles.is_some() && !extrapolating, format!("{:?}", self.latency_cycles), needs("predictor = \"extrapolate\" or \"linear\"")),
+                ("latency_cycles", self.latency_cycles.is_some() && !extrapolating && !self.supervise, format!("{:?}", self.latency_cycles), needs("predictor = \"extrapolate\" or \"linear\", or a supervised motion model")),
                 ("predictor_file", self.predictor_file.is_some() && !fitted, format!("{:?}", self.predictor_file), needs("predictor = \"extrapolate\"")),
                 ("fit_contour_seed", self.fit_contour_seed != d.fit_contour_seed && !built_in_fit, self.fit_contour_seed.to_string(), needs("the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)")),
                 ("fit_duration_s", self.fit_duration_s != d.fit_duration_s && !built_in_fit, self.fit_duration_s.to_string(), needs("the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)")),
                 ("ridge", self.ridge != d.ridge && !built_in_fit, self.ridge.to_string(), needs("the built-in eq. 19 fit")),
                 ("forgetting", self.forgetting != d.forgetting && !matches!(self.predictor, PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation), self.forgetting.to_string(), needs("a motion model (conveyor, parabola, oscillation)")),
+                ("supervise", self.supervise && !matches!(self.predictor, PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation), "true".into(), needs("a motion model (conveyor, parabola, oscillation)")),
                 ("period_s", self.period_s != d.period_s && self.predictor != PredictorKind::Oscillation, self.period_s.to_string(), needs("predictor = \"oscillation\"")),
                 ("gravity_m_s2", self.gravity_m_s2 != d.gravity_m_s2 && self.predictor != PredictorKind::Parabola, format!("{:?}", self.gravity_m_s2), needs("predictor = \"parabola\"")),
                 ("smoothing_max_speed_m_s", self.smoothing_max_speed_m_s != d.smoothing_max_speed_m_s && !self.smoothing, self.smoothing_max_speed_m_s.to_string(), needs("smoothing = true")),
@@ -843,13 +849,22 @@ impl LawSpec {
                         period_s: self.period_s,
                     },
                 };
-                Box::new(MotionModel::new(kind, self.forgetting).map_err(|e| {
+                let model = MotionModel::new(kind, self.forgetting).map_err(|e| {
                     err(
                         "predictor",
                         format!("\"{}\"", self.predictor),
                         e.to_string(),
                     )
-                })?)
+                })?;
+                if self.supervise {
+                    let fallback =
+                        Extrapolate::linear(self.latency(), cycle, self.n_d).map_err(|e| {
+                            err("latency_cycles", self.latency().to_string(), e.to_string())
+                        })?;
+                    Box::new(Supervised::new(model, fallback, self.n_d))
+                } else {
+                    Box::new(model)
+                }
             }
             PredictorKind::LookAhead => Box::new(LookAheadPredictor::default()),
         })

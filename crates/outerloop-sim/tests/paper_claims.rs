@@ -481,3 +481,44 @@ fn a_force_sensor_fused_with_a_camera_counts_only_in_contact() {
     };
     assert!(e.contains("noise_std = 0"), "{e}");
 }
+
+#[test]
+fn a_supervised_motion_model_notices_when_it_is_wrong() {
+    // Steady motion: as good as the exact model (within 2×). A drifting period: never worse
+    // than linear extrapolation by more than 10 %. Speed steps, a stop and a restart: far from
+    // the model's failure, but 26 % worse than linear extrapolation (the hand-over takes a few
+    // observations after each change; docs/experiments.md).
+    for (file, duration_s) in [
+        ("moving_oscillation.toml", 12.0),
+        ("moving_conveyor.toml", 8.0),
+        ("moving_parabola.toml", 4.0),
+    ] {
+        let s = run(file, duration_s);
+        let (model, sup) = (get(&s, "model+ff"), get(&s, "model+ff,supervised"));
+        assert!(
+            sup.stable && sup.rms_error_m < 2.0 * model.rms_error_m,
+            "{file}: {sup:?} vs {model:?}"
+        );
+    }
+    let s = run("moving_oscillation_drift.toml", 10.0);
+    let (linear, sup) = (get(&s, "linear+ff"), get(&s, "model+ff,supervised"));
+    assert!(
+        sup.rms_error_m < 1.1 * linear.rms_error_m,
+        "{sup:?} vs {linear:?}"
+    );
+    assert!(get(&s, "model+ff").rms_error_m > 5.0 * linear.rms_error_m);
+    let s = run("moving_conveyor_steps.toml", 20.0);
+    let (linear, model, sup) = (
+        get(&s, "linear+ff"),
+        get(&s, "model+ff"),
+        get(&s, "model+ff,supervised"),
+    );
+    assert!(
+        sup.rms_error_m < 0.1 * model.rms_error_m,
+        "{sup:?} vs {model:?}"
+    );
+    assert!(
+        sup.rms_error_m < 1.5 * linear.rms_error_m,
+        "{sup:?} vs {linear:?}"
+    );
+}

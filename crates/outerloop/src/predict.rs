@@ -528,6 +528,136 @@ impl Predictor for MotionModel {
     }
 }
 
+/// Predictions of the current instant a [`Supervised`] predictor remembers, cycles.
+const SUPERVISED_RING: usize = 64;
+
+/// A model that notices when it is wrong: an a-priori [`MotionModel`] beside a fallback
+/// (linear extrapolation, [`Extrapolate`]), each judged by how well it predicted the instants
+/// the sensor later saw. Every cycle both predict; their predictions of the current instant
+/// `t_k` are remembered, and when an observation of an instant arrives each one's error there
+/// enters an exponentially weighted mean square (weight [`Supervised::WEIGHT`] per observation).
+/// The model is used while its mean square is at most the fallback's; it hands over when it
+/// exceeds [`Supervised::HAND_OVER`] times the fallback's and comes back when it is below it
+/// again. It starts on the fallback. The horizon judged is the one the law needs most: from
+/// the newest observation to the current instant, the sensing delay. Allocation-free after
+/// construction.
+pub struct Supervised {
+    model: MotionModel,
+    fallback: Extrapolate,
+    ring_t: [i64; SUPERVISED_RING],
+    ring_m: [Coords; SUPERVISED_RING],
+    ring_f: [Coords; SUPERVISED_RING],
+    head: usize,
+    len: usize,
+    ms_model: f64,
+    ms_fallback: f64,
+    judged: usize,
+    use_model: bool,
+    scratch: Vec<Coords>,
+}
+
+impl Supervised {
+    /// Weight of each new error in the mean squares.
+    pub const WEIGHT: f64 = 0.1;
+    /// Ratio of mean squares at which the model hands over to the fallback.
+    pub const HAND_OVER: f64 = 1.5;
+    /// Errors judged before the model may be used.
+    pub const WARM_UP: usize = 10;
+
+    /// `model` supervised against `fallback`, for up to `max_horizon + 1` horizons.
+    pub fn new(model: MotionModel, fallback: Extrapolate, max_horizon: usize) -> Self {
+        Supervised {
+            model,
+            fallback,
+            ring_t: [0; SUPERVISED_RING],
+            ring_m: [[0.0; 3]; SUPERVISED_RING],
+            ring_f: [[0.0; 3]; SUPERVISED_RING],
+            head: 0,
+            len: 0,
+            ms_model: 0.0,
+            ms_fallback: 0.0,
+            judged: 0,
+            use_model: false,
+            scratch: vec![[0.0; 3]; max_horizon + 1],
+        }
+    }
+
+    /// Whether the model (not the fallback) predicts now.
+    pub fn using_model(&self) -> bool {
+        self.use_model
+    }
+
+    /// The remembered predictions of instant `t` (linear between cycles), if `t` is covered.
+    fn remembered(&self, t: i64) -> Option<(Coords, Coords)> {
+        let idx = |back: usize| (self.head + SUPERVISED_RING - 1 - back) % SUPERVISED_RING;
+        for back in 0..self.len.saturating_sub(1) {
+            let (b, a) = (idx(back), idx(back + 1));
+            let (tb, ta) = (self.ring_t[b], self.ring_t[a]);
+            if ta <= t && t <= tb && tb > ta {
+                let w = (t - ta) as f64 / (tb - ta) as f64;
+                let lerp = |x: &Coords, y: &Coords| -> Coords {
+                    std::array::from_fn(|c| x[c] + w * (y[c] - x[c]))
+                };
+                return Some((
+                    lerp(&self.ring_m[a], &self.ring_m[b]),
+                    lerp(&self.ring_f[a], &self.ring_f[b]),
+                ));
+            }
+        }
+        None
+    }
+}
+
+impl Predictor for Supervised {
+    fn name(&self) -> &str {
+        "supervised"
+    }
+    fn reset(&mut self) {
+        self.model.reset();
+        self.fallback.reset();
+        self.len = 0;
+        self.head = 0;
+        self.ms_model = 0.0;
+        self.ms_fallback = 0.0;
+        self.judged = 0;
+        self.use_model = false;
+    }
+    fn observe(&mut self, obs: &Observation) {
+        if let Some((m, f)) = self.remembered(obs.t_ns) {
+            let sq = |p: &Coords| (0..3).map(|c| (obs.o[c] - p[c]).powi(2)).sum::<f64>();
+            let w = if self.judged == 0 { 1.0 } else { Self::WEIGHT };
+            self.ms_model += w * (sq(&m) - self.ms_model);
+            self.ms_fallback += w * (sq(&f) - self.ms_fallback);
+            self.judged += 1;
+            if self.judged >= Self::WARM_UP {
+                if self.use_model && self.ms_model > Self::HAND_OVER * self.ms_fallback {
+                    self.use_model = false;
+                } else if !self.use_model && self.ms_model <= self.ms_fallback {
+                    self.use_model = true;
+                }
+            }
+        }
+        self.model.observe(obs);
+        self.fallback.observe(obs);
+    }
+    fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
+        let n = out.len().min(self.scratch.len());
+        let have_m = self.model.predict(t0_ns, dt_ns, &mut self.scratch[..n]);
+        let have_f = self.fallback.predict(t0_ns, dt_ns, &mut out[..n]);
+        if have_m && have_f {
+            self.ring_t[self.head] = t0_ns;
+            self.ring_m[self.head] = self.scratch[0];
+            self.ring_f[self.head] = out[0];
+            self.head = (self.head + 1) % SUPERVISED_RING;
+            self.len = (self.len + 1).min(SUPERVISED_RING);
+        }
+        if self.use_model && have_m {
+            out[..n].copy_from_slice(&self.scratch[..n]);
+        }
+        have_f || have_m
+    }
+}
+
 /// Sect. IV-C: interpolation between the coordinates the sensor saw ahead of the tool (first
 /// measured component; the others are held).
 #[derive(Debug, Clone, Default)]
@@ -601,6 +731,45 @@ mod tests {
             p.observe(&Observation::at(t, [f(t as f64 * 1e-9), 0.0, 0.0]));
             t += period_ns;
         }
+    }
+
+    /// Runs `p` as a law would: a prediction every cycle, samples of `f` every 20 ms arriving
+    /// 30 ms late; returns whether the supervised model was in use at the end.
+    fn run_supervised(p: &mut Supervised, f: impl Fn(f64) -> f64, cycles: i64) -> bool {
+        let mut out = [[0.0; 3]; 3];
+        let (field, delay) = (20_000_000i64, 30_000_000i64);
+        let mut next = 0i64;
+        for k in 0..cycles {
+            let t = k * T;
+            while next + delay <= t {
+                p.observe(&Observation::at(next, [f(next as f64 * 1e-9), 0.0, 0.0]));
+                next += field;
+            }
+            p.predict(t, T, &mut out);
+        }
+        p.using_model()
+    }
+
+    #[test]
+    fn supervised_model_is_used_only_while_it_predicts_better() {
+        let sine = |t: f64| 0.03 * (std::f64::consts::TAU * t / 2.0).sin();
+        let model =
+            |period_s| MotionModel::new(MotionKind::Oscillation { period_s }, 0.99).unwrap();
+        let linear = || Extrapolate::linear(3, T, 2).unwrap();
+        // The right period: the model predicts better and takes over.
+        let mut p = Supervised::new(model(2.0), linear(), 2);
+        assert!(run_supervised(&mut p, sine, 800));
+        // A period 30 % off: linear extrapolation stays.
+        let mut p = Supervised::new(model(2.6), linear(), 2);
+        assert!(!run_supervised(&mut p, sine, 800));
+        // A constant speed the oscillation model cannot follow: linear stays.
+        let mut p = Supervised::new(model(2.0), linear(), 2);
+        assert!(!run_supervised(&mut p, |t| 0.05 * t, 800));
+        // After a reset it starts on the fallback again.
+        let mut p = Supervised::new(model(2.0), linear(), 2);
+        assert!(run_supervised(&mut p, sine, 800));
+        p.reset();
+        assert!(!p.using_model());
     }
 
     #[test]
