@@ -54,6 +54,15 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
     if s.law.is_empty() {
         bail!("{}: the scenario lists no [[law]]", l.file);
     }
+    // (A cell for `drive` or the peer may be shorter than its start-up; a run must not be.)
+    if s.metrics.startup_s >= s.duration_s {
+        bail!(
+            "{}: metrics.startup_s = {}: must be shorter than duration_s = {}: no cycle would be measured",
+            l.file,
+            s.metrics.startup_s,
+            s.duration_s
+        );
+    }
     if let Some(names) = only {
         for n in names {
             if !s.law.iter().any(|x| &x.display_name() == n) {
@@ -509,6 +518,11 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
     if !(a.cycle_ms.is_finite() && a.cycle_ms > 0.0) {
         bail!("--cycle-ms {}: must be positive", a.cycle_ms);
     }
+    for (flag, v) in [("--kp", a.kp), ("--kd", a.kd), ("--kappa", a.kappa)] {
+        if !v.is_finite() {
+            bail!("{flag} {v}: must be finite");
+        }
+    }
     let law = match a.law.as_str() {
         "desired" => LoopLaw::DesiredMeasured,
         "commanded" => LoopLaw::DesiredCommanded { k_delta: a.k_delta },
@@ -565,6 +579,12 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
 /// `outerloop excite`: the identification run on the scenario's simulated plant, written as a
 /// log in the format `identify` reads.
 pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f64) -> Result<()> {
+    if !(torque_nm.is_finite() && torque_nm >= 0.0) {
+        bail!("--torque-nm {torque_nm}: must be finite and ≥ 0 (N·m)");
+    }
+    if !(duration_s.is_finite() && (2.0..=3600.0).contains(&duration_s)) {
+        bail!("--duration-s {duration_s}: must be 2..=3600 s");
+    }
     let l = load(scenario)?;
     let b = l.scenario.build(&l.file)?;
     let settings = IdentifySettings {
@@ -748,6 +768,15 @@ pub fn identify(
     max_n_d: usize,
     ridge: f64,
 ) -> Result<()> {
+    if !(1..=outerloop::feedforward::MAX_HORIZON).contains(&max_n_d) {
+        bail!(
+            "--max-n-d {max_n_d}: must be 1..={}",
+            outerloop::feedforward::MAX_HORIZON
+        );
+    }
+    if !(ridge.is_finite() && ridge >= 0.0) {
+        bail!("--ridge {ridge}: must be finite and ≥ 0");
+    }
     let mut log = read_joint_log(log_path, law)?;
     // The cycle: the most common step. A robot log may miss frames (lost, late): the fit
     // needs consecutive cycles, so it takes the longest run of them.

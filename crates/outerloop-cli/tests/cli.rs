@@ -135,6 +135,52 @@ fn errors_name_the_problem() {
         e.contains("log.csv") && e.contains("q_command_a2_rad"),
         "{e}"
     );
+    // A run whose start-up covers it all would measure nothing.
+    let short = out.join("short.toml");
+    std::fs::write(
+        &short,
+        std::fs::read_to_string(fig5)
+            .unwrap()
+            .replace("startup_s = 2.0", "startup_s = 40.0"),
+    )
+    .unwrap();
+    let o = bin().arg("run").arg(&short).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("metrics.startup_s = 40"), "{e}");
+    // Numbers that mean nothing are refused, naming the flag (exit 2, no panic).
+    let exc = out.join("exc");
+    for (args, flag) in [
+        (vec!["excite", "--torque-nm", "nan"], "--torque-nm"),
+        (vec!["excite", "--duration-s", "1e9"], "--duration-s"),
+        (vec!["stability", "--law", "pd", "--kp", "nan"], "--kp"),
+    ] {
+        let o = bin().args(&args).arg("--out").arg(&exc).output();
+        // `stability` has no --out: run it without.
+        let o = if args[0] == "stability" {
+            bin().args(&args).output().unwrap()
+        } else {
+            o.unwrap()
+        };
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(flag), "{args:?}: {e}");
+    }
+    let o = bin()
+        .args(["excite", "--duration-s", "5", "--out"])
+        .arg(&exc)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let o = bin()
+        .arg("identify")
+        .arg(exc.join("log.csv"))
+        .args(["--max-n-d", "0", "--out"])
+        .arg(out.join("p.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-n-d 0"));
     std::fs::remove_dir_all(&out).unwrap();
 }
 

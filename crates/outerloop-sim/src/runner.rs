@@ -438,8 +438,11 @@ impl Simulation {
                 tail_lost += u64::from(l);
             }
         }
-        let frac = if n == 0 { 0.0 } else { lost as f64 / n as f64 };
-        (frac, tail_n > 0 && tail_lost == tail_n)
+        // No sample at all after the start-up (a delay longer than the run): nothing was tracked.
+        if n == 0 {
+            return (1.0, true);
+        }
+        (lost as f64 / n as f64, tail_n > 0 && tail_lost == tail_n)
     }
 
     /// The task's ground-truth error for the flange at `flange` at `t_ns`, m (NaN where the

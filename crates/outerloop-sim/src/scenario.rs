@@ -770,7 +770,10 @@ impl Scenario {
         match e.kind.as_str() {
             "contour" => {
                 let contour = match &e.csv {
-                    Some(path) => load_contour_csv(c, file, path, e.z_m)?,
+                    Some(path) => {
+                        c.finite("environment.z_m", &[e.z_m])?;
+                        load_contour_csv(c, file, path, e.z_m)?
+                    }
                     None => {
                         let radius_m = c.positive("environment.radius_m", e.radius_m)?;
                         let min_w =
@@ -789,7 +792,10 @@ impl Scenario {
                         }
                         let params = ContourParams {
                             radius_m,
-                            z_m: e.z_m,
+                            z_m: {
+                                c.finite("environment.z_m", &[e.z_m])?;
+                                e.z_m
+                            },
                             amplitude_m: c
                                 .non_negative("environment.amplitude_m", e.amplitude_m)?,
                             min_wavelength_m: min_w,
@@ -867,7 +873,10 @@ impl Scenario {
                 centre: v3("point_m", e.point_m)?,
                 amplitude: v3("amplitude_vec_m", e.amplitude_vec_m)?,
                 period_s: c.positive("environment.period_s", e.period_s)?,
-                phase_rad: e.phase_deg.to_radians(),
+                phase_rad: {
+                    c.finite("environment.phase_deg", &[e.phase_deg])?;
+                    e.phase_deg.to_radians()
+                },
                 period_drift: {
                     let r = e.period_drift_s_per_s;
                     // The period must stay positive over the run.

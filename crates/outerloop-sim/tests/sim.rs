@@ -224,6 +224,21 @@ fn scenario_errors_name_file_field_and_value() {
         e.to_string(),
         "c.toml: sensor[0].kind = \"lidar\": use camera or force"
     );
+    // Settings that would measure nothing or hold NaN are refused.
+    for (text, field) in [
+        ("[environment]\nz_m = nan\n", "environment.z_m"),
+        (
+            "[environment]\nkind = \"oscillation\"\nphase_deg = nan\n",
+            "environment.phase_deg",
+        ),
+    ] {
+        let e = Scenario::parse(text, "n.toml")
+            .unwrap()
+            .build("n.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with(&format!("n.toml: {field} = ")), "{e}");
+    }
     // Law specs are typed: a misspelt predictor, pose source or kind is refused at parse time
     // with its line and the valid names.
     for (field, bad, valid) in [
@@ -321,7 +336,7 @@ fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
         ..LawSpec::default()
     };
     let mut s = Scenario::paper_cable();
-    s.duration_s = 2.0;
+    s.duration_s = 3.0;
     // One component: another seed only shifts the phase.
     s.environment.components = 1;
     let e = try_build(&s, &eq19, "a.toml").unwrap_err();

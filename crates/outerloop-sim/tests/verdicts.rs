@@ -101,3 +101,16 @@ fn force_sensor_certificate_puts_the_kappa_limit_where_the_simulation_finds_it()
         assert_eq!(r[0].stable, stable, "κ̂ {kappa} (limit {k_max}): {:?}", r[0]);
     }
 }
+
+#[test]
+fn a_run_whose_samples_never_arrive_is_target_lost() {
+    // A processing delay longer than the run: every law holds its start for ever. Not stable.
+    let (mut s, path) = load("delay_sweep.toml");
+    s.duration_s = 6.0;
+    s.sensor[0].delay_ms = 1e6;
+    let r = run(&s, &path, &["pd", "eq6"]);
+    for x in &r {
+        assert_eq!(x.verdict, Verdict::TargetLost, "{x:?}");
+        assert!(!x.stable);
+    }
+}
