@@ -103,3 +103,56 @@ impl ControlLaw for ExcitationLaw {
         self.done
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::CycleInput;
+
+    #[test]
+    fn excitation_stays_in_its_room_ends_at_the_start_and_says_finished() {
+        let q0 = [0.5, -1.0, 1.5, 0.0, 0.8, 0.0];
+        let room = [0.2, 0.1, 0.1, 0.3, 0.3, 0.3];
+        let mut law = ExcitationLaw::new(
+            room,
+            [-3.0; DOF],
+            [3.0; DOF],
+            [1.0; DOF],
+            [5.0; DOF],
+            10.0,
+            2.0,
+            0.5,
+        );
+        law.reset(&q0, 1_000).unwrap();
+        let mut out = CycleOutput::default();
+        let (mut moved, mut prev) = (0.0f64, q0);
+        let dt = 0.012;
+        let mut k = 0u64;
+        while !law.finished() {
+            let t_ns = 1_000 + (k as f64 * dt * 1e9) as i64;
+            let input = CycleInput {
+                k,
+                t_ns,
+                q_actual: Some(q0),
+                samples: &[],
+            };
+            law.step(&input, &mut out).unwrap();
+            for j in 0..DOF {
+                let d = out.q_command[j] - q0[j];
+                assert!(d.abs() <= 0.5 * room[j] + 1e-9, "joint {j}: {d}");
+                // Speed within half the allowed 1 rad/s.
+                assert!((out.q_command[j] - prev[j]).abs() <= 0.5 * dt + 1e-9);
+                moved = moved.max(d.abs());
+            }
+            prev = out.q_command;
+            k += 1;
+            assert!(k < 2_000, "never finished");
+        }
+        assert!(moved > 0.01, "it must move: {moved}");
+        for j in 0..DOF {
+            assert!((out.q_command[j] - q0[j]).abs() < 1e-9, "ends at the start");
+        }
+        // A start outside the robot's limits is refused at reset.
+        assert!(law.reset(&[4.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0).is_err());
+    }
+}
