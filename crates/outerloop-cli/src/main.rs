@@ -158,9 +158,10 @@ enum Command {
         /// Horizon n_d.
         #[arg(long, default_value_t = 20)]
         n_d: usize,
-        /// Grid latency, cycles (the sensing delay the prediction bridges).
-        #[arg(long, default_value_t = 4)]
-        latency_cycles: usize,
+        /// Grid latency, cycles (default: the oldest the scenario's sensor's newest sample can
+        /// be when a cycle uses it, ⌈(delay + jitter + period)/T⌉).
+        #[arg(long)]
+        latency_cycles: Option<usize>,
         /// Ridge regularisation.
         #[arg(long, default_value_t = 1e-6)]
         ridge: f64,

@@ -966,7 +966,7 @@ pub fn fit_predictor(
     law: Option<&str>,
     n_p: usize,
     n_d: usize,
-    latency_cycles: usize,
+    latency_cycles: Option<usize>,
     ridge: f64,
     out: &Path,
 ) -> Result<()> {
@@ -989,6 +989,11 @@ pub fn fit_predictor(
     let model = sensor_model(&b.sim);
     let obs = observations_from_log(&b.sim.robot, &model, &cycles, &samples);
     let cycle_ns = b.sim.plant.cycle_ns;
+    let latency_cycles = outerloop_sim::laws::LawSpec {
+        latency_cycles,
+        ..Default::default()
+    }
+    .latency(&b.sim, b.sim.task.sensor);
     let e = Extrapolate::fit(&obs, latency_cycles, cycle_ns, n_p, n_d, ridge)
         .with_context(|| format!("{}: fitting eq. 19", dir.display()))?;
     let origin = log_origin(&log_path);

@@ -162,9 +162,9 @@ pub fn loop_models(
             // Eq. 20's path term is an input of the loop: it predicts like hold.
             PredictorKind::Hold | PredictorKind::ReferencePath => PredictorModel::Hold,
             PredictorKind::Linear => PredictorModel::Extrapolate {
-                latency_cycles: spec.latency(),
+                latency_cycles: spec.latency(sim, primary),
                 k: (0..=n_d)
-                    .map(|i| vec![(spec.latency() + i) as f64])
+                    .map(|i| vec![(spec.latency(sim, primary) + i) as f64])
                     .collect(),
             },
             PredictorKind::Extrapolate => {

@@ -191,9 +191,6 @@ impl std::fmt::Display for FeedforwardSpec {
     }
 }
 
-/// Grid latency of eq. 19 when a law gives none, cycles.
-pub const DEFAULT_LATENCY_CYCLES: usize = 4;
-
 /// `[[law]]`: one law to run on the scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -467,10 +464,17 @@ impl LawSpec {
             .map(|(f, _, v, why)| (f, v, why))
     }
 
-    /// The grid latency of eq. 19 and linear extrapolation, cycles: `latency_cycles` or
-    /// [`DEFAULT_LATENCY_CYCLES`].
-    pub fn latency(&self) -> usize {
-        self.latency_cycles.unwrap_or(DEFAULT_LATENCY_CYCLES)
+    /// The grid latency of eq. 19 and linear extrapolation for sensor `sensor`, cycles:
+    /// `latency_cycles`, or the oldest its newest sample can be when a cycle uses it —
+    /// `⌈(delay + jitter + period) / T⌉` — so that the grid never lies beyond the newest
+    /// observation (where it would be extrapolated before eq. 19 extrapolates again).
+    pub fn latency(&self, sim: &Simulation, sensor: usize) -> usize {
+        self.latency_cycles.unwrap_or_else(|| {
+            let t = sim.sensors.get(sensor).map(|c| *c.timing());
+            let age_ns = t.map_or(0, |t| t.delay_ns + t.jitter_ns + t.schedule.period_ns);
+            let cycle = sim.plant.cycle_ns.max(1);
+            ((age_ns + cycle - 1) / cycle).max(1) as usize
+        })
     }
 
     /// The name used in outputs.
@@ -820,9 +824,15 @@ impl LawSpec {
         Ok(match self.predictor {
             PredictorKind::Hold => Box::new(Hold::default()),
             PredictorKind::Linear => Box::new(
-                Extrapolate::linear(self.latency(), cycle, self.n_d).map_err(|e| {
-                    err("latency_cycles", self.latency().to_string(), e.to_string())
-                })?,
+                Extrapolate::linear(self.latency(sim, model.sensor), cycle, self.n_d).map_err(
+                    |e| {
+                        err(
+                            "latency_cycles",
+                            self.latency(sim, model.sensor).to_string(),
+                            e.to_string(),
+                        )
+                    },
+                )?,
             ),
             PredictorKind::Extrapolate => match extrapolation {
                 Some(e) => Box::new(e.clone()),
@@ -849,7 +859,7 @@ impl LawSpec {
                         period_s: self.period_s,
                     },
                 };
-                let model = MotionModel::new(kind, self.forgetting).map_err(|e| {
+                let motion = MotionModel::new(kind, self.forgetting).map_err(|e| {
                     err(
                         "predictor",
                         format!("\"{}\"", self.predictor),
@@ -858,12 +868,17 @@ impl LawSpec {
                 })?;
                 if self.supervise {
                     let fallback =
-                        Extrapolate::linear(self.latency(), cycle, self.n_d).map_err(|e| {
-                            err("latency_cycles", self.latency().to_string(), e.to_string())
-                        })?;
-                    Box::new(Supervised::new(model, fallback, self.n_d))
+                        Extrapolate::linear(self.latency(sim, model.sensor), cycle, self.n_d)
+                            .map_err(|e| {
+                                err(
+                                    "latency_cycles",
+                                    self.latency(sim, model.sensor).to_string(),
+                                    e.to_string(),
+                                )
+                            })?;
+                    Box::new(Supervised::new(motion, fallback, self.n_d))
                 } else {
-                    Box::new(model)
+                    Box::new(motion)
                 }
             }
             PredictorKind::LookAhead => Box::new(LookAheadPredictor::default()),

@@ -284,7 +284,7 @@ impl LawSpec {
             observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
         Extrapolate::fit(
             &obs,
-            self.latency(),
+            self.latency(&built.sim, model.sensor),
             built.sim.plant.cycle_ns,
             self.n_p,
             self.n_d,
