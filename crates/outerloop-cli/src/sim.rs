@@ -97,6 +97,9 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
         .collect()
 }
 
+/// Fraction of saturated cycles in the last quarter above which a stable run is flagged.
+const SATURATED_NOTE: f64 = 0.1;
+
 /// Prints the summary table.
 pub fn print_table(summaries: &[Summary]) {
     println!(
@@ -117,11 +120,26 @@ pub fn print_table(summaries: &[Summary]) {
             s.rms_error_m * 1e3,
             s.max_error_m * 1e3,
             s.final_rms_error_m * 1e3,
-            s.verdict.as_str(),
+            if s.verdict == outerloop_sim::runner::Verdict::Stable
+                && s.final_saturated_fraction > SATURATED_NOTE
+            {
+                "stable/sat"
+            } else {
+                s.verdict.as_str()
+            },
             s.saturated_cycles,
             s.peak_accel_desired_m_s2,
             s.peak_accel_actual_m_s2,
             s.fault.as_deref().unwrap_or("")
+        );
+    }
+    if summaries.iter().any(|s| {
+        s.verdict == outerloop_sim::runner::Verdict::Stable
+            && s.final_saturated_fraction > SATURATED_NOTE
+    }) {
+        println!(
+            "stable/sat: the loop is stable (it forgets a disturbance and does not need the joint limits to stay bounded), but the plant saturated in over {:.0} % of the last quarter's cycles: the law asks for more than the robot can do",
+            SATURATED_NOTE * 100.0
         );
     }
 }
