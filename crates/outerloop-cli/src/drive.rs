@@ -387,21 +387,15 @@ impl DriveSetup {
         let f = &self.cfg.following;
         let (lag, what) = match (&self.prepared.inner, &f.params) {
             (Some(p), _) => (
-                p.observer,
-                "the loop model of the law's feedforward file".into(),
+                p.observer.model(),
+                "the loop model of the law's feedforward file".to_owned(),
             ),
-            (None, Some(file)) => {
-                let p = outerloop_sim::inner::InnerLoopParams::load(&self.base.join(file))
-                    .map_err(|e| anyhow::anyhow!("{}: following.params: {e}", config.display()))?;
-                (p.observer, format!("the loop model of {}", file.display()))
-            }
-            (None, None) => (
-                outerloop_sim::inner::ObserverParams {
-                    dead_time_cycles: f.dead_time_cycles,
-                    time_constant_ms: f.time_constant_ms,
-                    rms_error_rad: 0.0,
-                },
-                "the declared [following] model (identify the robot for a better one)".into(),
+            (None, params) => (
+                loop_model(config, &self.base, f, self.built.sim.plant.cycle_ns)?,
+                params.as_ref().map_or(
+                    "the declared [following] model (identify the robot for a better one)".into(),
+                    |p| format!("the loop model of {}", p.display()),
+                ),
             ),
         };
         Ok((
@@ -409,7 +403,7 @@ impl DriveSetup {
                 cycle_s,
                 dead_time_cycles: lag.dead_time_cycles,
                 filter_time_constant_s: 0.0,
-                loop_time_constant_s: lag.time_constant_ms * 1e-3,
+                loop_time_constant_s: lag.time_constant_s,
                 substeps: 1,
             },
             what,
@@ -516,10 +510,12 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
     });
     let law = outerloop::laws::ExcitationLaw::new(
         lim.max_total_deg.map(f64::to_radians),
-        robot.limits.map(|l| l.min),
-        robot.limits.map(|l| l.max),
-        speed,
-        speed.map(|v| v / lim.accel_time_s.max(1e-6)),
+        outerloop::feedforward::ExcitationLimits {
+            min: robot.limits.map(|l| l.min),
+            max: robot.limits.map(|l| l.max),
+            max_speed: speed,
+            max_accel: speed.map(|v| v / lim.accel_time_s.max(1e-6)),
+        },
         duration_s,
         2.0,
         fraction,
@@ -946,42 +942,7 @@ fn driver_settings(
     s.max_late_cycles = r.max_late_cycles;
     let f = &cfg.following;
     if f.enabled {
-        let model = match &f.params {
-            Some(p) => {
-                let p = base.join(p);
-                let params = outerloop_sim::inner::InnerLoopParams::load(&p)
-                    .map_err(|e| anyhow::anyhow!("{}: following.params: {e}", file.display()))?;
-                if (params.cycle_ms - cycle_ns as f64 * 1e-6).abs() > 1e-6 {
-                    return Err(field_err(
-                        file,
-                        "following.params",
-                        p.display(),
-                        &format!(
-                            "identified at {} ms, the drive runs at {} ms",
-                            params.cycle_ms,
-                            cycle_ns / 1_000_000
-                        ),
-                    ));
-                }
-                params.observer.model()
-            }
-            None => {
-                if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms))
-                {
-                    return Err(field_err(
-                        file,
-                        "following.time_constant_ms",
-                        f.time_constant_ms,
-                        "must be 0..=2000",
-                    ));
-                }
-                outerloop::feedforward::LagModel {
-                    dead_time_cycles: f.dead_time_cycles,
-                    time_constant_s: f.time_constant_ms * 1e-3,
-                    rms_error_rad: 0.0,
-                }
-            }
-        };
+        let model = loop_model(file, base, f, cycle_ns)?;
         if let Some(t) = f
             .tolerance_deg
             .iter()
@@ -1008,6 +969,47 @@ fn driver_settings(
         });
     }
     Ok(s)
+}
+
+/// The robot's loop model a `[following]` section gives: the observer model of its `params`
+/// file (identified at `cycle_ns`), or the declared dead time and lag.
+fn loop_model(
+    file: &Path,
+    base: &Path,
+    f: &FollowingSection,
+    cycle_ns: i64,
+) -> Result<outerloop::feedforward::LagModel> {
+    if let Some(p) = &f.params {
+        let p = base.join(p);
+        let params = outerloop_sim::inner::InnerLoopParams::load(&p)
+            .map_err(|e| anyhow::anyhow!("{}: following.params: {e}", file.display()))?;
+        if (params.cycle_ms - cycle_ns as f64 * 1e-6).abs() > 1e-6 {
+            return Err(field_err(
+                file,
+                "following.params",
+                p.display(),
+                &format!(
+                    "identified at {} ms, the drive runs at {} ms",
+                    params.cycle_ms,
+                    cycle_ns / 1_000_000
+                ),
+            ));
+        }
+        return Ok(params.observer.model());
+    }
+    if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms)) {
+        return Err(field_err(
+            file,
+            "following.time_constant_ms",
+            f.time_constant_ms,
+            "must be 0..=2000",
+        ));
+    }
+    Ok(outerloop::feedforward::LagModel {
+        dead_time_cycles: f.dead_time_cycles,
+        time_constant_s: f.time_constant_ms * 1e-3,
+        rms_error_rad: 0.0,
+    })
 }
 
 #[cfg(test)]

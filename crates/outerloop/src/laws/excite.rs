@@ -16,11 +16,8 @@ const HARMONICS: usize = 8;
 pub struct ExcitationLaw {
     /// Room around the start pose per joint, rad (the trajectory stays inside `±room`).
     room: Joints,
-    /// Joint position limits of the robot, rad.
-    min: Joints,
-    max: Joints,
-    max_speed: Joints,
-    max_accel: Joints,
+    /// The robot's joint limits and the allowed speed and acceleration.
+    limits: ExcitationLimits,
     duration_s: f64,
     f_max_hz: f64,
     fraction: f64,
@@ -32,25 +29,18 @@ pub struct ExcitationLaw {
 
 impl ExcitationLaw {
     /// A motion of `duration_s` with frequencies up to `f_max_hz`, using `fraction` of the
-    /// room, speed and acceleration given (the tightest per joint); the robot's joint limits
-    /// `min`/`max` bound the room too.
-    #[allow(clippy::too_many_arguments)]
+    /// room, speed and acceleration given (the tightest per joint); the robot's joint limits in
+    /// `limits` bound the room too.
     pub fn new(
         room: Joints,
-        min: Joints,
-        max: Joints,
-        max_speed: Joints,
-        max_accel: Joints,
+        limits: ExcitationLimits,
         duration_s: f64,
         f_max_hz: f64,
         fraction: f64,
     ) -> Self {
         ExcitationLaw {
             room,
-            min,
-            max,
-            max_speed,
-            max_accel,
+            limits,
             duration_s,
             f_max_hz,
             fraction,
@@ -69,10 +59,9 @@ impl ControlLaw for ExcitationLaw {
 
     fn reset(&mut self, q0: &Joints, t0_ns: i64) -> Result<()> {
         let limits = ExcitationLimits {
-            min: std::array::from_fn(|j| (q0[j] - self.room[j]).max(self.min[j])),
-            max: std::array::from_fn(|j| (q0[j] + self.room[j]).min(self.max[j])),
-            max_speed: self.max_speed,
-            max_accel: self.max_accel,
+            min: std::array::from_fn(|j| (q0[j] - self.room[j]).max(self.limits.min[j])),
+            max: std::array::from_fn(|j| (q0[j] + self.room[j]).min(self.limits.max[j])),
+            ..self.limits
         };
         self.excitation = Some(Excitation::new(
             q0,
@@ -113,16 +102,13 @@ mod tests {
     fn excitation_stays_in_its_room_ends_at_the_start_and_says_finished() {
         let q0 = [0.5, -1.0, 1.5, 0.0, 0.8, 0.0];
         let room = [0.2, 0.1, 0.1, 0.3, 0.3, 0.3];
-        let mut law = ExcitationLaw::new(
-            room,
-            [-3.0; DOF],
-            [3.0; DOF],
-            [1.0; DOF],
-            [5.0; DOF],
-            10.0,
-            2.0,
-            0.5,
-        );
+        let limits = ExcitationLimits {
+            min: [-3.0; DOF],
+            max: [3.0; DOF],
+            max_speed: [1.0; DOF],
+            max_accel: [5.0; DOF],
+        };
+        let mut law = ExcitationLaw::new(room, limits, 10.0, 2.0, 0.5);
         law.reset(&q0, 1_000).unwrap();
         let mut out = CycleOutput::default();
         let (mut moved, mut prev) = (0.0f64, q0);
