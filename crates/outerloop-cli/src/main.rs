@@ -16,6 +16,7 @@ use serde::Serialize;
 mod drive;
 mod plot;
 mod sim;
+mod suite;
 
 #[derive(Parser)]
 #[command(
@@ -93,6 +94,18 @@ enum Command {
         /// Output folder (default: `out/<scenario name>-sweep`).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// The accuracy suite: scenario families (shape, speed, delay, noise, loss and jitter,
+    /// cycle), each law on an instance nothing was fitted or tuned on; writes suite.md,
+    /// suite.csv, suite.json and suite.png/svg (R1 = recommended law / PD tuned on the
+    /// evaluated instance, R2 = recommended / oracle) and checks the goals.
+    Suite {
+        /// Output folder.
+        #[arg(long, default_value = "out/suite")]
+        out: PathBuf,
+        /// Only these families (comma-separated names; default: all).
+        #[arg(long, value_delimiter = ',')]
+        families: Option<Vec<String>>,
     },
     /// Closed-loop poles (eq. 14) of a textbook loop (one sample per cycle, hold, no feedforward)
     /// on a position-loop model, per sensing delay. For a law as built — its sensor period,
@@ -288,6 +301,7 @@ fn run(cli: Cli) -> Result<()> {
             });
             sim::sweep(&scenario, &params, &out)
         }
+        Command::Suite { out, families } => suite::run(&out, families.as_deref()),
         Command::Stability(a) => sim::stability(&a),
         Command::Excite {
             drive: Some(config),

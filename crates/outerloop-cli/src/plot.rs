@@ -246,3 +246,134 @@ fn panel<DB: DrawingBackend>(
         .label_font(("sans-serif", 15))
         .draw()
 }
+
+/// One ratio per family (`NaN` or infinite: not drawn).
+pub struct Ratios {
+    /// Label in the legend.
+    pub label: String,
+    /// Value per family, in the order of the families.
+    pub values: Vec<f64>,
+}
+
+/// Writes `stem.png` and `stem.svg` in `dir`: ratios per family on a log axis, markers joined
+/// by lines, with a black line at 1 and grey dashed lines at `goals`.
+pub fn write_ratios(
+    dir: &Path,
+    stem: &str,
+    title: &str,
+    families: &[String],
+    ratios: &[Ratios],
+    goals: &[f64],
+) -> Result<()> {
+    register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow!("bundled font could not be loaded"))?;
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = BitMapBackend::new(&png, (1500, 600)).into_drawing_area();
+        draw_ratios(&root, title, families, ratios, goals)
+            .with_context(|| png.display().to_string())?;
+        root.present()
+            .map_err(|e| anyhow!("{}: {e}", png.display()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (1500, 600)).into_drawing_area();
+        draw_ratios(&root, title, families, ratios, goals)
+            .with_context(|| svg.display().to_string())?;
+        root.present()
+            .map_err(|e| anyhow!("{}: {e}", svg.display()))?;
+    }
+    Ok(())
+}
+
+fn draw_ratios<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    families: &[String],
+    ratios: &[Ratios],
+    goals: &[f64],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let finite: Vec<f64> = ratios
+        .iter()
+        .flat_map(|r| r.values.iter().copied())
+        .chain(goals.iter().copied())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    let lo = finite.iter().copied().fold(1.0, f64::min) / 1.3;
+    // Room above the points for the legend.
+    let hi = finite.iter().copied().fold(1.0, f64::max) * 6.0;
+    let n = families.len().max(1);
+    let mut chart = ChartBuilder::on(root)
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .caption(title, ("sans-serif", 22))
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), (lo..hi).log_scale())
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
+                families.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .x_label_style(("sans-serif", 12))
+        .y_desc("ratio of RMS errors")
+        .label_style(("sans-serif", 15))
+        .disable_x_mesh()
+        .draw()
+        .map_err(err)?;
+    let x_max = n as f64 - 0.5;
+    chart
+        .draw_series(LineSeries::new(
+            [(-0.5, 1.0), (x_max, 1.0)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(err)?;
+    for &g in goals {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(-0.5, g), (x_max, g)],
+                6,
+                4,
+                RGBColor(150, 150, 150).stroke_width(1),
+            ))
+            .map_err(err)?;
+    }
+    for (i, r) in ratios.iter().enumerate() {
+        let c = colour(i);
+        let pts: Vec<(f64, f64)> = r
+            .values
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.is_finite() && **v > 0.0)
+            .map(|(j, v)| (j as f64, *v))
+            .collect();
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.filled())))
+            .map_err(err)?
+            .label(r.label.clone())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+        chart
+            .draw_series(LineSeries::new(pts, c.mix(0.4).stroke_width(1)))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}

@@ -30,6 +30,21 @@ enum ContourKind {
     },
     /// Samples `(φ_i, r_i)` sorted by angle within one turn, Catmull-Rom interpolated.
     Table { angle: Vec<f64>, radius: Vec<f64> },
+    /// Samples `(φ_i, r_i)` sorted by angle, linear between them (corners and steps).
+    Polyline { angle: Vec<f64>, radius: Vec<f64> },
+}
+
+/// Shapes with corners: a triangle wave or steps around the mean radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cornered {
+    /// A triangle wave of `amplitude_m` with one wavelength, log-uniform in the band.
+    Triangle,
+    /// Steps of `step_m` (up or down, bounded by `amplitude_m`), spaced log-uniform in the band
+    /// of wavelengths; each rises over 1 mm of arc.
+    Steps {
+        /// Height of each step, m.
+        step_m: f64,
+    },
 }
 
 /// Parameters of a generated contour.
@@ -92,6 +107,53 @@ impl Contour {
         c
     }
 
+    /// A contour with corners (see [`Cornered`]) over one turn, deterministic for `rng`'s seed;
+    /// uses the radius, height, amplitude and band of `p`.
+    pub fn cornered(p: &ContourParams, shape: Cornered, rng: &mut SimRng) -> Self {
+        let r0 = p.radius_m;
+        let arc = |s: f64| s / r0; // arc length at the mean radius → angle
+        let (lo, hi) = (p.min_wavelength_m.ln(), p.max_wavelength_m.ln());
+        let (mut angle, mut radius) = (Vec::new(), Vec::new());
+        match shape {
+            Cornered::Triangle => {
+                let lambda = rng.uniform(lo, hi).exp();
+                let mut s = -std::f64::consts::PI * r0 - rng.uniform(0.0, lambda);
+                let mut up = rng.uniform(0.0, 1.0) < 0.5;
+                while arc(s) < std::f64::consts::PI + arc(lambda) {
+                    angle.push(arc(s));
+                    radius.push(r0 + if up { p.amplitude_m } else { -p.amplitude_m });
+                    up = !up;
+                    s += 0.5 * lambda;
+                }
+            }
+            Cornered::Steps { step_m } => {
+                let rise = 0.001;
+                let mut s = -std::f64::consts::PI * r0;
+                let mut level = 0.0f64;
+                angle.push(arc(s));
+                radius.push(r0);
+                while arc(s) < std::f64::consts::PI {
+                    s += rng.uniform(lo, hi).exp();
+                    angle.push(arc(s));
+                    radius.push(r0 + level);
+                    let up = rng.uniform(0.0, 1.0) < 0.5;
+                    let next = level + if up { step_m } else { -step_m };
+                    level = if next.abs() > p.amplitude_m + 1e-12 {
+                        level - next.signum() * step_m
+                    } else {
+                        next
+                    };
+                    angle.push(arc(s + rise));
+                    radius.push(r0 + level);
+                }
+            }
+        }
+        Contour {
+            z_m: p.z_m,
+            kind: ContourKind::Polyline { angle, radius },
+        }
+    }
+
     /// A straight line (in the table plane) expressed as a contour: `r(φ) = d / cos(φ − φ_n)`,
     /// the line at distance `d` from the base axis with normal direction `φ_n`. Valid for
     /// `|φ − φ_n| < 90°`.
@@ -129,6 +191,7 @@ impl Contour {
                     .sum::<f64>()
             }
             ContourKind::Table { angle, radius } => catmull_rom(angle, radius, phi),
+            ContourKind::Polyline { angle, radius } => polyline(angle, radius, phi),
         }
     }
 
@@ -152,18 +215,35 @@ impl Contour {
     }
 }
 
-fn catmull_rom(x: &[f64], y: &[f64], t: f64) -> f64 {
+/// The interval `[x[i], x[i+1]]` holding `t`, or the value outside the samples (the end
+/// values held; NaN without samples).
+fn bracket(x: &[f64], y: &[f64], t: f64) -> Result<usize, f64> {
     let n = x.len();
     if n == 0 {
-        return f64::NAN;
+        return Err(f64::NAN);
     }
     if n == 1 || t <= x[0] {
-        return y[0];
+        return Err(y[0]);
     }
     if t >= x[n - 1] {
-        return y[n - 1];
+        return Err(y[n - 1]);
     }
-    let i = x.partition_point(|&v| v <= t) - 1;
+    Ok(x.partition_point(|&v| v <= t) - 1)
+}
+
+fn polyline(x: &[f64], y: &[f64], t: f64) -> f64 {
+    match bracket(x, y, t) {
+        Ok(i) => y[i] + (t - x[i]) / (x[i + 1] - x[i]) * (y[i + 1] - y[i]),
+        Err(v) => v,
+    }
+}
+
+fn catmull_rom(x: &[f64], y: &[f64], t: f64) -> f64 {
+    let i = match bracket(x, y, t) {
+        Ok(i) => i,
+        Err(v) => return v,
+    };
+    let n = x.len();
     let (x1, x2) = (x[i], x[i + 1]);
     let (y1, y2) = (y[i], y[i + 1]);
     // Tangents from neighbours (one-sided at the ends), scaled to the interval.
@@ -411,6 +491,49 @@ mod tests {
         rough.max_wavelength_m = 0.1;
         let r = Contour::generate(&rough, &mut SimRng::new(7, 2));
         assert!(r.max_slope(-1.0, 1.0) > a.max_slope(-1.0, 1.0));
+    }
+
+    #[test]
+    fn cornered_contours_have_their_corners_and_steps() {
+        let p = ContourParams {
+            amplitude_m: 0.02,
+            min_wavelength_m: 0.4,
+            max_wavelength_m: 1.2,
+            ..params()
+        };
+        let tri = Contour::cornered(&p, Cornered::Triangle, &mut SimRng::new(3, 2));
+        let r: Vec<f64> = (0..4000)
+            .map(|i| tri.radius(-1.0 + i as f64 * 5e-4) - 1.0)
+            .collect();
+        let peak = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!((peak - 0.02).abs() < 1e-4, "triangle peak {peak}");
+        // Piecewise linear: second differences vanish except at a few corners.
+        let bends = r
+            .windows(3)
+            .filter(|w| (w[0] - 2.0 * w[1] + w[2]).abs() > 1e-9)
+            .count();
+        assert!((2..40).contains(&bends), "{bends} bends");
+        let steps = Contour::cornered(
+            &p,
+            Cornered::Steps { step_m: 0.016 },
+            &mut SimRng::new(3, 2),
+        );
+        let r: Vec<f64> = (0..4000)
+            .map(|i| steps.radius(-1.0 + i as f64 * 5e-4) - 1.0)
+            .collect();
+        assert!(r.iter().all(|v| v.abs() <= 0.02 + 1e-12));
+        let jumps: Vec<f64> = r
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .filter(|d| d.abs() > 1e-6)
+            .collect();
+        assert!(!jumps.is_empty() && jumps.iter().all(|d| d.abs() <= 0.016 + 1e-9));
+        let other = Contour::cornered(
+            &p,
+            Cornered::Steps { step_m: 0.016 },
+            &mut SimRng::new(4, 2),
+        );
+        assert_ne!(steps, other, "another seed is another instance");
     }
 
     #[test]

@@ -112,6 +112,12 @@ pub enum PredictorKind {
     Oscillation,
     /// Sensors that see ahead (Sect. IV-C).
     LookAhead,
+    /// The recommended causal predictor: a bank of Kalman predictors (hold, smoothing, first-
+    /// and second-order extrapolation over decades of noise density, aware of the sensor's
+    /// declared noise) from which the data choose online, each judged by its error at the
+    /// measured capture-to-use delay; no latency or horizon to set
+    /// ([`outerloop::predict::Kalman::bank`], [`outerloop::predict::Supervised`]).
+    Adaptive,
 }
 
 /// `source`: where the desired-pose law takes the pose at the sensing instant from.
@@ -174,7 +180,7 @@ names!(LawKind { Pd => "pd", Desired => "desired", Reference => "reference" });
 names!(PredictorKind {
     Hold => "hold", Linear => "linear", Extrapolate => "extrapolate",
     ReferencePath => "reference-path", Conveyor => "conveyor", Parabola => "parabola",
-    Oscillation => "oscillation", LookAhead => "look-ahead",
+    Oscillation => "oscillation", LookAhead => "look-ahead", Adaptive => "adaptive",
 });
 names!(SourceKind {
     Measured => "measured", IgnoreStamp => "ignore-stamp", Commanded => "commanded",
@@ -220,14 +226,17 @@ pub struct LawSpec {
     /// Observer: lag, ms.
     pub observer_time_constant_ms: f64,
     /// Desired law: `hold`, `linear`, `extrapolate` (eq. 19 fitted offline), `reference-path`
-    /// (eq. 20 with the true path), `conveyor`, `parabola`, `oscillation`, `look-ahead`.
+    /// (eq. 20 with the true path), `conveyor`, `parabola`, `oscillation`, `look-ahead`,
+    /// `adaptive` (the recommended causal predictor: Kalman predictors and eq. 19 adapted
+    /// online, chosen by the data).
     pub predictor: PredictorKind,
     /// Future cycles computed each cycle.
     pub n_d: usize,
     /// Eq. 19: past values.
     pub n_p: usize,
-    /// Eq. 19 and linear: grid latency, cycles (omit: 4, or the latency a `predictor_file` was
-    /// fitted at; given with a file, it must agree with it).
+    /// Eq. 19, linear and adaptive (its online eq. 19): grid latency, cycles (omit: derived
+    /// from the sensor's timing, or the latency a `predictor_file` was fitted at; given with a
+    /// file, it must agree with it).
     pub latency_cycles: Option<usize>,
     /// Eq. 19: contour seed of the test path it is fitted on.
     pub fit_contour_seed: u64,
@@ -348,6 +357,18 @@ fn noise_variance(sim: &Simulation, i: usize) -> [f64; 3] {
     [sd * sd; 3]
 }
 
+/// Declared measurement variance of the object coordinates the law derives from sensor
+/// `model.sensor`, m² per component: the camera's noise, or a force sensor's noise through its
+/// compliance (floored at (1 µm)²).
+fn object_noise_variance(sim: &Simulation, model: &SensorModel) -> [f64; 3] {
+    let sd = sim.sensors[model.sensor].noise_std();
+    std::array::from_fn(|c| {
+        let c_m_per_n = model.compliance_m_per_n[c];
+        let m = if c_m_per_n > 0.0 { sd * c_m_per_n } else { sd };
+        m.max(1e-6).powi(2)
+    })
+}
+
 /// The sensor model of sensor `i` measuring the counted `components` (the first three).
 pub fn sensor_model_of(sim: &Simulation, i: usize, c: &[bool; 6]) -> SensorModel {
     let mut m = SensorModel::position(i, *sim.sensors[i].mount(), [c[0], c[1], c[2]]);
@@ -417,7 +438,10 @@ impl LawSpec {
         if self.kind == LawKind::Desired {
             let extrapolating = matches!(
                 self.predictor,
-                PredictorKind::Extrapolate | PredictorKind::Linear
+                PredictorKind::Extrapolate
+                    | PredictorKind::Linear
+                    | PredictorKind::Adaptive
+                    | PredictorKind::LookAhead
             );
             let fitted = self.predictor == PredictorKind::Extrapolate;
             let built_in_fit = fitted && self.predictor_file.is_none();
@@ -427,7 +451,7 @@ impl LawSpec {
                 ("observer_dead_time_cycles", self.observer_dead_time_cycles != d.observer_dead_time_cycles && self.source != SourceKind::Observer, self.observer_dead_time_cycles.to_string(), needs("source = \"observer\"")),
                 ("observer_time_constant_ms", self.observer_time_constant_ms != d.observer_time_constant_ms && self.source != SourceKind::Observer, self.observer_time_constant_ms.to_string(), needs("source = \"observer\"")),
                 ("n_p", self.n_p != d.n_p && !fitted, self.n_p.to_string(), needs("predictor = \"extrapolate\"")),
-                ("latency_cycles", self.latency_cycles.is_some() && !extrapolating && !self.supervise, format!("{:?}", self.latency_cycles), needs("predictor = \"extrapolate\" or \"linear\", or a supervised motion model")),
+                ("latency_cycles", self.latency_cycles.is_some() && !extrapolating && !self.supervise, format!("{:?}", self.latency_cycles), needs("predictor = \"extrapolate\", \"linear\", \"adaptive\" or \"look-ahead\" (its fallback), or a supervised motion model")),
                 ("predictor_file", self.predictor_file.is_some() && !fitted, format!("{:?}", self.predictor_file), needs("predictor = \"extrapolate\"")),
                 ("fit_contour_seed", self.fit_contour_seed != d.fit_contour_seed && !built_in_fit, self.fit_contour_seed.to_string(), needs("the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)")),
                 ("fit_duration_s", self.fit_duration_s != d.fit_duration_s && !built_in_fit, self.fit_duration_s.to_string(), needs("the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)")),
@@ -821,6 +845,22 @@ impl LawSpec {
             reason,
         };
         let cycle = sim.plant.cycle_ns;
+        let adaptive = || {
+            outerloop::predict::adaptive(
+                object_noise_variance(sim, model),
+                model.measured,
+                self.latency(sim, model.sensor),
+                cycle,
+                self.n_d,
+            )
+            .map_err(|e| {
+                err(
+                    "predictor",
+                    format!("\"{}\"", self.predictor),
+                    e.to_string(),
+                )
+            })
+        };
         Ok(match self.predictor {
             PredictorKind::Hold => Box::new(Hold::default()),
             PredictorKind::Linear => Box::new(
@@ -876,12 +916,19 @@ impl LawSpec {
                                     e.to_string(),
                                 )
                             })?;
-                    Box::new(Supervised::new(motion, fallback, self.n_d))
+                    Box::new(
+                        Supervised::new(vec![Box::new(fallback), Box::new(motion)])
+                            .map_err(|e| err("supervise", "true".into(), e.to_string()))?,
+                    )
                 } else {
                     Box::new(motion)
                 }
             }
-            PredictorKind::LookAhead => Box::new(LookAheadPredictor::default()),
+            // Beyond the rows, or with none ahead, the recommended causal predictor.
+            PredictorKind::LookAhead => {
+                Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
+            }
+            PredictorKind::Adaptive => Box::new(adaptive()?),
         })
     }
 }

@@ -16,4 +16,5 @@ pub mod rng;
 pub mod runner;
 pub mod scenario;
 pub mod sensor;
+pub mod suite;
 pub mod time;

@@ -219,12 +219,6 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<Extrapolate, ScenarioError> {
-        let err = |f: &str, v: String, reason: String| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason,
-        };
         // The test path must be another instance than the one evaluated: a generated contour
         // of several components with another seed. Anything else would fit on the evaluated
         // path itself.
@@ -236,8 +230,14 @@ impl LawSpec {
             ))
         } else if env.csv.is_some() {
             Some("a CSV contour has no other instance to fit on".to_owned())
-        } else if env.components < 2 {
-            Some("another seed only shifts the phase of a one-component contour".to_owned())
+        } else if env.shape == "harmonics"
+            && env.components < 2
+            && env.min_wavelength_m == env.max_wavelength_m
+        {
+            Some(
+                "another seed only shifts the phase of a one-component contour of one wavelength"
+                    .to_owned(),
+            )
         } else if env.contour_seed.unwrap_or(scenario.seed) == self.fit_contour_seed {
             Some(format!(
                 "fit_contour_seed {} is the evaluated contour's own seed",
@@ -247,17 +247,39 @@ impl LawSpec {
             None
         };
         if let Some(why) = in_sample {
-            return Err(err(
-                "predictor",
-                "\"extrapolate\"".into(),
-                format!(
+            return Err(ScenarioError {
+                file: file.to_owned(),
+                field: format!("{field}.predictor"),
+                value: "\"extrapolate\"".into(),
+                reason: format!(
                     "the built-in eq. 19 fit would fit on the evaluated path ({why}): fit on another run with `outerloop fit-predictor` and give predictor_file"
                 ),
-            ));
+            });
         }
         let mut test = scenario.clone();
         test.environment.contour_seed = Some(self.fit_contour_seed);
         test.duration_s = self.fit_duration_s;
+        self.fit_extrapolation_on(&test, model, file, field)
+    }
+
+    /// Eq. 19 fitted on the run of `test` as it is (no check that it is another path than the
+    /// one evaluated: the accuracy suite's in-sample floor uses this on purpose): eq. 6 + hold
+    /// runs on it, the object observations are recomputed from its log, and `K_e` is fitted by
+    /// least squares at this law's latency, `n_p`, `n_d` and ridge.
+    pub fn fit_extrapolation_on(
+        &self,
+        test: &Scenario,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<Extrapolate, ScenarioError> {
+        let err = |f: &str, v: String, reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason,
+        };
+        let mut test = test.clone();
         test.metrics.probe = false;
         let built = test.build(file)?;
         // Eq. 6 + hold, the safe first run; a robot that reports no actual pose runs it with
@@ -272,7 +294,7 @@ impl LawSpec {
         let mut fit_law = LawSpec {
             kind: LawKind::Desired,
             predictor: PredictorKind::Hold,
-            ..if scenario.plant.reports_actual {
+            ..if test.plant.reports_actual {
                 LawSpec::default()
             } else {
                 own

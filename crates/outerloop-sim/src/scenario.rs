@@ -15,7 +15,9 @@ use outerloop::reference::{ArcSweep, ArcSweepParams, Fixed, Reference};
 use outerloop::{Pose, Vec6};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{Contour, ContourParams, Environment, MAX_SPEED_CHANGES, Motion, WallSide};
+use crate::env::{
+    Contour, ContourParams, Cornered, Environment, MAX_SPEED_CHANGES, Motion, WallSide,
+};
 use crate::laws::{LawSpec, ScenarioReference};
 use crate::plant::{MAX_DEAD_TIME, MAX_SUBSTEPS, PlantConfig};
 use crate::rng::{SimRng, stream};
@@ -158,6 +160,14 @@ pub struct EnvironmentSpec {
     pub smoothness: f64,
     /// Contour: number of sinusoids.
     pub components: usize,
+    /// Contour: `harmonics` (sinusoids in the band of wavelengths), `triangle` (a triangle wave
+    /// of `amplitude_m`, one wavelength from the band), `steps` (steps of `step_m` within
+    /// ±`amplitude_m`, spaced by lengths from the band) or `line` (a straight line at distance
+    /// `radius_m` whose normal lies within ±3° of the base x axis); each drawn from
+    /// `contour_seed`.
+    pub shape: String,
+    /// Contour `steps`: height of a step, m.
+    pub step_m: f64,
     /// Contour: seed of the shape (default: the scenario seed).
     pub contour_seed: Option<u64>,
     /// Contour: CSV file of `angle_rad,radius_m` rows instead of a generated shape (relative
@@ -199,6 +209,8 @@ impl Default for EnvironmentSpec {
             max_wavelength_m: 3.0,
             smoothness: 1.0,
             components: 6,
+            shape: "harmonics".into(),
+            step_m: 0.016,
             contour_seed: None,
             csv: None,
             wall: "none".into(),
@@ -804,7 +816,29 @@ impl Scenario {
                             components: e.components,
                         };
                         let seed = e.contour_seed.unwrap_or(self.seed);
-                        Contour::generate(&params, &mut SimRng::new(seed, stream::CONTOUR))
+                        let mut rng = SimRng::new(seed, stream::CONTOUR);
+                        match e.shape.as_str() {
+                            "harmonics" => Contour::generate(&params, &mut rng),
+                            "triangle" => Contour::cornered(&params, Cornered::Triangle, &mut rng),
+                            "steps" => Contour::cornered(
+                                &params,
+                                Cornered::Steps {
+                                    step_m: c.positive("environment.step_m", e.step_m)?,
+                                },
+                                &mut rng,
+                            ),
+                            "line" => {
+                                let normal = rng.uniform(-3.0, 3.0).to_radians();
+                                Contour::straight(radius_m, normal, params.z_m, 1.2)
+                            }
+                            other => {
+                                return Err(c.err(
+                                    "environment.shape",
+                                    format!("\"{other}\""),
+                                    "use harmonics, triangle, steps or line",
+                                ));
+                            }
+                        }
                     }
                 };
                 let wall = match e.wall.as_str() {

@@ -522,3 +522,21 @@ fn a_supervised_motion_model_notices_when_it_is_wrong() {
         "{sup:?} vs {linear:?}"
     );
 }
+
+/// Sect. IV-C on the Fig. 5 cell: rows 10–40 mm ahead of and behind the camera centre beat the
+/// best causal law without look-ahead, and rows on one side only still do through the
+/// reversals of the back-and-forth path (behind the tool, the adaptive predictor takes over
+/// instead of holding the last row).
+#[test]
+fn look_ahead_rows_help_in_both_directions_of_travel() {
+    let s = run("lookahead.toml", 14.0);
+    for x in &s {
+        assert!(x.stable, "{x:?}");
+    }
+    let (eq19, adaptive) = (get(&s, "eq19+ff"), get(&s, "adaptive+ff"));
+    let (both, ahead) = (get(&s, "look-ahead+ff"), get(&s, "ahead-only+ff"));
+    let best = eq19.rms_error_m.min(adaptive.rms_error_m);
+    assert!(both.rms_error_m < 0.7 * best, "{both:?} vs {best:e}");
+    assert!(ahead.rms_error_m < best, "{ahead:?} vs {best:e}");
+    assert!(get(&s, "eq20+ff").rms_error_m < both.rms_error_m);
+}

@@ -337,13 +337,27 @@ fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
     };
     let mut s = Scenario::paper_cable();
     s.duration_s = 3.0;
-    // One component: another seed only shifts the phase.
+    // One component of one wavelength: another seed only shifts the phase.
     s.environment.components = 1;
+    (
+        s.environment.min_wavelength_m,
+        s.environment.max_wavelength_m,
+    ) = (1.0, 1.0);
     let e = try_build(&s, &eq19, "a.toml").unwrap_err();
     assert!(
         e.contains("one-component") && e.contains("predictor_file"),
         "{e}"
     );
+    // In a band of wavelengths another seed draws another wavelength: a new instance.
+    (
+        s.environment.min_wavelength_m,
+        s.environment.max_wavelength_m,
+    ) = (0.4, 1.2);
+    assert!(try_build(&s, &eq19, "a.toml").is_ok());
+    (
+        s.environment.min_wavelength_m,
+        s.environment.max_wavelength_m,
+    ) = (0.3, 3.0);
     // The fit seed equal to the contour's own seed.
     s.environment.components = 6;
     s.environment.contour_seed = Some(1000);

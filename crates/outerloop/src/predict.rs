@@ -121,6 +121,14 @@ impl Track {
         self.len += 1;
     }
 
+    /// The regular grid back from `base`: `out[j]` = the coordinates at `base − j·step`
+    /// (zeros when empty).
+    pub fn grid(&self, base: i64, step: i64, out: &mut [Coords]) {
+        for (j, g) in out.iter_mut().enumerate() {
+            *g = self.at(base - j as i64 * step).unwrap_or([0.0; 3]);
+        }
+    }
+
     /// Newest observation.
     pub fn newest(&self) -> Option<(i64, Coords)> {
         (self.len > 0).then(|| (self.t[self.len - 1], self.o[self.len - 1]))
@@ -148,6 +156,28 @@ impl Track {
 /// Most past values `n_p` of [`Extrapolate`].
 pub const MAX_NP: usize = 16;
 
+fn check_n_p(n_p: usize) -> Result<()> {
+    if n_p == 0 || n_p > MAX_NP {
+        return Err(Error::InvalidValue {
+            field: "n_p",
+            value: n_p as f64,
+            reason: "must be in 1..=16",
+        });
+    }
+    Ok(())
+}
+
+fn check_forgetting(forgetting: f64) -> Result<()> {
+    if !(forgetting > 0.0 && forgetting <= 1.0) {
+        return Err(Error::InvalidValue {
+            field: "forgetting",
+            value: forgetting,
+            reason: "must be in (0, 1]",
+        });
+    }
+    Ok(())
+}
+
 /// Eq. (19) on a regular grid at a fixed latency (see the module docs).
 #[derive(Debug, Clone)]
 pub struct Extrapolate {
@@ -169,13 +199,7 @@ impl Extrapolate {
         n_p: usize,
         k: Vec<[[f64; 3]; MAX_NP]>,
     ) -> Result<Self> {
-        if n_p == 0 || n_p > MAX_NP {
-            return Err(Error::InvalidValue {
-                field: "n_p",
-                value: n_p as f64,
-                reason: "must be in 1..=16",
-            });
-        }
+        check_n_p(n_p)?;
         if cycle_ns <= 0 {
             return Err(Error::InvalidValue {
                 field: "cycle_ns",
@@ -315,12 +339,8 @@ impl Predictor for Extrapolate {
             return false;
         }
         let base = t0 - self.latency_cycles as i64 * self.cycle_ns;
-        for j in 0..=self.n_p {
-            self.grid[j] = self
-                .track
-                .at(base - j as i64 * self.cycle_ns)
-                .unwrap_or([0.0; 3]);
-        }
+        self.track
+            .grid(base, self.cycle_ns, &mut self.grid[..=self.n_p]);
         let g0 = self.grid[0];
         let last = self.k.len() - 1;
         for (i, o) in out.iter_mut().enumerate() {
@@ -336,6 +356,211 @@ impl Predictor for Extrapolate {
         true
     }
 }
+
+/// Eq. (19) with its coefficients adapted online: recursive least squares with exponential
+/// forgetting, started from linear extrapolation as the prior, on the same grid as
+/// [`Extrapolate`] (latency `L`, `n_p` past values). Every cycle, the newest grid value is the
+/// target of the regressions of `h = L`, `L + n_d/2` and `L + n_d` cycles ago (the horizons of
+/// `x̂_o(k)`, `x̂_o(k + n_d/2)` and `x̂_o(k + n_d)`); the predictions of the horizons between are
+/// interpolated quadratically (the coefficients themselves are not smooth in the horizon: the
+/// regressors of a smooth motion are nearly collinear).
+/// A component whose regressors stay zero (not measured) keeps its prior. Allocation-free
+/// after construction.
+#[derive(Debug, Clone)]
+pub struct OnlineExtrapolate {
+    measured: [bool; 3],
+    latency_cycles: usize,
+    cycle_ns: i64,
+    n_p: usize,
+    n_d: usize,
+    forgetting: f64,
+    track: Track,
+    /// `theta[node][c][m]`: coefficients for the horizon `L + i_node` (see [`Self::node`]).
+    theta: [[[f64; MAX_NP]; 3]; NODES],
+    p: Box<[[[[f64; MAX_NP]; MAX_NP]; 3]; NODES]>,
+    grid: [Coords; MAX_NP + 1],
+    last_t: Option<i64>,
+}
+
+impl OnlineExtrapolate {
+    /// Prior variance of each coefficient: nearly uninformative. The regressors of a smooth
+    /// motion are nearly collinear, and the long horizons need large coefficients along those
+    /// directions; a tighter prior (1e4) shrank them and left 0.41 mm where the batch fit gets
+    /// 0.07 mm (test `online_eq19_learns_what_a_fit_on_the_same_motion_finds`).
+    const PRIOR: f64 = 1e10;
+
+    /// An adaptive eq. 19 of the `measured` components (the others are held) at grid latency
+    /// `latency_cycles`, with `n_p` past values, horizons up to `n_d`, forgetting factor
+    /// `forgetting` per cycle.
+    pub fn new(
+        measured: [bool; 3],
+        latency_cycles: usize,
+        cycle_ns: i64,
+        n_p: usize,
+        n_d: usize,
+        forgetting: f64,
+    ) -> Result<Self> {
+        // The same checks as the fixed eq. 19.
+        Extrapolate::linear(latency_cycles, cycle_ns, 0)?;
+        check_n_p(n_p)?;
+        check_forgetting(forgetting)?;
+        let mut e = OnlineExtrapolate {
+            measured,
+            latency_cycles,
+            cycle_ns,
+            n_p,
+            n_d,
+            forgetting,
+            track: Track::new(256),
+            theta: [[[0.0; MAX_NP]; 3]; NODES],
+            p: Box::new([[[[0.0; MAX_NP]; MAX_NP]; 3]; NODES]),
+            grid: [[0.0; 3]; MAX_NP + 1],
+            last_t: None,
+        };
+        e.reset();
+        Ok(e)
+    }
+
+    /// Horizon index `i` of node `node`: 0, `n_d/2`, `n_d`.
+    fn node(&self, node: usize) -> f64 {
+        node as f64 * self.n_d as f64 / (NODES - 1) as f64
+    }
+
+    fn horizon(&self, node: usize) -> i64 {
+        self.latency_cycles as i64 + self.node(node).round() as i64
+    }
+
+    /// The current coefficients `[node][component][past value]` of the horizons `L`,
+    /// `L + n_d/2` and `L + n_d`.
+    pub fn coefficients(&self) -> &[[[f64; MAX_NP]; 3]; NODES] {
+        &self.theta
+    }
+
+    /// One RLS step of horizon node `end` on the grid ending at `t` (the newest grid instant).
+    fn learn(&mut self, end: usize, t: i64) {
+        let h = self.horizon(end);
+        let n = self.n_p;
+        let base = t - h * self.cycle_ns;
+        let Some(y_now) = self.track.at(t) else {
+            return;
+        };
+        let Some(g0) = self.track.at(base) else {
+            return;
+        };
+        let mut past = [[0.0; 3]; MAX_NP];
+        for (m, pm) in past.iter_mut().enumerate().take(n) {
+            *pm = self
+                .track
+                .at(base - (m as i64 + 1) * self.cycle_ns)
+                .unwrap_or(g0);
+        }
+        for c in (0..3).filter(|&c| self.measured[c]) {
+            let mut x = [0.0; MAX_NP];
+            for m in 0..n {
+                x[m] = g0[c] - past[m][c];
+            }
+            if x[..n].iter().all(|v| *v == 0.0) {
+                continue;
+            }
+            let y = y_now[c] - g0[c];
+            let p = &mut self.p[end][c];
+            let theta = &mut self.theta[end][c];
+            let mut px = [0.0; MAX_NP];
+            for r in 0..n {
+                px[r] = (0..n).map(|s| p[r][s] * x[s]).sum();
+            }
+            let denom = self.forgetting + (0..n).map(|r| x[r] * px[r]).sum::<f64>();
+            let err = y - (0..n).map(|r| x[r] * theta[r]).sum::<f64>();
+            for r in 0..n {
+                theta[r] += px[r] / denom * err;
+            }
+            // Forget only while the covariance stays within the prior (no wind-up when the
+            // regressors carry no information).
+            let trace: f64 = (0..n).map(|r| p[r][r]).sum();
+            let lambda = if trace < n as f64 * Self::PRIOR {
+                self.forgetting
+            } else {
+                1.0
+            };
+            for r in 0..n {
+                for s in 0..n {
+                    p[r][s] = (p[r][s] - px[r] * px[s] / denom) / lambda;
+                }
+            }
+        }
+    }
+}
+
+impl Predictor for OnlineExtrapolate {
+    fn name(&self) -> &str {
+        "online-eq19"
+    }
+    fn reset(&mut self) {
+        self.track.clear();
+        self.last_t = None;
+        for end in 0..NODES {
+            let h = self.horizon(end) as f64;
+            for c in 0..3 {
+                self.theta[end][c] = [0.0; MAX_NP];
+                self.theta[end][c][0] = h;
+                self.p[end][c] = [[0.0; MAX_NP]; MAX_NP];
+                for m in 0..self.n_p {
+                    self.p[end][c][m][m] = Self::PRIOR;
+                }
+            }
+        }
+    }
+    fn observe(&mut self, obs: &Observation) {
+        self.track.insert(obs.t_ns, obs.o);
+    }
+    fn predict(&mut self, t0: i64, _dt: i64, out: &mut [Coords]) -> bool {
+        if self.track.is_empty() {
+            return false;
+        }
+        let base = t0 - self.latency_cycles as i64 * self.cycle_ns;
+        // Learn once per new grid instant.
+        if self.last_t.is_none_or(|t| base > t) {
+            self.last_t = Some(base);
+            for node in 0..NODES {
+                self.learn(node, base);
+            }
+        }
+        self.track
+            .grid(base, self.cycle_ns, &mut self.grid[..=self.n_p]);
+        let g0 = self.grid[0];
+        // Each node's prediction, then quadratic (Lagrange) interpolation over the horizon.
+        let mut at = [[0.0; 3]; NODES];
+        for (node, a) in at.iter_mut().enumerate() {
+            for c in 0..3 {
+                a[c] = g0[c]
+                    + (0..self.n_p)
+                        .map(|j| self.theta[node][c][j] * (g0[c] - self.grid[j + 1][c]))
+                        .sum::<f64>();
+            }
+        }
+        let x: [f64; NODES] = std::array::from_fn(|n| self.node(n));
+        for (i, o) in out.iter_mut().enumerate() {
+            if self.n_d == 0 {
+                *o = at[0];
+                continue;
+            }
+            let xi = i as f64;
+            let l: [f64; NODES] = std::array::from_fn(|a| {
+                (0..NODES)
+                    .filter(|&b| b != a)
+                    .map(|b| (xi - x[b]) / (x[a] - x[b]))
+                    .product()
+            });
+            for c in 0..3 {
+                o[c] = (0..NODES).map(|n| l[n] * at[n][c]).sum();
+            }
+        }
+        true
+    }
+}
+
+/// Horizons [`OnlineExtrapolate`] learns (`L`, `L + n_d/2`, `L + n_d`).
+const NODES: usize = 3;
 
 /// A known path shape: the expected object coordinates at any instant (eq. 20's `x_r^m`).
 pub trait KnownPath: Send {
@@ -413,13 +638,7 @@ pub struct MotionModel {
 impl MotionModel {
     /// A model with forgetting factor `λ ∈ (0, 1]` per observation (1: no forgetting).
     pub fn new(kind: MotionKind, forgetting: f64) -> Result<Self> {
-        if !(forgetting > 0.0 && forgetting <= 1.0) {
-            return Err(Error::InvalidValue {
-                field: "forgetting",
-                value: forgetting,
-                reason: "must be in (0, 1]",
-            });
-        }
+        check_forgetting(forgetting)?;
         if let MotionKind::Oscillation { period_s } = kind
             && !(period_s.is_finite() && period_s > 0.0)
         {
@@ -531,77 +750,102 @@ impl Predictor for MotionModel {
 /// Predictions of the current instant a [`Supervised`] predictor remembers, cycles.
 const SUPERVISED_RING: usize = 64;
 
-/// A model that notices when it is wrong: an a-priori [`MotionModel`] beside a fallback
-/// (linear extrapolation, [`Extrapolate`]), each judged by how well it predicted the instants
-/// the sensor later saw. Every cycle both predict; their predictions of the current instant
-/// `t_k` are remembered, and when an observation of an instant arrives each one's error there
-/// enters an exponentially weighted mean square (weight [`Supervised::WEIGHT`] per observation).
-/// The model is used while its mean square is at most the fallback's; it hands over when it
-/// exceeds [`Supervised::HAND_OVER`] times the fallback's and comes back when it is below it
-/// again. It starts on the fallback. The horizon judged is the one the law needs most: from
-/// the newest observation to the current instant, the sensing delay. Allocation-free after
-/// construction.
+/// Predictors that notice when they are wrong: candidates judged by how well each predicted the
+/// instants the sensor later saw. Every cycle every candidate predicts the current instant
+/// `t_k`; these predictions are remembered, and when an observation of an instant arrives each
+/// candidate's error there enters an exponentially weighted mean square (weight
+/// [`Supervised::WEIGHT`] per observation, or as set by [`Supervised::weighted`]). The candidate in use hands over to the best one
+/// when its mean square exceeds [`Supervised::HAND_OVER`] times the best's. It starts on the
+/// first candidate. The horizon judged is the one the law needs most: from the newest
+/// observation to the current instant, the sensing delay as it is (with its jitter and losses).
+/// Only the candidate in use predicts the whole horizon. Allocation-free after construction.
+///
+/// Two uses: an a-priori [`MotionModel`] supervised by linear extrapolation (it hands over when
+/// the motion is not what the model assumes), and `predictor = "adaptive"`, a bank of
+/// [`Kalman`] predictors ([`Kalman::bank`]) from which the data choose.
 pub struct Supervised {
-    model: MotionModel,
-    fallback: Extrapolate,
+    candidates: Vec<Box<dyn Predictor>>,
     ring_t: [i64; SUPERVISED_RING],
-    ring_m: [Coords; SUPERVISED_RING],
-    ring_f: [Coords; SUPERVISED_RING],
+    ring: Box<[[Coords; MAX_CANDIDATES]; SUPERVISED_RING]>,
     head: usize,
     len: usize,
-    ms_model: f64,
-    ms_fallback: f64,
+    ms: [f64; MAX_CANDIDATES],
     judged: usize,
-    use_model: bool,
+    current: usize,
+    judged_index: usize,
+    weight: f64,
     scratch: Vec<Coords>,
 }
 
 impl Supervised {
-    /// Weight of each new error in the mean squares.
+    /// Default weight of each new error in the mean squares.
     pub const WEIGHT: f64 = 0.1;
-    /// Ratio of mean squares at which the model hands over to the fallback.
+    /// Ratio of mean squares at which the candidate in use hands over to the best.
     pub const HAND_OVER: f64 = 1.5;
-    /// Errors judged before the model may be used.
+    /// Errors judged before another candidate may take over.
     pub const WARM_UP: usize = 10;
 
-    /// `model` supervised against `fallback`, for up to `max_horizon + 1` horizons.
-    pub fn new(model: MotionModel, fallback: Extrapolate, max_horizon: usize) -> Self {
-        Supervised {
-            model,
-            fallback,
+    /// Judges `candidates` (1 to [`MAX_CANDIDATES`], the first starts).
+    pub fn new(candidates: Vec<Box<dyn Predictor>>) -> Result<Self> {
+        if candidates.is_empty() || candidates.len() > MAX_CANDIDATES {
+            return Err(Error::InvalidValue {
+                field: "candidates",
+                value: candidates.len() as f64,
+                reason: "must be 1..=16",
+            });
+        }
+        Ok(Supervised {
+            candidates,
             ring_t: [0; SUPERVISED_RING],
-            ring_m: [[0.0; 3]; SUPERVISED_RING],
-            ring_f: [[0.0; 3]; SUPERVISED_RING],
+            ring: Box::new([[[f64::NAN; 3]; MAX_CANDIDATES]; SUPERVISED_RING]),
             head: 0,
             len: 0,
-            ms_model: 0.0,
-            ms_fallback: 0.0,
+            ms: [0.0; MAX_CANDIDATES],
             judged: 0,
-            use_model: false,
-            scratch: vec![[0.0; 3]; max_horizon + 1],
-        }
+            current: 0,
+            judged_index: 0,
+            weight: Self::WEIGHT,
+            scratch: vec![[0.0; 3]],
+        })
     }
 
-    /// Whether the model (not the fallback) predicts now.
-    pub fn using_model(&self) -> bool {
-        self.use_model
+    /// Judges the predictions of `t_k + i·T` made at cycle `k` instead of those of `t_k`
+    /// (`i = 0`): the horizon over which the commands act.
+    pub fn judged_at(mut self, i: usize) -> Self {
+        self.judged_index = i;
+        self.scratch = vec![[0.0; 3]; i + 1];
+        self
     }
 
-    /// The remembered predictions of instant `t` (linear between cycles), if `t` is covered.
-    fn remembered(&self, t: i64) -> Option<(Coords, Coords)> {
+    /// Weights each new error by `w` in (0, 1] instead of [`Supervised::WEIGHT`].
+    pub fn weighted(mut self, w: f64) -> Self {
+        self.weight = w.clamp(f64::EPSILON, 1.0);
+        self
+    }
+
+    /// The candidate in use (index into the candidates given).
+    pub fn current(&self) -> usize {
+        self.current
+    }
+
+    /// The name of the candidate in use.
+    pub fn current_name(&self) -> &str {
+        self.candidates[self.current].name()
+    }
+
+    /// Each candidate's mean square error of the current instant, m².
+    pub fn mean_squares(&self) -> &[f64] {
+        &self.ms[..self.candidates.len()]
+    }
+
+    /// The remembered entries around instant `t` and the weight of the newer, if covered.
+    fn remembered(&self, t: i64) -> Option<(usize, usize, f64)> {
         let idx = |back: usize| (self.head + SUPERVISED_RING - 1 - back) % SUPERVISED_RING;
         for back in 0..self.len.saturating_sub(1) {
             let (b, a) = (idx(back), idx(back + 1));
             let (tb, ta) = (self.ring_t[b], self.ring_t[a]);
             if ta <= t && t <= tb && tb > ta {
-                let w = (t - ta) as f64 / (tb - ta) as f64;
-                let lerp = |x: &Coords, y: &Coords| -> Coords {
-                    std::array::from_fn(|c| x[c] + w * (y[c] - x[c]))
-                };
-                return Some((
-                    lerp(&self.ring_m[a], &self.ring_m[b]),
-                    lerp(&self.ring_f[a], &self.ring_f[b]),
-                ));
+                return Some((a, b, (t - ta) as f64 / (tb - ta) as f64));
             }
         }
         None
@@ -613,64 +857,400 @@ impl Predictor for Supervised {
         "supervised"
     }
     fn reset(&mut self) {
-        self.model.reset();
-        self.fallback.reset();
+        for c in &mut self.candidates {
+            c.reset();
+        }
         self.len = 0;
         self.head = 0;
-        self.ms_model = 0.0;
-        self.ms_fallback = 0.0;
+        self.ms = [0.0; MAX_CANDIDATES];
         self.judged = 0;
-        self.use_model = false;
+        self.current = 0;
     }
     fn observe(&mut self, obs: &Observation) {
-        if let Some((m, f)) = self.remembered(obs.t_ns) {
-            let sq = |p: &Coords| (0..3).map(|c| (obs.o[c] - p[c]).powi(2)).sum::<f64>();
-            let w = if self.judged == 0 { 1.0 } else { Self::WEIGHT };
-            self.ms_model += w * (sq(&m) - self.ms_model);
-            self.ms_fallback += w * (sq(&f) - self.ms_fallback);
+        if let Some((a, b, w)) = self.remembered(obs.t_ns) {
+            let first = self.judged == 0;
+            for i in 0..self.candidates.len() {
+                let (pa, pb) = (self.ring[a][i], self.ring[b][i]);
+                let sq = (0..3)
+                    .map(|c| (obs.o[c] - (pa[c] + w * (pb[c] - pa[c]))).powi(2))
+                    .sum::<f64>();
+                if sq.is_finite() {
+                    let weight = if first { 1.0 } else { self.weight };
+                    self.ms[i] += weight * (sq - self.ms[i]);
+                }
+            }
             self.judged += 1;
             if self.judged >= Self::WARM_UP {
-                if self.use_model && self.ms_model > Self::HAND_OVER * self.ms_fallback {
-                    self.use_model = false;
-                } else if !self.use_model && self.ms_model <= self.ms_fallback {
-                    self.use_model = true;
+                let n = self.candidates.len();
+                let best = (0..n).fold(
+                    self.current,
+                    |b, i| {
+                        if self.ms[i] < self.ms[b] { i } else { b }
+                    },
+                );
+                if self.ms[self.current] > Self::HAND_OVER * self.ms[best] {
+                    self.current = best;
                 }
             }
         }
-        self.model.observe(obs);
-        self.fallback.observe(obs);
+        for c in &mut self.candidates {
+            c.observe(obs);
+        }
     }
     fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
-        let n = out.len().min(self.scratch.len());
-        let have_m = self.model.predict(t0_ns, dt_ns, &mut self.scratch[..n]);
-        let have_f = self.fallback.predict(t0_ns, dt_ns, &mut out[..n]);
-        if have_m && have_f {
-            self.ring_t[self.head] = t0_ns;
-            self.ring_m[self.head] = self.scratch[0];
-            self.ring_f[self.head] = out[0];
-            self.head = (self.head + 1) % SUPERVISED_RING;
-            self.len = (self.len + 1).min(SUPERVISED_RING);
+        let head = self.head;
+        let mut any = false;
+        let j = self.judged_index;
+        for i in 0..self.candidates.len() {
+            let whole = i == self.current && out.len() > j;
+            let ok = if whole {
+                self.candidates[i].predict(t0_ns, dt_ns, out)
+            } else {
+                self.candidates[i].predict(t0_ns, dt_ns, &mut self.scratch)
+            };
+            if i == self.current && !whole {
+                let n = out.len();
+                out.copy_from_slice(&self.scratch[..n]);
+            }
+            self.ring[head][i] = match (ok, whole) {
+                (false, _) => [f64::NAN; 3],
+                (true, true) => out[j],
+                (true, false) => self.scratch[j],
+            };
+            any |= ok;
         }
-        if self.use_model && have_m {
-            out[..n].copy_from_slice(&self.scratch[..n]);
+        self.ring_t[head] = t0_ns + j as i64 * dt_ns;
+        self.head = (head + 1) % SUPERVISED_RING;
+        self.len = (self.len + 1).min(SUPERVISED_RING);
+        if self.ring[head][self.current][0].is_nan() && any {
+            // The candidate in use has nothing yet: the first that has predicts.
+            for i in 0..self.candidates.len() {
+                if i != self.current && self.candidates[i].predict(t0_ns, dt_ns, out) {
+                    break;
+                }
+            }
         }
-        have_f || have_m
+        any
     }
 }
 
-/// Sect. IV-C: interpolation between the coordinates the sensor saw ahead of the tool (first
-/// measured component; the others are held).
-#[derive(Debug, Clone, Default)]
+/// The recommended causal predictor (`predictor = "adaptive"`): a [`Supervised`] bank of
+/// random walks, white-acceleration and white-jerk [`Kalman`] models over decades of noise
+/// density (so hold, smoothing, and first- and second-order extrapolation are all candidates)
+/// and eq. 19 adapted online ([`OnlineExtrapolate`], at grid latency `latency_cycles`, `n_p =
+/// 10`), judged by their errors [`ADAPTIVE_JUDGED`] cycles ahead. `r` is the sensor's declared
+/// noise variance per component, m²; components not `measured` are held.
+pub fn adaptive(
+    r: Coords,
+    measured: [bool; 3],
+    latency_cycles: usize,
+    cycle_ns: i64,
+    n_d: usize,
+) -> Result<Supervised> {
+    let mut bank: Vec<Box<dyn Predictor>> = Vec::with_capacity(MAX_CANDIDATES);
+    for (order, exps) in [
+        (0, &[-6, -4, -2, 0][..]),
+        (1, &[-3, -1, 1, 3]),
+        (2, &[-1, 0, 1, 2, 3, 4]),
+    ] {
+        for &e in exps {
+            bank.push(Box::new(Kalman::new(order, 10f64.powi(e), r, measured)?));
+        }
+    }
+    for f in ADAPTIVE_FORGETTING {
+        bank.push(Box::new(OnlineExtrapolate::new(
+            measured,
+            latency_cycles,
+            cycle_ns,
+            10,
+            n_d,
+            f,
+        )?));
+    }
+    Ok(Supervised::new(bank)?
+        .judged_at(ADAPTIVE_JUDGED)
+        .weighted(ADAPTIVE_WEIGHT))
+}
+
+/// Cycles ahead of the current instant at which [`adaptive`] judges its candidates (not 0, so
+/// that a sensor without delay is judged too).
+pub const ADAPTIVE_JUDGED: usize = 2;
+
+/// Weight of each new error in [`adaptive`]'s mean squares: a memory of about 30 observations,
+/// longer than a motion model's supervision ([`Supervised::WEIGHT`]) because neighbouring
+/// candidates of the bank differ little and would otherwise take turns.
+pub const ADAPTIVE_WEIGHT: f64 = 0.03;
+
+/// Forgetting factors per cycle of [`adaptive`]'s online eq. 19 candidates.
+const ADAPTIVE_FORGETTING: [f64; 2] = [0.998, 0.9998];
+
+/// Largest number of candidates a [`Supervised`] predictor judges.
+pub const MAX_CANDIDATES: usize = 16;
+
+/// A Kalman predictor of each measured component as a polynomial driven by white noise:
+/// order 0 a random walk (`q` in m²/s), order 1 white acceleration (m²/s³), order 2 white jerk
+/// (m²/s⁵); the measurement variance `r` per component is the sensor's declared noise, m².
+/// Observations update at their own sensing instants (asynchronous, jittered, with gaps), so
+/// the prediction of any instant runs from the newest sensing instant to it: the horizon is the
+/// measured capture-to-use delay plus the instant's distance, with no latency to set. An
+/// observation older than the newest is dropped. Allocation-free.
+#[derive(Debug, Clone)]
+pub struct Kalman {
+    order: usize,
+    q: f64,
+    r: Coords,
+    measured: [bool; 3],
+    t: Option<i64>,
+    x: [Coords; 3],
+    p: [[[f64; 3]; 3]; 3],
+}
+
+impl Kalman {
+    /// Initial standard deviation of the speed, m/s, and of the acceleration, m/s².
+    const PRIOR_SD: [f64; 2] = [1.0, 10.0];
+
+    /// A predictor of `order` (0..=2) with noise density `q` and measurement variance `r` of the
+    /// `measured` components (the others are held).
+    pub fn new(order: usize, q: f64, r: Coords, measured: [bool; 3]) -> Result<Self> {
+        if order > 2 {
+            return Err(Error::InvalidValue {
+                field: "order",
+                value: order as f64,
+                reason: "must be 0, 1 or 2",
+            });
+        }
+        if !(q.is_finite() && q > 0.0) {
+            return Err(Error::InvalidValue {
+                field: "q",
+                value: q,
+                reason: "must be positive",
+            });
+        }
+        if let Some(&v) = r.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+            return Err(Error::InvalidValue {
+                field: "noise variance",
+                value: v,
+                reason: "must be positive",
+            });
+        }
+        Ok(Kalman {
+            order,
+            q,
+            r,
+            measured,
+            t: None,
+            x: [[0.0; 3]; 3],
+            p: [[[0.0; 3]; 3]; 3],
+        })
+    }
+
+    /// The model's order.
+    pub fn order(&self) -> usize {
+        self.order
+    }
+
+    /// Propagates component `c` by `dt` seconds.
+    fn propagate(&mut self, c: usize, dt: f64) {
+        let n = self.order + 1;
+        let f = [[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]];
+        let x = self.x[c];
+        for r in 0..n {
+            self.x[c][r] = (r..n).map(|s| f[r][s] * x[s]).sum();
+        }
+        let p = self.p[c];
+        let mut fp = [[0.0; 3]; 3];
+        for r in 0..n {
+            for s in 0..n {
+                fp[r][s] = (r..n).map(|m| f[r][m] * p[m][s]).sum();
+            }
+        }
+        // Discrete noise of white noise on the highest derivative: q·∫ g(τ) g(τ)ᵀ dτ with
+        // g = (τ^m/m!) for m = order..0.
+        let qd = |a: usize, b: usize| {
+            let (ea, eb) = (self.order - a, self.order - b);
+            let fact = |m: usize| (1..=m).product::<usize>() as f64;
+            self.q * dt.powi((ea + eb + 1) as i32) / ((ea + eb + 1) as f64 * fact(ea) * fact(eb))
+        };
+        for r in 0..n {
+            for s in 0..n {
+                self.p[c][r][s] = (s..n).map(|m| fp[r][m] * f[s][m]).sum::<f64>() + qd(r, s);
+            }
+        }
+    }
+}
+
+impl Predictor for Kalman {
+    fn name(&self) -> &str {
+        ["kalman-0", "kalman-1", "kalman-2"][self.order]
+    }
+    fn reset(&mut self) {
+        self.t = None;
+    }
+    fn observe(&mut self, obs: &Observation) {
+        let n = self.order + 1;
+        let Some(t) = self.t else {
+            self.t = Some(obs.t_ns);
+            for c in 0..3 {
+                self.x[c] = [obs.o[c], 0.0, 0.0];
+                self.p[c] = [[0.0; 3]; 3];
+                self.p[c][0][0] = self.r[c];
+                for m in 1..n {
+                    self.p[c][m][m] = Self::PRIOR_SD[m - 1].powi(2);
+                }
+            }
+            return;
+        };
+        if obs.t_ns < t {
+            return;
+        }
+        let dt = (obs.t_ns - t) as f64 * 1e-9;
+        self.t = Some(obs.t_ns);
+        for c in 0..3 {
+            if !self.measured[c] {
+                self.x[c] = [obs.o[c], 0.0, 0.0];
+                continue;
+            }
+            if dt > 0.0 {
+                self.propagate(c, dt);
+            }
+            let p = self.p[c];
+            let s = p[0][0] + self.r[c];
+            let innovation = obs.o[c] - self.x[c][0];
+            let gain: [f64; 3] = std::array::from_fn(|m| if m < n { p[m][0] / s } else { 0.0 });
+            for m in 0..n {
+                self.x[c][m] += gain[m] * innovation;
+                for l in 0..n {
+                    self.p[c][m][l] = p[m][l] - gain[m] * p[0][l];
+                }
+            }
+            // Keep P symmetric against rounding.
+            for m in 0..n {
+                for l in 0..m {
+                    let v = 0.5 * (self.p[c][m][l] + self.p[c][l][m]);
+                    self.p[c][m][l] = v;
+                    self.p[c][l][m] = v;
+                }
+            }
+        }
+    }
+    fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
+        let Some(t) = self.t else { return false };
+        for (i, o) in out.iter_mut().enumerate() {
+            let tau = (t0_ns + i as i64 * dt_ns - t) as f64 * 1e-9;
+            for c in 0..3 {
+                let x = &self.x[c];
+                o[c] = x[0] + x[1] * tau + 0.5 * x[2] * tau * tau;
+            }
+        }
+        true
+    }
+}
+
+/// Points a [`LookAheadPredictor`] keeps (centres and rows of the recent observations).
+const LOOK_AHEAD_RING: usize = 128;
+
+/// Sect. IV-C: the coordinates the sensor saw ahead of the tool (first measured component),
+/// mapped to the instants the tool will be there. A camera that moves sees each point of the
+/// path in several fields, through several rows (at 0.2 m/s, 20 ms fields and rows 10 mm apart,
+/// a point 40 mm ahead is seen about ten times before the tool is there), so the points of the
+/// recent observations are pooled and the coordinate at an instant is their local linear
+/// regression (weights `(1 − (d/h)²)²` within `h` = four field intervals, measured) rather than
+/// an interpolation between the noisy rows of the newest field alone: the feedforward, which
+/// acts on the shape of the future desired path, would amplify the rows' noise. Beyond the
+/// furthest point seen, or when no row lies ahead (a camera that looks one way, after a
+/// reversal), the `fallback` predicts, shifted to meet the pooled estimate there; without a
+/// fallback that estimate is held. The other components are the fallback's, or held.
+/// Allocation-free.
 pub struct LookAheadPredictor {
+    fallback: Option<Box<dyn Predictor>>,
     last: Option<Observation>,
-    t: [i64; MAX_LOOKAHEAD + 1],
-    v: [f64; MAX_LOOKAHEAD + 1],
-    n: usize,
+    pt: [i64; LOOK_AHEAD_RING],
+    pv: [f64; LOOK_AHEAD_RING],
+    head: usize,
+    len: usize,
+    far_ns: i64,
+    interval_ns: f64,
+}
+
+impl Default for LookAheadPredictor {
+    fn default() -> Self {
+        Self::new(None)
+    }
 }
 
 impl LookAheadPredictor {
     /// Index of the component the look-ahead rows refer to.
     const COMPONENT: usize = 0;
+    /// Half width of the pooling window, in field intervals.
+    const BANDWIDTH: f64 = 4.0;
+
+    /// Look-ahead with `fallback` beyond the points seen.
+    pub fn new(fallback: Option<Box<dyn Predictor>>) -> Self {
+        LookAheadPredictor {
+            fallback,
+            last: None,
+            pt: [0; LOOK_AHEAD_RING],
+            pv: [0.0; LOOK_AHEAD_RING],
+            head: 0,
+            len: 0,
+            far_ns: 0,
+            interval_ns: 0.0,
+        }
+    }
+
+    fn push(&mut self, t: i64, v: f64) {
+        self.pt[self.head] = t;
+        self.pv[self.head] = v;
+        self.head = (self.head + 1) % LOOK_AHEAD_RING;
+        self.len = (self.len + 1).min(LOOK_AHEAD_RING);
+    }
+
+    /// The pooled estimate at `t`: weighted local linear regression of the points within the
+    /// bandwidth where at least three lie there, on both sides of `t`; else linear
+    /// interpolation between the nearest points before and after `t` (or the nearest one).
+    fn pooled(&self, t: i64) -> f64 {
+        let h = (Self::BANDWIDTH * self.interval_ns).max(1.0);
+        let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut count = 0;
+        // Nearest before (d ≤ 0) and after (d ≥ 0): (|d|, d, value).
+        let mut before = (f64::INFINITY, 0.0, 0.0);
+        let mut after = (f64::INFINITY, 0.0, 0.0);
+        for i in 0..self.len {
+            let d = (self.pt[i] - t) as f64;
+            let v = self.pv[i];
+            if d <= 0.0 && -d < before.0 {
+                before = (-d, d, v);
+            }
+            if d >= 0.0 && d < after.0 {
+                after = (d, d, v);
+            }
+            let r = d / h;
+            if r.abs() >= 1.0 {
+                continue;
+            }
+            let w = (1.0 - r * r).powi(2);
+            count += 1;
+            sw += w;
+            sx += w * r;
+            sy += w * v;
+            sxx += w * r * r;
+            sxy += w * r * v;
+        }
+        let both_sides = before.0 < h && after.0 < h;
+        let det = sw * sxx - sx * sx;
+        if count >= 3 && both_sides && det > 1e-9 * sw * sw {
+            // Intercept of y = a + b·r at r = 0.
+            return (sy * sxx - sx * sxy) / det;
+        }
+        match (before.0.is_finite(), after.0.is_finite()) {
+            (true, true) if after.1 > before.1 => {
+                before.2 + (after.2 - before.2) * (-before.1) / (after.1 - before.1)
+            }
+            (true, _) => before.2,
+            (false, true) => after.2,
+            (false, false) => self.last.map_or(0.0, |o| o.o[Self::COMPONENT]),
+        }
+    }
 }
 
 impl Predictor for LookAheadPredictor {
@@ -679,39 +1259,64 @@ impl Predictor for LookAheadPredictor {
     }
     fn reset(&mut self) {
         self.last = None;
-        self.n = 0;
+        self.len = 0;
+        self.head = 0;
+        self.interval_ns = 0.0;
+        if let Some(f) = self.fallback.as_mut() {
+            f.reset();
+        }
     }
     fn observe(&mut self, obs: &Observation) {
+        if let Some(f) = self.fallback.as_mut() {
+            f.observe(obs);
+        }
+        if let Some(prev) = self.last {
+            let gap = (obs.t_ns - prev.t_ns) as f64;
+            if gap > 0.0 {
+                self.interval_ns = if self.interval_ns == 0.0 {
+                    gap
+                } else {
+                    self.interval_ns + 0.1 * (gap - self.interval_ns)
+                };
+            }
+        }
         self.last = Some(*obs);
-        // Centre point plus rows, sorted by time.
-        self.n = 0;
-        self.t[0] = obs.t_ns;
-        self.v[0] = obs.o[Self::COMPONENT];
-        self.n = 1;
+        self.push(obs.t_ns, obs.o[Self::COMPONENT]);
+        self.far_ns = obs.t_ns;
         for r in 0..obs.ahead_len.min(MAX_LOOKAHEAD) {
-            let (t, v) = (obs.ahead_t_ns[r], obs.ahead_o[r]);
-            let pos = self.t[..self.n].partition_point(|&x| x < t);
-            self.t.copy_within(pos..self.n, pos + 1);
-            self.v.copy_within(pos..self.n, pos + 1);
-            self.t[pos] = t;
-            self.v[pos] = v;
-            self.n += 1;
+            self.push(obs.ahead_t_ns[r], obs.ahead_o[r]);
+            self.far_ns = self.far_ns.max(obs.ahead_t_ns[r]);
         }
     }
     fn predict(&mut self, t0: i64, dt: i64, out: &mut [Coords]) -> bool {
         let Some(obs) = self.last else { return false };
-        let n = self.n;
+        const C: usize = LookAheadPredictor::COMPONENT;
+        let far = self.far_ns;
+        let fallback = match self.fallback.as_mut() {
+            Some(f) => f.predict(t0, dt, out),
+            None => false,
+        };
+        let at_far = self.pooled(far);
+        // Where the fallback meets the furthest point seen (within the horizon): its offset.
+        let mut offset = 0.0;
+        if fallback && dt > 0 && far >= t0 {
+            let s = (far - t0) as f64 / dt as f64;
+            let i = (s.floor() as usize).min(out.len() - 1);
+            let j = (i + 1).min(out.len() - 1);
+            let w = (s - i as f64).min(1.0);
+            offset = at_far - (out[i][C] + w * (out[j][C] - out[i][C]));
+        }
         for (i, o) in out.iter_mut().enumerate() {
             let t = t0 + i as i64 * dt;
-            *o = obs.o;
-            o[Self::COMPONENT] = if n == 1 || t <= self.t[0] {
-                self.v[0]
-            } else if t >= self.t[n - 1] {
-                self.v[n - 1]
+            if !fallback {
+                *o = obs.o;
+            }
+            o[C] = if t <= far {
+                self.pooled(t)
+            } else if fallback {
+                if far >= t0 { o[C] + offset } else { o[C] }
             } else {
-                let j = self.t[..n].partition_point(|&x| x <= t);
-                let s = (t - self.t[j - 1]) as f64 / (self.t[j] - self.t[j - 1]) as f64;
-                self.v[j - 1] + s * (self.v[j] - self.v[j - 1])
+                at_far
             };
         }
         true
@@ -747,7 +1352,7 @@ mod tests {
             }
             p.predict(t, T, &mut out);
         }
-        p.using_model()
+        p.current() == 1
     }
 
     #[test]
@@ -755,21 +1360,157 @@ mod tests {
         let sine = |t: f64| 0.03 * (std::f64::consts::TAU * t / 2.0).sin();
         let model =
             |period_s| MotionModel::new(MotionKind::Oscillation { period_s }, 0.99).unwrap();
-        let linear = || Extrapolate::linear(3, T, 2).unwrap();
+        let pair = |period_s| -> Supervised {
+            let linear = Extrapolate::linear(3, T, 2).unwrap();
+            Supervised::new(vec![Box::new(linear), Box::new(model(period_s))]).unwrap()
+        };
         // The right period: the model predicts better and takes over.
-        let mut p = Supervised::new(model(2.0), linear(), 2);
+        let mut p = pair(2.0);
         assert!(run_supervised(&mut p, sine, 800));
         // A period 30 % off: linear extrapolation stays.
-        let mut p = Supervised::new(model(2.6), linear(), 2);
+        let mut p = pair(2.6);
         assert!(!run_supervised(&mut p, sine, 800));
         // A constant speed the oscillation model cannot follow: linear stays.
-        let mut p = Supervised::new(model(2.0), linear(), 2);
+        let mut p = pair(2.0);
         assert!(!run_supervised(&mut p, |t| 0.05 * t, 800));
         // After a reset it starts on the fallback again.
-        let mut p = Supervised::new(model(2.0), linear(), 2);
+        let mut p = pair(2.0);
         assert!(run_supervised(&mut p, sine, 800));
         p.reset();
-        assert!(!p.using_model());
+        assert_eq!(p.current(), 0);
+    }
+
+    /// Samples of `f` at jittered instants (every 20 ± 6 ms), a few lost.
+    fn jittered(f: impl Fn(f64) -> f64, until_ns: i64) -> Vec<Observation> {
+        let mut v = Vec::new();
+        let mut k = 0i64;
+        while k * 20_000_000 <= until_ns {
+            let t = k * 20_000_000 + ((k * 7919) % 13 - 6) * 1_000_000;
+            if k % 11 != 5 {
+                v.push(Observation::at(t, [f(t as f64 * 1e-9), 0.0, 0.0]));
+            }
+            k += 1;
+        }
+        v
+    }
+
+    #[test]
+    fn kalman_predicts_its_polynomial_from_asynchronous_samples() {
+        let x = [true, false, false];
+        let line = |t: f64| 0.9 + 0.05 * t;
+        let parabola = |t: f64| 0.9 + 0.05 * t - 0.4 * t * t;
+        for (order, f) in [(1, &line as &dyn Fn(f64) -> f64), (2, &parabola)] {
+            let mut k = Kalman::new(order, 1e-6, [1e-12; 3], x).unwrap();
+            for o in jittered(f, 2_000_000_000) {
+                k.observe(&o);
+            }
+            let mut out = [[0.0; 3]; 3];
+            assert!(k.predict(2_100_000_000, 50_000_000, &mut out));
+            for (i, o) in out.iter().enumerate() {
+                let t = 2.1 + 0.05 * i as f64;
+                assert_relative_eq!(o[0], f(t), epsilon = 1e-5);
+            }
+        }
+        // Order 1 cannot follow the parabola: it lags.
+        let mut k = Kalman::new(1, 1e-6, [1e-12; 3], x).unwrap();
+        for o in jittered(parabola, 2_000_000_000) {
+            k.observe(&o);
+        }
+        let mut out = [[0.0; 3]];
+        k.predict(2_100_000_000, 0, &mut out);
+        assert!((out[0][0] - parabola(2.1)).abs() > 1e-3);
+        // An observation older than the newest is dropped; an unmeasured component is held.
+        let before = out;
+        k.observe(&Observation::at(1_000_000_000, [5.0, 3.0, 0.0]));
+        k.predict(2_100_000_000, 0, &mut out);
+        assert_eq!(before, out);
+        assert!(Kalman::new(3, 1.0, [1.0; 3], x).is_err());
+        assert!(Kalman::new(1, 0.0, [1.0; 3], x).is_err());
+        assert!(Kalman::new(1, 1.0, [0.0; 3], x).is_err());
+    }
+
+    /// Runs `p` as a law would on `f` (samples every 20 ms arriving 30 ms late, a prediction
+    /// each 12 ms cycle) and returns the RMS error of its predictions of `t_k + i·T`, i = 0..=n,
+    /// after `from_s`.
+    fn closed_rms(p: &mut dyn Predictor, f: &dyn Fn(f64) -> f64, n: usize, until_s: f64) -> f64 {
+        let mut out = vec![[0.0; 3]; n + 1];
+        let (mut next, mut sum, mut count) = (0i64, 0.0, 0usize);
+        let mut k = 0i64;
+        while (k * T) as f64 * 1e-9 < until_s {
+            let t = k * T;
+            while next + 30_000_000 <= t {
+                p.observe(&Observation::at(next, [f(next as f64 * 1e-9), 0.0, 0.0]));
+                next += 20_000_000;
+            }
+            if p.predict(t, T, &mut out) && t as f64 * 1e-9 > 0.5 * until_s {
+                for (i, o) in out.iter().enumerate() {
+                    sum += (o[0] - f((t + i as i64 * T) as f64 * 1e-9)).powi(2);
+                    count += 1;
+                }
+            }
+            k += 1;
+        }
+        (sum / count as f64).sqrt()
+    }
+
+    #[test]
+    fn online_eq19_learns_what_a_fit_on_the_same_motion_finds() {
+        let curve = |t: f64| {
+            0.02 * (1.3 * t + 0.4).sin() + 0.01 * (3.1 * t).sin() + 0.004 * (7.0 * t).sin()
+        };
+        let x = [true, false, false];
+        let mut online = OnlineExtrapolate::new(x, 4, T, 10, 8, 0.998).unwrap();
+        let online_rms = closed_rms(&mut online, &curve, 8, 60.0);
+        let mut linear = Extrapolate::linear(4, T, 8).unwrap();
+        let linear_rms = closed_rms(&mut linear, &curve, 8, 60.0);
+        // The batch fit on this very motion: the best eq. 19 can do.
+        let obs: Vec<(i64, Coords)> = (0..3000)
+            .map(|i| {
+                let t = i as i64 * 20_000_000;
+                (t, [curve(t as f64 * 1e-9), 0.0, 0.0])
+            })
+            .collect();
+        let mut fit = Extrapolate::fit(&obs, 4, T, 10, 8, 1e-9).unwrap();
+        let fit_rms = closed_rms(&mut fit, &curve, 8, 60.0);
+        assert!(
+            online_rms < 0.5 * linear_rms && online_rms < 1.5 * fit_rms,
+            "online {online_rms:e}, linear {linear_rms:e}, batch fit {fit_rms:e}"
+        );
+        assert!(OnlineExtrapolate::new(x, 4, T, 0, 8, 0.99).is_err());
+        assert!(OnlineExtrapolate::new(x, 4, T, 10, 8, 0.0).is_err());
+    }
+
+    #[test]
+    fn the_adaptive_bank_chooses_by_the_data() {
+        let x = [true, false, false];
+        let bank = || adaptive([4e-6; 3], x, 5, T, 8).unwrap();
+        // A still object seen through 2 mm of noise: a smoothing random walk, not an
+        // extrapolator (which would amplify the noise).
+        let mut rng = 12345u64;
+        let mut noise = move || {
+            // A small LCG: uniform in ±√3·2 mm (standard deviation 2 mm).
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 3f64.sqrt() * 0.002
+        };
+        let mut p = bank();
+        let mut out = [[0.0; 3]; 9];
+        for k in 0..2000i64 {
+            let t = k * T;
+            if k % 2 == 0 && k >= 3 {
+                p.observe(&Observation::at(t - 3 * T, [1.0 + noise(), 0.0, 0.0]));
+            }
+            p.predict(t, T, &mut out);
+        }
+        assert_eq!(p.current_name(), "kalman-0", "{:?}", p.mean_squares());
+        // A fast smooth motion without noise: an extrapolator, not hold.
+        let mut p = bank();
+        let sine = |t: f64| 0.03 * (6.0 * t).sin();
+        let rms = closed_rms(&mut p, &sine, 8, 20.0);
+        assert_ne!(p.current_name(), "kalman-0");
+        let mut hold = Hold::default();
+        assert!(rms < 0.2 * closed_rms(&mut hold, &sine, 8, 20.0));
     }
 
     #[test]
@@ -911,6 +1652,60 @@ mod tests {
         assert_relative_eq!(out[1][0], 0.57, epsilon = 1e-12);
         assert_relative_eq!(out[2][0], 0.64, epsilon = 1e-12);
         assert_relative_eq!(out[3][0], 0.7); // beyond the last row: held
+    }
+
+    #[test]
+    fn look_ahead_pools_noisy_rows_and_falls_back_behind_the_tool() {
+        // A camera moving along a line: o(t) = 0.5 + 0.02·t; each field (every 20 ms) sees the
+        // centre and rows 50, 100, 150, 200 ms ahead, each with ±0.2 mm of noise.
+        let line = |t: i64| 0.5 + 0.02 * t as f64 * 1e-9;
+        let mut rng = 99u64;
+        let mut noise = move || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 3f64.sqrt() * 2e-4
+        };
+        let x = [true, false, false];
+        let fallback = Kalman::new(1, 1e-6, [4e-8; 3], x).unwrap();
+        let mut p = LookAheadPredictor::new(Some(Box::new(fallback)));
+        let (mut sum, mut n) = (0.0, 0);
+        for f in 0..100i64 {
+            let t = f * 20_000_000;
+            let mut obs = Observation::at(t, [line(t) + noise(), 0.0, 0.0]);
+            for r in 0..4 {
+                let tr = t + (r + 1) * 50_000_000;
+                obs.ahead_t_ns[r as usize] = tr;
+                obs.ahead_o[r as usize] = line(tr) + noise();
+            }
+            obs.ahead_len = 4;
+            p.observe(&obs);
+            let mut out = [[0.0; 3]; 5];
+            let t0 = t + 30_000_000;
+            assert!(p.predict(t0, T, &mut out));
+            if f > 20 {
+                for (i, o) in out.iter().enumerate() {
+                    sum += (o[0] - line(t0 + i as i64 * T)).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        let rms = (sum / n as f64).sqrt();
+        assert!(rms < 0.6 * 2e-4, "pooled {rms:e} vs row noise 2e-4");
+        // After a reversal every row lies behind: no row ahead, the fallback predicts (here the
+        // line continued), not the last row held.
+        let t = 100 * 20_000_000;
+        let mut obs = Observation::at(t, [line(t), 0.0, 0.0]);
+        obs.ahead_len = 0;
+        p.observe(&obs);
+        let mut out = [[0.0; 3]; 2];
+        p.predict(t + 200_000_000, T, &mut out);
+        assert!((out[0][0] - line(t + 200_000_000)).abs() < 1e-4, "{out:?}");
+        // Without a fallback the furthest estimate is held.
+        let mut held = LookAheadPredictor::default();
+        held.observe(&obs);
+        held.predict(t + 200_000_000, T, &mut out);
+        assert_relative_eq!(out[0][0], line(t), epsilon = 1e-12);
     }
 
     #[test]

@@ -22,7 +22,7 @@
 
 use nalgebra::Vector3;
 
-use crate::control::{ControlLaw, CycleInput, CycleOutput, Reading, Status};
+use crate::control::{ControlLaw, CycleInput, CycleOutput, MAX_LOOKAHEAD, Reading, Status};
 use crate::error::{Error, Result};
 use crate::feedforward::{Feedforward, LagModel, LagState};
 use crate::geometry::Pose;
@@ -603,35 +603,59 @@ impl<R: Reference> DesiredPoseLaw<R> {
         self.stats.used += 1;
     }
 
-    /// Maps look-ahead rows to the instants the sensor will be there, using the reference speed
-    /// along the sensor's y axis.
+    /// Maps look-ahead rows to the instants the sensor will be there and to the object
+    /// coordinate it will measure then. A row at distance `a` along the sensor's y axis is the
+    /// point `p = x_s + a·y − κ̂·v·u` (`u` the measured axis, `v` the row's value); the reference
+    /// says when the sensor's origin will have moved by `a` along that y axis (scanned cycle by
+    /// cycle up to the law's horizon, so a row behind the tool becomes a row ahead after a
+    /// reversal, and a row is timed by the reference's actual speed through the reversal, not
+    /// by the speed at the capture); the coordinate is `p` along the measured axis of the
+    /// sensor at that instant (on a curved path the axis turns: measured along the capture's
+    /// axis, a row 40 mm ahead on a 1 m arc would be 0.8 mm off). Rows the sensor does not reach
+    /// within the horizon are left out.
     fn look_ahead(
         &self,
         obs: &mut Observation,
         xs: &Pose,
         rows: &crate::control::LookAhead,
-        _t_k: i64,
+        t_k: i64,
     ) {
         let Some(c) = self.sensor.measured.iter().position(|&m| m) else {
             return;
         };
         let dt = self.cfg.cycle_ns;
-        let a = self.reference.pose(obs.t_ns - dt) * self.sensor.mount;
-        let b = self.reference.pose(obs.t_ns + dt) * self.sensor.mount;
         let y = xs.rotation * Vector3::y();
-        let speed =
-            y.dot(&(b.translation.vector - a.translation.vector)) / (2.0 * dt as f64 * 1e-9);
-        if speed.abs() < 1e-3 {
-            return;
-        }
         let u = xs.rotation * Vector3::ith(c, 1.0);
-        let base = u.dot(&xs.translation.vector);
-        for r in 0..rows.len {
-            let t = obs.t_ns + (rows.ahead_m[r] / speed * 1e9) as i64;
-            obs.ahead_t_ns[r] = t;
-            obs.ahead_o[r] = base - self.sensor.kappa * rows.value_m[r];
+        let start = (self.reference.pose(obs.t_ns) * self.sensor.mount)
+            .translation
+            .vector;
+        let end = t_k + (self.cfg.n_d as i64 + 2) * dt;
+        // d(t): the reference sensor's displacement along y since the capture.
+        let (mut t0, mut d0) = (obs.t_ns, 0.0);
+        let mut found = [false; MAX_LOOKAHEAD];
+        let mut n = 0;
+        while t0 < end && n < rows.len {
+            let t1 = (t0 + dt).min(end);
+            let x1 = self.reference.pose(t1) * self.sensor.mount;
+            let d1 = y.dot(&(x1.translation.vector - start));
+            for r in 0..rows.len {
+                let a = rows.ahead_m[r];
+                if found[r] || a == 0.0 || (a - d0) * (a - d1) > 0.0 || d1 == d0 {
+                    continue;
+                }
+                found[r] = true;
+                let w = (a - d0) / (d1 - d0);
+                let t_r = t0 + (w * (t1 - t0) as f64) as i64;
+                let x_r = self.reference.pose(t_r) * self.sensor.mount;
+                let u_r = x_r.rotation * Vector3::ith(c, 1.0);
+                let p = xs.translation.vector + y * a - u * (self.sensor.kappa * rows.value_m[r]);
+                obs.ahead_t_ns[n] = t_r;
+                obs.ahead_o[n] = u_r.dot(&p);
+                n += 1;
+            }
+            (t0, d0) = (t1, d1);
         }
-        obs.ahead_len = rows.len;
+        obs.ahead_len = n;
     }
 
     fn record_pose(&mut self, t_ns: i64, q: &Joints) -> Result<()> {

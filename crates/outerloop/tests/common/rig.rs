@@ -222,6 +222,22 @@ pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
                 .unwrap(),
         ),
     ];
+    // The recommended causal law: the adaptive bank with the feedforward.
+    v.push(Box::new(
+        desired(
+            rig,
+            "adaptive+ff",
+            Box::new(
+                outerloop::predict::adaptive([1e-8; 3], rig.model.measured, 3, CYCLE_NS, n_d)
+                    .unwrap(),
+            ),
+            m,
+            n_d,
+            false,
+        )
+        .with_feedforward(Box::new(feedforward(n_d)))
+        .unwrap(),
+    ));
     // The force term fed desired contact torques (a force sensor model; the rig's readings pass
     // through it as positions).
     let force_model = SensorModel {
