@@ -14,7 +14,7 @@ res=docs/results.md
   echo
   for s in fig5_cable fig6_cable fig6_kdelta fig6_pure_delay force_contour block_press block_impedance force_profile force_steps compliant_press compliant_impedance \
            fusion_cameras fusion_unequal fusion_camera_force switch_camera_force moving_oscillation moving_oscillation_drift moving_conveyor \
-           moving_conveyor_steps moving_parabola; do
+           moving_conveyor_steps moving_parabola lookahead; do
     echo "## $s"
     echo
     echo '```text'
@@ -31,6 +31,11 @@ res=docs/results.md
            END { for (l in m) printf "%-12s peak %.2f N\n", l, m[l] }' \
     "$out/block_press/log.csv" | sort
   echo '```'
+  echo
+  echo "## Accuracy suite (outerloop suite)"
+  echo
+  "$bin" suite --out "$out/suite" | sed -e '1,/^$/d' -e '/^wrote /d'
+  cp "$out/suite/suite.png" docs/img/suite.png
   echo
   echo "## PD gain grid (pd_gains.toml)"
   echo
