@@ -520,7 +520,7 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
         2.0,
         fraction,
     );
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    crate::out_dir(out)?;
     // No sensor: the watchdog's window covers the whole motion.
     let ns = |s: f64| (s * 1e9) as i64;
     let watchdog = SensorWatchdog::new(ns(dt), ns(duration_s + 10.0))?;

@@ -13,6 +13,24 @@ use outerloop::kinematics::models;
 use outerloop::kinematics::{Joints, Robot};
 use serde::Serialize;
 
+/// `name` in the folder of `file`.
+fn beside(file: &Path, name: &str) -> PathBuf {
+    file.parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from(name), |p| p.join(name))
+}
+
+/// Creates the output folder `out`, or says that it is a file.
+pub(crate) fn out_dir(out: &Path) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        bail!(
+            "--out {}: exists and is not a folder (give a folder for the outputs)",
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))
+}
+
 mod drive;
 mod plot;
 mod sim;
@@ -40,7 +58,7 @@ enum Command {
         #[arg(long)]
         json: bool,
         /// Joint values A1 A2 A3 A4 A5 A6 in degrees (controller convention).
-        #[arg(num_args = 6, value_names = ["A1", "A2", "A3", "A4", "A5", "A6"], allow_negative_numbers = true, required = true)]
+        #[arg(allow_hyphen_values = true, num_args = 6, value_names = ["A1", "A2", "A3", "A4", "A5", "A6"], required = true)]
         joints_deg: Vec<f64>,
     },
     /// Inverse kinematics: every joint solution for a flange pose X Y Z (mm) A B C (degrees).
@@ -53,10 +71,10 @@ enum Command {
         json: bool,
         /// Also report the solution within limits nearest these joints (six values, degrees,
         /// comma-separated), e.g. `--near 0,-90,90,0,0,0`.
-        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        #[arg(allow_hyphen_values = true, long, value_delimiter = ',')]
         near: Option<Vec<f64>>,
         /// Flange pose X Y Z (mm) A B C (degrees) in the robot base frame.
-        #[arg(num_args = 6, value_names = ["X", "Y", "Z", "A", "B", "C"], allow_negative_numbers = true, required = true)]
+        #[arg(allow_hyphen_values = true, num_args = 6, value_names = ["X", "Y", "Z", "A", "B", "C"], required = true)]
         pose: Vec<f64>,
     },
     /// Runs every law of a scenario (default: the paper's Fig. 5 cable experiment, built in)
@@ -78,7 +96,7 @@ enum Command {
         /// Law names (the scenario's `name` fields), comma-separated.
         #[arg(long, value_delimiter = ',', required = true)]
         laws: Vec<String>,
-        /// Output folder (default: `out/<scenario name>`).
+        /// Output folder (default: `out/<scenario name>-compare`).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -123,16 +141,16 @@ enum Command {
         #[arg(long, conflicts_with = "scenario")]
         drive: Option<PathBuf>,
         /// Fraction of the allowed room, speed and acceleration the motion uses (`--drive`).
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 0.5)]
         fraction: f64,
         /// Output folder.
         #[arg(long, default_value = "out/excitation")]
         out: PathBuf,
         /// Length, s.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 60.0)]
         duration_s: f64,
         /// Peak external joint torque to excite the force term, N·m (0: none).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 0.0)]
         torque_nm: f64,
     },
     /// Fits the feedforward of eq. 15 and the observer model from a joint log (columns
@@ -140,17 +158,18 @@ enum Command {
     Identify {
         /// The log (CSV), e.g. from `outerloop excite` or a real robot.
         log: PathBuf,
-        /// Parameter file to write (TOML; scenarios load it with `feedforward = "FILE"`).
-        #[arg(long, default_value = "params.toml")]
-        out: PathBuf,
+        /// Parameter file to write (TOML; scenarios load it with `feedforward = "FILE"`;
+        /// default: params.toml beside the log).
+        #[arg(long)]
+        out: Option<PathBuf>,
         /// Use the rows of this law only (default: the first law in the file).
         #[arg(long)]
         law: Option<String>,
         /// Largest horizon n_d scanned.
-        #[arg(long, default_value_t = 20)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 20)]
         max_n_d: usize,
         /// Ridge regularisation.
-        #[arg(long, default_value_t = 1e-9)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 1e-9)]
         ridge: f64,
     },
     /// Fits eq. 19's extrapolation coefficients from a run's log.csv and samples.csv (e.g. the
@@ -166,21 +185,21 @@ enum Command {
         #[arg(long)]
         law: Option<String>,
         /// Past values n_p.
-        #[arg(long, default_value_t = 10)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 10)]
         n_p: usize,
         /// Horizon n_d.
-        #[arg(long, default_value_t = 20)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 20)]
         n_d: usize,
         /// Grid latency, cycles (default: the oldest the scenario's sensor's newest sample can
         /// be when a cycle uses it, ⌈(delay + jitter + period)/T⌉).
-        #[arg(long)]
+        #[arg(allow_hyphen_values = true, long)]
         latency_cycles: Option<usize>,
         /// Ridge regularisation.
-        #[arg(long, default_value_t = 1e-6)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 1e-6)]
         ridge: f64,
-        /// Output file.
-        #[arg(long, default_value = "predictor.toml")]
-        out: PathBuf,
+        /// Output file (default: predictor.toml in the run folder, or beside the drive log).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Drives a robot over KUKA RSI (or `outerloop-rsi-peer`) with a scenario's law, safety
     /// limits and a sensor watchdog (see docs/kuka-rsi.md; example: experiments/drive_peer.toml).
@@ -213,16 +232,16 @@ enum Command {
         #[arg(long, default_value = "127.0.0.1:49153")]
         driver: std::net::SocketAddr,
         /// Sensor index in the scenario.
-        #[arg(long, default_value_t = 0)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 0)]
         index: usize,
         /// Counts per N (from the sensor's calibration).
-        #[arg(long)]
+        #[arg(allow_hyphen_values = true, long)]
         counts_per_force: f64,
         /// Counts per N·m.
-        #[arg(long)]
+        #[arg(allow_hyphen_values = true, long)]
         counts_per_torque: f64,
         /// The sensor's own latency from measurement to packet, µs.
-        #[arg(long, default_value_t = 300)]
+        #[arg(allow_hyphen_values = true, long, default_value_t = 300)]
         latency_us: i64,
     },
     /// Plots a log.csv written by `run`.
@@ -286,7 +305,12 @@ fn run(cli: Cli) -> Result<()> {
             laws,
             out,
         } => {
-            let out = out.unwrap_or_else(|| sim::default_out(Some(&scenario)));
+            // Its own folder: a compare never replaces the scenario's `run` outputs.
+            let out = out.unwrap_or_else(|| {
+                let mut o = sim::default_out(Some(&scenario)).into_os_string();
+                o.push("-compare");
+                o.into()
+            });
             sim::run(Some(&scenario), &out, Some(&laws), true)
         }
         Command::Sweep {
@@ -323,7 +347,10 @@ fn run(cli: Cli) -> Result<()> {
             law,
             max_n_d,
             ridge,
-        } => sim::identify(&log, &out, law.as_deref(), max_n_d, ridge),
+        } => {
+            let out = out.unwrap_or_else(|| beside(&log, "params.toml"));
+            sim::identify(&log, &out, law.as_deref(), max_n_d, ridge)
+        }
         Command::FitPredictor {
             dir,
             scenario,
@@ -333,16 +360,25 @@ fn run(cli: Cli) -> Result<()> {
             latency_cycles,
             ridge,
             out,
-        } => sim::fit_predictor(
-            &dir,
-            scenario.as_deref(),
-            law.as_deref(),
-            n_p,
-            n_d,
-            latency_cycles,
-            ridge,
-            &out,
-        ),
+        } => {
+            let out = out.unwrap_or_else(|| {
+                if dir.is_dir() {
+                    dir.join("predictor.toml")
+                } else {
+                    beside(&dir, "predictor.toml")
+                }
+            });
+            sim::fit_predictor(
+                &dir,
+                scenario.as_deref(),
+                law.as_deref(),
+                n_p,
+                n_d,
+                latency_cycles,
+                ridge,
+                &out,
+            )
+        }
         Command::Drive {
             config,
             allow_uncertified,

@@ -81,6 +81,7 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
         .enumerate()
         .filter(|(_, x)| only.is_none_or(|n| n.contains(&x.display_name())))
         .collect();
+    outerloop_sim::limits::check_work(s, specs.len(), &l.file)?;
     specs
         .par_iter()
         .map(|(i, spec)| {
@@ -100,26 +101,53 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
 /// Fraction of saturated cycles in the last quarter above which a stable run is flagged.
 const SATURATED_NOTE: f64 = 0.1;
 
-/// Prints the summary table.
+/// Prints the summary table: errors in the task sensor's unit (mm for cameras, N for force
+/// sensors), "—" where a run ended before the start-up was over, columns as wide as the longest
+/// law name.
 pub fn print_table(summaries: &[Summary]) {
+    let unit = summaries.first().map_or("m", |s| s.task_unit.as_str());
+    let (scale, shown) = match unit {
+        "N" => (1.0, "N"),
+        "m" => (1e3, "mm"),
+        _ => (1e3, "mm*"),
+    };
+    let w = summaries
+        .iter()
+        .map(|s| s.law.chars().count())
+        .fold(16, usize::max);
+    let plain = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.3}")
+        } else {
+            "—".to_owned()
+        }
+    };
+    let value = |v: f64| plain(v * scale);
     println!(
-        "{:<16} {:>10} {:>10} {:>12} {:>11} {:>10} {:>12} {:>12}  fault",
+        "{:<w$} {:>10} {:>10} {:>12} {:>11} {:>10} {:>12} {:>12}  fault",
         "law",
-        "rms mm",
-        "max mm",
-        "final rms mm",
+        format!("rms {shown}"),
+        format!("max {shown}"),
+        format!("final rms {shown}"),
         "verdict",
         "saturated",
         "acc_d m/s²",
         "acc_a m/s²"
     );
     for s in summaries {
+        let (rms, max, fin) = if unit == "m" || unit == "N" {
+            (s.rms_error_task, s.max_error_task, s.final_rms_error_task)
+        } else {
+            (s.rms_error_m, s.max_error_m, s.final_rms_error_m)
+        };
+        // No cycle after the start-up: no maximum either.
+        let max = if rms.is_finite() { max } else { f64::NAN };
         println!(
-            "{:<16} {:>10.3} {:>10.3} {:>12.3} {:>11} {:>10} {:>12.3} {:>12.3}  {}",
+            "{:<w$} {:>10} {:>10} {:>12} {:>11} {:>10} {:>12} {:>12}  {}",
             s.law,
-            s.rms_error_m * 1e3,
-            s.max_error_m * 1e3,
-            s.final_rms_error_m * 1e3,
+            value(rms),
+            value(max),
+            value(fin),
             if s.verdict == outerloop_sim::runner::Verdict::Stable
                 && s.final_saturated_fraction > SATURATED_NOTE
             {
@@ -128,9 +156,14 @@ pub fn print_table(summaries: &[Summary]) {
                 s.verdict.as_str()
             },
             s.saturated_cycles,
-            s.peak_accel_desired_m_s2,
-            s.peak_accel_actual_m_s2,
+            plain(s.peak_accel_desired_m_s2),
+            plain(s.peak_accel_actual_m_s2),
             s.fault.as_deref().unwrap_or("")
+        );
+    }
+    if unit == "m|N" {
+        println!(
+            "mm*: the task switches between a camera and a force sensor; errors are compliance × force error (m) for the force sensor"
         );
     }
     if summaries.iter().any(|s| {
@@ -164,7 +197,7 @@ fn sensor_unit(s: &Scenario) -> String {
 
 /// Writes log.csv, summary.json and the plots into `out`.
 pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Result<()> {
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    crate::out_dir(out)?;
     let log = out.join("log.csv");
     let f = std::fs::File::create(&log).with_context(|| log.display().to_string())?;
     let named: Vec<(&str, &[LogRow])> = runs
@@ -278,6 +311,7 @@ pub fn run(
     plots: bool,
 ) -> Result<()> {
     let l = load(scenario)?;
+    crate::out_dir(out)?;
     let t = std::time::Instant::now();
     let runs = run_laws(&l, only)?;
     let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
@@ -387,8 +421,22 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
         }
         let text = toml::to_string(&doc)?;
         let label: Vec<String> = pt.iter().map(|(p, v)| format!("{p}={v}")).collect();
-        let s = Scenario::parse(&text, &format!("{file} [{}]", label.join(", ")))?;
+        let name = format!("{file} [{}]", label.join(", "));
+        let s = Scenario::parse(&text, &name)?;
+        // Every point is checked before any runs: a bad value leaves no partial sweep.
+        s.build(&name)?;
+        outerloop_sim::limits::check_work(&s, s.law.len(), &name)?;
         prepared.push((pt.clone(), s));
+    }
+    let total: f64 = prepared
+        .iter()
+        .map(|(_, s)| s.duration_s / (s.plant.cycle_ms * 1e-3) * s.law.len() as f64)
+        .sum();
+    if total > MAX_SWEEP_CYCLES {
+        bail!(
+            "{file}: the sweep would simulate {total:.2e} cycles ({} points), above the bound of {MAX_SWEEP_CYCLES:.0e} (about 5 minutes on 2 cores): fewer values per --param, fewer laws, or a shorter duration_s",
+            prepared.len()
+        );
     }
     let bar = ProgressBar::new(prepared.len() as u64);
     bar.set_style(
@@ -408,7 +456,7 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
         })
         .collect();
     bar.finish_and_clear();
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    crate::out_dir(out)?;
     let csv_path = out.join("sweep.csv");
     let mut w =
         csv::Writer::from_path(&csv_path).with_context(|| csv_path.display().to_string())?;
@@ -458,6 +506,9 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Most cycles a sweep may simulate, summed over points and laws.
+pub const MAX_SWEEP_CYCLES: f64 = 5e7;
+
 /// Splits `v1,v2,...` at top-level commas (arrays like `[0.3,0.3,0.3]` stay whole).
 fn split_values(s: &str) -> Vec<String> {
     let (mut out, mut depth, mut cur) = (Vec::new(), 0i32, String::new());
@@ -486,38 +537,39 @@ pub struct StabilityArgs {
     #[arg(long, default_value = "desired")]
     pub law: String,
     /// PD gain K_p.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 0.3)]
     pub kp: f64,
     /// PD gain K_d.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 0.2)]
     pub kd: f64,
     /// Eq. 16: k_Δ, cycles.
-    #[arg(long, default_value_t = 7)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 7)]
     pub k_delta: usize,
     /// Sensor gain error κ (true gain × estimate).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 1.0)]
     pub kappa: f64,
     /// Timing error of the assumed sensing instant, ms (assumed − true).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 0.0)]
     pub offset_ms: f64,
     /// Sensing delays, ms (multiples of the cycle), comma-separated.
     #[arg(
+        allow_hyphen_values = true,
         long = "delay-ms",
         value_delimiter = ',',
         default_value = "0,12,24,36,48,60,120,240"
     )]
     pub delays_ms: Vec<f64>,
     /// Control cycle, ms.
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 12.0)]
     pub cycle_ms: f64,
     /// Dead time of the position loop, cycles.
-    #[arg(long, default_value_t = 1)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 1)]
     pub dead_time_cycles: usize,
     /// First lag (filter), ms.
-    #[arg(long, default_value_t = 24.0)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 24.0)]
     pub filter_ms: f64,
     /// Second lag (position loop), ms.
-    #[arg(long, default_value_t = 44.0)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 44.0)]
     pub loop_ms: f64,
     /// JSON output.
     #[arg(long)]
@@ -536,10 +588,28 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
     if !(a.cycle_ms.is_finite() && a.cycle_ms > 0.0) {
         bail!("--cycle-ms {}: must be positive", a.cycle_ms);
     }
-    for (flag, v) in [("--kp", a.kp), ("--kd", a.kd), ("--kappa", a.kappa)] {
-        if !v.is_finite() {
-            bail!("{flag} {v}: must be finite");
+    // The ranges of the scenario fields these flags stand for (docs/scenarios.md).
+    for (flag, v, lo, hi) in [
+        ("--kp", a.kp, 0.0, 100.0),
+        ("--kd", a.kd, 0.0, 100.0),
+        ("--kappa", a.kappa, 1e-9, 100.0),
+        ("--offset-ms", a.offset_ms, -10_000.0, 10_000.0),
+        ("--cycle-ms", a.cycle_ms, 0.1, 1000.0),
+        ("--k-delta", a.k_delta as f64, 0.0, 1000.0),
+        ("--dead-time-cycles", a.dead_time_cycles as f64, 0.0, 64.0),
+        ("--filter-ms", a.filter_ms, 0.0, 10_000.0),
+        ("--loop-ms", a.loop_ms, 0.0, 10_000.0),
+    ] {
+        if !(v.is_finite() && (lo..=hi).contains(&v)) {
+            bail!("{flag} {v}: must be in {lo} … {hi}");
         }
+    }
+    if let Some(d) = a
+        .delays_ms
+        .iter()
+        .find(|d| !(d.is_finite() && (0.0..=60_000.0).contains(*d)))
+    {
+        bail!("--delay-ms {d}: must be in 0 … 60000");
     }
     let law = match a.law.as_str() {
         "desired" => LoopLaw::DesiredMeasured,
@@ -562,7 +632,14 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
             cycles.round() as usize,
             a.kappa,
             a.offset_ms / a.cycle_ms,
-        )?;
+        )
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "--offset-ms {} with --delay-ms {d}: the assumed sensing instant would lie {} ms after the current cycle; an offset must not exceed the delay",
+                a.offset_ms,
+                a.offset_ms - d
+            )
+        })?;
         rows.push((d, r));
     }
     if a.json {
@@ -618,7 +695,7 @@ pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f
         torque_nm,
         b.sim.seed,
     )?;
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    crate::out_dir(out)?;
     let path = out.join("log.csv");
     let mut w = csv::Writer::from_path(&path).with_context(|| path.display().to_string())?;
     let mut head = vec!["law".to_owned(), "k".to_owned(), "t_s".to_owned()];
@@ -959,7 +1036,7 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
         .into_iter()
         .map(|(law, rows)| series_from(&law, rows.into_iter(), radial, &|_| k))
         .collect();
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    crate::out_dir(out)?;
     plot::write(out, "errors", &name, &layout, &series, 0.0)?;
     println!("wrote {}/errors.png, errors.svg", out.display());
     Ok(())
@@ -988,6 +1065,26 @@ pub fn fit_predictor(
     ridge: f64,
     out: &Path,
 ) -> Result<()> {
+    // The flags first (the ranges of the law fields they stand for), then the files.
+    for (flag, v, hi) in [
+        ("--n-p", n_p as f64, 16.0),
+        ("--n-d", n_d as f64, 500.0),
+        (
+            "--latency-cycles",
+            latency_cycles.unwrap_or(0) as f64,
+            1000.0,
+        ),
+    ] {
+        if v > hi {
+            bail!("{flag} {v}: must be at most {hi}");
+        }
+    }
+    if n_p == 0 {
+        bail!("--n-p 0: must be 1 … 16");
+    }
+    if !(ridge.is_finite() && (0.0..=1000.0).contains(&ridge)) {
+        bail!("--ridge {ridge}: must be in 0 … 1000");
+    }
     let l = load(scenario)?;
     let b = l.scenario.build(&l.file)?;
     // A run folder (log.csv, samples.csv) or a drive log (X.csv beside X.samples.csv).

@@ -65,7 +65,7 @@ pub fn table(rs: &[FamilyResult]) -> String {
 pub fn run(out: &Path, only: Option<&[String]>) -> Result<()> {
     let started = std::time::Instant::now();
     let rs = suite::run(only, &suite::Settings::default())?;
-    std::fs::create_dir_all(out).with_context(|| out.display().to_string())?;
+    crate::out_dir(out)?;
     let goals = suite::goals(&rs);
     let mut md = format!(
         "# Accuracy suite (`outerloop suite`, {} families, {} s each)\n\nRMS error after the 2 s start-up, mm, on the evaluated instance (a verdict where the run was not stable). R1 = {} / pd-eval, R2 = {} / oracle, ÷ floor = {} / floor, transfer = eq19+ff-x / eq19+ff.\n\n",

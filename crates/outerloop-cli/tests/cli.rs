@@ -373,10 +373,30 @@ capacity = 100000
     // The in-process run.
     let s = outerloop_sim::scenario::Scenario::load(&out.join("cell.toml")).unwrap();
     let b = s.build("cell.toml").unwrap();
-    let mut law = s.law[0]
+    let law = s.law[0]
         .build(&s, &b.sim, b.reference, "cell.toml", "law")
         .unwrap();
-    let direct = b.sim.run(law.as_mut());
+    // The drive's safety monitor with the config's limits, in the loop as in the drive (at the
+    // first camera field eq. 6 asks A3 for more than the robot's speed, which the monitor
+    // limits).
+    let robot = b.sim.robot.clone();
+    let speed = robot.max_speed;
+    let limits = outerloop::safety::SafetyLimits {
+        max_step: [10f64.to_radians(); 6],
+        max_total: [90f64.to_radians(); 6],
+        max_speed: speed,
+        max_accel: speed.map(|v| v / 0.0001),
+        workspace_min: [-3.0; 3],
+        workspace_max: [3.0; 3],
+    };
+    let mut monitored = Monitored {
+        law,
+        monitor: None,
+        robot,
+        limits,
+        dt: b.sim.plant.cycle_ns as f64 * 1e-9,
+    };
+    let direct = b.sim.run(&mut monitored);
     let mut r = csv::Reader::from_path(out.join("peer.csv")).unwrap();
     let mut worst = 0.0f64;
     for (row, rec) in direct.rows.iter().zip(r.records()) {
@@ -519,5 +539,197 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
         "{text}"
     );
     assert!(text.contains("declared [following] model"), "{text}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// A law with the drive's safety monitor between it and the robot.
+struct Monitored {
+    law: Box<dyn outerloop::control::ControlLaw + Send>,
+    monitor: Option<outerloop::safety::SafetyMonitor>,
+    robot: outerloop::kinematics::Robot,
+    limits: outerloop::safety::SafetyLimits,
+    dt: f64,
+}
+
+impl outerloop::control::ControlLaw for Monitored {
+    fn name(&self) -> &str {
+        self.law.name()
+    }
+    fn reset(&mut self, q0: &outerloop::kinematics::Joints, t0_ns: i64) -> outerloop::Result<()> {
+        self.monitor = Some(outerloop::safety::SafetyMonitor::new(
+            self.robot.clone(),
+            self.limits,
+            q0,
+        )?);
+        self.law.reset(q0, t0_ns)
+    }
+    fn step(
+        &mut self,
+        input: &outerloop::control::CycleInput<'_>,
+        output: &mut outerloop::control::CycleOutput,
+    ) -> outerloop::Result<()> {
+        self.law.step(input, output)?;
+        if let Some(m) = self.monitor.as_mut() {
+            output.q_command = m.step(&output.q_command, self.dt).0;
+        }
+        Ok(())
+    }
+}
+
+/// Bad values for the numeric flags: each refused with exit code 2, on one line naming the
+/// flag (or its value), quickly; and numbers in exponent form and negative numbers are taken
+/// as numbers.
+#[test]
+fn bad_flag_values_are_refused_by_name() {
+    let fig5 = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable.toml"
+    );
+    let out = temp("flags");
+    let o = out.to_str().unwrap().to_owned();
+    let excite = out.join("exc");
+    let e = bin()
+        .args(["excite", "--duration-s", "3", "--out"])
+        .arg(&excite)
+        .output()
+        .unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let log = excite.join("log.csv");
+    let log = log.to_str().unwrap();
+    let params = format!("{o}/p.toml");
+    // (arguments, a word the error must contain)
+    let mut cases: Vec<(Vec<String>, &str)> = Vec::new();
+    let mut add = |args: &[&str], word: &'static str| {
+        cases.push((args.iter().map(|s| s.to_string()).collect(), word));
+    };
+    for (flag, bad) in [
+        ("--kp", "nan"),
+        ("--kp", "-1"),
+        ("--kp", "1e9"),
+        ("--kd", "inf"),
+        ("--kd", "-0.5"),
+        ("--kappa", "-1"),
+        ("--kappa", "0"),
+        ("--kappa", "nan"),
+        ("--offset-ms", "nan"),
+        ("--offset-ms", "1e9"),
+        ("--cycle-ms", "-1"),
+        ("--cycle-ms", "0"),
+        ("--cycle-ms", "1e9"),
+        ("--cycle-ms", "nan"),
+        ("--k-delta", "100000000"),
+        ("--k-delta", "-1"),
+        ("--dead-time-cycles", "1000000000"),
+        ("--dead-time-cycles", "-3"),
+        ("--filter-ms", "-1"),
+        ("--filter-ms", "inf"),
+        ("--loop-ms", "nan"),
+        ("--loop-ms", "-2e3"),
+        ("--delay-ms", "-12"),
+        ("--delay-ms", "5"),
+        ("--delay-ms", "1e9"),
+        ("--delay-ms", "nan"),
+    ] {
+        add(&["stability", flag, bad], flag.trim_start_matches('-'));
+    }
+    add(&["stability", "--offset-ms", "5"], "offset-ms");
+    add(&["stability", "--law", "pid"], "law");
+    for (flag, bad) in [
+        ("--duration-s", "-1"),
+        ("--duration-s", "1e5"),
+        ("--duration-s", "nan"),
+        ("--duration-s", "0"),
+        ("--torque-nm", "nan"),
+        ("--torque-nm", "-5"),
+        ("--torque-nm", "inf"),
+    ] {
+        add(
+            &["excite", flag, bad, "--out", &o],
+            flag.trim_start_matches('-'),
+        );
+    }
+    for (flag, bad) in [
+        ("--max-n-d", "0"),
+        ("--max-n-d", "-1"),
+        ("--max-n-d", "1000000000"),
+        ("--max-n-d", "nan"),
+        ("--ridge", "nan"),
+        ("--ridge", "-1"),
+        ("--ridge", "inf"),
+    ] {
+        add(
+            &["identify", log, flag, bad, "--out", &params],
+            flag.trim_start_matches('-'),
+        );
+    }
+    for (flag, bad) in [
+        ("--n-p", "0"),
+        ("--n-p", "1000"),
+        ("--n-p", "-2"),
+        ("--n-d", "100000000"),
+        ("--latency-cycles", "-1"),
+        ("--latency-cycles", "1000000000"),
+        ("--ridge", "nan"),
+        ("--ridge", "-1e-3"),
+    ] {
+        add(
+            &["fit-predictor", &o, flag, bad, "--out", &params],
+            flag.trim_start_matches('-'),
+        );
+    }
+    add(&["fk", "--robot", "kr6-2", "0", "0", "0", "0", "0"], "A6");
+    add(
+        &["fk", "--robot", "kr6-2", "0", "nan", "0", "0", "0", "0"],
+        "nan",
+    );
+    add(
+        &["fk", "--robot", "nosuch", "0", "0", "0", "0", "0", "0"],
+        "nosuch",
+    );
+    add(&["ik", "1e9", "0", "0", "0", "0", "0"], "reach");
+    add(
+        &["ik", "--near", "0,0", "1000", "0", "500", "0", "180", "0"],
+        "near",
+    );
+    add(&["run", fig5, "--out", fig5], "--out");
+    add(
+        &["sweep", fig5, "--param", "sensor.0.delay_ms=nan"],
+        "delay_ms",
+    );
+    add(&["sweep", fig5, "--param", "duration_s=1e9"], "duration_s");
+    add(&["sweep", fig5, "--param", "nosuch=1"], "nosuch");
+    add(&["sweep", fig5, "--param", "law.0.kp"], "PATH=");
+    add(&["suite", "--families", "fig6", "--out", &o], "fig6");
+    add(&["compare", fig5, "--laws", "nosuch"], "nosuch");
+    add(&["certify", "/nonexistent.toml"], "nonexistent");
+    add(&["plot", "/nonexistent.csv"], "nonexistent");
+    add(&["drive", "/nonexistent.toml"], "nonexistent");
+    let n = cases.len();
+    for (args, word) in cases {
+        let t = std::time::Instant::now();
+        let o = bin().args(&args).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        let first = e.lines().find(|l| l.starts_with("error")).unwrap_or("");
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(
+            first.to_lowercase().contains(&word.to_lowercase()),
+            "{args:?}: the error line does not name {word}: {e}"
+        );
+        assert!(t.elapsed().as_secs() < 10, "{args:?}: {:?}", t.elapsed());
+    }
+    assert!(n >= 60, "{n} cases");
+    // Negative and exponent-form numbers are numbers.
+    let o = bin()
+        .args([
+            "fk", "--robot", "kr6-2", "0", "-90", "90", "0", "-5e-17", "0",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin()
+        .args(["stability", "--offset-ms", "-1.2e1", "--kappa", "1.5e0"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&out).unwrap();
 }

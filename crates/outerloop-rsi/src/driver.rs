@@ -302,6 +302,8 @@ pub struct DriverCore {
     reference: Joints,
     last_command: Joints,
     last_ak: Joints,
+    /// The command of the last answer the robot took (what it holds after counting one late).
+    taken: Joints,
     stop_reported: bool,
     pending: [Option<SensorSample>; MAX_PENDING],
     n_pending: usize,
@@ -355,6 +357,7 @@ impl DriverCore {
             reference: [0.0; DOF],
             last_command: [0.0; DOF],
             last_ak: [0.0; DOF],
+            taken: [0.0; DOF],
             stop_reported: false,
             pending: [None; MAX_PENDING],
             n_pending: 0,
@@ -604,6 +607,22 @@ impl DriverCore {
         if session.is_none() {
             self.last_ipoc = frame.ipoc;
         }
+        // An answer the robot counted late (its `Delay` went up by more than the frames lost on
+        // the way here, which it counts too) was not taken: it holds the command of the last
+        // answer it took, and the next command must step from there.
+        if session.is_none() {
+            let counted = match (frame.delay, self.last_delay) {
+                (Some(now), Some(before)) if now > before => u64::from(now - before),
+                _ => 0,
+            };
+            if counted > lost {
+                if let Some(m) = self.monitor.as_mut() {
+                    m.held_at(&self.taken);
+                }
+            } else {
+                self.taken = self.last_command;
+            }
+        }
         if frame.delay.is_some() {
             self.last_delay = frame.delay;
         }
@@ -783,6 +802,7 @@ impl DriverCore {
         self.reference = reference;
         self.last_command = reference;
         self.last_ak = [0.0; DOF];
+        self.taken = reference;
         self.stats.sessions += 1;
         self.stop_reported = false;
         let mut monitor = (self.cfg.ak_reference != AkReference::Setpoint || setpoint)

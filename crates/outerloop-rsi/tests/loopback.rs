@@ -452,3 +452,104 @@ fn the_driver_cycle_allocates_nothing() {
     });
     assert_eq!(allocs, 0);
 }
+
+/// A law that asks A1 to move twice the step limit every cycle.
+struct Ramp {
+    q: Joints,
+    step: f64,
+}
+
+impl ControlLaw for Ramp {
+    fn name(&self) -> &str {
+        "ramp"
+    }
+    fn reset(&mut self, q0: &Joints, _t0_ns: i64) -> outerloop::Result<()> {
+        self.q = *q0;
+        Ok(())
+    }
+    fn step(
+        &mut self,
+        _input: &outerloop::control::CycleInput<'_>,
+        output: &mut outerloop::control::CycleOutput,
+    ) -> outerloop::Result<()> {
+        self.q[0] += self.step;
+        output.q_command = self.q;
+        Ok(())
+    }
+}
+
+/// An answer the robot counts late is not taken: the robot holds the command before it, and the
+/// next command must be at most one step from *that* (before, it was two steps away: a late
+/// answer doubled the step the robot saw, 0.52° against a 0.5° limit under load).
+#[test]
+fn after_a_late_answer_the_next_command_steps_from_what_the_robot_holds() {
+    let (_, sim, _) = scenario(2.0);
+    let robot = sim.robot.clone();
+    let max_step = 0.5f64.to_radians();
+    let limits = SafetyLimits {
+        max_step: [max_step; DOF],
+        max_total: [179f64.to_radians(); DOF],
+        max_speed: [100.0; DOF],
+        max_accel: [1e4; DOF],
+        workspace_min: [-3.0; 3],
+        workspace_max: [3.0; 3],
+    };
+    let mut core = DriverCore::new(
+        Box::new(Ramp {
+            q: sim.q0,
+            step: 2.0 * max_step,
+        }),
+        Box::new(move |q0: &Joints| SafetyMonitor::new(robot.clone(), limits, q0)),
+        // No sensor in this test: a watchdog that does not mind.
+        SensorWatchdog::new(10_000_000_000, 20_000_000_000).unwrap(),
+        0,
+        DriverSettings::new("ImFree", sim.plant.cycle_ns),
+    )
+    .unwrap();
+    let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+    let start = sim.q0;
+    let mut held = start;
+    let mut delay = 0u32;
+    let mut biggest = 0.0f64;
+    let mut missed = 0;
+    for k in 0..100u64 {
+        let n = RobotFrame {
+            ipoc: IPOC0 + k * 12,
+            actual_joints: Some(held),
+            setpoint_joints: Some(held),
+            delay: Some(delay),
+            ..RobotFrame::default()
+        }
+        .encode(&mut rob)
+        .unwrap();
+        let Handled::Answered { len, record, .. } = core.on_robot(&rob[..n], &mut sen) else {
+            panic!("cycle {k} not answered")
+        };
+        assert!(
+            !matches!(record.verdict, Verdict::Stopping(_)),
+            "{k}: {:?}",
+            record.verdict
+        );
+        let Correction::Axis(ak) = SensorFrame::decode(&sen[..len]).unwrap().correction else {
+            panic!()
+        };
+        // Every 7th answer (and two in a row at 50, 51) arrives too late and is not taken.
+        if k % 7 == 3 || k == 50 || k == 51 {
+            delay += 1;
+            missed += 1;
+            continue;
+        }
+        let taken: Joints = std::array::from_fn(|j| start[j] + ak[j]);
+        biggest = biggest.max((taken[0] - held[0]).abs());
+        held = taken;
+    }
+    assert!(missed > 10);
+    assert!(
+        biggest <= max_step + 1e-9,
+        "the robot saw a step of {:.4}° (limit 0.5°)",
+        biggest.to_degrees()
+    );
+    // It still moved: the ramp was followed at the step limit between the late answers.
+    let moved = (held[0] - start[0]).to_degrees();
+    assert!(moved > 0.5 * 70.0, "moved {moved}°");
+}

@@ -9,6 +9,7 @@ pub mod env;
 pub mod error;
 pub mod inner;
 pub mod laws;
+pub mod limits;
 pub mod output;
 pub mod plant;
 pub mod prepare;

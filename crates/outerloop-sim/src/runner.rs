@@ -160,6 +160,8 @@ pub struct LogRow {
     pub desired_value: f64,
     /// Ground-truth error (norm over the counted components), m.
     pub error_m: f64,
+    /// The same error in the task sensor's own units (m, or N and N·m for force sensors).
+    pub error_task: f64,
     /// Law status.
     pub holding: bool,
     /// Whether the plant saturated during this cycle.
@@ -210,6 +212,15 @@ pub struct Summary {
     pub max_error_m: f64,
     /// RMS error over the last quarter of the run, m.
     pub final_rms_error_m: f64,
+    /// The task sensor's unit: `m` (cameras), `N` (force sensors), or `m|N` for a task that
+    /// switches between kinds.
+    pub task_unit: String,
+    /// RMS error after the start-up in the task unit.
+    pub rms_error_task: f64,
+    /// Largest error after the start-up in the task unit.
+    pub max_error_task: f64,
+    /// RMS error over the last quarter in the task unit.
+    pub final_rms_error_task: f64,
     /// `verdict == stable`.
     pub stable: bool,
     /// The verdict (see the module docs).
@@ -340,13 +351,14 @@ impl Simulation {
             .position(|r| r.t_ns >= self.metrics.startup_ns)
             .unwrap_or(rows.len());
         let after = &rows[start..];
-        let rms = |rs: &[LogRow]| {
+        let rms_of = |rs: &[LogRow], e: fn(&LogRow) -> f64| {
             if rs.is_empty() {
                 f64::NAN
             } else {
-                (rs.iter().map(|r| r.error_m * r.error_m).sum::<f64>() / rs.len() as f64).sqrt()
+                (rs.iter().map(|r| e(r) * e(r)).sum::<f64>() / rs.len() as f64).sqrt()
             }
         };
+        let rms = |rs: &[LogRow]| rms_of(rs, |r| r.error_m);
         let max_error = after.iter().map(|r| r.error_m).fold(0.0, f64::max);
         let diverged = t.fault.is_some()
             || rows
@@ -377,6 +389,10 @@ impl Simulation {
             rms_error_m: rms(after),
             max_error_m: max_error,
             final_rms_error_m: rms(last_quarter),
+            task_unit: self.task_unit(),
+            rms_error_task: rms_of(after, |r| r.error_task),
+            max_error_task: after.iter().map(|r| r.error_task).fold(0.0, f64::max),
+            final_rms_error_task: rms_of(last_quarter, |r| r.error_task),
             stable: verdict == Verdict::Stable,
             verdict,
             lost_fraction,
@@ -392,13 +408,31 @@ impl Simulation {
         }
     }
 
+    /// The unit of the task sensor's errors (see [`Summary::task_unit`]).
+    fn task_unit(&self) -> String {
+        let unit = |i: usize| match self.sensors.get(i) {
+            Some(SensorConfig::Force(_)) => "N",
+            _ => "m",
+        };
+        let first = unit(self.task.sensor);
+        match self.task.switch.map(|w| unit(w.sensor)) {
+            Some(then) if then != first => "m|N".to_owned(),
+            _ => first.to_owned(),
+        }
+    }
+
     /// The ground-truth error for the flange at `flange` at `t_ns` under the task `phase`
     /// ([`Task::at`]), m, and the first counted component of the true reading and of the
     /// desired value (sensor units).
-    fn truth(&self, phase: (usize, [bool; 6], Vec6), t_ns: i64, flange: &Pose) -> (f64, f64, f64) {
+    fn truth(
+        &self,
+        phase: (usize, [bool; 6], Vec6),
+        t_ns: i64,
+        flange: &Pose,
+    ) -> (f64, f64, f64, f64) {
         let (sensor, components, desired) = phase;
         let cfg = &self.sensors[sensor];
-        let nan = (f64::NAN, f64::NAN, f64::NAN);
+        let nan = (f64::NAN, f64::NAN, f64::NAN, f64::NAN);
         let Some(reading) = true_reading(cfg, &self.env, seconds(t_ns), flange) else {
             return nan;
         };
@@ -409,15 +443,16 @@ impl Simulation {
             (Reading::Wrench(w), SensorConfig::Force(f)) => (w, f.compliance.diagonal()),
             _ => return nan,
         };
-        let mut e2 = 0.0;
+        let (mut e2, mut u2) = (0.0, 0.0);
         let mut first = None;
         for i in (0..6).filter(|&i| components[i]) {
             let d = scale[i] * (value[i] - desired[i]);
             e2 += d * d;
+            u2 += (value[i] - desired[i]).powi(2);
             first.get_or_insert((value[i], desired[i]));
         }
         let (v, d) = first.unwrap_or((f64::NAN, f64::NAN));
-        (e2.sqrt(), v, d)
+        (e2.sqrt(), u2.sqrt(), v, d)
     }
 
     /// Of the task sensor's samples captured after the start-up: the fraction without a
@@ -485,7 +520,8 @@ impl Simulation {
             let stepped = law.step(&input, &mut out);
             let t_k = input.t_ns;
             let phase = self.task.at(t_k);
-            let (error_m, true_value, desired_value) = self.truth(phase, t_k, &x_actual);
+            let (error_m, error_task, true_value, desired_value) =
+                self.truth(phase, t_k, &x_actual);
             let (task_sensor, components, _) = phase;
             let first = components.iter().position(|&c| c).unwrap_or(0);
             let sensor_value = input
@@ -510,6 +546,7 @@ impl Simulation {
                 true_value,
                 desired_value,
                 error_m,
+                error_task,
                 holding: out.status == Status::Holding,
                 saturated,
             });
@@ -523,7 +560,8 @@ impl Simulation {
             }
             if !error_m.is_finite() || error_m > self.metrics.divergence_m {
                 fault = Some(format!(
-                    "cycle {k}: error {error_m:.4} m beyond divergence limit {} m",
+                    "diverged at t = {:.3} s (cycle {k}): error {error_m:.4} m beyond divergence limit {} m",
+                    seconds(t_k),
                     self.metrics.divergence_m
                 ));
                 break;

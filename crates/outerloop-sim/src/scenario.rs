@@ -498,10 +498,18 @@ impl Scenario {
             let line = e
                 .span()
                 .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            let (field, value) = line
+                .and_then(|l| key_at_line(text, l).map(|(k, v)| (format!("line {l}: {k}"), v)))
+                .unwrap_or_else(|| {
+                    (
+                        line.map_or_else(|| "scenario".to_owned(), |l| format!("line {l}")),
+                        String::new(),
+                    )
+                });
             ScenarioError {
                 file: file.to_owned(),
-                field: line.map_or_else(|| "scenario".to_owned(), |l| format!("line {l}")),
-                value: String::new(),
+                field,
+                value,
                 reason: e.message().replace('\n', " "),
             }
         })
@@ -527,7 +535,19 @@ impl Scenario {
     /// Validates every field and builds the simulation. `file` names the source in errors and
     /// its folder resolves relative CSV paths.
     pub fn build(&self, file: &str) -> Result<Built, ScenarioError> {
+        crate::limits::check(self, file)?;
+        crate::limits::check_work(self, 1, file)?;
         let c = Check { file };
+        for (i, l) in self.law.iter().enumerate() {
+            let name = l.display_name();
+            if let Some(j) = self.law[..i].iter().position(|m| m.display_name() == name) {
+                return Err(c.err(
+                    &format!("law[{i}].name"),
+                    format!("\"{name}\""),
+                    &format!("law[{j}] has that name already: names must be unique (give `name`)"),
+                ));
+            }
+        }
         let robot: Robot = models::by_name(&self.robot)
             .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e.to_string()))?;
         let duration_s = c.positive("duration_s", self.duration_s)?;
@@ -1008,6 +1028,45 @@ impl Scenario {
         }
         Ok(out)
     }
+}
+
+/// The field (`law[4].n_d`) and value written on line `line` (1-based) of a TOML text, when
+/// that line is a `key = value` line: the key after the enclosing `[table]` or the n-th
+/// `[[array]]` header.
+fn key_at_line(text: &str, line: usize) -> Option<(String, String)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let here = lines.get(line.checked_sub(1)?)?;
+    let code = here.split('#').next().unwrap_or("");
+    let (key, value) = code.split_once('=')?;
+    let key = key.trim();
+    if key.is_empty() || key.starts_with('[') {
+        return None;
+    }
+    let mut section = String::new();
+    for l in lines[..line - 1].iter().rev() {
+        let t = l.trim();
+        if let Some(name) = t.strip_prefix("[[").and_then(|t| t.split("]]").next()) {
+            let name = name.trim();
+            let index = lines[..line - 1]
+                .iter()
+                .filter(|x| {
+                    x.trim()
+                        .strip_prefix("[[")
+                        .and_then(|t| t.split("]]").next())
+                        .map(str::trim)
+                        == Some(name)
+                })
+                .count()
+                - 1;
+            section = format!("{name}[{index}].");
+            break;
+        }
+        if let Some(name) = t.strip_prefix('[').and_then(|t| t.split(']').next()) {
+            section = format!("{}.", name.trim());
+            break;
+        }
+    }
+    Some((format!("{section}{key}"), value.trim().to_owned()))
 }
 
 fn load_contour_csv(

@@ -207,7 +207,7 @@ fn scenario_errors_name_file_field_and_value() {
         .unwrap_err();
     assert_eq!(
         e.to_string(),
-        "a.toml: plant.cycle_ms = 0: must be a positive finite number"
+        "a.toml: plant.cycle_ms = 0: out of range: must be 0.1 … 1000"
     );
     let e = Scenario::parse("[plant]\ncycle_mz = 12\n", "b.toml").unwrap_err();
     let text = e.to_string();
@@ -315,6 +315,18 @@ fn scenario_reference_documents_every_field() {
     }
     walk(&v, &doc, &mut missing);
     assert!(missing.is_empty(), "docs/scenarios.md lacks {missing:?}");
+    // The range column says what `limits` checks.
+    for r in outerloop_sim::limits::RANGES {
+        let leaf = r.path.rsplit('.').next().unwrap();
+        let row = format!("| `{leaf}` |");
+        let range = format!("| {} |", r.describe());
+        assert!(
+            doc.lines()
+                .any(|l| l.starts_with(&row) && l.contains(&range)),
+            "docs/scenarios.md: the row of {} lacks its range {range}",
+            r.path
+        );
+    }
 }
 
 /// The built-in eq. 19 fit must not fit on the evaluated path, `latency_cycles` must not be

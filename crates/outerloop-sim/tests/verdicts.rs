@@ -107,7 +107,7 @@ fn a_run_whose_samples_never_arrive_is_target_lost() {
     // A processing delay longer than the run: every law holds its start for ever. Not stable.
     let (mut s, path) = load("delay_sweep.toml");
     s.duration_s = 6.0;
-    s.sensor[0].delay_ms = 1e6;
+    s.sensor[0].delay_ms = 50_000.0;
     let r = run(&s, &path, &["pd", "eq6"]);
     for x in &r {
         assert_eq!(x.verdict, Verdict::TargetLost, "{x:?}");

@@ -31,7 +31,8 @@ impl Tracker {
     pub fn step(&mut self, target: f64, max_speed: f64, max_accel: f64, dt: f64) {
         let e = target - self.x;
         let a_step = max_accel * dt;
-        if e.abs() <= 0.5 * a_step * dt && self.v.abs() <= a_step {
+        // Close enough to arrive this step, within both limits.
+        if e.abs() <= (0.5 * a_step * dt).min(max_speed * dt) && self.v.abs() <= a_step {
             self.x = target;
             self.v = 0.0;
             return;
@@ -293,6 +294,16 @@ impl SafetyMonitor {
     /// Whether the output is at rest (every joint's velocity zero).
     pub fn at_rest(&self) -> bool {
         self.out.iter().all(|t| t.v == 0.0)
+    }
+
+    /// The robot did not take the last commands (answers it counted late) and holds `q`: the
+    /// output continues from `q` at rest, so that the next command is again at most one step
+    /// from what the robot holds (not two or more from it).
+    pub fn held_at(&mut self, q: &Joints) {
+        for (t, &x) in self.out.iter_mut().zip(q) {
+            t.x = x;
+            t.v = 0.0;
+        }
     }
 
     /// Stops from outside (watchdog, robot silence, operator).

@@ -46,10 +46,10 @@ struct Args {
     #[arg(long, default_value = "127.0.0.1:49153")]
     sensor: String,
     /// Cycles to run (default: the scenario's duration).
-    #[arg(long)]
+    #[arg(allow_hyphen_values = true, long)]
     cycles: Option<u64>,
     /// Late answers in a row after which the peer stops (RSI's Timeout).
-    #[arg(long, default_value_t = 100)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 100)]
     timeout: u32,
     /// Write the trajectory (k, t_s, q_actual, q_command, late, error_m: the task's
     /// ground-truth error) as CSV here.
@@ -66,27 +66,27 @@ struct Args {
     no_aspos: bool,
     /// Switch RSI off at this cycle for `--restart-gap-ms`, with the robot moved by
     /// `--restart-move-deg` on A1 meanwhile, then on again (new session: new start pose, Delay 0).
-    #[arg(long)]
+    #[arg(allow_hyphen_values = true, long)]
     restart_at: Option<u64>,
     /// The silent time of the restart, ms.
-    #[arg(long, default_value_t = 500)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 500)]
     restart_gap_ms: u64,
     /// How far the operator moves A1 while RSI is off, deg.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 0.0)]
     restart_move_deg: f64,
     /// At this cycle send one extra frame, IPOC + 100 cycles and all joints + 5°.
-    #[arg(long)]
+    #[arg(allow_hyphen_values = true, long)]
     spoof_at: Option<u64>,
     /// From this cycle on, for 20 cycles, send an extra frame from another port (IPOC + 50
     /// cycles); answers to it are counted.
-    #[arg(long)]
+    #[arg(allow_hyphen_values = true, long)]
     foreign_at: Option<u64>,
     /// Fall silent at this cycle for `--stall-ms` without leaving the session (the robot holds
     /// the last correction; Delay counts the missing answers).
-    #[arg(long)]
+    #[arg(allow_hyphen_values = true, long)]
     stall_at: Option<u64>,
     /// The silent time, ms.
-    #[arg(long, default_value_t = 200)]
+    #[arg(allow_hyphen_values = true, long, default_value_t = 200)]
     stall_ms: u64,
     /// An answer with this element set to 1 ends the run (RSI_MOVECORR returns).
     #[arg(long)]
