@@ -177,6 +177,45 @@ pub fn print_table(summaries: &[Summary]) {
     }
 }
 
+/// `sc` with every file it names (contour CSV, feedforward and predictor files) made absolute
+/// against the folder of `file`, so that a copy elsewhere names the same files.
+fn with_absolute_paths(sc: &Scenario, file: &str) -> Scenario {
+    let base = Path::new(file).parent().unwrap_or(Path::new("."));
+    let abs = |p: &str| -> String {
+        let p = Path::new(p);
+        let joined = if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            base.join(p)
+        };
+        std::fs::canonicalize(&joined)
+            .unwrap_or(joined)
+            .display()
+            .to_string()
+    };
+    let mut sc = sc.clone();
+    if let Some(c) = sc.environment.csv.as_mut() {
+        *c = abs(c);
+    }
+    for law in &mut sc.law {
+        if let outerloop_sim::laws::FeedforwardSpec::File(f) = &mut law.feedforward {
+            *f = abs(f);
+        }
+        if let Some(f) = law.predictor_file.as_mut() {
+            *f = abs(f);
+        }
+    }
+    sc
+}
+
+/// Whether the Fig. 5 layout (radial position of cable and tool) fits a scenario: a camera on
+/// a contour, without a switch to another sensor.
+fn radial_layout_fits(sc: &Scenario) -> bool {
+    sc.environment.kind == "contour"
+        && sc.sensor.get(sc.task.sensor).map(|x| x.kind.as_str()) == Some("camera")
+        && sc.task.switch.is_none()
+}
+
 /// The unit suffix of sensor `i`'s values: `n` for force sensors, `m` otherwise.
 fn unit_of(s: &Scenario, i: usize) -> &'static str {
     match s.sensor.get(i).map(|x| x.kind.as_str()) {
@@ -221,11 +260,21 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
     let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
     write_summary(&out.join("summary.json"), &summaries)
         .with_context(|| out.join("summary.json").display().to_string())?;
+    // The scenario as run (defaults filled in), for `plot` and `fit-predictor` and for the
+    // record.
+    let resolved = out.join("scenario.toml");
+    std::fs::write(
+        &resolved,
+        format!(
+            "# The scenario of this run as resolved from {} (every default written out).\n{}",
+            l.file,
+            toml::to_string(&with_absolute_paths(&l.scenario, &l.file))?
+        ),
+    )
+    .with_context(|| resolved.display().to_string())?;
     if plots {
         let sc = &l.scenario;
-        let radial = sc.environment.kind == "contour"
-            && sc.sensor.get(sc.task.sensor).map(|x| x.kind.as_str()) == Some("camera")
-            && sc.task.switch.is_none();
+        let radial = radial_layout_fits(sc);
         // Display scale per instant: mm for cameras, N for force sensors.
         let factor = |i: usize| if unit_of(sc, i) == "n" { 1.0 } else { 1e3 };
         let switch = sc
@@ -1025,6 +1074,44 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
     if by_law.is_empty() {
         bail!("{name}: no rows");
     }
+    // The run's scenario beside the log (written by `run`), if there.
+    let resolved = log_path.with_file_name("scenario.toml");
+    let scenario = resolved
+        .exists()
+        .then(|| Scenario::load(&resolved))
+        .transpose()?;
+    if radial {
+        let fits = match &scenario {
+            Some(sc) => radial_layout_fits(sc),
+            None => unit == "m",
+        };
+        if !fits {
+            bail!(
+                "{name}: --radial draws a camera on a contour (the Fig. 5 layout); this log's task sensor is {} — plot it without --radial",
+                scenario.as_ref().map_or_else(
+                    || format!("in \"{unit}\""),
+                    |sc| format!(
+                        "a {} on a \"{}\" environment{}",
+                        sc.sensor
+                            .get(sc.task.sensor)
+                            .map_or("?", |x| x.kind.as_str()),
+                        sc.environment.kind,
+                        if sc.task.switch.is_some() {
+                            " with a switch"
+                        } else {
+                            ""
+                        }
+                    )
+                )
+            );
+        }
+    }
+    let (title, from_s) = scenario.as_ref().map_or((name.clone(), 0.0), |sc| {
+        (
+            format!("{} ({name})", sc.name),
+            sc.metrics.startup_s.min(sc.duration_s),
+        )
+    });
     let (layout, k) = match (radial, unit.as_str()) {
         (true, _) => (plot::Layout::radial(), 1.0),
         (false, "m") => (plot::Layout::sensed("mm"), 1e3),
@@ -1037,7 +1124,7 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
         .map(|(law, rows)| series_from(&law, rows.into_iter(), radial, &|_| k))
         .collect();
     crate::out_dir(out)?;
-    plot::write(out, "errors", &name, &layout, &series, 0.0)?;
+    plot::write(out, "errors", &title, &layout, &series, from_s)?;
     println!("wrote {}/errors.png, errors.svg", out.display());
     Ok(())
 }
@@ -1085,7 +1172,15 @@ pub fn fit_predictor(
     if !(ridge.is_finite() && (0.0..=1000.0).contains(&ridge)) {
         bail!("--ridge {ridge}: must be in 0 … 1000");
     }
-    let l = load(scenario)?;
+    // Without --scenario: the run's own (scenario.toml in a run folder), else the built-in.
+    let resolved = dir.join("scenario.toml");
+    let scenario = match scenario {
+        Some(p) => Some(p.to_path_buf()),
+        None if dir.is_dir() && resolved.exists() => Some(resolved),
+        None => None,
+    };
+    let l = load(scenario.as_deref())?;
+    println!("scenario: {}", l.file);
     let b = l.scenario.build(&l.file)?;
     // A run folder (log.csv, samples.csv) or a drive log (X.csv beside X.samples.csv).
     let (log_path, samples_path) = if dir.is_file() {

@@ -733,3 +733,57 @@ fn bad_flag_values_are_refused_by_name() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// Each run writes its resolved scenario; run again from it, it gives the same numbers, and
+/// `plot` reads it: `--radial` is refused for a force task.
+#[test]
+fn a_run_writes_its_scenario_and_plot_reads_it() {
+    let out = temp("resolved");
+    let block = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/block_press.toml"
+    );
+    let first = out.join("first");
+    let o = bin()
+        .args(["run", block, "--no-plot", "--out"])
+        .arg(&first)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let again = out.join("again");
+    let o = bin()
+        .arg("run")
+        .arg(first.join("scenario.toml"))
+        .args(["--no-plot", "--out"])
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rms = |dir: &std::path::Path| -> Vec<f64> {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x["rms_error_task"].as_f64().unwrap())
+            .collect()
+    };
+    assert_eq!(rms(&first), rms(&again));
+    let o = bin()
+        .arg("plot")
+        .arg(first.join("log.csv"))
+        .arg("--radial")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--radial") && e.contains("force"), "{e}");
+    let o = bin()
+        .arg("plot")
+        .arg(first.join("log.csv"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&out).unwrap();
+}
