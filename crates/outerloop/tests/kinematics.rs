@@ -376,3 +376,82 @@ fn kr6_2_ik_track_matches_ik_nearest() {
 fn kr6_r900_sixx_ik_track_matches_ik_nearest() {
     ik_track_matches_ik_nearest(kr6_r900_sixx(), 32);
 }
+
+/// At the shoulder singularity (the wrist centre on axis 1) every A1 reaches the pose; the
+/// solution nearest to the current joints keeps their A1 instead of the direction of a
+/// rounding residual.
+#[test]
+fn ik_nearest_at_the_shoulder_singularity_keeps_the_current_a1() {
+    let mut checked = 0;
+    for robot in [kr6_2(), kr6_r900_sixx()] {
+        let wrist_centre = |q: &Joints| {
+            let x = robot.forward(q);
+            x.translation.vector - x.rotation * nalgebra::Vector3::z() * robot.opw.c4
+        };
+        // A2 such that the wrist centre's distance from axis 1 (signed along the arm's plane)
+        // vanishes, by bisection.
+        let mut q: Joints = [0.7, -1.2, 1.9, 0.3, 0.6, -0.4];
+        let signed = |q: &Joints| {
+            let c = wrist_centre(q);
+            c.x * q[0].cos() + c.y * q[0].sin()
+        };
+        // The first sign change of the distance over A2 within its limits, for some A3.
+        let (l2, l3) = (robot.limits[1], robot.limits[2]);
+        let span = |l: outerloop::kinematics::JointLimit, n: usize| -> Vec<f64> {
+            (0..=n)
+                .map(|i| l.min + (l.max - l.min) * i as f64 / n as f64)
+                .collect()
+        };
+        let found = span(l3, 60).into_iter().find_map(|a3| {
+            let at = |a2: f64| {
+                let mut p = q;
+                (p[1], p[2]) = (a2, a3);
+                signed(&p)
+            };
+            span(l2, 200)
+                .windows(2)
+                .find(|w| at(w[0]) * at(w[1]) < 0.0)
+                .map(|w| (a3, w[0], w[1]))
+        });
+        let Some((a3, w0, w1)) = found else {
+            panic!("{}: the wrist centre never crosses axis 1", robot.name)
+        };
+        q[2] = a3;
+        let at = |a2: f64| {
+            let mut p = q;
+            p[1] = a2;
+            signed(&p)
+        };
+        let (mut lo, mut hi) = (w0, w1);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if at(lo) * at(mid) <= 0.0 {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        q[1] = 0.5 * (lo + hi);
+        let c = wrist_centre(&q);
+        assert!(c.x.hypot(c.y) < 1e-9, "{}: {c:?}", robot.name);
+        if robot.check_limits(&q).is_err() {
+            continue;
+        }
+        let pose = robot.forward(&q);
+        let got = robot.ik_nearest(&pose, &q).unwrap();
+        let (dp, dr) = pose_close(&robot.forward(&got), &pose);
+        assert!(dp < 1e-9 && dr < 1e-9, "{}: not the pose", robot.name);
+        let far = got
+            .iter()
+            .zip(&q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            far < 1e-6,
+            "{}: {got:?} is not the current {q:?}",
+            robot.name
+        );
+        checked += 1;
+    }
+    assert!(checked >= 1);
+}

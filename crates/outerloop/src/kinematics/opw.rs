@@ -156,12 +156,25 @@ impl OpwParameters {
     /// wrapped into `(−π, π]`. Joint limits are not applied here.
     ///
     /// At a wrist singularity (`sin θ5 ≈ 0`) only `θ4 ± θ6` is determined; the solver then keeps
-    /// A4 at `wrist_hint_q4` (controller convention, rad) and puts the rest on A6.
+    /// A4 at `wrist_hint_q4` (controller convention, rad) and puts the rest on A6. At the
+    /// shoulder singularity (the wrist centre on axis 1) any A1 reaches the pose; the solver
+    /// then takes [`OpwParameters::inverse_near`]'s hint, here 0.
     ///
     /// Returns [`Error::OutOfReach`] when no solution exists and [`Error::InvalidValue`] for a
     /// non-finite pose.
     pub fn inverse(&self, pose: &Pose, wrist_hint_q4: f64) -> Result<IkSolutions> {
-        let p = self.prepare(pose)?;
+        self.inverse_near(pose, 0.0, wrist_hint_q4)
+    }
+
+    /// [`OpwParameters::inverse`] with a hint for A1 too (controller convention, rad), used
+    /// where A1 is not determined (the shoulder singularity).
+    pub fn inverse_near(
+        &self,
+        pose: &Pose,
+        shoulder_hint_q1: f64,
+        wrist_hint_q4: f64,
+    ) -> Result<IkSolutions> {
+        let p = self.prepare(pose, self.signs[0] * shoulder_hint_q1 - self.offsets[0])?;
         let mut out = IkSolutions::EMPTY;
         let hint4 = self.signs[3] * wrist_hint_q4 - self.offsets[3];
         // Front (s1) and back (s2) reaching arm, each elbow up and down.
@@ -182,8 +195,8 @@ impl OpwParameters {
     /// controller joints `like`, or `None` if that branch cannot reach the pose. About four
     /// times cheaper than [`OpwParameters::inverse`]; for following a smooth path.
     pub fn inverse_on_branch(&self, pose: &Pose, like: &Joints) -> Result<Option<Joints>> {
-        let p = self.prepare(pose)?;
         let t = self.to_model(like);
+        let p = self.prepare(pose, t[0])?;
         let psi3 = self.psi3();
         // Elbow: θ3 = −sgn·acos3 − ψ3 with acos3 ∈ [0, π].
         let elbow = if wrap_angle(t[2] + psi3) > 0.0 {
@@ -204,7 +217,8 @@ impl OpwParameters {
         Ok(out.as_slice().first().copied())
     }
 
-    fn prepare(&self, pose: &Pose) -> Result<Prepared> {
+    /// `hint_t1`: θ1 (model convention) where the wrist centre is on axis 1.
+    fn prepare(&self, pose: &Pose, hint_t1: f64) -> Result<Prepared> {
         let u = pose.translation.vector;
         if !(u.iter().all(|v| v.is_finite()) && pose.rotation.coords.iter().all(|v| v.is_finite()))
         {
@@ -222,7 +236,12 @@ impl OpwParameters {
         let h = c.z - self.c1;
         let s1_2 = nx1 * nx1 + h * h;
         let s2_2 = (nx1 + 2.0 * a1) * (nx1 + 2.0 * a1) + h * h;
-        let base = c.y.atan2(c.x);
+        // On axis 1 (within 1 nm) the direction of the wrist centre is undetermined.
+        let base = if c.x * c.x + c.y * c.y < 1e-18 {
+            hint_t1
+        } else {
+            c.y.atan2(c.x)
+        };
         let phi = b.atan2(nx1 + a1);
         Ok(Prepared {
             rm,

@@ -110,7 +110,7 @@ impl Robot {
                 reason: "joint values must be finite",
             });
         }
-        let sols = self.opw.inverse(pose, current[3])?;
+        let sols = self.opw.inverse_near(pose, current[0], current[3])?;
         let mut best: Option<(f64, Joints)> = None;
         // Least violation over all solutions: (amount, joint index, value, limit).
         let mut least: Option<(f64, usize, f64, f64)> = None;
