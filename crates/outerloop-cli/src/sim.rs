@@ -82,7 +82,37 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
         .filter(|(_, x)| only.is_none_or(|n| n.contains(&x.display_name())))
         .collect();
     outerloop_sim::limits::check_work(s, specs.len(), &l.file)?;
-    specs
+    // A progress bar (stderr, hidden when it is not a terminal) for runs of more than ≈ 2 s:
+    // every law runs twice (nominal and probe).
+    let mut built = built;
+    let expected = built.sim.cycles() * specs.len() as u64 * 2;
+    let shown = expected > PROGRESS_CYCLES;
+    let counter = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    if shown {
+        built.sim.progress = Some(counter.clone());
+    }
+    let bar = shown.then(|| {
+        let bar = ProgressBar::new(expected);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{bar:40} {percent}% of the cycles, {elapsed} elapsed, eta {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let ticker = bar.clone().map(|bar| {
+        let (counter, done) = (counter.clone(), done.clone());
+        std::thread::spawn(move || {
+            while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                bar.set_position(counter.load(std::sync::atomic::Ordering::Relaxed));
+                std::thread::sleep(std::time::Duration::from_millis(200));
+            }
+            bar.finish_and_clear();
+        })
+    });
+    let runs: Result<Vec<LawRun>> = specs
         .par_iter()
         .map(|(i, spec)| {
             let mut law = spec.build(
@@ -95,8 +125,16 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
             let r = built.sim.run(law.as_mut());
             Ok((r.rows, r.summary, r.samples))
         })
-        .collect()
+        .collect();
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    if let Some(t) = ticker {
+        let _ = t.join();
+    }
+    runs
 }
+
+/// Cycles (laws × runs) above which `run` shows a progress bar (≈ 2 s).
+const PROGRESS_CYCLES: u64 = 400_000;
 
 /// Fraction of saturated cycles in the last quarter above which a stable run is flagged.
 const SATURATED_NOTE: f64 = 0.1;

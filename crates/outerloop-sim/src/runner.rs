@@ -135,6 +135,9 @@ pub struct Simulation {
     pub task: Task,
     /// Metrics.
     pub metrics: MetricsConfig,
+    /// Counts every simulated control cycle (of every run of this simulation and its clones),
+    /// for a progress display; `None`: not counted.
+    pub progress: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
 }
 
 /// One logged control cycle (SI units).
@@ -509,6 +512,9 @@ impl Simulation {
         let mut out = CycleOutput::default();
         loop {
             let k = stepper.k();
+            if let Some(p) = &self.progress {
+                p.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
             let q_actual = stepper.actual();
             let x_actual = self.robot.forward(&q_actual);
             if probe_at == Some(k) {

@@ -777,6 +777,7 @@ impl Scenario {
                     switch,
                 },
                 metrics,
+                progress: None,
             },
             reference,
         })
