@@ -61,8 +61,9 @@ impl Layout {
 
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
+/// Twelve distinguishable colours (Okabe–Ito and Tol's); beyond them the lines are dashed.
 fn colour(i: usize) -> RGBColor {
-    const C: [RGBColor; 8] = [
+    const C: [RGBColor; 12] = [
         RGBColor(0, 114, 178),
         RGBColor(213, 94, 0),
         RGBColor(0, 158, 115),
@@ -70,7 +71,11 @@ fn colour(i: usize) -> RGBColor {
         RGBColor(230, 159, 0),
         RGBColor(86, 180, 233),
         RGBColor(120, 120, 120),
-        RGBColor(240, 228, 66),
+        RGBColor(170, 51, 119),
+        RGBColor(68, 119, 170),
+        RGBColor(153, 153, 51),
+        RGBColor(136, 34, 85),
+        RGBColor(51, 34, 136),
     ];
     C[i % C.len()]
 }
@@ -118,6 +123,23 @@ where
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(title, ("sans-serif", 26)).map_err(err)?;
     let (top, bottom) = root.split_vertically(390);
+    // The best law (least RMS error after the start-up) is drawn last, on top; each keeps its
+    // colour by its place in the run.
+    let rms = |s: &Series| {
+        let e: Vec<f64> = s
+            .points
+            .iter()
+            .filter(|p| p.0 >= from_s && p.3.is_finite())
+            .map(|p| p.3 * p.3)
+            .collect();
+        if e.is_empty() {
+            f64::INFINITY
+        } else {
+            (e.iter().sum::<f64>() / e.len() as f64).sqrt()
+        }
+    };
+    let mut order: Vec<usize> = (0..series.len()).collect();
+    order.sort_by(|&a, &b| rms(&series[b]).total_cmp(&rms(&series[a])));
     let t_max = series
         .iter()
         .flat_map(|s| s.points.last().map(|p| p.0))
@@ -157,14 +179,17 @@ where
             label: layout.reference.clone(),
             colour: BLACK,
             width: 2,
+            dashed: false,
             points: column(first, |p| p.2),
         });
     }
-    for (i, s) in series.iter().enumerate() {
+    for &i in &order {
+        let s = &series[i];
         lines.push(Line {
             label: format!("{}, {}", layout.value, s.law),
             colour: colour(i),
             width: 1,
+            dashed: i >= 12,
             points: column(s, |p| p.1),
         });
     }
@@ -175,19 +200,22 @@ where
         t_max,
         (r0, r1),
         &lines,
+        from_s,
     )
     .map_err(err)?;
-    let lines: Vec<Line> = series
+    let lines: Vec<Line> = order
         .iter()
-        .enumerate()
-        .map(|(i, s)| Line {
-            label: s.law.clone(),
+        .map(|&i| Line {
+            label: series[i].law.clone(),
             colour: colour(i),
             width: 1,
-            points: column(s, |p| p.3),
+            dashed: i >= 12,
+            points: column(&series[i], |p| p.3),
         })
         .collect();
-    let caption = format!("control error (true value − desired), axes scaled from t = {from_s} s");
+    let caption = format!(
+        "control error (true value − desired); start-up shaded, axes scaled from t = {from_s} s"
+    );
     panel(
         &bottom,
         &caption,
@@ -195,6 +223,7 @@ where
         t_max,
         range(&|p| p.3),
         &lines,
+        from_s,
     )
     .map_err(err)?;
     Ok(())
@@ -205,6 +234,7 @@ struct Line {
     label: String,
     colour: RGBColor,
     width: u32,
+    dashed: bool,
     points: Vec<(f64, f64)>,
 }
 
@@ -216,6 +246,7 @@ fn panel<DB: DrawingBackend>(
     t_max: f64,
     (y0, y1): (f64, f64),
     lines: &[Line],
+    shade_to: f64,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let mut chart = ChartBuilder::on(area)
         .margin(12)
@@ -229,13 +260,21 @@ fn panel<DB: DrawingBackend>(
         .y_desc(y_desc)
         .label_style(("sans-serif", 15))
         .draw()?;
+    if shade_to > 0.0 {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(0.0, y0), (shade_to.min(t_max), y1)],
+            RGBColor(235, 235, 235).filled(),
+        )))?;
+    }
     for l in lines {
         let c = l.colour;
-        chart
-            .draw_series(LineSeries::new(
-                l.points.iter().copied(),
-                c.stroke_width(l.width),
-            ))?
+        let style = c.stroke_width(l.width);
+        let drawn = if l.dashed {
+            chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 8, 5, style))?
+        } else {
+            chart.draw_series(LineSeries::new(l.points.iter().copied(), style))?
+        };
+        drawn
             .label(l.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
     }
