@@ -338,8 +338,19 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
         let series: Vec<Series> = runs
             .iter()
             .map(|(rows, s, _)| {
+                // A run that is not stable says so in the legend (and where it ended).
+                let label = match (s.verdict, &s.fault) {
+                    (outerloop_sim::runner::Verdict::Stable, _) => s.law.clone(),
+                    (v, Some(_)) => format!(
+                        "{} ({}, ended at t = {:.2} s)",
+                        s.law,
+                        v.as_str(),
+                        rows.last().map_or(0.0, |r| r.t_ns as f64 * 1e-9)
+                    ),
+                    (v, None) => format!("{} ({})", s.law, v.as_str()),
+                };
                 series_from(
-                    &s.law,
+                    &label,
                     rows.iter().map(|r| {
                         (
                             r.t_ns as f64 * 1e-9,

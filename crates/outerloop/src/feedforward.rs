@@ -181,6 +181,16 @@ impl Identification {
     }
 }
 
+/// Error fields naming a joint of the log.
+const LOG_JOINT: [&str; DOF] = [
+    "log, joint A1",
+    "log, joint A2",
+    "log, joint A3",
+    "log, joint A4",
+    "log, joint A5",
+    "log, joint A6",
+];
+
 /// Fits the gains of eq. (15) with horizon `n_d` and ridge `ridge` (relative to the regressor
 /// scale) from `log` (see the module docs).
 pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identification> {
@@ -241,16 +251,16 @@ pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identificat
             }
         }
         // A regressor without excitation would be fitted to whatever the ridge leaves.
-        if (0..p).any(|c| x.column(c).norm_squared() == 0.0) {
+        if let Some(c) = (0..p).find(|&c| x.column(c).norm_squared() == 0.0) {
             return Err(Error::InvalidValue {
-                field: "log",
-                value: j as f64 + 1.0,
-                reason: "a regressor of this joint is identically zero: the joint (or its torque) was not excited",
+                field: LOG_JOINT[j],
+                value: c as f64,
+                reason: "the regressor of this index is identically zero: the joint (or its torque) was not excited",
             });
         }
         let theta = ridge_solve(&x, &y, ridge).ok_or(Error::InvalidValue {
-            field: "log",
-            value: j as f64 + 1.0,
+            field: LOG_JOINT[j],
+            value: f64::NAN,
             reason: "the regression for this joint is singular: the joint (or its torque) was not excited",
         })?;
         for i in 0..n_d {
