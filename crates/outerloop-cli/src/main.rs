@@ -181,7 +181,8 @@ enum Command {
         /// The scenario of that run (robot and sensor); default the built-in fig5_cable.toml.
         #[arg(long)]
         scenario: Option<PathBuf>,
-        /// Use the rows of this law (default: the first in the files).
+        /// Use the rows of this law (default: the scenario's first eq. 6 + hold law in the log,
+        /// else the first in the files).
         #[arg(long)]
         law: Option<String>,
         /// Past values n_p.

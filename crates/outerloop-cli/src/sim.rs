@@ -604,6 +604,33 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The distinct values of a CSV log's `law` column, in order (empty without one).
+fn law_names(path: &Path) -> Vec<String> {
+    let Ok(mut r) = csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .from_path(path)
+    else {
+        return Vec::new();
+    };
+    let Some(c) = r
+        .headers()
+        .ok()
+        .and_then(|h| h.iter().position(|x| x == "law"))
+    else {
+        return Vec::new();
+    };
+    let mut names: Vec<String> = Vec::new();
+    for rec in r.records().map_while(Result::ok) {
+        if let Some(v) = rec.get(c)
+            && names.last().is_none_or(|n| n != v)
+            && !names.iter().any(|n| n == v)
+        {
+            names.push(v.to_owned());
+        }
+    }
+    names
+}
+
 /// Most cycles a sweep may simulate, summed over points and laws.
 pub const MAX_SWEEP_CYCLES: f64 = 5e7;
 
@@ -1237,6 +1264,29 @@ pub fn fit_predictor(
     } else {
         (dir.join("log.csv"), dir.join("samples.csv"))
     };
+    // Without --law: the scenario's first eq. 6 + hold law in the log (the fitting run the
+    // procedure prescribes), else the log's first law.
+    let chosen = match law {
+        Some(l) => Some(l.to_owned()),
+        None => {
+            let in_log = law_names(&log_path);
+            l.scenario
+                .law
+                .iter()
+                .filter(|x| {
+                    x.kind == outerloop_sim::laws::LawKind::Desired
+                        && x.predictor == outerloop_sim::laws::PredictorKind::Hold
+                })
+                .map(|x| x.display_name())
+                .find(|n| in_log.contains(n))
+        }
+    };
+    if law.is_none()
+        && let Some(c) = &chosen
+    {
+        println!("law: {c} (the first eq. 6 + hold law in the log; --law to choose another)");
+    }
+    let law = chosen.as_deref();
     let log = read_joint_log(&log_path, law)?;
     let samples = read_samples(&samples_path, law).map_err(anyhow::Error::msg)?;
     let cycles: Vec<(i64, Joints)> = log
