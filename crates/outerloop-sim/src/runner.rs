@@ -277,9 +277,29 @@ pub struct RunResult {
 }
 
 struct Trace {
+    /// Every cycle's row (a run that keeps its log), else empty.
     rows: Vec<LogRow>,
+    /// Every cycle's true flange position and error (a probe or check run), else empty.
+    positions: Vec<(Vector3<f64>, f64)>,
     samples: Vec<SensorSample>,
     fault: Option<String>,
+}
+
+impl Trace {
+    fn len(&self) -> usize {
+        self.rows.len().max(self.positions.len())
+    }
+    fn position(&self, k: usize) -> Vector3<f64> {
+        self.rows
+            .get(k)
+            .map_or_else(|| self.positions[k].0, |r| r.x_actual)
+    }
+    fn diverged(&self, limit: f64) -> bool {
+        let bad = |e: f64| !e.is_finite() || e > limit;
+        self.fault.is_some()
+            || self.rows.iter().any(|r| bad(r.error_m))
+            || self.positions.iter().any(|p| bad(p.1))
+    }
 }
 
 impl Simulation {
@@ -290,15 +310,16 @@ impl Simulation {
 
     /// Runs `law` (and the probe run, if configured) and returns log and summary.
     pub fn run(&self, law: &mut dyn ControlLaw) -> RunResult {
-        let nominal = self.run_once(law, None);
+        let nominal = self.run_once(law, None, true);
         let mut probe_ratio = None;
         if self.metrics.probe && nominal.fault.is_none() {
             let k_probe = (self.metrics.startup_ns / self.plant.cycle_ns).max(1) as u64;
             if k_probe + 10 < nominal.rows.len() as u64 {
-                let perturbed = self.run_once(law, Some(k_probe));
+                // The probe run keeps positions only (half the memory of a second log).
+                let perturbed = self.run_once(law, Some(k_probe), false);
                 probe_ratio = Some(match &perturbed.fault {
                     Some(_) => f64::INFINITY,
-                    None => probe_effect(&nominal.rows, &perturbed.rows, k_probe as usize),
+                    None => probe_effect(&nominal, &perturbed, k_probe as usize),
                 });
             }
         }
@@ -322,23 +343,17 @@ impl Simulation {
         let mut free = self.clone();
         free.plant.max_speed = [f64::INFINITY; 6];
         free.plant.max_accel = [f64::INFINITY; 6];
-        let nominal = free.run_once(law, None);
-        let diverged = nominal.fault.is_some()
-            || nominal
-                .rows
-                .iter()
-                .any(|r| !r.error_m.is_finite() || r.error_m > self.metrics.divergence_m);
-        if diverged {
+        let nominal = free.run_once(law, None, false);
+        if nominal.diverged(self.metrics.divergence_m) {
             return true;
         }
         let k_probe = (self.metrics.startup_ns / self.plant.cycle_ns).max(1) as u64;
-        if k_probe + 10 >= nominal.rows.len() as u64 {
+        if k_probe + 10 >= nominal.len() as u64 {
             return false;
         }
-        let perturbed = free.run_once(law, Some(k_probe));
+        let perturbed = free.run_once(law, Some(k_probe), false);
         perturbed.fault.is_some()
-            || probe_effect(&nominal.rows, &perturbed.rows, k_probe as usize)
-                > self.metrics.probe_decay
+            || probe_effect(&nominal, &perturbed, k_probe as usize) > self.metrics.probe_decay
     }
 
     fn summarize(
@@ -496,14 +511,17 @@ impl Simulation {
         (flange * mount).rotation * Vector3::ith(i, 1.0)
     }
 
-    fn run_once(&self, law: &mut dyn ControlLaw, probe_at: Option<u64>) -> Trace {
+    /// One run; `log`: keep every row and sample (else the positions and errors only).
+    fn run_once(&self, law: &mut dyn ControlLaw, probe_at: Option<u64>, log: bool) -> Trace {
         let n = self.cycles();
-        let mut rows = Vec::with_capacity(n as usize + 1);
+        let mut rows = Vec::with_capacity(if log { n as usize + 1 } else { 0 });
+        let mut positions = Vec::with_capacity(if log { 0 } else { n as usize + 1 });
         let mut all_samples = Vec::new();
         let mut fault = None;
         if let Err(e) = law.reset(&self.q0, 0) {
             return Trace {
                 rows,
+                positions,
                 samples: all_samples,
                 fault: Some(format!("reset: {e}")),
             };
@@ -522,7 +540,9 @@ impl Simulation {
                 stepper.push(&d);
             }
             let input = stepper.input();
-            all_samples.extend_from_slice(input.samples);
+            if log {
+                all_samples.extend_from_slice(input.samples);
+            }
             let stepped = law.step(&input, &mut out);
             let t_k = input.t_ns;
             let phase = self.task.at(t_k);
@@ -541,21 +561,25 @@ impl Simulation {
                     Reading::Lost => f64::NAN,
                 });
             let saturated = stepper.saturated();
-            rows.push(LogRow {
-                k,
-                t_ns: t_k,
-                q_command: out.q_command,
-                q_actual,
-                x_desired: out.x_desired.translation.vector,
-                x_actual: x_actual.translation.vector,
-                sensor_value,
-                true_value,
-                desired_value,
-                error_m,
-                error_task,
-                holding: out.status == Status::Holding,
-                saturated,
-            });
+            if !log {
+                positions.push((x_actual.translation.vector, error_m));
+            } else {
+                rows.push(LogRow {
+                    k,
+                    t_ns: t_k,
+                    q_command: out.q_command,
+                    q_actual,
+                    x_desired: out.x_desired.translation.vector,
+                    x_actual: x_actual.translation.vector,
+                    sensor_value,
+                    true_value,
+                    desired_value,
+                    error_m,
+                    error_task,
+                    holding: out.status == Status::Holding,
+                    saturated,
+                });
+            }
             if let Err(e) = stepped {
                 fault = Some(format!("cycle {k}: {e}"));
                 break;
@@ -579,6 +603,7 @@ impl Simulation {
         }
         Trace {
             rows,
+            positions,
             samples: all_samples,
             fault,
         }
@@ -734,13 +759,13 @@ impl RunResult {
 
 /// Peak and final size of the difference between nominal and probed tool positions after the
 /// probe: returns `final / peak` where final is the largest difference over the last quarter.
-fn probe_effect(nominal: &[LogRow], probed: &[LogRow], k_probe: usize) -> f64 {
+fn probe_effect(nominal: &Trace, probed: &Trace, k_probe: usize) -> f64 {
     let n = nominal.len().min(probed.len());
     if n <= k_probe + 4 {
         return f64::INFINITY;
     }
     let diff: Vec<f64> = (k_probe..n)
-        .map(|k| (nominal[k].x_actual - probed[k].x_actual).norm())
+        .map(|k| (nominal.position(k) - probed.position(k)).norm())
         .collect();
     let peak = diff.iter().copied().fold(0.0, f64::max);
     let tail = &diff[diff.len() * 3 / 4..];
