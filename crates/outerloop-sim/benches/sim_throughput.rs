@@ -1,9 +1,12 @@
 //! `cargo bench -p outerloop-sim --bench sim_throughput`: the paper's cable scenario (KR 6/2
 //! plant with 12 sub-steps, camera at 20 ms, IK every cycle) run for 60 simulated seconds
-//! (5,000 cycles of 12 ms). Multiply the time by 60 for one simulated hour (aim: < 1 s).
+//! (5,000 cycles of 12 ms), with the reference alone and with the recommended law (eq. 6 +
+//! `predictor = "adaptive"` + eq. 15, identified once before timing). Multiply the time by 60
+//! for one simulated hour (aim: < 1 s).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use outerloop::laws::FollowReference;
+use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
 use outerloop_sim::scenario::Scenario;
 
 fn bench(c: &mut Criterion) {
@@ -17,6 +20,20 @@ fn bench(c: &mut Criterion) {
         bench.iter(|| {
             let mut law = FollowReference::new(b.sim.robot.clone(), b.reference);
             let r = b.sim.run(&mut law);
+            assert!(r.summary.fault.is_none());
+            r.summary.cycles
+        })
+    });
+    let mut recommended = LawSpec {
+        predictor: PredictorKind::Adaptive,
+        feedforward: FeedforwardSpec::Identify,
+        ..LawSpec::default()
+    }
+    .build(&s, &b.sim, b.reference, "<bench>", "law")
+    .unwrap();
+    g.bench_function("fig5_cable_60s_adaptive_ff", |bench| {
+        bench.iter(|| {
+            let r = b.sim.run(recommended.as_mut());
             assert!(r.summary.fault.is_none());
             r.summary.cycles
         })
