@@ -383,6 +383,9 @@ pub enum Environment {
         contour: Contour,
         /// If set, the contour is a vertical wall on that side with this stiffness (N/m).
         wall: Option<(WallSide, f64)>,
+        /// The path angles (rad, from, to) over which the wall stands; elsewhere the contour is
+        /// only a line to see (a contact phase within one run).
+        wall_span_rad: (f64, f64),
     },
     /// A block with a plane face (Fig. 4 of the paper).
     Block {
@@ -424,8 +427,12 @@ impl Environment {
             Environment::Contour {
                 contour,
                 wall: Some((side, k)),
+                wall_span_rad: (from, to),
             } => {
                 let phi = tip.y.atan2(tip.x);
+                if phi < *from || phi > *to {
+                    return None;
+                }
                 let r_tip = tip.xy().norm();
                 let r_wall = contour.radius(phi);
                 let radial = Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0));

@@ -80,6 +80,8 @@ pub const RANGES: &[Range] = &[
     r("environment.components", 1.0, 1000.0),
     pos("environment.step_m", 1.0),
     r("environment.stiffness_n_m", 0.0, f64::INFINITY),
+    r("environment.wall_from_deg", -180.0, 180.0),
+    r("environment.wall_to_deg", -180.0, 180.0),
     r("environment.point_m", -10.0, 10.0),
     r("environment.normal", -1000.0, 1000.0),
     r("environment.velocity_m_s", -10.0, 10.0),

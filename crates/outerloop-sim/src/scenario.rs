@@ -175,6 +175,11 @@ pub struct EnvironmentSpec {
     pub csv: Option<String>,
     /// Contour: `none`, `outside` or `inside` (solid side of a wall for force sensing).
     pub wall: String,
+    /// Contour wall: the path angle from which it stands, deg (with `wall_to_deg`: a contact
+    /// phase within one run; default: everywhere).
+    pub wall_from_deg: f64,
+    /// Contour wall: the path angle up to which it stands, deg.
+    pub wall_to_deg: f64,
     /// Wall or block stiffness, N/m (`inf` for rigid).
     pub stiffness_n_m: f64,
     /// Block: a point on the face, m; moving objects: start/centre position, m.
@@ -214,6 +219,8 @@ impl Default for EnvironmentSpec {
             contour_seed: None,
             csv: None,
             wall: "none".into(),
+            wall_from_deg: -180.0,
+            wall_to_deg: 180.0,
             stiffness_n_m: f64::INFINITY,
             point_m: [1.0, 0.0, 0.0],
             normal: [0.0, 0.0, 1.0],
@@ -874,7 +881,18 @@ impl Scenario {
                         ));
                     }
                 };
-                Ok(Environment::Contour { contour, wall })
+                if e.wall_to_deg <= e.wall_from_deg {
+                    return Err(c.err(
+                        "environment.wall_to_deg",
+                        e.wall_to_deg,
+                        "must be greater than wall_from_deg",
+                    ));
+                }
+                Ok(Environment::Contour {
+                    contour,
+                    wall,
+                    wall_span_rad: (e.wall_from_deg.to_radians(), e.wall_to_deg.to_radians()),
+                })
             }
             "block" => {
                 let n = v3("normal", e.normal)?;

@@ -540,3 +540,39 @@ fn look_ahead_rows_help_in_both_directions_of_travel() {
     assert!(ahead.rms_error_m < best, "{ahead:?} vs {best:e}");
     assert!(get(&s, "eq20+ff").rms_error_m < both.rms_error_m);
 }
+
+/// A contact phase inside one run: the wall stands over path angles 0…30° only. Where it
+/// stands, fusing the force sensor beats the camera alone; where it does not, the force sensor
+/// is no observation and the fused law equals the camera alone.
+#[test]
+fn fusion_across_kinds_follows_a_contact_phase_within_one_run() {
+    let (mut s, path) = load("fusion_contact_phase.toml");
+    s.duration_s = 14.0;
+    let b = s.build(&path).unwrap();
+    let phases: Vec<(f64, f64)> = ["camera", "camera+force"]
+        .iter()
+        .map(|n| {
+            let spec = s.law.iter().find(|l| l.display_name() == *n).unwrap();
+            let mut law = spec.build(&s, &b.sim, b.reference, &path, "law").unwrap();
+            let r = b.sim.run(law.as_mut());
+            assert!(r.summary.stable, "{n}: {:?}", r.summary);
+            let (mut contact, mut free) = (Vec::new(), Vec::new());
+            for row in r.rows.iter().filter(|r| r.t_ns >= 2_000_000_000) {
+                let phi = row.x_actual.y.atan2(row.x_actual.x);
+                if phi >= 0.0 { &mut contact } else { &mut free }.push(row.error_m);
+            }
+            let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+            assert!(contact.len() > 200 && free.len() > 200);
+            (rms(&contact), rms(&free))
+        })
+        .collect();
+    let ((camera_c, camera_f), (fused_c, fused_f)) = (phases[0], phases[1]);
+    assert!(
+        fused_c < 0.95 * camera_c,
+        "in contact: {fused_c:e} vs {camera_c:e}"
+    );
+    assert!(
+        (fused_f - camera_f).abs() < 0.03 * camera_f,
+        "free: {fused_f:e} vs {camera_f:e}"
+    );
+}
