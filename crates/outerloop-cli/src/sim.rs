@@ -528,7 +528,7 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
     }
     let total: f64 = prepared
         .iter()
-        .map(|(_, s)| s.duration_s / (s.plant.cycle_ms * 1e-3) * s.law.len() as f64)
+        .map(|(_, s)| outerloop_sim::limits::cycles(s) * s.law.len() as f64)
         .sum();
     if total > MAX_SWEEP_CYCLES {
         bail!(
@@ -631,6 +631,11 @@ fn law_names(path: &Path) -> Vec<String> {
     names
 }
 
+/// Refuses the value of `flag` outside the range of the scenario field it stands for.
+fn check_flag(flag: &str, field: &str, v: f64) -> Result<()> {
+    outerloop_sim::limits::check_value(field, v).map_err(|why| anyhow::anyhow!("{flag} {v}: {why}"))
+}
+
 /// Most cycles a sweep may simulate, summed over points and laws.
 pub const MAX_SWEEP_CYCLES: f64 = 5e7;
 
@@ -714,27 +719,29 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
         bail!("--cycle-ms {}: must be positive", a.cycle_ms);
     }
     // The ranges of the scenario fields these flags stand for (docs/scenarios.md).
-    for (flag, v, lo, hi) in [
-        ("--kp", a.kp, 0.0, 100.0),
-        ("--kd", a.kd, 0.0, 100.0),
-        ("--kappa", a.kappa, 1e-9, 100.0),
-        ("--offset-ms", a.offset_ms, -10_000.0, 10_000.0),
-        ("--cycle-ms", a.cycle_ms, 0.1, 1000.0),
-        ("--k-delta", a.k_delta as f64, 0.0, 1000.0),
-        ("--dead-time-cycles", a.dead_time_cycles as f64, 0.0, 64.0),
-        ("--filter-ms", a.filter_ms, 0.0, 10_000.0),
-        ("--loop-ms", a.loop_ms, 0.0, 10_000.0),
-    ] {
-        if !(v.is_finite() && (lo..=hi).contains(&v)) {
-            bail!("{flag} {v}: must be in {lo} … {hi}");
-        }
-    }
-    if let Some(d) = a
+    let delays = a
         .delays_ms
         .iter()
-        .find(|d| !(d.is_finite() && (0.0..=60_000.0).contains(*d)))
+        .map(|&d| ("--delay-ms", "sensor.delay_ms", d));
+    for (flag, field, v) in [
+        ("--kp", "law.kp", a.kp),
+        ("--kd", "law.kd", a.kd),
+        ("--kappa", "law.kappa", a.kappa),
+        ("--offset-ms", "law.time_offset_ms", a.offset_ms),
+        ("--cycle-ms", "plant.cycle_ms", a.cycle_ms),
+        ("--k-delta", "law.k_delta", a.k_delta as f64),
+        (
+            "--dead-time-cycles",
+            "plant.dead_time_cycles",
+            a.dead_time_cycles as f64,
+        ),
+        ("--filter-ms", "plant.filter_time_constant_ms", a.filter_ms),
+        ("--loop-ms", "plant.loop_time_constant_ms", a.loop_ms),
+    ]
+    .into_iter()
+    .chain(delays)
     {
-        bail!("--delay-ms {d}: must be in 0 … 60000");
+        check_flag(flag, field, v)?;
     }
     let law = match a.law.as_str() {
         "desired" => LoopLaw::DesiredMeasured,
@@ -1229,24 +1236,17 @@ pub fn fit_predictor(
     out: &Path,
 ) -> Result<()> {
     // The flags first (the ranges of the law fields they stand for), then the files.
-    for (flag, v, hi) in [
-        ("--n-p", n_p as f64, 16.0),
-        ("--n-d", n_d as f64, 500.0),
+    for (flag, field, v) in [
+        ("--n-p", "law.n_p", n_p as f64),
+        ("--n-d", "law.n_d", n_d as f64),
         (
             "--latency-cycles",
+            "law.latency_cycles",
             latency_cycles.unwrap_or(0) as f64,
-            1000.0,
         ),
+        ("--ridge", "law.ridge", ridge),
     ] {
-        if v > hi {
-            bail!("{flag} {v}: must be at most {hi}");
-        }
-    }
-    if n_p == 0 {
-        bail!("--n-p 0: must be 1 … 16");
-    }
-    if !(ridge.is_finite() && (0.0..=1000.0).contains(&ridge)) {
-        bail!("--ridge {ridge}: must be in 0 … 1000");
+        check_flag(flag, field, v)?;
     }
     // Without --scenario: the run's own (scenario.toml in a run folder), else the built-in.
     let resolved = dir.join("scenario.toml");

@@ -173,6 +173,22 @@ impl Range {
     }
 }
 
+/// Checks one value against the range of the field at `path` (a command-line flag that
+/// stands for a scenario field); the error is the range, e.g. `must be in 0 … 100`.
+pub fn check_value(path: &str, v: f64) -> Result<(), String> {
+    match range_of(path) {
+        Some(r) if r.admits(v) => Ok(()),
+        Some(r) => Err(format!("must be in {}", r.describe())),
+        None if v.is_finite() && v.abs() <= DEFAULT_BOUND => Ok(()),
+        None => Err(format!("must be finite and within ±{DEFAULT_BOUND:e}")),
+    }
+}
+
+/// The number of control cycles of one law's run of `s`.
+pub fn cycles(s: &Scenario) -> f64 {
+    s.duration_s / (s.plant.cycle_ms * 1e-3)
+}
+
 /// Checks every numeric field of `s` against its range; the error names the field as written
 /// (`sensor[1].delay_ms`, `law[0].kp[2]`), the value and the range.
 pub fn check(s: &Scenario, file: &str) -> Result<(), ScenarioError> {
@@ -248,7 +264,7 @@ fn walk(
 
 /// Refuses a run of `laws` laws over `s` above [`MAX_CYCLES_TOTAL`] cycles.
 pub fn check_work(s: &Scenario, laws: usize, file: &str) -> Result<(), ScenarioError> {
-    let cycles = s.duration_s / (s.plant.cycle_ms * 1e-3);
+    let cycles = cycles(s);
     let total = cycles * laws.max(1) as f64;
     if total > MAX_CYCLES_TOTAL {
         return Err(ScenarioError {

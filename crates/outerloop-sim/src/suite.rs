@@ -31,7 +31,7 @@ use serde::Serialize;
 use crate::error::ScenarioError;
 use crate::laws::{FeedforwardSpec, LawKind, LawSpec, PredictorKind, Prepared, sensor_model};
 use crate::runner::{Summary, Verdict};
-use crate::scenario::Scenario;
+use crate::scenario::{Built, Scenario};
 
 /// A family of scenarios: the Fig. 5 cell with one axis changed.
 #[derive(Debug, Clone, Copy)]
@@ -333,14 +333,13 @@ fn pd(kp: f64, kd: f64) -> LawSpec {
     }
 }
 
-/// Runs `spec` (already prepared) on `s`.
+/// Runs `spec` (already prepared) on the built instance.
 fn run_law(
-    s: &Scenario,
+    built: &Built,
     spec: &LawSpec,
     prepared: &Prepared,
     file: &str,
 ) -> Result<Summary, ScenarioError> {
-    let built = s.build(file)?;
     let mut law = spec.build_prepared(prepared, &built.sim, built.reference, file, "law")?;
     Ok(built.sim.run(law.as_mut()).summary)
 }
@@ -355,10 +354,11 @@ const KD: [f64; 10] = [0.0, 0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.3, 1.7];
 /// The PD gains of least RMS error (stable runs only) on `s`: a coarse grid, then a finer one
 /// around its best point. Returns the gains and that run's summary.
 pub fn tune_pd(s: &Scenario, settings: &Settings, file: &str) -> Result<Tuned, ScenarioError> {
+    let built = s.build(file)?;
     let none = Prepared::default();
     let eval = |pts: Vec<(f64, f64)>| -> Result<Vec<Tuned>, ScenarioError> {
         pts.into_par_iter()
-            .map(|(kp, kd)| Ok(((kp, kd), run_law(s, &pd(kp, kd), &none, file)?)))
+            .map(|(kp, kd)| Ok(((kp, kd), run_law(&built, &pd(kp, kd), &none, file)?)))
             .collect()
     };
     if settings.kp.is_empty() || settings.kd.is_empty() {
@@ -483,7 +483,7 @@ pub fn run_family(
             let gains = name.starts_with("pd").then_some((spec.kp[0], spec.kd[0]));
             Ok(result(
                 name,
-                &run_law(&eval, spec, &prepared, &file)?,
+                &run_law(&built, spec, &prepared, &file)?,
                 gains,
             ))
         })

@@ -167,6 +167,17 @@ fn check_n_p(n_p: usize) -> Result<()> {
     Ok(())
 }
 
+fn check_cycle(cycle_ns: i64) -> Result<()> {
+    if cycle_ns <= 0 {
+        return Err(Error::InvalidValue {
+            field: "cycle_ns",
+            value: cycle_ns as f64,
+            reason: "must be positive",
+        });
+    }
+    Ok(())
+}
+
 fn check_forgetting(forgetting: f64) -> Result<()> {
     if !(forgetting > 0.0 && forgetting <= 1.0) {
         return Err(Error::InvalidValue {
@@ -200,13 +211,7 @@ impl Extrapolate {
         k: Vec<[[f64; 3]; MAX_NP]>,
     ) -> Result<Self> {
         check_n_p(n_p)?;
-        if cycle_ns <= 0 {
-            return Err(Error::InvalidValue {
-                field: "cycle_ns",
-                value: cycle_ns as f64,
-                reason: "must be positive",
-            });
-        }
+        check_cycle(cycle_ns)?;
         if k.is_empty() {
             return Err(Error::InvalidValue {
                 field: "K_e",
@@ -400,8 +405,7 @@ impl OnlineExtrapolate {
         n_d: usize,
         forgetting: f64,
     ) -> Result<Self> {
-        // The same checks as the fixed eq. 19.
-        Extrapolate::linear(latency_cycles, cycle_ns, 0)?;
+        check_cycle(cycle_ns)?;
         check_n_p(n_p)?;
         check_forgetting(forgetting)?;
         let mut e = OnlineExtrapolate {
@@ -1042,11 +1046,6 @@ impl Kalman {
             x: [[0.0; 3]; 3],
             p: [[[0.0; 3]; 3]; 3],
         })
-    }
-
-    /// The model's order.
-    pub fn order(&self) -> usize {
-        self.order
     }
 
     /// Propagates component `c` by `dt` seconds.
