@@ -244,14 +244,21 @@ pub struct LawSpec {
     pub fit_duration_s: f64,
     /// Eq. 19: ridge regularisation of the fit.
     pub ridge: f64,
-    /// Motion models: forgetting factor per observation.
+    /// Motion models: forgetting factor per observation (with `supervise`, chosen from the
+    /// data instead).
     pub forgetting: f64,
     /// Motion models: supervise the model against linear extrapolation (at
     /// `latency_cycles`), each judged by how well it predicted what the sensor later saw; the
-    /// better one predicts ([`outerloop::predict::Supervised`]).
+    /// better one predicts, and a residual monitor hands over to linear extrapolation as soon
+    /// as the model's errors exceed what its past accuracy explains
+    /// ([`outerloop::predict::Supervised::monitored`]). The model's forgetting is chosen from
+    /// the data ([`MotionModel::forgetting_from_data`]); with `estimate_period`, the model with
+    /// the declared period and the one estimating it are both candidates.
     pub supervise: bool,
-    /// Oscillation model: period, s.
+    /// Oscillation model: period, s (with `estimate_period`, the initial estimate).
     pub period_s: f64,
+    /// Oscillation model: estimate the period online ([`MotionModel::estimating_period`]).
+    pub estimate_period: bool,
     /// Parabola model: acceleration per sensor-frame component, m/s².
     pub gravity_m_s2: [f64; 3],
     /// Smooth the desired sensor value (Sect. IV-D).
@@ -325,6 +332,7 @@ impl Default for LawSpec {
             forgetting: 0.99,
             supervise: false,
             period_s: 1.0,
+            estimate_period: false,
             gravity_m_s2: [0.0; 3],
             smoothing: false,
             smoothing_max_speed_m_s: 0.1,
@@ -458,7 +466,9 @@ impl LawSpec {
                 ("ridge", self.ridge != d.ridge && !built_in_fit, self.ridge.to_string(), needs("the built-in eq. 19 fit")),
                 ("forgetting", self.forgetting != d.forgetting && !matches!(self.predictor, PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation), self.forgetting.to_string(), needs("a motion model (conveyor, parabola, oscillation)")),
                 ("supervise", self.supervise && !matches!(self.predictor, PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation), "true".into(), needs("a motion model (conveyor, parabola, oscillation)")),
+                ("forgetting", self.forgetting != d.forgetting && self.supervise, self.forgetting.to_string(), "is chosen from the data with supervise = true".into()),
                 ("period_s", self.period_s != d.period_s && self.predictor != PredictorKind::Oscillation, self.period_s.to_string(), needs("predictor = \"oscillation\"")),
+                ("estimate_period", self.estimate_period && self.predictor != PredictorKind::Oscillation, "true".into(), needs("predictor = \"oscillation\"")),
                 ("gravity_m_s2", self.gravity_m_s2 != d.gravity_m_s2 && self.predictor != PredictorKind::Parabola, format!("{:?}", self.gravity_m_s2), needs("predictor = \"parabola\"")),
                 ("smoothing_max_speed_m_s", self.smoothing_max_speed_m_s != d.smoothing_max_speed_m_s && !self.smoothing, self.smoothing_max_speed_m_s.to_string(), needs("smoothing = true")),
                 ("smoothing_max_accel_m_s2", self.smoothing_max_accel_m_s2 != d.smoothing_max_accel_m_s2 && !self.smoothing, self.smoothing_max_accel_m_s2.to_string(), needs("smoothing = true")),
@@ -899,13 +909,27 @@ impl LawSpec {
                         period_s: self.period_s,
                     },
                 };
-                let motion = MotionModel::new(kind, self.forgetting).map_err(|e| {
+                // The noisiest measured component's variance: what the data are judged against.
+                let r = object_noise_variance(sim, model);
+                let r = (0..3)
+                    .filter(|&c| model.measured[c])
+                    .map(|c| r[c])
+                    .fold(0.0, f64::max);
+                let motion = |forgetting: f64, estimate_period: bool| {
+                    let m = MotionModel::new(kind, forgetting)?;
+                    if estimate_period {
+                        m.estimating_period(r)
+                    } else {
+                        Ok(m)
+                    }
+                };
+                let motion_err = |e: outerloop::Error| {
                     err(
                         "predictor",
                         format!("\"{}\"", self.predictor),
                         e.to_string(),
                     )
-                })?;
+                };
                 if self.supervise {
                     let fallback =
                         Extrapolate::linear(self.latency(sim, model.sensor), cycle, self.n_d)
@@ -916,12 +940,26 @@ impl LawSpec {
                                     e.to_string(),
                                 )
                             })?;
+                    let mut bank: Vec<Box<dyn Predictor>> = vec![Box::new(fallback)];
+                    let periods: &[bool] = if self.estimate_period {
+                        &[false, true]
+                    } else {
+                        &[false]
+                    };
+                    for &estimate in periods {
+                        let m = motion(self.forgetting, estimate)
+                            .and_then(|m| m.forgetting_from_data(r))
+                            .map_err(motion_err)?;
+                        bank.push(Box::new(m));
+                    }
                     Box::new(
-                        Supervised::new(vec![Box::new(fallback), Box::new(motion)])
-                            .map_err(|e| err("supervise", "true".into(), e.to_string()))?,
+                        Supervised::new(bank)
+                            .map_err(|e| err("supervise", "true".into(), e.to_string()))?
+                            .monitored()
+                            .judged_at(outerloop::predict::ADAPTIVE_JUDGED),
                     )
                 } else {
-                    Box::new(motion)
+                    Box::new(motion(self.forgetting, self.estimate_period).map_err(motion_err)?)
                 }
             }
             // Beyond the rows, or with none ahead, the recommended causal predictor.

@@ -2,6 +2,7 @@
 //! experiments' scenarios, asserting what the simulation measures — including where it
 //! disagrees with the paper (eq. 16 with k_Δ = 7; see docs/experiments.md).
 
+use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
 use outerloop_sim::runner::Summary;
 use outerloop_sim::scenario::Scenario;
 
@@ -14,13 +15,18 @@ fn load(file: &str) -> (Scenario, String) {
 fn run(file: &str, duration_s: f64) -> Vec<Summary> {
     let (mut s, path) = load(file);
     s.duration_s = duration_s;
-    let b = s.build(&path).unwrap();
+    run_laws(&s, &path)
+}
+
+/// Every law of scenario `s` (read from `path`).
+fn run_laws(s: &Scenario, path: &str) -> Vec<Summary> {
+    let b = s.build(path).unwrap();
     s.law
         .iter()
         .enumerate()
         .map(|(i, spec)| {
             let mut law = spec
-                .build(&s, &b.sim, b.reference, &path, &format!("law[{i}]"))
+                .build(s, &b.sim, b.reference, path, &format!("law[{i}]"))
                 .unwrap();
             b.sim.run(law.as_mut()).summary
         })
@@ -485,9 +491,9 @@ fn a_force_sensor_fused_with_a_camera_counts_only_in_contact() {
 #[test]
 fn a_supervised_motion_model_notices_when_it_is_wrong() {
     // Steady motion: as good as the exact model (within 2×). A drifting period: never worse
-    // than linear extrapolation by more than 10 %. Speed steps, a stop and a restart: far from
-    // the model's failure, but 26 % worse than linear extrapolation (the hand-over takes a few
-    // observations after each change; docs/experiments.md).
+    // than linear extrapolation by more than 10 %, and with the period estimated far better.
+    // Speed steps, a stop and a restart: never worse than linear by more than 10 % (the
+    // residual monitor hands over within three observations of a change).
     for (file, duration_s) in [
         ("moving_oscillation.toml", 12.0),
         ("moving_conveyor.toml", 8.0),
@@ -501,11 +507,15 @@ fn a_supervised_motion_model_notices_when_it_is_wrong() {
         );
     }
     let s = run("moving_oscillation_drift.toml", 10.0);
-    let (linear, sup) = (get(&s, "linear+ff"), get(&s, "model+ff,supervised"));
-    assert!(
-        sup.rms_error_m < 1.1 * linear.rms_error_m,
-        "{sup:?} vs {linear:?}"
-    );
+    let linear = get(&s, "linear+ff");
+    for law in ["model+ff,supervised", "model+ff,period,supervised"] {
+        let sup = get(&s, law);
+        assert!(
+            sup.rms_error_m < 1.1 * linear.rms_error_m,
+            "{sup:?} vs {linear:?}"
+        );
+    }
+    assert!(get(&s, "model+ff,period,supervised").rms_error_m < 0.3 * linear.rms_error_m);
     assert!(get(&s, "model+ff").rms_error_m > 5.0 * linear.rms_error_m);
     let s = run("moving_conveyor_steps.toml", 20.0);
     let (linear, model, sup) = (
@@ -518,9 +528,153 @@ fn a_supervised_motion_model_notices_when_it_is_wrong() {
         "{sup:?} vs {model:?}"
     );
     assert!(
-        sup.rms_error_m < 1.5 * linear.rms_error_m,
+        sup.rms_error_m < 1.1 * linear.rms_error_m,
         "{sup:?} vs {linear:?}"
     );
+}
+
+/// Runs the laws `laws` (name, spec) on `scenario` changed by `change`.
+fn run_variant(
+    file: &str,
+    change: impl Fn(&mut Scenario),
+    laws: &[(&str, LawSpec)],
+) -> Vec<Summary> {
+    let (mut s, path) = load(file);
+    change(&mut s);
+    s.law = laws
+        .iter()
+        .map(|(name, spec)| LawSpec {
+            name: Some((*name).into()),
+            ..spec.clone()
+        })
+        .collect();
+    run_laws(&s, &path)
+}
+
+/// Issue 18's goals on motion none of the experiments has: oscillations whose period is off
+/// by −10…+10 % or drifts either way, and conveyors that slow down, reverse, stop and go.
+#[test]
+fn supervised_motion_models_hold_on_families_of_changing_motion() {
+    let ff = LawSpec {
+        feedforward: FeedforwardSpec::Identify,
+        identify_duration_s: 20.0,
+        ..LawSpec::default()
+    };
+    let linear = LawSpec {
+        predictor: PredictorKind::Linear,
+        ..ff.clone()
+    };
+    let osc = |period_s: f64, estimate_period: bool, supervise: bool| LawSpec {
+        predictor: PredictorKind::Oscillation,
+        period_s,
+        estimate_period,
+        supervise,
+        ..ff.clone()
+    };
+    // (true period, drift s/s): the model declares 2.0 s.
+    for (period, drift) in [
+        (1.8, 0.0),
+        (2.04, 0.0),
+        (2.2, 0.0),
+        (2.5, -0.05),
+        (2.0, 0.05),
+    ] {
+        let s = run_variant(
+            "moving_oscillation_drift.toml",
+            |s| {
+                s.duration_s = 9.0;
+                s.environment.period_s = period;
+                s.environment.period_drift_s_per_s = drift;
+            },
+            &[
+                ("linear", linear.clone()),
+                ("fixed", osc(2.0, false, false)),
+                ("estimated", osc(2.0, true, true)),
+            ],
+        );
+        let (lin, fixed, est) = (get(&s, "linear"), get(&s, "fixed"), get(&s, "estimated"));
+        println!(
+            "oscillation T = {period} s, drift {drift} s/s: linear {:.3}, fixed 2.0 s {:.3}, \
+             estimated+supervised {:.3} mm",
+            lin.rms_error_m * 1e3,
+            fixed.rms_error_m * 1e3,
+            est.rms_error_m * 1e3
+        );
+        assert!(
+            est.stable && est.rms_error_m < 0.3 * lin.rms_error_m,
+            "T = {period} s, drift {drift}: {est:?} vs {lin:?}"
+        );
+        assert!(
+            est.rms_error_m < 0.2 * fixed.rms_error_m,
+            "{est:?} vs {fixed:?}"
+        );
+    }
+    // The exact period, with 0.2 and 2 mm of noise: estimating it costs less than 2×.
+    for noise in [0.0002, 0.002] {
+        let s = run_variant(
+            "moving_oscillation_drift.toml",
+            |s| {
+                s.duration_s = 9.0;
+                s.environment.period_drift_s_per_s = 0.0;
+                s.sensor[0].noise_std = noise;
+            },
+            &[
+                ("exact", osc(2.0, false, false)),
+                ("estimated", osc(2.0, true, true)),
+            ],
+        );
+        let (exact, est) = (get(&s, "exact"), get(&s, "estimated"));
+        println!(
+            "oscillation T = 2.0 s, noise {noise} m: exact {:.3}, estimated+supervised {:.3} mm",
+            exact.rms_error_m * 1e3,
+            est.rms_error_m * 1e3
+        );
+        assert!(
+            est.rms_error_m < 2.0 * exact.rms_error_m,
+            "{est:?} vs {exact:?}"
+        );
+    }
+    let conveyor = LawSpec {
+        predictor: PredictorKind::Conveyor,
+        supervise: true,
+        ..ff.clone()
+    };
+    let v = |x: f64| [x, 0.0, 0.0];
+    for (start, changes) in [
+        (-0.03, vec![(7.0, v(-0.012)), (12.0, v(-0.025))]),
+        (
+            -0.02,
+            vec![(6.0, v(0.02)), (10.5, v(-0.02)), (15.3, v(0.0))],
+        ),
+        (
+            -0.015,
+            vec![
+                (5.0, v(0.0)),
+                (6.0, v(-0.015)),
+                (9.0, v(0.0)),
+                (9.5, v(-0.015)),
+            ],
+        ),
+    ] {
+        let s = run_variant(
+            "moving_conveyor_steps.toml",
+            |s| {
+                s.environment.velocity_m_s = v(start);
+                s.environment.speed_changes = changes.clone();
+            },
+            &[("linear", linear.clone()), ("supervised", conveyor.clone())],
+        );
+        let (lin, sup) = (get(&s, "linear"), get(&s, "supervised"));
+        println!(
+            "conveyor {start} m/s then {changes:?}: linear {:.3}, supervised {:.3} mm",
+            lin.rms_error_m * 1e3,
+            sup.rms_error_m * 1e3
+        );
+        assert!(
+            sup.stable && sup.rms_error_m < 1.1 * lin.rms_error_m,
+            "{changes:?}: {sup:?} vs {lin:?}"
+        );
+    }
 }
 
 /// Sect. IV-C on the Fig. 5 cell: rows 10–40 mm ahead of and behind the camera centre beat the

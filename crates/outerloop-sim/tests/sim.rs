@@ -447,6 +447,12 @@ fn fields_that_cannot_act_are_refused() {
         ("n_p = 4", "n_p", "extrapolate"),
         ("k_delta = 3", "k_delta", "commanded"),
         ("period_s = 2.0", "period_s", "oscillation"),
+        ("estimate_period = true", "estimate_period", "oscillation"),
+        (
+            "predictor = \"conveyor\"\nsupervise = true\nforgetting = 0.9",
+            "forgetting",
+            "chosen from the data",
+        ),
         ("switch_ramp_s = 1.0", "switch_ramp_s", "task.switch"),
     ] {
         let text = format!("{head}[[law]]\n{law}\n");

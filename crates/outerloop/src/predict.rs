@@ -629,63 +629,202 @@ pub enum MotionKind {
 
 /// An a-priori model whose parameters (offset, speed, phase) are adapted online by recursive
 /// least squares with exponential forgetting, independently per component.
+///
+/// The parameters are kept at the instant of the newest observation (a re-centred time base:
+/// each observation first carries them forward to its instant, then corrects them), so their
+/// covariance stays well conditioned however long the run. With
+/// [`MotionModel::estimating_period`] an oscillation's angular frequency is a fourth
+/// parameter, estimated with the others (an extended RLS: the phase advance `ω·Δt` is
+/// linearised around the current estimate), starting from the declared period.
 #[derive(Debug, Clone)]
 pub struct MotionModel {
     kind: MotionKind,
     forgetting: f64,
-    t0: Option<i64>,
-    theta: [[f64; 3]; 3],
-    p: [[[f64; 3]; 3]; 3],
-    count: usize,
+    /// Omega's prior variance in the filter's units (measurement variance 1); 0: ω fixed.
+    omega_prior: f64,
+    omega0: f64,
+    /// Variable forgetting: the sensor's noise variance, m² (0: the fixed factor).
+    noise_r: f64,
+    origin: Option<i64>,
+    theta: [[f64; 4]; 3],
+    p: [[[f64; 4]; 4]; 3],
 }
 
 impl MotionModel {
+    /// Prior standard deviation of an estimated angular frequency, relative to the declared
+    /// one.
+    pub const PERIOD_PRIOR: f64 = 0.2;
+    /// An estimated period stays within this factor of the declared one.
+    pub const PERIOD_RANGE: f64 = 4.0;
+    /// Drift of an estimated angular frequency, relative to the declared one, per √s (a random
+    /// walk).
+    pub const PERIOD_DRIFT: f64 = 0.05;
+
     /// A model with forgetting factor `λ ∈ (0, 1]` per observation (1: no forgetting).
     pub fn new(kind: MotionKind, forgetting: f64) -> Result<Self> {
         check_forgetting(forgetting)?;
-        if let MotionKind::Oscillation { period_s } = kind
-            && !(period_s.is_finite() && period_s > 0.0)
-        {
-            return Err(Error::InvalidValue {
-                field: "period_s",
-                value: period_s,
-                reason: "must be positive",
-            });
+        let mut omega0 = 0.0;
+        if let MotionKind::Oscillation { period_s } = kind {
+            if !(period_s.is_finite() && period_s > 0.0) {
+                return Err(Error::InvalidValue {
+                    field: "period_s",
+                    value: period_s,
+                    reason: "must be positive",
+                });
+            }
+            omega0 = std::f64::consts::TAU / period_s;
         }
         let mut m = MotionModel {
             kind,
             forgetting,
-            t0: None,
-            theta: [[0.0; 3]; 3],
-            p: [[[0.0; 3]; 3]; 3],
-            count: 0,
+            omega_prior: 0.0,
+            omega0,
+            noise_r: 0.0,
+            origin: None,
+            theta: [[0.0; 4]; 3],
+            p: [[[0.0; 4]; 4]; 3],
         };
         m.reset();
         Ok(m)
     }
 
+    /// Estimates an oscillation's period online, starting from the declared one with a prior
+    /// standard deviation of [`MotionModel::PERIOD_PRIOR`] of it; `r` is the sensor's noise
+    /// variance, m² (it scales the prior against the data).
+    pub fn estimating_period(mut self, r: f64) -> Result<Self> {
+        if !matches!(self.kind, MotionKind::Oscillation { .. }) {
+            return Err(Error::InvalidValue {
+                field: "estimate_period",
+                value: 1.0,
+                reason: "only an oscillation has a period",
+            });
+        }
+        if !(r.is_finite() && r > 0.0) {
+            return Err(Error::InvalidValue {
+                field: "noise variance",
+                value: r,
+                reason: "must be positive",
+            });
+        }
+        self.omega_prior = (Self::PERIOD_PRIOR * self.omega0).powi(2) / r;
+        self.reset();
+        Ok(self)
+    }
+
+    /// Chooses the forgetting from the data (after Fortescue, Kershenbaum and Ydstie 1981):
+    /// each observation's factor is `1 − z/N` with `z` its squared prediction error relative to
+    /// what noise of variance `r` (m²) explains and `N` [`MotionModel::MEMORY`] observations, so
+    /// a model that fits forgets slowly and one that stops fitting forgets faster;
+    /// the factor stays within `[MotionModel::MIN_FORGETTING, 1 − 1/(10·N)]`.
+    pub fn forgetting_from_data(mut self, r: f64) -> Result<Self> {
+        if !(r.is_finite() && r > 0.0) {
+            return Err(Error::InvalidValue {
+                field: "noise variance",
+                value: r,
+                reason: "must be positive",
+            });
+        }
+        self.noise_r = r;
+        Ok(self)
+    }
+
+    /// Memory of [`MotionModel::forgetting_from_data`] while the model fits, observations.
+    pub const MEMORY: f64 = 200.0;
+    /// Smallest forgetting factor of [`MotionModel::forgetting_from_data`].
+    pub const MIN_FORGETTING: f64 = 0.7;
+
     fn dim(&self) -> usize {
         match self.kind {
+            MotionKind::Oscillation { .. } if self.omega_prior > 0.0 => 4,
             MotionKind::Oscillation { .. } => 3,
             _ => 2,
         }
     }
 
-    /// Regressors and the known part of the model at time `t` (s since `t0`), component `c`.
-    fn basis(&self, t: f64, c: usize) -> ([f64; 3], f64) {
+    /// The current period estimate of an oscillation (the declared one unless estimated), s.
+    pub fn period_s(&self) -> Option<f64> {
         match self.kind {
-            MotionKind::Conveyor => ([1.0, t, 0.0], 0.0),
-            MotionKind::Parabola { gravity } => ([1.0, t, 0.0], 0.5 * gravity[c] * t * t),
-            MotionKind::Oscillation { period_s } => {
-                let w = std::f64::consts::TAU / period_s;
-                ([1.0, (w * t).sin(), (w * t).cos()], 0.0)
+            MotionKind::Oscillation { .. } => Some(std::f64::consts::TAU / self.omega(0)),
+            _ => None,
+        }
+    }
+
+    fn omega(&self, c: usize) -> f64 {
+        if self.omega_prior > 0.0 {
+            self.theta[c][3]
+        } else {
+            self.omega0
+        }
+    }
+
+    /// Value of component `c` at `dt` s after the newest observation.
+    fn value(&self, c: usize, dt: f64) -> f64 {
+        let th = &self.theta[c];
+        match self.kind {
+            MotionKind::Conveyor => th[0] + th[1] * dt,
+            MotionKind::Parabola { gravity } => th[0] + th[1] * dt + 0.5 * gravity[c] * dt * dt,
+            MotionKind::Oscillation { .. } => {
+                let (s, co) = (self.omega(c) * dt).sin_cos();
+                th[0] + th[1] * s + th[2] * co
             }
         }
     }
 
-    /// Current parameter estimates per component (`[a, b, c]`).
-    pub fn parameters(&self) -> [[f64; 3]; 3] {
-        self.theta
+    /// Carries component `c`'s parameters and covariance `dt` s forward.
+    fn shift(&mut self, c: usize, dt: f64) {
+        let n = self.dim();
+        // The Jacobian F of the new parameters with respect to the old.
+        let mut f = [[0.0; 4]; 4];
+        for (i, row) in f.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        let th = &mut self.theta[c];
+        match self.kind {
+            MotionKind::Conveyor | MotionKind::Parabola { .. } => {
+                let g = match self.kind {
+                    MotionKind::Parabola { gravity } => gravity[c],
+                    _ => 0.0,
+                };
+                th[0] += th[1] * dt + 0.5 * g * dt * dt;
+                th[1] += g * dt;
+                f[0][1] = dt;
+            }
+            MotionKind::Oscillation { .. } => {
+                let w = if n == 4 { th[3] } else { self.omega0 };
+                let (s, co) = (w * dt).sin_cos();
+                let (b, cc) = (th[1] * co - th[2] * s, th[1] * s + th[2] * co);
+                th[1] = b;
+                th[2] = cc;
+                f[1][1] = co;
+                f[1][2] = -s;
+                f[2][1] = s;
+                f[2][2] = co;
+                if n == 4 {
+                    f[1][3] = -dt * cc;
+                    f[2][3] = dt * b;
+                }
+            }
+        }
+        let p = &self.p[c];
+        let mut fp = [[0.0; 4]; 4];
+        for i in 0..n {
+            for j in 0..n {
+                fp[i][j] = (0..n).map(|k| f[i][k] * p[k][j]).sum();
+            }
+        }
+        let mut next = [[0.0; 4]; 4];
+        for i in 0..n {
+            for j in 0..n {
+                next[i][j] = (0..n).map(|k| fp[i][k] * f[j][k]).sum();
+            }
+        }
+        if n == 4 {
+            // The frequency drifts as a random walk.
+            // In the filter's units: the prior's variance stands for (PERIOD_PRIOR·ω₀)².
+            let q = (Self::PERIOD_DRIFT / Self::PERIOD_PRIOR).powi(2);
+            next[3][3] += q * dt * self.omega_prior;
+        }
+        self.p[c] = next;
     }
 }
 
@@ -698,53 +837,83 @@ impl Predictor for MotionModel {
         }
     }
     fn reset(&mut self) {
-        self.t0 = None;
-        self.count = 0;
-        self.theta = [[0.0; 3]; 3];
+        self.origin = None;
         for c in 0..3 {
-            self.p[c] = [[0.0; 3]; 3];
+            self.theta[c] = [0.0, 0.0, 0.0, self.omega0];
+            self.p[c] = [[0.0; 4]; 4];
             for d in 0..3 {
                 self.p[c][d][d] = 1e6;
             }
+            self.p[c][3][3] = self.omega_prior;
         }
     }
     fn observe(&mut self, obs: &Observation) {
-        let t0 = *self.t0.get_or_insert(obs.t_ns);
-        let t = (obs.t_ns - t0) as f64 * 1e-9;
+        let origin = *self.origin.get_or_insert(obs.t_ns);
+        if obs.t_ns < origin {
+            return;
+        }
+        let dt = (obs.t_ns - origin) as f64 * 1e-9;
+        self.origin = Some(obs.t_ns);
         let n = self.dim();
+        // The value at the newest observation: a (+ c for an oscillation).
+        let h = match self.kind {
+            MotionKind::Oscillation { .. } => [1.0, 0.0, 1.0, 0.0],
+            _ => [1.0, 0.0, 0.0, 0.0],
+        };
         for c in 0..3 {
-            let (phi, known) = self.basis(t, c);
-            let y = obs.o[c] - known;
-            let p = &mut self.p[c];
-            // RLS: g = P φ / (λ + φᵀ P φ); θ += g (y − φᵀ θ); P = (P − g φᵀ P) / λ.
-            let mut pphi = [0.0; 3];
-            for r in 0..n {
-                pphi[r] = (0..n).map(|s| p[r][s] * phi[s]).sum();
+            if dt > 0.0 {
+                self.shift(c, dt);
             }
-            let denom = self.forgetting + (0..n).map(|r| phi[r] * pphi[r]).sum::<f64>();
-            let err = y - (0..n).map(|r| phi[r] * self.theta[c][r]).sum::<f64>();
+            let p = self.p[c];
+            // RLS: g = P h / (λ + hᵀ P h); θ += g (y − hᵀ θ); P = (P − g hᵀ P) / λ.
+            let ph: [f64; 4] = std::array::from_fn(|r| (0..n).map(|s| p[r][s] * h[s]).sum());
+            let hph = (0..n).map(|r| h[r] * ph[r]).sum::<f64>();
+            let err = obs.o[c] - self.value(c, 0.0);
+            let lambda = if self.noise_r > 0.0 {
+                let z = err * err / (self.noise_r * (1.0 + hph));
+                (1.0 - z / Self::MEMORY).clamp(Self::MIN_FORGETTING, 1.0 - 0.1 / Self::MEMORY)
+            } else {
+                self.forgetting
+            };
+            let denom = lambda + hph;
             for r in 0..n {
-                let g = pphi[r] / denom;
-                self.theta[c][r] += g * err;
+                self.theta[c][r] += ph[r] / denom * err;
             }
-            let mut next = [[0.0; 3]; 3];
+            let mut next = [[0.0; 4]; 4];
             for r in 0..n {
-                for s in 0..n {
-                    next[r][s] = (p[r][s] - pphi[r] * pphi[s] / denom) / self.forgetting;
+                for s in 0..=r {
+                    let v = (p[r][s] - ph[r] * ph[s] / denom) / lambda;
+                    next[r][s] = v;
+                    next[s][r] = v;
                 }
             }
-            *p = next;
+            if n == 4 {
+                // An unexcited frequency (no oscillation on this component) must not wind up
+                // its variance: it stays within the prior, the row and column scaled together.
+                if next[3][3] > self.omega_prior {
+                    let k = (self.omega_prior / next[3][3]).sqrt();
+                    for i in 0..4 {
+                        next[3][i] *= k;
+                        next[i][3] *= k;
+                    }
+                }
+                let w = &mut self.theta[c][3];
+                *w = w.clamp(
+                    self.omega0 / Self::PERIOD_RANGE,
+                    self.omega0 * Self::PERIOD_RANGE,
+                );
+            }
+            self.p[c] = next;
         }
-        self.count += 1;
     }
     fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
-        let Some(origin) = self.t0 else { return false };
-        let n = self.dim();
+        let Some(origin) = self.origin else {
+            return false;
+        };
         for (i, o) in out.iter_mut().enumerate() {
-            let t = (t0_ns + i as i64 * dt_ns - origin) as f64 * 1e-9;
-            for c in 0..3 {
-                let (phi, known) = self.basis(t, c);
-                o[c] = known + (0..n).map(|r| phi[r] * self.theta[c][r]).sum::<f64>();
+            let dt = (t0_ns + i as i64 * dt_ns - origin) as f64 * 1e-9;
+            for (c, v) in o.iter_mut().enumerate() {
+                *v = self.value(c, dt);
             }
         }
         true
@@ -778,6 +947,8 @@ pub struct Supervised {
     current: usize,
     judged_index: usize,
     weight: f64,
+    monitored: bool,
+    cusum: [[f64; 2]; 3],
     scratch: Vec<Coords>,
 }
 
@@ -809,6 +980,8 @@ impl Supervised {
             current: 0,
             judged_index: 0,
             weight: Self::WEIGHT,
+            monitored: false,
+            cusum: [[0.0; 2]; 3],
             scratch: vec![[0.0; 3]],
         })
     }
@@ -826,6 +999,26 @@ impl Supervised {
         self.weight = w.clamp(f64::EPSILON, 1.0);
         self
     }
+
+    /// Adds a residual monitor: a two-sided CUSUM test per component of the judged errors of
+    /// the candidate in use, each relative to its own root mean square (what its past accuracy
+    /// explains), with allowance [`Supervised::CUSUM_K`] and threshold
+    /// [`Supervised::CUSUM_H`]. When errors of one sign pile up beyond it, the candidate hands
+    /// over to the first one (the fallback) at once, without waiting for its mean square to
+    /// grow, and its mean square restarts from the error that gave it away. For a model
+    /// supervised by a model-free fallback. On white Gaussian errors the test fires about once
+    /// in 27,000 observations (9 minutes of 50 Hz fields, simulated); an error growing by
+    /// 1.3 σ per observation (a speed step of 18 mm/s seen every 20 ms with 0.28 mm of noise)
+    /// fires at the third.
+    pub fn monitored(mut self) -> Self {
+        self.monitored = true;
+        self
+    }
+
+    /// The residual monitor's allowance per observation, in root mean squares.
+    pub const CUSUM_K: f64 = 1.5;
+    /// The residual monitor's threshold, in root mean squares.
+    pub const CUSUM_H: f64 = 3.0;
 
     /// The candidate in use (index into the candidates given).
     pub fn current(&self) -> usize {
@@ -869,10 +1062,27 @@ impl Predictor for Supervised {
         self.ms = [0.0; MAX_CANDIDATES];
         self.judged = 0;
         self.current = 0;
+        self.cusum = [[0.0; 2]; 3];
     }
     fn observe(&mut self, obs: &Observation) {
         if let Some((a, b, w)) = self.remembered(obs.t_ns) {
             let first = self.judged == 0;
+            let cur = self.current;
+            let (pa, pb) = (self.ring[a][cur], self.ring[b][cur]);
+            let sq_cur = (0..3)
+                .map(|c| (obs.o[c] - (pa[c] + w * (pb[c] - pa[c]))).powi(2))
+                .sum::<f64>();
+            let mut fired = false;
+            if self.monitored && self.ms[cur] > 0.0 && sq_cur.is_finite() {
+                let sd = self.ms[cur].sqrt();
+                for c in 0..3 {
+                    let z = (obs.o[c] - (pa[c] + w * (pb[c] - pa[c]))) / sd;
+                    let s = &mut self.cusum[c];
+                    s[0] = (s[0] + z - Self::CUSUM_K).max(0.0);
+                    s[1] = (s[1] - z - Self::CUSUM_K).max(0.0);
+                    fired |= s[0] > Self::CUSUM_H || s[1] > Self::CUSUM_H;
+                }
+            }
             for i in 0..self.candidates.len() {
                 let (pa, pb) = (self.ring[a][i], self.ring[b][i]);
                 let sq = (0..3)
@@ -892,8 +1102,14 @@ impl Predictor for Supervised {
                         if self.ms[i] < self.ms[b] { i } else { b }
                     },
                 );
-                if self.ms[self.current] > Self::HAND_OVER * self.ms[best] {
+                if fired && self.current != 0 {
+                    // Its mean square restarts from the error that gave it away.
+                    self.ms[cur] = self.ms[cur].max(sq_cur);
+                    self.current = 0;
+                    self.cusum = [[0.0; 2]; 3];
+                } else if self.ms[self.current] > Self::HAND_OVER * self.ms[best] {
                     self.current = best;
+                    self.cusum = [[0.0; 2]; 3];
                 }
             }
         }
@@ -1340,10 +1556,25 @@ mod tests {
     /// Runs `p` as a law would: a prediction every cycle, samples of `f` every 20 ms arriving
     /// 30 ms late; returns whether the supervised model was in use at the end.
     fn run_supervised(p: &mut Supervised, f: impl Fn(f64) -> f64, cycles: i64) -> bool {
+        run_supervised_more(p, f, 0, cycles)
+    }
+
+    /// [`run_supervised`] from cycle `from` on (the observations before it already seen).
+    fn run_supervised_more(
+        p: &mut Supervised,
+        f: impl Fn(f64) -> f64,
+        from: i64,
+        cycles: i64,
+    ) -> bool {
         let mut out = [[0.0; 3]; 3];
         let (field, delay) = (20_000_000i64, 30_000_000i64);
-        let mut next = 0i64;
-        for k in 0..cycles {
+        let mut next = if from == 0 {
+            0
+        } else {
+            // The first field not yet delivered at cycle `from`.
+            ((from - 1) * T - delay) / field * field + field
+        };
+        for k in from..cycles {
             let t = k * T;
             while next + delay <= t {
                 p.observe(&Observation::at(next, [f(next as f64 * 1e-9), 0.0, 0.0]));
@@ -1633,6 +1864,128 @@ mod tests {
         osc.predict(4_100_000_000, 0, &mut out[..1]);
         assert_relative_eq!(out[0][0], f(4.1), epsilon = 1e-6);
         assert!(MotionModel::new(MotionKind::Conveyor, 0.0).is_err());
+    }
+
+    #[test]
+    fn an_oscillation_model_estimates_its_period() {
+        // Declared 2.0 s, true 2.2 s, 0.2 mm of noise (deterministic pseudo-noise).
+        let noise = |t: f64| 2e-4 * ((t * 1e3).sin() * 43758.5453).fract();
+        let f = |t: f64| 0.1 + 0.03 * (std::f64::consts::TAU * t / 2.2 + 0.3).sin() + noise(t);
+        let model = |estimate: bool| {
+            let m = MotionModel::new(MotionKind::Oscillation { period_s: 2.0 }, 0.99).unwrap();
+            if estimate {
+                m.estimating_period(4e-8).unwrap()
+            } else {
+                m
+            }
+        };
+        let (mut fixed, mut est) = (model(false), model(true));
+        feed(&mut fixed, f, 20_000_000, 10_000_000_000);
+        feed(&mut est, f, 20_000_000, 10_000_000_000);
+        assert_relative_eq!(est.period_s().unwrap(), 2.2, max_relative = 0.01);
+        assert_eq!(fixed.period_s(), Some(2.0));
+        // 100 ms ahead: the estimated period predicts, the declared one does not.
+        let mut out = [[0.0; 3]];
+        est.predict(10_100_000_000, 0, &mut out);
+        let e_est = (out[0][0] - f(10.1)).abs();
+        fixed.predict(10_100_000_000, 0, &mut out);
+        let e_fixed = (out[0][0] - f(10.1)).abs();
+        assert!(
+            e_est < 1e-3 && e_est < 0.2 * e_fixed,
+            "{e_est} vs {e_fixed}"
+        );
+        // A component that does not oscillate stays still, whatever its period.
+        let mut flat = model(true);
+        feed(&mut flat, |_| 0.5, 20_000_000, 10_000_000_000);
+        flat.predict(10_100_000_000, 0, &mut out);
+        assert_relative_eq!(out[0][0], 0.5, epsilon = 1e-8);
+        assert!(
+            MotionModel::new(MotionKind::Conveyor, 0.9)
+                .unwrap()
+                .estimating_period(1e-8)
+                .is_err()
+        );
+    }
+
+    #[test]
+    fn forgetting_from_the_data_is_slow_while_the_model_fits_and_fast_when_it_does_not() {
+        // A conveyor at 12 mm/s that steps to 30 mm/s at 4 s, 0.2 mm of noise.
+        let noise = |t: f64| 2e-4 * ((t * 1e3).sin() * 43758.5453).fract();
+        let f = |t: f64| {
+            let x = if t < 4.0 {
+                0.012 * t
+            } else {
+                0.048 + 0.03 * (t - 4.0)
+            };
+            x + noise(t)
+        };
+        let truth = |t: f64| {
+            if t < 4.0 {
+                0.012 * t
+            } else {
+                0.048 + 0.03 * (t - 4.0)
+            }
+        };
+        let error_at = |m: &mut MotionModel, until_s: f64| {
+            m.reset();
+            feed(m, f, 20_000_000, (until_s * 1e9) as i64);
+            let mut out = [[0.0; 3]];
+            m.predict((until_s * 1e9) as i64 + 50_000_000, 0, &mut out);
+            (out[0][0] - truth(until_s + 0.05)).abs()
+        };
+        let conveyor = |l| MotionModel::new(MotionKind::Conveyor, l).unwrap();
+        let mut slow = conveyor(0.998);
+        let mut fast = conveyor(0.9);
+        let mut data = conveyor(0.99).forgetting_from_data(4e-8).unwrap();
+        // Steady: as accurate as the slow factor, better than the fast one.
+        let (s, f9, d) = (
+            error_at(&mut slow, 3.9),
+            error_at(&mut fast, 3.9),
+            error_at(&mut data, 3.9),
+        );
+        assert!(
+            d < 2.0 * s.max(2e-5) && d < f9,
+            "steady: data {d:e}, slow {s:e}, fast {f9:e}"
+        );
+        // 0.3 s after the step: recovered like the fast factor, unlike the slow one.
+        let (s, f9, d) = (
+            error_at(&mut slow, 4.3),
+            error_at(&mut fast, 4.3),
+            error_at(&mut data, 4.3),
+        );
+        assert!(
+            d < 0.5 * s && d < 2.0 * f9,
+            "after: data {d:e}, slow {s:e}, fast {f9:e}"
+        );
+    }
+
+    #[test]
+    fn the_residual_monitor_hands_over_at_a_change_and_not_on_noise() {
+        let noise = |t: f64| 2e-4 * ((t * 1e3).sin() * 43758.5453).fract();
+        let pair = || {
+            let linear = Extrapolate::linear(3, T, 2).unwrap();
+            let model = MotionModel::new(MotionKind::Conveyor, 0.998).unwrap();
+            Supervised::new(vec![Box::new(linear), Box::new(model)])
+                .unwrap()
+                .monitored()
+        };
+        // Steady for 60 s: the model takes over and keeps the task.
+        let steady = |t: f64| 0.012 * t + noise(t);
+        let mut p = pair();
+        assert!(run_supervised(&mut p, steady, 5000));
+        // A speed step at 4 s (cycle 333): the monitor hands over within 0.1 s, before the
+        // mean squares would.
+        let step = |t: f64| if t < 4.0 { 0.012 * t } else { 0.048 + 0.03 * (t - 4.0) } + noise(t);
+        let hand_over = |monitored: bool| {
+            let mut p = pair();
+            p.monitored = monitored;
+            assert!(run_supervised(&mut p, step, 333));
+            (334..500)
+                .find(|&k| !run_supervised_more(&mut p, step, k - 1, k))
+                .unwrap()
+        };
+        let (with, without) = (hand_over(true), hand_over(false));
+        assert!(with <= 333 + 8 && with < without, "{with} vs {without}");
     }
 
     #[test]
