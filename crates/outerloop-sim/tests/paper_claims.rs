@@ -181,7 +181,10 @@ fn a_known_force_profile_is_tracked_when_its_future_feeds_the_feedforward() {
 }
 
 /// Sect. V fusion: two equally noisy cameras fused with inverse-variance weights beat the
-/// better of them alone.
+/// better of them alone on average over six contour and noise seeds, with hold and with the
+/// adaptive predictor (whose prediction leaves more of the error to the noise). With hold, where
+/// the lag dominates, and on some seeds with the adaptive predictor too, a seed may gain
+/// nothing (within 2 %).
 #[test]
 fn fused_cameras_beat_the_better_single_camera() {
     let s = run("fusion_cameras.toml", 12.0);
@@ -190,9 +193,63 @@ fn fused_cameras_beat_the_better_single_camera() {
         .min(get(&s, "camera-1").rms_error_m);
     let fused = get(&s, "fused");
     assert!(
-        fused.stable && fused.rms_error_m < 0.97 * best,
-        "{fused:?} vs best single {best}"
+        fused.stable && fused.rms_error_m < best,
+        "{fused:?} vs {best}"
     );
+    let hold = LawSpec::default();
+    let adaptive = LawSpec {
+        predictor: PredictorKind::Adaptive,
+        feedforward: FeedforwardSpec::Identify,
+        identify_duration_s: 20.0,
+        ..LawSpec::default()
+    };
+    for (name, law, each_below, mean_below) in [
+        ("hold", hold, 1.02, 0.97),
+        ("adaptive", adaptive, 1.02, 0.93),
+    ] {
+        let mut ratios = Vec::new();
+        for seed in 1..=6 {
+            let laws = [
+                ("0", law.clone()),
+                (
+                    "1",
+                    LawSpec {
+                        sensor: Some(1),
+                        ..law.clone()
+                    },
+                ),
+                (
+                    "fused",
+                    LawSpec {
+                        fuse: vec![1],
+                        ..law.clone()
+                    },
+                ),
+            ];
+            let s = run_variant(
+                "fusion_cameras.toml",
+                |s| {
+                    s.duration_s = 12.0;
+                    s.seed = seed;
+                },
+                &laws,
+            );
+            let best = get(&s, "0").rms_error_m.min(get(&s, "1").rms_error_m);
+            let fused = get(&s, "fused");
+            println!(
+                "{name}, seed {seed}: better single {:.3} mm, fused {:.3} mm",
+                best * 1e3,
+                fused.rms_error_m * 1e3
+            );
+            assert!(
+                fused.stable && fused.rms_error_m < each_below * best,
+                "{name}, seed {seed}: {fused:?} vs {best}"
+            );
+            ratios.push(fused.rms_error_m / best);
+        }
+        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+        assert!(mean < mean_below, "{name}: {ratios:?}");
+    }
 }
 
 /// Sect. V switching, mechanics: until the switch the law is exactly the primary sensor's;
