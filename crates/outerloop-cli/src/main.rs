@@ -33,6 +33,7 @@ pub(crate) fn out_dir(out: &Path) -> Result<()> {
 
 mod drive;
 mod plot;
+mod progress;
 mod sim;
 mod suite;
 

@@ -17,8 +17,10 @@ pub type Point = (f64, f64, f64, f64);
 pub struct Series {
     /// Law name.
     pub law: String,
-    /// One point per cycle.
+    /// One point per cycle (or per bucket of cycles, see `sim::PlotKeeper`).
     pub points: Vec<Point>,
+    /// Times of the cycles in which the plant saturated, s (marked under the error panel).
+    pub saturated: Vec<f64>,
 }
 
 /// Captions and axis labels of the two panels.
@@ -95,13 +97,13 @@ pub fn write(
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
     {
-        let root = BitMapBackend::new(&png, (1200, 800)).into_drawing_area();
+        let root = BitMapBackend::new(&png, (1500, 800)).into_drawing_area();
         draw(&root, title, layout, series, from_s).with_context(|| png.display().to_string())?;
         root.present()
             .map_err(|e| anyhow!("{}: {e}", png.display()))?;
     }
     {
-        let root = SVGBackend::new(&svg, (1200, 800)).into_drawing_area();
+        let root = SVGBackend::new(&svg, (1500, 800)).into_drawing_area();
         draw(&root, title, layout, series, from_s).with_context(|| svg.display().to_string())?;
         root.present()
             .map_err(|e| anyhow!("{}: {e}", svg.display()))?;
@@ -122,7 +124,9 @@ where
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(title, ("sans-serif", 26)).map_err(err)?;
-    let (top, bottom) = root.split_vertically(390);
+    // The legend in its own column, outside the data.
+    let (plots, key) = root.split_horizontally(1170);
+    let (top, bottom) = plots.split_vertically(390);
     // The best law (least RMS error after the start-up) is drawn last, on top; each keeps its
     // colour by its place in the run.
     let rms = |s: &Series| {
@@ -181,18 +185,18 @@ where
             width: 2,
             dashed: false,
             points: column(first, |p| p.2),
+            saturated: Vec::new(),
         });
     }
-    for &i in &order {
-        let s = &series[i];
-        lines.push(Line {
-            label: format!("{}, {}", layout.value, s.law),
-            colour: colour(i),
-            width: 1,
-            dashed: i >= 12,
-            points: column(s, |p| p.1),
-        });
-    }
+    let line = |i: usize, f: fn(&Point) -> f64| Line {
+        label: series[i].law.clone(),
+        colour: colour(i),
+        width: 1,
+        dashed: i >= 12,
+        points: column(&series[i], f),
+        saturated: series[i].saturated.clone(),
+    };
+    lines.extend(order.iter().map(|&i| line(i, |p| p.1)));
     panel(
         &top,
         &layout.upper,
@@ -201,18 +205,10 @@ where
         (r0, r1),
         &lines,
         from_s,
+        false,
     )
     .map_err(err)?;
-    let lines: Vec<Line> = order
-        .iter()
-        .map(|&i| Line {
-            label: series[i].law.clone(),
-            colour: colour(i),
-            width: 1,
-            dashed: i >= 12,
-            points: column(&series[i], |p| p.3),
-        })
-        .collect();
+    let errors: Vec<Line> = order.iter().map(|&i| line(i, |p| p.3)).collect();
     let caption = format!(
         "control error (true value − desired); start-up shaded, axes scaled from t = {from_s} s"
     );
@@ -222,10 +218,18 @@ where
         &layout.error_axis,
         t_max,
         range(&|p| p.3),
-        &lines,
+        &errors,
         from_s,
+        true,
     )
     .map_err(err)?;
+    // The key lists the laws in the order of the run (the upper panel's lines are the laws'
+    // `value`, the lower panel's their errors).
+    let mut entries: Vec<&Line> = lines.iter().take(1).collect();
+    let mut by_run: Vec<&Line> = lines.iter().skip(1).collect();
+    by_run.sort_by_key(|l| series.iter().position(|s| s.law == l.label));
+    entries.extend(by_run);
+    legend(&key, layout, &entries).map_err(err)?;
     Ok(())
 }
 
@@ -236,9 +240,75 @@ struct Line {
     width: u32,
     dashed: bool,
     points: Vec<(f64, f64)>,
+    saturated: Vec<f64>,
 }
 
-/// A time plot with labelled axes and a legend.
+/// Characters per legend line before a label wraps.
+const KEY_WIDTH: usize = 30;
+
+/// The key: a swatch per line (solid or dashed as drawn) with its label, wrapped at spaces,
+/// and what the marks mean.
+fn legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    layout: &Layout,
+    lines: &[&Line],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let font = ("sans-serif", 15).into_font();
+    let grey = ("sans-serif", 13).into_font().color(&RGBColor(90, 90, 90));
+    let mut y = 40;
+    area.draw(&Text::new(
+        format!("upper: {} (law); lower: error", layout.value),
+        (8, y),
+        grey.clone(),
+    ))?;
+    y += 26;
+    for l in lines {
+        let style = l.colour.stroke_width(l.width.max(2));
+        let (x0, x1, ym) = (8, 44, y + 8);
+        if l.dashed {
+            area.draw(&PathElement::new(vec![(x0, ym), (x0 + 12, ym)], style))?;
+            area.draw(&PathElement::new(vec![(x0 + 20, ym), (x1, ym)], style))?;
+        } else {
+            area.draw(&PathElement::new(vec![(x0, ym), (x1, ym)], style))?;
+        }
+        for part in wrap(&l.label, KEY_WIDTH) {
+            area.draw(&Text::new(part, (52, y), font.clone()))?;
+            y += 19;
+        }
+        y += 5;
+    }
+    y += 10;
+    for note in [
+        "ticks under the error axis:",
+        "  plant saturated",
+        "▲ at an edge: beyond the axis",
+    ] {
+        area.draw(&Text::new(note, (8, y), grey.clone()))?;
+        y += 17;
+    }
+    Ok(())
+}
+
+/// `text` in lines of at most about `width` characters, broken at spaces.
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut out = vec![String::new()];
+    for word in text.split(' ') {
+        let last = out.last_mut().expect("one line");
+        if !last.is_empty() && last.chars().count() + 1 + word.chars().count() > width {
+            out.push(word.to_owned());
+        } else {
+            if !last.is_empty() {
+                last.push(' ');
+            }
+            last.push_str(word);
+        }
+    }
+    out
+}
+
+/// A time plot with labelled axes; points beyond the y range marked at its edge, and with
+/// `saturation`, each line's saturated cycles as ticks along the bottom.
+#[allow(clippy::too_many_arguments)]
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     caption: &str,
@@ -247,6 +317,7 @@ fn panel<DB: DrawingBackend>(
     (y0, y1): (f64, f64),
     lines: &[Line],
     shade_to: f64,
+    saturation: bool,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let mut chart = ChartBuilder::on(area)
         .margin(12)
@@ -266,24 +337,40 @@ fn panel<DB: DrawingBackend>(
             RGBColor(235, 235, 235).filled(),
         )))?;
     }
-    for l in lines {
+    let band = (y1 - y0) * 0.015;
+    for (n, l) in lines.iter().enumerate() {
         let c = l.colour;
         let style = c.stroke_width(l.width);
-        let drawn = if l.dashed {
-            chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 8, 5, style))?
+        if l.dashed {
+            chart.draw_series(DashedLineSeries::new(l.points.iter().copied(), 8, 5, style))?;
         } else {
-            chart.draw_series(LineSeries::new(l.points.iter().copied(), style))?
-        };
-        drawn
-            .label(l.label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+            chart.draw_series(LineSeries::new(l.points.iter().copied(), style))?;
+        }
+        // The first point of each run beyond the axis, at the edge it crosses.
+        let mut beyond = false;
+        let mut marks = Vec::new();
+        for &(t, v) in &l.points {
+            let out = v > y1 || v < y0;
+            if out && !beyond {
+                marks.push((t, v > y1));
+            }
+            beyond = out;
+        }
+        chart.draw_series(marks.into_iter().map(|(t, up)| {
+            let y = if up { y1 - band } else { y0 + band };
+            TriangleMarker::new((t, y), 6, c.filled())
+        }))?;
+        if saturation {
+            // Each line its own row of ticks, so overlapping saturations stay apart.
+            let (lo, hi) = (y0 + band * n as f64, y0 + band * (n as f64 + 0.8));
+            chart.draw_series(
+                l.saturated
+                    .iter()
+                    .map(|&t| PathElement::new(vec![(t, lo), (t, hi)], c.stroke_width(1))),
+            )?;
+        }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 15))
-        .draw()
+    Ok(())
 }
 
 /// One ratio per family (`NaN` or infinite: not drawn).

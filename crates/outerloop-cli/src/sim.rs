@@ -14,8 +14,8 @@ use outerloop::sensing::observations_from_log;
 use outerloop::stability::{LoopLaw, PlantModel, analyse};
 use outerloop_sim::inner::{IdentifySettings, InnerLoopParams, excitation_run};
 use outerloop_sim::laws::{ExtrapolationFile, sensor_model};
-use outerloop_sim::output::{read_samples, write_log, write_samples, write_summary};
-use outerloop_sim::runner::{LogRow, Summary};
+use outerloop_sim::output::{CsvSink, read_samples, write_summary};
+use outerloop_sim::runner::{Discard, LogRow, RunSink, Summary};
 use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
 use rayon::prelude::*;
 
@@ -44,11 +44,107 @@ pub fn load(path: Option<&Path>) -> Result<Loaded> {
     }
 }
 
-/// One law's run: its log rows, summary and delivered sensor samples.
-pub type LawRun = (Vec<LogRow>, Summary, Vec<SensorSample>);
+/// One law's run: its summary and the rows its plot needs.
+pub struct LawRun {
+    /// The law's summary.
+    pub summary: Summary,
+    /// Every row, or of longer runs the largest error of each [`PLOT_POINTS`]th of the run.
+    pub plot: Vec<PlotRow>,
+    /// Times of the saturated cycles (of longer runs, of the buckets with one), s.
+    pub saturated: Vec<f64>,
+}
 
-/// Runs the scenario's laws (all, or those named in `only`).
-pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
+/// Rows a law's plot keeps at most.
+const PLOT_POINTS: u64 = 20_000;
+
+/// Of each `every` consecutive rows, keeps the one with the largest |true − desired| (so
+/// spikes survive the decimation), and whether any of them saturated.
+struct PlotKeeper {
+    every: u64,
+    in_bucket: u64,
+    best: Option<(f64, PlotRow)>,
+    bucket_saturated: Option<f64>,
+    rows: Vec<PlotRow>,
+    saturated: Vec<f64>,
+}
+
+impl PlotKeeper {
+    fn new(cycles: u64) -> Self {
+        let every = cycles.div_ceil(PLOT_POINTS).max(1);
+        PlotKeeper {
+            every,
+            in_bucket: 0,
+            best: None,
+            bucket_saturated: None,
+            rows: Vec::with_capacity((cycles / every + 2) as usize),
+            saturated: Vec::new(),
+        }
+    }
+    fn push(&mut self, row: PlotRow, saturated: bool) {
+        let e = (row.2 - row.3).abs();
+        // NaN errors (no reading) rank lowest but are kept if nothing else is.
+        if self.best.is_none_or(|(b, _)| e > b || b.is_nan()) {
+            self.best = Some((e, row));
+        }
+        if saturated && self.bucket_saturated.is_none() {
+            self.bucket_saturated = Some(row.0);
+        }
+        self.in_bucket += 1;
+        if self.in_bucket == self.every {
+            self.flush();
+        }
+    }
+    fn flush(&mut self) {
+        self.rows.extend(self.best.take().map(|b| b.1));
+        self.saturated.extend(self.bucket_saturated.take());
+        self.in_bucket = 0;
+    }
+    fn finish(mut self) -> (Vec<PlotRow>, Vec<f64>) {
+        self.flush();
+        (self.rows, self.saturated)
+    }
+}
+
+impl RunSink for PlotKeeper {
+    fn row(&mut self, r: &LogRow) {
+        let row = (
+            r.t_ns as f64 * 1e-9,
+            r.x_actual,
+            r.true_value,
+            r.desired_value,
+        );
+        self.push(row, r.saturated);
+    }
+    fn samples(&mut self, _: &[SensorSample]) {}
+}
+
+/// Two sinks fed the same run.
+struct Tee<'a>(&'a mut dyn RunSink, &'a mut dyn RunSink);
+
+impl RunSink for Tee<'_> {
+    fn row(&mut self, r: &LogRow) {
+        self.0.row(r);
+        self.1.row(r);
+    }
+    fn samples(&mut self, s: &[SensorSample]) {
+        self.0.samples(s);
+        self.1.samples(s);
+    }
+}
+
+/// The part files of law `i`'s log and samples while the laws run.
+fn parts(out: &Path, i: usize) -> (PathBuf, PathBuf) {
+    (
+        out.join(format!(".log.{i}.part")),
+        out.join(format!(".samples.{i}.part")),
+    )
+}
+
+/// Runs the scenario's laws (all, or those named in `only`). With `out`, each law streams its
+/// rows and samples to files while it runs, merged in law order into `out/log.csv` and
+/// `out/samples.csv` at the end (memory does not grow with the log); without, only the
+/// summaries are kept.
+pub fn run_laws(l: &Loaded, only: Option<&[String]>, out: Option<&Path>) -> Result<Vec<LawRun>> {
     let s = &l.scenario;
     let built = s.build(&l.file)?;
     if s.law.is_empty() {
@@ -82,36 +178,24 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
         .filter(|(_, x)| only.is_none_or(|n| n.contains(&x.display_name())))
         .collect();
     outerloop_sim::limits::check_work(s, specs.len(), &l.file)?;
-    // A progress bar (stderr, hidden when it is not a terminal) for runs of more than ≈ 2 s:
-    // every law runs twice (nominal and probe).
+    // A progress bar for runs of more than ≈ 2 s: every law runs twice (nominal and probe).
     let mut built = built;
     let expected = built.sim.cycles() * specs.len() as u64 * 2;
-    let shown = expected > PROGRESS_CYCLES;
-    let counter = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    if shown {
+    crate::progress::with_bar(expected, expected > PROGRESS_CYCLES, "cycles", |counter| {
         built.sim.progress = Some(counter.clone());
-    }
-    let bar = shown.then(|| {
-        let bar = ProgressBar::new(expected);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{bar:40} {percent}% of the cycles, {elapsed} elapsed, eta {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        bar
-    });
-    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let ticker = bar.clone().map(|bar| {
-        let (counter, done) = (counter.clone(), done.clone());
-        std::thread::spawn(move || {
-            while !done.load(std::sync::atomic::Ordering::Relaxed) {
-                bar.set_position(counter.load(std::sync::atomic::Ordering::Relaxed));
-                std::thread::sleep(std::time::Duration::from_millis(200));
-            }
-            bar.finish_and_clear();
-        })
-    });
+        run_specs(l, &built, &specs, out)
+    })
+}
+
+/// [`run_laws`] once checked: runs `specs` on `built`.
+fn run_specs(
+    l: &Loaded,
+    built: &outerloop_sim::scenario::Built,
+    specs: &[(usize, &outerloop_sim::laws::LawSpec)],
+    out: Option<&Path>,
+) -> Result<Vec<LawRun>> {
+    let s = &l.scenario;
+    let cycles = built.sim.cycles();
     let runs: Result<Vec<LawRun>> = specs
         .par_iter()
         .map(|(i, spec)| {
@@ -122,16 +206,87 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>) -> Result<Vec<LawRun>> {
                 &l.file,
                 &format!("law[{i}]"),
             )?;
-            let r = built.sim.run(law.as_mut());
-            Ok((r.rows, r.summary, r.samples))
+            let Some(out) = out else {
+                let summary = built.sim.run_into(law.as_mut(), &mut Discard);
+                return Ok(LawRun {
+                    summary,
+                    plot: Vec::new(),
+                    saturated: Vec::new(),
+                });
+            };
+            let (log, samples) = parts(out, *i);
+            let create = |p: &Path| -> Result<std::io::BufWriter<std::fs::File>> {
+                Ok(std::io::BufWriter::new(
+                    std::fs::File::create(p).with_context(|| p.display().to_string())?,
+                ))
+            };
+            let mut csv = CsvSink::new(&spec.display_name(), create(&log)?, create(&samples)?);
+            let mut keeper = PlotKeeper::new(cycles);
+            let summary = built
+                .sim
+                .run_into(law.as_mut(), &mut Tee(&mut csv, &mut keeper));
+            csv.finish()
+                .with_context(|| format!("{} / {}", log.display(), samples.display()))?;
+            let (plot, saturated) = keeper.finish();
+            Ok(LawRun {
+                summary,
+                plot,
+                saturated,
+            })
         })
         .collect();
-    done.store(true, std::sync::atomic::Ordering::Relaxed);
-    if let Some(t) = ticker {
-        let _ = t.join();
+    if let Some(out) = out {
+        let merged = runs.is_ok().then(|| merge_parts(l, out, specs));
+        for (i, _) in specs {
+            let (a, b) = parts(out, *i);
+            let _ = std::fs::remove_file(a);
+            let _ = std::fs::remove_file(b);
+        }
+        if let Some(m) = merged {
+            m?;
+        }
     }
     runs
 }
+
+/// Writes `out/log.csv` and `out/samples.csv` from the laws' part files, in law order.
+fn merge_parts(
+    l: &Loaded,
+    out: &Path,
+    specs: &[(usize, &outerloop_sim::laws::LawSpec)],
+) -> Result<()> {
+    for (name, header, pick) in [
+        (
+            "log.csv",
+            outerloop_sim::output::header(&sensor_unit(&l.scenario)).join(","),
+            0,
+        ),
+        (
+            "samples.csv",
+            outerloop_sim::output::SAMPLE_HEADER.join(","),
+            1,
+        ),
+    ] {
+        let path = out.join(name);
+        let ctx = || path.display().to_string();
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&path).with_context(ctx)?);
+        writeln!(w, "{header}").with_context(ctx)?;
+        for (i, _) in specs {
+            let (log, samples) = parts(out, *i);
+            let part = if pick == 0 { log } else { samples };
+            let mut r = std::fs::File::open(&part).with_context(|| part.display().to_string())?;
+            std::io::copy(&mut r, &mut w).with_context(ctx)?;
+        }
+        w.flush().with_context(ctx)?;
+    }
+    Ok(())
+}
+
+/// Excitation cycles above which `excite` shows a progress bar (≈ 2 s with the log written).
+const EXCITE_PROGRESS_CYCLES: u64 = 90_000;
+
+/// Log rows above which `identify` shows a progress bar (≈ 2 s for 20 horizons).
+const IDENTIFY_PROGRESS_ROWS: usize = 40_000;
 
 /// Cycles (laws × runs) above which `run` shows a progress bar (≈ 2 s).
 const PROGRESS_CYCLES: u64 = 400_000;
@@ -273,29 +428,11 @@ fn sensor_unit(s: &Scenario) -> String {
 }
 
 /// Writes log.csv, summary.json and the plots into `out`.
+/// Writes summary.json, the resolved scenario and the plots of `runs` (whose logs
+/// [`run_laws`] wrote).
 pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Result<()> {
     crate::out_dir(out)?;
-    let log = out.join("log.csv");
-    let f = std::fs::File::create(&log).with_context(|| log.display().to_string())?;
-    let named: Vec<(&str, &[LogRow])> = runs
-        .iter()
-        .map(|(rows, s, _)| (s.law.as_str(), rows.as_slice()))
-        .collect();
-    write_log(
-        std::io::BufWriter::new(f),
-        &sensor_unit(&l.scenario),
-        &named,
-    )
-    .with_context(|| log.display().to_string())?;
-    let path = out.join("samples.csv");
-    let f = std::fs::File::create(&path).with_context(|| path.display().to_string())?;
-    let named: Vec<(&str, &[SensorSample])> = runs
-        .iter()
-        .map(|(_, s, samples)| (s.law.as_str(), samples.as_slice()))
-        .collect();
-    write_samples(std::io::BufWriter::new(f), &named)
-        .with_context(|| path.display().to_string())?;
-    let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
+    let summaries: Vec<Summary> = runs.iter().map(|r| r.summary.clone()).collect();
     write_summary(&out.join("summary.json"), &summaries)
         .with_context(|| out.join("summary.json").display().to_string())?;
     // The scenario as run (defaults filled in), for `plot` and `fit-predictor` and for the
@@ -335,9 +472,11 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
                 _ => "N, then mm",
             })
         };
+        let cycle_s = sc.plant.cycle_ms * 1e-3;
         let series: Vec<Series> = runs
             .iter()
-            .map(|(rows, s, _)| {
+            .map(|r| {
+                let s = &r.summary;
                 // A run that is not stable says so in the legend (and where it ended).
                 let label = match (s.verdict, &s.fault) {
                     (outerloop_sim::runner::Verdict::Stable, _) => s.law.clone(),
@@ -345,23 +484,11 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
                         "{} ({}, ended at t = {:.2} s)",
                         s.law,
                         v.as_str(),
-                        rows.last().map_or(0.0, |r| r.t_ns as f64 * 1e-9)
+                        s.cycles.saturating_sub(1) as f64 * cycle_s
                     ),
                     (v, None) => format!("{} ({})", s.law, v.as_str()),
                 };
-                series_from(
-                    &label,
-                    rows.iter().map(|r| {
-                        (
-                            r.t_ns as f64 * 1e-9,
-                            r.x_actual,
-                            r.true_value,
-                            r.desired_value,
-                        )
-                    }),
-                    radial,
-                    &scale,
-                )
+                series_from(&label, r.plot.iter().copied(), &r.saturated, radial, &scale)
             })
             .collect();
         plot::write(
@@ -382,11 +509,13 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
 fn series_from(
     law: &str,
     rows: impl Iterator<Item = PlotRow>,
+    saturated: &[f64],
     radial: bool,
     scale: &dyn Fn(f64) -> f64,
 ) -> Series {
     Series {
         law: law.to_owned(),
+        saturated: saturated.to_vec(),
         points: rows
             .map(|(t, x, s, d)| {
                 if radial {
@@ -411,8 +540,8 @@ pub fn run(
     let l = load(scenario)?;
     crate::out_dir(out)?;
     let t = std::time::Instant::now();
-    let runs = run_laws(&l, only)?;
-    let summaries: Vec<Summary> = runs.iter().map(|r| r.1.clone()).collect();
+    let runs = run_laws(&l, only, Some(out))?;
+    let summaries: Vec<Summary> = runs.iter().map(|r| r.summary.clone()).collect();
     println!(
         "{} ({} s simulated, {:.1} s wall)",
         l.scenario.name,
@@ -548,7 +677,8 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
                 file: file.clone(),
                 scenario: s,
             };
-            let r = run_laws(&l, None).map(|runs| (pt, runs.into_iter().map(|r| r.1).collect()));
+            let r = run_laws(&l, None, None)
+                .map(|runs| (pt, runs.into_iter().map(|r| r.summary).collect()));
             bar.inc(1);
             r
         })
@@ -819,14 +949,18 @@ pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f
         with_torque: torque_nm > 0.0,
         ..IdentifySettings::default()
     };
-    let rec = excitation_run(
-        &b.sim.robot,
-        &b.sim.plant,
-        &b.sim.q0,
-        &settings,
-        torque_nm,
-        b.sim.seed,
-    )?;
+    let cycles = (duration_s / (b.sim.plant.cycle_ns as f64 * 1e-9)).ceil() as u64;
+    let rec = crate::progress::with_bar(cycles, cycles > EXCITE_PROGRESS_CYCLES, "cycles", |c| {
+        excitation_run(
+            &b.sim.robot,
+            &b.sim.plant,
+            &b.sim.q0,
+            &settings,
+            torque_nm,
+            b.sim.seed,
+            Some(c),
+        )
+    })?;
     crate::out_dir(out)?;
     let path = out.join("log.csv");
     let mut w = csv::Writer::from_path(&path).with_context(|| path.display().to_string())?;
@@ -1052,16 +1186,21 @@ pub fn identify(
             *t = t[a..b].to_vec();
         }
     }
-    let p = InnerLoopParams::fit(
-        &LoopLog {
-            q_command: &log.q_command,
-            q_actual: &log.q_actual,
-            tau: log.tau.as_deref(),
-        },
-        dt,
-        max_n_d,
-        ridge,
-    )
+    // A bar for logs whose fits take more than ≈ 2 s (each horizon one least-squares fit).
+    let shown = log.q_command.len() > IDENTIFY_PROGRESS_ROWS;
+    let p = crate::progress::with_bar(max_n_d as u64, shown, "horizons", |c| {
+        InnerLoopParams::fit(
+            &LoopLog {
+                q_command: &log.q_command,
+                q_actual: &log.q_actual,
+                tau: log.tau.as_deref(),
+            },
+            dt,
+            max_n_d,
+            ridge,
+            Some(c),
+        )
+    })
     .with_context(|| format!("{}: identification", log_path.display()))?;
     let origin = log_origin(log_path);
     let p = p.with_provenance(
@@ -1133,7 +1272,8 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
     let unit = head[cs].trim_start_matches("true_value_").to_owned();
     // Logs written before the column existed have a constant zero desired value.
     let cd = head.iter().position(|h| h.starts_with("desired_value_"));
-    let mut by_law: Vec<(String, Vec<PlotRow>)> = Vec::new();
+    let csat = head.iter().position(|h| h == "saturated");
+    let mut by_law: Vec<(String, Vec<(PlotRow, bool)>)> = Vec::new();
     for (i, rec) in r.records().enumerate() {
         let rec = rec.with_context(|| format!("{name}: row {}", i + 2))?;
         let f = |c: usize| {
@@ -1146,12 +1286,14 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
             by_law.push((law, Vec::new()));
         }
         if let Some(last) = by_law.last_mut() {
-            last.1.push((
+            let row = (
                 f(ct),
                 nalgebra::Vector3::new(f(cx), f(cy), 0.0),
                 f(cs),
                 cd.map_or(0.0, f),
-            ));
+            );
+            last.1
+                .push((row, csat.is_some_and(|c| rec.get(c) == Some("1"))));
         }
     }
     if by_law.is_empty() {
@@ -1204,7 +1346,14 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
     };
     let series: Vec<Series> = by_law
         .into_iter()
-        .map(|(law, rows)| series_from(&law, rows.into_iter(), radial, &|_| k))
+        .map(|(law, rows)| {
+            let mut keeper = PlotKeeper::new(rows.len() as u64);
+            for (row, saturated) in rows {
+                keeper.push(row, saturated);
+            }
+            let (rows, saturated) = keeper.finish();
+            series_from(&law, rows.into_iter(), &saturated, radial, &|_| k)
+        })
         .collect();
     crate::out_dir(out)?;
     plot::write(out, "errors", &title, &layout, &series, from_s)?;
@@ -1432,4 +1581,39 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plot_decimation_keeps_every_spike_and_saturation() {
+        let n = 1_000_000u64;
+        let mut keeper = PlotKeeper::new(n);
+        for k in 0..n {
+            let t = k as f64 * 0.012;
+            // A 5 mm spike at one cycle, saturation at another, noise-free otherwise.
+            let v = if k == 777_777 {
+                0.005
+            } else {
+                1e-4 * (t * 0.3).sin()
+            };
+            keeper.push((t, nalgebra::Vector3::zeros(), v, 0.0), k == 123_456);
+        }
+        let (rows, saturated) = keeper.finish();
+        assert!(rows.len() as u64 <= PLOT_POINTS + 1, "{}", rows.len());
+        assert!(
+            rows.iter()
+                .any(|r| r.2 == 0.005 && r.0 == 777_777.0 * 0.012)
+        );
+        assert_eq!(saturated.len(), 1);
+        assert!((saturated[0] - 123_450.0 * 0.012).abs() < 60.0 * 0.012);
+        // Short runs keep every row.
+        let mut keeper = PlotKeeper::new(100);
+        for k in 0..100 {
+            keeper.push((k as f64, nalgebra::Vector3::zeros(), 0.0, 0.0), false);
+        }
+        assert_eq!(keeper.finish().0.len(), 100);
+    }
 }

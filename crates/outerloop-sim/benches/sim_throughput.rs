@@ -2,11 +2,13 @@
 //! plant with 12 sub-steps, camera at 20 ms, IK every cycle) run for 60 simulated seconds
 //! (5,000 cycles of 12 ms), with the reference alone and with the recommended law (eq. 6 +
 //! `predictor = "adaptive"` + eq. 15, identified once before timing). Multiply the time by 60
-//! for one simulated hour (aim: < 1 s).
+//! for one simulated hour (aim: < 1 s). The log goes to a `Discard` sink: `outerloop run`
+//! streams it to disk as the run goes, so holding it is not part of the simulation's cost.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use outerloop::laws::FollowReference;
 use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::runner::Discard;
 use outerloop_sim::scenario::Scenario;
 
 fn bench(c: &mut Criterion) {
@@ -19,9 +21,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("fig5_cable_60s_follow_reference", |bench| {
         bench.iter(|| {
             let mut law = FollowReference::new(b.sim.robot.clone(), b.reference);
-            let r = b.sim.run(&mut law);
-            assert!(r.summary.fault.is_none());
-            r.summary.cycles
+            let s = b.sim.run_into(&mut law, &mut Discard);
+            assert!(s.fault.is_none());
+            s.cycles
         })
     });
     let mut recommended = LawSpec {
@@ -33,9 +35,9 @@ fn bench(c: &mut Criterion) {
     .unwrap();
     g.bench_function("fig5_cable_60s_adaptive_ff", |bench| {
         bench.iter(|| {
-            let r = b.sim.run(recommended.as_mut());
-            assert!(r.summary.fault.is_none());
-            r.summary.cycles
+            let s = b.sim.run_into(recommended.as_mut(), &mut Discard);
+            assert!(s.fault.is_none());
+            s.cycles
         })
     });
     g.finish();

@@ -3,6 +3,7 @@
 //! of eq. (15), and the parameter file `outerloop identify` writes and scenarios load.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use outerloop::feedforward::{
     Excitation, ExcitationLimits, Feedforward, FeedforwardGains, Identification, JointFeedforward,
@@ -113,6 +114,7 @@ pub fn excitation_run(
     settings: &IdentifySettings,
     torque_nm: f64,
     seed: u64,
+    progress: Option<&AtomicU64>,
 ) -> outerloop::Result<JointRecord> {
     let ex = Excitation::new(
         q0,
@@ -141,6 +143,9 @@ pub fn excitation_run(
     )?;
     let with_torque = settings.with_torque;
     Ok(drive(cfg, q0, seed, cycles, |k, _| {
+        if let Some(p) = progress {
+            p.fetch_add(1, Ordering::Relaxed);
+        }
         let t = k as f64 * dt;
         let tau = if with_torque {
             torque.at(t % torque.duration_s()).map(|v| v * torque_nm)
@@ -281,8 +286,9 @@ impl InnerLoopParams {
         cycle_s: f64,
         max_n_d: usize,
         ridge: f64,
+        progress: Option<&AtomicU64>,
     ) -> outerloop::Result<Self> {
-        let (id, scan): (Identification, _) = identify_best(log, max_n_d, ridge)?;
+        let (id, scan): (Identification, _) = identify_best(log, max_n_d, ridge, progress)?;
         let lag: LagModel = fit_lag_model(log, cycle_s, 10)?;
         Ok(InnerLoopParams {
             cycle_ms: cycle_s * 1e3,
@@ -372,12 +378,13 @@ pub fn identify_plant(
     seed: u64,
 ) -> outerloop::Result<(InnerLoopParams, JointRecord)> {
     let torque = if settings.with_torque { 20.0 } else { 0.0 };
-    let rec = excitation_run(robot, cfg, q0, settings, torque, seed)?;
+    let rec = excitation_run(robot, cfg, q0, settings, torque, seed, None)?;
     let p = InnerLoopParams::fit(
         &rec.log(settings.with_torque),
         cfg.cycle_ns as f64 * 1e-9,
         settings.max_n_d,
         settings.ridge,
+        None,
     )?
     .with_provenance(
         "outerloop (feedforward = \"identify\")",

@@ -44,10 +44,12 @@ const fn pos(path: &'static str, max: f64) -> Range {
 /// Bound of a field without an entry in [`RANGES`].
 pub const DEFAULT_BOUND: f64 = 1e6;
 
-/// Most control cycles one run may simulate, summed over its laws (≈ 0.6 kB of log per cycle
-/// and law are held in memory until the run is written, so this bounds a run to about 1 GB):
-/// 10⁶ cycles are 3.3 h of the 12 ms cycle or 1.1 h of the 4 ms cycle for one law. Run fewer
-/// laws at once (`outerloop compare --laws`) or a shorter `duration_s`.
+/// Most control cycles one run may simulate, summed over its laws. The log streams to disk as
+/// the run goes (memory holds 56 bytes per cycle and law running), so this bounds the log's
+/// size (≈ 370 bytes per cycle and law with the samples: 1.5·10⁶ cycles are 0.55 GB) and the
+/// time (≈ 13 s for one hour of five laws at 12 ms, 70 MB of memory): 10⁶ cycles are 3.3 h of
+/// the 12 ms cycle or 1.1 h of the 4 ms cycle for one law. Run fewer laws at once
+/// (`outerloop compare --laws`) or a shorter `duration_s`.
 pub const MAX_CYCLES_TOTAL: f64 = 1.5e6;
 
 /// Every numeric field's range (SI units unless the name says otherwise).

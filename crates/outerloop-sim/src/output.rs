@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use outerloop::control::{LookAhead, Reading, SensorSample};
 use outerloop::geometry::Vec6;
 
-use crate::runner::{LogRow, Summary};
+use crate::runner::{LogRow, RunSink, Summary};
 
 /// Column names of `log.csv`; `sensor_unit` is `m` for cameras and `n` for force sensors
 /// (`m_then_n` and the like for a task that switches between them).
@@ -42,36 +42,98 @@ pub fn write_log<W: Write>(
     let mut rec: Vec<String> = Vec::with_capacity(40);
     for (law, rows) in runs {
         for r in rows.iter() {
-            rec.clear();
-            rec.push((*law).to_owned());
-            rec.push(r.k.to_string());
-            rec.push(format!("{:.6}", r.t_ns as f64 * 1e-9));
-            rec.extend(
-                r.q_command
-                    .iter()
-                    .chain(&r.q_actual)
-                    .map(|v| format!("{v:.9}")),
-            );
-            rec.extend(
-                r.x_desired
-                    .iter()
-                    .chain(r.x_actual.iter())
-                    .map(|v| format!("{v:.9}")),
-            );
-            for v in [r.sensor_value, r.true_value, r.desired_value, r.error_m] {
-                rec.push(if v.is_nan() {
-                    String::new()
-                } else {
-                    format!("{v:.9}")
-                });
-            }
-            rec.push((r.holding as u8).to_string());
-            rec.push((r.saturated as u8).to_string());
+            row_record(law, r, &mut rec);
             out.write_record(&rec)?;
         }
     }
     out.flush()?;
     Ok(())
+}
+
+/// One row as a `log.csv` record of law `law`, into `rec`.
+pub fn row_record(law: &str, r: &LogRow, rec: &mut Vec<String>) {
+    rec.clear();
+    rec.push(law.to_owned());
+    rec.push(r.k.to_string());
+    rec.push(format!("{:.6}", r.t_ns as f64 * 1e-9));
+    rec.extend(
+        r.q_command
+            .iter()
+            .chain(&r.q_actual)
+            .map(|v| format!("{v:.9}")),
+    );
+    rec.extend(
+        r.x_desired
+            .iter()
+            .chain(r.x_actual.iter())
+            .map(|v| format!("{v:.9}")),
+    );
+    for v in [r.sensor_value, r.true_value, r.desired_value, r.error_m] {
+        rec.push(if v.is_nan() {
+            String::new()
+        } else {
+            format!("{v:.9}")
+        });
+    }
+    rec.push((r.holding as u8).to_string());
+    rec.push((r.saturated as u8).to_string());
+}
+
+/// A [`RunSink`] that writes one law's rows and samples as CSV records (without headers) while
+/// the run goes, so a long run's log never sits in memory. The first write error is kept and
+/// stops further writing ([`CsvSink::finish`] returns it).
+pub struct CsvSink<W: Write> {
+    law: String,
+    log: csv::Writer<W>,
+    samples: csv::Writer<W>,
+    rec: Vec<String>,
+    error: Option<csv::Error>,
+}
+
+impl<W: Write> CsvSink<W> {
+    /// Records of law `law` into `log` (log.csv's columns) and `samples` (samples.csv's).
+    pub fn new(law: &str, log: W, samples: W) -> Self {
+        let writer = |w| csv::WriterBuilder::new().has_headers(false).from_writer(w);
+        CsvSink {
+            law: law.to_owned(),
+            log: writer(log),
+            samples: writer(samples),
+            rec: Vec::with_capacity(40),
+            error: None,
+        }
+    }
+
+    /// Flushes both streams; the first error of the run, if any.
+    pub fn finish(mut self) -> Result<(), csv::Error> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        self.log.flush()?;
+        self.samples.flush()?;
+        Ok(())
+    }
+}
+
+impl<W: Write> RunSink for CsvSink<W> {
+    fn row(&mut self, row: &LogRow) {
+        if self.error.is_some() {
+            return;
+        }
+        row_record(&self.law, row, &mut self.rec);
+        if let Err(e) = self.log.write_record(&self.rec) {
+            self.error = Some(e);
+        }
+    }
+    fn samples(&mut self, samples: &[SensorSample]) {
+        for s in samples {
+            if self.error.is_some() {
+                return;
+            }
+            if let Err(e) = self.samples.write_record(sample_record(&self.law, s)) {
+                self.error = Some(e);
+            }
+        }
+    }
 }
 
 /// Writes `summary.json` (a JSON array with one object per law).

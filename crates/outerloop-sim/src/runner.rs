@@ -251,18 +251,81 @@ pub struct Summary {
     pub peak_accel_actual_m_s2: f64,
 }
 
-/// Largest second difference of `x` over consecutive rows, divided by the period², m/s²
-/// (NaN for fewer than three rows).
-fn peak_accel(rows: &[LogRow], x: impl Fn(&LogRow) -> Vector3<f64>) -> f64 {
-    if rows.len() < 3 {
-        return f64::NAN;
+/// Largest second differences of the desired and the true flange position over consecutive
+/// cycles after the start-up, divided by the period², m/s² (NaN for fewer than three cycles),
+/// accumulated while the run goes.
+#[derive(Debug, Clone, Copy)]
+struct PeakAccel {
+    /// The two cycles before: time, desired, true position.
+    prev: [(i64, Vector3<f64>, Vector3<f64>); 2],
+    seen: usize,
+    desired: f64,
+    actual: f64,
+}
+
+impl PeakAccel {
+    fn new() -> Self {
+        PeakAccel {
+            prev: [(0, Vector3::zeros(), Vector3::zeros()); 2],
+            seen: 0,
+            desired: 0.0,
+            actual: 0.0,
+        }
     }
-    rows.windows(3)
-        .map(|w| {
-            let dt = (w[2].t_ns - w[0].t_ns) as f64 * 0.5e-9;
-            (x(&w[2]) - 2.0 * x(&w[1]) + x(&w[0])).norm() / (dt * dt)
-        })
-        .fold(0.0, f64::max)
+    fn push(&mut self, t_ns: i64, desired: Vector3<f64>, actual: Vector3<f64>) {
+        if self.seen >= 2 {
+            let [(t0, d0, a0), (_, d1, a1)] = self.prev;
+            let dt = (t_ns - t0) as f64 * 0.5e-9;
+            let dt2 = dt * dt;
+            self.desired = self.desired.max((desired - 2.0 * d1 + d0).norm() / dt2);
+            self.actual = self.actual.max((actual - 2.0 * a1 + a0).norm() / dt2);
+        }
+        self.prev = [self.prev[1], (t_ns, desired, actual)];
+        self.seen += 1;
+    }
+    fn peaks(&self) -> (f64, f64) {
+        if self.seen < 3 {
+            (f64::NAN, f64::NAN)
+        } else {
+            (self.desired, self.actual)
+        }
+    }
+}
+
+/// Where a run's log goes while the run goes ([`Simulation::run_into`]): every cycle's row and
+/// the sensor samples delivered in it, in order, up to the end or the fault.
+pub trait RunSink {
+    /// One control cycle.
+    fn row(&mut self, row: &LogRow);
+    /// The sensor samples delivered to the law in the cycle whose row follows.
+    fn samples(&mut self, samples: &[SensorSample]);
+}
+
+/// A [`RunSink`] that keeps everything in memory.
+#[derive(Debug, Clone, Default)]
+pub struct Collect {
+    /// Every cycle.
+    pub rows: Vec<LogRow>,
+    /// Every delivered sample.
+    pub samples: Vec<SensorSample>,
+}
+
+impl RunSink for Collect {
+    fn row(&mut self, row: &LogRow) {
+        self.rows.push(*row);
+    }
+    fn samples(&mut self, samples: &[SensorSample]) {
+        self.samples.extend_from_slice(samples);
+    }
+}
+
+/// A [`RunSink`] that keeps nothing (the summary alone).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Discard;
+
+impl RunSink for Discard {
+    fn row(&mut self, _: &LogRow) {}
+    fn samples(&mut self, _: &[SensorSample]) {}
 }
 
 /// A run's log and summary.
@@ -276,29 +339,44 @@ pub struct RunResult {
     pub summary: Summary,
 }
 
+/// What the summary needs of each cycle (56 bytes, against a [`LogRow`]'s 250).
+#[derive(Debug, Clone, Copy)]
+struct Cycle {
+    t_ns: i64,
+    x_actual: Vector3<f64>,
+    error_m: f64,
+    error_task: f64,
+    saturated: bool,
+    holding: bool,
+}
+
+/// Counts of the task sensor's samples captured after the start-up (see
+/// [`Simulation::target_losses`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Losses {
+    n: u64,
+    lost: u64,
+    tail_n: u64,
+    tail_lost: u64,
+}
+
 struct Trace {
-    /// Every cycle's row (a run that keeps its log), else empty.
-    rows: Vec<LogRow>,
-    /// Every cycle's true flange position and error (a probe or check run), else empty.
-    positions: Vec<(Vector3<f64>, f64)>,
-    samples: Vec<SensorSample>,
+    cycles: Vec<Cycle>,
+    losses: Losses,
+    accel: PeakAccel,
     fault: Option<String>,
 }
 
 impl Trace {
     fn len(&self) -> usize {
-        self.rows.len().max(self.positions.len())
+        self.cycles.len()
     }
     fn position(&self, k: usize) -> Vector3<f64> {
-        self.rows
-            .get(k)
-            .map_or_else(|| self.positions[k].0, |r| r.x_actual)
+        self.cycles[k].x_actual
     }
     fn diverged(&self, limit: f64) -> bool {
         let bad = |e: f64| !e.is_finite() || e > limit;
-        self.fault.is_some()
-            || self.rows.iter().any(|r| bad(r.error_m))
-            || self.positions.iter().any(|p| bad(p.1))
+        self.fault.is_some() || self.cycles.iter().any(|c| bad(c.error_m))
     }
 }
 
@@ -310,13 +388,25 @@ impl Simulation {
 
     /// Runs `law` (and the probe run, if configured) and returns log and summary.
     pub fn run(&self, law: &mut dyn ControlLaw) -> RunResult {
-        let nominal = self.run_once(law, None, true);
+        let mut log = Collect::default();
+        let summary = self.run_into(law, &mut log);
+        RunResult {
+            rows: log.rows,
+            samples: log.samples,
+            summary,
+        }
+    }
+
+    /// Runs `law` (and the probe run, if configured), handing each cycle's row and samples to
+    /// `sink` as the run goes, and returns the summary. Besides the sink it keeps 56 bytes per
+    /// cycle (what the summary needs).
+    pub fn run_into(&self, law: &mut dyn ControlLaw, sink: &mut dyn RunSink) -> Summary {
+        let nominal = self.run_once(law, None, Some(sink));
         let mut probe_ratio = None;
         if self.metrics.probe && nominal.fault.is_none() {
             let k_probe = (self.metrics.startup_ns / self.plant.cycle_ns).max(1) as u64;
-            if k_probe + 10 < nominal.rows.len() as u64 {
-                // The probe run keeps positions only (half the memory of a second log).
-                let perturbed = self.run_once(law, Some(k_probe), false);
+            if k_probe + 10 < nominal.len() as u64 {
+                let perturbed = self.run_once(law, Some(k_probe), None);
                 probe_ratio = Some(match &perturbed.fault {
                     Some(_) => f64::INFINITY,
                     None => probe_effect(&nominal, &perturbed, k_probe as usize),
@@ -330,11 +420,7 @@ impl Simulation {
         {
             summary = self.summarize(law.name(), &nominal, probe_ratio, true);
         }
-        RunResult {
-            rows: nominal.rows,
-            samples: nominal.samples,
-            summary,
-        }
+        summary
     }
 
     /// Whether `law` diverges or keeps a disturbance once the plant's speed and acceleration
@@ -343,7 +429,7 @@ impl Simulation {
         let mut free = self.clone();
         free.plant.max_speed = [f64::INFINITY; 6];
         free.plant.max_accel = [f64::INFINITY; 6];
-        let nominal = free.run_once(law, None, false);
+        let nominal = free.run_once(law, None, None);
         if nominal.diverged(self.metrics.divergence_m) {
             return true;
         }
@@ -351,7 +437,7 @@ impl Simulation {
         if k_probe + 10 >= nominal.len() as u64 {
             return false;
         }
-        let perturbed = free.run_once(law, Some(k_probe), false);
+        let perturbed = free.run_once(law, Some(k_probe), None);
         perturbed.fault.is_some()
             || probe_effect(&nominal, &perturbed, k_probe as usize) > self.metrics.probe_decay
     }
@@ -363,25 +449,22 @@ impl Simulation {
         probe_ratio: Option<f64>,
         limits_bound_it: bool,
     ) -> Summary {
-        let rows = &t.rows;
+        let rows = &t.cycles;
         let start = rows
             .iter()
             .position(|r| r.t_ns >= self.metrics.startup_ns)
             .unwrap_or(rows.len());
         let after = &rows[start..];
-        let rms_of = |rs: &[LogRow], e: fn(&LogRow) -> f64| {
+        let rms_of = |rs: &[Cycle], e: fn(&Cycle) -> f64| {
             if rs.is_empty() {
                 f64::NAN
             } else {
                 (rs.iter().map(|r| e(r) * e(r)).sum::<f64>() / rs.len() as f64).sqrt()
             }
         };
-        let rms = |rs: &[LogRow]| rms_of(rs, |r| r.error_m);
+        let rms = |rs: &[Cycle]| rms_of(rs, |r| r.error_m);
         let max_error = after.iter().map(|r| r.error_m).fold(0.0, f64::max);
-        let diverged = t.fault.is_some()
-            || rows
-                .iter()
-                .any(|r| !r.error_m.is_finite() || r.error_m > self.metrics.divergence_m);
+        let diverged = t.diverged(self.metrics.divergence_m);
         let forgets = probe_ratio.is_none_or(|p| p <= self.metrics.probe_decay);
         let last_quarter = &after[after.len() * 3 / 4..];
         let final_saturated_fraction = if last_quarter.is_empty() {
@@ -389,7 +472,7 @@ impl Simulation {
         } else {
             last_quarter.iter().filter(|r| r.saturated).count() as f64 / last_quarter.len() as f64
         };
-        let (lost_fraction, tail_lost) = self.target_losses(&t.samples);
+        let (lost_fraction, tail_lost) = Self::target_losses(&t.losses);
         let loss_declared = self.sensors[self.task.sensor].timing().loss_probability;
         let verdict = if diverged {
             Verdict::Unstable
@@ -402,6 +485,7 @@ impl Simulation {
         } else {
             Verdict::Stable
         };
+        let (peak_desired, peak_actual) = t.accel.peaks();
         Summary {
             law: law.to_owned(),
             rms_error_m: rms(after),
@@ -421,8 +505,8 @@ impl Simulation {
             startup_s: seconds(self.metrics.startup_ns),
             probe_ratio,
             fault: t.fault.clone(),
-            peak_accel_desired_m_s2: peak_accel(after, |r| r.x_desired),
-            peak_accel_actual_m_s2: peak_accel(after, |r| r.x_actual),
+            peak_accel_desired_m_s2: peak_desired,
+            peak_accel_actual_m_s2: peak_actual,
         }
     }
 
@@ -476,26 +560,32 @@ impl Simulation {
     /// Of the task sensor's samples captured after the start-up: the fraction without a
     /// detection, and whether every one captured in the last [`TARGET_LOST_TAIL`] of the run
     /// was lost (false when there are none).
-    fn target_losses(&self, samples: &[SensorSample]) -> (f64, bool) {
+    fn target_losses(l: &Losses) -> (f64, bool) {
+        // No sample at all after the start-up (a delay longer than the run): nothing was tracked.
+        if l.n == 0 {
+            return (1.0, true);
+        }
+        (
+            l.lost as f64 / l.n as f64,
+            l.tail_n > 0 && l.tail_lost == l.tail_n,
+        )
+    }
+
+    /// Counts the task sensor's samples among `samples` into `l`.
+    fn count_losses(&self, samples: &[SensorSample], l: &mut Losses) {
         let tail_from = self.duration_ns - (self.duration_ns as f64 * TARGET_LOST_TAIL) as i64;
-        let (mut n, mut lost, mut tail_n, mut tail_lost) = (0u64, 0u64, 0u64, 0u64);
         for s in samples
             .iter()
             .filter(|s| s.sensor == self.task.sensor && s.capture_ns >= self.metrics.startup_ns)
         {
-            let l = matches!(s.reading, Reading::Lost);
-            n += 1;
-            lost += u64::from(l);
+            let lost = matches!(s.reading, Reading::Lost);
+            l.n += 1;
+            l.lost += u64::from(lost);
             if s.capture_ns >= tail_from {
-                tail_n += 1;
-                tail_lost += u64::from(l);
+                l.tail_n += 1;
+                l.tail_lost += u64::from(lost);
             }
         }
-        // No sample at all after the start-up (a delay longer than the run): nothing was tracked.
-        if n == 0 {
-            return (1.0, true);
-        }
-        (lost as f64 / n as f64, tail_n > 0 && tail_lost == tail_n)
     }
 
     /// The task's ground-truth error for the flange at `flange` at `t_ns`, m (NaN where the
@@ -511,20 +601,23 @@ impl Simulation {
         (flange * mount).rotation * Vector3::ith(i, 1.0)
     }
 
-    /// One run; `log`: keep every row and sample (else the positions and errors only).
-    fn run_once(&self, law: &mut dyn ControlLaw, probe_at: Option<u64>, log: bool) -> Trace {
+    /// One run; with a `sink`, every row and sample goes to it as well.
+    fn run_once(
+        &self,
+        law: &mut dyn ControlLaw,
+        probe_at: Option<u64>,
+        mut sink: Option<&mut dyn RunSink>,
+    ) -> Trace {
         let n = self.cycles();
-        let mut rows = Vec::with_capacity(if log { n as usize + 1 } else { 0 });
-        let mut positions = Vec::with_capacity(if log { 0 } else { n as usize + 1 });
-        let mut all_samples = Vec::new();
-        let mut fault = None;
+        let mut t = Trace {
+            cycles: Vec::with_capacity(n as usize + 1),
+            losses: Losses::default(),
+            accel: PeakAccel::new(),
+            fault: None,
+        };
         if let Err(e) = law.reset(&self.q0, 0) {
-            return Trace {
-                rows,
-                positions,
-                samples: all_samples,
-                fault: Some(format!("reset: {e}")),
-            };
+            t.fault = Some(format!("reset: {e}"));
+            return t;
         }
         let mut stepper = self.stepper();
         let mut out = CycleOutput::default();
@@ -540,31 +633,47 @@ impl Simulation {
                 stepper.push(&d);
             }
             let input = stepper.input();
-            if log {
-                all_samples.extend_from_slice(input.samples);
-            }
+            self.count_losses(input.samples, &mut t.losses);
             let stepped = law.step(&input, &mut out);
             let t_k = input.t_ns;
             let phase = self.task.at(t_k);
             let (error_m, error_task, true_value, desired_value) =
                 self.truth(phase, t_k, &x_actual);
-            let (task_sensor, components, _) = phase;
-            let first = components.iter().position(|&c| c).unwrap_or(0);
-            let sensor_value = input
-                .samples
-                .iter()
-                .rev()
-                .find(|s| s.sensor == task_sensor)
-                .map_or(f64::NAN, |s| match &s.reading {
-                    Reading::Position { s, .. } => s[first % 3],
-                    Reading::Wrench(w) => w[first],
-                    Reading::Lost => f64::NAN,
-                });
+            let mut sensor_value = f64::NAN;
+            if let Some(sink) = sink.as_deref_mut() {
+                let (task_sensor, components, _) = phase;
+                let first = components.iter().position(|&c| c).unwrap_or(0);
+                sensor_value = input
+                    .samples
+                    .iter()
+                    .rev()
+                    .find(|s| s.sensor == task_sensor)
+                    .map_or(f64::NAN, |s| match &s.reading {
+                        Reading::Position { s, .. } => s[first % 3],
+                        Reading::Wrench(w) => w[first],
+                        Reading::Lost => f64::NAN,
+                    });
+                sink.samples(input.samples);
+            }
             let saturated = stepper.saturated();
-            if !log {
-                positions.push((x_actual.translation.vector, error_m));
-            } else {
-                rows.push(LogRow {
+            let holding = out.status == Status::Holding;
+            if t_k >= self.metrics.startup_ns {
+                t.accel.push(
+                    t_k,
+                    out.x_desired.translation.vector,
+                    x_actual.translation.vector,
+                );
+            }
+            t.cycles.push(Cycle {
+                t_ns: t_k,
+                x_actual: x_actual.translation.vector,
+                error_m,
+                error_task,
+                saturated,
+                holding,
+            });
+            if let Some(sink) = sink.as_deref_mut() {
+                sink.row(&LogRow {
                     k,
                     t_ns: t_k,
                     q_command: out.q_command,
@@ -576,20 +685,20 @@ impl Simulation {
                     desired_value,
                     error_m,
                     error_task,
-                    holding: out.status == Status::Holding,
+                    holding,
                     saturated,
                 });
             }
             if let Err(e) = stepped {
-                fault = Some(format!("cycle {k}: {e}"));
+                t.fault = Some(format!("cycle {k}: {e}"));
                 break;
             }
             if let Some(bad) = out.q_command.iter().find(|v| !v.is_finite()) {
-                fault = Some(format!("cycle {k}: commanded joint is {bad}"));
+                t.fault = Some(format!("cycle {k}: commanded joint is {bad}"));
                 break;
             }
             if !error_m.is_finite() || error_m > self.metrics.divergence_m {
-                fault = Some(format!(
+                t.fault = Some(format!(
                     "diverged at t = {:.3} s (cycle {k}): error {error_m:.4} m beyond divergence limit {} m",
                     seconds(t_k),
                     self.metrics.divergence_m
@@ -601,12 +710,7 @@ impl Simulation {
             }
             stepper.advance(&out.q_command);
         }
-        Trace {
-            rows,
-            positions,
-            samples: all_samples,
-            fault,
-        }
+        t
     }
 
     /// The simulated cell cycle by cycle, for drivers outside the runner (e.g. a robot peer

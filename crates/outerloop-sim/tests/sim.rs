@@ -103,6 +103,26 @@ fn runs_are_deterministic_and_log_every_cycle() {
     };
     assert_eq!(csv(&a), csv(&c));
     assert!(csv(&a).starts_with("law,k,t_s,q_command_a1_rad,"));
+    // Streamed while the run goes, the log and the samples are the same records, and the
+    // summary the same.
+    let (mut log, mut samples) = (Vec::new(), Vec::new());
+    let mut law = FollowReference::new(b.sim.robot.clone(), b.reference);
+    let mut sink = outerloop_sim::output::CsvSink::new("law", &mut log, &mut samples);
+    let streamed = b.sim.run_into(&mut law, &mut sink);
+    sink.finish().unwrap();
+    let body = csv(&a);
+    assert_eq!(
+        String::from_utf8(log).unwrap(),
+        body[body.find('\n').unwrap() + 1..]
+    );
+    let mut buf = Vec::new();
+    outerloop_sim::output::write_samples(&mut buf, &[("law", &a.samples)]).unwrap();
+    let all = String::from_utf8(buf).unwrap();
+    assert_eq!(
+        String::from_utf8(samples).unwrap(),
+        all[all.find('\n').unwrap() + 1..]
+    );
+    assert_eq!(streamed, a.summary);
     assert_eq!(a.summary, c.summary);
     assert_eq!(a.rows.len() as u64, b.sim.cycles() + 1);
     for (k, r) in a.rows.iter().enumerate() {

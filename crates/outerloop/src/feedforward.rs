@@ -285,15 +285,20 @@ pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identificat
 }
 
 /// Identifies with every horizon `1..=max_n_d` and returns the recommended one (the smallest
-/// whose total residual is within 5 % of the best) with the residual per horizon.
+/// whose total residual is within 5 % of the best) with the residual per horizon; `progress`
+/// counts the horizons fitted.
 pub fn identify_best(
     log: &LoopLog<'_>,
     max_n_d: usize,
     ridge: f64,
+    progress: Option<&std::sync::atomic::AtomicU64>,
 ) -> Result<(Identification, Vec<(usize, f64)>)> {
     let mut fits = Vec::with_capacity(max_n_d);
     for n_d in 1..=max_n_d {
         fits.push(identify(log, n_d, ridge)?);
+        if let Some(p) = progress {
+            p.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
     }
     let scan: Vec<(usize, f64)> = fits
         .iter()
@@ -696,7 +701,7 @@ mod tests {
             }
         }
         assert!(id.residual_total_rad() < 1e-9);
-        let (best, scan) = identify_best(&log, 5, 0.0).unwrap();
+        let (best, scan) = identify_best(&log, 5, 0.0, None).unwrap();
         assert_eq!(best.gains.n_d(), 1, "{scan:?}");
     }
 

@@ -121,11 +121,30 @@ impl Track {
         self.len += 1;
     }
 
-    /// The regular grid back from `base`: `out[j]` = the coordinates at `base − j·step`
-    /// (zeros when empty).
+    /// The regular grid back from `base`: `out[j]` = the coordinates at `base − j·step`, as
+    /// [`Track::at`] gives them (zeros when empty), in one sweep down the track (`step` > 0).
     pub fn grid(&self, base: i64, step: i64, out: &mut [Coords]) {
+        let n = self.len;
+        if n < 2 || step <= 0 {
+            for (j, g) in out.iter_mut().enumerate() {
+                *g = self.at(base - j as i64 * step).unwrap_or([0.0; 3]);
+            }
+            return;
+        }
+        // `i`: the first observation later than the instant (as `at`'s partition point).
+        let mut i = self.t[..n].partition_point(|&x| x <= base);
         for (j, g) in out.iter_mut().enumerate() {
-            *g = self.at(base - j as i64 * step).unwrap_or([0.0; 3]);
+            let t = base - j as i64 * step;
+            while i > 0 && self.t[i - 1] > t {
+                i -= 1;
+            }
+            *g = if t <= self.t[0] {
+                self.o[0]
+            } else {
+                let (a, b) = if i >= n { (n - 2, n - 1) } else { (i - 1, i) };
+                let s = (t - self.t[a]) as f64 / (self.t[b] - self.t[a]) as f64;
+                std::array::from_fn(|c| self.o[a][c] + s * (self.o[b][c] - self.o[a][c]))
+            };
         }
     }
 
@@ -383,7 +402,8 @@ pub struct OnlineExtrapolate {
     /// `theta[node][c][m]`: coefficients for the horizon `L + i_node` (see [`Self::node`]).
     theta: [[[f64; MAX_NP]; 3]; NODES],
     p: Box<[[[[f64; MAX_NP]; MAX_NP]; 3]; NODES]>,
-    grid: [Coords; MAX_NP + 1],
+    /// The grid back from the current grid instant over the longest horizon and `n_p` more.
+    grid: Vec<Coords>,
     last_t: Option<i64>,
 }
 
@@ -418,9 +438,10 @@ impl OnlineExtrapolate {
             track: Track::new(256),
             theta: [[[0.0; MAX_NP]; 3]; NODES],
             p: Box::new([[[[0.0; MAX_NP]; MAX_NP]; 3]; NODES]),
-            grid: [[0.0; 3]; MAX_NP + 1],
+            grid: Vec::new(),
             last_t: None,
         };
+        e.grid = vec![[0.0; 3]; e.horizon(NODES - 1) as usize + n_p + 1];
         e.reset();
         Ok(e)
     }
@@ -441,23 +462,13 @@ impl OnlineExtrapolate {
     }
 
     /// One RLS step of horizon node `end` on the grid ending at `t` (the newest grid instant).
-    fn learn(&mut self, end: usize, t: i64) {
-        let h = self.horizon(end);
+    /// One RLS step of node `end` on the grid (the current grid instant at `grid[0]`).
+    fn learn(&mut self, end: usize) {
+        let h = self.horizon(end) as usize;
         let n = self.n_p;
-        let base = t - h * self.cycle_ns;
-        let Some(y_now) = self.track.at(t) else {
-            return;
-        };
-        let Some(g0) = self.track.at(base) else {
-            return;
-        };
-        let mut past = [[0.0; 3]; MAX_NP];
-        for (m, pm) in past.iter_mut().enumerate().take(n) {
-            *pm = self
-                .track
-                .at(base - (m as i64 + 1) * self.cycle_ns)
-                .unwrap_or(g0);
-        }
+        let y_now = self.grid[0];
+        let g0 = self.grid[h];
+        let past = &self.grid[h + 1..h + 1 + n];
         for c in (0..3).filter(|&c| self.measured[c]) {
             let mut x = [0.0; MAX_NP];
             for m in 0..n {
@@ -475,8 +486,9 @@ impl OnlineExtrapolate {
             }
             let denom = self.forgetting + (0..n).map(|r| x[r] * px[r]).sum::<f64>();
             let err = y - (0..n).map(|r| x[r] * theta[r]).sum::<f64>();
+            let inv_denom = 1.0 / denom;
             for r in 0..n {
-                theta[r] += px[r] / denom * err;
+                theta[r] += px[r] * inv_denom * err;
             }
             // Forget only while the covariance stays within the prior (no wind-up when the
             // regressors carry no information).
@@ -486,9 +498,14 @@ impl OnlineExtrapolate {
             } else {
                 1.0
             };
+            // P stays exactly symmetric: update one triangle and mirror it.
+            let inv_lambda = 1.0 / lambda;
             for r in 0..n {
-                for s in 0..n {
-                    p[r][s] = (p[r][s] - px[r] * px[s] / denom) / lambda;
+                let g = px[r] * inv_denom;
+                for s in 0..=r {
+                    let v = (p[r][s] - g * px[s]) * inv_lambda;
+                    p[r][s] = v;
+                    p[s][r] = v;
                 }
             }
         }
@@ -522,15 +539,14 @@ impl Predictor for OnlineExtrapolate {
             return false;
         }
         let base = t0 - self.latency_cycles as i64 * self.cycle_ns;
+        self.track.grid(base, self.cycle_ns, &mut self.grid);
         // Learn once per new grid instant.
         if self.last_t.is_none_or(|t| base > t) {
             self.last_t = Some(base);
             for node in 0..NODES {
-                self.learn(node, base);
+                self.learn(node);
             }
         }
-        self.track
-            .grid(base, self.cycle_ns, &mut self.grid[..=self.n_p]);
         let g0 = self.grid[0];
         // Each node's prediction, then quadratic (Lagrange) interpolation over the horizon.
         let mut at = [[0.0; 3]; NODES];
