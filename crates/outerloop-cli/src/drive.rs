@@ -592,7 +592,7 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             "must be positive",
         ));
     }
-    let robot_name = robot.name;
+    let robot_name = robot.name.clone();
     let max_speed = robot.max_speed.map(|v| v * lim.speed_fraction);
     let limits = SafetyLimits {
         max_step: lim.max_step_deg.map(f64::to_radians),

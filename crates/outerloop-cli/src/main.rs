@@ -9,7 +9,6 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use outerloop::geometry::{pose_from_xyz_abc, xyz_abc_from_pose};
-use outerloop::kinematics::models;
 use outerloop::kinematics::{Joints, Robot};
 use serde::Serialize;
 
@@ -48,13 +47,29 @@ struct Cli {
     command: Command,
 }
 
+/// Which arm: a built-in or shipped model, or a URDF file's chain.
+#[derive(clap::Args)]
+struct RobotArgs {
+    /// Robot model: kr6-2, kr6-r900-sixx, irb120, ur5e.
+    #[arg(long, default_value = "kr6-2", conflicts_with = "urdf")]
+    robot: String,
+    /// A URDF file instead of a model (six revolute joints from --base to --tip).
+    #[arg(long, requires_all = ["base", "tip"])]
+    urdf: Option<PathBuf>,
+    /// With --urdf: the base link.
+    #[arg(long, requires = "urdf")]
+    base: Option<String>,
+    /// With --urdf: the tip (flange) link.
+    #[arg(long, requires = "urdf")]
+    tip: Option<String>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Forward kinematics: flange pose for joint values A1..A6 (degrees).
     Fk {
-        /// Robot model (kr6-2, kr6-r900-sixx).
-        #[arg(long, default_value = "kr6-2")]
-        robot: String,
+        #[command(flatten)]
+        robot: RobotArgs,
         /// Print SI units (m, rad) as JSON.
         #[arg(long)]
         json: bool,
@@ -64,9 +79,8 @@ enum Command {
     },
     /// Inverse kinematics: every joint solution for a flange pose X Y Z (mm) A B C (degrees).
     Ik {
-        /// Robot model (kr6-2, kr6-r900-sixx).
-        #[arg(long, default_value = "kr6-2")]
-        robot: String,
+        #[command(flatten)]
+        robot: RobotArgs,
         /// Print SI units (m, rad) as JSON.
         #[arg(long)]
         json: bool,
@@ -433,8 +447,16 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-fn load_robot(name: &str) -> Result<Robot> {
-    models::by_name(name).context("--robot")
+fn load_robot(a: &RobotArgs) -> Result<Robot> {
+    match (&a.urdf, &a.base, &a.tip) {
+        (Some(file), Some(base), Some(tip)) => {
+            let text = std::fs::read_to_string(file).with_context(|| file.display().to_string())?;
+            outerloop_sim::robots::from_urdf(&text, &file.display().to_string(), base, tip)
+                .map_err(anyhow::Error::msg)
+        }
+        _ => outerloop_sim::robots::by_name(&a.robot)
+            .map_err(|e| anyhow::anyhow!("--robot {}: {e}", a.robot)),
+    }
 }
 
 fn six(what: &str, v: &[f64]) -> Result<[f64; 6]> {
@@ -449,7 +471,7 @@ fn six(what: &str, v: &[f64]) -> Result<[f64; 6]> {
 
 #[derive(Serialize)]
 struct PoseOut {
-    robot: &'static str,
+    robot: String,
     frame: &'static str,
     joints_rad: Joints,
     position_m: [f64; 3],
@@ -465,7 +487,7 @@ fn fk(robot: &Robot, joints_deg: &[f64; 6], json: bool) -> Result<()> {
     if json {
         let r = pose.rotation;
         let out = PoseOut {
-            robot: robot.name,
+            robot: robot.name.clone(),
             frame: "flange (tool0) in robot base",
             joints_rad: q,
             position_m: [v[0], v[1], v[2]],
@@ -502,7 +524,7 @@ struct Solution {
 
 #[derive(Serialize)]
 struct IkOut {
-    robot: &'static str,
+    robot: String,
     solutions: Vec<Solution>,
     nearest_rad: Option<Joints>,
 }
@@ -532,7 +554,7 @@ fn ik(robot: &Robot, pose_in: &[f64; 6], near_deg: Option<[f64; 6]>, json: bool)
         .context("nearest solution within limits")?;
     if json {
         let out = IkOut {
-            robot: robot.name,
+            robot: robot.name.clone(),
             solutions,
             nearest_rad: nearest,
         };

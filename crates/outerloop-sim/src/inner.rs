@@ -390,7 +390,7 @@ pub fn identify_plant(
         "outerloop (feedforward = \"identify\")",
         "an excitation run of the simulated plant",
         "simulation",
-        Some(robot.name),
+        Some(robot.name.as_str()),
     );
     Ok((p, rec))
 }

@@ -14,6 +14,7 @@ pub mod output;
 pub mod plant;
 pub mod prepare;
 pub mod rng;
+pub mod robots;
 pub mod runner;
 pub mod scenario;
 pub mod sensor;

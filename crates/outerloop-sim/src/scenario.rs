@@ -10,7 +10,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix6, Unit, Vector3};
 use outerloop::geometry::pose_from_xyz_abc;
-use outerloop::kinematics::{Joints, Robot, models};
+use outerloop::kinematics::{Joints, Robot};
 use outerloop::reference::{ArcSweep, ArcSweepParams, Fixed, Reference};
 use outerloop::{Pose, Vec6};
 use serde::{Deserialize, Serialize};
@@ -555,8 +555,8 @@ impl Scenario {
                 ));
             }
         }
-        let robot: Robot = models::by_name(&self.robot)
-            .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e.to_string()))?;
+        let robot: Robot = crate::robots::by_name(&self.robot)
+            .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e))?;
         let duration_s = c.positive("duration_s", self.duration_s)?;
 
         let p = &self.plant;

@@ -41,7 +41,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| robot.forward(black_box(&qs[pick()])))
     });
     g.bench_function("fk_opw_closed_form", |b| {
-        b.iter(|| robot.opw.forward(black_box(&qs[pick()])))
+        b.iter(|| robot.opw.unwrap().forward(black_box(&qs[pick()])))
     });
     g.bench_function("jacobian", |b| {
         b.iter(|| robot.jacobian(black_box(&qs[pick()])))
@@ -76,7 +76,7 @@ fn bench(c: &mut Criterion) {
         use rs_opw_kinematics::kinematic_traits::Kinematics;
         use rs_opw_kinematics::kinematics_impl::OPWKinematics;
         use rs_opw_kinematics::parameters::opw_kinematics::Parameters;
-        let p = robot.opw;
+        let p = robot.opw.unwrap();
         let other = OPWKinematics::new(Parameters {
             a1: p.a1,
             a2: p.a2,

@@ -130,7 +130,7 @@ fn kr6_r900_sixx_jacobian_matches_finite_differences() {
 /// rs-opw-kinematics with the same ROS-Industrial parameters, as an independent implementation.
 fn rs_opw(robot: &Robot) -> rs_opw_kinematics::kinematics_impl::OPWKinematics {
     use rs_opw_kinematics::parameters::opw_kinematics::Parameters;
-    let p = robot.opw;
+    let p = robot.opw.unwrap();
     rs_opw_kinematics::kinematics_impl::OPWKinematics::new(Parameters {
         a1: p.a1,
         a2: p.a2,
@@ -152,7 +152,7 @@ fn three_forward_kinematics_agree(robot: Robot, seed: u64) {
     runner(1_000, seed)
         .run(&strategy, |q| {
             let ours = robot.forward(&q);
-            let closed = robot.opw.forward(&q);
+            let closed = robot.opw.unwrap().forward(&q);
             let theirs = other.forward(&q);
             let t = theirs.translation;
             let r = theirs.rotation;
@@ -279,7 +279,7 @@ fn singularities_are_named_with_their_measure() {
         other => panic!("expected wrist singularity, got {other:?}"),
     }
     // Stretched arm: θ3 + ψ3 = 0, i.e. A3 = −atan2(a2, c3).
-    let psi3 = robot.opw.a2.atan2(robot.opw.c3);
+    let psi3 = robot.opw.unwrap().a2.atan2(robot.opw.unwrap().c3);
     let elbow = [0.1, -1.2, -psi3, 0.3, 0.8, 0.2];
     match robot.check_singularity(&elbow, &th) {
         Err(Error::Singular { kind, measure, .. }) => {
@@ -349,7 +349,7 @@ fn ik_track_matches_ik_nearest(robot: Robot, seed: u64) {
     runner
         .run(&strategy, |(q, dq)| {
             // Away from singularities, where a 0.02 rad step cannot cross a branch boundary.
-            let (wrist, elbow, shoulder) = robot.opw.singularity_measures(&q);
+            let (wrist, elbow, shoulder) = robot.opw.unwrap().singularity_measures(&q);
             prop_assume!(wrist > 0.05 && elbow > 0.05 && shoulder > 0.05);
             let pose = robot.forward(&q);
             let current: Joints = std::array::from_fn(|j| q[j] + dq[j]);
@@ -386,7 +386,7 @@ fn ik_nearest_at_the_shoulder_singularity_keeps_the_current_a1() {
     for robot in [kr6_2(), kr6_r900_sixx()] {
         let wrist_centre = |q: &Joints| {
             let x = robot.forward(q);
-            x.translation.vector - x.rotation * nalgebra::Vector3::z() * robot.opw.c4
+            x.translation.vector - x.rotation * nalgebra::Vector3::z() * robot.opw.unwrap().c4
         };
         // A2 such that the wrist centre's distance from axis 1 (signed along the arm's plane)
         // vanishes, by bisection.

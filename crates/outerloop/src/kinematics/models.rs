@@ -70,10 +70,10 @@ pub fn kr6_2() -> Robot {
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PI),
     );
     Robot {
-        name: "kr6-2",
-        description: "KUKA KR 6/2 (KRC1), DH table of the ARTE toolbox",
+        name: "kr6-2".into(),
+        description: "KUKA KR 6/2 (KRC1), DH table of the ARTE toolbox".into(),
         chain: SerialChain::from_dh(&rows, tip),
-        opw: OpwParameters {
+        opw: Some(OpwParameters {
             a1: 0.26,
             a2: 0.035,
             b: 0.0,
@@ -83,7 +83,7 @@ pub fn kr6_2() -> Robot {
             c4: 0.115,
             offsets: KUKA_OFFSETS,
             signs: KUKA_SIGNS,
-        },
+        }),
         limits: [
             JointLimit::deg(-185.0, 185.0),
             JointLimit::deg(-155.0, 35.0),
@@ -124,10 +124,11 @@ pub fn kr6_r900_sixx() -> Robot {
         UnitQuaternion::from_axis_angle(&Vector3::y_axis(), FRAC_PI_2),
     );
     Robot {
-        name: "kr6-r900-sixx",
-        description: "KUKA KR 6 R900 sixx (KR AGILUS), ROS-Industrial kuka_experimental URDF",
+        name: "kr6-r900-sixx".into(),
+        description: "KUKA KR 6 R900 sixx (KR AGILUS), ROS-Industrial kuka_experimental URDF"
+            .into(),
         chain: SerialChain::new(joints, tool0),
-        opw: OpwParameters {
+        opw: Some(OpwParameters {
             a1: 0.025,
             a2: -0.035,
             b: 0.0,
@@ -137,7 +138,7 @@ pub fn kr6_r900_sixx() -> Robot {
             c4: 0.080,
             offsets: KUKA_OFFSETS,
             signs: KUKA_SIGNS,
-        },
+        }),
         limits: [
             JointLimit::deg(-170.0, 170.0),
             JointLimit::deg(-190.0, 45.0),
@@ -164,7 +165,7 @@ mod tests {
         assert_relative_eq!(x.translation.vector, expect, epsilon = 1e-12);
         assert_relative_eq!(x.rotation * Vector3::z(), Vector3::x(), epsilon = 1e-12);
         assert_relative_eq!(x.rotation * Vector3::x(), -Vector3::z(), epsilon = 1e-12);
-        let o = r.opw.forward(&HOME);
+        let o = r.opw.unwrap().forward(&HOME);
         assert_relative_eq!(o.to_homogeneous(), x.to_homogeneous(), epsilon = 1e-12);
     }
 

@@ -53,7 +53,7 @@ pub struct IkSolutions {
 }
 
 impl IkSolutions {
-    const EMPTY: IkSolutions = IkSolutions {
+    pub(crate) const EMPTY: IkSolutions = IkSolutions {
         q: [[0.0; DOF]; 8],
         len: 0,
     };
@@ -73,7 +73,7 @@ impl IkSolutions {
         self.len == 0
     }
 
-    fn push(&mut self, q: Joints) {
+    pub(crate) fn push(&mut self, q: Joints) {
         if self.len < 8 {
             self.q[self.len] = q;
             self.len += 1;

@@ -1,5 +1,6 @@
 //! A robot model: a serial chain for forward kinematics and the Jacobian, a closed-form OPW
-//! solver for inverse kinematics, joint limits and maximum joint speeds.
+//! solver for inverse kinematics where the arm has that geometry (else damped least squares on
+//! the chain), joint limits and maximum joint speeds.
 //!
 //! Everything is sized at construction; [`Robot::forward`], [`Robot::jacobian`],
 //! [`Robot::ik_all`] and [`Robot::ik_nearest`] allocate nothing.
@@ -8,7 +9,7 @@ use std::f64::consts::TAU;
 
 use crate::error::{Error, Result, SingularityKind};
 use crate::geometry::Pose;
-use crate::kinematics::chain::{DOF, Jacobian, Joints, SerialChain};
+use crate::kinematics::chain::{DOF, DlsOptions, Jacobian, Joints, SerialChain};
 use crate::kinematics::opw::{IkSolutions, OpwParameters};
 
 /// Lower and upper position limit of one joint (rad).
@@ -66,13 +67,15 @@ impl Default for SingularityThresholds {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Robot {
     /// Short name used on the command line (e.g. `kr6-2`).
-    pub name: &'static str,
+    pub name: String,
     /// Human-readable description with the public source of the data.
-    pub description: &'static str,
+    pub description: String,
     /// Chain used for forward kinematics and the Jacobian.
     pub chain: SerialChain,
-    /// Closed-form parameters used for inverse kinematics.
-    pub opw: OpwParameters,
+    /// Closed-form parameters used for inverse kinematics, for arms of OPW geometry (parallel
+    /// axes 2 and 3, spherical wrist); `None`: damped least squares on the chain
+    /// ([`Robot::DLS`]).
+    pub opw: Option<OpwParameters>,
     /// Position limits per joint.
     pub limits: [JointLimit; DOF],
     /// Maximum joint speed per joint (rad/s).
@@ -80,6 +83,16 @@ pub struct Robot {
 }
 
 impl Robot {
+    /// The numeric inverse kinematics of arms without closed form: damped least squares from
+    /// the current joints, tolerances 1e-10 m and rad.
+    pub const DLS: DlsOptions = DlsOptions {
+        max_iterations: 100,
+        damping: 1e-3,
+        max_step: 0.2,
+        position_tolerance_m: 1e-10,
+        rotation_tolerance_rad: 1e-10,
+    };
+
     /// Flange pose in the robot base frame.
     pub fn forward(&self, q: &Joints) -> Pose {
         self.chain.forward(q)
@@ -91,8 +104,55 @@ impl Robot {
     }
 
     /// All closed-form solutions (up to 8), joints wrapped into `(−π, π]`, limits not applied.
+    /// Without a closed form: the distinct solutions damped least squares reaches from the
+    /// corners of the arm's first three joints' ranges (at most 8, not all that exist).
     pub fn ik_all(&self, pose: &Pose) -> Result<IkSolutions> {
-        self.opw.inverse(pose, 0.0)
+        match &self.opw {
+            Some(opw) => opw.inverse(pose, 0.0),
+            None => self.dls_all(pose),
+        }
+    }
+
+    /// Seeds of [`Robot::ik_all`] without a closed form: each of joints 1–3 at a quarter and at
+    /// three quarters of its range (clamped to ±π), the wrist at the middle of its ranges.
+    fn dls_all(&self, pose: &Pose) -> Result<IkSolutions> {
+        let mut out = IkSolutions::EMPTY;
+        let mut last = None;
+        for corner in 0..8 {
+            let q0: Joints = std::array::from_fn(|j| {
+                let l = self.limits[j];
+                let (lo, hi) = (
+                    l.min.max(-std::f64::consts::PI),
+                    l.max.min(std::f64::consts::PI),
+                );
+                if j < 3 {
+                    let f = if corner >> j & 1 == 1 { 0.75 } else { 0.25 };
+                    lo + f * (hi - lo)
+                } else {
+                    0.5 * (lo + hi) + 0.1
+                }
+            });
+            match self.chain.inverse_dls(pose, &q0, &Self::DLS) {
+                Ok(q) => {
+                    let q = q.map(crate::kinematics::opw::wrap_angle);
+                    let new = out.as_slice().iter().all(|s| {
+                        s.iter()
+                            .zip(&q)
+                            .map(|(a, b)| (a - b).abs())
+                            .fold(0.0, f64::max)
+                            > 1e-6
+                    });
+                    if new {
+                        out.push(q);
+                    }
+                }
+                Err(e) => last = Some(e),
+            }
+        }
+        match (out.is_empty(), last) {
+            (true, Some(e)) => Err(e),
+            _ => Ok(out),
+        }
     }
 
     /// The solution nearest to `current` (Euclidean distance in joint space) that respects the
@@ -110,7 +170,10 @@ impl Robot {
                 reason: "joint values must be finite",
             });
         }
-        let sols = self.opw.inverse_near(pose, current[0], current[3])?;
+        let Some(opw) = &self.opw else {
+            return self.dls_nearest(pose, current);
+        };
+        let sols = opw.inverse_near(pose, current[0], current[3])?;
         let mut best: Option<(f64, Joints)> = None;
         // Least violation over all solutions: (amount, joint index, value, limit).
         let mut least: Option<(f64, usize, f64, f64)> = None;
@@ -149,8 +212,11 @@ impl Robot {
     /// more than 0.5 rad, else [`Robot::ik_nearest`]. Same result as `ik_nearest` away from
     /// branch switches, at about a third of the cost.
     pub fn ik_track(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        let Some(opw) = &self.opw else {
+            return self.ik_nearest(pose, current);
+        };
         if current.iter().all(|v| v.is_finite())
-            && let Some(s) = self.opw.inverse_on_branch(pose, current)?
+            && let Some(s) = opw.inverse_on_branch(pose, current)?
         {
             let mut q = [0.0; DOF];
             let mut ok = true;
@@ -168,6 +234,44 @@ impl Robot {
             }
         }
         self.ik_nearest(pose, current)
+    }
+
+    /// Without a closed form: damped least squares from `current` (the solution it converges
+    /// to is the one on `current`'s branch, for small steps the nearest), within the limits.
+    /// Where it stalls (a singularity between `current` and the pose), the nearest of the
+    /// solutions reached from [`Robot::ik_all`]'s seeds.
+    fn dls_nearest(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        let within = |s: &Joints| -> Result<Joints> {
+            let mut q = [0.0; DOF];
+            for j in 0..DOF {
+                q[j] = self
+                    .nearest_within(j, s[j], current[j])
+                    .map_err(|(value, limit)| Error::JointLimit {
+                        joint: j + 1,
+                        value,
+                        limit,
+                    })?;
+            }
+            Ok(q)
+        };
+        let stalled = match self.chain.inverse_dls(pose, current, &Self::DLS) {
+            Ok(s) => return within(&s),
+            Err(e) => e,
+        };
+        let mut best: Option<(f64, Joints)> = None;
+        let mut last = stalled;
+        for s in self.dls_all(pose)?.as_slice() {
+            match within(s) {
+                Ok(q) => {
+                    let d: f64 = q.iter().zip(current).map(|(a, b)| (a - b) * (a - b)).sum();
+                    if best.is_none_or(|b| d < b.0) {
+                        best = Some((d, q));
+                    }
+                }
+                Err(e) => last = e,
+            }
+        }
+        best.map(|b| b.1).ok_or(last)
     }
 
     /// The value `v + n·2π` nearest `near` within joint `j`'s limits, or the nearest value and
@@ -212,7 +316,21 @@ impl Robot {
     /// Reports the first singularity (wrist, elbow, shoulder) whose distance measure falls below
     /// its threshold as [`Error::Singular`].
     pub fn check_singularity(&self, q: &Joints, th: &SingularityThresholds) -> Result<()> {
-        let (w, e, s) = self.opw.singularity_measures(q);
+        let Some(opw) = &self.opw else {
+            // Without the OPW geometry: the Jacobian's smallest singular value (m-equivalent).
+            let (_, jac) = self.jacobian(q);
+            let s = jac.singular_values().min();
+            return if s < th.wrist * 0.1 {
+                Err(Error::Singular {
+                    kind: SingularityKind::Wrist,
+                    measure: s,
+                    threshold: th.wrist * 0.1,
+                })
+            } else {
+                Ok(())
+            };
+        };
+        let (w, e, s) = opw.singularity_measures(q);
         for (kind, measure, threshold) in [
             (SingularityKind::Wrist, w, th.wrist),
             (SingularityKind::Elbow, e, th.elbow),

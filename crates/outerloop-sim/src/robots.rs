@@ -1,0 +1,194 @@
+//! Robot models by name: the built-in KUKA models of `outerloop::kinematics::models` and the
+//! arms shipped as URDF files (`crates/outerloop-sim/robots/`), and any other serial 6-axis arm
+//! from a URDF file ([`from_urdf`]).
+//!
+//! A URDF chain runs from a named base link to a named tip link: its six revolute (or
+//! continuous) joints become the chain's joints, fixed joints fold into the next joint's origin
+//! (or the tip), and the file's position and velocity limits become the robot's. Inverse
+//! kinematics: closed form (OPW) where the shipped model gives its parameters — checked against
+//! the URDF's chain in the tests — else damped least squares on the chain.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use outerloop::kinematics::chain::{DOF, JointSpec, SerialChain};
+use outerloop::kinematics::models;
+use outerloop::kinematics::opw::OpwParameters;
+use outerloop::kinematics::robot::{JointLimit, Robot};
+
+/// A URDF shipped with outerloop.
+struct Shipped {
+    name: &'static str,
+    description: &'static str,
+    urdf: &'static str,
+    base: &'static str,
+    tip: &'static str,
+    opw: Option<OpwParameters>,
+}
+
+const SHIPPED: [Shipped; 2] = [
+    Shipped {
+        name: "irb120",
+        description: "ABB IRB 120-3/0.6, URDF from ABB's product specification (robots/irb120.urdf)",
+        urdf: include_str!("../robots/irb120.urdf"),
+        base: "base_link",
+        tip: "tool0",
+        // The IRB 120's dimensions in the OPW convention: the forearm points up at θ3 = 0,
+        // which is the controller's A3 = −90°.
+        opw: Some(OpwParameters {
+            a1: 0.0,
+            a2: -0.07,
+            b: 0.0,
+            c1: 0.29,
+            c2: 0.27,
+            c3: 0.302,
+            c4: 0.072,
+            offsets: [0.0, 0.0, -PI / 2.0, 0.0, 0.0, 0.0],
+            signs: [1.0; DOF],
+        }),
+    },
+    Shipped {
+        name: "ur5e",
+        description: "Universal Robots UR5e, URDF from UR's published DH parameters (robots/ur5e.urdf); \
+                      offset wrist: inverse kinematics by damped least squares",
+        urdf: include_str!("../robots/ur5e.urdf"),
+        base: "base",
+        tip: "tool0",
+        opw: None,
+    },
+];
+
+/// Every name [`by_name`] accepts.
+pub const NAMES: &str = "kr6-2, kr6-r900-sixx, irb120, ur5e";
+
+/// A robot model by its command-line name: a built-in KUKA model or a shipped URDF.
+pub fn by_name(name: &str) -> Result<Robot, String> {
+    if let Ok(r) = models::by_name(name) {
+        return Ok(r);
+    }
+    let Some(s) = SHIPPED.iter().find(|s| s.name == name) else {
+        return Err(format!("unknown robot model '{name}' (known: {NAMES})"));
+    };
+    let mut r = from_urdf(s.urdf, &format!("robots/{name}.urdf"), s.base, s.tip)?;
+    r.name = s.name.to_owned();
+    r.description = s.description.to_owned();
+    r.opw = s.opw;
+    Ok(r)
+}
+
+/// The shipped URDF of a model, if it is one (for `outerloop robots --urdf`).
+pub fn shipped_urdf(name: &str) -> Option<&'static str> {
+    SHIPPED.iter().find(|s| s.name == name).map(|s| s.urdf)
+}
+
+/// The chain of `text` (a URDF document read from `file`, named in errors) from link `base`
+/// to link `tip`: six revolute or continuous joints, fixed joints folded in, limits from the
+/// file (a continuous joint: ±2π). Inverse kinematics by damped least squares.
+pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot, String> {
+    let u = urdf_rs::read_from_string(text).map_err(|e| format!("{file}: not a URDF: {e}"))?;
+    for link in [base, tip] {
+        if !u.links.iter().any(|l| l.name == link) {
+            let names: Vec<&str> = u.links.iter().map(|l| l.name.as_str()).collect();
+            return Err(format!(
+                "{file}: no link \"{link}\" (the links: {})",
+                names.join(", ")
+            ));
+        }
+    }
+    // Walk from the tip up to the base through each link's parent joint.
+    let mut path = Vec::new();
+    let mut at = tip;
+    while at != base {
+        let Some(j) = u.joints.iter().find(|j| j.child.link == at) else {
+            return Err(format!(
+                "{file}: link \"{tip}\" does not descend from \"{base}\" (\"{at}\" has no parent joint)"
+            ));
+        };
+        if path.len() > u.joints.len() {
+            return Err(format!("{file}: the joints form a loop at \"{at}\""));
+        }
+        path.push(j);
+        at = &j.parent.link;
+    }
+    path.reverse();
+    let pose = |o: &urdf_rs::Pose| -> Result<Isometry3<f64>, String> {
+        let (x, r) = (o.xyz.0, o.rpy.0);
+        if !x.iter().chain(&r).all(|v| v.is_finite()) {
+            return Err(format!("{file}: an origin is not finite ({x:?}, {r:?})"));
+        }
+        Ok(Isometry3::from_parts(
+            Translation3::new(x[0], x[1], x[2]),
+            UnitQuaternion::from_euler_angles(r[0], r[1], r[2]),
+        ))
+    };
+    let mut joints = Vec::with_capacity(DOF);
+    let mut limits = Vec::with_capacity(DOF);
+    let mut speeds = Vec::with_capacity(DOF);
+    let mut pending = Isometry3::identity();
+    for j in &path {
+        let origin = pose(&j.origin)?;
+        match j.joint_type {
+            urdf_rs::JointType::Fixed => {
+                pending *= origin;
+                continue;
+            }
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {}
+            ref other => {
+                return Err(format!(
+                    "{file}: joint \"{}\" is {other:?}: only revolute, continuous and fixed joints form an arm here",
+                    j.name
+                ));
+            }
+        }
+        let axis = j.axis.xyz.0;
+        let spec = JointSpec::urdf([0.0; 3], [0.0; 3], axis).map_err(|_| {
+            format!(
+                "{file}: joint \"{}\": axis {axis:?} is not a direction",
+                j.name
+            )
+        })?;
+        joints.push(JointSpec {
+            origin: pending * origin,
+            axis: spec.axis,
+        });
+        pending = Isometry3::identity();
+        let l = &j.limit;
+        let (lower, upper) = if j.joint_type == urdf_rs::JointType::Continuous {
+            (-2.0 * PI, 2.0 * PI)
+        } else {
+            (l.lower, l.upper)
+        };
+        if !(lower.is_finite() && upper.is_finite() && lower < upper) {
+            return Err(format!(
+                "{file}: joint \"{}\": limit lower = {lower}, upper = {upper}: need lower < upper",
+                j.name
+            ));
+        }
+        if !(l.velocity.is_finite() && l.velocity > 0.0) {
+            return Err(format!(
+                "{file}: joint \"{}\": limit velocity = {}: the arm's speed limits need a positive velocity (rad/s) on every joint",
+                j.name, l.velocity
+            ));
+        }
+        limits.push(JointLimit {
+            min: lower,
+            max: upper,
+        });
+        speeds.push(l.velocity);
+    }
+    if joints.len() != DOF {
+        return Err(format!(
+            "{file}: \"{base}\" to \"{tip}\" has {} moving joints: an arm here has {DOF}",
+            joints.len()
+        ));
+    }
+    let joints: [JointSpec; DOF] = std::array::from_fn(|i| joints[i]);
+    Ok(Robot {
+        name: u.name.clone(),
+        description: format!("{} from {file} ({base} to {tip})", u.name),
+        chain: SerialChain::new(joints, pending),
+        opw: None,
+        limits: std::array::from_fn(|i| limits[i]),
+        max_speed: std::array::from_fn(|i| speeds[i]),
+    })
+}

@@ -1,0 +1,156 @@
+//! Robot models from URDF: the shipped files against independent descriptions (UR's published
+//! DH table, the OPW closed form), inverse kinematics round trips, and bad files refused by
+//! name.
+
+use std::f64::consts::FRAC_PI_2;
+
+use nalgebra::Isometry3;
+use outerloop::kinematics::chain::{DhRow, SerialChain};
+use outerloop::kinematics::robot::Robot;
+use outerloop_sim::rng::SimRng;
+use outerloop_sim::robots::{by_name, from_urdf};
+
+/// Position and rotation distance of two poses (m, rad).
+fn distance(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+    let d = (a.translation.vector - b.translation.vector).norm();
+    let r = (a.rotation.inverse() * b.rotation).angle();
+    (d, r)
+}
+
+/// 1,000 joint vectors within the robot's limits (and within ±π).
+fn samples(r: &Robot, seed: u64) -> Vec<[f64; 6]> {
+    let mut rng = SimRng::new(seed, 0);
+    (0..1000)
+        .map(|_| {
+            std::array::from_fn(|j| {
+                let l = r.limits[j];
+                let (lo, hi) = (l.min.max(-3.1), l.max.min(3.1));
+                rng.uniform(lo, hi)
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn the_ur5e_urdf_is_the_published_dh_table() {
+    let ur = by_name("ur5e").unwrap();
+    // Universal Robots' nominal UR5e DH parameters (standard convention).
+    let row = |d: f64, a: f64, alpha: f64| DhRow {
+        d,
+        a,
+        alpha,
+        offset: 0.0,
+        sign: 1.0,
+    };
+    let dh = SerialChain::from_dh(
+        &[
+            row(0.1625, 0.0, FRAC_PI_2),
+            row(0.0, -0.425, 0.0),
+            row(0.0, -0.3922, 0.0),
+            row(0.1333, 0.0, FRAC_PI_2),
+            row(0.0997, 0.0, -FRAC_PI_2),
+            row(0.0996, 0.0, 0.0),
+        ],
+        Isometry3::identity(),
+    );
+    for q in samples(&ur, 1) {
+        let (d, r) = distance(&ur.forward(&q), &dh.forward(&q));
+        assert!(d < 1e-9 && r < 1e-9, "{q:?}: {d:e} m, {r:e} rad");
+    }
+    assert_eq!(ur.max_speed, [std::f64::consts::PI; 6]);
+    assert!(ur.opw.is_none());
+}
+
+#[test]
+fn the_irb120_closed_form_is_its_urdf_chain() {
+    let abb = by_name("irb120").unwrap();
+    let opw = abb.opw.unwrap();
+    for q in samples(&abb, 2) {
+        let (d, r) = distance(&abb.forward(&q), &opw.forward(&q));
+        assert!(d < 1e-9 && r < 1e-9, "{q:?}: {d:e} m, {r:e} rad");
+    }
+    // Zero: upper arm vertical, forearm horizontal, flange facing forward at
+    // x = 0.302 + 0.072, z = 0.29 + 0.27 + 0.07.
+    let x = abb.forward(&[0.0; 6]);
+    assert!((x.translation.vector - nalgebra::Vector3::new(0.374, 0.0, 0.63)).norm() < 1e-12);
+}
+
+#[test]
+fn inverse_kinematics_round_trips_on_every_shipped_arm() {
+    for name in ["kr6-2", "kr6-r900-sixx", "irb120", "ur5e"] {
+        let r = by_name(name).unwrap();
+        let mut worst: f64 = 0.0;
+        for (i, q) in samples(&r, 3).into_iter().enumerate() {
+            // Away from the wrist singularity, from a start 0.05 rad off.
+            let (_, jac) = r.jacobian(&q);
+            if jac.singular_values().min() < 0.02 {
+                continue;
+            }
+            let x = r.forward(&q);
+            let near = q.map(|v| v + if i % 2 == 0 { 0.05 } else { -0.05 });
+            let s = r
+                .ik_nearest(&x, &near)
+                .unwrap_or_else(|e| panic!("{name} {q:?}: {e}"));
+            let (d, rot) = distance(&r.forward(&s), &x);
+            assert!(d < 1e-9 && rot < 1e-9, "{name} {q:?}: {d:e} m");
+            worst = worst.max(
+                s.iter()
+                    .zip(&q)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max),
+            );
+            let track = r.ik_track(&x, &near).unwrap();
+            assert!(distance(&r.forward(&track), &x).0 < 1e-9);
+        }
+        assert!(worst < 1e-6, "{name}: another branch, {worst} rad off");
+        // Every solution of ik_all reaches the pose.
+        let q = samples(&r, 4)[0];
+        let x = r.forward(&q);
+        let all = r.ik_all(&x).unwrap();
+        assert!(!all.is_empty());
+        for s in all.as_slice() {
+            assert!(distance(&r.forward(s), &x).0 < 1e-9, "{name}: {s:?}");
+        }
+    }
+}
+
+#[test]
+fn bad_urdf_files_are_refused_by_name() {
+    let ur = outerloop_sim::robots::shipped_urdf("ur5e").unwrap();
+    let cases: Vec<(String, &str, &str, &str)> = vec![
+        ("<robot".into(), "base", "tool0", "not a URDF"),
+        (ur.into(), "base", "hand", "no link \"hand\""),
+        (ur.into(), "tool0", "base", "does not descend"),
+        (ur.into(), "base", "wrist_2_link", "has 5 moving joints"),
+        (
+            ur.replacen("type=\"revolute\"", "type=\"prismatic\"", 1),
+            "base",
+            "tool0",
+            "\"shoulder_pan_joint\" is Prismatic",
+        ),
+        (
+            ur.replacen("velocity=\"3.141592653589793\"", "velocity=\"0\"", 1),
+            "base",
+            "tool0",
+            "limit velocity = 0",
+        ),
+        (
+            ur.replacen("lower=\"-6.283185307179586\"", "lower=\"7\"", 1),
+            "base",
+            "tool0",
+            "need lower < upper",
+        ),
+        (
+            ur.replacen("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"0 0 0\"/>", 1),
+            "base",
+            "tool0",
+            "is not a direction",
+        ),
+    ];
+    for (text, base, tip, why) in cases {
+        let e = from_urdf(&text, "x.urdf", base, tip).unwrap_err();
+        assert!(e.starts_with("x.urdf: ") && e.contains(why), "{why}: {e}");
+    }
+    let e = by_name("ur3").unwrap_err();
+    assert!(e.contains("ur5e") && e.contains("kr6-2"), "{e}");
+}
