@@ -787,3 +787,21 @@ fn fusion_across_kinds_follows_a_contact_phase_within_one_run() {
         "free: {fused_f:e} vs {camera_f:e}"
     );
 }
+
+/// The Fig. 5 cell on the shipped ABB and UR models (assumed loop dynamics): every law but the
+/// KR 6/2's tuned PD is stable, and the recommended law beats the paper's PD by more than 2×.
+#[test]
+fn the_fig5_cell_runs_on_the_irb120_and_the_ur5e() {
+    for file in ["fig5_cable_irb120.toml", "fig5_cable_ur5e.toml"] {
+        let s = run(file, 12.0);
+        for x in s.iter().filter(|x| x.law != "pd-best") {
+            assert!(x.stable, "{file}: {x:?}");
+        }
+        let (pd, adaptive) = (get(&s, "pd"), get(&s, "adaptive+ff"));
+        assert!(
+            adaptive.rms_error_m < 0.5 * pd.rms_error_m,
+            "{file}: {adaptive:?} vs {pd:?}"
+        );
+        assert!(get(&s, "eq20+ff").rms_error_m < adaptive.rms_error_m);
+    }
+}
