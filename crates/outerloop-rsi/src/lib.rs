@@ -19,6 +19,7 @@
 //! Decoding and encoding allocate nothing (`tests/codec.rs` checks it with a counting allocator).
 
 pub mod driver;
+pub mod egm;
 pub mod netft;
 pub mod sensor_msg;
 pub mod udp;
