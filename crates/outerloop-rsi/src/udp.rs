@@ -268,7 +268,7 @@ pub fn run(
                 Ok((m, f)) if accept(&f, &source) => {
                     core.skip_late(&rx[..n]);
                     log(Event::Late {
-                        ipoc: crate::RobotFrame::decode(&rx[..n]).ok().map(|r| r.ipoc),
+                        ipoc: core.clock_of(&rx[..n]),
                     });
                     rx[..m].copy_from_slice(&next[..m]);
                     n = m;

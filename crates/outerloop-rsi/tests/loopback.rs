@@ -6,11 +6,12 @@
 use outerloop::control::{ControlLaw, CycleInput, CycleOutput, Reading, SensorSample, Status};
 use outerloop::kinematics::{DOF, Joints};
 use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor, SensorState, SensorWatchdog, Verdict};
-use outerloop_rsi::driver::{CycleRecord, DriverCore, DriverSettings, Handled, MonitorFactory};
+use outerloop_rsi::driver::{CycleRecord, DriverCore, DriverSettings, Handled};
 use outerloop_rsi::{Correction, MAX_DATAGRAM, RobotFrame, SensorFrame};
-use outerloop_sim::laws::LawSpec;
 use outerloop_sim::runner::Simulation;
 use outerloop_sim::scenario::Scenario;
+
+mod common;
 
 #[path = "../../outerloop/tests/common/alloc.rs"]
 mod alloc;
@@ -25,35 +26,7 @@ fn scenario(duration_s: f64) -> (Scenario, Simulation, outerloop_sim::laws::Scen
     (s, b.sim, b.reference)
 }
 
-fn law(
-    s: &Scenario,
-    sim: &Simulation,
-    r: outerloop_sim::laws::ScenarioReference,
-) -> Box<dyn ControlLaw + Send> {
-    LawSpec {
-        name: Some("eq6".into()),
-        ..LawSpec::default()
-    }
-    .build(s, sim, r, "<test>", "law")
-    .unwrap()
-}
-
-fn generous(robot: outerloop::kinematics::Robot) -> MonitorFactory {
-    Box::new(move |q0: &Joints| {
-        SafetyMonitor::new(
-            robot.clone(),
-            SafetyLimits {
-                max_step: [1.0; DOF],
-                max_total: [3.0; DOF],
-                max_speed: [100.0; DOF],
-                max_accel: [1e7; DOF],
-                workspace_min: [-3.0; 3],
-                workspace_max: [3.0; 3],
-            },
-            q0,
-        )
-    })
-}
+use common::{generous, scenario_eq6 as law};
 
 /// The robot side of RSI wrapped as a law for the simulator's runner: it encodes the cycle as
 /// `<Rob>`, hands it to the driver, decodes `<Sen>` and applies AK to its start pose.
@@ -123,16 +96,7 @@ fn trajectory_through_rsi_equals_the_in_process_run() {
         cycle_ms: (sim.plant.cycle_ns / 1_000_000) as u64,
     };
     let b = sim.run(&mut through);
-    assert_eq!(a.rows.len(), b.rows.len());
-    assert!(a.rows.len() > 1600);
-    let worst = a
-        .rows
-        .iter()
-        .zip(&b.rows)
-        .map(|(x, y)| (x.x_actual - y.x_actual).norm())
-        .fold(0.0, f64::max);
-    assert!(worst < 1e-6, "largest trajectory difference {worst} m");
-    assert!(b.summary.fault.is_none() && b.summary.stable);
+    common::assert_same_trajectory(&a, &b, 1600);
 }
 
 /// A cell driven directly through the core: frames from a fixed pose with a camera sample every

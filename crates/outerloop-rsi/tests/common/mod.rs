@@ -52,3 +52,54 @@ pub fn eq6_driver(cycle_ms: u64, watchdog: SensorWatchdog) -> DriverCore {
     )
     .unwrap()
 }
+
+/// The scenario's law `eq6` (hold, no feedforward), as the loopback tests run it.
+pub fn scenario_eq6(
+    s: &outerloop_sim::scenario::Scenario,
+    sim: &outerloop_sim::runner::Simulation,
+    r: outerloop_sim::laws::ScenarioReference,
+) -> Box<dyn outerloop::control::ControlLaw + Send> {
+    outerloop_sim::laws::LawSpec {
+        name: Some("eq6".into()),
+        ..outerloop_sim::laws::LawSpec::default()
+    }
+    .build(s, sim, r, "<test>", "law")
+    .unwrap()
+}
+
+/// Safety limits wide enough never to act on the loopback tests' trajectories.
+pub fn generous(robot: outerloop::kinematics::Robot) -> outerloop_rsi::driver::MonitorFactory {
+    Box::new(move |q0: &Joints| {
+        SafetyMonitor::new(
+            robot.clone(),
+            SafetyLimits {
+                max_step: [1.0; DOF],
+                max_total: [3.0; DOF],
+                max_speed: [100.0; DOF],
+                max_accel: [1e7; DOF],
+                workspace_min: [-3.0; 3],
+                workspace_max: [3.0; 3],
+            },
+            q0,
+        )
+    })
+}
+
+/// Asserts that run `b` (through a protocol) has the trajectory of run `a` (in process) to
+/// 1 µm, at least `min_rows` cycles long, and ended stable.
+pub fn assert_same_trajectory(
+    a: &outerloop_sim::runner::RunResult,
+    b: &outerloop_sim::runner::RunResult,
+    min_rows: usize,
+) {
+    assert_eq!(a.rows.len(), b.rows.len());
+    assert!(a.rows.len() > min_rows);
+    let worst = a
+        .rows
+        .iter()
+        .zip(&b.rows)
+        .map(|(x, y)| (x.x_actual - y.x_actual).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-6, "largest trajectory difference {worst} m");
+    assert!(b.summary.fault.is_none() && b.summary.stable);
+}
