@@ -15,7 +15,8 @@ use anyhow::{Context, Result, bail};
 use outerloop::kinematics::{DOF, Joints};
 use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
 use outerloop_rsi::driver::{
-    AkReference, DriverCore, DriverSettings, FollowingSettings, IpocSetting, IpocUnit,
+    AkReference, DriverCore, DriverSettings, Egm, FollowingSettings, IpocSetting, IpocUnit,
+    Protocol, Rsi,
 };
 use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run};
 use serde::Deserialize;
@@ -30,6 +31,11 @@ pub struct DriveConfig {
     pub scenario: PathBuf,
     /// Name of the law in the scenario.
     pub law: String,
+    /// The robot's protocol: `rsi` (KUKA RSI, the default) or `egm` (ABB EGM joint mode; the
+    /// `[rsi]` section then gives its sockets and session settings, `sen_type` is not used and
+    /// `stop_element` refused).
+    #[serde(default = "default_protocol")]
+    pub protocol: String,
     /// Sockets.
     pub rsi: RsiSection,
     /// Safety limits.
@@ -244,6 +250,10 @@ pub struct RsiSection {
     /// Late frames in a row (driver stalled) before it brakes.
     #[serde(default = "default_max_late")]
     pub max_late_cycles: u64,
+}
+
+fn default_protocol() -> String {
+    "rsi".to_owned()
 }
 
 fn default_auto() -> String {
@@ -627,7 +637,33 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             ),
         ));
     }
-    let mut core = DriverCore::new(
+    let protocol: Box<dyn Protocol> = match cfg.protocol.as_str() {
+        "rsi" => Box::new(Rsi {
+            sen_type: settings.sen_type.clone(),
+            stop_element: settings.stop_element.clone(),
+        }),
+        "egm" => {
+            if cfg.rsi.stop_element.is_some() {
+                return Err(field_err(
+                    config,
+                    "rsi.stop_element",
+                    "…",
+                    "EGM has no stop request in its messages (the RAPID program's EGMRunJoint ends on its own conditions): remove it",
+                ));
+            }
+            Box::new(Egm::new((cycle_ns / 1_000_000) as u64))
+        }
+        other => {
+            return Err(field_err(
+                config,
+                "protocol",
+                format!("\"{other}\""),
+                "must be \"rsi\" (KUKA) or \"egm\" (ABB EGM joint mode)",
+            ));
+        }
+    };
+    let mut core = DriverCore::with_protocol(
+        protocol,
         law,
         Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
         watchdog,
@@ -749,13 +785,19 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
     }
     apply_realtime(&cfg.realtime);
     let mut overflow = 0u64;
+    let conventions = if cfg.protocol == "egm" {
+        "ABB EGM, joint mode, absolute set-points".to_owned()
+    } else {
+        format!(
+            "KUKA RSI, IPOC unit {}, AK reference {}",
+            cfg.rsi.ipoc_unit, cfg.rsi.ak_reference
+        )
+    };
     eprintln!(
-        "outerloop drive: law {} on {} ({} ms cycle, IPOC unit {}, AK reference {}); waiting for the robot on {}",
+        "outerloop drive: law {} on {} ({} ms cycle, {conventions}); waiting for the robot on {}",
         law_name,
         cell,
         cycle_ns / 1_000_000,
-        cfg.rsi.ipoc_unit,
-        cfg.rsi.ak_reference,
         cfg.rsi.listen
     );
     let end = run(&udp, &mut core, &stop, &mut |e| {
@@ -886,6 +928,18 @@ fn driver_settings(
             ));
         }
     };
+    if cfg.protocol == "egm" {
+        // EGM's clock is the header's `tm`, in milliseconds.
+        if s.ipoc == IpocSetting::Fixed(IpocUnit::Cycle) {
+            return Err(field_err(
+                file,
+                "rsi.ipoc_unit",
+                "\"cycle\"",
+                "EGM's clock (the header's tm) counts milliseconds: use \"auto\" or \"ms\"",
+            ));
+        }
+        s.ipoc = IpocSetting::Fixed(IpocUnit::Ms);
+    }
     s.ak_reference = match r.ak_reference.as_str() {
         "auto" => AkReference::Auto,
         "ASPos" => AkReference::Setpoint,

@@ -290,7 +290,17 @@ fn fit_predictor_from_a_logged_run_feeds_a_scenario() {
 /// of the same law with the same seed (the safety limits are generous, so they do not act).
 #[test]
 fn drive_against_the_peer_reproduces_the_in_process_run() {
-    let out = temp("drive");
+    drive_against_the_peer("rsi");
+}
+
+/// The same over ABB EGM (joint mode, absolute set-points in degrees), on the same driver core.
+#[test]
+fn drive_over_egm_reproduces_the_in_process_run() {
+    drive_against_the_peer("egm");
+}
+
+fn drive_against_the_peer(protocol: &str) {
+    let out = temp(&format!("drive-{protocol}"));
     let head = fig5_head(5.0);
     std::fs::write(
         out.join("cell.toml"),
@@ -309,6 +319,7 @@ fn drive_against_the_peer_reproduces_the_in_process_run() {
         format!(
             r#"scenario = "cell.toml"
 law = "eq6"
+protocol = "{protocol}"
 [rsi]
 listen = "{robot}"
 robot_ip = "127.0.0.1"
@@ -349,6 +360,8 @@ capacity = 100000
             &sensor.to_string(),
             "--out",
             "peer.csv",
+            "--protocol",
+            protocol,
         ])
         .output()
         .unwrap();
@@ -539,6 +552,27 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
         "{text}"
     );
     assert!(text.contains("declared [following] model"), "{text}");
+    // An unknown protocol, and RSI's stop element or frame-counting clock with EGM, are
+    // refused naming the field.
+    let drive = std::fs::read_to_string(out.join("drive.toml")).unwrap();
+    for (edit, field) in [
+        ("protocol = \"profinet\"\n", "protocol"),
+        ("protocol = \"egm\"\n", "rsi.stop_element"),
+    ] {
+        let text = format!("{edit}{drive}").replace(
+            "sen_type = \"ImFree\"",
+            "sen_type = \"ImFree\"\nstop_element = \"Stop\"",
+        );
+        std::fs::write(out.join("bad.toml"), text).unwrap();
+        let o = bin()
+            .current_dir(&out)
+            .args(["drive", "bad.toml"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(field), "{field}: {err}");
+    }
     std::fs::remove_dir_all(&out).unwrap();
 }
 

@@ -394,15 +394,30 @@ pub fn await_answer_frame(
     deadline: Instant,
     buf: &mut [u8],
 ) -> std::io::Result<Option<([f64; 6], bool)>> {
-    let wall_deadline =
-        std::time::SystemTime::now() + deadline.saturating_duration_since(Instant::now());
-    let answer = |buf: &[u8]| match crate::SensorFrame::decode(buf) {
-        Ok(f) if f.ipoc == ipoc => match f.correction {
-            crate::Correction::Axis(ak) => Some((ak, f.stop)),
+    await_answer_with(
+        sock,
+        deadline,
+        buf,
+        |buf| match crate::SensorFrame::decode(buf) {
+            Ok(f) if f.ipoc == ipoc => match f.correction {
+                crate::Correction::Axis(ak) => Some((ak, f.stop)),
+                _ => None,
+            },
             _ => None,
         },
-        _ => None,
-    };
+    )
+}
+
+/// [`await_answer`] for any protocol: the first datagram that `answer` accepts (it decodes it
+/// and checks it answers the frame sent), if it arrived by `deadline`.
+pub fn await_answer_with<T>(
+    sock: &UdpSocket,
+    deadline: Instant,
+    buf: &mut [u8],
+    answer: impl Fn(&[u8]) -> Option<T>,
+) -> std::io::Result<Option<T>> {
+    let wall_deadline =
+        std::time::SystemTime::now() + deadline.saturating_duration_since(Instant::now());
     // Past the deadline the socket is drained without waiting: what the kernel queued before it
     // still counts.
     let mut draining = false;

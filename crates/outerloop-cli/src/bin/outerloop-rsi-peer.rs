@@ -25,7 +25,9 @@ use clap::Parser;
 use outerloop::control::SensorSample;
 use outerloop::kinematics::Joints;
 use outerloop_rsi::sensor_msg::{SensorMessage, Stamp};
-use outerloop_rsi::udp::{await_answer_frame, enable_receive_stamps, wait_until};
+use outerloop_rsi::udp::{
+    await_answer_frame, await_answer_with, enable_receive_stamps, wait_until,
+};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
 
@@ -91,6 +93,32 @@ struct Args {
     /// An answer with this element set to 1 ends the run (RSI_MOVECORR returns).
     #[arg(long)]
     stop_element: Option<String>,
+    /// The protocol: `rsi` (KUKA) or `egm` (ABB EGM joint mode: `EgmRobot` with the measured
+    /// and planned joints, EGM running, `tm` the IPOC in ms; the answers' absolute set-points
+    /// applied).
+    #[arg(long, default_value = "rsi")]
+    protocol: String,
+}
+
+/// Encodes `f` as the protocol's robot message.
+fn encode_robot(egm: bool, f: &RobotFrame, ticks: u64, buf: &mut [u8]) -> Result<usize> {
+    if !egm {
+        return Ok(f.encode(buf)?);
+    }
+    use outerloop_rsi::egm;
+    Ok(egm::encode_robot(
+        &egm::RobotMessage {
+            seqno: Some((f.ipoc / ticks.max(1)) as u32),
+            tm_ms: Some(f.ipoc as u32),
+            mtype: egm::MessageType::Data,
+            feedback: f.actual_joints,
+            planned: f.setpoint_joints,
+            motor_state: egm::MOTORS_ON,
+            mci_state: egm::MCI_RUNNING,
+            ..egm::RobotMessage::default()
+        },
+        buf,
+    )?)
 }
 
 /// IPOC of the first frame.
@@ -123,6 +151,24 @@ fn run(a: Args) -> Result<()> {
         "cycle" => false,
         other => anyhow::bail!("--ipoc-unit {other}: must be ms or cycle"),
     };
+    let egm = match a.protocol.as_str() {
+        "rsi" => false,
+        "egm" => true,
+        other => anyhow::bail!("--protocol {other}: must be rsi or egm"),
+    };
+    if egm {
+        // RSI's own switches mean nothing to EGM.
+        for (set, flag) in [
+            (a.relative, "--relative"),
+            (a.no_aspos, "--no-aspos"),
+            (a.stop_element.is_some(), "--stop-element"),
+            (!ipoc_per_cycle_ms, "--ipoc-unit cycle"),
+        ] {
+            if set {
+                anyhow::bail!("{flag} is RSI's: not with --protocol egm");
+            }
+        }
+    }
     let built = scenario.build(&file)?;
     let sim = built.sim;
     let cycle_ms = (sim.plant.cycle_ns / 1_000_000) as u64;
@@ -224,36 +270,48 @@ fn run(a: Args) -> Result<()> {
             }
         }
         if a.spoof_at == Some(k) {
-            let n = RobotFrame {
-                ipoc: ipoc + 100 * ticks,
-                actual_joints: Some(q.map(|v| v + 5f64.to_radians())),
-                delay: Some(delay),
-                ..RobotFrame::default()
-            }
-            .encode(&mut rob)?;
+            let n = encode_robot(
+                egm,
+                &RobotFrame {
+                    ipoc: ipoc + 100 * ticks,
+                    actual_joints: Some(q.map(|v| v + 5f64.to_radians())),
+                    delay: Some(delay),
+                    ..RobotFrame::default()
+                },
+                ticks,
+                &mut rob,
+            )?;
             sock.send_to(&rob[..n], a.driver)?;
         }
         if a.foreign_at.is_some_and(|f| (f..f + 20).contains(&k)) {
-            let n = RobotFrame {
-                ipoc: ipoc + 50 * ticks,
-                actual_joints: Some(q),
-                delay: Some(delay),
-                ..RobotFrame::default()
-            }
-            .encode(&mut rob)?;
+            let n = encode_robot(
+                egm,
+                &RobotFrame {
+                    ipoc: ipoc + 50 * ticks,
+                    actual_joints: Some(q),
+                    delay: Some(delay),
+                    ..RobotFrame::default()
+                },
+                ticks,
+                &mut rob,
+            )?;
             other.send_to(&rob[..n], a.driver)?;
         }
         while let Ok((_, _)) = other.recv_from(&mut sen) {
             foreign_answers += 1;
         }
-        let n = RobotFrame {
-            ipoc,
-            actual_joints: Some(q),
-            setpoint_joints: (!a.no_aspos).then_some(command),
-            delay: Some(delay),
-            ..RobotFrame::default()
-        }
-        .encode(&mut rob)?;
+        let n = encode_robot(
+            egm,
+            &RobotFrame {
+                ipoc,
+                actual_joints: Some(q),
+                setpoint_joints: (!a.no_aspos).then_some(command),
+                delay: Some(delay),
+                ..RobotFrame::default()
+            },
+            ticks,
+            &mut rob,
+        )?;
         // The driver has one period from when the frame left (the instant is taken just before
         // sending, so that a stall of this process after the send counts against the driver);
         // a frame this peer sent late (its own scheduling) is counted apart.
@@ -263,7 +321,19 @@ fn run(a: Args) -> Result<()> {
         if sent > due + period / 4 {
             late_sends += 1;
         }
-        let answer = await_answer_frame(&sock, ipoc, sent + period, &mut sen)?;
+        let answer = if egm {
+            await_answer_with(&sock, sent + period, &mut sen, |b| {
+                match outerloop_rsi::egm::decode_sensor(b) {
+                    // An absolute set-point: as AK relative to the session's start.
+                    Ok(m) if u64::from(m.tm_ms) == ipoc => m
+                        .joints
+                        .map(|q| (std::array::from_fn(|j| q[j] - start[j]), false)),
+                    _ => None,
+                }
+            })?
+        } else {
+            await_answer_frame(&sock, ipoc, sent + period, &mut sen)?
+        };
         let got = answer.is_some();
         if let Some((ak, stop)) = answer {
             let before = command;
