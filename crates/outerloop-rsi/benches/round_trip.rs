@@ -1,8 +1,9 @@
 //! `rsi_round_trip`: one `<Rob>` → `<Sen>` exchange over loopback UDP with the driver
 //! (`udp::run` + `DriverCore` with the eq. 6 law) in another thread, as the robot sees it.
 //! Criterion reports the typical time; afterwards 20,000 timed round trips give p50, p99 and
-//! p99.9 (printed), since the tail matters for a cycle deadline. Twice: with the driver sleeping
-//! in `recv`, and busy-polling its socket.
+//! p99.9 (printed), since the tail matters for a cycle deadline. Three times: RSI with the driver
+//! sleeping in `recv`, RSI busy-polling its socket, and ABB EGM (`EgmRobot` → `EgmSensor`,
+//! sleeping in `recv`) on the same driver core.
 
 use std::net::UdpSocket;
 use std::sync::atomic::AtomicBool;
@@ -11,7 +12,8 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 use outerloop::safety::SensorWatchdog;
-use outerloop_rsi::udp::{UdpConfig, await_answer, run};
+use outerloop_rsi::egm;
+use outerloop_rsi::udp::{UdpConfig, await_answer, await_answer_with, run};
 use outerloop_rsi::{MAX_DATAGRAM, RobotFrame};
 
 #[path = "../tests/common/mod.rs"]
@@ -19,14 +21,17 @@ mod common;
 
 use common::Q0;
 
-fn start_driver(busy_poll: bool) -> std::net::SocketAddr {
+fn start_driver(busy_poll: bool, egm: bool) -> std::net::SocketAddr {
     let listen = UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap();
     std::thread::spawn(move || {
         // A sensorless bench: a long prediction window keeps the law running.
-        let mut core = common::eq6_driver(
+        let protocol: Option<Box<dyn outerloop_rsi::driver::Protocol>> =
+            egm.then(|| Box::new(outerloop_rsi::driver::Egm::new(4)) as _);
+        let mut core = common::eq6_driver_over(
+            protocol,
             4,
             SensorWatchdog::new(1_000_000_000, 1_000_000_000_000).unwrap(),
         );
@@ -50,15 +55,40 @@ fn start_driver(busy_poll: bool) -> std::net::SocketAddr {
 /// Criterion's typical time, then the tail over 20,000 exchanges, with the driver sleeping in
 /// `recv` or busy-polling.
 fn round_trip(c: &mut Criterion) {
-    for (name, busy_poll) in [
-        ("rsi_round_trip", false),
-        ("rsi_round_trip_busy_poll", true),
+    for (name, busy_poll, egm) in [
+        ("rsi_round_trip", false, false),
+        ("rsi_round_trip_busy_poll", true, false),
+        ("egm_round_trip", false, true),
     ] {
-        let driver = start_driver(busy_poll);
+        let driver = start_driver(busy_poll, egm);
         let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
         let (mut rob, mut sen) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
         let mut ipoc = 1000u64;
         let mut exchange = |ipoc: u64| {
+            let deadline = Instant::now() + Duration::from_millis(100);
+            if egm {
+                let n = egm::encode_robot(
+                    &egm::RobotMessage {
+                        seqno: Some(ipoc as u32),
+                        tm_ms: Some(ipoc as u32),
+                        mtype: egm::MessageType::Data,
+                        feedback: Some(Q0),
+                        motor_state: egm::MOTORS_ON,
+                        mci_state: egm::MCI_RUNNING,
+                        ..egm::RobotMessage::default()
+                    },
+                    &mut rob,
+                )
+                .unwrap();
+                sock.send_to(&rob[..n], driver).unwrap();
+                return await_answer_with(&sock, deadline, &mut sen, |b| {
+                    egm::decode_sensor(b)
+                        .ok()
+                        .filter(|m| u64::from(m.tm_ms) == ipoc)
+                })
+                .unwrap()
+                .is_some();
+            }
             let n = RobotFrame {
                 ipoc,
                 actual_joints: Some(Q0),
@@ -67,14 +97,9 @@ fn round_trip(c: &mut Criterion) {
             .encode(&mut rob)
             .unwrap();
             sock.send_to(&rob[..n], driver).unwrap();
-            await_answer(
-                &sock,
-                ipoc,
-                Instant::now() + Duration::from_millis(100),
-                &mut sen,
-            )
-            .unwrap()
-            .is_some()
+            await_answer(&sock, ipoc, deadline, &mut sen)
+                .unwrap()
+                .is_some()
         };
         c.bench_function(name, |b| {
             b.iter(|| {

@@ -1,5 +1,6 @@
 //! Fuzz target: every decoder of network input (RSI `<Rob>` and `<Sen>`, the OLS1 sensor
-//! message, ATI Net F/T RDT records) on arbitrary bytes must return, never panic.
+//! message, ATI Net F/T RDT records, ABB EGM `EgmRobot` and `EgmSensor`) on arbitrary bytes
+//! must return, never panic.
 //! Run (cargo-fuzz from crates.io; a stable toolchain needs `RUSTC_BOOTSTRAP=1` for the
 //! sanitizer flags):
 //! `cd crates/outerloop-rsi && RUSTC_BOOTSTRAP=1 cargo fuzz run decode fuzz/corpus/decode fuzz/seeds -- -max_total_time=600`
@@ -13,4 +14,6 @@ fuzz_target!(|data: &[u8]| {
     let _ = outerloop_rsi::SensorFrame::decode(data);
     let _ = outerloop_rsi::sensor_msg::SensorMessage::decode(data);
     let _ = outerloop_rsi::netft::decode(data, 1_000_000.0, 1_000_000.0);
+    let _ = outerloop_rsi::egm::decode_robot(data);
+    let _ = outerloop_rsi::egm::decode_sensor(data);
 });

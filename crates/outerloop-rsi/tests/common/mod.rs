@@ -15,8 +15,17 @@ use outerloop_rsi::driver::{DriverCore, DriverSettings};
 /// The start (and held) joints.
 pub const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];
 
-/// The driver at `cycle_ms` with `watchdog` on sensor 0.
+/// The RSI driver at `cycle_ms` with `watchdog` on sensor 0.
 pub fn eq6_driver(cycle_ms: u64, watchdog: SensorWatchdog) -> DriverCore {
+    eq6_driver_over(None, cycle_ms, watchdog)
+}
+
+/// [`eq6_driver`] speaking `protocol` (`None`: RSI).
+pub fn eq6_driver_over(
+    protocol: Option<Box<dyn outerloop_rsi::driver::Protocol>>,
+    cycle_ms: u64,
+    watchdog: SensorWatchdog,
+) -> DriverCore {
     let robot = kr6_2();
     let x0 = robot.forward(&Q0);
     let law = DesiredPoseLaw::new(
@@ -43,12 +52,20 @@ pub fn eq6_driver(cycle_ms: u64, watchdog: SensorWatchdog) -> DriverCore {
         workspace_min: [-2.0, -2.0, 0.0],
         workspace_max: [2.0, 2.0, 2.0],
     };
-    DriverCore::new(
+    let settings = DriverSettings::new("ImFree", cycle_ms as i64 * 1_000_000);
+    let protocol = protocol.unwrap_or_else(|| {
+        Box::new(outerloop_rsi::driver::Rsi {
+            sen_type: "ImFree".into(),
+            stop_element: None,
+        })
+    });
+    DriverCore::with_protocol(
+        protocol,
         Box::new(law),
         Box::new(move |q| SafetyMonitor::new(robot.clone(), limits, q)),
         watchdog,
         0,
-        DriverSettings::new("ImFree", cycle_ms as i64 * 1_000_000),
+        settings,
     )
     .unwrap()
 }
