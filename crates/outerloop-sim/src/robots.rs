@@ -5,8 +5,9 @@
 //! A URDF chain runs from a named base link to a named tip link: its six revolute (or
 //! continuous) joints become the chain's joints, fixed joints fold into the next joint's origin
 //! (or the tip), and the file's position and velocity limits become the robot's. Inverse
-//! kinematics: closed form (OPW) where the shipped model gives its parameters — checked against
-//! the URDF's chain in the tests — else damped least squares on the chain.
+//! kinematics: closed form (OPW, or the UR form of offset wrists) where the shipped model gives
+//! its parameters — checked against the URDF's chain in the tests — else damped least squares
+//! on the chain.
 
 use std::f64::consts::PI;
 
@@ -15,6 +16,7 @@ use outerloop::kinematics::chain::{DOF, JointSpec, SerialChain};
 use outerloop::kinematics::models;
 use outerloop::kinematics::opw::OpwParameters;
 use outerloop::kinematics::robot::{JointLimit, Robot};
+use outerloop::kinematics::ur::UrParameters;
 
 /// A URDF shipped with outerloop.
 struct Shipped {
@@ -24,6 +26,7 @@ struct Shipped {
     base: &'static str,
     tip: &'static str,
     opw: Option<OpwParameters>,
+    ur: Option<UrParameters>,
 }
 
 const SHIPPED: [Shipped; 2] = [
@@ -46,15 +49,25 @@ const SHIPPED: [Shipped; 2] = [
             offsets: [0.0, 0.0, -PI / 2.0, 0.0, 0.0, 0.0],
             signs: [1.0; DOF],
         }),
+        ur: None,
     },
     Shipped {
         name: "ur5e",
         description: "Universal Robots UR5e, URDF from UR's published DH parameters (robots/ur5e.urdf); \
-                      offset wrist: inverse kinematics by damped least squares",
+                      offset wrist: UR closed-form inverse kinematics",
         urdf: include_str!("../robots/ur5e.urdf"),
         base: "base",
         tip: "tool0",
         opw: None,
+        // The same DH lengths in the UR closed form (checked against the URDF chain).
+        ur: Some(UrParameters {
+            d1: 0.1625,
+            a2: -0.425,
+            a3: -0.3922,
+            d4: 0.1333,
+            d5: 0.0997,
+            d6: 0.0996,
+        }),
     },
 ];
 
@@ -73,6 +86,7 @@ pub fn by_name(name: &str) -> Result<Robot, String> {
     r.name = s.name.to_owned();
     r.description = s.description.to_owned();
     r.opw = s.opw;
+    r.ur = s.ur;
     Ok(r)
 }
 
@@ -188,6 +202,7 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
         description: format!("{} from {file} ({base} to {tip})", u.name),
         chain: SerialChain::new(joints, pending),
         opw: None,
+        ur: None,
         limits: std::array::from_fn(|i| limits[i]),
         max_speed: std::array::from_fn(|i| speeds[i]),
     })

@@ -59,6 +59,70 @@ fn the_ur5e_urdf_is_the_published_dh_table() {
     }
     assert_eq!(ur.max_speed, [std::f64::consts::PI; 6]);
     assert!(ur.opw.is_none());
+    // The closed form's own forward kinematics is the same table.
+    let closed = ur.ur.unwrap();
+    for q in samples(&ur, 5) {
+        let (d, r) = distance(&closed.forward(&q), &ur.forward(&q));
+        assert!(d < 1e-9 && r < 1e-9, "{q:?}: {d:e} m");
+    }
+}
+
+/// |a| modulo 2π.
+fn wrapped(a: f64) -> f64 {
+    let d = a.rem_euclid(std::f64::consts::TAU);
+    d.min(std::f64::consts::TAU - d)
+}
+
+#[test]
+fn the_ur_closed_form_finds_every_branch() {
+    let ur = by_name("ur5e").unwrap();
+    let closed = ur.ur.unwrap();
+    let mut total = 0;
+    for q in samples(&ur, 6) {
+        let x = ur.forward(&q);
+        let sols = closed.inverse(&x, q[5]).unwrap();
+        total += sols.len();
+        // Every solution reaches the pose, and the configuration it came from is among them
+        // (joints compared modulo 2π).
+        for s in sols.as_slice() {
+            let (d, r) = distance(&ur.forward(s), &x);
+            assert!(d < 1e-9 && r < 1e-9, "{q:?} → {s:?}: {d:e} m");
+        }
+        let found = sols.as_slice().iter().any(|s| {
+            s.iter().zip(&q).all(|(a, b)| {
+                let d = (a - b).rem_euclid(std::f64::consts::TAU);
+                d.min(std::f64::consts::TAU - d) < 1e-7
+            })
+        });
+        assert!(found, "{q:?} not among {:?}", sols.as_slice());
+        // On the branch of a configuration 0.01 rad away: that configuration's solution
+        // (unless the offset crosses a branch boundary: sin θ3 or sin θ5 near 0, or the two
+        // shoulder branches within 0.05 rad of each other near the shoulder singularity).
+        let t1 = |s: &[f64; 6]| s[0];
+        let shoulders_apart = sols
+            .as_slice()
+            .iter()
+            .all(|s| (t1(s) - q[0]).abs() < 1e-7 || wrapped(t1(s) - q[0]) > 0.05);
+        if q[2].sin().abs() > 0.05 && q[4].sin().abs() > 0.05 && shoulders_apart {
+            let like = q.map(|v| v + 0.01);
+            let s = closed.inverse_on_branch(&x, &like).unwrap().unwrap();
+            let off = s
+                .iter()
+                .zip(&q)
+                .map(|(a, b)| {
+                    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+                    d.min(std::f64::consts::TAU - d)
+                })
+                .fold(0.0, f64::max);
+            assert!(off < 1e-7, "{q:?}: branch solution {s:?}");
+        }
+    }
+    // Up to 8 solutions a pose; here 7.1 on average (the other shoulder's branches reach
+    // less far than the one the configuration came from).
+    assert!(total as f64 / 1000.0 > 6.5, "{total}");
+    // Out of reach: an error, not a panic.
+    let far = nalgebra::Isometry3::translation(3.0, 0.0, 0.5);
+    assert!(closed.inverse(&far, 0.0).is_err());
 }
 
 #[test]

@@ -84,6 +84,7 @@ pub fn kr6_2() -> Robot {
             offsets: KUKA_OFFSETS,
             signs: KUKA_SIGNS,
         }),
+        ur: None,
         limits: [
             JointLimit::deg(-185.0, 185.0),
             JointLimit::deg(-155.0, 35.0),
@@ -139,6 +140,7 @@ pub fn kr6_r900_sixx() -> Robot {
             offsets: KUKA_OFFSETS,
             signs: KUKA_SIGNS,
         }),
+        ur: None,
         limits: [
             JointLimit::deg(-170.0, 170.0),
             JointLimit::deg(-190.0, 45.0),

@@ -11,6 +11,7 @@ use crate::error::{Error, Result, SingularityKind};
 use crate::geometry::Pose;
 use crate::kinematics::chain::{DOF, DlsOptions, Jacobian, Joints, SerialChain};
 use crate::kinematics::opw::{IkSolutions, OpwParameters};
+use crate::kinematics::ur::UrParameters;
 
 /// Lower and upper position limit of one joint (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,8 +75,11 @@ pub struct Robot {
     pub chain: SerialChain,
     /// Closed-form parameters used for inverse kinematics, for arms of OPW geometry (parallel
     /// axes 2 and 3, spherical wrist); `None`: damped least squares on the chain
-    /// ([`Robot::DLS`]).
+    /// ([`Robot::DLS`]) unless `ur` is given.
     pub opw: Option<OpwParameters>,
+    /// Closed-form parameters of a UR-type arm (offset wrist), if the chain is one (checked
+    /// against the chain where a model sets it); used when `opw` is `None`.
+    pub ur: Option<UrParameters>,
     /// Position limits per joint.
     pub limits: [JointLimit; DOF],
     /// Maximum joint speed per joint (rad/s).
@@ -107,9 +111,10 @@ impl Robot {
     /// Without a closed form: the distinct solutions damped least squares reaches from the
     /// corners of the arm's first three joints' ranges (at most 8, not all that exist).
     pub fn ik_all(&self, pose: &Pose) -> Result<IkSolutions> {
-        match &self.opw {
-            Some(opw) => opw.inverse(pose, 0.0),
-            None => self.dls_all(pose),
+        match (&self.opw, &self.ur) {
+            (Some(opw), _) => opw.inverse(pose, 0.0),
+            (None, Some(ur)) => ur.inverse(pose, 0.0),
+            (None, None) => self.dls_all(pose),
         }
     }
 
@@ -170,10 +175,11 @@ impl Robot {
                 reason: "joint values must be finite",
             });
         }
-        let Some(opw) = &self.opw else {
-            return self.dls_nearest(pose, current);
+        let sols = match (&self.opw, &self.ur) {
+            (Some(opw), _) => opw.inverse_near(pose, current[0], current[3])?,
+            (None, Some(ur)) => ur.inverse(pose, current[5])?,
+            (None, None) => return self.dls_nearest(pose, current),
         };
-        let sols = opw.inverse_near(pose, current[0], current[3])?;
         let mut best: Option<(f64, Joints)> = None;
         // Least violation over all solutions: (amount, joint index, value, limit).
         let mut least: Option<(f64, usize, f64, f64)> = None;
@@ -212,12 +218,13 @@ impl Robot {
     /// more than 0.5 rad, else [`Robot::ik_nearest`]. Same result as `ik_nearest` away from
     /// branch switches, at about a third of the cost.
     pub fn ik_track(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
-        let Some(opw) = &self.opw else {
-            return self.ik_nearest(pose, current);
+        let on_branch = match (&self.opw, &self.ur) {
+            _ if !current.iter().all(|v| v.is_finite()) => None,
+            (Some(opw), _) => opw.inverse_on_branch(pose, current)?,
+            (None, Some(ur)) => ur.inverse_on_branch(pose, current)?,
+            (None, None) => None,
         };
-        if current.iter().all(|v| v.is_finite())
-            && let Some(s) = opw.inverse_on_branch(pose, current)?
-        {
+        if let Some(s) = on_branch {
             let mut q = [0.0; DOF];
             let mut ok = true;
             for j in 0..DOF {
