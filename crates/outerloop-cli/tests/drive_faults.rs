@@ -490,3 +490,59 @@ fn drive_refuses_an_oracle_predictor_and_parts_learned_on_the_simulated_plant() 
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The same driver core over ABB EGM: an EGM restart after the robot was moved re-anchors
+/// without a jump (a few frames rejected first), and Ctrl-C brakes to rest (EGM has no stop
+/// element: the braked set-points are held until the driver leaves and the peer's timeout
+/// ends the run).
+#[test]
+fn over_egm_a_restart_re_anchors_and_ctrl_c_brakes_to_rest() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let egm = |t: String| format!("protocol = \"egm\"\n{t}");
+    let r = run_patched(
+        "egm-restart",
+        "",
+        &egm,
+        &[
+            "--protocol",
+            "egm",
+            "--cycles",
+            "450",
+            "--restart-at",
+            "150",
+            "--restart-gap-ms",
+            "200",
+            "--restart-move-deg",
+            "30",
+        ],
+        |_| {},
+    );
+    assert!(r.drive.status.success(), "{}", r.stderr());
+    assert!(r.stderr().contains("ABB EGM"), "{}", r.stderr());
+    assert_eq!(r.count("session(s)"), 2, "{}", r.stdout());
+    assert!(r.count("rejected") >= 3, "{}", r.stdout());
+    steps_within_limits(&r);
+    let r = run_patched(
+        "egm-sigint",
+        "",
+        &egm,
+        &["--protocol", "egm", "--cycles", "600"],
+        |pid| {
+            std::thread::sleep(Duration::from_millis(2500));
+            signal(pid, 2);
+        },
+    );
+    assert!(r.drive.status.success(), "{} {}", r.stdout(), r.stderr());
+    assert!(
+        r.stdout().contains("stopped by the operator"),
+        "{}",
+        r.stdout()
+    );
+    let braking = r
+        .cycles()
+        .iter()
+        .filter(|c| c.iter().any(|v| v.contains("Operator")))
+        .count();
+    assert!(braking >= 2, "{braking} braking cycles");
+    steps_within_limits(&r);
+}
