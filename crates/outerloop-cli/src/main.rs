@@ -50,17 +50,17 @@ struct Cli {
 /// Which arm: a built-in or shipped model, or a URDF file's chain.
 #[derive(clap::Args)]
 struct RobotArgs {
-    /// Robot model: kr6-2, kr6-r900-sixx, irb120, ur5e.
-    #[arg(long, default_value = "kr6-2", conflicts_with = "urdf")]
-    robot: String,
+    /// Robot model: kr6-2 (the default), kr6-r900-sixx, irb120, ur5e.
+    #[arg(long)]
+    robot: Option<String>,
     /// A URDF file instead of a model (six revolute joints from --base to --tip).
-    #[arg(long, requires_all = ["base", "tip"])]
+    #[arg(long)]
     urdf: Option<PathBuf>,
     /// With --urdf: the base link.
-    #[arg(long, requires = "urdf")]
+    #[arg(long)]
     base: Option<String>,
     /// With --urdf: the tip (flange) link.
-    #[arg(long, requires = "urdf")]
+    #[arg(long)]
     tip: Option<String>,
 }
 
@@ -448,14 +448,24 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn load_robot(a: &RobotArgs) -> Result<Robot> {
-    match (&a.urdf, &a.base, &a.tip) {
-        (Some(file), Some(base), Some(tip)) => {
+    match (&a.robot, &a.urdf, &a.base, &a.tip) {
+        (Some(_), Some(_), _, _) => bail!("--robot and --urdf: give one of them"),
+        (_, Some(file), Some(base), Some(tip)) => {
             let text = std::fs::read_to_string(file).with_context(|| file.display().to_string())?;
             outerloop_sim::robots::from_urdf(&text, &file.display().to_string(), base, tip)
                 .map_err(anyhow::Error::msg)
         }
-        _ => outerloop_sim::robots::by_name(&a.robot)
-            .map_err(|e| anyhow::anyhow!("--robot {}: {e}", a.robot)),
+        (_, Some(file), _, _) => bail!(
+            "--urdf {}: needs --base LINK and --tip LINK (the chain's base and flange links)",
+            file.display()
+        ),
+        (_, None, Some(_), _) | (_, None, _, Some(_)) => {
+            bail!("--base and --tip name links of a URDF file: give --urdf FILE")
+        }
+        (name, None, None, None) => {
+            let name = name.as_deref().unwrap_or("kr6-2");
+            outerloop_sim::robots::by_name(name).map_err(|e| anyhow::anyhow!("--robot {name}: {e}"))
+        }
     }
 }
 

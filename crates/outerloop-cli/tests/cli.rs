@@ -721,6 +721,79 @@ fn bad_flag_values_are_refused_by_name() {
         "nosuch",
     );
     add(&["ik", "1e9", "0", "0", "0", "0", "0"], "reach");
+    // Robot models from URDF: a missing file, flags without each other, bad links, a file
+    // that is not URDF, an arm that is not 6-axis, a NaN origin; a shipped arm out of reach.
+    let ur = format!("{o}/ur.urdf");
+    let shipped = outerloop_sim::robots::shipped_urdf("ur5e").unwrap();
+    std::fs::write(&ur, shipped).unwrap();
+    let bad = format!("{o}/bad.urdf");
+    std::fs::write(
+        &bad,
+        shipped.replacen("xyz=\"0 0 0.1625\"", "xyz=\"0 0 nan\"", 1),
+    )
+    .unwrap();
+    let junk = format!("{o}/junk.urdf");
+    std::fs::write(&junk, "<robot name=\"x\"><link").unwrap();
+    let zeros = ["0", "0", "0", "0", "0", "0"];
+    let urdf_case = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = ["fk"].iter().chain(extra).map(|s| s.to_string()).collect();
+        v.extend(zeros.iter().map(|s| s.to_string()));
+        v
+    };
+    for (extra, word) in [
+        (
+            vec!["--urdf", "/nonexistent.urdf", "--base", "a", "--tip", "b"],
+            "nonexistent",
+        ),
+        (vec!["--urdf", ur.as_str()], "--base"),
+        (vec!["--base", "base"], "--urdf"),
+        (
+            vec!["--urdf", ur.as_str(), "--base", "base", "--tip", "hand"],
+            "hand",
+        ),
+        (
+            vec![
+                "--urdf",
+                ur.as_str(),
+                "--base",
+                "base",
+                "--tip",
+                "wrist_2_link",
+            ],
+            "5 moving joints",
+        ),
+        (
+            vec!["--urdf", bad.as_str(), "--base", "base", "--tip", "tool0"],
+            "bad.urdf",
+        ),
+        (
+            vec!["--urdf", junk.as_str(), "--base", "base", "--tip", "tool0"],
+            "junk.urdf",
+        ),
+        (
+            vec![
+                "--robot",
+                "ur5e",
+                "--urdf",
+                ur.as_str(),
+                "--base",
+                "base",
+                "--tip",
+                "tool0",
+            ],
+            "--urdf",
+        ),
+    ] {
+        let args = urdf_case(&extra);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        add(&args, word);
+    }
+    for robot in ["ur5e", "irb120"] {
+        add(
+            &["ik", "--robot", robot, "3000", "0", "0", "0", "0", "0"],
+            "reach",
+        );
+    }
     add(
         &["ik", "--near", "0,0", "1000", "0", "500", "0", "180", "0"],
         "near",

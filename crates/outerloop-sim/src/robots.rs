@@ -125,10 +125,12 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
         at = &j.parent.link;
     }
     path.reverse();
-    let pose = |o: &urdf_rs::Pose| -> Result<Isometry3<f64>, String> {
+    let pose = |o: &urdf_rs::Pose, joint: &str| -> Result<Isometry3<f64>, String> {
         let (x, r) = (o.xyz.0, o.rpy.0);
         if !x.iter().chain(&r).all(|v| v.is_finite()) {
-            return Err(format!("{file}: an origin is not finite ({x:?}, {r:?})"));
+            return Err(format!(
+                "{file}: joint \"{joint}\": origin xyz {x:?} rpy {r:?} is not finite"
+            ));
         }
         Ok(Isometry3::from_parts(
             Translation3::new(x[0], x[1], x[2]),
@@ -140,7 +142,7 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
     let mut speeds = Vec::with_capacity(DOF);
     let mut pending = Isometry3::identity();
     for j in &path {
-        let origin = pose(&j.origin)?;
+        let origin = pose(&j.origin, &j.name)?;
         match j.joint_type {
             urdf_rs::JointType::Fixed => {
                 pending *= origin;
