@@ -764,7 +764,7 @@ fn bad_flag_values_are_refused_by_name() {
         ),
         (
             vec!["--urdf", bad.as_str(), "--base", "base", "--tip", "tool0"],
-            "bad.urdf",
+            "joint \"shoulder_pan_joint\"",
         ),
         (
             vec!["--urdf", junk.as_str(), "--base", "base", "--tip", "tool0"],
