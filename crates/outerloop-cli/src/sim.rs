@@ -390,6 +390,9 @@ fn with_absolute_paths(sc: &Scenario, file: &str) -> Scenario {
     if let Some(c) = sc.environment.csv.as_mut() {
         *c = abs(c);
     }
+    if let Some(u) = sc.robot_urdf.as_mut() {
+        u.file = abs(&u.file);
+    }
     for law in &mut sc.law {
         if let outerloop_sim::laws::FeedforwardSpec::File(f) = &mut law.feedforward {
             *f = abs(f);

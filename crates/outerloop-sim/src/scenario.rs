@@ -37,8 +37,10 @@ pub struct Scenario {
     pub seed: u64,
     /// Run length, s.
     pub duration_s: f64,
-    /// Robot model name.
+    /// Robot model name (`kr6-2`, `kr6-r900-sixx`, `irb120`, `ur5e`).
     pub robot: String,
+    /// Any other 6-axis arm: the chain of a URDF file (instead of `robot`).
+    pub robot_urdf: Option<UrdfSpec>,
     /// Start joints in degrees; default: inverse kinematics of the reference at t = 0.
     pub start_joints_deg: Option<[f64; 6]>,
     /// Robot position loop.
@@ -55,6 +57,18 @@ pub struct Scenario {
     pub metrics: MetricsSpec,
     /// Laws to run (in order).
     pub law: Vec<LawSpec>,
+}
+
+/// `[robot_urdf]`: a robot model from a URDF file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UrdfSpec {
+    /// The URDF file (relative to the scenario file).
+    pub file: String,
+    /// The chain's base link (the controller's base frame).
+    pub base: String,
+    /// The chain's tip link (the flange).
+    pub tip: String,
 }
 
 /// `[plant]`.
@@ -389,6 +403,7 @@ impl Default for Scenario {
             seed: 1,
             duration_s: 20.0,
             robot: "kr6-2".into(),
+            robot_urdf: None,
             start_joints_deg: None,
             plant: PlantSpec::default(),
             reference: ReferenceSpec::default(),
@@ -555,8 +570,26 @@ impl Scenario {
                 ));
             }
         }
-        let robot: Robot = crate::robots::by_name(&self.robot)
-            .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e))?;
+        let robot: Robot = match &self.robot_urdf {
+            Some(_) if self.robot != Scenario::default().robot => {
+                return Err(c.err(
+                    "robot_urdf",
+                    format!("with robot = \"{}\"", self.robot),
+                    "give robot (a model's name) or robot_urdf (a file's chain), not both",
+                ));
+            }
+            Some(u) => {
+                let base = Path::new(file).parent().unwrap_or(Path::new("."));
+                let path = base.join(&u.file);
+                let text = std::fs::read_to_string(&path).map_err(|e| {
+                    c.err("robot_urdf.file", format!("\"{}\"", u.file), &e.to_string())
+                })?;
+                crate::robots::from_urdf(&text, &path.display().to_string(), &u.base, &u.tip)
+                    .map_err(|e| c.err("robot_urdf", format!("\"{}\"", u.file), &e))?
+            }
+            None => crate::robots::by_name(&self.robot)
+                .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e))?,
+        };
         let duration_s = c.positive("duration_s", self.duration_s)?;
 
         let p = &self.plant;

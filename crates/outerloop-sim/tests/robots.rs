@@ -218,3 +218,67 @@ fn bad_urdf_files_are_refused_by_name() {
     let e = by_name("ur3").unwrap_err();
     assert!(e.contains("ur5e") && e.contains("kr6-2"), "{e}");
 }
+
+#[test]
+fn a_scenario_takes_any_arm_from_a_urdf_file() {
+    let dir = std::env::temp_dir().join(format!("outerloop-urdf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("arm.urdf"),
+        outerloop_sim::robots::shipped_urdf("ur5e").unwrap(),
+    )
+    .unwrap();
+    let cell = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable_ur5e.toml"
+    ))
+    .unwrap();
+    let file = dir.join("cell.toml");
+    let file = file.to_str().unwrap();
+    // The UR5e's own file as "any other arm": the same start pose as by name (DLS instead of
+    // the closed form finds the same solution).
+    let text = cell.replace(
+        "robot = \"ur5e\"",
+        "[robot_urdf]\nfile = \"arm.urdf\"\nbase = \"base\"\ntip = \"tool0\"\n",
+    );
+    // The table must come after the top-level keys: move it before [plant].
+    let text = {
+        let (head, rest) = text.split_once("[robot_urdf]").unwrap();
+        let (table, tail) = rest.split_once("\n\n").unwrap();
+        format!("{head}{tail}").replacen("[plant]", &format!("[robot_urdf]{table}\n\n[plant]"), 1)
+    };
+    let s = outerloop_sim::scenario::Scenario::parse(&text, file).unwrap();
+    let b = s.build(file).unwrap();
+    let by_name = outerloop_sim::scenario::Scenario::parse(&cell, file)
+        .unwrap()
+        .build(file)
+        .unwrap();
+    assert!(b.sim.robot.ur.is_none());
+    let dq = b
+        .sim
+        .q0
+        .iter()
+        .zip(&by_name.sim.q0)
+        .map(|(a, c)| (a - c).abs())
+        .fold(0.0, f64::max);
+    assert!(dq < 1e-6, "start joints differ by {dq} rad");
+    // Both, or a missing file: refused by field.
+    let both = text.replacen("[robot_urdf]", "robot = \"irb120\"\n[robot_urdf]", 1);
+    let e = outerloop_sim::scenario::Scenario::parse(&both, file)
+        .unwrap()
+        .build(file)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("robot_urdf") && e.contains("not both"), "{e}");
+    let missing = text.replace("arm.urdf", "nosuch.urdf");
+    let e = outerloop_sim::scenario::Scenario::parse(&missing, file)
+        .unwrap()
+        .build(file)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("robot_urdf.file") && e.contains("nosuch.urdf"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
