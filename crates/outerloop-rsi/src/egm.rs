@@ -511,15 +511,17 @@ fn write_joints(w: &mut Writer<'_>, field: u64, q: &Joints) {
     }
 }
 
-/// Writes the header (field 1).
-fn write_header(w: &mut Writer<'_>, seqno: u32, tm: u32, mtype: MessageType) {
-    let body = 1 + varint_len(u64::from(seqno)) + 1 + varint_len(u64::from(tm)) + 2;
+/// Writes the header (field 1); absent `seqno` or `tm` are left out.
+fn write_header(w: &mut Writer<'_>, seqno: Option<u32>, tm: Option<u32>, mtype: MessageType) {
+    let len = |v: Option<u32>| v.map_or(0, |v| 1 + varint_len(u64::from(v)));
     w.key(1, LEN);
-    w.varint(body as u64);
-    w.key(1, VARINT);
-    w.varint(u64::from(seqno));
-    w.key(2, VARINT);
-    w.varint(u64::from(tm));
+    w.varint((len(seqno) + len(tm) + 2) as u64);
+    for (field, v) in [(1, seqno), (2, tm)] {
+        if let Some(v) = v {
+            w.key(field, VARINT);
+            w.varint(u64::from(v));
+        }
+    }
     w.key(3, VARINT);
     w.varint(mtype.to_wire());
 }
@@ -539,7 +541,7 @@ pub fn encode_sensor(m: &SensorMessage, out: &mut [u8]) -> Result<usize, EgmErro
         at: 0,
         needed: 0,
     };
-    write_header(&mut w, m.seqno, m.tm_ms, m.mtype);
+    write_header(&mut w, Some(m.seqno), Some(m.tm_ms), m.mtype);
     if let Some(q) = &m.joints {
         check_finite(q, "planned.joints")?;
         write_joints(&mut w, 2, q);
@@ -558,7 +560,7 @@ pub fn encode_robot(m: &RobotMessage, out: &mut [u8]) -> Result<usize, EgmError>
         at: 0,
         needed: 0,
     };
-    write_header(&mut w, m.seqno.unwrap_or(0), m.tm_ms.unwrap_or(0), m.mtype);
+    write_header(&mut w, m.seqno, m.tm_ms, m.mtype);
     if let Some(q) = &m.feedback {
         check_finite(q, "feedBack.joints")?;
         write_joints(&mut w, 2, q);

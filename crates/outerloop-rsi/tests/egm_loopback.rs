@@ -165,3 +165,47 @@ fn egm_states_losses_and_garbage_are_survived() {
         "{sessions:?}"
     );
 }
+
+/// A robot that sends no `tm`: its sequence number counts cycles, so time still runs right;
+/// a message with neither is malformed.
+#[test]
+fn without_tm_the_sequence_number_is_the_clock() {
+    let (s, sim, r) = scenario(1.0);
+    let mut c = core(&s, &sim, r);
+    let mut sen = [0u8; egm::MAX_DATAGRAM];
+    let mut buf = [0u8; egm::MAX_DATAGRAM];
+    let mut times = Vec::new();
+    for k in 0..50u64 {
+        let n = encode_robot(
+            &RobotMessage {
+                seqno: Some(7 + k as u32),
+                tm_ms: None,
+                mtype: MessageType::Data,
+                feedback: Some(sim.q0),
+                motor_state: MOTORS_ON,
+                mci_state: MCI_RUNNING,
+                ..RobotMessage::default()
+            },
+            &mut buf,
+        )
+        .unwrap();
+        assert_eq!(egm::decode_robot(&buf[..n]).unwrap().tm_ms, None);
+        if let Handled::Answered { record, .. } = c.on_robot(&buf[..n], &mut sen) {
+            times.push(record.t_ns);
+        }
+    }
+    assert_eq!(times.len(), 50);
+    assert!(
+        times.windows(2).all(|w| w[1] - w[0] == 4_000_000),
+        "{times:?}"
+    );
+    // Neither tm nor seqno: refused as malformed.
+    let bare = [0x0a, 0x02, 0x18, 0x02];
+    assert!(matches!(
+        c.on_robot(&bare, &mut sen),
+        Handled::Ignored {
+            why: Ignore::Malformed(_),
+            ..
+        }
+    ));
+}
