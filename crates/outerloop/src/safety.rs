@@ -218,7 +218,7 @@ impl std::fmt::Display for Cause {
                 if relative {
                     f.write_str(": the robot adds each correction to the last one, as RSI does with #RELATIVE; configure RSI_ON(#ABSOLUTE)")
                 } else {
-                    f.write_str(": a blocked axis, a wrong RSI mode or a wrong loop model")
+                    f.write_str(": a blocked axis, a robot not applying the commands as sent (RSI mode, EGM deviation limits) or a wrong loop model ([following] params from `outerloop identify`)")
                 }
             }
             Cause::SensorLost => f.write_str(
