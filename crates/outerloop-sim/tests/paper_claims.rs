@@ -691,6 +691,27 @@ fn supervised_motion_models_hold_on_families_of_changing_motion() {
             "{est:?} vs {exact:?}"
         );
     }
+    // The wrong model altogether: an oscillation (period estimated) on a conveyor's speed
+    // steps. The estimate may not wander off to mimic a ramp by a slow sine (it stays within
+    // MotionModel::PERIOD_RANGE of the declared period): the supervision stays with linear.
+    let s = run_variant(
+        "moving_conveyor_steps.toml",
+        |_| {},
+        &[
+            ("linear", linear.clone()),
+            ("oscillation", osc(2.0, true, true)),
+        ],
+    );
+    let (lin, wrong) = (get(&s, "linear"), get(&s, "oscillation"));
+    println!(
+        "conveyor speed steps, oscillation model estimated + supervised: linear {:.3}, model {:.3} mm",
+        lin.rms_error_m * 1e3,
+        wrong.rms_error_m * 1e3
+    );
+    assert!(
+        wrong.rms_error_m < 1.1 * lin.rms_error_m,
+        "{wrong:?} vs {lin:?}"
+    );
     let conveyor = LawSpec {
         predictor: PredictorKind::Conveyor,
         supervise: true,

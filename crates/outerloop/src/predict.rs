@@ -670,8 +670,11 @@ impl MotionModel {
     /// Prior standard deviation of an estimated angular frequency, relative to the declared
     /// one.
     pub const PERIOD_PRIOR: f64 = 0.2;
-    /// An estimated period stays within this factor of the declared one.
-    pub const PERIOD_RANGE: f64 = 4.0;
+    /// An estimated period stays within this factor of the declared one (2.5 prior standard
+    /// deviations). A wider range (4 before) let the estimate drift to a slow sine that mimics
+    /// a conveyor's ramp: on speed steps the supervised model was then 2.2× worse than linear
+    /// extrapolation (test `supervised_motion_models_hold_on_families_of_changing_motion`).
+    pub const PERIOD_RANGE: f64 = 1.5;
     /// Drift of an estimated angular frequency, relative to the declared one, per √s (a random
     /// walk).
     pub const PERIOD_DRIFT: f64 = 0.05;
