@@ -133,11 +133,11 @@ impl RunSink for Tee<'_> {
 }
 
 /// The part files of law `i`'s log and samples while the laws run.
-fn parts(out: &Path, i: usize) -> (PathBuf, PathBuf) {
-    (
+fn parts(out: &Path, i: usize) -> [PathBuf; 2] {
+    [
         out.join(format!(".log.{i}.part")),
         out.join(format!(".samples.{i}.part")),
-    )
+    ]
 }
 
 /// Runs the scenario's laws (all, or those named in `only`). With `out`, each law streams its
@@ -214,7 +214,7 @@ fn run_specs(
                     saturated: Vec::new(),
                 });
             };
-            let (log, samples) = parts(out, *i);
+            let [log, samples] = parts(out, *i);
             let create = |p: &Path| -> Result<std::io::BufWriter<std::fs::File>> {
                 Ok(std::io::BufWriter::new(
                     std::fs::File::create(p).with_context(|| p.display().to_string())?,
@@ -238,9 +238,9 @@ fn run_specs(
     if let Some(out) = out {
         let merged = runs.is_ok().then(|| merge_parts(l, out, specs));
         for (i, _) in specs {
-            let (a, b) = parts(out, *i);
-            let _ = std::fs::remove_file(a);
-            let _ = std::fs::remove_file(b);
+            for p in parts(out, *i) {
+                let _ = std::fs::remove_file(p);
+            }
         }
         if let Some(m) = merged {
             m?;
@@ -255,26 +255,18 @@ fn merge_parts(
     out: &Path,
     specs: &[(usize, &outerloop_sim::laws::LawSpec)],
 ) -> Result<()> {
-    for (name, header, pick) in [
-        (
-            "log.csv",
-            outerloop_sim::output::header(&sensor_unit(&l.scenario)).join(","),
-            0,
-        ),
-        (
-            "samples.csv",
-            outerloop_sim::output::SAMPLE_HEADER.join(","),
-            1,
-        ),
-    ] {
+    let headers = [
+        outerloop_sim::output::header(&sensor_unit(&l.scenario)).join(","),
+        outerloop_sim::output::SAMPLE_HEADER.join(","),
+    ];
+    for (k, (name, header)) in ["log.csv", "samples.csv"].iter().zip(headers).enumerate() {
         let path = out.join(name);
         let ctx = || path.display().to_string();
         let mut w = std::io::BufWriter::new(std::fs::File::create(&path).with_context(ctx)?);
         writeln!(w, "{header}").with_context(ctx)?;
         for (i, _) in specs {
-            let (log, samples) = parts(out, *i);
-            let part = if pick == 0 { log } else { samples };
-            let mut r = std::fs::File::open(&part).with_context(|| part.display().to_string())?;
+            let part = &parts(out, *i)[k];
+            let mut r = std::fs::File::open(part).with_context(|| part.display().to_string())?;
             std::io::copy(&mut r, &mut w).with_context(ctx)?;
         }
         w.flush().with_context(ctx)?;

@@ -204,6 +204,16 @@ fn signal(pid: u32, sig: i32) {
     );
 }
 
+/// At least two logged cycles braking for the operator's stop.
+fn assert_brakes_for_the_operator(r: &Run) {
+    let braking = r
+        .cycles()
+        .iter()
+        .filter(|c| c.iter().any(|v| v.contains("Operator")))
+        .count();
+    assert!(braking >= 2, "{braking} braking cycles");
+}
+
 fn steps_within_limits(r: &Run) {
     let limit = [0.5, 0.5, 0.5, 1.0, 1.0, 1.0];
     for (j, s) in r.peer_steps().iter().enumerate() {
@@ -378,12 +388,7 @@ fn ctrl_c_and_sigterm_brake_to_rest_and_the_stop_element_ends_movecorr() {
             r.stdout()
         );
         assert!(r.log.contains("stop: stopped by the operator"), "{}", r.log);
-        let braking = r
-            .cycles()
-            .iter()
-            .filter(|c| c.iter().any(|v| v.contains("Operator")))
-            .count();
-        assert!(braking >= 2, "{braking} braking cycles");
+        assert_brakes_for_the_operator(&r);
         assert!(
             r.peer_out().contains("stopped by element true"),
             "{}",
@@ -538,11 +543,6 @@ fn over_egm_a_restart_re_anchors_and_ctrl_c_brakes_to_rest() {
         "{}",
         r.stdout()
     );
-    let braking = r
-        .cycles()
-        .iter()
-        .filter(|c| c.iter().any(|v| v.contains("Operator")))
-        .count();
-    assert!(braking >= 2, "{braking} braking cycles");
+    assert_brakes_for_the_operator(&r);
     steps_within_limits(&r);
 }

@@ -88,31 +88,25 @@ fn the_ur_closed_form_finds_every_branch() {
             let (d, r) = distance(&ur.forward(s), &x);
             assert!(d < 1e-9 && r < 1e-9, "{q:?} → {s:?}: {d:e} m");
         }
-        let found = sols.as_slice().iter().any(|s| {
-            s.iter().zip(&q).all(|(a, b)| {
-                let d = (a - b).rem_euclid(std::f64::consts::TAU);
-                d.min(std::f64::consts::TAU - d) < 1e-7
-            })
-        });
+        let found = sols
+            .as_slice()
+            .iter()
+            .any(|s| s.iter().zip(&q).all(|(a, b)| wrapped(a - b) < 1e-7));
         assert!(found, "{q:?} not among {:?}", sols.as_slice());
         // On the branch of a configuration 0.01 rad away: that configuration's solution
         // (unless the offset crosses a branch boundary: sin θ3 or sin θ5 near 0, or the two
         // shoulder branches within 0.05 rad of each other near the shoulder singularity).
-        let t1 = |s: &[f64; 6]| s[0];
         let shoulders_apart = sols
             .as_slice()
             .iter()
-            .all(|s| (t1(s) - q[0]).abs() < 1e-7 || wrapped(t1(s) - q[0]) > 0.05);
+            .all(|s| (s[0] - q[0]).abs() < 1e-7 || wrapped(s[0] - q[0]) > 0.05);
         if q[2].sin().abs() > 0.05 && q[4].sin().abs() > 0.05 && shoulders_apart {
             let like = q.map(|v| v + 0.01);
             let s = closed.inverse_on_branch(&x, &like).unwrap().unwrap();
             let off = s
                 .iter()
                 .zip(&q)
-                .map(|(a, b)| {
-                    let d = (a - b).rem_euclid(std::f64::consts::TAU);
-                    d.min(std::f64::consts::TAU - d)
-                })
+                .map(|(a, b)| wrapped(a - b))
                 .fold(0.0, f64::max);
             assert!(off < 1e-7, "{q:?}: branch solution {s:?}");
         }

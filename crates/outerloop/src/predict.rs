@@ -197,6 +197,17 @@ fn check_cycle(cycle_ns: i64) -> Result<()> {
     Ok(())
 }
 
+fn check_noise_variance(r: f64) -> Result<()> {
+    if !(r.is_finite() && r > 0.0) {
+        return Err(Error::InvalidValue {
+            field: "noise variance",
+            value: r,
+            reason: "must be positive",
+        });
+    }
+    Ok(())
+}
+
 fn check_forgetting(forgetting: f64) -> Result<()> {
     if !(forgetting > 0.0 && forgetting <= 1.0) {
         return Err(Error::InvalidValue {
@@ -461,8 +472,7 @@ impl OnlineExtrapolate {
         &self.theta
     }
 
-    /// One RLS step of horizon node `end` on the grid ending at `t` (the newest grid instant).
-    /// One RLS step of node `end` on the grid (the current grid instant at `grid[0]`).
+    /// One RLS step of horizon node `end` on the grid (the current grid instant at `grid[0]`).
     fn learn(&mut self, end: usize) {
         let h = self.horizon(end) as usize;
         let n = self.n_p;
@@ -718,13 +728,7 @@ impl MotionModel {
                 reason: "only an oscillation has a period",
             });
         }
-        if !(r.is_finite() && r > 0.0) {
-            return Err(Error::InvalidValue {
-                field: "noise variance",
-                value: r,
-                reason: "must be positive",
-            });
-        }
+        check_noise_variance(r)?;
         self.omega_prior = (Self::PERIOD_PRIOR * self.omega0).powi(2) / r;
         self.reset();
         Ok(self)
@@ -736,13 +740,7 @@ impl MotionModel {
     /// a model that fits forgets slowly and one that stops fitting forgets faster;
     /// the factor stays within `[MotionModel::MIN_FORGETTING, 1 − 1/(10·N)]`.
     pub fn forgetting_from_data(mut self, r: f64) -> Result<Self> {
-        if !(r.is_finite() && r > 0.0) {
-            return Err(Error::InvalidValue {
-                field: "noise variance",
-                value: r,
-                reason: "must be positive",
-            });
-        }
+        check_noise_variance(r)?;
         self.noise_r = r;
         Ok(self)
     }
@@ -1086,16 +1084,21 @@ impl Predictor for Supervised {
     fn observe(&mut self, obs: &Observation) {
         if let Some((a, b, w)) = self.remembered(obs.t_ns) {
             let first = self.judged == 0;
+            // Candidate i's error at the observed instant (its predictions interpolated).
+            let ring = &self.ring;
+            let error = |i: usize| -> Coords {
+                let (pa, pb) = (ring[a][i], ring[b][i]);
+                std::array::from_fn(|c| obs.o[c] - (pa[c] + w * (pb[c] - pa[c])))
+            };
+            let square = |e: Coords| e.iter().map(|v| v * v).sum::<f64>();
             let cur = self.current;
-            let (pa, pb) = (self.ring[a][cur], self.ring[b][cur]);
-            let sq_cur = (0..3)
-                .map(|c| (obs.o[c] - (pa[c] + w * (pb[c] - pa[c]))).powi(2))
-                .sum::<f64>();
+            let e_cur = error(cur);
+            let sq_cur = square(e_cur);
             let mut fired = false;
             if self.monitored && self.ms[cur] > 0.0 && sq_cur.is_finite() {
                 let sd = self.ms[cur].sqrt();
                 for c in 0..3 {
-                    let z = (obs.o[c] - (pa[c] + w * (pb[c] - pa[c]))) / sd;
+                    let z = e_cur[c] / sd;
                     let s = &mut self.cusum[c];
                     s[0] = (s[0] + z - Self::CUSUM_K).max(0.0);
                     s[1] = (s[1] - z - Self::CUSUM_K).max(0.0);
@@ -1103,10 +1106,7 @@ impl Predictor for Supervised {
                 }
             }
             for i in 0..self.candidates.len() {
-                let (pa, pb) = (self.ring[a][i], self.ring[b][i]);
-                let sq = (0..3)
-                    .map(|c| (obs.o[c] - (pa[c] + w * (pb[c] - pa[c]))).powi(2))
-                    .sum::<f64>();
+                let sq = square(error(i));
                 if sq.is_finite() {
                     let weight = if first { 1.0 } else { self.weight };
                     self.ms[i] += weight * (sq - self.ms[i]);

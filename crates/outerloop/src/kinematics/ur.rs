@@ -121,22 +121,16 @@ impl UrParameters {
         let phi = (self.d4 / reach).clamp(-1.0, 1.0).asin();
         let shoulders = [psi + phi, psi + std::f64::consts::PI - phi];
         let near = |t: f64, like: f64| wrap_angle(t - like).abs();
-        let shoulders: &[f64] = match branch {
-            Some(b) if near(shoulders[0], b[0]) <= near(shoulders[1], b[0]) => &shoulders[..1],
-            Some(_) => &shoulders[1..],
-            None => &shoulders,
-        };
-        let sign = |v: f64| if v < 0.0 { -1.0 } else { 1.0 };
+        let shoulders = pick(
+            &shoulders,
+            branch.map(|b| near(shoulders[0], b[0]) <= near(shoulders[1], b[0])),
+        );
         for &t1 in shoulders {
             let (s1, c1) = t1.sin_cos();
             let c5 = (a.x * s1 - a.y * c1).clamp(-1.0, 1.0);
             let base5 = c5.acos();
             let wrists = [base5, -base5];
-            let wrists: &[f64] = match branch {
-                Some(b) if sign(b[4].sin()) > 0.0 => &wrists[..1],
-                Some(_) => &wrists[1..],
-                None => &wrists,
-            };
+            let wrists = pick(&wrists, branch.map(|b| b[4].sin() >= 0.0));
             for &t5 in wrists {
                 let s5 = t5.sin();
                 let t6 = if s5.abs() < 1e-12 {
@@ -162,11 +156,7 @@ impl UrParameters {
                 let rzm = rz.to_rotation_matrix();
                 let sum = rzm[(1, 0)].atan2(rzm[(0, 0)]);
                 let elbows = [base3, -base3];
-                let elbows: &[f64] = match branch {
-                    Some(b) if sign(b[2].sin()) > 0.0 => &elbows[..1],
-                    Some(_) => &elbows[1..],
-                    None => &elbows,
-                };
+                let elbows = pick(&elbows, branch.map(|b| b[2].sin() >= 0.0));
                 for &t3 in elbows {
                     let t2 = y.atan2(x) - (self.a3 * t3.sin()).atan2(self.a2 + self.a3 * t3.cos());
                     let t4 = sum - t2 - t3;
@@ -197,5 +187,14 @@ impl UrParameters {
             min_m: self.d4.abs(),
             max_m: self.a2.abs() + self.a3.abs() + self.d5.abs() + self.d6.abs(),
         }
+    }
+}
+
+/// Both candidates of a pair, or (`first` given) only the first or only the second.
+fn pick(pair: &[f64; 2], first: Option<bool>) -> &[f64] {
+    match first {
+        None => pair,
+        Some(true) => &pair[..1],
+        Some(false) => &pair[1..],
     }
 }
