@@ -276,3 +276,44 @@ fn a_scenario_takes_any_arm_from_a_urdf_file() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_ur5e_names_its_singularities_and_only_there() {
+    use outerloop::error::{Error, SingularityKind};
+    use outerloop::kinematics::robot::SingularityThresholds;
+    let ur = by_name("ur5e").unwrap();
+    let th = SingularityThresholds::default();
+    let kind = |q: [f64; 6]| match ur.check_singularity(&q, &th) {
+        Ok(()) => None,
+        Err(Error::Singular { kind, .. }) => Some(kind),
+        Err(e) => panic!("{e}"),
+    };
+    // A regular pose, then the wrist (θ5 = 0) and the stretched elbow (θ3 = 0).
+    let regular = [0.3, -1.2, 1.4, -1.5, 1.2, 0.4];
+    assert_eq!(kind(regular), None);
+    assert_eq!(
+        kind([0.3, -1.2, 1.4, -1.5, 0.0, 0.4]),
+        Some(SingularityKind::Wrist)
+    );
+    assert_eq!(
+        kind([0.3, -1.2, 0.0, -1.5, 1.2, 0.4]),
+        Some(SingularityKind::Elbow)
+    );
+    // The shoulder: with the elbow folded (θ3 = 2.5) a sweep of θ2 brings the wrist-2 origin
+    // over axis 1; there the measure is near zero and the Jacobian is near singular too.
+    let closed = ur.ur.unwrap();
+    let at = |t2: f64| [0.3, t2, 2.5, 0.2, 1.2, 0.4];
+    let (t2, rho) = (0..20_000)
+        .map(|i| -std::f64::consts::PI + i as f64 * std::f64::consts::TAU / 20_000.0)
+        .map(|t2| (t2, closed.singularity_measures(&at(t2)).2))
+        .fold((0.0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+    assert!(rho < 1e-3, "{rho} m at θ2 = {t2}");
+    assert_eq!(kind(at(t2)), Some(SingularityKind::Shoulder));
+    // Closed-form measures and the Jacobian agree: near each named singularity the smallest
+    // singular value is small, at the regular pose it is not.
+    let sigma = |q: [f64; 6]| ur.jacobian(&q).1.singular_values().min();
+    assert!(sigma(regular) > 0.05);
+    assert!(sigma([0.3, -1.2, 1.4, -1.5, 1e-4, 0.4]) < 1e-3);
+    assert!(sigma([0.3, -1.2, 1e-4, -1.5, 1.2, 0.4]) < 1e-3);
+    assert!(sigma(at(t2)) < 5e-3, "{}", sigma(at(t2)));
+}

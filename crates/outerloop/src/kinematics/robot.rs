@@ -321,23 +321,28 @@ impl Robot {
     }
 
     /// Reports the first singularity (wrist, elbow, shoulder) whose distance measure falls below
-    /// its threshold as [`Error::Singular`].
+    /// its threshold as [`Error::Singular`]: the closed form's measures (OPW or UR). An arm
+    /// without one has no named singularities; it is reported (as a wrist singularity) where the
+    /// Jacobian's smallest singular value falls below `th.wrist` times a 0.1 m lever arm.
     pub fn check_singularity(&self, q: &Joints, th: &SingularityThresholds) -> Result<()> {
-        let Some(opw) = &self.opw else {
-            // Without the OPW geometry: the Jacobian's smallest singular value (m-equivalent).
-            let (_, jac) = self.jacobian(q);
-            let s = jac.singular_values().min();
-            return if s < th.wrist * 0.1 {
-                Err(Error::Singular {
-                    kind: SingularityKind::Wrist,
-                    measure: s,
-                    threshold: th.wrist * 0.1,
-                })
-            } else {
-                Ok(())
-            };
+        let (w, e, s) = match (&self.opw, &self.ur) {
+            (Some(opw), _) => opw.singularity_measures(q),
+            (None, Some(ur)) => ur.singularity_measures(q),
+            (None, None) => {
+                let (_, jac) = self.jacobian(q);
+                let s = jac.singular_values().min();
+                let threshold = th.wrist * 0.1;
+                return if s < threshold {
+                    Err(Error::Singular {
+                        kind: SingularityKind::Wrist,
+                        measure: s,
+                        threshold,
+                    })
+                } else {
+                    Ok(())
+                };
+            }
         };
-        let (w, e, s) = opw.singularity_measures(q);
         for (kind, measure, threshold) in [
             (SingularityKind::Wrist, w, th.wrist),
             (SingularityKind::Elbow, e, th.elbow),

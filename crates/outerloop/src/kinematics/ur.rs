@@ -74,6 +74,22 @@ impl UrParameters {
         )
     }
 
+    /// Singularity measures for joints `q`: `(wrist, elbow, shoulder)` = (`|sin θ5|`,
+    /// `|sin θ3|`, the wrist-2 origin's distance from axis 1 within the arm's plane, m — zero
+    /// where the two shoulder branches meet).
+    pub fn singularity_measures(&self, q: &Joints) -> (f64, f64, f64) {
+        let p5 = (0..4)
+            .fold(Pose::identity(), |t, i| t * self.link(i, q[i]))
+            .transform_point(&nalgebra::Point3::new(0.0, 0.0, self.d5));
+        (
+            q[4].sin().abs(),
+            q[2].sin().abs(),
+            (p5.x * p5.x + p5.y * p5.y - self.d4 * self.d4)
+                .max(0.0)
+                .sqrt(),
+        )
+    }
+
     /// Forward kinematics of the DH table (flange = DH frame 6).
     pub fn forward(&self, q: &Joints) -> Pose {
         (0..DOF).fold(Pose::identity(), |t, i| t * self.link(i, q[i]))
