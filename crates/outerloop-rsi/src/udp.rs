@@ -14,6 +14,11 @@
 //!   only foreign traffic arrives. After a stop has braked to rest, the answers carry the stop
 //!   element (if configured) for up to `stop_frames` frames so that RSI_MOVECORR ends.
 //!
+//! - **In-process sensors.** A bridge thread in the same process (the ROS 2 bridge) hands samples
+//!   over through a bounded channel of [`FeedSample`]s stamped with [`Instant`]s; the loop maps
+//!   them onto the robot's time base by the last robot frame (its driver time and when it
+//!   arrived), so their capture instants are exact to that frame's reception jitter.
+//!
 //! The caller's `log` callback gets every event; it must not block (push into a bounded channel
 //! and write from another thread). The loop allocates nothing after its sockets are set up.
 
@@ -199,12 +204,47 @@ pub enum RunEnd {
     NoRobot(Option<SocketAddr>),
 }
 
-/// Runs until robot silence or `stop`. On `stop` the monitor brakes first: the loop keeps
-/// answering until the command is at rest, then returns.
+/// A sensor sample from a bridge thread in this process, stamped on the monotonic clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeedSample {
+    /// Sensor index.
+    pub sensor: usize,
+    /// The capture instant.
+    pub captured: Instant,
+    /// When the bridge received it.
+    pub received: Instant,
+    /// The reading.
+    pub reading: outerloop::control::Reading,
+}
+
+/// Signed nanoseconds from `from` to `to`.
+fn signed_ns(from: Instant, to: Instant) -> i64 {
+    match to.checked_duration_since(from) {
+        Some(d) => d.as_nanos() as i64,
+        None => -(from.duration_since(to).as_nanos() as i64),
+    }
+}
+
+/// [`run_with_feed`] without an in-process sensor feed.
 pub fn run(
     cfg: &UdpConfig,
     core: &mut DriverCore,
     stop: &AtomicBool,
+    log: &mut dyn FnMut(Event),
+) -> std::io::Result<RunEnd> {
+    run_with_feed(cfg, core, stop, None, log)
+}
+
+/// Runs until robot silence or `stop`. On `stop` the monitor brakes first: the loop keeps
+/// answering until the command is at rest, then returns.
+/// Samples from `feed` (a bridge thread's bounded channel) are drained before each cycle like
+/// those of the sensor socket; before the first robot frame there is no time base and they
+/// are dropped.
+pub fn run_with_feed(
+    cfg: &UdpConfig,
+    core: &mut DriverCore,
+    stop: &AtomicBool,
+    feed: Option<&std::sync::mpsc::Receiver<FeedSample>>,
     log: &mut dyn FnMut(Event),
 ) -> std::io::Result<RunEnd> {
     let robot = UdpSocket::bind(cfg.listen)?;
@@ -306,6 +346,20 @@ pub fn run(
                     }
                     Err(e) => log(Event::BadSensorMessage(e)),
                 }
+            }
+        }
+        if let Some(feed) = feed {
+            while let Ok(f) = feed.try_recv() {
+                let Some((t, at)) = clock else { continue };
+                let capture_ns = t + signed_ns(at, f.captured);
+                let sample = SensorSample {
+                    sensor: f.sensor,
+                    capture_ns,
+                    arrival_ns: (t + signed_ns(at, f.received)).max(capture_ns),
+                    reading: f.reading,
+                };
+                core.on_sensor(sample);
+                log(Event::Sample(sample));
             }
         }
         if stop.load(Ordering::Relaxed) {

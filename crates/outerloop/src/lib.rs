@@ -2,6 +2,7 @@
 
 pub mod calibrate;
 pub mod certify;
+pub mod clock;
 pub mod control;
 pub mod error;
 pub mod feedforward;
