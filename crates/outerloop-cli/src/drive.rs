@@ -18,7 +18,7 @@ use outerloop_rsi::driver::{
     AkReference, DriverCore, DriverSettings, Egm, FollowingSettings, IpocSetting, IpocUnit,
     Protocol, Rsi,
 };
-use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run};
+use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run_with_feed};
 use serde::Deserialize;
 
 use crate::sim::load;
@@ -56,6 +56,12 @@ pub struct DriveConfig {
     /// the robot's own logs and give the files.
     #[serde(default)]
     pub simulated_artifacts: bool,
+    /// ROS 2 sensor topics and state publishing (see docs/ros2.md).
+    #[cfg(feature = "ros2")]
+    pub ros2: Option<outerloop_ros2::Ros2Config>,
+    /// ROS 2 (refused: built without the `ros2` feature).
+    #[cfg(not(feature = "ros2"))]
+    pub ros2: Option<toml::Value>,
 }
 
 /// Why `spec` cannot drive a real robot as it stands, if it cannot: an oracle predictor never,
@@ -489,6 +495,7 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<()> {
         robot,
         scenario_cycle_ns: built.sim.plant.cycle_ns,
         sensor: built.sim.task.sensor,
+        force_sensors: force_sensors(&built.sim),
         watchdog: None,
         log_path: base.join(&cfg.log.file),
         cell: &l.file,
@@ -547,6 +554,7 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
         robot,
         scenario_cycle_ns: built.sim.plant.cycle_ns,
         sensor: usize::MAX,
+        force_sensors: Vec::new(),
         watchdog: Some(watchdog),
         log_path: out.join("log.csv"),
         cell: &l.file,
@@ -563,6 +571,8 @@ struct RunSpec<'a> {
     robot: outerloop::kinematics::Robot,
     scenario_cycle_ns: i64,
     sensor: usize,
+    /// Whether each of the scenario's sensors measures force (else position).
+    force_sensors: Vec<bool>,
     /// Replaces the config's watchdog (a run without a sensor).
     watchdog: Option<SensorWatchdog>,
     log_path: PathBuf,
@@ -581,6 +591,7 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
         robot,
         scenario_cycle_ns,
         sensor,
+        force_sensors,
         watchdog: watchdog_override,
         log_path,
         cell,
@@ -662,6 +673,7 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             ));
         }
     };
+    let fk_robot = robot.clone();
     let mut core = DriverCore::with_protocol(
         protocol,
         law,
@@ -671,6 +683,18 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
         settings,
     )
     .map_err(|e| field_err(config, "rsi/following", "…", &e.to_string()))?;
+    #[cfg(feature = "ros2")]
+    let mut ros2 = ros2::start(config, cfg, &force_sensors, cycle_ns, fk_robot)?;
+    #[cfg(not(feature = "ros2"))]
+    {
+        let _ = (fk_robot, &force_sensors);
+        if cfg.ros2.is_some() {
+            bail!(
+                "{}: [ros2]: this outerloop was built without the ros2 feature",
+                config.display()
+            );
+        }
+    }
     let udp = UdpConfig {
         listen: cfg.rsi.listen,
         robot_ip: cfg.rsi.robot_ip,
@@ -800,12 +824,22 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
         cycle_ns / 1_000_000,
         cfg.rsi.listen
     );
-    let end = run(&udp, &mut core, &stop, &mut |e| {
+    #[cfg(feature = "ros2")]
+    let feed = ros2.feed.take();
+    #[cfg(not(feature = "ros2"))]
+    let feed = None;
+    let end = run_with_feed(&udp, &mut core, &stop, feed.as_ref(), &mut |e| {
+        #[cfg(feature = "ros2")]
+        ros2.offer(&e);
         if let Err(TrySendError::Full(_)) = tx.try_send(e) {
             overflow += 1;
         }
     });
     drop(tx);
+    #[cfg(feature = "ros2")]
+    let ros2_lines = ros2.finish();
+    #[cfg(not(feature = "ros2"))]
+    let ros2_lines: Vec<String> = Vec::new();
     let (mut w, cycles, events) = writer
         .join()
         .map_err(|_| anyhow::anyhow!("log writer panicked"))??;
@@ -842,6 +876,10 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
         events,
         overflow
     );
+    for line in &ros2_lines {
+        eprintln!("outerloop drive: ros2 {line}");
+        writeln!(w, "# ros2 {line}")?;
+    }
     writeln!(w, "# end: {totals}")?;
     w.flush()?;
     println!("{totals}; log {}", log_path.display());
@@ -1083,5 +1121,166 @@ mod tests {
         assert_eq!(busy_poll_refusal(&rt(true, Some(50)), Some(-1)), None);
         assert_eq!(busy_poll_refusal(&rt(true, None), Some(950_000)), None);
         assert_eq!(busy_poll_refusal(&rt(false, Some(50)), Some(950_000)), None);
+    }
+}
+
+/// Whether each of the simulation's sensors measures force (else position).
+fn force_sensors(sim: &outerloop_sim::runner::Simulation) -> Vec<bool> {
+    sim.sensors
+        .iter()
+        .map(|s| matches!(s, outerloop_sim::sensor::SensorConfig::Force(_)))
+        .collect()
+}
+
+/// The `[ros2]` section at run time: the sensor thread feeding the cycle, the publisher fed by it.
+#[cfg(feature = "ros2")]
+mod ros2 {
+    use std::path::Path;
+    use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+    use std::thread::JoinHandle;
+    use std::time::SystemTime;
+
+    use anyhow::Result;
+    use outerloop::safety::Cause;
+    use outerloop_ros2::msg::MsgType;
+    use outerloop_ros2::{Bridge, SensorThread, Snapshot};
+    use outerloop_rsi::udp::{Event, FeedSample};
+
+    use super::{DriveConfig, field_err};
+
+    /// Samples the sensor thread may queue for the cycle (a few cycles' worth).
+    const FEED_CAPACITY: usize = 64;
+
+    /// The running bridge (inactive without `[ros2]`).
+    #[derive(Default)]
+    pub struct Run {
+        /// The cycle's end of the sensor channel (taken by the loop).
+        pub feed: Option<Receiver<FeedSample>>,
+        sensors: Option<SensorThread>,
+        publish: Option<SyncSender<Snapshot>>,
+        publisher: Option<JoinHandle<u64>>,
+        every: u64,
+        stop: Option<Cause>,
+        offered: u64,
+        lost: u64,
+        _bridge: Option<Bridge>,
+    }
+
+    /// Validates `[ros2]` against the scenario's sensors and starts its threads.
+    pub fn start(
+        config: &Path,
+        cfg: &DriveConfig,
+        force_sensors: &[bool],
+        cycle_ns: i64,
+        robot: outerloop::kinematics::Robot,
+    ) -> Result<Run> {
+        let Some(r) = &cfg.ros2 else {
+            return Ok(Run::default());
+        };
+        let cycle_hz = 1e9 / cycle_ns as f64;
+        r.validate(cycle_hz)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+        // An excitation run has no sensors: its topics are not subscribed.
+        let sensors: Vec<_> = if force_sensors.is_empty() {
+            Vec::new()
+        } else {
+            r.sensor.clone()
+        };
+        for (i, s) in sensors.iter().enumerate() {
+            let Some(&force) = force_sensors.get(s.sensor) else {
+                return Err(field_err(
+                    config,
+                    &format!("ros2.sensor.{i}.sensor"),
+                    s.sensor,
+                    &format!("the scenario has {} sensor(s)", force_sensors.len()),
+                ));
+            };
+            let wrench = MsgType::parse(&s.msg_type) == Some(MsgType::WrenchStamped);
+            if wrench != force {
+                return Err(field_err(
+                    config,
+                    &format!("ros2.sensor.{i}.type"),
+                    format!("\"{}\"", s.msg_type),
+                    &format!(
+                        "the scenario's sensor {} is a {}: it needs {}",
+                        s.sensor,
+                        if force { "force sensor" } else { "camera" },
+                        if force {
+                            "geometry_msgs/msg/WrenchStamped"
+                        } else {
+                            "geometry_msgs/msg/PointStamped or PoseStamped"
+                        }
+                    ),
+                ));
+            }
+        }
+        let mut bridge = Bridge::new(r.domain_id, r.interface, "drive")
+            .map_err(|e| anyhow::anyhow!("{}: [ros2]: {e}", config.display()))?;
+        let mut run = Run::default();
+        if !sensors.is_empty() {
+            let (tx, rx) = sync_channel(FEED_CAPACITY);
+            let only = outerloop_ros2::Ros2Config {
+                sensor: sensors,
+                ..r.clone()
+            };
+            run.sensors = Some(
+                bridge
+                    .sensors(&only, tx)
+                    .map_err(|e| anyhow::anyhow!("{}: [ros2]: {e}", config.display()))?,
+            );
+            run.feed = Some(rx);
+        }
+        if let Some(p) = &r.publish {
+            let (tx, rx) = sync_channel(4);
+            run.publisher = Some(
+                bridge
+                    .publisher(p, Box::new(move |q| robot.forward(q)), rx)
+                    .map_err(|e| anyhow::anyhow!("{}: [ros2]: {e}", config.display()))?,
+            );
+            run.publish = Some(tx);
+            run.every = ((cycle_hz / p.rate_hz).round() as u64).max(1);
+        }
+        run._bridge = Some(bridge);
+        Ok(run)
+    }
+
+    impl Run {
+        /// Offers one event of the cycle to the publisher (never blocks, never allocates).
+        pub fn offer(&mut self, e: &Event) {
+            let Some(tx) = &self.publish else { return };
+            match e {
+                Event::Stop { cause, .. } => self.stop = Some(*cause),
+                Event::Cycle(r, _) if r.k % self.every == 0 || self.stop.is_some() => {
+                    self.offered += 1;
+                    let s = Snapshot {
+                        wall: SystemTime::now(),
+                        record: *r,
+                        stop: self.stop,
+                    };
+                    if tx.try_send(s).is_err() {
+                        self.lost += 1;
+                    }
+                }
+                _ => {}
+            }
+        }
+
+        /// Stops the threads; one line per topic and one for the publisher.
+        pub fn finish(&mut self) -> Vec<String> {
+            let mut lines: Vec<String> = self
+                .sensors
+                .take()
+                .map(|t| t.finish().iter().map(|s| format!("sensor {s}")).collect())
+                .unwrap_or_default();
+            self.publish = None;
+            if let Some(p) = self.publisher.take() {
+                let n = p.join().unwrap_or(0);
+                lines.push(format!(
+                    "published {n} snapshots of {} offered ({} lost: the publisher was busy)",
+                    self.offered, self.lost
+                ));
+            }
+            lines
+        }
     }
 }

@@ -260,6 +260,32 @@ enum Command {
         #[arg(allow_hyphen_values = true, long, default_value_t = 300)]
         latency_us: i64,
     },
+    /// Prints messages of a ROS 2 topic as JSON lines (topic, type, received_ns, stamp_ns,
+    /// frame_id, message), over DDS on one interface (the check that a sensor node reaches
+    /// `drive`; see docs/ros2.md).
+    #[command(name = "ros2-echo")]
+    Ros2Echo {
+        /// Absolute topic name, e.g. /ft_sensor/wrench.
+        #[arg(long)]
+        topic: String,
+        /// Message type: geometry_msgs/msg/WrenchStamped, PointStamped, PoseStamped,
+        /// sensor_msgs/msg/JointState or diagnostic_msgs/msg/DiagnosticArray.
+        #[arg(long = "type")]
+        msg_type: String,
+        /// Messages to print (1..=1000000).
+        #[arg(allow_hyphen_values = true, long, default_value_t = 10)]
+        count: u64,
+        /// Give up after this long, s (0.1..=86400).
+        #[arg(allow_hyphen_values = true, long, default_value_t = 10.0)]
+        timeout_s: f64,
+        /// DDS domain (ROS_DOMAIN_ID), 0..=232.
+        #[arg(allow_hyphen_values = true, long, default_value_t = 0)]
+        domain_id: u16,
+        /// The one interface DDS uses, by address (default loopback: nothing leaves the
+        /// machine).
+        #[arg(long, default_value = "127.0.0.1")]
+        interface: std::net::IpAddr,
+    },
     /// Plots a log.csv written by `run`.
     Plot {
         /// The log.
@@ -272,6 +298,62 @@ enum Command {
         #[arg(long)]
         radial: bool,
     },
+}
+
+#[cfg(feature = "ros2")]
+fn ros2_echo(
+    topic: &str,
+    msg_type: &str,
+    count: u64,
+    timeout_s: f64,
+    domain_id: u16,
+    interface: std::net::IpAddr,
+) -> Result<()> {
+    use outerloop_ros2::msg::MsgType;
+    let t = MsgType::parse(msg_type).ok_or_else(|| {
+        let known: Vec<String> = MsgType::ALL.iter().map(|t| t.name()).collect();
+        anyhow::anyhow!("--type {msg_type}: must be one of {}", known.join(", "))
+    })?;
+    if !(1..=1_000_000).contains(&count) {
+        bail!("--count {count}: must be in 1..=1000000");
+    }
+    if !(timeout_s.is_finite() && (0.1..=86_400.0).contains(&timeout_s)) {
+        bail!("--timeout-s {timeout_s}: must be in 0.1..=86400 s");
+    }
+    if domain_id > 232 {
+        bail!("--domain-id {domain_id}: must be in 0..=232");
+    }
+    if !topic.starts_with('/') {
+        bail!("--topic {topic}: must be an absolute topic name (starting with /)");
+    }
+    let mut bridge = outerloop_ros2::Bridge::new(domain_id, interface, "echo")
+        .with_context(|| format!("DDS on {interface}"))?;
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    let n = outerloop_ros2::echo(
+        &mut bridge,
+        topic,
+        t,
+        count as usize,
+        std::time::Duration::from_secs_f64(timeout_s),
+        &mut |line| {
+            let _ = writeln!(stdout, "{line}");
+            let _ = stdout.flush();
+        },
+    )
+    .with_context(|| format!("--topic {topic}"))?;
+    if (n as u64) < count {
+        bail!(
+            "--topic {topic}: {n} of {count} messages of {} within {timeout_s} s (is the publisher on domain {domain_id} and interface {interface}?)",
+            t.name()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "ros2"))]
+fn ros2_echo(_: &str, _: &str, _: u64, _: f64, _: u16, _: std::net::IpAddr) -> Result<()> {
+    bail!("this outerloop was built without the ros2 feature")
 }
 
 fn main() -> ExitCode {
@@ -400,6 +482,14 @@ fn run(cli: Cli) -> Result<()> {
             allow_uncertified,
         } => drive::drive(&config, allow_uncertified),
         Command::Certify { file, json } => sim::certify(&file, json),
+        Command::Ros2Echo {
+            topic,
+            msg_type,
+            count,
+            timeout_s,
+            domain_id,
+            interface,
+        } => ros2_echo(&topic, &msg_type, count, timeout_s, domain_id, interface),
         Command::NetftBridge {
             netft,
             driver,

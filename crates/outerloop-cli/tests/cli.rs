@@ -1,22 +1,11 @@
 //! The `outerloop` command end to end: the default run writes its outputs and reproduces the
 //! ordering of the paper's Fig. 5; bad input gets errors that name the problem.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 mod common;
-use common::{LIMITS, fig5_head};
+use common::{LIMITS, bin, fig5_head, temp};
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_outerloop"))
-}
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("outerloop-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 #[test]
 fn default_run_writes_log_summary_and_plots() {
@@ -314,6 +303,7 @@ fn drive_against_the_peer(protocol: &str) {
             .unwrap()
     };
     let (robot, sensor) = (free(), free());
+    let limits = common::WIDE_LIMITS;
     std::fs::write(
         out.join("drive.toml"),
         format!(
@@ -327,14 +317,7 @@ sensor_listen = "{sensor}"
 sen_type = "ImFree"
 silence_ms = 1000
 connect_timeout_ms = 30000
-[limits]
-max_step_deg = [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
-max_total_deg = [90.0, 90.0, 90.0, 90.0, 90.0, 90.0]
-speed_fraction = 1.0
-accel_time_s = 0.0001
-workspace_min_mm = [-3000.0, -3000.0, -3000.0]
-workspace_max_mm = [3000.0, 3000.0, 3000.0]
-[watchdog]
+{limits}[watchdog]
 expected_ms = 40.0
 predict_ms = 500.0
 [log]

@@ -811,6 +811,12 @@ impl Stepper<'_> {
         self.plant.rest_at(q);
     }
 
+    /// The samples captured but not yet arrived (each sensor's in arrival order): what a
+    /// peer publishes at their arrival instants.
+    pub fn in_flight(&self) -> impl Iterator<Item = &SensorSample> {
+        self.sensors.iter().flat_map(|s| s.in_flight())
+    }
+
     /// The controller's input at the current cycle (samples in arrival order).
     pub fn input(&mut self) -> CycleInput<'_> {
         let t_k = self.cycle.at(self.k);

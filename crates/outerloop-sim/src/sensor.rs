@@ -270,6 +270,11 @@ impl SensorSim {
         }
     }
 
+    /// The samples captured but not yet arrived, in arrival order.
+    pub fn in_flight(&self) -> &[SensorSample] {
+        &self.pending
+    }
+
     /// Moves every pending sample that has arrived by `t_ns` to `out`, in arrival order.
     pub fn deliver(&mut self, t_ns: i64, out: &mut Vec<SensorSample>) {
         let n = self.pending.partition_point(|s| s.arrival_ns <= t_ns);

@@ -98,6 +98,87 @@ struct Args {
     /// applied).
     #[arg(long, default_value = "rsi")]
     protocol: String,
+    /// Also publish every sensor sample on this ROS 2 topic (DDS on loopback, domain 0) at
+    /// its arrival instant, as a detector or F/T node would: `geometry_msgs/msg/PointStamped`
+    /// with the object in the sensor frame (the negative of the reading) for a camera,
+    /// `WrenchStamped` for a force sensor, stamped with the capture instant on the sensor
+    /// clock below. Lost detections are not published. Not with `--restart-at`/`--stall-at`.
+    #[arg(long)]
+    ros2_topic: Option<String>,
+    /// The sensor clock's offset from this PC's real-time clock, ms.
+    #[arg(allow_hyphen_values = true, long, default_value_t = 0.0)]
+    ros2_clock_offset_ms: f64,
+    /// The sensor clock's drift against this PC's, ppm (positive: it runs fast).
+    #[arg(allow_hyphen_values = true, long, default_value_t = 0.0)]
+    ros2_clock_drift_ppm: f64,
+    /// The messages' `header.frame_id`.
+    #[arg(long, default_value = "sensor")]
+    ros2_frame: String,
+    /// Stop publishing from this cycle on (the topic falls silent; the robot runs on).
+    #[arg(allow_hyphen_values = true, long)]
+    ros2_silent_at: Option<u64>,
+}
+
+/// The peer's sensor node: publishes samples at their arrival instants from its own thread.
+#[cfg(feature = "ros2")]
+mod ros2_node {
+    use std::sync::mpsc::{Sender, channel};
+    use std::time::Instant;
+
+    use anyhow::Result;
+    use outerloop::control::Reading;
+    use outerloop_ros2::Bridge;
+    use outerloop_ros2::msg::{self, MsgType};
+
+    /// Sends `(due, stamp_ns, reading)` to the publishing thread.
+    pub fn start(topic: &str, frame: &str, force: bool) -> Result<Sender<(Instant, i64, Reading)>> {
+        let mut b = Bridge::new(0, std::net::IpAddr::from([127, 0, 0, 1]), "peer_sensor")
+            .map_err(|e| anyhow::anyhow!("--ros2-topic {topic}: {e}"))?;
+        let (tx, rx) = channel::<(Instant, i64, Reading)>();
+        let frame = frame.to_owned();
+        let header = move |ns: i64| msg::Header {
+            stamp: msg::Time::from_ns(ns),
+            frame_id: frame.clone(),
+        };
+        let v = |x: f64, y: f64, z: f64| msg::Vector3 { x, y, z };
+        if force {
+            let p = b
+                .advertise::<msg::WrenchStamped>(topic, MsgType::WrenchStamped)
+                .map_err(|e| anyhow::anyhow!("--ros2-topic {topic}: {e}"))?;
+            std::thread::spawn(move || {
+                let _keep = b;
+                for (due, stamp, r) in rx {
+                    outerloop_rsi::udp::wait_until(due);
+                    if let Reading::Wrench(w) = r {
+                        let _ = p.publish(msg::WrenchStamped {
+                            header: header(stamp),
+                            wrench: msg::Wrench {
+                                force: v(w[0], w[1], w[2]),
+                                torque: v(w[3], w[4], w[5]),
+                            },
+                        });
+                    }
+                }
+            });
+        } else {
+            let p = b
+                .advertise::<msg::PointStamped>(topic, MsgType::PointStamped)
+                .map_err(|e| anyhow::anyhow!("--ros2-topic {topic}: {e}"))?;
+            std::thread::spawn(move || {
+                let _keep = b;
+                for (due, stamp, r) in rx {
+                    outerloop_rsi::udp::wait_until(due);
+                    if let Reading::Position { s, .. } = r {
+                        let _ = p.publish(msg::PointStamped {
+                            header: header(stamp),
+                            point: v(-s.x, -s.y, -s.z),
+                        });
+                    }
+                }
+            });
+        }
+        Ok(tx)
+    }
 }
 
 /// Encodes `f` as the protocol's robot message.
@@ -197,6 +278,26 @@ fn run(a: Args) -> Result<()> {
         w.write_record(&h)?;
     }
     let mut stepper = sim.stepper();
+    #[cfg(feature = "ros2")]
+    let ros2 = match &a.ros2_topic {
+        Some(t) => {
+            if a.restart_at.is_some() || a.stall_at.is_some() {
+                anyhow::bail!("--ros2-topic: not with --restart-at or --stall-at");
+            }
+            let force = matches!(
+                sim.sensors.get(sim.task.sensor),
+                Some(outerloop_sim::sensor::SensorConfig::Force(_))
+            );
+            Some(ros2_node::start(t, &a.ros2_frame, force)?)
+        }
+        None => None,
+    };
+    #[cfg(not(feature = "ros2"))]
+    if a.ros2_topic.is_some() {
+        anyhow::bail!("--ros2-topic: this peer was built without the ros2 feature");
+    }
+    #[cfg(feature = "ros2")]
+    let mut published: std::collections::HashSet<(usize, i64)> = Default::default();
     let (mut rob, mut sen, mut msg) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM], [0u8; 256]);
     let first_start: Joints = stepper.actual();
     let mut start = first_start;
@@ -207,6 +308,11 @@ fn run(a: Args) -> Result<()> {
     let mut session_first = true;
     let period = Duration::from_millis(cycle_ms);
     let t0 = Instant::now();
+    // The real-time clock at t0 (the sensor clock's reference).
+    #[cfg(feature = "ros2")]
+    let wall0 = std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64);
     let mut samples: Vec<SensorSample> = Vec::with_capacity(64);
     // Time shift of the wall clock after silent spells, cycles.
     let mut silent_cycles = 0u64;
@@ -253,6 +359,31 @@ fn run(a: Args) -> Result<()> {
         samples.extend_from_slice(input.samples);
         let q = measured.unwrap_or_else(|| stepper.actual());
         let ipoc = IPOC0 + (k + silent_cycles) * ticks;
+        #[cfg(feature = "ros2")]
+        if let Some(tx) = &ros2
+            && a.ros2_silent_at.is_none_or(|s| k < s)
+        {
+            // Each sample once, at its arrival instant (the ones arriving before the next cycle
+            // are known now), stamped on the sensor clock.
+            let next = t_k + sim.plant.cycle_ns;
+            let due: Vec<SensorSample> = samples
+                .iter()
+                .chain(stepper.in_flight().filter(|s| s.arrival_ns <= next))
+                .copied()
+                .collect();
+            for s in due {
+                if matches!(s.reading, outerloop::control::Reading::Lost)
+                    || !published.insert((s.sensor, s.capture_ns))
+                {
+                    continue;
+                }
+                let stamp = wall0
+                    + (a.ros2_clock_offset_ms * 1e6) as i64
+                    + (s.capture_ns as f64 * (1.0 + a.ros2_clock_drift_ppm * 1e-6)) as i64;
+                let at = t0 + Duration::from_nanos(s.arrival_ns.max(0) as u64);
+                let _ = tx.send((at, stamp, s.reading));
+            }
+        }
         if let Some(addr) = sensor {
             for s in &samples {
                 // Stamped on the robot's clock, as a camera triggered by the controller would be.

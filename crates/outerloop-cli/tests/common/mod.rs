@@ -33,3 +33,27 @@ accel_time_s = 0.2
 workspace_min_mm = [-1500.0, -1500.0, 200.0]
 workspace_max_mm = [1500.0, 1500.0, 1500.0]
 "#;
+
+/// `[limits]` wide enough that only the robot's speed shapes an eq. 6 run of the Fig. 5 cell
+/// (as in the in-process comparisons).
+pub const WIDE_LIMITS: &str = r#"[limits]
+max_step_deg = [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
+max_total_deg = [90.0, 90.0, 90.0, 90.0, 90.0, 90.0]
+speed_fraction = 1.0
+accel_time_s = 0.0001
+workspace_min_mm = [-3000.0, -3000.0, -3000.0]
+workspace_max_mm = [3000.0, 3000.0, 3000.0]
+"#;
+
+/// The `outerloop` binary.
+pub fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_outerloop"))
+}
+
+/// A fresh scratch folder for test `name`.
+pub fn temp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("outerloop-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
