@@ -345,8 +345,13 @@ impl DriveSetup {
     /// Reads `config`, checks that its law may drive a robot and prepares it.
     pub fn load(config: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(config).with_context(|| config.display().to_string())?;
-        let cfg: DriveConfig = toml::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {}", config.display(), e.message()))?;
+        let cfg: DriveConfig = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(outerloop_sim::scenario::toml_error(
+                &text,
+                &config.display().to_string(),
+                &e
+            ))
+        })?;
         let base = config.parent().unwrap_or(Path::new(".")).to_path_buf();
         let loaded = load(Some(&base.join(&cfg.scenario)))?;
         let built = loaded.scenario.build(&loaded.file)?;

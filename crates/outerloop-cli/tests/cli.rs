@@ -6,7 +6,6 @@ use std::process::Command;
 mod common;
 use common::{LIMITS, bin, fig5_head, temp};
 
-
 #[test]
 fn default_run_writes_log_summary_and_plots() {
     let out = temp("run");
@@ -538,6 +537,20 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
     // An unknown protocol, and RSI's stop element or frame-counting clock with EGM, are
     // refused naming the field.
     let drive = std::fs::read_to_string(out.join("drive.toml")).unwrap();
+    // Drives `text` as bad.toml: exit 2 with one error line, which is returned.
+    let refused = |text: &str| {
+        std::fs::write(out.join("bad.toml"), text).unwrap();
+        let o = bin()
+            .current_dir(&out)
+            .args(["drive", "bad.toml"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(2), "{text}: {err}");
+        let errors: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(errors.len(), 1, "{err}");
+        errors[0].to_owned()
+    };
     for (edit, field) in [
         ("protocol = \"profinet\"\n", "protocol"),
         ("protocol = \"egm\"\n", "rsi.stop_element"),
@@ -546,15 +559,55 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
             "sen_type = \"ImFree\"",
             "sen_type = \"ImFree\"\nstop_element = \"Stop\"",
         );
-        std::fs::write(out.join("bad.toml"), text).unwrap();
-        let o = bin()
-            .current_dir(&out)
-            .args(["drive", "bad.toml"])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{err}");
+        let err = refused(&text);
         assert!(err.contains(field), "{field}: {err}");
+    }
+    // A bad [ros2] section is refused naming the field and value before any DDS traffic.
+    #[cfg(feature = "ros2")]
+    {
+        let cam = "[[ros2.sensor]]\ntopic = \"/cam\"\ntype = \"geometry_msgs/msg/PointStamped\"\n";
+        for (section, want) in [
+            (
+                "[ros2]\ndomain_id = 400\n".to_owned(),
+                "ros2.domain_id = 400",
+            ),
+            ("[ros2]\nflavour = 1\n".to_owned(), "flavour"),
+            ("[ros2]\ninterface = \"lo\"\n".to_owned(), "interface"),
+            (cam.replace("/cam", "cam"), "ros2.sensor.0.topic = \"cam\""),
+            (
+                cam.replace("PointStamped", "WrenchStamped"),
+                "ros2.sensor.0.type = \"geometry_msgs/msg/WrenchStamped\": the scenario's sensor 0 is a camera",
+            ),
+            (cam.replace("Point", "Twist"), "ros2.sensor.0.type"),
+            (
+                format!("{cam}sensor = 3\n"),
+                "ros2.sensor.0.sensor = 3: the scenario has 1 sensor(s)",
+            ),
+            (format!("{cam}clock = \"gps\"\n"), "clock"),
+            (
+                format!("{cam}max_age_ms = -1.0\n"),
+                "ros2.sensor.0.max_age_ms = -1",
+            ),
+            (
+                format!("{cam}min_latency_ms = 5.0\n"),
+                "ros2.sensor.0.min_latency_ms = 5: only with clock",
+            ),
+            (
+                format!("{cam}clock = \"estimate\"\nmin_latency_ms = nan\n"),
+                "ros2.sensor.0.min_latency_ms = NaN",
+            ),
+            (
+                "[ros2]\n[ros2.publish]\nrate_hz = 1000.0\n".to_owned(),
+                "ros2.publish.rate_hz = 1000",
+            ),
+            (
+                "[ros2]\n[ros2.publish]\nnamespace = \"robot\"\n".to_owned(),
+                "ros2.publish.namespace",
+            ),
+        ] {
+            let err = refused(&format!("{drive}{section}"));
+            assert!(err.contains(want), "{section}: wanted {want}: {err}");
+        }
     }
     std::fs::remove_dir_all(&out).unwrap();
 }

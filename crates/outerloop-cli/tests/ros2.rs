@@ -14,7 +14,6 @@ use std::time::Duration;
 use common::{bin, fig5_head, free, temp};
 use outerloop_ros2::netns::isolated;
 
-
 /// The Fig. 5 cell (eq. 6 + hold), `duration_s` long, and a drive config whose camera is the
 /// ROS 2 topic `/camera/cable` with the `[ros2.sensor]` lines `clock`.
 fn cell(out: &Path, duration_s: f64, clock: &str) -> std::net::SocketAddr {
@@ -95,6 +94,14 @@ fn peer(out: &Path, robot: std::net::SocketAddr, extra: &[&str]) -> Output {
     p
 }
 
+/// `ros2-echo`'s output, one JSON value per line.
+fn json_lines(stdout: &[u8]) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 /// RMS of the peer's ground-truth error after the scenario's 2 s start-up, m.
 fn peer_rms(out: &Path) -> f64 {
     let mut r = csv::Reader::from_path(out.join("peer.csv")).unwrap();
@@ -150,10 +157,7 @@ fn drive_steers_from_a_ros2_topic_on_a_clock_37_ms_off_drifting_50_ppm() {
         "ros2-echo: {}",
         String::from_utf8_lossy(&e.stderr)
     );
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&e.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = json_lines(&e.stdout);
     assert_eq!(lines.len(), 5);
     for l in &lines {
         assert_eq!(l["message"]["name"].as_array().unwrap().len(), 6, "{l}");
@@ -255,4 +259,40 @@ fn a_silent_topic_stops_the_robot_by_the_watchdog() {
     eprintln!("watchdog stop at t = {t_stop:.3} s: {stop}");
     assert!((2.7..3.0).contains(&t_stop), "{t_stop}");
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// A ROS 2 node that is not ours — CycloneDDS's Python binding publishing WrenchStamped under
+/// ROS 2's wire names — reaches `ros2-echo`. Needs `pip install cyclonedds`.
+#[test]
+#[ignore = "needs the cyclonedds Python package (pip install cyclonedds)"]
+fn a_cyclonedds_node_reaches_ros2_echo() {
+    if !isolated("a_cyclonedds_node_reaches_ros2_echo") {
+        return;
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/cyclone_wrench.py");
+    let mut py = Command::new("python3")
+        .args([script, "/ft/wrench", "1000"])
+        .spawn()
+        .unwrap();
+    let e = bin()
+        .args(["ros2-echo", "--topic", "/ft/wrench"])
+        .args(["--type", "geometry_msgs/msg/WrenchStamped", "--count", "5"])
+        .args(["--timeout-s", "20"])
+        .output()
+        .unwrap();
+    let _ = py.kill();
+    let _ = py.wait();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let lines = json_lines(&e.stdout);
+    assert_eq!(lines.len(), 5);
+    for l in &lines {
+        assert_eq!(l["frame_id"], "ft", "{l}");
+        assert_eq!(l["message"]["wrench"]["force"]["z"], -20.0, "{l}");
+        let (stamp, received) = (
+            l["stamp_ns"].as_i64().unwrap(),
+            l["received_ns"].as_i64().unwrap(),
+        );
+        assert!((0..1_000_000_000).contains(&(received - stamp)), "{l}");
+    }
+    eprintln!("{}", String::from_utf8_lossy(&e.stdout));
 }

@@ -29,7 +29,13 @@ pub fn isolated(test: &str) -> bool {
             "ip link set lo up && ip link set lo multicast on && exec \"$0\" \"$@\"",
         ])
         .arg(&exe)
-        .args([test, "--exact", "--nocapture", "--test-threads=1"])
+        .args([
+            test,
+            "--exact",
+            "--nocapture",
+            "--test-threads=1",
+            "--include-ignored",
+        ])
         .env(INSIDE, "1")
         .output();
     let out = match out {

@@ -26,6 +26,7 @@ use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use outerloop::clock::{Alignment, ClockAligner};
 use outerloop::control::SensorSample;
 use outerloop::safety::Cause;
 
@@ -217,6 +218,10 @@ pub struct FeedSample {
     pub reading: outerloop::control::Reading,
 }
 
+/// A robot frame received this much later than the robot clock's envelope does not enter it
+/// (a stall), ns.
+const ROBOT_FRAME_MAX_AGE_NS: i64 = 50_000_000;
+
 /// Signed nanoseconds from `from` to `to`.
 fn signed_ns(from: Instant, to: Instant) -> i64 {
     match to.checked_duration_since(from) {
@@ -270,6 +275,12 @@ pub fn run_with_feed(
     };
     // Driver time of the last robot frame and when it arrived, to stamp sensor arrivals.
     let mut clock: Option<(i64, Instant)> = None;
+    // The robot's clock against this PC's monotonic one, for the in-process feed: the lower
+    // envelope of the frames' (driver time, reception) (outerloop::clock), refitted per frame.
+    let epoch = Instant::now();
+    let mut robot_clock = ClockAligner::new(0, ROBOT_FRAME_MAX_AGE_NS, 1)
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+    let mut robot_clock_ok = false;
     let connect_deadline = cfg.connect_timeout.map(|t| Instant::now() + t);
     let mut last_accepted = Instant::now();
     // Frames answered with the stop element so far.
@@ -351,11 +362,20 @@ pub fn run_with_feed(
         if let Some(feed) = feed {
             while let Ok(f) = feed.try_recv() {
                 let Some((t, at)) = clock else { continue };
-                let capture_ns = t + signed_ns(at, f.captured);
+                // On the robot's clock by the envelope of the frames' receptions (a frame
+                // received late does not shift it), else by the last frame.
+                let robot_time = |i: Instant| {
+                    let local = signed_ns(epoch, i);
+                    robot_clock
+                        .to_sensor(local)
+                        .filter(|_| robot_clock_ok)
+                        .unwrap_or(t + signed_ns(at, i))
+                };
+                let capture_ns = robot_time(f.captured);
                 let sample = SensorSample {
                     sensor: f.sensor,
                     capture_ns,
-                    arrival_ns: (t + signed_ns(at, f.received)).max(capture_ns),
+                    arrival_ns: robot_time(f.received).max(capture_ns),
                     reading: f.reading,
                 };
                 core.on_sensor(sample);
@@ -375,6 +395,15 @@ pub fn run_with_feed(
                 retry(|| robot.send_to(&tx[..len], from))?;
                 let took = received.elapsed().as_nanos() as u64;
                 clock = Some((record.t_ns, received));
+                // After the answer went out: refit the robot clock's envelope (a late frame
+                // stays out of it; a clock that jumped falls back to the last frame until the
+                // envelope has started over).
+                if feed.is_some() {
+                    robot_clock_ok = !matches!(
+                        robot_clock.observe(record.t_ns, signed_ns(epoch, received)),
+                        Alignment::Future
+                    );
+                }
                 if let Some(s) = session {
                     log(Event::Session(s));
                 }

@@ -513,28 +513,31 @@ fn mount(s: &SensorSpec) -> Pose {
     )
 }
 
+/// A TOML parse error of `text` (from `file`) as an error naming the line, the key and its value.
+pub fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ScenarioError {
+    let line = e
+        .span()
+        .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+    let (field, value) = line
+        .and_then(|l| key_at_line(text, l).map(|(k, v)| (format!("line {l}: {k}"), v)))
+        .unwrap_or_else(|| {
+            (
+                line.map_or_else(|| "scenario".to_owned(), |l| format!("line {l}")),
+                String::new(),
+            )
+        });
+    ScenarioError {
+        file: file.to_owned(),
+        field,
+        value,
+        reason: e.message().replace('\n', " "),
+    }
+}
+
 impl Scenario {
     /// Parses scenario text; `file` names the source in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ScenarioError> {
-        toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            let (field, value) = line
-                .and_then(|l| key_at_line(text, l).map(|(k, v)| (format!("line {l}: {k}"), v)))
-                .unwrap_or_else(|| {
-                    (
-                        line.map_or_else(|| "scenario".to_owned(), |l| format!("line {l}")),
-                        String::new(),
-                    )
-                });
-            ScenarioError {
-                file: file.to_owned(),
-                field,
-                value,
-                reason: e.message().replace('\n', " "),
-            }
-        })
+        toml::from_str(text).map_err(|e| toml_error(text, file, &e))
     }
 
     /// Reads and parses a scenario file.

@@ -271,6 +271,18 @@ impl ClockAligner {
         Some(stamp_ns + (e * 1e9).round() as i64 - self.min_latency_ns)
     }
 
+    /// The inverse of [`ClockAligner::to_local`] without the least latency: the stamp on the
+    /// sensor's clock of an event the local clock saw at `local_ns` with the envelope's latency
+    /// (for a clock whose messages are sent at their stamps, such as a robot's frames).
+    pub fn to_sensor(&self, local_ns: i64) -> Option<i64> {
+        let origin = self.origin?;
+        let (h, b, at) = self.line?;
+        // local = s + h + b·(x − at) with x = (s − origin) in s: solve for x.
+        let l = (local_ns - origin) as f64 * 1e-9;
+        let x = (l - h + b * at) / (1.0 + b);
+        Some(origin + (x * 1e9).round() as i64)
+    }
+
     /// Refits the envelope: the lower hull of the window, and its edge over the mean stamp
     /// (flat at the lowest point while the span is short).
     fn fit(&mut self) {
@@ -370,6 +382,19 @@ mod tests {
         // 2 ms declared too little: every capture 2 ms late, nothing else.
         let (_, worst) = run(-5e6, -80e-6, 5_000_000, 3_000_000, 2000);
         assert!((worst - 2e6).abs() < 150_000.0, "{worst}");
+    }
+
+    #[test]
+    fn to_sensor_inverts_the_envelope() {
+        let mut a = ClockAligner::new(0, 500_000_000, 1).unwrap();
+        for i in 0..300i64 {
+            let s = i * 10_000_000;
+            a.observe(s, s + 3_000_000 + s / 20_000 + (i % 3) * 100_000);
+        }
+        for s in [0i64, 1_234_567_890, 2_990_000_000] {
+            let local = a.to_local(s).unwrap();
+            assert!((a.to_sensor(local).unwrap() - s).abs() <= 1, "{s}");
+        }
     }
 
     #[test]
