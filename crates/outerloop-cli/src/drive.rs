@@ -19,6 +19,7 @@ use outerloop_rsi::driver::{
     Protocol, Rsi,
 };
 use outerloop_rsi::udp::{Event, RunEnd, UdpConfig, run_with_feed};
+use outerloop_rsi::ur::Ur;
 use serde::Deserialize;
 
 use crate::sim::load;
@@ -256,6 +257,20 @@ pub struct RsiSection {
     /// Late frames in a row (driver stalled) before it brakes.
     #[serde(default = "default_max_late")]
     pub max_late_cycles: u64,
+    /// With `protocol = "ur"`: the controller's RTDE port (`listen` is then the reverse port
+    /// the URScript program connects to).
+    #[serde(default = "default_rtde_port")]
+    pub rtde_port: u16,
+}
+
+fn default_rtde_port() -> u16 {
+    30004
+}
+
+/// The read timeout the UR script uses between set-points: five cycles, at least 20 ms (it
+/// stops the arm when no set-point came within it).
+fn ur_read_timeout_ms(cycle_ns: i64) -> i32 {
+    ((5 * cycle_ns / 1_000_000) as i32).max(20)
 }
 
 fn default_protocol() -> String {
@@ -653,6 +668,7 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             ),
         ));
     }
+    let mut ur_rtde: Option<std::net::TcpStream> = None;
     let protocol: Box<dyn Protocol> = match cfg.protocol.as_str() {
         "rsi" => Box::new(Rsi {
             sen_type: settings.sen_type.clone(),
@@ -669,12 +685,39 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
             }
             Box::new(Egm::new((cycle_ns / 1_000_000) as u64))
         }
+        "ur" => {
+            if cfg.rsi.stop_element.is_some() {
+                return Err(field_err(
+                    config,
+                    "rsi.stop_element",
+                    "…",
+                    "UR's script ends on the reverse interface's IDLE mode, sent once a stop has braked to rest: remove it",
+                ));
+            }
+            let rtde = SocketAddr::new(cfg.rsi.robot_ip, cfg.rsi.rtde_port);
+            let timeout =
+                Duration::from_millis(cfg.rsi.connect_timeout_ms.unwrap_or(60_000).max(1));
+            eprintln!("outerloop drive: connecting to RTDE at {rtde}");
+            let (stream, recipe) =
+                outerloop_rsi::ur::connect_rtde(rtde, 1e9 / cycle_ns as f64, timeout)
+                    .with_context(|| {
+                        format!(
+                            "{}: RTDE at {rtde} (rsi.robot_ip, rsi.rtde_port)",
+                            config.display()
+                        )
+                    })?;
+            ur_rtde = Some(stream);
+            Box::new(Ur {
+                recipe,
+                read_timeout_ms: ur_read_timeout_ms(cycle_ns),
+            })
+        }
         other => {
             return Err(field_err(
                 config,
                 "protocol",
                 format!("\"{other}\""),
-                "must be \"rsi\" (KUKA) or \"egm\" (ABB EGM joint mode)",
+                "must be \"rsi\" (KUKA), \"egm\" (ABB EGM joint mode) or \"ur\" (Universal Robots: RTDE + reverse interface)",
             ));
         }
     };
@@ -816,6 +859,8 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
     let mut overflow = 0u64;
     let conventions = if cfg.protocol == "egm" {
         "ABB EGM, joint mode, absolute set-points".to_owned()
+    } else if cfg.protocol == "ur" {
+        "Universal Robots, RTDE state, reverse-interface servoj set-points".to_owned()
     } else {
         format!(
             "KUKA RSI, IPOC unit {}, AK reference {}",
@@ -833,13 +878,32 @@ fn run_law(r: RunSpec<'_>) -> Result<()> {
     let feed = ros2.feed.take();
     #[cfg(not(feature = "ros2"))]
     let feed = None;
-    let end = run_with_feed(&udp, &mut core, &stop, feed.as_ref(), &mut |e| {
+    let mut on_event = |e: Event| {
         #[cfg(feature = "ros2")]
         ros2.offer(&e);
         if let Err(TrySendError::Full(_)) = tx.try_send(e) {
             overflow += 1;
         }
-    });
+    };
+    let end = match ur_rtde {
+        Some(rtde) => outerloop_rsi::ur::run(
+            &outerloop_rsi::ur::UrConfig {
+                rtde: SocketAddr::new(cfg.rsi.robot_ip, cfg.rsi.rtde_port),
+                reverse_listen: cfg.rsi.listen,
+                sensor_listen: cfg.rsi.sensor_listen,
+                frequency_hz: 1e9 / cycle_ns as f64,
+                silence: udp.silence,
+                connect_timeout: udp.connect_timeout.unwrap_or(Duration::from_secs(3600)),
+                stop_frames: cfg.rsi.stop_frames,
+            },
+            rtde,
+            &mut core,
+            &stop,
+            feed.as_ref(),
+            &mut on_event,
+        ),
+        None => run_with_feed(&udp, &mut core, &stop, feed.as_ref(), &mut on_event),
+    };
     drop(tx);
     #[cfg(feature = "ros2")]
     let ros2_lines = ros2.finish();
@@ -971,14 +1035,14 @@ fn driver_settings(
             ));
         }
     };
-    if cfg.protocol == "egm" {
-        // EGM's clock is the header's `tm`, in milliseconds.
+    if cfg.protocol == "egm" || cfg.protocol == "ur" {
+        // EGM's clock is the header's `tm`, UR's the RTDE timestamp: milliseconds.
         if s.ipoc == IpocSetting::Fixed(IpocUnit::Cycle) {
             return Err(field_err(
                 file,
                 "rsi.ipoc_unit",
                 "\"cycle\"",
-                "EGM's clock (the header's tm) counts milliseconds: use \"auto\" or \"ms\"",
+                "EGM's and UR's clocks (EGM's tm, RTDE's timestamp) count milliseconds: use \"auto\" or \"ms\"",
             ));
         }
         s.ipoc = IpocSetting::Fixed(IpocUnit::Ms);

@@ -287,6 +287,11 @@ fn drive_over_egm_reproduces_the_in_process_run() {
     drive_against_the_peer("egm");
 }
 
+#[test]
+fn drive_over_ur_rtde_and_the_reverse_interface_reproduces_the_in_process_run() {
+    drive_against_the_peer("ur");
+}
+
 fn drive_against_the_peer(protocol: &str) {
     let out = temp(&format!("drive-{protocol}"));
     let head = fig5_head(5.0);
@@ -303,6 +308,16 @@ fn drive_against_the_peer(protocol: &str) {
     };
     let (robot, sensor) = (free(), free());
     let limits = common::WIDE_LIMITS;
+    // UR: the peer's RTDE server; `listen` is the driver's reverse port (TCP).
+    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let rtde_port = if protocol == "ur" {
+        format!("rtde_port = {}\n", rtde.port())
+    } else {
+        String::new()
+    };
     std::fs::write(
         out.join("drive.toml"),
         format!(
@@ -316,7 +331,7 @@ sensor_listen = "{sensor}"
 sen_type = "ImFree"
 silence_ms = 1000
 connect_timeout_ms = 30000
-{limits}[watchdog]
+{rtde_port}{limits}[watchdog]
 expected_ms = 40.0
 predict_ms = 500.0
 [log]
@@ -344,6 +359,8 @@ capacity = 100000
             "peer.csv",
             "--protocol",
             protocol,
+            "--rtde-listen",
+            &rtde.to_string(),
         ])
         .output()
         .unwrap();

@@ -52,6 +52,9 @@ pub enum WireError {
     /// An ABB EGM message.
     #[error("{0}")]
     Egm(#[from] EgmError),
+    /// A Universal Robots RTDE package or reverse-interface message.
+    #[error("{0}")]
+    Ur(#[from] crate::ur::UrError),
 }
 
 /// The protocol a robot speaks: how its datagrams decode into the frame the core works on

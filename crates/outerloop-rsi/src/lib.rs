@@ -23,6 +23,7 @@ pub mod egm;
 pub mod netft;
 pub mod sensor_msg;
 pub mod udp;
+pub mod ur;
 
 use std::fmt::Write as _;
 

@@ -230,6 +230,150 @@ fn signed_ns(from: Instant, to: Instant) -> i64 {
     }
 }
 
+/// The sensor inputs of a robot loop: the OLS1 socket and the in-process feed, stamped onto
+/// the robot's time base (shared by the UDP and the UR loops).
+pub(crate) struct Sensors<'f> {
+    socket: Option<UdpSocket>,
+    buf: [u8; 512],
+    feed: Option<&'f std::sync::mpsc::Receiver<FeedSample>>,
+    /// Driver time of the last robot frame and when it arrived, to stamp sensor arrivals.
+    clock: Option<(i64, Instant)>,
+    /// The robot's clock against this PC's monotonic one, for the in-process feed: the lower
+    /// envelope of the frames' (driver time, reception) (outerloop::clock), refitted per frame.
+    epoch: Instant,
+    robot_clock: ClockAligner,
+    robot_clock_ok: bool,
+}
+
+impl<'f> Sensors<'f> {
+    /// Binds the OLS1 socket (if any).
+    pub(crate) fn new(
+        listen: Option<SocketAddr>,
+        feed: Option<&'f std::sync::mpsc::Receiver<FeedSample>>,
+    ) -> std::io::Result<Self> {
+        let socket = match listen {
+            Some(a) => {
+                let s = UdpSocket::bind(a)?;
+                s.set_nonblocking(true)?;
+                Some(s)
+            }
+            None => None,
+        };
+        Ok(Sensors {
+            socket,
+            buf: [0; 512],
+            feed,
+            clock: None,
+            epoch: Instant::now(),
+            robot_clock: ClockAligner::new(0, ROBOT_FRAME_MAX_AGE_NS, 1)
+                .map_err(|e| std::io::Error::other(e.to_string()))?,
+            robot_clock_ok: false,
+        })
+    }
+
+    /// Hands every sample that has come since the last cycle to `core` (the robot frame of
+    /// this cycle arrived at `received`).
+    pub(crate) fn drain(
+        &mut self,
+        received: Instant,
+        core: &mut DriverCore,
+        log: &mut dyn FnMut(Event),
+    ) {
+        if let Some(s) = &self.socket {
+            while let Ok((m, _)) = retry(|| s.recv_from(&mut self.buf)) {
+                match SensorMessage::decode(&self.buf[..m]) {
+                    Ok(msg) => {
+                        let arrival = self.clock.map_or(0, |(t, at)| {
+                            t + received.duration_since(at).as_nanos() as i64
+                        });
+                        let capture = match msg.stamp {
+                            Stamp::Age(a) => Some(arrival - a),
+                            Stamp::Ipoc(i) => core.time_of_ipoc(i),
+                        };
+                        if let Some(capture_ns) = capture {
+                            let sample = SensorSample {
+                                sensor: msg.sensor,
+                                capture_ns,
+                                arrival_ns: arrival.max(capture_ns),
+                                reading: msg.reading,
+                            };
+                            core.on_sensor(sample);
+                            log(Event::Sample(sample));
+                        }
+                    }
+                    Err(e) => log(Event::BadSensorMessage(e)),
+                }
+            }
+        }
+        if let Some(feed) = self.feed {
+            while let Ok(f) = feed.try_recv() {
+                let Some((t, at)) = self.clock else { continue };
+                // On the robot's clock by the envelope of the frames' receptions (a frame
+                // received late does not shift it), else by the last frame.
+                let robot_time = |i: Instant| {
+                    let local = signed_ns(self.epoch, i);
+                    self.robot_clock
+                        .to_sensor(local)
+                        .filter(|_| self.robot_clock_ok)
+                        .unwrap_or(t + signed_ns(at, i))
+                };
+                let capture_ns = robot_time(f.captured);
+                let sample = SensorSample {
+                    sensor: f.sensor,
+                    capture_ns,
+                    arrival_ns: robot_time(f.received).max(capture_ns),
+                    reading: f.reading,
+                };
+                core.on_sensor(sample);
+                log(Event::Sample(sample));
+            }
+        }
+    }
+
+    /// The frame with driver time `t_ns`, received at `received`, was answered: the time base
+    /// for the next samples. After the answer went out, the robot clock's envelope is refitted
+    /// (a late frame stays out of it; a clock that jumped falls back to the last frame until
+    /// the envelope has started over).
+    pub(crate) fn answered(&mut self, t_ns: i64, received: Instant) {
+        self.clock = Some((t_ns, received));
+        if self.feed.is_some() {
+            self.robot_clock_ok = !matches!(
+                self.robot_clock
+                    .observe(t_ns, signed_ns(self.epoch, received)),
+                Alignment::Future
+            );
+        }
+    }
+}
+
+/// Logs an answered cycle: its session start and lost frames, the cycle, and the stop it
+/// began, if any (shared by the UDP and the UR loops).
+pub(crate) fn log_answered(
+    core: &mut DriverCore,
+    record: &CycleRecord,
+    session: Option<SessionStart>,
+    lost: u64,
+    took_ns: u64,
+    log: &mut dyn FnMut(Event),
+) {
+    if let Some(s) = session {
+        log(Event::Session(s));
+    }
+    if lost > 0 {
+        log(Event::Lost {
+            ipoc: record.ipoc,
+            frames: lost,
+        });
+    }
+    log(Event::Cycle(*record, took_ns));
+    if let Some(cause) = core.take_stop_cause() {
+        log(Event::Stop {
+            ipoc: record.ipoc,
+            cause,
+        });
+    }
+}
+
 /// [`run_with_feed`] without an in-process sensor feed.
 pub fn run(
     cfg: &UdpConfig,
@@ -254,18 +398,10 @@ pub fn run_with_feed(
 ) -> std::io::Result<RunEnd> {
     let robot = UdpSocket::bind(cfg.listen)?;
     robot.set_nonblocking(true)?;
-    let sensor = match cfg.sensor_listen {
-        Some(a) => {
-            let s = UdpSocket::bind(a)?;
-            s.set_nonblocking(true)?;
-            Some(s)
-        }
-        None => None,
-    };
+    let mut sensors = Sensors::new(cfg.sensor_listen, feed)?;
     let mut rx = [0u8; MAX_DATAGRAM];
     let mut next = [0u8; MAX_DATAGRAM];
     let mut tx = [0u8; MAX_DATAGRAM];
-    let mut sx = [0u8; 512];
     let mut source: Option<SocketAddr> = cfg.robot_port.map(|p| SocketAddr::new(cfg.robot_ip, p));
     let mut connected = false;
     let mut foreign_seen: Option<SocketAddr> = None;
@@ -273,14 +409,6 @@ pub fn run_with_feed(
     let accept = |from: &SocketAddr, source: &Option<SocketAddr>| {
         from.ip() == cfg.robot_ip && source.is_none_or(|s| s.port() == from.port())
     };
-    // Driver time of the last robot frame and when it arrived, to stamp sensor arrivals.
-    let mut clock: Option<(i64, Instant)> = None;
-    // The robot's clock against this PC's monotonic one, for the in-process feed: the lower
-    // envelope of the frames' (driver time, reception) (outerloop::clock), refitted per frame.
-    let epoch = Instant::now();
-    let mut robot_clock = ClockAligner::new(0, ROBOT_FRAME_MAX_AGE_NS, 1)
-        .map_err(|e| std::io::Error::other(e.to_string()))?;
-    let mut robot_clock_ok = false;
     let connect_deadline = cfg.connect_timeout.map(|t| Instant::now() + t);
     let mut last_accepted = Instant::now();
     // Frames answered with the stop element so far.
@@ -333,55 +461,7 @@ pub fn run_with_feed(
                 Err(e) => return Err(e),
             }
         }
-        if let Some(s) = &sensor {
-            while let Ok((m, _)) = retry(|| s.recv_from(&mut sx)) {
-                match SensorMessage::decode(&sx[..m]) {
-                    Ok(msg) => {
-                        let arrival = clock.map_or(0, |(t, at)| {
-                            t + received.duration_since(at).as_nanos() as i64
-                        });
-                        let capture = match msg.stamp {
-                            Stamp::Age(a) => Some(arrival - a),
-                            Stamp::Ipoc(i) => core.time_of_ipoc(i),
-                        };
-                        if let Some(capture_ns) = capture {
-                            let sample = SensorSample {
-                                sensor: msg.sensor,
-                                capture_ns,
-                                arrival_ns: arrival.max(capture_ns),
-                                reading: msg.reading,
-                            };
-                            core.on_sensor(sample);
-                            log(Event::Sample(sample));
-                        }
-                    }
-                    Err(e) => log(Event::BadSensorMessage(e)),
-                }
-            }
-        }
-        if let Some(feed) = feed {
-            while let Ok(f) = feed.try_recv() {
-                let Some((t, at)) = clock else { continue };
-                // On the robot's clock by the envelope of the frames' receptions (a frame
-                // received late does not shift it), else by the last frame.
-                let robot_time = |i: Instant| {
-                    let local = signed_ns(epoch, i);
-                    robot_clock
-                        .to_sensor(local)
-                        .filter(|_| robot_clock_ok)
-                        .unwrap_or(t + signed_ns(at, i))
-                };
-                let capture_ns = robot_time(f.captured);
-                let sample = SensorSample {
-                    sensor: f.sensor,
-                    capture_ns,
-                    arrival_ns: robot_time(f.received).max(capture_ns),
-                    reading: f.reading,
-                };
-                core.on_sensor(sample);
-                log(Event::Sample(sample));
-            }
-        }
+        sensors.drain(received, core, log);
         if stop.load(Ordering::Relaxed) {
             core.stop(Cause::Operator);
         }
@@ -394,36 +474,12 @@ pub fn run_with_feed(
             } => {
                 retry(|| robot.send_to(&tx[..len], from))?;
                 let took = received.elapsed().as_nanos() as u64;
-                clock = Some((record.t_ns, received));
-                // After the answer went out: refit the robot clock's envelope (a late frame
-                // stays out of it; a clock that jumped falls back to the last frame until the
-                // envelope has started over).
-                if feed.is_some() {
-                    robot_clock_ok = !matches!(
-                        robot_clock.observe(record.t_ns, signed_ns(epoch, received)),
-                        Alignment::Future
-                    );
-                }
-                if let Some(s) = session {
-                    log(Event::Session(s));
-                }
-                if lost > 0 {
-                    log(Event::Lost {
-                        ipoc: record.ipoc,
-                        frames: lost,
-                    });
-                }
+                sensors.answered(record.t_ns, received);
                 if !unit_logged && let Some(u) = core.ipoc_unit() {
                     unit_logged = true;
                     log(Event::IpocUnit(u));
                 }
-                log(Event::Cycle(record, took));
-                if let Some(cause) = core.take_stop_cause() {
-                    log(Event::Stop {
-                        ipoc: record.ipoc,
-                        cause,
-                    });
-                }
+                log_answered(core, &record, session, lost, took, log);
                 if core.at_rest() {
                     let operator = stop.load(Ordering::Relaxed);
                     let finished = core.stop_cause() == Some(Cause::Finished);

@@ -98,6 +98,11 @@ struct Args {
     /// applied).
     #[arg(long, default_value = "rsi")]
     protocol: String,
+    /// With `--protocol ur`: where this peer's RTDE server listens (the driver connects to
+    /// it); `--driver` is then the driver's reverse port, which the peer's "URScript" connects
+    /// to once the RTDE stream has started.
+    #[arg(long, default_value = "127.0.0.1:30004")]
+    rtde_listen: SocketAddr,
     /// Also publish every sensor sample on this ROS 2 topic (DDS on loopback, domain 0) at
     /// its arrival instant, as a detector or F/T node would: `geometry_msgs/msg/PointStamped`
     /// with the object in the sensor frame (the negative of the reading) for a camera,
@@ -181,6 +186,140 @@ mod ros2_node {
     }
 }
 
+/// The controller side of UR's RTDE and reverse interface.
+mod ur_peer {
+    use std::io::{Read, Write};
+    use std::net::{SocketAddr, TcpListener, TcpStream};
+    use std::time::{Duration, Instant};
+
+    use anyhow::{Context, Result, bail};
+    use outerloop::kinematics::Joints;
+    use outerloop_rsi::ur::{self, package};
+
+    /// The two connections.
+    pub struct Link {
+        rtde: TcpStream,
+        reverse: TcpStream,
+        recipe: u8,
+        buf: [u8; 256],
+    }
+
+    fn read_package(s: &mut TcpStream, buf: &mut [u8]) -> Result<usize> {
+        s.read_exact(&mut buf[..3])?;
+        let (size, _) = ur::header(buf)?;
+        if !(3..=buf.len()).contains(&size) {
+            bail!("RTDE request of {size} bytes");
+        }
+        s.read_exact(&mut buf[3..size])?;
+        Ok(size)
+    }
+
+    impl Link {
+        /// Serves RTDE's handshake on `listen`, then connects to the driver's reverse port.
+        pub fn open(listen: SocketAddr, reverse: SocketAddr, cycle_ms: u64) -> Result<Self> {
+            let l = TcpListener::bind(listen).with_context(|| format!("--rtde-listen {listen}"))?;
+            let (mut rtde, _) = l.accept().context("RTDE accept")?;
+            rtde.set_nodelay(true)?;
+            let mut buf = [0u8; 256];
+            let mut out = [0u8; 256];
+            let recipe = 1u8;
+            loop {
+                let n = read_package(&mut rtde, &mut buf)?;
+                let (kind, payload) = (buf[2], &buf[3..n]);
+                let answer: Vec<u8> = match kind {
+                    package::REQUEST_PROTOCOL_VERSION => vec![u8::from(payload == [0, 2])],
+                    package::SETUP_OUTPUTS => {
+                        let f = f64::from_be_bytes(payload[..8].try_into()?);
+                        let vars = std::str::from_utf8(&payload[8..])?;
+                        if (f - 1000.0 / cycle_ms as f64).abs() > 1e-6 {
+                            bail!(
+                                "RTDE frequency {f} Hz asked, this cell runs {cycle_ms} ms cycles"
+                            );
+                        }
+                        let mut a = vec![recipe];
+                        a.extend_from_slice(if vars == ur::RECIPE {
+                            ur::RECIPE_TYPES.as_bytes()
+                        } else {
+                            b"NOT_FOUND"
+                        });
+                        a
+                    }
+                    package::START => vec![1],
+                    other => bail!("RTDE request '{}'", other as char),
+                };
+                let m = ur::encode_package(kind, &answer, &mut out)?;
+                rtde.write_all(&out[..m])?;
+                if kind == package::START {
+                    break;
+                }
+            }
+            // The program starts: the script connects back.
+            let deadline = Instant::now() + Duration::from_secs(30);
+            let reverse = loop {
+                match TcpStream::connect(reverse) {
+                    Ok(s) => break s,
+                    Err(_) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(20))
+                    }
+                    Err(e) => return Err(e).context(format!("reverse port {reverse}")),
+                }
+            };
+            reverse.set_nodelay(true)?;
+            // The program's own start-up before its first servoj (the driver meanwhile reads
+            // and drops the RTDE stream while it waits for this connection).
+            std::thread::sleep(Duration::from_millis(100));
+            Ok(Link {
+                rtde,
+                reverse,
+                recipe,
+                buf,
+            })
+        }
+
+        /// Sends the cycle's state (RTDE timestamp = `ipoc` ms).
+        pub fn send_state(&mut self, ipoc: u64, q: &Joints, target: &Joints) -> Result<()> {
+            let n = ur::encode_state(
+                &ur::State {
+                    recipe: self.recipe,
+                    timestamp: ipoc as f64 * 1e-3,
+                    actual_q: *q,
+                    target_q: *target,
+                    robot_mode: ur::ROBOT_MODE_RUNNING,
+                    safety_mode: 1,
+                    runtime_state: ur::RUNTIME_PLAYING,
+                },
+                &mut self.buf,
+            )?;
+            self.rtde.write_all(&self.buf[..n])?;
+            Ok(())
+        }
+
+        /// The newest set-point that came by `deadline` (and whether its mode is IDLE).
+        pub fn await_command(&mut self, deadline: Instant) -> Result<Option<(Joints, bool)>> {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.reverse.set_read_timeout(Some(left))?;
+            let mut m = [0u8; ur::REVERSE_LEN];
+            match self.reverse.read_exact(&mut m) {
+                // One set-point per state sent: the answer of this cycle is in.
+                Ok(()) => {
+                    let c = ur::decode_command(&m)?;
+                    Ok(Some((c.q, c.mode == ur::MODE_IDLE)))
+                }
+                Err(e)
+                    if outerloop_rsi::udp::is_timeout(&e)
+                        || e.kind() == std::io::ErrorKind::UnexpectedEof =>
+                {
+                    Ok(None)
+                }
+                Err(e) => Err(e.into()),
+            }
+        }
+    }
+}
+
 /// Encodes `f` as the protocol's robot message.
 fn encode_robot(egm: bool, f: &RobotFrame, ticks: u64, buf: &mut [u8]) -> Result<usize> {
     if !egm {
@@ -232,21 +371,24 @@ fn run(a: Args) -> Result<()> {
         "cycle" => false,
         other => anyhow::bail!("--ipoc-unit {other}: must be ms or cycle"),
     };
-    let egm = match a.protocol.as_str() {
-        "rsi" => false,
-        "egm" => true,
-        other => anyhow::bail!("--protocol {other}: must be rsi or egm"),
+    let (egm, ur) = match a.protocol.as_str() {
+        "rsi" => (false, false),
+        "egm" => (true, false),
+        "ur" => (false, true),
+        other => anyhow::bail!("--protocol {other}: must be rsi, egm or ur"),
     };
-    if egm {
-        // RSI's own switches mean nothing to EGM.
+    if egm || ur {
+        // RSI's own switches mean nothing to EGM and UR.
         for (set, flag) in [
             (a.relative, "--relative"),
             (a.no_aspos, "--no-aspos"),
             (a.stop_element.is_some(), "--stop-element"),
             (!ipoc_per_cycle_ms, "--ipoc-unit cycle"),
+            (ur && a.spoof_at.is_some(), "--spoof-at"),
+            (ur && a.foreign_at.is_some(), "--foreign-at"),
         ] {
             if set {
-                anyhow::bail!("{flag} is RSI's: not with --protocol egm");
+                anyhow::bail!("{flag} is RSI's: not with --protocol {}", a.protocol);
             }
         }
     }
@@ -264,6 +406,12 @@ fn run(a: Args) -> Result<()> {
     let other = UdpSocket::bind("127.0.0.1:0").context("second robot socket")?;
     other.set_nonblocking(true)?;
     let cam = UdpSocket::bind("127.0.0.1:0").context("sensor socket")?;
+    // UR: the controller's RTDE server, then the URScript program's reverse connection.
+    let mut ur_link = if ur {
+        Some(ur_peer::Link::open(a.rtde_listen, a.driver, cycle_ms)?)
+    } else {
+        None
+    };
     let mut out = match &a.out {
         Some(p) => Some(csv::Writer::from_path(p).with_context(|| p.display().to_string())?),
         None => None,
@@ -447,12 +595,25 @@ fn run(a: Args) -> Result<()> {
         // sending, so that a stall of this process after the send counts against the driver);
         // a frame this peer sent late (its own scheduling) is counted apart.
         let sent = Instant::now();
-        sock.send_to(&rob[..n], a.driver)?;
+        match ur_link.as_mut() {
+            Some(l) => l.send_state(ipoc, &q, &command)?,
+            None => {
+                sock.send_to(&rob[..n], a.driver)?;
+            }
+        }
         k_sent += 1;
         if sent > due + period / 4 {
             late_sends += 1;
         }
-        let answer = if egm {
+        let answer = if let Some(l) = ur_link.as_mut() {
+            // The script applies the newest set-point of the cycle; IDLE ends the program.
+            l.await_command(sent + period)?.map(|(q, idle)| {
+                if idle {
+                    stopped_by_element = true;
+                }
+                (std::array::from_fn(|j| q[j] - start[j]), false)
+            })
+        } else if egm {
             await_answer_with(&sock, sent + period, &mut sen, |b| {
                 match outerloop_rsi::egm::decode_sensor(b) {
                     // An absolute set-point: as AK relative to the session's start.

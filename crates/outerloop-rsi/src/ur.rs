@@ -1,0 +1,702 @@
+//! Universal Robots: the robot's state over **RTDE** (TCP, port 30004) and joint set-points
+//! over a **reverse interface** (a TCP connection that a URScript program on the controller
+//! opens to this PC and reads fixed-size messages from), as Universal Robots' own
+//! `ur_robot_driver` does.
+//!
+//! - **RTDE** (protocol version 2): every package is `uint16 size` (including the 3-byte
+//!   header, big-endian), `uint8 type`, payload. The client requests version 2 (`V`), sets up
+//!   an output recipe at a frequency (`O`: a `double` frequency and the comma-separated
+//!   variable names; the answer is the recipe id and the comma-separated types, `NOT_FOUND`
+//!   for an unknown name) and starts (`S`). The controller then sends a data package (`U`:
+//!   recipe id, then the values big-endian) every cycle: 500 Hz on e-Series, 125 Hz on CB3. The
+//!   recipe here is [`RECIPE`]: `timestamp` (s since the controller started), `actual_q`,
+//!   `target_q` (rad), `robot_mode`, `safety_mode` (INT32) and `runtime_state` (UINT32).
+//! - **Reverse interface**: 8 big-endian `int32` per message — the read timeout the script
+//!   uses for its next read (ms), the six joint targets × 10⁶ (rad), the control mode
+//!   (`1` SERVOJ; `0` IDLE ends the program). The script shipped with outerloop
+//!   (`crates/outerloop-rsi/ur/outerloop_servoj.script`) applies each target with `servoj`
+//!   for one cycle and stops the arm when a read times out or the mode is IDLE.
+//!
+//! The robot's clock for the driver core is the RTDE `timestamp` in ms (the IPOC of RSI); the
+//! joints count only while the robot runs normally (`robot_mode` RUNNING, `safety_mode`
+//! NORMAL or REDUCED, `runtime_state` PLAYING): otherwise the frame has no joints and is not
+//! answered, and when the program plays again a new session starts at the robot's pose.
+//! Decoding and encoding of the cycle's messages are allocation-free.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use outerloop::kinematics::{DOF, Joints};
+use outerloop::safety::Cause;
+
+use crate::RobotFrame;
+use crate::driver::{DriverCore, Handled, Protocol, WireError};
+use crate::udp::{Event, FeedSample, RunEnd, Sensors, log_answered};
+
+/// RTDE package types.
+pub mod package {
+    /// Request protocol version.
+    pub const REQUEST_PROTOCOL_VERSION: u8 = b'V';
+    /// Text message.
+    pub const TEXT_MESSAGE: u8 = b'M';
+    /// Data package.
+    pub const DATA_PACKAGE: u8 = b'U';
+    /// Set up outputs.
+    pub const SETUP_OUTPUTS: u8 = b'O';
+    /// Start.
+    pub const START: u8 = b'S';
+    /// Pause.
+    pub const PAUSE: u8 = b'P';
+}
+
+/// The output recipe the driver asks for.
+pub const RECIPE: &str = "timestamp,actual_q,target_q,robot_mode,safety_mode,runtime_state";
+/// Its types, as the controller answers them.
+pub const RECIPE_TYPES: &str = "DOUBLE,VECTOR6D,VECTOR6D,INT32,INT32,UINT32";
+/// Bytes of one data package of [`RECIPE`] (header, recipe id, values).
+pub const DATA_PACKAGE_LEN: usize = 3 + 1 + 8 + 48 + 48 + 4 + 4 + 4;
+/// Bytes of one reverse-interface message.
+pub const REVERSE_LEN: usize = 32;
+/// Joint values on the reverse interface are multiplied by this.
+pub const JOINT_MULT: f64 = 1e6;
+/// Control mode SERVOJ.
+pub const MODE_SERVOJ: i32 = 1;
+/// Control mode IDLE (the shipped script ends on it).
+pub const MODE_IDLE: i32 = 0;
+/// `robot_mode` RUNNING.
+pub const ROBOT_MODE_RUNNING: i32 = 7;
+/// `safety_mode` NORMAL and REDUCED.
+pub const SAFETY_NORMAL: [i32; 2] = [1, 2];
+/// `runtime_state` PLAYING.
+pub const RUNTIME_PLAYING: u32 = 2;
+/// The largest RTDE package this side reads.
+pub const MAX_PACKAGE: usize = 4096;
+
+/// What is wrong with a UR message.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum UrError {
+    /// Fewer bytes than the message needs.
+    #[error("UR {what}: {len} bytes, needs {need}")]
+    Truncated {
+        /// Which message.
+        what: &'static str,
+        /// Bytes there.
+        len: usize,
+        /// Bytes needed.
+        need: usize,
+    },
+    /// Another package type than expected.
+    #[error("RTDE package type {found} ('{}'), expected {expected} ('{}')", *found as char, *expected as char)]
+    Type {
+        /// Found.
+        found: u8,
+        /// Expected.
+        expected: u8,
+    },
+    /// A data package of another recipe.
+    #[error("RTDE data package of recipe {found}, expected {expected}")]
+    Recipe {
+        /// Found.
+        found: u8,
+        /// Expected.
+        expected: u8,
+    },
+    /// A value that is not finite or out of range.
+    #[error("UR {what}: value {value} is not usable")]
+    Value {
+        /// Which value.
+        what: &'static str,
+        /// It.
+        value: f64,
+    },
+}
+
+/// One RTDE data package of [`RECIPE`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct State {
+    /// Recipe id.
+    pub recipe: u8,
+    /// Controller time, s.
+    pub timestamp: f64,
+    /// Measured joints, rad.
+    pub actual_q: Joints,
+    /// Target joints, rad.
+    pub target_q: Joints,
+    /// Robot mode (7 RUNNING).
+    pub robot_mode: i32,
+    /// Safety mode (1 NORMAL, 2 REDUCED).
+    pub safety_mode: i32,
+    /// Runtime state (2 PLAYING).
+    pub runtime_state: u32,
+}
+
+impl State {
+    /// Whether the arm runs a program normally, so that its joints may be commanded.
+    pub fn running(&self) -> bool {
+        self.robot_mode == ROBOT_MODE_RUNNING
+            && SAFETY_NORMAL.contains(&self.safety_mode)
+            && self.runtime_state == RUNTIME_PLAYING
+    }
+}
+
+fn be_f64(b: &[u8]) -> f64 {
+    f64::from_be_bytes(b[..8].try_into().unwrap_or([0; 8]))
+}
+
+fn be_i32(b: &[u8]) -> i32 {
+    i32::from_be_bytes(b[..4].try_into().unwrap_or([0; 4]))
+}
+
+/// The header of an RTDE package: `(size, type)`.
+pub fn header(b: &[u8]) -> Result<(usize, u8), UrError> {
+    if b.len() < 3 {
+        return Err(UrError::Truncated {
+            what: "RTDE header",
+            len: b.len(),
+            need: 3,
+        });
+    }
+    Ok((usize::from(u16::from_be_bytes([b[0], b[1]])), b[2]))
+}
+
+/// Writes an RTDE package of `kind` with `payload` into `out`; returns its length.
+pub fn encode_package(kind: u8, payload: &[u8], out: &mut [u8]) -> Result<usize, UrError> {
+    let n = 3 + payload.len();
+    if n > out.len() || n > usize::from(u16::MAX) {
+        return Err(UrError::Truncated {
+            what: "RTDE output buffer",
+            len: out.len(),
+            need: n,
+        });
+    }
+    out[..2].copy_from_slice(&(n as u16).to_be_bytes());
+    out[2] = kind;
+    out[3..n].copy_from_slice(payload);
+    Ok(n)
+}
+
+/// Decodes a data package of [`RECIPE`] (a whole package, header included).
+pub fn decode_state(b: &[u8], recipe: u8) -> Result<State, UrError> {
+    let (size, kind) = header(b)?;
+    if kind != package::DATA_PACKAGE {
+        return Err(UrError::Type {
+            found: kind,
+            expected: package::DATA_PACKAGE,
+        });
+    }
+    if size < DATA_PACKAGE_LEN || b.len() < DATA_PACKAGE_LEN {
+        return Err(UrError::Truncated {
+            what: "RTDE data package",
+            len: b.len().min(size),
+            need: DATA_PACKAGE_LEN,
+        });
+    }
+    if b[3] != recipe {
+        return Err(UrError::Recipe {
+            found: b[3],
+            expected: recipe,
+        });
+    }
+    let v = &b[4..];
+    let six = |o: usize| -> Joints { std::array::from_fn(|j| be_f64(&v[o + 8 * j..])) };
+    let s = State {
+        recipe,
+        timestamp: be_f64(v),
+        actual_q: six(8),
+        target_q: six(56),
+        robot_mode: be_i32(&v[104..]),
+        safety_mode: be_i32(&v[108..]),
+        runtime_state: u32::from_be_bytes(v[112..116].try_into().unwrap_or([0; 4])),
+    };
+    if !(s.timestamp.is_finite() && s.timestamp >= 0.0 && s.timestamp < 1e9) {
+        return Err(UrError::Value {
+            what: "timestamp",
+            value: s.timestamp,
+        });
+    }
+    if let Some(q) = s
+        .actual_q
+        .iter()
+        .chain(&s.target_q)
+        .find(|q| !q.is_finite())
+    {
+        return Err(UrError::Value {
+            what: "joint",
+            value: *q,
+        });
+    }
+    Ok(s)
+}
+
+/// Encodes a data package of [`RECIPE`] (what the controller sends; for test peers).
+pub fn encode_state(s: &State, out: &mut [u8]) -> Result<usize, UrError> {
+    let mut p = [0u8; DATA_PACKAGE_LEN - 3];
+    p[0] = s.recipe;
+    p[1..9].copy_from_slice(&s.timestamp.to_be_bytes());
+    for j in 0..DOF {
+        p[9 + 8 * j..17 + 8 * j].copy_from_slice(&s.actual_q[j].to_be_bytes());
+        p[57 + 8 * j..65 + 8 * j].copy_from_slice(&s.target_q[j].to_be_bytes());
+    }
+    p[105..109].copy_from_slice(&s.robot_mode.to_be_bytes());
+    p[109..113].copy_from_slice(&s.safety_mode.to_be_bytes());
+    p[113..117].copy_from_slice(&s.runtime_state.to_be_bytes());
+    encode_package(package::DATA_PACKAGE, &p, out)
+}
+
+/// One reverse-interface message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// The read timeout the script uses next, ms.
+    pub read_timeout_ms: i32,
+    /// Joint targets, rad.
+    pub q: Joints,
+    /// Control mode ([`MODE_SERVOJ`], [`MODE_IDLE`]).
+    pub mode: i32,
+}
+
+/// Encodes a reverse-interface message (32 bytes).
+pub fn encode_command(c: &Command, out: &mut [u8]) -> Result<usize, UrError> {
+    if out.len() < REVERSE_LEN {
+        return Err(UrError::Truncated {
+            what: "reverse output buffer",
+            len: out.len(),
+            need: REVERSE_LEN,
+        });
+    }
+    let mut w = [0i32; 8];
+    w[0] = c.read_timeout_ms;
+    for j in 0..DOF {
+        let v = (c.q[j] * JOINT_MULT).round();
+        if !(v.is_finite() && v.abs() < f64::from(i32::MAX)) {
+            return Err(UrError::Value {
+                what: "joint target",
+                value: c.q[j],
+            });
+        }
+        w[1 + j] = v as i32;
+    }
+    w[7] = c.mode;
+    for (i, v) in w.iter().enumerate() {
+        out[4 * i..4 * i + 4].copy_from_slice(&v.to_be_bytes());
+    }
+    Ok(REVERSE_LEN)
+}
+
+/// Decodes a reverse-interface message (what the script reads; for test peers).
+pub fn decode_command(b: &[u8]) -> Result<Command, UrError> {
+    if b.len() < REVERSE_LEN {
+        return Err(UrError::Truncated {
+            what: "reverse message",
+            len: b.len(),
+            need: REVERSE_LEN,
+        });
+    }
+    let w: [i32; 8] = std::array::from_fn(|i| be_i32(&b[4 * i..]));
+    Ok(Command {
+        read_timeout_ms: w[0],
+        q: std::array::from_fn(|j| f64::from(w[1 + j]) / JOINT_MULT),
+        mode: w[7],
+    })
+}
+
+/// Universal Robots over RTDE + reverse interface: decodes an RTDE data package of the
+/// negotiated recipe, encodes the reverse message (absolute targets, SERVOJ; IDLE once a
+/// stop has braked to rest).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ur {
+    /// The recipe id the controller assigned.
+    pub recipe: u8,
+    /// The read timeout sent to the script, ms (it stops the arm when no message came).
+    pub read_timeout_ms: i32,
+}
+
+impl Protocol for Ur {
+    fn decode(&mut self, datagram: &[u8]) -> Result<RobotFrame, WireError> {
+        let s = decode_state(datagram, self.recipe)?;
+        let running = s.running();
+        Ok(RobotFrame {
+            ipoc: (s.timestamp * 1000.0).round() as u64,
+            actual_pose: None,
+            setpoint_pose: None,
+            actual_joints: running.then_some(s.actual_q),
+            setpoint_joints: running.then_some(s.target_q),
+            delay: None,
+        })
+    }
+    fn encode(
+        &mut self,
+        _ipoc: u64,
+        command: &Joints,
+        _ak: &Joints,
+        stop: bool,
+        out: &mut [u8],
+    ) -> Result<usize, WireError> {
+        Ok(encode_command(
+            &Command {
+                read_timeout_ms: self.read_timeout_ms,
+                q: *command,
+                mode: if stop { MODE_IDLE } else { MODE_SERVOJ },
+            },
+            out,
+        )?)
+    }
+}
+
+/// Where to connect and listen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UrConfig {
+    /// The controller's RTDE address (port 30004).
+    pub rtde: SocketAddr,
+    /// Where the script connects to (the reverse port, e.g. 0.0.0.0:50001).
+    pub reverse_listen: SocketAddr,
+    /// OLS1 sensor messages (`None`: no socket).
+    pub sensor_listen: Option<SocketAddr>,
+    /// RTDE output frequency, Hz (500 e-Series, 125 CB3).
+    pub frequency_hz: f64,
+    /// Robot silence that ends the run.
+    pub silence: Duration,
+    /// How long to wait for the controller and the script.
+    pub connect_timeout: Duration,
+    /// Answers with mode IDLE after a stop came to rest, before the loop returns.
+    pub stop_frames: u32,
+}
+
+fn io_err(e: impl std::fmt::Display) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+/// Reads one RTDE package into `buf`; `Ok(None)` at the read timeout.
+fn read_package(s: &mut TcpStream, buf: &mut [u8]) -> std::io::Result<Option<usize>> {
+    match s.read_exact(&mut buf[..3]) {
+        Ok(()) => {}
+        Err(e) if crate::udp::is_timeout(&e) => return Ok(None),
+        Err(e) => return Err(e),
+    }
+    let (size, kind) = header(buf).map_err(io_err)?;
+    if !(3..=buf.len()).contains(&size) {
+        return Err(io_err(format!(
+            "RTDE package of {size} bytes (type {kind}): not a package this driver reads"
+        )));
+    }
+    // The rest of a package that started comes within the cycle.
+    s.read_exact(&mut buf[3..size])?;
+    Ok(Some(size))
+}
+
+/// Sends one package and waits (up to `timeout`) for the answer of the same type, skipping
+/// text messages; returns the answer's payload length (in `buf` after the header).
+fn request(
+    s: &mut TcpStream,
+    kind: u8,
+    payload: &[u8],
+    buf: &mut [u8],
+    timeout: Duration,
+) -> std::io::Result<usize> {
+    let n = encode_package(kind, payload, buf).map_err(io_err)?;
+    s.write_all(&buf[..n])?;
+    let end = Instant::now() + timeout;
+    loop {
+        if Instant::now() > end {
+            return Err(io_err(format!(
+                "RTDE: no answer to '{}' within {timeout:?}",
+                kind as char
+            )));
+        }
+        if let Some(size) = read_package(s, buf)? {
+            match buf[2] {
+                k if k == kind => return Ok(size - 3),
+                package::TEXT_MESSAGE | package::DATA_PACKAGE => {}
+                other => {
+                    return Err(io_err(format!(
+                        "RTDE: answer '{}' to '{}'",
+                        other as char, kind as char
+                    )));
+                }
+            }
+        }
+    }
+}
+
+/// Connects to RTDE, negotiates version 2 and [`RECIPE`] at `frequency_hz`, and starts the
+/// stream; returns the stream and the recipe id.
+pub fn connect_rtde(
+    addr: SocketAddr,
+    frequency_hz: f64,
+    timeout: Duration,
+) -> std::io::Result<(TcpStream, u8)> {
+    // The controller may not listen yet (a peer starting, a controller booting): retry.
+    let deadline = Instant::now() + timeout;
+    let mut s = loop {
+        match TcpStream::connect_timeout(&addr, timeout) {
+            Ok(s) => break s,
+            Err(e)
+                if e.kind() == std::io::ErrorKind::ConnectionRefused
+                    && Instant::now() < deadline =>
+            {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => return Err(e),
+        }
+    };
+    s.set_nodelay(true)?;
+    s.set_read_timeout(Some(Duration::from_millis(100)))?;
+    let mut buf = [0u8; MAX_PACKAGE];
+    let n = request(
+        &mut s,
+        package::REQUEST_PROTOCOL_VERSION,
+        &2u16.to_be_bytes(),
+        &mut buf,
+        timeout,
+    )?;
+    if n < 1 || buf[3] != 1 {
+        return Err(io_err("RTDE: protocol version 2 refused by the controller"));
+    }
+    let mut p = frequency_hz.to_be_bytes().to_vec();
+    p.extend_from_slice(RECIPE.as_bytes());
+    let n = request(&mut s, package::SETUP_OUTPUTS, &p, &mut buf, timeout)?;
+    let recipe = buf[3];
+    let types = std::str::from_utf8(&buf[4..3 + n]).unwrap_or("");
+    if n < 1 || types != RECIPE_TYPES {
+        return Err(io_err(format!(
+            "RTDE: output recipe {RECIPE} answered with types \"{types}\" (expected {RECIPE_TYPES}; NOT_FOUND: a variable this controller does not have)"
+        )));
+    }
+    let n = request(&mut s, package::START, &[], &mut buf, timeout)?;
+    if n < 1 || buf[3] != 1 {
+        return Err(io_err("RTDE: start refused by the controller"));
+    }
+    Ok((s, recipe))
+}
+
+/// Runs the driver over RTDE and the reverse interface until robot silence, a completed stop
+/// or `stop` (braking to rest first), like [`crate::udp::run_with_feed`] for RSI and EGM.
+/// `core` must have been built with a [`Ur`] protocol whose recipe is the one
+/// [`connect_rtde`] returned.
+pub fn run(
+    cfg: &UrConfig,
+    rtde: TcpStream,
+    core: &mut DriverCore,
+    stop: &AtomicBool,
+    feed: Option<&std::sync::mpsc::Receiver<FeedSample>>,
+    log: &mut dyn FnMut(Event),
+) -> std::io::Result<RunEnd> {
+    let mut rtde = rtde;
+    rtde.set_read_timeout(Some(cfg.silence))?;
+    // The script connects when its program starts.
+    let listener = TcpListener::bind(cfg.reverse_listen)?;
+    listener.set_nonblocking(true)?;
+    let deadline = Instant::now() + cfg.connect_timeout;
+    let mut buf = [0u8; MAX_PACKAGE];
+    let mut reverse = loop {
+        match listener.accept() {
+            Ok((s, _)) => break s,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if Instant::now() > deadline {
+                    core.stop(Cause::RobotSilent);
+                    return Ok(RunEnd::NoRobot(None));
+                }
+                // Keep the RTDE stream drained meanwhile.
+                rtde.set_read_timeout(Some(Duration::from_millis(5)))?;
+                let _ = read_package(&mut rtde, &mut buf)?;
+            }
+            Err(e) => return Err(e),
+        }
+    };
+    rtde.set_read_timeout(Some(cfg.silence))?;
+    reverse.set_nonblocking(false)?;
+    reverse.set_nodelay(true)?;
+    let mut sensors = Sensors::new(cfg.sensor_listen, feed)?;
+    let mut tx = [0u8; REVERSE_LEN];
+    let mut stop_sent = 0u32;
+    loop {
+        // The controller closing RTDE (its program ended, the cable pulled) ends the run as
+        // silence does.
+        let next = match read_package(&mut rtde, &mut buf) {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::UnexpectedEof
+                        | std::io::ErrorKind::ConnectionReset
+                        | std::io::ErrorKind::ConnectionAborted
+                ) =>
+            {
+                None
+            }
+            r => r?,
+        };
+        let Some(n) = next else {
+            core.stop(Cause::RobotSilent);
+            return Ok(if stop.load(Ordering::Relaxed) {
+                RunEnd::Stopped
+            } else if stop_sent > 0 {
+                RunEnd::Halted
+            } else {
+                RunEnd::RobotSilent
+            });
+        };
+        let received = Instant::now();
+        if buf[2] != package::DATA_PACKAGE {
+            continue;
+        }
+        sensors.drain(received, core, log);
+        if stop.load(Ordering::Relaxed) {
+            core.stop(Cause::Operator);
+        }
+        match core.on_robot(&buf[..n], &mut tx) {
+            Handled::Answered {
+                len,
+                record,
+                session,
+                lost,
+            } => {
+                if let Err(e) = reverse.write_all(&tx[..len]) {
+                    // The script ended (its program stopped): nobody to command.
+                    core.stop(Cause::RobotSilent);
+                    log(Event::Stop {
+                        ipoc: record.ipoc,
+                        cause: Cause::RobotSilent,
+                    });
+                    return if stop_sent > 0 {
+                        Ok(RunEnd::Halted)
+                    } else {
+                        Err(e)
+                    };
+                }
+                let took = received.elapsed().as_nanos() as u64;
+                sensors.answered(record.t_ns, received);
+                log_answered(core, &record, session, lost, took, log);
+                if core.at_rest() {
+                    let end = if core.stop_cause() == Some(Cause::Finished) {
+                        RunEnd::Finished
+                    } else if stop.load(Ordering::Relaxed) {
+                        RunEnd::Stopped
+                    } else {
+                        RunEnd::Halted
+                    };
+                    stop_sent += 1;
+                    if stop_sent > cfg.stop_frames {
+                        return Ok(end);
+                    }
+                }
+            }
+            Handled::Repeated { len, ipoc } => {
+                let _ = reverse.write_all(&tx[..len]);
+                log(Event::Repeated { ipoc });
+            }
+            Handled::Ignored { ipoc, why } => log(Event::Ignored { ipoc, why }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> State {
+        State {
+            recipe: 1,
+            timestamp: 1234.566,
+            actual_q: [0.1, -1.2, 1.3, -0.4, 1.5, -3.1],
+            target_q: [0.11, -1.21, 1.31, -0.41, 1.51, -3.11],
+            robot_mode: ROBOT_MODE_RUNNING,
+            safety_mode: 1,
+            runtime_state: RUNTIME_PLAYING,
+        }
+    }
+
+    #[test]
+    fn data_packages_round_trip_and_refuse_what_is_not_one() {
+        let mut b = [0u8; 256];
+        let n = encode_state(&state(), &mut b).unwrap();
+        assert_eq!(n, DATA_PACKAGE_LEN);
+        assert_eq!(decode_state(&b[..n], 1).unwrap(), state());
+        assert!(matches!(
+            decode_state(&b[..n], 2),
+            Err(UrError::Recipe { found: 1, .. })
+        ));
+        for cut in 0..n {
+            assert!(decode_state(&b[..cut], 1).is_err(), "{cut}");
+        }
+        let mut t = b;
+        t[2] = b'M';
+        assert!(matches!(
+            decode_state(&t[..n], 1),
+            Err(UrError::Type { .. })
+        ));
+        let nan = State {
+            timestamp: f64::NAN,
+            ..state()
+        };
+        encode_state(&nan, &mut b).unwrap();
+        assert!(matches!(
+            decode_state(&b[..n], 1),
+            Err(UrError::Value { .. })
+        ));
+    }
+
+    #[test]
+    fn reverse_messages_carry_micro_radians_and_refuse_what_does_not_fit() {
+        let mut b = [0u8; 32];
+        let c = Command {
+            read_timeout_ms: 20,
+            q: [
+                0.1234567,
+                -3.0,
+                0.0,
+                std::f64::consts::TAU,
+                -std::f64::consts::TAU,
+                1e-7,
+            ],
+            mode: MODE_SERVOJ,
+        };
+        assert_eq!(encode_command(&c, &mut b).unwrap(), 32);
+        let d = decode_command(&b).unwrap();
+        for j in 0..6 {
+            assert!((d.q[j] - c.q[j]).abs() <= 0.5e-6, "{j}");
+        }
+        assert_eq!((d.read_timeout_ms, d.mode), (20, MODE_SERVOJ));
+        assert_eq!(&b[..4], &20i32.to_be_bytes());
+        let bad = Command {
+            q: [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..c
+        };
+        assert!(encode_command(&bad, &mut b).is_err());
+        let far = Command {
+            q: [3000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..c
+        };
+        assert!(encode_command(&far, &mut b).is_err());
+        assert!(decode_command(&b[..31]).is_err());
+    }
+
+    #[test]
+    fn a_robot_not_running_normally_has_no_joints_for_the_core() {
+        let mut p = Ur {
+            recipe: 1,
+            read_timeout_ms: 20,
+        };
+        let mut b = [0u8; 256];
+        for (mode, safety, runtime, has) in [
+            (ROBOT_MODE_RUNNING, 1, RUNTIME_PLAYING, true),
+            (ROBOT_MODE_RUNNING, 2, RUNTIME_PLAYING, true),
+            (5, 1, RUNTIME_PLAYING, false),                  // idle
+            (ROBOT_MODE_RUNNING, 3, RUNTIME_PLAYING, false), // protective stop
+            (ROBOT_MODE_RUNNING, 1, 3, false),               // paused
+        ] {
+            let s = State {
+                robot_mode: mode,
+                safety_mode: safety,
+                runtime_state: runtime,
+                ..state()
+            };
+            let n = encode_state(&s, &mut b).unwrap();
+            let f = p.decode(&b[..n]).unwrap();
+            assert_eq!(f.ipoc, 1_234_566);
+            assert_eq!(f.actual_joints.is_some(), has, "{mode} {safety} {runtime}");
+        }
+        let n = p.encode(0, &[0.0; 6], &[0.0; 6], true, &mut b).unwrap();
+        assert_eq!(decode_command(&b[..n]).unwrap().mode, MODE_IDLE);
+    }
+}
