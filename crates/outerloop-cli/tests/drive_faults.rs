@@ -546,3 +546,47 @@ fn over_egm_a_restart_re_anchors_and_ctrl_c_brakes_to_rest() {
     assert_brakes_for_the_operator(&r);
     steps_within_limits(&r);
 }
+
+/// The same driver core over Universal Robots' RTDE and reverse interface: Ctrl-C brakes to
+/// rest, then the reverse interface's IDLE mode ends the URScript program (the peer's script
+/// reports it), and the driver ends when RTDE closes.
+#[test]
+fn over_ur_ctrl_c_brakes_to_rest_and_idle_ends_the_script() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let ur = |t: String| format!("protocol = \"ur\"\n{t}");
+    let r = run_patched(
+        "ur-sigint",
+        &format!("rtde_port = {}", rtde.port()),
+        &ur,
+        &[
+            "--protocol",
+            "ur",
+            "--rtde-listen",
+            &rtde.to_string(),
+            "--cycles",
+            "600",
+        ],
+        |pid| {
+            std::thread::sleep(Duration::from_millis(2500));
+            signal(pid, 2);
+        },
+    );
+    assert!(r.drive.status.success(), "{} {}", r.stdout(), r.stderr());
+    assert!(r.stderr().contains("Universal Robots"), "{}", r.stderr());
+    assert!(
+        r.stdout().contains("stopped by the operator"),
+        "{}",
+        r.stdout()
+    );
+    assert!(
+        r.peer_out().contains("stopped by element true"),
+        "{}",
+        r.peer_out()
+    );
+    assert_brakes_for_the_operator(&r);
+    steps_within_limits(&r);
+}

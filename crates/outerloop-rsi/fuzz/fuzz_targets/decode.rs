@@ -1,5 +1,6 @@
 //! Fuzz target: every decoder of network input (RSI `<Rob>` and `<Sen>`, the OLS1 sensor
-//! message, ATI Net F/T RDT records, ABB EGM `EgmRobot` and `EgmSensor`) on arbitrary bytes
+//! message, ATI Net F/T RDT records, ABB EGM `EgmRobot` and `EgmSensor`, UR RTDE headers and data
+//! packages and reverse-interface messages) on arbitrary bytes
 //! must return, never panic.
 //! Run (cargo-fuzz from crates.io; a stable toolchain needs `RUSTC_BOOTSTRAP=1` for the
 //! sanitizer flags):
@@ -16,4 +17,7 @@ fuzz_target!(|data: &[u8]| {
     let _ = outerloop_rsi::netft::decode(data, 1_000_000.0, 1_000_000.0);
     let _ = outerloop_rsi::egm::decode_robot(data);
     let _ = outerloop_rsi::egm::decode_sensor(data);
+    let _ = outerloop_rsi::ur::header(data);
+    let _ = outerloop_rsi::ur::decode_state(data, 1);
+    let _ = outerloop_rsi::ur::decode_command(data);
 });
