@@ -470,6 +470,59 @@ pub fn connect_rtde(
     Ok((s, recipe))
 }
 
+/// The controller's side of the RTDE handshake, for test peers and benchmarks: answers `V`
+/// (version 2 only), `O` (the frequency must be `frequency_hz`; [`RECIPE`] gets recipe 1 and
+/// [`RECIPE_TYPES`], anything else `NOT_FOUND`) and `S`; returns the recipe id once started.
+pub fn serve_handshake(s: &mut TcpStream, frequency_hz: f64) -> std::io::Result<u8> {
+    let (mut buf, mut out) = ([0u8; MAX_PACKAGE], [0u8; MAX_PACKAGE]);
+    let recipe = 1u8;
+    s.set_read_timeout(None)?;
+    loop {
+        s.read_exact(&mut buf[..3])?;
+        let (size, kind) = header(&buf).map_err(io_err)?;
+        if !(3..=buf.len()).contains(&size) {
+            return Err(io_err(format!("RTDE request of {size} bytes")));
+        }
+        s.read_exact(&mut buf[3..size])?;
+        let payload = &buf[3..size];
+        let mut answer = [0u8; 64];
+        let len = match kind {
+            package::REQUEST_PROTOCOL_VERSION => {
+                answer[0] = u8::from(payload == [0, 2]);
+                1
+            }
+            package::SETUP_OUTPUTS if payload.len() >= 8 => {
+                let f = f64::from_be_bytes(payload[..8].try_into().unwrap_or([0; 8]));
+                if (f - frequency_hz).abs() > 1e-6 {
+                    return Err(io_err(format!(
+                        "RTDE frequency {f} Hz asked, this controller runs at {frequency_hz} Hz"
+                    )));
+                }
+                let types = if &payload[8..] == RECIPE.as_bytes() {
+                    RECIPE_TYPES.as_bytes()
+                } else {
+                    b"NOT_FOUND"
+                };
+                answer[0] = recipe;
+                answer[1..1 + types.len()].copy_from_slice(types);
+                1 + types.len()
+            }
+            package::START => {
+                answer[0] = 1;
+                1
+            }
+            other => {
+                return Err(io_err(format!("RTDE request '{}'", other as char)));
+            }
+        };
+        let n = encode_package(kind, &answer[..len], &mut out).map_err(io_err)?;
+        s.write_all(&out[..n])?;
+        if kind == package::START {
+            return Ok(recipe);
+        }
+    }
+}
+
 /// Runs the driver over RTDE and the reverse interface until robot silence, a completed stop
 /// or `stop` (braking to rest first), like [`crate::udp::run_with_feed`] for RSI and EGM.
 /// `core` must have been built with a [`Ur`] protocol whose recipe is the one

@@ -192,9 +192,9 @@ mod ur_peer {
     use std::net::{SocketAddr, TcpListener, TcpStream};
     use std::time::{Duration, Instant};
 
-    use anyhow::{Context, Result, bail};
+    use anyhow::{Context, Result};
     use outerloop::kinematics::Joints;
-    use outerloop_rsi::ur::{self, package};
+    use outerloop_rsi::ur;
 
     /// The two connections.
     pub struct Link {
@@ -204,55 +204,14 @@ mod ur_peer {
         buf: [u8; 256],
     }
 
-    fn read_package(s: &mut TcpStream, buf: &mut [u8]) -> Result<usize> {
-        s.read_exact(&mut buf[..3])?;
-        let (size, _) = ur::header(buf)?;
-        if !(3..=buf.len()).contains(&size) {
-            bail!("RTDE request of {size} bytes");
-        }
-        s.read_exact(&mut buf[3..size])?;
-        Ok(size)
-    }
-
     impl Link {
         /// Serves RTDE's handshake on `listen`, then connects to the driver's reverse port.
         pub fn open(listen: SocketAddr, reverse: SocketAddr, cycle_ms: u64) -> Result<Self> {
             let l = TcpListener::bind(listen).with_context(|| format!("--rtde-listen {listen}"))?;
             let (mut rtde, _) = l.accept().context("RTDE accept")?;
             rtde.set_nodelay(true)?;
-            let mut buf = [0u8; 256];
-            let mut out = [0u8; 256];
-            let recipe = 1u8;
-            loop {
-                let n = read_package(&mut rtde, &mut buf)?;
-                let (kind, payload) = (buf[2], &buf[3..n]);
-                let answer: Vec<u8> = match kind {
-                    package::REQUEST_PROTOCOL_VERSION => vec![u8::from(payload == [0, 2])],
-                    package::SETUP_OUTPUTS => {
-                        let f = f64::from_be_bytes(payload[..8].try_into()?);
-                        let vars = std::str::from_utf8(&payload[8..])?;
-                        if (f - 1000.0 / cycle_ms as f64).abs() > 1e-6 {
-                            bail!(
-                                "RTDE frequency {f} Hz asked, this cell runs {cycle_ms} ms cycles"
-                            );
-                        }
-                        let mut a = vec![recipe];
-                        a.extend_from_slice(if vars == ur::RECIPE {
-                            ur::RECIPE_TYPES.as_bytes()
-                        } else {
-                            b"NOT_FOUND"
-                        });
-                        a
-                    }
-                    package::START => vec![1],
-                    other => bail!("RTDE request '{}'", other as char),
-                };
-                let m = ur::encode_package(kind, &answer, &mut out)?;
-                rtde.write_all(&out[..m])?;
-                if kind == package::START {
-                    break;
-                }
-            }
+            let recipe = ur::serve_handshake(&mut rtde, 1000.0 / cycle_ms as f64)
+                .context("RTDE handshake")?;
             // The program starts: the script connects back.
             let deadline = Instant::now() + Duration::from_secs(30);
             let reverse = loop {
@@ -272,7 +231,7 @@ mod ur_peer {
                 rtde,
                 reverse,
                 recipe,
-                buf,
+                buf: [0; 256],
             })
         }
 
