@@ -19,6 +19,15 @@ fn beside(file: &Path, name: &str) -> PathBuf {
         .map_or_else(|| PathBuf::from(name), |p| p.join(name))
 }
 
+/// `name` in a run folder, or beside a drive log.
+fn in_run(dir: &Path, name: &str) -> PathBuf {
+    if dir.is_dir() {
+        dir.join(name)
+    } else {
+        beside(dir, name)
+    }
+}
+
 /// Creates the output folder `out`, or says that it is a file.
 pub(crate) fn out_dir(out: &Path) -> Result<()> {
     if out.exists() && !out.is_dir() {
@@ -214,6 +223,25 @@ enum Command {
         #[arg(allow_hyphen_values = true, long, default_value_t = 1e-6)]
         ridge: f64,
         /// Output file (default: predictor.toml in the run folder, or beside the drive log).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Calibrates the sensor gain κ̂ and time offset Δt̂ (eq. 13) from a run over a static
+    /// object moved along the measured direction (a run folder or a drive log with its
+    /// samples); writes them as the law fields kappa and time_offset_ms.
+    Calibrate {
+        /// Folder with log.csv and samples.csv, or a drive log (X.csv with X.samples.csv).
+        dir: PathBuf,
+        /// The scenario of that run (default: the run's scenario.toml, else the built-in).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Use the rows of this law (default: the scenario's first eq. 6 + hold law in the log).
+        #[arg(long)]
+        law: Option<String>,
+        /// Largest time offset searched, ms (0..=10000).
+        #[arg(allow_hyphen_values = true, long, default_value_t = 100.0)]
+        max_offset_ms: f64,
+        /// Output file (default: calibration.toml in the run folder, or beside the drive log).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -459,13 +487,7 @@ fn run(cli: Cli) -> Result<()> {
             ridge,
             out,
         } => {
-            let out = out.unwrap_or_else(|| {
-                if dir.is_dir() {
-                    dir.join("predictor.toml")
-                } else {
-                    beside(&dir, "predictor.toml")
-                }
-            });
+            let out = out.unwrap_or_else(|| in_run(&dir, "predictor.toml"));
             sim::fit_predictor(
                 &dir,
                 scenario.as_deref(),
@@ -474,6 +496,22 @@ fn run(cli: Cli) -> Result<()> {
                 n_d,
                 latency_cycles,
                 ridge,
+                &out,
+            )
+        }
+        Command::Calibrate {
+            dir,
+            scenario,
+            law,
+            max_offset_ms,
+            out,
+        } => {
+            let out = out.unwrap_or_else(|| in_run(&dir, "calibration.toml"));
+            sim::calibrate(
+                &dir,
+                scenario.as_deref(),
+                law.as_deref(),
+                max_offset_ms,
                 &out,
             )
         }

@@ -1366,32 +1366,20 @@ pub fn default_out(scenario: Option<&Path>) -> PathBuf {
     PathBuf::from("out").join(stem)
 }
 
-/// `outerloop fit-predictor`: eq. 19's `K_e` by least squares from a run's `log.csv` (actual
-/// joints) and `samples.csv` (stamped sensor samples), with the robot and sensor of `scenario`.
-#[allow(clippy::too_many_arguments)]
-pub fn fit_predictor(
-    dir: &Path,
-    scenario: Option<&Path>,
-    law: Option<&str>,
-    n_p: usize,
-    n_d: usize,
-    latency_cycles: Option<usize>,
-    ridge: f64,
-    out: &Path,
-) -> Result<()> {
-    // The flags first (the ranges of the law fields they stand for), then the files.
-    for (flag, field, v) in [
-        ("--n-p", "law.n_p", n_p as f64),
-        ("--n-d", "law.n_d", n_d as f64),
-        (
-            "--latency-cycles",
-            "law.latency_cycles",
-            latency_cycles.unwrap_or(0) as f64,
-        ),
-        ("--ridge", "law.ridge", ridge),
-    ] {
-        check_flag(flag, field, v)?;
-    }
+/// A logged run read back: its scenario (the run's own `scenario.toml`, `--scenario`, else the
+/// built-in), the log and samples files, the chosen law's cycles `(t, q_actual)` and samples.
+struct LoggedRun {
+    l: Loaded,
+    b: outerloop_sim::scenario::Built,
+    log_path: PathBuf,
+    samples_path: PathBuf,
+    cycles: Vec<(i64, Joints)>,
+    samples: Vec<outerloop::control::SensorSample>,
+}
+
+/// Reads a run folder (log.csv, samples.csv) or a drive log (X.csv beside X.samples.csv), for
+/// law `law` (default: the scenario's first eq. 6 + hold law in the log, else the first).
+fn logged_run(dir: &Path, scenario: Option<&Path>, law: Option<&str>) -> Result<LoggedRun> {
     // Without --scenario: the run's own (scenario.toml in a run folder), else the built-in.
     let resolved = dir.join("scenario.toml");
     let scenario = match scenario {
@@ -1439,6 +1427,127 @@ pub fn fit_predictor(
         .zip(&log.q_actual)
         .map(|(t, q)| ((t * 1e9).round() as i64, *q))
         .collect();
+    Ok(LoggedRun {
+        l,
+        b,
+        log_path,
+        samples_path,
+        cycles,
+        samples,
+    })
+}
+
+/// `outerloop calibrate`: κ̂ and the time offset Δt̂ of eq. 13 from a logged run over a static
+/// object moved along the measured direction (`outerloop::calibrate`), written as the law
+/// fields `kappa` and `time_offset_ms`.
+pub fn calibrate(
+    dir: &Path,
+    scenario: Option<&Path>,
+    law: Option<&str>,
+    max_offset_ms: f64,
+    out: &Path,
+) -> Result<()> {
+    if !(max_offset_ms.is_finite() && max_offset_ms > 0.0 && max_offset_ms <= 10_000.0) {
+        bail!("--max-offset-ms {max_offset_ms}: must be in (0, 10000] ms");
+    }
+    let run = logged_run(dir, scenario, law)?;
+    let model = sensor_model(&run.b.sim);
+    let own: Vec<_> = run
+        .samples
+        .iter()
+        .filter(|s| s.sensor == model.sensor)
+        .copied()
+        .collect();
+    let c = outerloop::calibrate::calibrate_gain_and_offset(
+        &run.b.sim.robot,
+        &model,
+        &run.cycles,
+        &own,
+        (max_offset_ms * 1e6) as i64,
+    )
+    .with_context(|| {
+        format!(
+            "{}: calibrating κ and Δt from {} samples",
+            dir.display(),
+            own.len()
+        )
+    })?;
+    // Say no where the premise fails: an optimum at the search bound, or an object that does
+    // not look static (the residual far above the sensor's noise).
+    let max_ns = (max_offset_ms * 1e6) as i64;
+    if c.time_offset_ns.abs() as f64 >= 0.95 * max_ns as f64 {
+        bail!(
+            "{}: the best time offset, {:.1} ms, is at the search bound ±{max_offset_ms} ms: widen --max-offset-ms or check the run",
+            dir.display(),
+            c.time_offset_ns as f64 * 1e-6
+        );
+    }
+    let noise = run.b.sim.sensors[model.sensor].noise_std();
+    let allowed = 5.0 * noise + 50e-6;
+    if c.residual_m > allowed {
+        bail!(
+            "{}: residual {:.3} mm against the sensor's noise {:.3} mm (allowed {:.3} mm): the object does not look static in this run; calibrate on a run over a static object moved along the measured direction",
+            dir.display(),
+            c.residual_m * 1e3,
+            noise * 1e3,
+            allowed * 1e3
+        );
+    }
+    let text = format!(
+        "# outerloop calibrate {}: {} samples of sensor {}, residual {:.6} mm\n# Put these in the law ([[law]]):\nkappa = {:.6}\ntime_offset_ms = {:.3}\n",
+        run.log_path.display(),
+        c.samples,
+        model.sensor,
+        c.residual_m * 1e3,
+        c.kappa,
+        c.time_offset_ns as f64 * 1e-6
+    );
+    std::fs::write(out, &text).with_context(|| out.display().to_string())?;
+    println!(
+        "κ̂ = {:.4}, Δt̂ = {:.3} ms (true instant − stamp) from {} samples, residual {:.4} mm; wrote {} (the law fields kappa and time_offset_ms)",
+        c.kappa,
+        c.time_offset_ns as f64 * 1e-6,
+        c.samples,
+        c.residual_m * 1e3,
+        out.display()
+    );
+    Ok(())
+}
+
+/// `outerloop fit-predictor`: eq. 19's `K_e` by least squares from a run's `log.csv` (actual
+/// joints) and `samples.csv` (stamped sensor samples), with the robot and sensor of `scenario`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_predictor(
+    dir: &Path,
+    scenario: Option<&Path>,
+    law: Option<&str>,
+    n_p: usize,
+    n_d: usize,
+    latency_cycles: Option<usize>,
+    ridge: f64,
+    out: &Path,
+) -> Result<()> {
+    // The flags first (the ranges of the law fields they stand for), then the files.
+    for (flag, field, v) in [
+        ("--n-p", "law.n_p", n_p as f64),
+        ("--n-d", "law.n_d", n_d as f64),
+        (
+            "--latency-cycles",
+            "law.latency_cycles",
+            latency_cycles.unwrap_or(0) as f64,
+        ),
+        ("--ridge", "law.ridge", ridge),
+    ] {
+        check_flag(flag, field, v)?;
+    }
+    let LoggedRun {
+        l,
+        b,
+        log_path,
+        samples_path,
+        cycles,
+        samples,
+    } = logged_run(dir, scenario, law)?;
     let model = sensor_model(&b.sim);
     let obs = observations_from_log(&b.sim.robot, &model, &cycles, &samples);
     let cycle_ns = b.sim.plant.cycle_ns;

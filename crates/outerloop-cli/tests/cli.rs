@@ -37,6 +37,23 @@ fn default_run_writes_log_summary_and_plots() {
     assert!(rms("pd") < rms("eq6"));
     assert!(rms("eq19+ff") < 0.6 * rms("pd"));
     assert!(rms("eq20+ff") < rms("eq19+ff"));
+    // κ̂ and Δt̂ (eq. 13) need a static object: on this moving contour `calibrate` says no,
+    // naming the residual; a bad range is refused.
+    let o = bin().arg("calibrate").arg(&out).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("does not look static") || err.contains("search bound"),
+        "{err}"
+    );
+    assert!(!out.join("calibration.toml").exists());
+    let o = bin()
+        .args(["calibrate", "--max-offset-ms", "0"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--max-offset-ms 0"));
     std::fs::remove_dir_all(&out).unwrap();
 }
 
