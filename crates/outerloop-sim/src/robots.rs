@@ -199,12 +199,28 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
         ));
     }
     let joints: [JointSpec; DOF] = std::array::from_fn(|i| joints[i]);
+    let chain = SerialChain::new(joints, pending);
+    // The closed form where the chain is an OPW arm (found and checked against the chain),
+    // else damped least squares.
+    let opw = outerloop::kinematics::opw::detect(&chain);
+    let ur = match opw {
+        Some(_) => None,
+        None => outerloop::kinematics::ur::detect(&chain),
+    };
     Ok(Robot {
         name: u.name.clone(),
-        description: format!("{} from {file} ({base} to {tip})", u.name),
-        chain: SerialChain::new(joints, pending),
-        opw: None,
-        ur: None,
+        description: format!(
+            "{} from {file} ({base} to {tip}; inverse kinematics: {})",
+            u.name,
+            match (opw, ur) {
+                (Some(_), _) => "OPW closed form, parameters detected from the chain",
+                (None, Some(_)) => "UR closed form, parameters detected from the chain",
+                (None, None) => "damped least squares",
+            }
+        ),
+        chain,
+        opw,
+        ur,
         limits: std::array::from_fn(|i| limits[i]),
         max_speed: std::array::from_fn(|i| speeds[i]),
     })

@@ -8,7 +8,7 @@ use nalgebra::Isometry3;
 use outerloop::kinematics::chain::{DhRow, SerialChain};
 use outerloop::kinematics::robot::Robot;
 use outerloop_sim::rng::SimRng;
-use outerloop_sim::robots::{by_name, from_urdf};
+use outerloop_sim::robots::{by_name, from_urdf, shipped_urdf};
 
 /// Position and rotation distance of two poses (m, rad).
 fn distance(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
@@ -133,6 +133,68 @@ fn the_irb120_closed_form_is_its_urdf_chain() {
     assert!((x.translation.vector - nalgebra::Vector3::new(0.374, 0.0, 0.63)).norm() < 1e-12);
 }
 
+/// OPW parameters found from the chain alone: on the IRB 120's URDF and both KUKA chains (the
+/// detected closed form equals each chain on 1,000 postures, checked inside `detect`, and agrees
+/// with the hand-written parameters' forward kinematics); not on the UR5e (offset wrist) nor on
+/// an IRB 120 whose wrist axes miss each other by 1 mm.
+#[test]
+fn opw_parameters_are_detected_from_a_chain_and_refused_where_they_do_not_apply() {
+    use outerloop::kinematics::opw::detect;
+    for name in ["irb120", "kr6-2", "kr6-r900-sixx"] {
+        let r = by_name(name).unwrap();
+        let found = detect(&r.chain).unwrap_or_else(|| panic!("{name}: not detected"));
+        let given = r.opw.unwrap();
+        for q in samples(&r, 3) {
+            let (d, a) = distance(&found.forward(&q), &given.forward(&q));
+            assert!(d < 1e-9 && a < 1e-9, "{name} {q:?}: {d:e} m, {a:e} rad");
+        }
+        eprintln!("{name}: {found:?}");
+    }
+    assert!(detect(&by_name("ur5e").unwrap().chain).is_none());
+    let text = shipped_urdf("irb120").unwrap();
+    let robot = from_urdf(text, "irb120.urdf", "base_link", "tool0").unwrap();
+    assert!(robot.opw.is_some(), "{}", robot.description);
+    assert!(robot.description.contains("OPW closed form"));
+    // Joint 5 moved 1 mm up (off axis 4, which runs along x): no spherical wrist, DLS.
+    let bent = bend_joint(text, "joint_5", 2, 0.001);
+    let robot = from_urdf(&bent, "bent.urdf", "base_link", "tool0").unwrap();
+    assert!(robot.opw.is_none(), "{}", robot.description);
+    assert!(robot.description.contains("damped least squares"));
+    // The UR5e's URDF: the UR closed form, its parameters UR's published DH table.
+    let ur = from_urdf(shipped_urdf("ur5e").unwrap(), "ur5e.urdf", "base", "tool0").unwrap();
+    let p = ur.ur.unwrap_or_else(|| panic!("{}", ur.description));
+    let dh = [p.d1, p.a2, p.a3, p.d4, p.d5, p.d6];
+    let published = [0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996];
+    for (a, b) in dh.iter().zip(published) {
+        assert!((a - b).abs() < 1e-9, "{dh:?}");
+    }
+    // Along wrist 1's own axis a bend is a longer d4 (still a UR arm, detected); across it, a
+    // link offset UR's geometry does not have.
+    let longer = bend_joint(shipped_urdf("ur5e").unwrap(), "wrist_2_joint", 2, 0.001);
+    let r = from_urdf(&longer, "longer.urdf", "base", "tool0").unwrap();
+    assert!(
+        (r.ur.unwrap().d4 - (0.1333 + 0.001)).abs() < 1e-9,
+        "{}",
+        r.description
+    );
+    let bent = bend_joint(shipped_urdf("ur5e").unwrap(), "wrist_2_joint", 0, 0.001);
+    let r = from_urdf(&bent, "bent.urdf", "base", "tool0").unwrap();
+    assert!(r.ur.is_none() && r.opw.is_none(), "{}", r.description);
+}
+
+/// `text` with the origin of joint `name` moved by `d` along coordinate `axis` (0 x, 2 z).
+fn bend_joint(text: &str, name: &str, axis: usize, d: f64) -> String {
+    let start = text.find(&format!("<joint name=\"{name}\"")).unwrap();
+    let at = start + text[start..].find("xyz=\"").unwrap() + 5;
+    let end = at + text[at..].find('"').unwrap();
+    let mut v: Vec<f64> = text[at..end]
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    v[axis] += d;
+    format!("{}{} {} {}{}", &text[..at], v[0], v[1], v[2], &text[end..])
+}
+
 #[test]
 fn inverse_kinematics_round_trips_on_every_shipped_arm() {
     for name in ["kr6-2", "kr6-r900-sixx", "irb120", "ur5e"] {
@@ -174,7 +236,7 @@ fn inverse_kinematics_round_trips_on_every_shipped_arm() {
 
 #[test]
 fn bad_urdf_files_are_refused_by_name() {
-    let ur = outerloop_sim::robots::shipped_urdf("ur5e").unwrap();
+    let ur = shipped_urdf("ur5e").unwrap();
     let cases: Vec<(String, &str, &str, &str)> = vec![
         ("<robot".into(), "base", "tool0", "not a URDF"),
         (ur.into(), "base", "hand", "no link \"hand\""),
@@ -229,8 +291,8 @@ fn a_scenario_takes_any_arm_from_a_urdf_file() {
     .unwrap();
     let file = dir.join("cell.toml");
     let file = file.to_str().unwrap();
-    // The UR5e's own file as "any other arm": the same start pose as by name (DLS instead of
-    // the closed form finds the same solution).
+    // The UR5e's own file as "any other arm": its UR parameters are detected, and the start
+    // pose is the same as by name.
     let text = cell.replace(
         "robot = \"ur5e\"",
         "[robot_urdf]\nfile = \"arm.urdf\"\nbase = \"base\"\ntip = \"tool0\"\n",
@@ -247,7 +309,17 @@ fn a_scenario_takes_any_arm_from_a_urdf_file() {
         .unwrap()
         .build(file)
         .unwrap();
-    assert!(b.sim.robot.ur.is_none());
+    let (d, g) = (b.sim.robot.ur.unwrap(), by_name.sim.robot.ur.unwrap());
+    for (x, y) in [
+        (d.d1, g.d1),
+        (d.a2, g.a2),
+        (d.a3, g.a3),
+        (d.d4, g.d4),
+        (d.d5, g.d5),
+        (d.d6, g.d6),
+    ] {
+        assert!((x - y).abs() < 1e-9, "{d:?} vs {g:?}");
+    }
     let dq = b
         .sim
         .q0

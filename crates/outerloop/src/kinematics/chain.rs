@@ -229,6 +229,46 @@ impl Default for DlsOptions {
     }
 }
 
+/// Whether a closed form (`forward`, and `inverse` given the pose and the posture it came
+/// from as a hint) is `chain`: equal forward kinematics on 1,000 seeded postures within ±170°
+/// (1e-9 m, 1e-9 rad), and the first 100 of them among the inverse's solutions. How detected
+/// closed-form parameters are accepted.
+pub(crate) fn closed_form_matches(
+    chain: &SerialChain,
+    forward: impl Fn(&Joints) -> Pose,
+    inverse: impl Fn(&Pose, &Joints) -> Option<crate::kinematics::opw::IkSolutions>,
+) -> bool {
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    for k in 0..1000 {
+        let q: Joints = std::array::from_fn(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 170f64.to_radians()
+        });
+        let (a, b) = (forward(&q), chain.forward(&q));
+        if (a.translation.vector - b.translation.vector).norm() > 1e-9
+            || a.rotation.angle_to(&b.rotation) > 1e-9
+        {
+            return false;
+        }
+        if k < 100 {
+            let Some(sols) = inverse(&b, &q) else {
+                return false;
+            };
+            let back = sols.as_slice().iter().any(|s| {
+                s.iter()
+                    .zip(&q)
+                    .all(|(u, v)| (u - v).sin().abs() < 1e-6 && (u - v).cos() > 0.0)
+            });
+            if !back {
+                return false;
+            }
+        }
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -352,3 +352,192 @@ fn clamped_acos(x: f64) -> Option<f64> {
         Some(x.clamp(-1.0, 1.0).acos())
     }
 }
+
+/// OPW parameters of a chain, if it is an OPW arm: found from the chain alone (a URDF's joints),
+/// then checked. Joint offsets of axes 1–5 are searched among multiples of 90°, A6's offset is
+/// any angle (it absorbs a tool frame turned about the flange axis); signs are ±1.
+///
+/// Method: the wrist centre — where axes 4 and 5 meet — is, for the right signs and offsets
+/// of A1–A3, linear in `a1, a2, b, c1, c2, c3` (`c3·sin φ + a2·cos φ` and `c3·cos φ − a2·sin φ`
+/// with `φ = θ2 + θ3`), so each of the 512 candidates is a least-squares fit over sample
+/// postures and the one that fits exactly wins. With the arm fixed, the wrist's signs and
+/// offsets are the candidates for which the chain's flange orientation is the OPW orientation
+/// turned by one constant angle about the flange axis; `c4` is the flange's distance from the
+/// wrist centre along that axis. The result is accepted only if its forward kinematics equals
+/// the chain's on 1,000 postures to 1e-9 m and 1e-9 rad and its inverse returns every one of
+/// 100 postures; otherwise `None` (an offset wrist, a tool offset off the flange axis, axes
+/// that are not ortho-parallel).
+pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParameters> {
+    use nalgebra::{DMatrix, DVector};
+    // Deterministic sample postures (a small LCG), within ±170°.
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut posture = || -> Joints {
+        std::array::from_fn(|_| {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 170f64.to_radians()
+        })
+    };
+    let frames = |q: &Joints| {
+        let mut x = Pose::identity();
+        let mut axes = [(Vector3::zeros(), Vector3::zeros()); DOF];
+        for (i, j) in chain.joints().iter().enumerate() {
+            x *= j.origin;
+            axes[i] = (x.translation.vector, x.rotation * j.axis.into_inner());
+            x *= UnitQuaternion::from_axis_angle(&j.axis, q[i]);
+        }
+        (axes, x * chain.tip())
+    };
+    // Where axes 4 and 5 meet (None if they do not).
+    let wrist = |axes: &[(Vector3<f64>, Vector3<f64>); DOF]| -> Option<Vector3<f64>> {
+        let ((p, u), (r, v)) = (axes[3], axes[4]);
+        let w = p - r;
+        let (a, b, c, d, e) = (u.dot(&u), u.dot(&v), v.dot(&v), u.dot(&w), v.dot(&w));
+        let den = a * c - b * b;
+        if den.abs() < 1e-12 {
+            return None;
+        }
+        let (s, t) = ((b * e - c * d) / den, (a * e - b * d) / den);
+        let (x, y) = (p + u * s, r + v * t);
+        ((x - y).norm() < 1e-9).then_some((x + y) * 0.5)
+    };
+    let samples: Vec<(Joints, Vector3<f64>, Pose)> = (0..24)
+        .map(|_| {
+            let q = posture();
+            let (axes, tip) = frames(&q);
+            wrist(&axes).map(|c| (q, c, tip))
+        })
+        .collect::<Option<_>>()?;
+    let quarter = [0.0, PI / 2.0, PI, -PI / 2.0];
+    let signs2 = [1.0, -1.0];
+    // Stage 1: signs and offsets of A1–A3 and the six lengths, by least squares.
+    // (residual, signs, offsets, lengths) of the best arm candidate.
+    type Arm = (f64, [f64; 3], [f64; 3], [f64; 6]);
+    let mut best: Option<Arm> = None;
+    for s1 in signs2 {
+        for s2 in signs2 {
+            for s3 in signs2 {
+                for o1 in quarter {
+                    for o2 in quarter {
+                        for o3 in quarter {
+                            let n = samples.len();
+                            let mut m = DMatrix::<f64>::zeros(3 * n, 6);
+                            let mut y = DVector::<f64>::zeros(3 * n);
+                            for (k, (q, c, _)) in samples.iter().enumerate() {
+                                let t1 = s1 * q[0] - o1;
+                                let t2 = s2 * q[1] - o2;
+                                let phi = t2 + s3 * q[2] - o3;
+                                let (sn1, cs1) = t1.sin_cos();
+                                // cx1 = a1 + c2 sin t2 + c3 sin φ + a2 cos φ; cy1 = b;
+                                // world = (cx1 cs1 − b sn1, cx1 sn1 + b cs1, c1 + c2 cos t2 + c3 cos φ − a2 sin φ)
+                                // unknowns [a1, a2, b, c1, c2, c3]
+                                let rx = [1.0, phi.cos(), 0.0, 0.0, t2.sin(), phi.sin()];
+                                for u in 0..6 {
+                                    m[(3 * k, u)] = rx[u] * cs1;
+                                    m[(3 * k + 1, u)] = rx[u] * sn1;
+                                }
+                                m[(3 * k, 2)] = -sn1;
+                                m[(3 * k + 1, 2)] = cs1;
+                                m[(3 * k + 2, 1)] = -phi.sin();
+                                m[(3 * k + 2, 3)] = 1.0;
+                                m[(3 * k + 2, 4)] = t2.cos();
+                                m[(3 * k + 2, 5)] = phi.cos();
+                                y[3 * k] = c.x;
+                                y[3 * k + 1] = c.y;
+                                y[3 * k + 2] = c.z;
+                            }
+                            let Ok(x) = m.clone().svd(true, true).solve(&y, 1e-12) else {
+                                continue;
+                            };
+                            let r = (&m * &x - &y).norm() / (n as f64).sqrt();
+                            if best.is_none_or(|b| r < b.0) {
+                                best = Some((
+                                    r,
+                                    [s1, s2, s3],
+                                    [o1, o2, o3],
+                                    std::array::from_fn(|i| x[i]),
+                                ));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let (res, s123, o123, l) = best?;
+    if res > 1e-9 {
+        return None;
+    }
+    let arm = OpwParameters {
+        a1: l[0],
+        a2: l[1],
+        b: l[2],
+        c1: l[3],
+        c2: l[4],
+        c3: l[5],
+        c4: 0.0,
+        offsets: [o123[0], o123[1], o123[2], 0.0, 0.0, 0.0],
+        signs: [s123[0], s123[1], s123[2], 1.0, 1.0, 1.0],
+    };
+    // Stage 2: the wrist. The chain's flange = OPW flange turned by β about its z axis.
+    for s4 in signs2 {
+        for s5 in signs2 {
+            for s6 in signs2 {
+                for o4 in quarter {
+                    for o5 in quarter {
+                        let mut p = arm;
+                        p.signs[3..].copy_from_slice(&[s4, s5, s6]);
+                        p.offsets[3] = o4;
+                        p.offsets[4] = o5;
+                        let mut beta = None;
+                        let mut c4 = None;
+                        let ok = samples.iter().all(|(q, c, tip)| {
+                            let t = p.to_model(q);
+                            let r = wrist_base_rotation(t[0], t[1] + t[2])
+                                * rz(t[3])
+                                * Rotation3::from_axis_angle(&Vector3::y_axis(), t[4])
+                                * rz(t[5]);
+                            let rel = r.inverse() * tip.rotation.to_rotation_matrix();
+                            let m = rel.matrix();
+                            // A turn about z only.
+                            if (m[(2, 2)] - 1.0).abs() > 1e-9 {
+                                return false;
+                            }
+                            let b = m[(1, 0)].atan2(m[(0, 0)]);
+                            let d = r.inverse() * (tip.translation.vector - c);
+                            if d.x.hypot(d.y) > 1e-9 {
+                                return false;
+                            }
+                            let same = |v: &mut Option<f64>, x: f64, wrap: bool| {
+                                let e = v.map_or(0.0, |v0| {
+                                    let d = x - v0;
+                                    if wrap { d.sin().atan2(d.cos()) } else { d }
+                                });
+                                v.get_or_insert(x);
+                                e.abs() < 1e-9
+                            };
+                            same(&mut beta, b, true) && same(&mut c4, d.z, false)
+                        });
+                        if !ok {
+                            continue;
+                        }
+                        let (Some(b), Some(c4)) = (beta, c4) else {
+                            continue;
+                        };
+                        p.offsets[5] = -b;
+                        p.c4 = c4;
+                        if crate::kinematics::chain::closed_form_matches(
+                            chain,
+                            |q| p.forward(q),
+                            |x, q| p.inverse(x, q[3]).ok(),
+                        ) {
+                            return Some(p);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    None
+}

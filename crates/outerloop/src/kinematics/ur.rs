@@ -214,3 +214,81 @@ fn pick(pair: &[f64; 2], first: Option<bool>) -> &[f64] {
         Some(false) => &pair[1..],
     }
 }
+
+/// UR parameters of a chain, if it is a UR-type arm in UR's DH frames (the flange frame and
+/// joint zeros of [`UrParameters::forward`], as in UR's published DH tables): the flange
+/// position is linear in `d1, a2, a3, d4, d5, d6` for given joint angles, so they are a
+/// least-squares fit over sample postures; the result is accepted only if its forward
+/// kinematics equals the chain's on 1,000 postures to 1e-9 m and 1e-9 rad and its inverse
+/// returns every one of 100 postures. A chain in other frames (a base or tool frame turned
+/// against UR's, joint zeros elsewhere) or of another geometry gets `None`.
+pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<UrParameters> {
+    use nalgebra::{DMatrix, DVector};
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut posture = move || -> Joints {
+        std::array::from_fn(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 170f64.to_radians()
+        })
+    };
+    let unit = UrParameters {
+        d1: 0.0,
+        a2: 0.0,
+        a3: 0.0,
+        d4: 0.0,
+        d5: 0.0,
+        d6: 0.0,
+    };
+    let n = 24;
+    let mut m = DMatrix::<f64>::zeros(3 * n, 6);
+    let mut y = DVector::<f64>::zeros(3 * n);
+    for k in 0..n {
+        let q = posture();
+        // Column per parameter: where a unit of it moves the flange.
+        let mut frame = Pose::identity();
+        let mut cols = [Vector3::zeros(); 6];
+        for i in 0..DOF {
+            let turn = frame
+                * Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q[i]),
+                );
+            let (x, z) = (turn.rotation * Vector3::x(), turn.rotation * Vector3::z());
+            match i {
+                0 => cols[0] = z,
+                1 => cols[1] = x,
+                2 => cols[2] = x,
+                3 => cols[3] = z,
+                4 => cols[4] = z,
+                _ => cols[5] = z,
+            }
+            frame *= unit.link(i, q[i]);
+        }
+        let p = chain.forward(&q).translation.vector;
+        for c in 0..6 {
+            for r in 0..3 {
+                m[(3 * k + r, c)] = cols[c][r];
+            }
+        }
+        for r in 0..3 {
+            y[3 * k + r] = p[r];
+        }
+    }
+    let x = m.svd(true, true).solve(&y, 1e-12).ok()?;
+    let p = UrParameters {
+        d1: x[0],
+        a2: x[1],
+        a3: x[2],
+        d4: x[3],
+        d5: x[4],
+        d6: x[5],
+    };
+    crate::kinematics::chain::closed_form_matches(
+        chain,
+        |q| p.forward(q),
+        |x, q| p.inverse(x, q[5]).ok(),
+    )
+    .then_some(p)
+}
