@@ -553,28 +553,10 @@ fn over_egm_a_restart_re_anchors_and_ctrl_c_brakes_to_rest() {
 #[test]
 fn over_ur_ctrl_c_brakes_to_rest_and_idle_ends_the_script() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
-    let ur = |t: String| format!("protocol = \"ur\"\n{t}");
-    let r = run_patched(
-        "ur-sigint",
-        &format!("rtde_port = {}", rtde.port()),
-        &ur,
-        &[
-            "--protocol",
-            "ur",
-            "--rtde-listen",
-            &rtde.to_string(),
-            "--cycles",
-            "600",
-        ],
-        |pid| {
-            std::thread::sleep(Duration::from_millis(2500));
-            signal(pid, 2);
-        },
-    );
+    let r = run_ur("ur-sigint", &["--cycles", "600"], |pid| {
+        std::thread::sleep(Duration::from_millis(2500));
+        signal(pid, 2);
+    });
     assert!(r.drive.status.success(), "{} {}", r.stdout(), r.stderr());
     assert!(r.stderr().contains("Universal Robots"), "{}", r.stderr());
     assert!(
@@ -589,4 +571,52 @@ fn over_ur_ctrl_c_brakes_to_rest_and_idle_ends_the_script() {
     );
     assert_brakes_for_the_operator(&r);
     steps_within_limits(&r);
+}
+
+/// Over UR, a silent spell of the controller and a data package of another recipe are
+/// survived: RTDE carries no count of missed cycles (RSI's Delay), so 240 ms of silence start a
+/// new session at the robot's pose (confirmed by three packages, which are not answered); the
+/// package is counted as malformed and not answered; the run goes on within the limits.
+#[test]
+fn over_ur_silence_and_a_malformed_package_are_survived() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run_ur(
+        "ur-faults",
+        &[
+            "--cycles",
+            "300",
+            "--stall-at",
+            "100",
+            "--stall-ms",
+            "240",
+            "--malformed-at",
+            "200",
+        ],
+        |_| {},
+    );
+    assert!(r.drive.status.success(), "{} {}", r.stdout(), r.stderr());
+    assert_eq!(r.count("malformed"), 1, "{}", r.stdout());
+    assert_eq!(r.count("session(s)"), 2, "{}", r.stdout());
+    assert_eq!(r.count("rejected"), 3, "{}", r.stdout());
+    steps_within_limits(&r);
+}
+
+/// [`run_patched`] over UR: the config's `protocol = "ur"` and RTDE port, the peer's RTDE
+/// server there, then `args`.
+fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {
+    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let ur = |t: String| format!("protocol = \"ur\"\n{t}");
+    let addr = rtde.to_string();
+    let mut all = vec!["--protocol", "ur", "--rtde-listen", &addr];
+    all.extend_from_slice(args);
+    run_patched(
+        name,
+        &format!("rtde_port = {}", rtde.port()),
+        &ur,
+        &all,
+        during,
+    )
 }

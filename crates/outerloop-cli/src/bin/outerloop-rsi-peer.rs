@@ -90,6 +90,11 @@ struct Args {
     /// The silent time, ms.
     #[arg(allow_hyphen_values = true, long, default_value_t = 200)]
     stall_ms: u64,
+    /// At this cycle send a malformed robot message instead of the frame (RSI: cut XML, EGM:
+    /// bytes that are no protobuf, UR: a data package of another recipe); the driver must not
+    /// answer it and go on with the next.
+    #[arg(allow_hyphen_values = true, long)]
+    malformed_at: Option<u64>,
     /// An answer with this element set to 1 ends the run (RSI_MOVECORR returns).
     #[arg(long)]
     stop_element: Option<String>,
@@ -251,6 +256,15 @@ mod ur_peer {
             )?;
             self.rtde.write_all(&self.buf[..n])?;
             Ok(())
+        }
+
+        /// A data package of a recipe the driver did not set up.
+        pub fn send_foreign_recipe(&mut self, ipoc: u64) -> Result<()> {
+            let recipe = self.recipe;
+            self.recipe = recipe.wrapping_add(1);
+            let r = self.send_state(ipoc, &[0.0; 6], &[0.0; 6]);
+            self.recipe = recipe;
+            r
         }
 
         /// The newest set-point that came by `deadline` (and whether its mode is IDLE).
@@ -554,8 +568,14 @@ fn run(a: Args) -> Result<()> {
         // sending, so that a stall of this process after the send counts against the driver);
         // a frame this peer sent late (its own scheduling) is counted apart.
         let sent = Instant::now();
+        let malformed = a.malformed_at == Some(k);
         match ur_link.as_mut() {
+            Some(l) if malformed => l.send_foreign_recipe(ipoc)?,
             Some(l) => l.send_state(ipoc, &q, &command)?,
+            None if malformed => {
+                let cut: &[u8] = if egm { &[0xff; 16] } else { b"<Rob><IPOC>12" };
+                sock.send_to(cut, a.driver)?;
+            }
             None => {
                 sock.send_to(&rob[..n], a.driver)?;
             }
