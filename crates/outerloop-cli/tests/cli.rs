@@ -337,24 +337,13 @@ fn drive_against_the_peer(protocol: &str) {
     };
     std::fs::write(
         out.join("drive.toml"),
-        format!(
-            r#"scenario = "cell.toml"
-law = "eq6"
-protocol = "{protocol}"
-[rsi]
-listen = "{robot}"
-robot_ip = "127.0.0.1"
-sensor_listen = "{sensor}"
-sen_type = "ImFree"
-silence_ms = 1000
-connect_timeout_ms = 30000
-{rtde_port}{limits}[watchdog]
-expected_ms = 40.0
-predict_ms = 500.0
-[log]
-file = "drive-log.csv"
-capacity = 100000
-"#
+        common::drive_toml(
+            robot,
+            &format!("protocol = \"{protocol}\"\n"),
+            &format!("sensor_listen = \"{sensor}\"\n{rtde_port}"),
+            limits,
+            (40.0, 500.0),
+            "",
         ),
     )
     .unwrap();

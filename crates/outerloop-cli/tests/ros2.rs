@@ -27,30 +27,15 @@ fn cell(out: &Path, duration_s: f64, clock: &str) -> std::net::SocketAddr {
     let limits = common::WIDE_LIMITS;
     std::fs::write(
         out.join("drive.toml"),
-        format!(
-            r#"scenario = "cell.toml"
-law = "eq6"
-[rsi]
-listen = "{robot}"
-robot_ip = "127.0.0.1"
-sen_type = "ImFree"
-silence_ms = 1000
-connect_timeout_ms = 30000
-{limits}[watchdog]
-expected_ms = 40.0
-predict_ms = 300.0
-[log]
-file = "drive-log.csv"
-capacity = 100000
-[ros2]
-[ros2.publish]
-rate_hz = 50.0
-[[ros2.sensor]]
-topic = "/camera/cable"
-type = "geometry_msgs/msg/PointStamped"
-frame_id = "camera"
-{clock}
-"#
+        common::drive_toml(
+            robot,
+            "",
+            "",
+            limits,
+            (40.0, 300.0),
+            &format!(
+                "[ros2]\n[ros2.publish]\nrate_hz = 50.0\n[[ros2.sensor]]\ntopic = \"/camera/cable\"\ntype = \"geometry_msgs/msg/PointStamped\"\nframe_id = \"camera\"\n{clock}\n"
+            ),
         ),
     )
     .unwrap();
@@ -295,4 +280,95 @@ fn a_cyclonedds_node_reaches_ros2_echo() {
         assert!((0..1_000_000_000).contains(&(received - stamp)), "{l}");
     }
     eprintln!("{}", String::from_utf8_lossy(&e.stdout));
+}
+
+/// The same foreign node feeds `drive`: the block-press cell's force sensor is a CycloneDDS
+/// node reporting a constant −10 N (half the desired −20 N); eq. 6 steers from it, pressing
+/// down until the safety monitor's total-correction cap stops the arm. Needs
+/// `pip install cyclonedds`.
+#[test]
+#[ignore = "needs the cyclonedds Python package (pip install cyclonedds)"]
+fn a_cyclonedds_force_node_steers_drive() {
+    if !isolated("a_cyclonedds_force_node_steers_drive") {
+        return;
+    }
+    let out = temp("cyclone-drive");
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/block_press.toml"
+    ))
+    .unwrap();
+    let head = base
+        .split("[[law]]")
+        .next()
+        .unwrap()
+        .replace("duration_s = 10.0", "duration_s = 4.0");
+    std::fs::write(
+        out.join("cell.toml"),
+        format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
+    )
+    .unwrap();
+    let robot = free();
+    std::fs::write(
+        out.join("drive.toml"),
+        common::drive_toml(
+            robot,
+            "",
+            "",
+            common::LIMITS,
+            (60.0, 300.0),
+            "[[ros2.sensor]]\ntopic = \"/ft/wrench\"\ntype = \"geometry_msgs/msg/WrenchStamped\"\nframe_id = \"ft\"\n",
+        ),
+    )
+    .unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/cyclone_wrench.py");
+    let mut py = Command::new("python3")
+        .args([script, "/ft/wrench", "100000", "-10.0"])
+        .spawn()
+        .unwrap();
+    let d = bin()
+        .current_dir(&out)
+        .args(["drive", "drive.toml", "--allow-uncertified"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let p = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
+        .current_dir(&out)
+        .args([
+            "cell.toml",
+            "--driver",
+            &robot.to_string(),
+            "--sensor",
+            "none",
+        ])
+        .output()
+        .unwrap();
+    let d = d.wait_with_output().unwrap();
+    let _ = py.kill();
+    let _ = py.wait();
+    let stderr = String::from_utf8_lossy(&d.stderr).to_string();
+    assert!(d.status.success(), "{stderr}");
+    let log = std::fs::read_to_string(out.join("drive-log.csv")).unwrap();
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("# ros2 sensor /ft/wrench"))
+        .unwrap_or_else(|| panic!("{stderr}"));
+    let used: u64 = line
+        .split(", ")
+        .find(|f| f.ends_with(" used"))
+        .and_then(|f| f.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(used > 100, "{line}");
+    let peer = String::from_utf8_lossy(&p.stdout).to_string();
+    let excursion: f64 = peer
+        .split("max excursion ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{peer}"));
+    eprintln!("{line}\npeer: {peer}");
+    assert!(excursion > 1.0, "the arm did not move: {peer}");
+    std::fs::remove_dir_all(&out).unwrap();
 }

@@ -57,3 +57,33 @@ pub fn temp(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// A drive config for law `eq6` of `cell.toml`, the robot on `robot`: `top` (top-level lines,
+/// e.g. `protocol = "ur"`), `rsi` (more `[rsi]` lines), the `[limits]` table, the watchdog
+/// (ms), then `tail` (more tables). Log `drive-log.csv`.
+pub fn drive_toml(
+    robot: std::net::SocketAddr,
+    top: &str,
+    rsi: &str,
+    limits: &str,
+    (expected_ms, predict_ms): (f64, f64),
+    tail: &str,
+) -> String {
+    format!(
+        r#"scenario = "cell.toml"
+law = "eq6"
+{top}[rsi]
+listen = "{robot}"
+robot_ip = "127.0.0.1"
+sen_type = "ImFree"
+silence_ms = 1000
+connect_timeout_ms = 30000
+{rsi}{limits}[watchdog]
+expected_ms = {expected_ms:.1}
+predict_ms = {predict_ms:.1}
+[log]
+file = "drive-log.csv"
+capacity = 100000
+{tail}"#
+    )
+}

@@ -2,8 +2,9 @@
 geometry_msgs/msg/WrenchStamped as ROS 2 names it on the wire (type
 geometry_msgs::msg::dds_::WrenchStamped_, topic rt/<name>), best effort, on loopback.
 
-Usage: python3 cyclone_wrench.py TOPIC COUNT   (e.g. /ft/wrench 100; 50 Hz; frame "ft";
-force.x = the message's index, force.z = -20 N, stamped with the real-time clock)."""
+Usage: python3 cyclone_wrench.py TOPIC COUNT [FZ]   (e.g. /ft/wrench 100; 50 Hz; frame "ft";
+force.x = the message's index (0 with FZ given), force.z = FZ (default -20 N), stamped with the
+real-time clock)."""
 
 import os
 import sys
@@ -63,6 +64,7 @@ class WrenchStamped(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStamped
 
 def main():
     topic, count = sys.argv[1], int(sys.argv[2])
+    fz = float(sys.argv[3]) if len(sys.argv) > 3 else None
     dp = DomainParticipant(0)
     tp = Topic(dp, "rt" + topic, WrenchStamped)
     w = DataWriter(dp, tp, qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1)))
@@ -71,7 +73,10 @@ def main():
         w.write(
             WrenchStamped(
                 Header(Time(ns // 1_000_000_000, ns % 1_000_000_000), "ft"),
-                Wrench(Vector3(float(i), 0.0, -20.0), Vector3(0.0, 0.0, 0.0)),
+                Wrench(
+                    Vector3(0.0 if fz is not None else float(i), 0.0, -20.0 if fz is None else fz),
+                    Vector3(0.0, 0.0, 0.0),
+                ),
             )
         )
         time.sleep(0.02)
