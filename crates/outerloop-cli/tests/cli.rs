@@ -557,8 +557,8 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
         "{text}"
     );
     assert!(text.contains("declared [following] model"), "{text}");
-    // An unknown protocol, and RSI's stop element or frame-counting clock with EGM, are
-    // refused naming the field.
+    // An unknown protocol, and RSI's stop element with EGM or UR, are refused naming the
+    // field.
     let drive = std::fs::read_to_string(out.join("drive.toml")).unwrap();
     // Drives `text` as bad.toml: exit 2 with one error line, which is returned.
     let refused = |text: &str| {
@@ -577,6 +577,7 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
     for (edit, field) in [
         ("protocol = \"profinet\"\n", "protocol"),
         ("protocol = \"egm\"\n", "rsi.stop_element"),
+        ("protocol = \"ur\"\n", "rsi.stop_element"),
     ] {
         let text = format!("{edit}{drive}").replace(
             "sen_type = \"ImFree\"",
