@@ -601,6 +601,33 @@ fn over_ur_silence_and_a_malformed_package_are_survived() {
     steps_within_limits(&r);
 }
 
+/// Over UR, the URScript program ending mid-run (its reverse connection closed) ends the
+/// driver with an error that says so: a restarted program needs a restarted driver, so no
+/// command continues across a program stop.
+#[test]
+fn over_ur_the_program_ending_ends_the_driver_and_says_why() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run_ur(
+        "ur-script-ends",
+        &["--cycles", "300", "--script-ends-at", "150"],
+        |_| {},
+    );
+    assert_eq!(r.drive.status.code(), Some(2), "{}", r.stderr());
+    assert!(
+        r.stderr()
+            .contains("the URScript program closed the reverse connection"),
+        "{}",
+        r.stderr()
+    );
+    // Every cycle up to the end is in the log.
+    assert!(
+        r.cycles().len() >= 149,
+        "{} cycles logged",
+        r.cycles().len()
+    );
+    steps_within_limits(&r);
+}
+
 /// [`run_patched`] over UR: the config's `protocol = "ur"` and RTDE port, the peer's RTDE
 /// server there, then `args`.
 fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {

@@ -605,7 +605,9 @@ pub fn run(
                 lost,
             } => {
                 if let Err(e) = reverse.write_all(&tx[..len]) {
-                    // The script ended (its program stopped): nobody to command.
+                    // The script ended (its program stopped; the controller stops the arm):
+                    // nobody to command. The run ends here — a restarted program needs a
+                    // restarted driver, so no command ever continues across a program stop.
                     core.stop(Cause::RobotSilent);
                     log(Event::Stop {
                         ipoc: record.ipoc,
@@ -614,7 +616,12 @@ pub fn run(
                     return if stop_sent > 0 {
                         Ok(RunEnd::Halted)
                     } else {
-                        Err(e)
+                        Err(std::io::Error::new(
+                            e.kind(),
+                            format!(
+                                "the URScript program closed the reverse connection ({e}): its program stopped; start the program and `outerloop drive` again"
+                            ),
+                        ))
                     };
                 }
                 let took = received.elapsed().as_nanos() as u64;

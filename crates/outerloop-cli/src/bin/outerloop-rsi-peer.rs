@@ -95,6 +95,10 @@ struct Args {
     /// answer it and go on with the next.
     #[arg(allow_hyphen_values = true, long)]
     malformed_at: Option<u64>,
+    /// With `--protocol ur`: the URScript program ends at this cycle (its reverse connection
+    /// closes; RTDE streams on until the end).
+    #[arg(allow_hyphen_values = true, long)]
+    script_ends_at: Option<u64>,
     /// An answer with this element set to 1 ends the run (RSI_MOVECORR returns).
     #[arg(long)]
     stop_element: Option<String>,
@@ -207,6 +211,8 @@ mod ur_peer {
         reverse: TcpStream,
         recipe: u8,
         buf: [u8; 256],
+        /// The driver closed RTDE (it ended).
+        pub driver_gone: bool,
     }
 
     impl Link {
@@ -237,6 +243,7 @@ mod ur_peer {
                 reverse,
                 recipe,
                 buf: [0; 256],
+                driver_gone: false,
             })
         }
 
@@ -254,8 +261,25 @@ mod ur_peer {
                 },
                 &mut self.buf,
             )?;
-            self.rtde.write_all(&self.buf[..n])?;
-            Ok(())
+            match self.rtde.write_all(&self.buf[..n]) {
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::BrokenPipe
+                            | std::io::ErrorKind::ConnectionReset
+                            | std::io::ErrorKind::ConnectionAborted
+                    ) =>
+                {
+                    self.driver_gone = true;
+                    Ok(())
+                }
+                r => Ok(r?),
+            }
+        }
+
+        /// The program stops: the script's connection closes.
+        pub fn end_script(&mut self) {
+            let _ = self.reverse.shutdown(std::net::Shutdown::Both);
         }
 
         /// A data package of a recipe the driver did not set up.
@@ -281,9 +305,15 @@ mod ur_peer {
                     let c = ur::decode_command(&m)?;
                     Ok(Some((c.q, c.mode == ur::MODE_IDLE)))
                 }
+                // Late, or the script's connection gone (ended by --script-ends-at).
                 Err(e)
                     if outerloop_rsi::udp::is_timeout(&e)
-                        || e.kind() == std::io::ErrorKind::UnexpectedEof =>
+                        || matches!(
+                            e.kind(),
+                            std::io::ErrorKind::UnexpectedEof
+                                | std::io::ErrorKind::ConnectionReset
+                                | std::io::ErrorKind::NotConnected
+                        ) =>
                 {
                     Ok(None)
                 }
@@ -580,9 +610,18 @@ fn run(a: Args) -> Result<()> {
                 sock.send_to(&rob[..n], a.driver)?;
             }
         }
+        if ur_link.as_ref().is_some_and(|l| l.driver_gone) {
+            eprintln!("the driver closed RTDE at cycle {k}");
+            break;
+        }
         k_sent += 1;
         if sent > due + period / 4 {
             late_sends += 1;
+        }
+        if let Some(l) = ur_link.as_mut()
+            && a.script_ends_at == Some(k)
+        {
+            l.end_script();
         }
         let answer = if let Some(l) = ur_link.as_mut() {
             // The script applies the newest set-point of the cycle; IDLE ends the program.
