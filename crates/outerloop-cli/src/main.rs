@@ -384,6 +384,72 @@ fn ros2_echo(_: &str, _: &str, _: u64, _: f64, _: u16, _: std::net::IpAddr) -> R
     bail!("this outerloop was built without the ros2 feature")
 }
 
+/// `fk` and `ik` take six numbers that may be negative in exponent form (`-5e-17`), so their
+/// positional values accept anything starting with `-`, and a flag written after them would
+/// be swallowed as a value. This moves every `--flag` (with its value, if it takes one) of those
+/// subcommands in front of the numbers, so `ik X Y Z A B C --near …` works like
+/// `ik --near … X Y Z A B C`.
+fn flags_first(args: Vec<std::ffi::OsString>) -> Result<Vec<std::ffi::OsString>, String> {
+    use clap::CommandFactory;
+    let Some(pos) = args
+        .iter()
+        .position(|a| a == "fk" || a == "ik")
+        .filter(|&p| p == 1)
+    else {
+        return Ok(args);
+    };
+    let cmd = Cli::command();
+    let Some(sub) = cmd.find_subcommand(args[pos].to_str().unwrap_or("")) else {
+        return Ok(args);
+    };
+    let takes_value = |name: &str| {
+        if name == "help" {
+            return Some(false);
+        }
+        sub.get_arguments()
+            .find(|a| a.get_long() == Some(name))
+            .map(|a| a.get_action().takes_values())
+    };
+    let (mut flags, mut rest) = (Vec::new(), Vec::new());
+    let mut it = args[pos + 1..].iter();
+    while let Some(a) = it.next() {
+        let text = a.to_str().unwrap_or("");
+        if text == "--" {
+            rest.push(a.clone());
+            rest.extend(it.cloned());
+            break;
+        }
+        let long = text
+            .strip_prefix("--")
+            .filter(|n| n.starts_with(|c: char| c.is_ascii_alphabetic()));
+        match long.map(|n| (n.split('=').next().unwrap_or(n), n.contains('='))) {
+            Some((name, inline)) => {
+                let Some(value) = takes_value(name) else {
+                    // The numbers would swallow it: name it here.
+                    let known: Vec<String> = sub
+                        .get_arguments()
+                        .filter_map(|a| a.get_long().map(|l| format!("--{l}")))
+                        .collect();
+                    return Err(format!(
+                        "unexpected argument '--{name}' for `outerloop {}` (its flags: {}, --help)",
+                        sub.get_name(),
+                        known.join(", ")
+                    ));
+                };
+                flags.push(a.clone());
+                if value && !inline {
+                    flags.extend(it.next().cloned());
+                }
+            }
+            _ => rest.push(a.clone()),
+        }
+    }
+    let mut out = args[..=pos].to_vec();
+    out.extend(flags);
+    out.extend(rest);
+    Ok(out)
+}
+
 fn main() -> ExitCode {
     // A closed pipe (`outerloop run | head`) ends the program quietly, as for other Unix tools,
     // instead of a panic in `println!`.
@@ -393,7 +459,14 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    match run(Cli::parse()) {
+    let args = match flags_first(std::env::args_os().collect()) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(Cli::parse_from(args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

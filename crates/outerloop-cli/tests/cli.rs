@@ -954,3 +954,35 @@ fn a_run_writes_its_scenario_and_plot_reads_it() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// Flags of `fk` and `ik` may follow the six numbers (which may be negative, in exponent
+/// form): the same answer as with the flags first.
+#[test]
+fn fk_and_ik_take_their_flags_after_the_numbers_too() {
+    let out = |line: &str| {
+        let args: Vec<&str> = line.split_whitespace().collect();
+        let o = bin().args(&args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{line}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let before = out("ik --near 0,-90,90,0,0,0 1045 0 1320 0 90 0");
+    let after = out("ik 1045 0 1320 0 90 0 --near 0,-90,90,0,0,0");
+    assert_eq!(before, after);
+    assert!(after.contains("nearest"), "{after}");
+    let inline = out("ik 1045 0 1320 0 90 -5e-17 --near=0,-90,90,0,0,0");
+    assert!(inline.contains("nearest"), "{inline}");
+    let fk = out("fk 0 -90 90 0 -5e-17 0 --json --robot kr6-2");
+    let v: serde_json::Value = serde_json::from_str(&fk).unwrap();
+    assert!(v.is_object() || v.is_array(), "{fk}");
+    // A flag the command does not have is still refused by name.
+    let o = bin()
+        .args(["fk", "0", "-90", "90", "0", "0", "0", "--nope"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--nope"));
+}
