@@ -597,6 +597,10 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
             ),
             ("[ros2]\nflavour = 1\n".to_owned(), "flavour"),
             ("[ros2]\ninterface = \"lo\"\n".to_owned(), "interface"),
+            (
+                "[ros2]\ninterface = \"192.0.2.1\"\n".to_owned(),
+                "interface = 192.0.2.1: not an address of this machine",
+            ),
             (cam.replace("/cam", "cam"), "ros2.sensor.0.topic = \"cam\""),
             (
                 cam.replace("PointStamped", "WrenchStamped"),

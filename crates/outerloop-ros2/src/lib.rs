@@ -295,6 +295,15 @@ pub struct Bridge {
 impl Bridge {
     /// Joins `domain_id` on `interface` only, as node `/outerloop/<name>`.
     pub fn new(domain_id: u16, interface: IpAddr, name: &str) -> Result<Self, Error> {
+        // An address this machine does not have would leave DDS without an interface to keep
+        // to (RustDDS then warns and may use the others): refuse it by name first.
+        if let Err(e) = std::net::UdpSocket::bind((interface, 0)) {
+            return Err(config(
+                "interface",
+                interface,
+                &format!("not an address of this machine ({e})"),
+            ));
+        }
         let dp = DomainParticipantBuilder::new(domain_id)
             .with_only_networks([interface])
             .build()

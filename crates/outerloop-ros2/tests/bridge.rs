@@ -212,6 +212,20 @@ fn future_stale_wrongly_framed_and_reordered_messages_are_counted_and_not_used()
     assert_eq!(s.used as usize, got.len());
 }
 
+/// An interface address this machine does not have is refused before DDS starts (no
+/// participant, no packet).
+#[test]
+fn an_interface_that_is_not_this_machines_is_refused_by_name() {
+    let e = match Bridge::new(0, "192.0.2.1".parse().unwrap(), "t") {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("192.0.2.1 accepted"),
+    };
+    assert!(
+        e.starts_with("interface = 192.0.2.1: not an address of this machine"),
+        "{e}"
+    );
+}
+
 #[test]
 fn config_errors_name_the_field_and_value() {
     let ok = one_topic(ClockMode::Synchronized, 0.0);
