@@ -580,9 +580,12 @@ pub fn run(
             r => r?,
         };
         let Some(n) = next else {
+            let finished = core.stop_cause() == Some(Cause::Finished);
             core.stop(Cause::RobotSilent);
             return Ok(if stop.load(Ordering::Relaxed) {
                 RunEnd::Stopped
+            } else if finished && stop_sent > 0 {
+                RunEnd::Finished
             } else if stop_sent > 0 {
                 RunEnd::Halted
             } else {

@@ -682,7 +682,11 @@ fn run(a: Args) -> Result<()> {
             w.write_record(&r)?;
         }
         if stopped_by_element {
-            eprintln!("RSI_MOVECORR ended by the stop element at cycle {k}");
+            if ur {
+                eprintln!("the script ended on the driver's IDLE at cycle {k}");
+            } else {
+                eprintln!("RSI_MOVECORR ended by the stop element at cycle {k}");
+            }
             break;
         }
         if late_run >= a.timeout {
