@@ -145,6 +145,23 @@ fn against_peer(
     (drive.wait_with_output().unwrap(), peer)
 }
 
+/// `identify exc/log.csv` in `dir` (→ inner.toml): the identified loop's mean delay (dead time
+/// of 12 ms cycles + lag, ms) and its parameters.
+fn identify(dir: &Path) -> (f64, outerloop_sim::inner::InnerLoopParams) {
+    ok(
+        &bin()
+            .current_dir(dir)
+            .args(["identify", "exc/log.csv", "--out", "inner.toml"])
+            .output()
+            .unwrap(),
+        "identify",
+    );
+    let inner = outerloop_sim::inner::InnerLoopParams::load(&dir.join("inner.toml")).unwrap();
+    let mean_delay_ms =
+        inner.observer.dead_time_cycles as f64 * 12.0 + inner.observer.time_constant_ms;
+    (mean_delay_ms, inner)
+}
+
 /// RMS of the peer's ground-truth error after 2 s, m.
 fn peer_rms(path: &Path) -> f64 {
     let mut r = csv::Reader::from_path(path).unwrap();
@@ -200,17 +217,7 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
     assert!(out.contains("the motion is complete"), "{out}");
 
     // 2. Identify: the loop the peer simulates, not the default one.
-    ok(
-        &bin()
-            .current_dir(&dir)
-            .args(["identify", "exc/log.csv", "--out", "inner.toml"])
-            .output()
-            .unwrap(),
-        "identify",
-    );
-    let inner = outerloop_sim::inner::InnerLoopParams::load(&dir.join("inner.toml")).unwrap();
-    let mean_delay_ms =
-        inner.observer.dead_time_cycles as f64 * 12.0 + inner.observer.time_constant_ms;
+    let (mean_delay_ms, inner) = identify(&dir);
     // Peer: 2·12 + 10 + 60 = 94 ms; the default KRC1 would be 80 ms.
     assert!(
         (mean_delay_ms - 94.0).abs() < 0.05 * 94.0,
@@ -307,5 +314,80 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
     );
     // And the learned law is worth it: better than eq. 6 + hold on the same robot.
     assert!(robot_rms < 0.5 * peer_rms(&dir.join("hold-peer.csv")));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The procedure's first steps over Universal Robots' RTDE and reverse interface: the
+/// excitation completes (a finished motion, IDLE ending the script) and `identify` finds the
+/// loop the peer simulates (2·12 + 10 + 60 = 94 ms), not the driver cell's default.
+#[test]
+fn excite_and_identify_over_ur_find_the_robots_loop() {
+    let dir = std::env::temp_dir().join(format!("outerloop-procedure-ur-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("cell.toml"),
+        format!("{}{LAWS}", cell(20.0, false, None)),
+    )
+    .unwrap();
+    std::fs::write(dir.join("peer.toml"), cell(120.0, true, Some(77))).unwrap();
+    let (robot, _) = drive_config(&dir, "drive.toml", "eq6", "log.csv", false);
+    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let text = std::fs::read_to_string(dir.join("drive.toml")).unwrap();
+    std::fs::write(
+        dir.join("drive.toml"),
+        format!("protocol = \"ur\"\n{text}")
+            .replace("[rsi]\n", &format!("[rsi]\nrtde_port = {}\n", rtde.port())),
+    )
+    .unwrap();
+    let d = bin()
+        .current_dir(&dir)
+        .args([
+            "excite",
+            "--drive",
+            "drive.toml",
+            "--out",
+            "exc",
+            "--duration-s",
+            "15",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let p = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
+        .current_dir(&dir)
+        .args([
+            "peer.toml",
+            "--protocol",
+            "ur",
+            "--rtde-listen",
+            &rtde.to_string(),
+        ])
+        .args([
+            "--driver",
+            &robot.to_string(),
+            "--sensor",
+            "none",
+            "--cycles",
+            "1500",
+        ])
+        .output()
+        .unwrap();
+    let out = ok(&d.wait_with_output().unwrap(), "excite over UR");
+    ok(&p, "peer (UR)");
+    assert!(
+        out.contains("the motion is complete, robot at rest"),
+        "{out}"
+    );
+    let (mean_delay_ms, inner) = identify(&dir);
+    assert!(
+        (mean_delay_ms - 94.0).abs() < 0.05 * 94.0,
+        "identified {mean_delay_ms} ms: {:?}",
+        inner.observer
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
