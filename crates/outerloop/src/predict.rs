@@ -952,7 +952,7 @@ const SUPERVISED_RING: usize = 64;
 ///
 /// Two uses: an a-priori [`MotionModel`] supervised by linear extrapolation (it hands over when
 /// the motion is not what the model assumes), and `predictor = "adaptive"`, a bank of
-/// [`Kalman`] predictors ([`Kalman::bank`]) from which the data choose.
+/// [`Kalman`] predictors and online eq. 19 ([`adaptive`]) from which the data choose.
 pub struct Supervised {
     candidates: Vec<Box<dyn Predictor>>,
     ring_t: [i64; SUPERVISED_RING],
