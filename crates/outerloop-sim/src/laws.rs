@@ -116,7 +116,7 @@ pub enum PredictorKind {
     /// and second-order extrapolation over decades of noise density, aware of the sensor's
     /// declared noise) from which the data choose online, each judged by its error at the
     /// measured capture-to-use delay; no latency or horizon to set
-    /// ([`outerloop::predict::Kalman::bank`], [`outerloop::predict::Supervised`]).
+    /// ([`outerloop::predict::adaptive`], [`outerloop::predict::Supervised`]).
     Adaptive,
 }
 
