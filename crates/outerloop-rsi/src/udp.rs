@@ -374,6 +374,35 @@ pub(crate) fn log_answered(
     }
 }
 
+/// How a run whose command has braked to rest ends: the law's motion finished, the operator
+/// stopped it, or a monitor stop halted it (shared by the UDP and the UR loops).
+pub(crate) fn end_at_rest(core: &DriverCore, stop: &AtomicBool) -> RunEnd {
+    if core.stop_cause() == Some(Cause::Finished) {
+        RunEnd::Finished
+    } else if stop.load(Ordering::Relaxed) {
+        RunEnd::Stopped
+    } else {
+        RunEnd::Halted
+    }
+}
+
+/// How a run ends when the robot falls silent after `stop_sent` answers asked the controller
+/// to end the session: stopped by the operator, finished or halted once that request went
+/// out, else plain silence. The core stops (robot silent) either way.
+pub(crate) fn end_on_silence(core: &mut DriverCore, stop: &AtomicBool, stop_sent: u32) -> RunEnd {
+    let finished = core.stop_cause() == Some(Cause::Finished);
+    core.stop(Cause::RobotSilent);
+    if stop.load(Ordering::Relaxed) {
+        RunEnd::Stopped
+    } else if stop_sent == 0 {
+        RunEnd::RobotSilent
+    } else if finished {
+        RunEnd::Finished
+    } else {
+        RunEnd::Halted
+    }
+}
+
 /// [`run_with_feed`] without an in-process sensor feed.
 pub fn run(
     cfg: &UdpConfig,
@@ -420,16 +449,11 @@ pub fn run_with_feed(
             connect_deadline
         };
         let Some((mut n, from)) = receive(&robot, &mut rx, cfg.busy_poll, deadline)? else {
-            core.stop(Cause::RobotSilent);
-            return Ok(if !connected {
-                RunEnd::NoRobot(foreign_seen)
-            } else if stop.load(Ordering::Relaxed) {
-                RunEnd::Stopped
-            } else if stop_sent > 0 {
-                RunEnd::Halted
-            } else {
-                RunEnd::RobotSilent
-            });
+            if !connected {
+                core.stop(Cause::RobotSilent);
+                return Ok(RunEnd::NoRobot(foreign_seen));
+            }
+            return Ok(end_on_silence(core, stop, stop_sent));
         };
         let received = Instant::now();
         if !accept(&from, &source) {
@@ -481,21 +505,13 @@ pub fn run_with_feed(
                 }
                 log_answered(core, &record, session, lost, took, log);
                 if core.at_rest() {
-                    let operator = stop.load(Ordering::Relaxed);
-                    let finished = core.stop_cause() == Some(Cause::Finished);
-                    let end = if finished {
-                        RunEnd::Finished
-                    } else if operator {
-                        RunEnd::Stopped
-                    } else {
-                        RunEnd::Halted
-                    };
+                    let end = end_at_rest(core, stop);
                     if core.settings().stop_element.is_some() {
                         stop_sent += 1;
                         if stop_sent > cfg.stop_frames {
                             return Ok(end);
                         }
-                    } else if operator || finished {
+                    } else if end != RunEnd::Halted {
                         return Ok(end);
                     }
                 }

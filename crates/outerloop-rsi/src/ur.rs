@@ -33,7 +33,7 @@ use outerloop::safety::Cause;
 
 use crate::RobotFrame;
 use crate::driver::{DriverCore, Handled, Protocol, WireError};
-use crate::udp::{Event, FeedSample, RunEnd, Sensors, log_answered};
+use crate::udp::{Event, FeedSample, RunEnd, Sensors, end_at_rest, end_on_silence, log_answered};
 
 /// RTDE package types.
 pub mod package {
@@ -580,17 +580,7 @@ pub fn run(
             r => r?,
         };
         let Some(n) = next else {
-            let finished = core.stop_cause() == Some(Cause::Finished);
-            core.stop(Cause::RobotSilent);
-            return Ok(if stop.load(Ordering::Relaxed) {
-                RunEnd::Stopped
-            } else if finished && stop_sent > 0 {
-                RunEnd::Finished
-            } else if stop_sent > 0 {
-                RunEnd::Halted
-            } else {
-                RunEnd::RobotSilent
-            });
+            return Ok(end_on_silence(core, stop, stop_sent));
         };
         let received = Instant::now();
         if buf[2] != package::DATA_PACKAGE {
@@ -631,16 +621,9 @@ pub fn run(
                 sensors.answered(record.t_ns, received);
                 log_answered(core, &record, session, lost, took, log);
                 if core.at_rest() {
-                    let end = if core.stop_cause() == Some(Cause::Finished) {
-                        RunEnd::Finished
-                    } else if stop.load(Ordering::Relaxed) {
-                        RunEnd::Stopped
-                    } else {
-                        RunEnd::Halted
-                    };
                     stop_sent += 1;
                     if stop_sent > cfg.stop_frames {
-                        return Ok(end);
+                        return Ok(end_at_rest(core, stop));
                     }
                 }
             }

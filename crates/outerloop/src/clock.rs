@@ -235,10 +235,7 @@ impl ClockAligner {
         self.ring[self.head] = (x, d);
         self.head = (self.head + 1) % Self::WINDOW;
         self.len = (self.len + 1).min(Self::WINDOW);
-        self.newest = self.newest.max(x);
-        if self.len == 1 {
-            self.newest = x;
-        }
+        self.newest = if self.len == 1 { x } else { self.newest.max(x) };
         self.fit();
         if self.len < self.settle {
             self.stats.settling += 1;

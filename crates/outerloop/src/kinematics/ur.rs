@@ -255,15 +255,13 @@ pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<UrParamet
                     Translation3::identity(),
                     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q[i]),
                 );
-            let (x, z) = (turn.rotation * Vector3::x(), turn.rotation * Vector3::z());
-            match i {
-                0 => cols[0] = z,
-                1 => cols[1] = x,
-                2 => cols[2] = x,
-                3 => cols[3] = z,
-                4 => cols[4] = z,
-                _ => cols[5] = z,
-            }
+            // a2, a3 act along the turned x axis; d1, d4, d5, d6 along its z axis.
+            let along = if matches!(i, 1 | 2) {
+                Vector3::x()
+            } else {
+                Vector3::z()
+            };
+            cols[i] = turn.rotation * along;
             frame *= unit.link(i, q[i]);
         }
         let p = chain.forward(&q).translation.vector;
