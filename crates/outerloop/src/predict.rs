@@ -62,12 +62,18 @@ impl Predictor for Hold {
     }
 }
 
-/// A time-ordered ring of observations (fixed capacity), with linear interpolation.
+/// A time-ordered window of observations (fixed capacity), with linear interpolation.
+///
+/// The window slides through storage of twice the capacity and is moved back to its start
+/// when it reaches the end, so that appending the newest observation (the common case) costs
+/// O(1) amortised while the observations stay one contiguous, sorted slice.
 #[derive(Debug, Clone)]
 pub struct Track {
     t: Vec<i64>,
     o: Vec<Coords>,
+    start: usize,
     len: usize,
+    capacity: usize,
 }
 
 impl Track {
@@ -75,14 +81,17 @@ impl Track {
     pub fn new(capacity: usize) -> Self {
         let capacity = capacity.max(2);
         Track {
-            t: vec![0; capacity],
-            o: vec![[0.0; 3]; capacity],
+            t: vec![0; 2 * capacity],
+            o: vec![[0.0; 3]; 2 * capacity],
+            start: 0,
             len: 0,
+            capacity,
         }
     }
 
     /// Forgets everything.
     pub fn clear(&mut self) {
+        self.start = 0;
         self.len = 0;
     }
 
@@ -96,28 +105,42 @@ impl Track {
         self.len == 0
     }
 
+    /// The stamps, oldest first.
+    fn times(&self) -> &[i64] {
+        &self.t[self.start..self.start + self.len]
+    }
+
+    /// The coordinates, oldest first.
+    fn coords(&self) -> &[Coords] {
+        &self.o[self.start..self.start + self.len]
+    }
+
     /// Inserts in time order; the oldest is dropped when full; an equal stamp replaces.
     pub fn insert(&mut self, t: i64, o: Coords) {
-        let pos = self.t[..self.len].partition_point(|&x| x < t);
-        if pos < self.len && self.t[pos] == t {
-            self.o[pos] = o;
+        let mut pos = self.times().partition_point(|&x| x < t);
+        if pos < self.len && self.t[self.start + pos] == t {
+            self.o[self.start + pos] = o;
             return;
         }
-        if self.len == self.t.len() {
+        if self.len == self.capacity {
             if pos == 0 {
                 return; // older than everything kept
             }
-            // Drop the oldest: shift left up to the insertion point.
-            self.t.copy_within(1..pos, 0);
-            self.o.copy_within(1..pos, 0);
-            self.t[pos - 1] = t;
-            self.o[pos - 1] = o;
-            return;
+            self.start += 1;
+            self.len -= 1;
+            pos -= 1;
         }
-        self.t.copy_within(pos..self.len, pos + 1);
-        self.o.copy_within(pos..self.len, pos + 1);
-        self.t[pos] = t;
-        self.o[pos] = o;
+        if self.start + self.len == self.t.len() {
+            let (a, n) = (self.start, self.len);
+            self.t.copy_within(a..a + n, 0);
+            self.o.copy_within(a..a + n, 0);
+            self.start = 0;
+        }
+        let (a, n) = (self.start, self.len);
+        self.t.copy_within(a + pos..a + n, a + pos + 1);
+        self.o.copy_within(a + pos..a + n, a + pos + 1);
+        self.t[a + pos] = t;
+        self.o[a + pos] = o;
         self.len += 1;
     }
 
@@ -131,43 +154,50 @@ impl Track {
             }
             return;
         }
+        let (ts, os) = (self.times(), self.coords());
         // `i`: the first observation later than the instant (as `at`'s partition point).
-        let mut i = self.t[..n].partition_point(|&x| x <= base);
+        let mut i = ts.partition_point(|&x| x <= base);
         for (j, g) in out.iter_mut().enumerate() {
             let t = base - j as i64 * step;
-            while i > 0 && self.t[i - 1] > t {
+            while i > 0 && ts[i - 1] > t {
                 i -= 1;
             }
-            *g = if t <= self.t[0] {
-                self.o[0]
+            *g = if t <= ts[0] {
+                os[0]
             } else {
                 let (a, b) = if i >= n { (n - 2, n - 1) } else { (i - 1, i) };
-                let s = (t - self.t[a]) as f64 / (self.t[b] - self.t[a]) as f64;
-                std::array::from_fn(|c| self.o[a][c] + s * (self.o[b][c] - self.o[a][c]))
+                let s = (t - ts[a]) as f64 / (ts[b] - ts[a]) as f64;
+                std::array::from_fn(|c| os[a][c] + s * (os[b][c] - os[a][c]))
             };
         }
     }
 
     /// Newest observation.
     pub fn newest(&self) -> Option<(i64, Coords)> {
-        (self.len > 0).then(|| (self.t[self.len - 1], self.o[self.len - 1]))
+        (self.len > 0).then(|| (self.times()[self.len - 1], self.coords()[self.len - 1]))
+    }
+
+    /// Oldest observation's stamp.
+    pub fn oldest_ns(&self) -> Option<i64> {
+        self.times().first().copied()
     }
 
     /// Coordinates at `t`: linear between observations, linear extrapolation from the last two
     /// after the newest, the oldest value before the oldest. `None` when empty.
     pub fn at(&self, t: i64) -> Option<Coords> {
         let n = self.len;
+        let (ts, os) = (self.times(), self.coords());
         if n == 0 {
             return None;
         }
-        if n == 1 || t <= self.t[0] {
-            return Some(self.o[0]).map(|o| if n == 1 { self.o[0] } else { o });
+        if n == 1 || t <= ts[0] {
+            return Some(os[0]);
         }
-        let i = self.t[..n].partition_point(|&x| x <= t);
+        let i = ts.partition_point(|&x| x <= t);
         let (a, b) = if i >= n { (n - 2, n - 1) } else { (i - 1, i) };
-        let s = (t - self.t[a]) as f64 / (self.t[b] - self.t[a]) as f64;
+        let s = (t - ts[a]) as f64 / (ts[b] - ts[a]) as f64;
         Some(std::array::from_fn(|c| {
-            self.o[a][c] + s * (self.o[b][c] - self.o[a][c])
+            os[a][c] + s * (os[b][c] - os[a][c])
         }))
     }
 }
@@ -288,7 +318,7 @@ impl Extrapolate {
             track.insert(t, o);
         }
         let (Some((t_end, _)), Some(t_start)) =
-            (track.newest(), (!track.is_empty()).then(|| track.t[0]))
+            (track.newest(), track.oldest_ns())
         else {
             return Err(Error::InvalidValue {
                 field: "observations",
@@ -410,6 +440,8 @@ pub struct OnlineExtrapolate {
     n_d: usize,
     forgetting: f64,
     track: Track,
+    /// [`Self::horizon`] of each node, cycles.
+    horizons: [usize; NODES],
     /// `theta[node][c][m]`: coefficients for the horizon `L + i_node` (see [`Self::node`]).
     theta: [[[f64; MAX_NP]; 3]; NODES],
     p: Box<[[[[f64; MAX_NP]; MAX_NP]; 3]; NODES]>,
@@ -447,12 +479,14 @@ impl OnlineExtrapolate {
             n_d,
             forgetting,
             track: Track::new(256),
+            horizons: [0; NODES],
             theta: [[[0.0; MAX_NP]; 3]; NODES],
             p: Box::new([[[[0.0; MAX_NP]; MAX_NP]; 3]; NODES]),
             grid: Vec::new(),
             last_t: None,
         };
-        e.grid = vec![[0.0; 3]; e.horizon(NODES - 1) as usize + n_p + 1];
+        e.horizons = std::array::from_fn(|node| e.horizon(node) as usize);
+        e.grid = vec![[0.0; 3]; e.horizons[NODES - 1] + n_p + 1];
         e.reset();
         Ok(e)
     }
@@ -473,49 +507,76 @@ impl OnlineExtrapolate {
     }
 
     /// One RLS step of horizon node `end` on the grid (the current grid instant at `grid[0]`).
+    ///
+    /// Every loop runs over whole rows of `MAX_NP` (entries past `n_p` are zeros and stay
+    /// zeros), so that the compiler unrolls and vectorises them; each element is computed in
+    /// the textbook order (`(P·x)_r = Σ_s P_rs·x_s` with `s` rising, the lower triangle of
+    /// `P − g·(P·x)ᵀ` mirrored), so the result does not depend on this layout.
     fn learn(&mut self, end: usize) {
-        let h = self.horizon(end) as usize;
-        let n = self.n_p;
+        let h = self.horizons[end];
+        let n = self.n_p.min(MAX_NP);
         let y_now = self.grid[0];
         let g0 = self.grid[h];
         let past = &self.grid[h + 1..h + 1 + n];
-        for c in (0..3).filter(|&c| self.measured[c]) {
-            let mut x = [0.0; MAX_NP];
-            for m in 0..n {
-                x[m] = g0[c] - past[m][c];
+        for c in 0..3 {
+            if !self.measured[c] {
+                continue;
             }
-            if x[..n].iter().all(|v| *v == 0.0) {
+            let mut x = [0.0; MAX_NP];
+            for (xm, pm) in x.iter_mut().zip(past) {
+                *xm = g0[c] - pm[c];
+            }
+            if x.iter().all(|v| *v == 0.0) {
                 continue;
             }
             let y = y_now[c] - g0[c];
             let p = &mut self.p[end][c];
             let theta = &mut self.theta[end][c];
+            // P·x as a sum of P's rows (P is exactly symmetric).
             let mut px = [0.0; MAX_NP];
-            for r in 0..n {
-                px[r] = (0..n).map(|s| p[r][s] * x[s]).sum();
+            for s in 0..n {
+                let (row, xs) = (&p[s], x[s]);
+                for r in 0..MAX_NP {
+                    px[r] += row[r] * xs;
+                }
             }
-            let denom = self.forgetting + (0..n).map(|r| x[r] * px[r]).sum::<f64>();
-            let err = y - (0..n).map(|r| x[r] * theta[r]).sum::<f64>();
+            let dot = |a: &[f64; MAX_NP], b: &[f64; MAX_NP]| {
+                let mut sum = 0.0;
+                for r in 0..MAX_NP {
+                    sum += a[r] * b[r];
+                }
+                sum
+            };
+            let denom = self.forgetting + dot(&x, &px);
+            let err = y - dot(&x, theta);
             let inv_denom = 1.0 / denom;
-            for r in 0..n {
+            for r in 0..MAX_NP {
                 theta[r] += px[r] * inv_denom * err;
             }
             // Forget only while the covariance stays within the prior (no wind-up when the
             // regressors carry no information).
-            let trace: f64 = (0..n).map(|r| p[r][r]).sum();
+            let mut trace = 0.0;
+            for r in 0..MAX_NP {
+                trace += p[r][r];
+            }
             let lambda = if trace < n as f64 * Self::PRIOR {
                 self.forgetting
             } else {
                 1.0
             };
-            // P stays exactly symmetric: update one triangle and mirror it.
+            // P stays exactly symmetric: whole rows are updated, then the upper triangle is
+            // overwritten by the mirror of the lower one.
             let inv_lambda = 1.0 / lambda;
             for r in 0..n {
                 let g = px[r] * inv_denom;
-                for s in 0..=r {
-                    let v = (p[r][s] - g * px[s]) * inv_lambda;
-                    p[r][s] = v;
-                    p[s][r] = v;
+                let row = &mut p[r];
+                for s in 0..MAX_NP {
+                    row[s] = (row[s] - g * px[s]) * inv_lambda;
+                }
+            }
+            for r in 1..n {
+                for s in 0..r {
+                    p[s][r] = p[r][s];
                 }
             }
         }

@@ -14,7 +14,7 @@
 //! control step must not allocate. This one writes up to eight solutions into a fixed array;
 //! `benches/kinematics.rs` measures both side by side and the tests check both agree.
 
-use std::f64::consts::PI;
+use std::f64::consts::{PI, TAU};
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -83,8 +83,15 @@ impl IkSolutions {
 
 /// Wraps an angle into `(−π, π]`.
 pub fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(2.0 * PI);
-    if w > PI { w - 2.0 * PI } else { w }
+    // `rem_euclid`'s own arithmetic for |a| < 2π (nearly every call), without its `fmod`.
+    let w = if (0.0..TAU).contains(&a) {
+        a
+    } else if a < 0.0 && a > -TAU {
+        a + TAU
+    } else {
+        a.rem_euclid(TAU)
+    };
+    if w > PI { w - TAU } else { w }
 }
 
 /// Numerical slack for `acos` arguments at the boundary of the workspace.
@@ -180,8 +187,8 @@ impl OpwParameters {
         // Front (s1) and back (s2) reaching arm, each elbow up and down.
         for back in [false, true] {
             for elbow in [-1.0, 1.0] {
-                if let Some((t1, t2, t3)) = self.arm(&p, back, elbow) {
-                    self.push_wrist(&mut out, &p.rm, t1, t2, t3, hint4, None);
+                if let Some((t1, t2, t3)) = self.arm(&p, back, elbow, self.psi3()) {
+                    self.wrist(&p.rm, t1, t2, t3, hint4, None, |q| out.push(q));
                 }
             }
         }
@@ -209,12 +216,14 @@ impl OpwParameters {
         let back = reach < 0.0;
         // Wrist: the unflipped solution has θ5 ∈ [0, π].
         let flipped = wrap_angle(t[4]) < 0.0;
-        let Some((t1, t2, t3)) = self.arm(&p, back, elbow) else {
+        let Some((t1, t2, t3)) = self.arm(&p, back, elbow, psi3) else {
             return Ok(None);
         };
-        let mut out = IkSolutions::EMPTY;
-        self.push_wrist(&mut out, &p.rm, t1, t2, t3, t[3], Some(flipped));
-        Ok(out.as_slice().first().copied())
+        let mut out = None;
+        self.wrist(&p.rm, t1, t2, t3, t[3], Some(flipped), |q| {
+            out.get_or_insert(q);
+        });
+        Ok(out)
     }
 
     /// `hint_t1`: θ1 (model convention) where the wrist centre is on axis 1.
@@ -252,8 +261,8 @@ impl OpwParameters {
         })
     }
 
-    /// θ1..θ3 of one arm branch, if reachable.
-    fn arm(&self, p: &Prepared, back: bool, elbow: f64) -> Option<(f64, f64, f64)> {
+    /// θ1..θ3 of one arm branch, if reachable (`psi3` = [`Self::psi3`]).
+    fn arm(&self, p: &Prepared, back: bool, elbow: f64, psi3: f64) -> Option<(f64, f64, f64)> {
         let (a1, c2) = (self.a1, self.c2);
         let k2 = self.a2 * self.a2 + self.c3 * self.c3;
         let k = k2.sqrt();
@@ -270,21 +279,21 @@ impl OpwParameters {
         Some((
             p.theta1[i],
             elbow * acos2 + lead,
-            -elbow * acos3 - self.psi3(),
+            -elbow * acos3 - psi3,
         ))
     }
 
-    /// Pushes the wrist solutions for an arm: both flips, or only `only_flipped`'s.
+    /// Emits the wrist solutions for an arm: both flips, or only `only_flipped`'s.
     #[allow(clippy::too_many_arguments)]
-    fn push_wrist(
+    fn wrist(
         &self,
-        out: &mut IkSolutions,
         rm: &Matrix3<f64>,
         t1: f64,
         t2: f64,
         t3: f64,
         hint4: f64,
         only_flipped: Option<bool>,
+        mut emit: impl FnMut(Joints),
     ) {
         let r0c = wrist_base_rotation(t1, t2 + t3);
         let rce = r0c.matrix().transpose() * rm;
@@ -295,20 +304,20 @@ impl OpwParameters {
             let t4 = rce[(1, 2)].atan2(rce[(0, 2)]);
             let t6 = rce[(2, 1)].atan2(-rce[(2, 0)]);
             if only_flipped != Some(true) {
-                out.push(self.from_model(&[t1, t2, t3, t4, t5, t6]));
+                emit(self.from_model(&[t1, t2, t3, t4, t5, t6]));
             }
             if only_flipped != Some(false) {
-                out.push(self.from_model(&[t1, t2, t3, t4 + PI, -t5, t6 + PI]));
+                emit(self.from_model(&[t1, t2, t3, t4 + PI, -t5, t6 + PI]));
             }
         } else {
             // Rz(θ4)·Ry(0 or π)·Rz(θ6): only θ4 + θ6 (θ5 = 0) or θ6 − θ4 (θ5 = π) is defined.
             let t4 = hint4;
             if c5 > 0.0 {
                 let sum = rce[(1, 0)].atan2(rce[(0, 0)]);
-                out.push(self.from_model(&[t1, t2, t3, t4, 0.0, sum - t4]));
+                emit(self.from_model(&[t1, t2, t3, t4, 0.0, sum - t4]));
             } else {
                 let diff = rce[(1, 0)].atan2(-rce[(0, 0)]);
-                out.push(self.from_model(&[t1, t2, t3, t4, PI, diff + t4]));
+                emit(self.from_model(&[t1, t2, t3, t4, PI, diff + t4]));
             }
         }
     }

@@ -5,7 +5,7 @@
 //! Everything is sized at construction; [`Robot::forward`], [`Robot::jacobian`],
 //! [`Robot::ik_all`] and [`Robot::ik_nearest`] allocate nothing.
 
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 
 use crate::error::{Error, Result, SingularityKind};
 use crate::geometry::Pose;
@@ -285,8 +285,14 @@ impl Robot {
     /// the limit it violates.
     fn nearest_within(&self, j: usize, v: f64, near: f64) -> Result<f64, (f64, f64)> {
         let lim = self.limits[j];
-        let n = ((near - v) / TAU).round();
-        let base = v + n * TAU;
+        // Within half a turn the nearest turn is `v` itself: the rounding gives ±0 turns there
+        // (added with its sign, so that the result is the same to the bit).
+        let d = near - v;
+        let base = if d.abs() < PI {
+            v + 0.0f64.copysign(d)
+        } else {
+            v + (d / TAU).round() * TAU
+        };
         if lim.contains(base) {
             return Ok(base);
         }
