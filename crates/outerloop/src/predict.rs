@@ -507,14 +507,22 @@ impl OnlineExtrapolate {
     }
 
     /// One RLS step of horizon node `end` on the grid (the current grid instant at `grid[0]`).
-    ///
-    /// Every loop runs over whole rows of `MAX_NP` (entries past `n_p` are zeros and stay
-    /// zeros), so that the compiler unrolls and vectorises them; each element is computed in
-    /// the textbook order (`(P·x)_r = Σ_s P_rs·x_s` with `s` rising, the lower triangle of
-    /// `P − g·(P·x)ᵀ` mirrored), so the result does not depend on this layout.
     fn learn(&mut self, end: usize) {
+        // `n_p = 10` (what `adaptive` uses) gets loops of fixed length.
+        if self.n_p == 10 {
+            self.learn_within::<10>(end);
+        } else {
+            self.learn_within::<MAX_NP>(end);
+        }
+    }
+
+    /// [`Self::learn`] with `n_p ≤ W`: the loops along rows run over `W` columns (entries past
+    /// `n_p` are zeros and stay zeros), so that the compiler unrolls and vectorises them. Each
+    /// element is computed in the textbook order (`(P·x)_r = Σ_s P_rs·x_s` with `s` rising,
+    /// the lower triangle of `P − g·(P·x)ᵀ` mirrored), so the result does not depend on `W`.
+    fn learn_within<const W: usize>(&mut self, end: usize) {
         let h = self.horizons[end];
-        let n = self.n_p.min(MAX_NP);
+        let n = self.n_p.min(W);
         let y_now = self.grid[0];
         let g0 = self.grid[h];
         let past = &self.grid[h + 1..h + 1 + n];
@@ -522,7 +530,7 @@ impl OnlineExtrapolate {
             if !self.measured[c] {
                 continue;
             }
-            let mut x = [0.0; MAX_NP];
+            let mut x = [0.0; W];
             for (xm, pm) in x.iter_mut().zip(past) {
                 *xm = g0[c] - pm[c];
             }
@@ -533,30 +541,29 @@ impl OnlineExtrapolate {
             let p = &mut self.p[end][c];
             let theta = &mut self.theta[end][c];
             // P·x as a sum of P's rows (P is exactly symmetric).
-            let mut px = [0.0; MAX_NP];
+            let mut px = [0.0; W];
             for s in 0..n {
                 let (row, xs) = (&p[s], x[s]);
-                for r in 0..MAX_NP {
+                for r in 0..W {
                     px[r] += row[r] * xs;
                 }
             }
-            let dot = |a: &[f64; MAX_NP], b: &[f64; MAX_NP]| {
-                let mut sum = 0.0;
-                for r in 0..MAX_NP {
-                    sum += a[r] * b[r];
-                }
-                sum
-            };
-            let denom = self.forgetting + dot(&x, &px);
-            let err = y - dot(&x, theta);
+            let mut x_px = 0.0;
+            let mut x_theta = 0.0;
+            for r in 0..W {
+                x_px += x[r] * px[r];
+                x_theta += x[r] * theta[r];
+            }
+            let denom = self.forgetting + x_px;
+            let err = y - x_theta;
             let inv_denom = 1.0 / denom;
-            for r in 0..MAX_NP {
+            for r in 0..W {
                 theta[r] += px[r] * inv_denom * err;
             }
             // Forget only while the covariance stays within the prior (no wind-up when the
             // regressors carry no information).
             let mut trace = 0.0;
-            for r in 0..MAX_NP {
+            for r in 0..W {
                 trace += p[r][r];
             }
             let lambda = if trace < n as f64 * Self::PRIOR {
@@ -570,7 +577,7 @@ impl OnlineExtrapolate {
             for r in 0..n {
                 let g = px[r] * inv_denom;
                 let row = &mut p[r];
-                for s in 0..MAX_NP {
+                for s in 0..W {
                     row[s] = (row[s] - g * px[s]) * inv_lambda;
                 }
             }
@@ -619,10 +626,11 @@ impl Predictor for OnlineExtrapolate {
             }
         }
         let g0 = self.grid[0];
-        // Each node's prediction, then quadratic (Lagrange) interpolation over the horizon.
-        let mut at = [[0.0; 3]; NODES];
+        // Each node's prediction, then quadratic (Lagrange) interpolation over the horizon;
+        // the components not measured are held.
+        let mut at = [g0; NODES];
         for (node, a) in at.iter_mut().enumerate() {
-            for c in 0..3 {
+            for c in (0..3).filter(|&c| self.measured[c]) {
                 a[c] = g0[c]
                     + (0..self.n_p)
                         .map(|j| self.theta[node][c][j] * (g0[c] - self.grid[j + 1][c]))
@@ -1344,52 +1352,54 @@ impl Kalman {
         })
     }
 
-    /// Propagates component `c` by `dt` seconds.
-    fn propagate(&mut self, c: usize, dt: f64) {
-        let n = self.order + 1;
+    /// Propagates component `c` by `dt` seconds; `pw[e]` = `dt^e`.
+    fn propagate<const N: usize>(&mut self, c: usize, dt: f64, pw: &[f64; 6]) {
         let f = [[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]];
         let x = self.x[c];
-        for r in 0..n {
-            self.x[c][r] = (r..n).map(|s| f[r][s] * x[s]).sum();
+        for r in 0..N {
+            let mut v = 0.0;
+            for s in r..N {
+                v += f[r][s] * x[s];
+            }
+            self.x[c][r] = v;
         }
         let p = self.p[c];
         let mut fp = [[0.0; 3]; 3];
-        for r in 0..n {
-            for s in 0..n {
-                fp[r][s] = (r..n).map(|m| f[r][m] * p[m][s]).sum();
+        for r in 0..N {
+            for s in 0..N {
+                let mut v = 0.0;
+                for m in r..N {
+                    v += f[r][m] * p[m][s];
+                }
+                fp[r][s] = v;
             }
         }
         // Discrete noise of white noise on the highest derivative: q·∫ g(τ) g(τ)ᵀ dτ with
         // g = (τ^m/m!) for m = order..0.
-        let qd = |a: usize, b: usize| {
-            let (ea, eb) = (self.order - a, self.order - b);
-            let fact = |m: usize| (1..=m).product::<usize>() as f64;
-            self.q * dt.powi((ea + eb + 1) as i32) / ((ea + eb + 1) as f64 * fact(ea) * fact(eb))
-        };
-        for r in 0..n {
-            for s in 0..n {
-                self.p[c][r][s] = (s..n).map(|m| fp[r][m] * f[s][m]).sum::<f64>() + qd(r, s);
+        let order = N - 1;
+        for r in 0..N {
+            for s in 0..N {
+                let (ea, eb) = (order - r, order - s);
+                let e = ea + eb + 1;
+                let qd = self.q * pw[e] / (e as f64 * FACTORIAL[ea] * FACTORIAL[eb]);
+                let mut v = 0.0;
+                for m in s..N {
+                    v += fp[r][m] * f[s][m];
+                }
+                self.p[c][r][s] = v + qd;
             }
         }
     }
-}
 
-impl Predictor for Kalman {
-    fn name(&self) -> &str {
-        ["kalman-0", "kalman-1", "kalman-2"][self.order]
-    }
-    fn reset(&mut self) {
-        self.t = None;
-    }
-    fn observe(&mut self, obs: &Observation) {
-        let n = self.order + 1;
+    /// [`Predictor::observe`] for `N` = order + 1 states per component.
+    fn observe_n<const N: usize>(&mut self, obs: &Observation) {
         let Some(t) = self.t else {
             self.t = Some(obs.t_ns);
             for c in 0..3 {
                 self.x[c] = [obs.o[c], 0.0, 0.0];
                 self.p[c] = [[0.0; 3]; 3];
                 self.p[c][0][0] = self.r[c];
-                for m in 1..n {
+                for m in 1..N {
                     self.p[c][m][m] = Self::PRIOR_SD[m - 1].powi(2);
                 }
             }
@@ -1400,32 +1410,52 @@ impl Predictor for Kalman {
         }
         let dt = (obs.t_ns - t) as f64 * 1e-9;
         self.t = Some(obs.t_ns);
+        let pw: [f64; 6] = std::array::from_fn(|e| dt.powi(e as i32));
         for c in 0..3 {
             if !self.measured[c] {
                 self.x[c] = [obs.o[c], 0.0, 0.0];
                 continue;
             }
             if dt > 0.0 {
-                self.propagate(c, dt);
+                self.propagate::<N>(c, dt, &pw);
             }
             let p = self.p[c];
             let s = p[0][0] + self.r[c];
             let innovation = obs.o[c] - self.x[c][0];
-            let gain: [f64; 3] = std::array::from_fn(|m| if m < n { p[m][0] / s } else { 0.0 });
-            for m in 0..n {
+            let gain: [f64; 3] = std::array::from_fn(|m| if m < N { p[m][0] / s } else { 0.0 });
+            for m in 0..N {
                 self.x[c][m] += gain[m] * innovation;
-                for l in 0..n {
+                for l in 0..N {
                     self.p[c][m][l] = p[m][l] - gain[m] * p[0][l];
                 }
             }
             // Keep P symmetric against rounding.
-            for m in 0..n {
+            for m in 0..N {
                 for l in 0..m {
                     let v = 0.5 * (self.p[c][m][l] + self.p[c][l][m]);
                     self.p[c][m][l] = v;
                     self.p[c][l][m] = v;
                 }
             }
+        }
+    }
+}
+
+/// `m!` for the discrete process noise of [`Kalman`].
+const FACTORIAL: [f64; 3] = [1.0, 1.0, 2.0];
+
+impl Predictor for Kalman {
+    fn name(&self) -> &str {
+        ["kalman-0", "kalman-1", "kalman-2"][self.order]
+    }
+    fn reset(&mut self) {
+        self.t = None;
+    }
+    fn observe(&mut self, obs: &Observation) {
+        match self.order {
+            0 => self.observe_n::<1>(obs),
+            1 => self.observe_n::<2>(obs),
+            _ => self.observe_n::<3>(obs),
         }
     }
     fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {

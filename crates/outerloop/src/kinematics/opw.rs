@@ -45,6 +45,14 @@ pub struct OpwParameters {
     pub signs: [f64; DOF],
 }
 
+/// A branch of the inverse kinematics: front or back arm, elbow sign, wrist flipped or not.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Branch {
+    back: bool,
+    elbow: f64,
+    flipped: bool,
+}
+
 /// Up to eight inverse-kinematics solutions, in a fixed array (no allocation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkSolutions {
@@ -202,8 +210,12 @@ impl OpwParameters {
     /// controller joints `like`, or `None` if that branch cannot reach the pose. About four
     /// times cheaper than [`OpwParameters::inverse`]; for following a smooth path.
     pub fn inverse_on_branch(&self, pose: &Pose, like: &Joints) -> Result<Option<Joints>> {
-        let t = self.to_model(like);
-        let p = self.prepare(pose, t[0])?;
+        self.inverse_on(pose, like, self.branch_of(like))
+    }
+
+    /// The branch (front/back arm, elbow, wrist flip) of the controller joints `q`.
+    pub fn branch_of(&self, q: &Joints) -> Branch {
+        let t = self.to_model(q);
         let psi3 = self.psi3();
         // Elbow: θ3 = −sgn·acos3 − ψ3 with acos3 ∈ [0, π].
         let elbow = if wrap_angle(t[2] + psi3) > 0.0 {
@@ -213,14 +225,24 @@ impl OpwParameters {
         };
         // Arm: the wrist centre lies in front of axis 1 (along the rotated x) on the front branch.
         let reach = self.c2 * t[1].sin() + self.k() * (t[1] + t[2] + psi3).sin() + self.a1;
-        let back = reach < 0.0;
-        // Wrist: the unflipped solution has θ5 ∈ [0, π].
-        let flipped = wrap_angle(t[4]) < 0.0;
-        let Some((t1, t2, t3)) = self.arm(&p, back, elbow, psi3) else {
+        Branch {
+            back: reach < 0.0,
+            elbow,
+            // Wrist: the unflipped solution has θ5 ∈ [0, π].
+            flipped: wrap_angle(t[4]) < 0.0,
+        }
+    }
+
+    /// [`OpwParameters::inverse_on_branch`] on a known `branch` ([`OpwParameters::branch_of`]
+    /// `like`, or of the solution before it along a path), `like` giving the hints.
+    pub fn inverse_on(&self, pose: &Pose, like: &Joints, branch: Branch) -> Result<Option<Joints>> {
+        let t = self.to_model(like);
+        let p = self.prepare(pose, t[0])?;
+        let Some((t1, t2, t3)) = self.arm(&p, branch.back, branch.elbow, self.psi3()) else {
             return Ok(None);
         };
         let mut out = None;
-        self.wrist(&p.rm, t1, t2, t3, t[3], Some(flipped), |q| {
+        self.wrist(&p.rm, t1, t2, t3, t[3], Some(branch.flipped), |q| {
             out.get_or_insert(q);
         });
         Ok(out)

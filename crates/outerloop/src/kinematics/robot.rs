@@ -10,7 +10,7 @@ use std::f64::consts::{PI, TAU};
 use crate::error::{Error, Result, SingularityKind};
 use crate::geometry::Pose;
 use crate::kinematics::chain::{DOF, DlsOptions, Jacobian, Joints, SerialChain};
-use crate::kinematics::opw::{IkSolutions, OpwParameters};
+use crate::kinematics::opw::{Branch, IkSolutions, OpwParameters};
 use crate::kinematics::ur::UrParameters;
 
 /// Lower and upper position limit of one joint (rad).
@@ -218,13 +218,30 @@ impl Robot {
     /// more than 0.5 rad, else [`Robot::ik_nearest`]. Same result as `ik_nearest` away from
     /// branch switches, at about a third of the cost.
     pub fn ik_track(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        self.ik_track_next(pose, current, &mut None)
+    }
+
+    /// [`Robot::ik_track`] along a sequence of poses, each from the solution before it:
+    /// `branch` carries that solution's closed-form branch (start with `None`: found from
+    /// `current`), so that it is not recomputed from the joints at every pose. It is `None`
+    /// again after a solution that left the branch.
+    pub fn ik_track_next(
+        &self,
+        pose: &Pose,
+        current: &Joints,
+        branch: &mut Option<Branch>,
+    ) -> Result<Joints> {
         let on_branch = match (&self.opw, &self.ur) {
             _ if !current.iter().all(|v| v.is_finite()) => None,
-            (Some(opw), _) => opw.inverse_on_branch(pose, current)?,
-            (None, Some(ur)) => ur.inverse_on_branch(pose, current)?,
+            (Some(opw), _) => {
+                let b = branch.unwrap_or_else(|| opw.branch_of(current));
+                opw.inverse_on(pose, current, b)?.map(|s| (s, Some(b)))
+            }
+            (None, Some(ur)) => ur.inverse_on_branch(pose, current)?.map(|s| (s, None)),
             (None, None) => None,
         };
-        if let Some(s) = on_branch {
+        *branch = None;
+        if let Some((s, b)) = on_branch {
             let mut q = [0.0; DOF];
             let mut ok = true;
             for j in 0..DOF {
@@ -237,6 +254,7 @@ impl Robot {
                 }
             }
             if ok {
+                *branch = b;
                 return Ok(q);
             }
         }

@@ -124,6 +124,8 @@ pub struct DesiredPoseLaw<R> {
     /// Reference poses of the horizon, and their primary sensor-frame coordinates (switching
     /// only).
     x_ref: Vec<Pose>,
+    /// The instant of `x_ref[0]`, when `x_ref` holds the horizon from it.
+    x_ref_t0: Option<i64>,
     ref_coords: Vec<Coords>,
     q_future: Vec<Joints>,
     last_q: Joints,
@@ -320,6 +322,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             coords: vec![[0.0; 3]; cfg.n_d + 1],
             object: vec![[0.0; 3]; cfg.n_d + 1],
             x_ref: vec![Pose::identity(); cfg.n_d + 1],
+            x_ref_t0: None,
             ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
             q_future: vec![[0.0; DOF]; cfg.n_d + 1],
             last_q: [0.0; DOF],
@@ -697,6 +700,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
 
     fn reset(&mut self, q0: &Joints, t0_ns: i64) -> Result<()> {
         self.history.clear();
+        self.x_ref_t0 = None;
         self.predictor.reset();
         if let Some(f) = self.fusion.as_mut() {
             for ch in f.channels.iter_mut() {
@@ -819,9 +823,19 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         let dt = self.cfg.cycle_ns;
         let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
         self.object[..n].copy_from_slice(&self.coords[..n]);
-        for i in 0..n {
+        // The reference is a function of time: the poses of instants the last cycle's horizon
+        // held are moved, only the new ones are computed.
+        let kept = match self.x_ref_t0 {
+            Some(t0) if t_k >= t0 && (t_k - t0) % dt == 0 => {
+                n.saturating_sub(((t_k - t0) / dt).try_into().unwrap_or(usize::MAX))
+            }
+            _ => 0,
+        };
+        self.x_ref.copy_within(n - kept..n, 0);
+        for i in kept..n {
             self.x_ref[i] = self.reference.pose(t_k + i as i64 * dt);
         }
+        self.x_ref_t0 = Some(t_k);
         let first = self.coords[0];
         let x_r0 = self.x_ref[0];
         let s_d0 = self.effective_desired(have.then_some((&x_r0, &first)));
@@ -887,6 +901,7 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
     fn desired_joints(&mut self, have: bool, mask: &[bool; 3]) -> Result<Pose> {
         let n = self.cfg.n_d + 1;
         let mut prev = self.last_q;
+        let mut branch = None;
         let mut x_d0 = self.x_ref[0];
         for i in 0..n {
             let x_r = self.x_ref[i];
@@ -907,7 +922,7 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
             if i == 0 {
                 x_d0 = x_d;
             }
-            let q = self.robot.ik_track(&x_d, &prev)?;
+            let q = self.robot.ik_track_next(&x_d, &prev, &mut branch)?;
             self.q_future[i] = q;
             prev = q;
         }
