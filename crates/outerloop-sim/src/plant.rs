@@ -156,8 +156,8 @@ impl RobotPlant {
                 let v_star = self.alpha_p * (self.filt[j] - self.q[j]) / self.h;
                 let a = self.cfg.max_accel[j] * self.h;
                 let vmax = self.cfg.max_speed[j];
-                let mut v = v_star.clamp(self.v[j] - a, self.v[j] + a);
-                v = v.clamp(-vmax, vmax);
+                let mut v = clamp(v_star, self.v[j] - a, self.v[j] + a);
+                v = clamp(v, -vmax, vmax);
                 if v != v_star {
                     self.saturated = true;
                 }
@@ -223,6 +223,18 @@ impl RobotPlant {
     /// Whether any joint hit its velocity or acceleration limit during the last cycle.
     pub fn saturated(&self) -> bool {
         self.saturated
+    }
+}
+
+/// `x.clamp(lo, hi)` (NaN stays NaN) without its check that `lo ≤ hi`, which holds here
+/// (`a`, `vmax` ≥ 0 are validated): the plant's inner loop runs 72 times per cycle.
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
     }
 }
 

@@ -37,6 +37,20 @@ pub trait Predictor: Send {
     /// Writes the predicted coordinates at `t0_ns + i·dt_ns` into `out[i]`. Returns false while
     /// there is nothing to predict from.
     fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool;
+    /// What [`Predictor::predict`] writes into `out[i]`, alone (`None` where it returns
+    /// false); `scratch` holds at least `i + 1` entries. The default predicts the horizon up to
+    /// `i` into `scratch`; a predictor whose prediction of an instant does not depend on the
+    /// horizon's start predicts only that instant.
+    fn predict_at(
+        &mut self,
+        t0_ns: i64,
+        dt_ns: i64,
+        i: usize,
+        scratch: &mut [Coords],
+    ) -> Option<Coords> {
+        let s = &mut scratch[..=i];
+        self.predict(t0_ns, dt_ns, s).then(|| s[i])
+    }
 }
 
 /// Order-zero hold.
@@ -519,7 +533,7 @@ impl OnlineExtrapolate {
     /// [`Self::learn`] with `n_p ≤ W`: the loops along rows run over `W` columns (entries past
     /// `n_p` are zeros and stay zeros), so that the compiler unrolls and vectorises them. Each
     /// element is computed in the textbook order (`(P·x)_r = Σ_s P_rs·x_s` with `s` rising,
-    /// the lower triangle of `P − g·(P·x)ᵀ` mirrored), so the result does not depend on `W`.
+    /// the lower triangle of `P − g·(P·x)ᵀ`, mirrored), so the result does not depend on `W`.
     fn learn_within<const W: usize>(&mut self, end: usize) {
         let h = self.horizons[end];
         let n = self.n_p.min(W);
@@ -571,14 +585,12 @@ impl OnlineExtrapolate {
             } else {
                 1.0
             };
-            // P stays exactly symmetric: whole rows are updated, then the upper triangle is
-            // overwritten by the mirror of the lower one.
+            // P stays exactly symmetric: the lower triangle is updated, then mirrored.
             let inv_lambda = 1.0 / lambda;
             for r in 0..n {
                 let g = px[r] * inv_denom;
-                let row = &mut p[r];
-                for s in 0..W {
-                    row[s] = (row[s] - g * px[s]) * inv_lambda;
+                for (v, &ps) in p[r][..=r].iter_mut().zip(&px[..=r]) {
+                    *v = (*v - g * ps) * inv_lambda;
                 }
             }
             for r in 1..n {
@@ -1210,22 +1222,18 @@ impl Predictor for Supervised {
         let mut any = false;
         let j = self.judged_index;
         for i in 0..self.candidates.len() {
-            let whole = i == self.current && out.len() > j;
-            let ok = if whole {
-                self.candidates[i].predict(t0_ns, dt_ns, out)
+            let judged = if i != self.current {
+                self.candidates[i].predict_at(t0_ns, dt_ns, j, &mut self.scratch)
+            } else if out.len() > j {
+                self.candidates[i].predict(t0_ns, dt_ns, out).then(|| out[j])
             } else {
-                self.candidates[i].predict(t0_ns, dt_ns, &mut self.scratch)
-            };
-            if i == self.current && !whole {
+                let ok = self.candidates[i].predict(t0_ns, dt_ns, &mut self.scratch);
                 let n = out.len();
                 out.copy_from_slice(&self.scratch[..n]);
-            }
-            self.ring[head][i] = match (ok, whole) {
-                (false, _) => [f64::NAN; 3],
-                (true, true) => out[j],
-                (true, false) => self.scratch[j],
+                ok.then(|| self.scratch[j])
             };
-            any |= ok;
+            self.ring[head][i] = judged.unwrap_or([f64::NAN; 3]);
+            any |= judged.is_some();
         }
         self.ring_t[head] = t0_ns + j as i64 * dt_ns;
         self.head = (head + 1) % SUPERVISED_RING;
@@ -1468,6 +1476,16 @@ impl Predictor for Kalman {
             }
         }
         true
+    }
+    fn predict_at(
+        &mut self,
+        t0_ns: i64,
+        dt_ns: i64,
+        i: usize,
+        scratch: &mut [Coords],
+    ) -> Option<Coords> {
+        let s = &mut scratch[..1];
+        self.predict(t0_ns + i as i64 * dt_ns, dt_ns, s).then(|| s[0])
     }
 }
 

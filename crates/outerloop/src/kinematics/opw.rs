@@ -45,12 +45,14 @@ pub struct OpwParameters {
     pub signs: [f64; DOF],
 }
 
-/// A branch of the inverse kinematics: front or back arm, elbow sign, wrist flipped or not.
+/// A branch of the inverse kinematics: front or back arm, elbow sign, wrist flipped or not
+/// (with the arm's constant ψ3, so that the solves along a path do not recompute it).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Branch {
     back: bool,
     elbow: f64,
     flipped: bool,
+    psi3: f64,
 }
 
 /// Up to eight inverse-kinematics solutions, in a fixed array (no allocation).
@@ -230,6 +232,7 @@ impl OpwParameters {
             elbow,
             // Wrist: the unflipped solution has θ5 ∈ [0, π].
             flipped: wrap_angle(t[4]) < 0.0,
+            psi3,
         }
     }
 
@@ -238,7 +241,7 @@ impl OpwParameters {
     pub fn inverse_on(&self, pose: &Pose, like: &Joints, branch: Branch) -> Result<Option<Joints>> {
         let t = self.to_model(like);
         let p = self.prepare(pose, t[0])?;
-        let Some((t1, t2, t3)) = self.arm(&p, branch.back, branch.elbow, self.psi3()) else {
+        let Some((t1, t2, t3)) = self.arm(&p, branch.back, branch.elbow, branch.psi3) else {
             return Ok(None);
         };
         let mut out = None;
@@ -273,7 +276,12 @@ impl OpwParameters {
         } else {
             c.y.atan2(c.x)
         };
-        let phi = b.atan2(nx1 + a1);
+        // (No offset along y, the usual case: atan2(0, x > 0) is exactly 0.)
+        let phi = if b == 0.0 && nx1 + a1 > 0.0 {
+            0.0
+        } else {
+            b.atan2(nx1 + a1)
+        };
         Ok(Prepared {
             rm,
             nx1,
