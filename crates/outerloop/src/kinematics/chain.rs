@@ -123,7 +123,8 @@ impl SerialChain {
     pub fn forward(&self, q: &Joints) -> Pose {
         let mut x = Pose::identity();
         for (j, &qi) in self.joints.iter().zip(q) {
-            x = x * j.origin * UnitQuaternion::from_axis_angle(&j.axis, qi);
+            x *= j.origin;
+            x.rotation = turned(&x.rotation, &j.axis, qi);
         }
         x * self.tip
     }
@@ -267,6 +268,24 @@ pub(crate) fn closed_form_matches(
         }
     }
     true
+}
+
+/// `r · R(axis, angle)`. About ±z (every DH joint) the product is written out: each component
+/// of the quaternion product then has two non-zero terms, so the result is the general
+/// product's to the bit, at half its multiplications.
+fn turned(r: &UnitQuaternion<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> UnitQuaternion<f64> {
+    if axis.x != 0.0 || axis.y != 0.0 {
+        return r * UnitQuaternion::from_axis_angle(axis, angle);
+    }
+    let (s, c) = (angle / 2.0).sin_cos();
+    let k = axis.z * s;
+    let a = r.quaternion();
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+        a.w * c - a.k * k,
+        a.i * c + a.j * k,
+        a.j * c - a.i * k,
+        a.w * k + a.k * c,
+    ))
 }
 
 #[cfg(test)]
