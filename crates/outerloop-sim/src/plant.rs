@@ -148,24 +148,24 @@ impl RobotPlant {
         self.queue[self.head] = *q_command;
         // The command that leaves the dead-time line now is the oldest in the ring.
         let u = self.queue[(self.head + 1) % (d + 1)];
-        self.saturated = false;
         self.trace[0] = self.actual();
+        let h = self.h;
+        let a: Joints = std::array::from_fn(|j| self.cfg.max_accel[j] * h);
+        let vmax = self.cfg.max_speed;
+        let mut saturated = false;
         for s in 1..=self.cfg.substeps {
             for j in 0..DOF {
                 self.filt[j] += self.alpha_f * (u[j] - self.filt[j]);
-                let v_star = self.alpha_p * (self.filt[j] - self.q[j]) / self.h;
-                let a = self.cfg.max_accel[j] * self.h;
-                let vmax = self.cfg.max_speed[j];
-                let mut v = clamp(v_star, self.v[j] - a, self.v[j] + a);
-                v = clamp(v, -vmax, vmax);
-                if v != v_star {
-                    self.saturated = true;
-                }
+                let v_star = self.alpha_p * (self.filt[j] - self.q[j]) / h;
+                let v = clamp(v_star, self.v[j] - a[j], self.v[j] + a[j]);
+                let v = clamp(v, -vmax[j], vmax[j]);
+                saturated |= v != v_star;
                 self.v[j] = v;
-                self.q[j] += v * self.h;
+                self.q[j] += v * h;
             }
             self.trace[s] = self.actual();
         }
+        self.saturated = saturated;
     }
 
     /// Displaces the joints by `dq` (rad) as an external push would; the position loop then
