@@ -121,7 +121,7 @@ impl SensorModel {
         target: &[f64; 3],
         mask: &[bool; 3],
     ) -> Pose {
-        let mut xs = reference_flange * self.mount;
+        let xs = reference_flange * self.mount;
         let mut p = xs.translation.vector;
         for i in 0..3 {
             if mask[i] {
@@ -129,8 +129,11 @@ impl SensorModel {
                 p += u * (target[i] - u.dot(&p));
             }
         }
-        xs.translation.vector = p;
-        xs * self.mount.inverse()
+        // Only the sensor frame's origin moves, so the flange moves by as much: the reference
+        // flange shifted (its orientation exactly kept, no round trip through the mount).
+        let mut x = *reference_flange;
+        x.translation.vector += p - xs.translation.vector;
+        x
     }
 }
 

@@ -379,9 +379,18 @@ fn rz(a: f64) -> Rotation3<f64> {
     Rotation3::from_axis_angle(&Vector3::z_axis(), a)
 }
 
-/// `Rz(θ1)·Ry(θ2 + θ3)`: orientation of the wrist base in the OPW model.
+/// `Rz(θ1)·Ry(θ2 + θ3)`: orientation of the wrist base in the OPW model, written out (its
+/// zeros and one exact, at a third of the general product's cost).
 fn wrist_base_rotation(t1: f64, t23: f64) -> Rotation3<f64> {
-    rz(t1) * Rotation3::from_axis_angle(&Vector3::y_axis(), t23)
+    let (s1, c1) = t1.sin_cos();
+    let (s, c) = t23.sin_cos();
+    #[rustfmt::skip]
+    let m = Matrix3::new(
+        c1 * c, -s1, c1 * s,
+        s1 * c, c1, s1 * s,
+        -s, 0.0, c,
+    );
+    Rotation3::from_matrix_unchecked(m)
 }
 
 fn clamped_acos(x: f64) -> Option<f64> {
