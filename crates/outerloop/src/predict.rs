@@ -331,9 +331,7 @@ impl Extrapolate {
         for &(t, o) in obs {
             track.insert(t, o);
         }
-        let (Some((t_end, _)), Some(t_start)) =
-            (track.newest(), track.oldest_ns())
-        else {
+        let (Some((t_end, _)), Some(t_start)) = (track.newest(), track.oldest_ns()) else {
             return Err(Error::InvalidValue {
                 field: "observations",
                 value: 0.0,
@@ -1225,7 +1223,9 @@ impl Predictor for Supervised {
             let judged = if i != self.current {
                 self.candidates[i].predict_at(t0_ns, dt_ns, j, &mut self.scratch)
             } else if out.len() > j {
-                self.candidates[i].predict(t0_ns, dt_ns, out).then(|| out[j])
+                self.candidates[i]
+                    .predict(t0_ns, dt_ns, out)
+                    .then(|| out[j])
             } else {
                 let ok = self.candidates[i].predict(t0_ns, dt_ns, &mut self.scratch);
                 let n = out.len();
@@ -1485,7 +1485,8 @@ impl Predictor for Kalman {
         scratch: &mut [Coords],
     ) -> Option<Coords> {
         let s = &mut scratch[..1];
-        self.predict(t0_ns + i as i64 * dt_ns, dt_ns, s).then(|| s[0])
+        self.predict(t0_ns + i as i64 * dt_ns, dt_ns, s)
+            .then(|| s[0])
     }
 }
 

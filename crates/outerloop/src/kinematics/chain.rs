@@ -277,7 +277,7 @@ fn turned(r: &UnitQuaternion<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> Uni
     if axis.x != 0.0 || axis.y != 0.0 {
         return r * UnitQuaternion::from_axis_angle(axis, angle);
     }
-    let (s, c) = (angle / 2.0).sin_cos();
+    let (s, c) = super::trig::sin_cos(angle / 2.0);
     let k = axis.z * s;
     let a = r.quaternion();
     UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(

@@ -21,6 +21,7 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
 use crate::kinematics::chain::{DOF, Joints};
+use crate::kinematics::trig;
 
 /// The OPW parameters of an arm plus its joint-convention map.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -226,7 +227,7 @@ impl OpwParameters {
             1.0
         };
         // Arm: the wrist centre lies in front of axis 1 (along the rotated x) on the front branch.
-        let reach = self.c2 * t[1].sin() + self.k() * (t[1] + t[2] + psi3).sin() + self.a1;
+        let reach = self.c2 * trig::sin(t[1]) + self.k() * trig::sin(t[1] + t[2] + psi3) + self.a1;
         Branch {
             back: reach < 0.0,
             elbow,
@@ -274,7 +275,7 @@ impl OpwParameters {
         let base = if c.x * c.x + c.y * c.y < 1e-18 {
             hint_t1
         } else {
-            c.y.atan2(c.x)
+            trig::atan2(c.y, c.x)
         };
         // (No offset along y, the usual case: atan2(0, x > 0) is exactly 0.)
         let phi = if b == 0.0 && nx1 + a1 > 0.0 {
@@ -302,15 +303,11 @@ impl OpwParameters {
         let acos2 = clamped_acos((s_2 + c2 * c2 - k2) / (2.0 * s * c2))?;
         let acos3 = clamped_acos((s_2 - c2 * c2 - k2) / (2.0 * c2 * k))?;
         let lead = if back {
-            -(p.nx1 + 2.0 * a1).atan2(p.h)
+            -trig::atan2(p.nx1 + 2.0 * a1, p.h)
         } else {
-            p.nx1.atan2(p.h)
+            trig::atan2(p.nx1, p.h)
         };
-        Some((
-            p.theta1[i],
-            elbow * acos2 + lead,
-            -elbow * acos3 - psi3,
-        ))
+        Some((p.theta1[i], elbow * acos2 + lead, -elbow * acos3 - psi3))
     }
 
     /// Emits the wrist solutions for an arm: both flips, or only `only_flipped`'s.
@@ -330,9 +327,9 @@ impl OpwParameters {
         let s5 = rce[(0, 2)].hypot(rce[(1, 2)]);
         let c5 = rce[(2, 2)];
         if s5 > WRIST_EPS {
-            let t5 = s5.atan2(c5);
-            let t4 = rce[(1, 2)].atan2(rce[(0, 2)]);
-            let t6 = rce[(2, 1)].atan2(-rce[(2, 0)]);
+            let t5 = trig::atan2(s5, c5);
+            let t4 = trig::atan2(rce[(1, 2)], rce[(0, 2)]);
+            let t6 = trig::atan2(rce[(2, 1)], -rce[(2, 0)]);
             if only_flipped != Some(true) {
                 emit(self.from_model(&[t1, t2, t3, t4, t5, t6]));
             }
@@ -382,8 +379,8 @@ fn rz(a: f64) -> Rotation3<f64> {
 /// `Rz(θ1)·Ry(θ2 + θ3)`: orientation of the wrist base in the OPW model, written out (its
 /// zeros and one exact, at a third of the general product's cost).
 fn wrist_base_rotation(t1: f64, t23: f64) -> Rotation3<f64> {
-    let (s1, c1) = t1.sin_cos();
-    let (s, c) = t23.sin_cos();
+    let (s1, c1) = trig::sin_cos(t1);
+    let (s, c) = trig::sin_cos(t23);
     #[rustfmt::skip]
     let m = Matrix3::new(
         c1 * c, -s1, c1 * s,
