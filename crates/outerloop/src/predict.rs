@@ -88,6 +88,9 @@ pub struct Track {
     start: usize,
     len: usize,
     capacity: usize,
+    /// Since the last [`Track::regrid`], the values ([`Track::at`]) of instants at or after
+    /// `.0` and at or before `.1` may have changed; no others.
+    changed: (i64, i64),
 }
 
 impl Track {
@@ -100,6 +103,7 @@ impl Track {
             start: 0,
             len: 0,
             capacity,
+            changed: (i64::MIN, i64::MAX),
         }
     }
 
@@ -107,6 +111,7 @@ impl Track {
     pub fn clear(&mut self) {
         self.start = 0;
         self.len = 0;
+        self.changed = (i64::MIN, i64::MAX);
     }
 
     /// Number of stored observations.
@@ -132,8 +137,18 @@ impl Track {
     /// Inserts in time order; the oldest is dropped when full; an equal stamp replaces.
     pub fn insert(&mut self, t: i64, o: Coords) {
         let mut pos = self.times().partition_point(|&x| x < t);
+        // The segments next to the point change, and the extrapolation beyond the newest
+        // when the point is among the last two: every instant from its left neighbour on.
+        let left = |tr: &Track, pos: usize| {
+            if pos == 0 {
+                i64::MIN
+            } else {
+                tr.t[tr.start + pos - 1]
+            }
+        };
         if pos < self.len && self.t[self.start + pos] == t {
             self.o[self.start + pos] = o;
+            self.changed.0 = self.changed.0.min(left(self, pos));
             return;
         }
         if self.len == self.capacity {
@@ -143,7 +158,10 @@ impl Track {
             self.start += 1;
             self.len -= 1;
             pos -= 1;
+            // Instants before the new oldest are now held at it.
+            self.changed.1 = self.changed.1.max(self.t[self.start]);
         }
+        self.changed.0 = self.changed.0.min(left(self, pos));
         if self.start + self.len == self.t.len() {
             let (a, n) = (self.start, self.len);
             self.t.copy_within(a..a + n, 0);
@@ -183,6 +201,46 @@ impl Track {
                 let s = (t - ts[a]) as f64 / (ts[b] - ts[a]) as f64;
                 std::array::from_fn(|c| os[a][c] + s * (os[b][c] - os[a][c]))
             };
+        }
+    }
+
+    /// [`Track::grid`] into `out`, which holds the grid from `last` (its base then, `None`:
+    /// nothing): the values of instants that no insertion or drop since the last call can have
+    /// changed are moved, only the new and the changed instants are computed. The same values
+    /// to the bit, for the few newest instants' cost.
+    pub fn regrid(&mut self, last: Option<i64>, base: i64, step: i64, out: &mut [Coords]) {
+        let (from, below) = std::mem::replace(&mut self.changed, (i64::MAX, i64::MIN));
+        let len = out.len();
+        let shift = match last {
+            Some(b0) if step > 0 && base >= b0 && (base - b0) % step == 0 => {
+                usize::try_from((base - b0) / step).unwrap_or(len).min(len)
+            }
+            _ => len,
+        };
+        if shift == len || step <= 0 {
+            self.grid(base, step, out);
+            return;
+        }
+        out.copy_within(0..len - shift, shift);
+        // `out[j]` is the instant `base − j·step`: the changed ones from `from` on are a
+        // prefix, those up to `below` a suffix.
+        let prefix = if base < from {
+            0
+        } else {
+            usize::try_from((base - from) / step + 1).map_or(len, |j| j.min(len))
+        };
+        let head = shift.max(prefix);
+        self.grid(base, step, &mut out[..head]);
+        if below != i64::MIN {
+            let tail = if base <= below {
+                0
+            } else {
+                usize::try_from((base - below - 1) / step + 1).unwrap_or(len)
+            };
+            if tail < len {
+                let j = tail.max(head);
+                self.grid(base - j as i64 * step, step, &mut out[j..]);
+            }
         }
     }
 
@@ -459,6 +517,8 @@ pub struct OnlineExtrapolate {
     p: Box<[[[[f64; MAX_NP]; MAX_NP]; 3]; NODES]>,
     /// The grid back from the current grid instant over the longest horizon and `n_p` more.
     grid: Vec<Coords>,
+    /// The grid's base instant, once it holds one.
+    grid_base: Option<i64>,
     last_t: Option<i64>,
 }
 
@@ -495,6 +555,7 @@ impl OnlineExtrapolate {
             theta: [[[0.0; MAX_NP]; 3]; NODES],
             p: Box::new([[[[0.0; MAX_NP]; MAX_NP]; 3]; NODES]),
             grid: Vec::new(),
+            grid_base: None,
             last_t: None,
         };
         e.horizons = std::array::from_fn(|node| e.horizon(node) as usize);
@@ -606,6 +667,7 @@ impl Predictor for OnlineExtrapolate {
     }
     fn reset(&mut self) {
         self.track.clear();
+        self.grid_base = None;
         self.last_t = None;
         for end in 0..NODES {
             let h = self.horizon(end) as f64;
@@ -627,7 +689,9 @@ impl Predictor for OnlineExtrapolate {
             return false;
         }
         let base = t0 - self.latency_cycles as i64 * self.cycle_ns;
-        self.track.grid(base, self.cycle_ns, &mut self.grid);
+        self.track
+            .regrid(self.grid_base, base, self.cycle_ns, &mut self.grid);
+        self.grid_base = Some(base);
         // Learn once per new grid instant.
         if self.last_t.is_none_or(|t| base > t) {
             self.last_t = Some(base);
