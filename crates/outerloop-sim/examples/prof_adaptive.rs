@@ -6,9 +6,17 @@ fn main() {
     s.duration_s = 60.0;
     s.metrics.probe = false;
     let b = s.build("<bench>").unwrap();
-    let mut law = LawSpec { predictor: PredictorKind::Adaptive, feedforward: FeedforwardSpec::Identify, ..LawSpec::default() }
-        .build(&s, &b.sim, b.reference, "<bench>", "law").unwrap();
-    let n: usize = std::env::args().nth(1).map(|a| a.parse().unwrap()).unwrap_or(20);
+    let mut law = LawSpec {
+        predictor: PredictorKind::Adaptive,
+        feedforward: FeedforwardSpec::Identify,
+        ..LawSpec::default()
+    }
+    .build(&s, &b.sim, b.reference, "<bench>", "law")
+    .unwrap();
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|a| a.parse().unwrap())
+        .unwrap_or(20);
     let mut v = Vec::new();
     for _ in 0..n {
         let t = std::time::Instant::now();

@@ -152,11 +152,13 @@ impl RobotPlant {
         let h = self.h;
         let a: Joints = std::array::from_fn(|j| self.cfg.max_accel[j] * h);
         let vmax = self.cfg.max_speed;
+        // The speed command of the position loop: `alpha_p / h` per unit of position error.
+        let gain = self.alpha_p / h;
         let mut saturated = false;
         for s in 1..=self.cfg.substeps {
             for j in 0..DOF {
                 self.filt[j] += self.alpha_f * (u[j] - self.filt[j]);
-                let v_star = self.alpha_p * (self.filt[j] - self.q[j]) / h;
+                let v_star = gain * (self.filt[j] - self.q[j]);
                 let v = clamp(v_star, self.v[j] - a[j], self.v[j] + a[j]);
                 let v = clamp(v, -vmax[j], vmax[j]);
                 saturated |= v != v_star;

@@ -224,10 +224,11 @@ impl Track {
         out.copy_within(0..len - shift, shift);
         // `out[j]` is the instant `base − j·step`: the changed ones from `from` on are a
         // prefix, those up to `below` a suffix.
+        let count = |d: Option<i64>| d.and_then(|d| usize::try_from(d).ok()).unwrap_or(len);
         let prefix = if base < from {
             0
         } else {
-            usize::try_from((base - from) / step + 1).map_or(len, |j| j.min(len))
+            count(base.checked_sub(from).map(|d| d / step + 1)).min(len)
         };
         let head = shift.max(prefix);
         self.grid(base, step, &mut out[..head]);
@@ -235,7 +236,7 @@ impl Track {
             let tail = if base <= below {
                 0
             } else {
-                usize::try_from((base - below - 1) / step + 1).unwrap_or(len)
+                count(base.checked_sub(below).map(|d| (d - 1) / step + 1))
             };
             if tail < len {
                 let j = tail.max(head);
@@ -2267,5 +2268,84 @@ mod tests {
         assert!(p.predict(2_000_000_000, 1_000_000_000, &mut out));
         assert_relative_eq!(out[0][0], 6.0);
         assert_relative_eq!(out[1][0], 7.0);
+    }
+
+    /// A small LCG: uniform in [0, 1).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn regrid_gives_the_full_grid_to_the_bit() {
+        // Observations every ~20 ms with jitter, some late (out of order), some repeated
+        // (replacing), some older than everything kept; a small capacity so that drops happen;
+        // the base advancing by one cycle mostly, sometimes by several, sometimes backwards or
+        // off the cycle grid. After every step the moved grid equals a full one.
+        for seed in 1..=20u64 {
+            let mut rng = seed;
+            let cap = 4 + (seed as usize % 5);
+            let mut tr = Track::new(cap);
+            let mut grid = vec![[0.0; 3]; 1 + seed as usize % 23];
+            let mut full = grid.clone();
+            let mut last = None;
+            let (mut t_obs, mut base) = (0i64, -50 * T);
+            let mut stamps = Vec::new();
+            for _ in 0..600 {
+                let u = lcg(&mut rng);
+                if u < 0.55 {
+                    t_obs += 20_000_000 + ((lcg(&mut rng) - 0.5) * 4e6) as i64;
+                    tr.insert(t_obs, [lcg(&mut rng), lcg(&mut rng), -lcg(&mut rng)]);
+                    stamps.push(t_obs);
+                } else if u < 0.65 && !stamps.is_empty() {
+                    // A late one between earlier stamps, or an earlier stamp again.
+                    let k = (lcg(&mut rng) * stamps.len() as f64) as usize;
+                    let t = stamps[k] - if lcg(&mut rng) < 0.5 { 0 } else { 7_000_000 };
+                    tr.insert(t, [lcg(&mut rng); 3]);
+                } else if u < 0.7 {
+                    tr.insert(t_obs - 10_000_000_000, [5.0; 3]);
+                }
+                let v = lcg(&mut rng);
+                base += if v < 0.8 {
+                    T
+                } else if v < 0.9 {
+                    T * (1 + (lcg(&mut rng) * 30.0) as i64)
+                } else if v < 0.95 {
+                    -3 * T
+                } else {
+                    T / 3
+                };
+                tr.regrid(last, base, T, &mut grid);
+                last = Some(base);
+                tr.grid(base, T, &mut full);
+                for (j, (a, b)) in grid.iter().zip(&full).enumerate() {
+                    for c in 0..3 {
+                        assert_eq!(a[c].to_bits(), b[c].to_bits(), "seed {seed} j {j}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn kalman_predicts_one_instant_as_its_horizon_holds_it() {
+        for order in 0..=2 {
+            let mut k = Kalman::new(order, 1e-2, [1e-6; 3], [true, true, false]).unwrap();
+            let mut rng = 7u64;
+            let mut t = 0;
+            for _ in 0..50 {
+                t += 20_000_000 + (lcg(&mut rng) * 3e6) as i64;
+                k.observe(&Observation::at(t, [lcg(&mut rng), lcg(&mut rng), 0.3]));
+            }
+            let mut out = [[0.0; 3]; 6];
+            let mut scratch = [[0.0; 3]; 6];
+            assert!(k.predict(t + 5_000_000, T, &mut out));
+            for (i, o) in out.iter().enumerate() {
+                let one = k.predict_at(t + 5_000_000, T, i, &mut scratch).unwrap();
+                assert_eq!(one.map(f64::to_bits), o.map(f64::to_bits), "order {order} i {i}");
+            }
+        }
     }
 }

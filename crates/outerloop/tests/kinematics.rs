@@ -455,3 +455,101 @@ fn ik_nearest_at_the_shoulder_singularity_keeps_the_current_a1() {
     }
     assert!(checked >= 1);
 }
+
+/// `wrap_angle`'s shortcut within a turn gives `rem_euclid`'s result to the bit, at the
+/// boundaries (±0, ±π, ±2π and their neighbours) and on seeded random angles of any size.
+#[test]
+fn wrap_angle_equals_the_rem_euclid_formula_to_the_bit() {
+    use std::f64::consts::PI;
+    let reference = |a: f64| {
+        let w = a.rem_euclid(TAU);
+        if w > PI { w - TAU } else { w }
+    };
+    let mut angles = vec![0.0, -0.0, 1e-300, -1e-300, 1e-17, -1e-17];
+    for b in [PI, TAU, 3.0 * PI, 100.0] {
+        for v in [b, b.next_up(), b.next_down()] {
+            angles.extend([v, -v]);
+        }
+    }
+    let mut rng = 99u64;
+    for _ in 0..100_000 {
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let u = (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        angles.push(u * [1.0, 4.0 * PI, 50.0, 1e6][(rng & 3) as usize]);
+    }
+    for a in angles {
+        assert_eq!(wrap_angle(a).to_bits(), reference(a).to_bits(), "{a:e}");
+    }
+    assert!(wrap_angle(f64::NAN).is_nan());
+}
+
+/// Along a path, the branch carried from one solution to the next gives the same joints, to
+/// the bit, as finding the branch from the previous joints at every pose (`ik_track`); a pose
+/// out of reach on the branch (a jump in the path) falls back the same way.
+#[test]
+fn ik_track_next_carrying_the_branch_equals_ik_track() {
+    for (robot, seed) in [(kr6_2(), 41), (kr6_r900_sixx(), 42)] {
+        let mut runner = runner(500, seed);
+        let strategy = (
+            joints_within(&robot),
+            prop::array::uniform6(-0.01f64..0.01),
+        );
+        runner
+            .run(&strategy, |(q0, dq)| {
+                let mut prev_carried = q0;
+                let mut prev_plain = q0;
+                let mut branch = None;
+                for i in 1..=8 {
+                    // Every fourth step a larger jump.
+                    let k = if i % 4 == 0 { 30.0 } else { 1.0 } * i as f64;
+                    let q: Joints = std::array::from_fn(|j| q0[j] + k * dq[j]);
+                    let pose = robot.forward(&q);
+                    let a = robot.ik_track_next(&pose, &prev_carried, &mut branch);
+                    let b = robot.ik_track(&pose, &prev_plain);
+                    match (a, b) {
+                        (Ok(a), Ok(b)) => {
+                            prop_assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+                            prev_carried = a;
+                            prev_plain = b;
+                        }
+                        (Err(_), Err(_)) => break,
+                        (a, b) => prop_assert!(false, "{a:?} vs {b:?}"),
+                    }
+                }
+                Ok(())
+            })
+            .unwrap();
+    }
+}
+
+/// The chain's forward kinematics (its joint turns about ±z written out) equals the general
+/// product of each joint's origin and axis-angle turn (the half angle's sine and cosine from
+/// libm, as the kinematics take them), to the bit up to the sign of zeros.
+#[test]
+fn chain_forward_equals_the_general_product() {
+    use nalgebra::{Quaternion, UnitQuaternion};
+    for (robot, seed) in [(kr6_2(), 43), (kr6_r900_sixx(), 44)] {
+        let chain = &robot.chain;
+        let mut runner = runner(2_000, seed);
+        runner
+            .run(&joints_within(&robot), |q| {
+                let mut x = Pose::identity();
+                for (j, &qi) in chain.joints().iter().zip(&q) {
+                    let (sn, cs) = libm::sincos(qi / 2.0);
+                    let turn = UnitQuaternion::new_unchecked(Quaternion::from_parts(
+                        cs,
+                        j.axis.into_inner() * sn,
+                    ));
+                    x = x * j.origin * turn;
+                }
+                let general = x * chain.tip();
+                let fast = chain.forward(&q);
+                prop_assert!(fast.translation.vector == general.translation.vector);
+                prop_assert!(fast.rotation.coords == general.rotation.coords);
+                Ok(())
+            })
+            .unwrap();
+    }
+}

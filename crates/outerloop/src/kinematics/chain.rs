@@ -12,7 +12,7 @@
 //! `θ_i = sign_i·q_i + offset_i`) are converted into this form on construction, so one FK
 //! routine serves both descriptions. Nothing here allocates.
 
-use nalgebra::{Isometry3, Matrix6, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix6, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
 
 use crate::error::{Error, Result};
 use crate::geometry::{Pose, Vec6, pose_difference};
@@ -138,7 +138,7 @@ impl SerialChain {
             x *= j.origin;
             axes[i] = x.rotation * j.axis.into_inner();
             points[i] = x.translation.vector;
-            x *= UnitQuaternion::from_axis_angle(&j.axis, qi);
+            x.rotation = turned(&x.rotation, &j.axis, qi);
         }
         let tip = x * self.tip;
         let p = tip.translation.vector;
@@ -270,17 +270,18 @@ pub(crate) fn closed_form_matches(
     true
 }
 
-/// `r · R(axis, angle)`. About ±z (every DH joint) the product is written out: each component
-/// of the quaternion product then has two non-zero terms, so the result is the general
-/// product's to the bit, at half its multiplications.
+/// `r · R(axis, angle)`, `R` the unit quaternion `(cos ½angle, axis·sin ½angle)`. About ±z
+/// (every DH joint) the product is written out: each component of the quaternion product then
+/// has two non-zero terms, so the result is the general product's to the bit (up to the sign
+/// of zeros), at half its multiplications.
 fn turned(r: &UnitQuaternion<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> UnitQuaternion<f64> {
-    if axis.x != 0.0 || axis.y != 0.0 {
-        return r * UnitQuaternion::from_axis_angle(axis, angle);
-    }
     let (s, c) = super::trig::sin_cos(angle / 2.0);
+    if axis.x != 0.0 || axis.y != 0.0 {
+        return r * UnitQuaternion::new_unchecked(Quaternion::from_parts(c, axis.into_inner() * s));
+    }
     let k = axis.z * s;
     let a = r.quaternion();
-    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+    UnitQuaternion::new_unchecked(Quaternion::new(
         a.w * c - a.k * k,
         a.i * c + a.j * k,
         a.j * c - a.i * k,
