@@ -2344,7 +2344,11 @@ mod tests {
             assert!(k.predict(t + 5_000_000, T, &mut out));
             for (i, o) in out.iter().enumerate() {
                 let one = k.predict_at(t + 5_000_000, T, i, &mut scratch).unwrap();
-                assert_eq!(one.map(f64::to_bits), o.map(f64::to_bits), "order {order} i {i}");
+                assert_eq!(
+                    one.map(f64::to_bits),
+                    o.map(f64::to_bits),
+                    "order {order} i {i}"
+                );
             }
         }
     }

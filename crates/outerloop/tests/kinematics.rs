@@ -492,10 +492,7 @@ fn wrap_angle_equals_the_rem_euclid_formula_to_the_bit() {
 fn ik_track_next_carrying_the_branch_equals_ik_track() {
     for (robot, seed) in [(kr6_2(), 41), (kr6_r900_sixx(), 42)] {
         let mut runner = runner(500, seed);
-        let strategy = (
-            joints_within(&robot),
-            prop::array::uniform6(-0.01f64..0.01),
-        );
+        let strategy = (joints_within(&robot), prop::array::uniform6(-0.01f64..0.01));
         runner
             .run(&strategy, |(q0, dq)| {
                 let mut prev_carried = q0;

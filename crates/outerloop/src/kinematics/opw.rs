@@ -133,7 +133,7 @@ impl OpwParameters {
     pub fn forward(&self, q: &Joints) -> Pose {
         let t = self.to_model(q);
         let c = self.wrist_centre_model(&t);
-        let r = wrist_base_rotation(t[0], t[1] + t[2])
+        let r = wrist_base_rotation(trig::sin_cos(t[0]), t[1] + t[2])
             * rz(t[3])
             * Rotation3::from_axis_angle(&Vector3::y_axis(), t[4])
             * rz(t[5]);
@@ -199,7 +199,8 @@ impl OpwParameters {
         for back in [false, true] {
             for elbow in [-1.0, 1.0] {
                 if let Some((t1, t2, t3)) = self.arm(&p, back, elbow, self.psi3()) {
-                    self.wrist(&p.rm, t1, t2, t3, hint4, None, |q| out.push(q));
+                    let sc1 = p.sin_cos1(back, t1);
+                    self.wrist(&p.rm, (t1, sc1), t2, t3, hint4, None, |q| out.push(q));
                 }
             }
         }
@@ -246,7 +247,8 @@ impl OpwParameters {
             return Ok(None);
         };
         let mut out = None;
-        self.wrist(&p.rm, t1, t2, t3, t[3], Some(branch.flipped), |q| {
+        let sc1 = p.sin_cos1(branch.back, t1);
+        self.wrist(&p.rm, (t1, sc1), t2, t3, t[3], Some(branch.flipped), |q| {
             out.get_or_insert(q);
         });
         Ok(out)
@@ -283,12 +285,18 @@ impl OpwParameters {
         } else {
             b.atan2(nx1 + a1)
         };
+        // Without a lateral offset θ1 is the wrist centre's direction (front arm) or its
+        // opposite (back arm): its sine and cosine are the direction's, no `sin_cos` needed.
+        let r = (c.x * c.x + c.y * c.y).sqrt();
+        let sin_cos1 =
+            (phi == 0.0 && base != hint_t1).then(|| [(c.y / r, c.x / r), (-c.y / r, -c.x / r)]);
         Ok(Prepared {
             rm,
             nx1,
             h,
             s_2: [s1_2, s2_2],
             theta1: [base - phi, base + phi - PI],
+            sin_cos1,
         })
     }
 
@@ -310,21 +318,23 @@ impl OpwParameters {
         Some((p.theta1[i], elbow * acos2 + lead, -elbow * acos3 - psi3))
     }
 
-    /// Emits the wrist solutions for an arm: both flips, or only `only_flipped`'s.
+    /// Emits the wrist solutions for an arm (θ1 with its sine and cosine): both flips, or only
+    /// `only_flipped`'s.
     #[allow(clippy::too_many_arguments)]
     fn wrist(
         &self,
         rm: &Matrix3<f64>,
-        t1: f64,
+        (t1, sin_cos1): (f64, (f64, f64)),
         t2: f64,
         t3: f64,
         hint4: f64,
         only_flipped: Option<bool>,
         mut emit: impl FnMut(Joints),
     ) {
-        let r0c = wrist_base_rotation(t1, t2 + t3);
+        let r0c = wrist_base_rotation(sin_cos1, t2 + t3);
         let rce = r0c.matrix().transpose() * rm;
-        let s5 = rce[(0, 2)].hypot(rce[(1, 2)]);
+        // (Entries of a rotation: no overflow for `hypot` to guard against.)
+        let s5 = (rce[(0, 2)] * rce[(0, 2)] + rce[(1, 2)] * rce[(1, 2)]).sqrt();
         let c5 = rce[(2, 2)];
         if s5 > WRIST_EPS {
             let t5 = trig::atan2(s5, c5);
@@ -359,9 +369,17 @@ struct Prepared {
     s_2: [f64; 2],
     /// θ1 of the front and back arm.
     theta1: [f64; 2],
+    /// Their sines and cosines where known without computing them.
+    sin_cos1: Option<[(f64, f64); 2]>,
 }
 
 impl Prepared {
+    /// `(sin θ1, cos θ1)` of the front or `back` arm, whose θ1 is `t1`.
+    fn sin_cos1(&self, back: bool, t1: f64) -> (f64, f64) {
+        self.sin_cos1
+            .map_or_else(|| trig::sin_cos(t1), |sc| sc[usize::from(back)])
+    }
+
     fn out_of_reach(&self, opw: &OpwParameters) -> Error {
         let k = opw.k();
         Error::OutOfReach {
@@ -376,10 +394,9 @@ fn rz(a: f64) -> Rotation3<f64> {
     Rotation3::from_axis_angle(&Vector3::z_axis(), a)
 }
 
-/// `Rz(θ1)·Ry(θ2 + θ3)`: orientation of the wrist base in the OPW model, written out (its
-/// zeros and one exact, at a third of the general product's cost).
-fn wrist_base_rotation(t1: f64, t23: f64) -> Rotation3<f64> {
-    let (s1, c1) = trig::sin_cos(t1);
+/// `Rz(θ1)·Ry(θ2 + θ3)` from `(sin θ1, cos θ1)`: orientation of the wrist base in the OPW
+/// model, written out (its zeros and one exact, at a third of the general product's cost).
+fn wrist_base_rotation((s1, c1): (f64, f64), t23: f64) -> Rotation3<f64> {
     let (s, c) = trig::sin_cos(t23);
     #[rustfmt::skip]
     let m = Matrix3::new(
@@ -539,7 +556,7 @@ pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParame
                         let mut c4 = None;
                         let ok = samples.iter().all(|(q, c, tip)| {
                             let t = p.to_model(q);
-                            let r = wrist_base_rotation(t[0], t[1] + t[2])
+                            let r = wrist_base_rotation(trig::sin_cos(t[0]), t[1] + t[2])
                                 * rz(t[3])
                                 * Rotation3::from_axis_angle(&Vector3::y_axis(), t[4])
                                 * rz(t[5]);
