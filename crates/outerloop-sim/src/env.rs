@@ -187,7 +187,7 @@ impl Contour {
             ContourKind::Harmonics { r0, terms } => {
                 r0 + terms
                     .iter()
-                    .map(|&(a, n, p)| a * (n * phi + p).sin())
+                    .map(|&(a, n, p)| a * outerloop::trig::sin(n * phi + p))
                     .sum::<f64>()
             }
             ContourKind::Table { angle, radius } => catmull_rom(angle, radius, phi),

@@ -16,6 +16,7 @@ pub mod reference;
 pub mod safety;
 pub mod sensing;
 pub mod stability;
+pub mod trig;
 
 pub use error::{Error, Result, SingularityKind};
 pub use geometry::{Pose, Selection, Vec6};

@@ -275,7 +275,7 @@ pub(crate) fn closed_form_matches(
 /// has two non-zero terms, so the result is the general product's to the bit (up to the sign
 /// of zeros), at half its multiplications.
 fn turned(r: &UnitQuaternion<f64>, axis: &Unit<Vector3<f64>>, angle: f64) -> UnitQuaternion<f64> {
-    let (s, c) = super::trig::sin_cos(angle / 2.0);
+    let (s, c) = crate::trig::sin_cos(angle / 2.0);
     if axis.x != 0.0 || axis.y != 0.0 {
         return r * UnitQuaternion::new_unchecked(Quaternion::from_parts(c, axis.into_inner() * s));
     }

@@ -5,7 +5,6 @@ pub mod chain;
 pub mod models;
 pub mod opw;
 pub mod robot;
-mod trig;
 pub mod ur;
 
 pub use chain::{DOF, DhRow, DlsOptions, Jacobian, JointSpec, Joints, SerialChain};

@@ -21,7 +21,7 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
 use crate::kinematics::chain::{DOF, Joints};
-use crate::kinematics::trig;
+use crate::trig;
 
 /// The OPW parameters of an arm plus its joint-convention map.
 #[derive(Debug, Clone, Copy, PartialEq)]
