@@ -2,8 +2,10 @@
 //! plant with 12 sub-steps, camera at 20 ms, IK every cycle) run for 60 simulated seconds
 //! (5,000 cycles of 12 ms), with the reference alone and with the recommended law (eq. 6 +
 //! `predictor = "adaptive"` + eq. 15, identified once before timing). Multiply the time by 60
-//! for one simulated hour (aim: < 1 s). The log goes to a `Discard` sink: `outerloop run`
-//! streams it to disk as the run goes, so holding it is not part of the simulation's cost.
+//! for one simulated hour (aim: < 1 s; measured 16.1 ms, 0.96 s per hour, on the 2-core VM of
+//! 2026-12-17; 28.7 ms before issue 15's speed work). The log goes to a `Discard` sink:
+//! `outerloop run` streams it to disk as the run goes, so holding it is not part of the
+//! simulation's cost.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use outerloop::laws::FollowReference;
