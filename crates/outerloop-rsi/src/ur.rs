@@ -367,35 +367,63 @@ fn io_err(e: impl std::fmt::Display) -> std::io::Error {
     std::io::Error::other(e.to_string())
 }
 
-/// Reads one RTDE package into `buf`; `Ok(None)` at the read timeout.
-fn read_package(s: &mut TcpStream, buf: &mut [u8]) -> std::io::Result<Option<usize>> {
-    match s.read_exact(&mut buf[..3]) {
-        Ok(()) => {}
-        Err(e) if crate::udp::is_timeout(&e) => return Ok(None),
-        Err(e) => return Err(e),
+/// Whole RTDE packages from a stream with a read timeout. The bytes of a package that a
+/// timeout cuts (TCP may deliver a package in pieces) are kept for the next call, so a timeout
+/// never loses the stream's framing; it reads no further than the package's end.
+struct Packages {
+    buf: [u8; MAX_PACKAGE],
+    have: usize,
+}
+
+impl Packages {
+    fn new() -> Self {
+        Packages {
+            buf: [0; MAX_PACKAGE],
+            have: 0,
+        }
     }
-    let (size, kind) = header(buf).map_err(io_err)?;
-    if !(3..=buf.len()).contains(&size) {
-        return Err(io_err(format!(
-            "RTDE package of {size} bytes (type {kind}): not a package this driver reads"
-        )));
+
+    /// The next whole package (header included); `Ok(None)` at the read timeout.
+    fn next(&mut self, s: &mut impl Read) -> std::io::Result<Option<&[u8]>> {
+        loop {
+            let want = if self.have < 3 {
+                3
+            } else {
+                let (size, kind) = header(&self.buf).map_err(io_err)?;
+                if !(3..=MAX_PACKAGE).contains(&size) {
+                    return Err(io_err(format!(
+                        "RTDE package of {size} bytes (type {kind}): not a package this driver reads"
+                    )));
+                }
+                size
+            };
+            if self.have >= 3 && self.have == want {
+                self.have = 0;
+                return Ok(Some(&self.buf[..want]));
+            }
+            match s.read(&mut self.buf[self.have..want]) {
+                Ok(0) => return Err(std::io::ErrorKind::UnexpectedEof.into()),
+                Ok(n) => self.have += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) if crate::udp::is_timeout(&e) => return Ok(None),
+                Err(e) => return Err(e),
+            }
+        }
     }
-    // The rest of a package that started comes within the cycle.
-    s.read_exact(&mut buf[3..size])?;
-    Ok(Some(size))
 }
 
 /// Sends one package and waits (up to `timeout`) for the answer of the same type, skipping
-/// text messages; returns the answer's payload length (in `buf` after the header).
-fn request(
+/// text messages; returns the answer's payload.
+fn request<'a>(
     s: &mut TcpStream,
+    packages: &'a mut Packages,
     kind: u8,
     payload: &[u8],
-    buf: &mut [u8],
     timeout: Duration,
-) -> std::io::Result<usize> {
-    let n = encode_package(kind, payload, buf).map_err(io_err)?;
-    s.write_all(&buf[..n])?;
+) -> std::io::Result<&'a [u8]> {
+    let mut out = [0u8; MAX_PACKAGE];
+    let n = encode_package(kind, payload, &mut out).map_err(io_err)?;
+    s.write_all(&out[..n])?;
     let end = Instant::now() + timeout;
     loop {
         if Instant::now() > end {
@@ -404,16 +432,22 @@ fn request(
                 kind as char
             )));
         }
-        if let Some(size) = read_package(s, buf)? {
-            match buf[2] {
-                k if k == kind => return Ok(size - 3),
-                package::TEXT_MESSAGE | package::DATA_PACKAGE => {}
-                other => {
-                    return Err(io_err(format!(
-                        "RTDE: answer '{}' to '{}'",
-                        other as char, kind as char
-                    )));
-                }
+        // (Re-borrowed per package: the answer is returned from the last one.)
+        let answer = match packages.next(s)? {
+            Some(p) => p[2],
+            None => continue,
+        };
+        match answer {
+            k if k == kind => {
+                let size = header(&packages.buf).map_err(io_err)?.0;
+                return Ok(&packages.buf[3..size]);
+            }
+            package::TEXT_MESSAGE | package::DATA_PACKAGE => {}
+            other => {
+                return Err(io_err(format!(
+                    "RTDE: answer '{}' to '{}'",
+                    other as char, kind as char
+                )));
             }
         }
     }
@@ -442,29 +476,34 @@ pub fn connect_rtde(
     };
     s.set_nodelay(true)?;
     s.set_read_timeout(Some(Duration::from_millis(100)))?;
-    let mut buf = [0u8; MAX_PACKAGE];
-    let n = request(
+    // Each answer ends at a package boundary, so no byte of the stream stays behind here.
+    let mut packages = Packages::new();
+    let version = &2u16.to_be_bytes();
+    let a = request(
         &mut s,
+        &mut packages,
         package::REQUEST_PROTOCOL_VERSION,
-        &2u16.to_be_bytes(),
-        &mut buf,
+        version,
         timeout,
     )?;
-    if n < 1 || buf[3] != 1 {
+    if a.first() != Some(&1) {
         return Err(io_err("RTDE: protocol version 2 refused by the controller"));
     }
     let mut p = frequency_hz.to_be_bytes().to_vec();
     p.extend_from_slice(RECIPE.as_bytes());
-    let n = request(&mut s, package::SETUP_OUTPUTS, &p, &mut buf, timeout)?;
-    let recipe = buf[3];
-    let types = std::str::from_utf8(&buf[4..3 + n]).unwrap_or("");
-    if n < 1 || types != RECIPE_TYPES {
+    let a = request(&mut s, &mut packages, package::SETUP_OUTPUTS, &p, timeout)?;
+    let recipe = a.first().copied().unwrap_or(0);
+    let types = a
+        .get(1..)
+        .and_then(|t| std::str::from_utf8(t).ok())
+        .unwrap_or("");
+    if a.is_empty() || types != RECIPE_TYPES {
         return Err(io_err(format!(
             "RTDE: output recipe {RECIPE} answered with types \"{types}\" (expected {RECIPE_TYPES}; NOT_FOUND: a variable this controller does not have)"
         )));
     }
-    let n = request(&mut s, package::START, &[], &mut buf, timeout)?;
-    if n < 1 || buf[3] != 1 {
+    let a = request(&mut s, &mut packages, package::START, &[], timeout)?;
+    if a.first() != Some(&1) {
         return Err(io_err("RTDE: start refused by the controller"));
     }
     Ok((s, recipe))
@@ -541,7 +580,7 @@ pub fn run(
     let listener = TcpListener::bind(cfg.reverse_listen)?;
     listener.set_nonblocking(true)?;
     let deadline = Instant::now() + cfg.connect_timeout;
-    let mut buf = [0u8; MAX_PACKAGE];
+    let mut packages = Packages::new();
     let mut reverse = loop {
         match listener.accept() {
             Ok((s, _)) => break s,
@@ -552,7 +591,7 @@ pub fn run(
                 }
                 // Keep the RTDE stream drained meanwhile.
                 rtde.set_read_timeout(Some(Duration::from_millis(5)))?;
-                let _ = read_package(&mut rtde, &mut buf)?;
+                let _ = packages.next(&mut rtde)?;
             }
             Err(e) => return Err(e),
         }
@@ -566,7 +605,7 @@ pub fn run(
     loop {
         // The controller closing RTDE (its program ended, the cable pulled) ends the run as
         // silence does.
-        let next = match read_package(&mut rtde, &mut buf) {
+        let next = match packages.next(&mut rtde) {
             Err(e)
                 if matches!(
                     e.kind(),
@@ -579,18 +618,18 @@ pub fn run(
             }
             r => r?,
         };
-        let Some(n) = next else {
+        let Some(frame) = next else {
             return Ok(end_on_silence(core, stop, stop_sent));
         };
         let received = Instant::now();
-        if buf[2] != package::DATA_PACKAGE {
+        if frame[2] != package::DATA_PACKAGE {
             continue;
         }
         sensors.drain(received, core, log);
         if stop.load(Ordering::Relaxed) {
             core.stop(Cause::Operator);
         }
-        match core.on_robot(&buf[..n], &mut tx) {
+        match core.on_robot(frame, &mut tx) {
             Handled::Answered {
                 len,
                 record,
@@ -639,6 +678,74 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stream that hands out its bytes in the given pieces, a read timeout between pieces.
+    struct Pieces {
+        data: Vec<u8>,
+        cuts: Vec<usize>,
+        at: usize,
+        timeout_next: bool,
+    }
+
+    impl Read for Pieces {
+        fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+            if std::mem::replace(&mut self.timeout_next, false) {
+                return Err(std::io::ErrorKind::WouldBlock.into());
+            }
+            if self.at == self.data.len() {
+                return Err(std::io::ErrorKind::WouldBlock.into());
+            }
+            let end = self
+                .cuts
+                .iter()
+                .copied()
+                .find(|&c| c > self.at)
+                .unwrap_or(self.data.len());
+            let n = out.len().min(end - self.at);
+            out[..n].copy_from_slice(&self.data[self.at..self.at + n]);
+            self.at += n;
+            self.timeout_next = self.at == end;
+            Ok(n)
+        }
+    }
+
+    #[test]
+    fn a_read_timeout_inside_a_package_keeps_the_framing() {
+        // Three packages (text, data, text), cut at every position once, the cut followed by
+        // a timeout: each call returns a whole package or None, and the three come out whole.
+        let mut data = Vec::new();
+        let mut wanted = Vec::new();
+        for (kind, payload) in [
+            (package::TEXT_MESSAGE, &b"hello"[..]),
+            (package::DATA_PACKAGE, &[7u8; 40][..]),
+            (package::TEXT_MESSAGE, &b"!"[..]),
+        ] {
+            let mut out = [0u8; MAX_PACKAGE];
+            let n = encode_package(kind, payload, &mut out).unwrap();
+            wanted.push(out[..n].to_vec());
+            data.extend_from_slice(&out[..n]);
+        }
+        for cut in 1..data.len() {
+            let mut s = Pieces {
+                data: data.clone(),
+                cuts: vec![cut, cut + 1, cut + 2],
+                at: 0,
+                timeout_next: false,
+            };
+            let mut packages = Packages::new();
+            let mut got = Vec::new();
+            for _ in 0..20 {
+                if let Some(p) = packages.next(&mut s).unwrap() {
+                    got.push(p.to_vec());
+                }
+            }
+            assert_eq!(got, wanted, "cut at {cut}");
+        }
+        // A closed stream is an error, not silence.
+        let mut packages = Packages::new();
+        let mut closed: &[u8] = &[0, 9];
+        assert!(packages.next(&mut closed).is_err());
+    }
 
     fn state() -> State {
         State {
