@@ -159,7 +159,7 @@ enum Command {
     Excite {
         /// Scenario file (TOML); without it the built-in fig5_cable.toml.
         scenario: Option<PathBuf>,
-        /// Excite the robot of this drive configuration over RSI instead (its [limits] bound
+        /// Excite the robot of this drive configuration over RSI instead (its `[limits]` bound
         /// the motion: `--fraction` of max_total_deg, of the allowed speed and acceleration,
         /// and of max_step_deg per cycle).
         #[arg(long, conflicts_with = "scenario")]
