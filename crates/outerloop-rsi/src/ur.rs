@@ -432,16 +432,13 @@ fn request<'a>(
                 kind as char
             )));
         }
-        // (Re-borrowed per package: the answer is returned from the last one.)
-        let answer = match packages.next(s)? {
-            Some(p) => p[2],
+        // (Kind and length only: the answer's payload is borrowed again from its buffer.)
+        let (answer, size) = match packages.next(s)? {
+            Some(p) => (p[2], p.len()),
             None => continue,
         };
         match answer {
-            k if k == kind => {
-                let size = header(&packages.buf).map_err(io_err)?.0;
-                return Ok(&packages.buf[3..size]);
-            }
+            k if k == kind => return Ok(&packages.buf[3..size]),
             package::TEXT_MESSAGE | package::DATA_PACKAGE => {}
             other => {
                 return Err(io_err(format!(
@@ -513,17 +510,15 @@ pub fn connect_rtde(
 /// (version 2 only), `O` (the frequency must be `frequency_hz`; [`RECIPE`] gets recipe 1 and
 /// [`RECIPE_TYPES`], anything else `NOT_FOUND`) and `S`; returns the recipe id once started.
 pub fn serve_handshake(s: &mut TcpStream, frequency_hz: f64) -> std::io::Result<u8> {
-    let (mut buf, mut out) = ([0u8; MAX_PACKAGE], [0u8; MAX_PACKAGE]);
+    let (mut packages, mut out) = (Packages::new(), [0u8; MAX_PACKAGE]);
     let recipe = 1u8;
     s.set_read_timeout(None)?;
     loop {
-        s.read_exact(&mut buf[..3])?;
-        let (size, kind) = header(&buf).map_err(io_err)?;
-        if !(3..=buf.len()).contains(&size) {
-            return Err(io_err(format!("RTDE request of {size} bytes")));
-        }
-        s.read_exact(&mut buf[3..size])?;
-        let payload = &buf[3..size];
+        // Without a read timeout every call returns a whole package.
+        let Some(request) = packages.next(s)? else {
+            continue;
+        };
+        let (kind, payload) = (request[2], &request[3..]);
         let mut answer = [0u8; 64];
         let len = match kind {
             package::REQUEST_PROTOCOL_VERSION => {

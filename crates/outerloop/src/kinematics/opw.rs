@@ -274,7 +274,8 @@ impl OpwParameters {
         let s1_2 = nx1 * nx1 + h * h;
         let s2_2 = (nx1 + 2.0 * a1) * (nx1 + 2.0 * a1) + h * h;
         // On axis 1 (within 1 nm) the direction of the wrist centre is undetermined.
-        let base = if c.x * c.x + c.y * c.y < 1e-18 {
+        let on_axis = c.x * c.x + c.y * c.y < 1e-18;
+        let base = if on_axis {
             hint_t1
         } else {
             trig::atan2(c.y, c.x)
@@ -287,9 +288,10 @@ impl OpwParameters {
         };
         // Without a lateral offset θ1 is the wrist centre's direction (front arm) or its
         // opposite (back arm): its sine and cosine are the direction's, no `sin_cos` needed.
-        let r = (c.x * c.x + c.y * c.y).sqrt();
-        let sin_cos1 =
-            (phi == 0.0 && base != hint_t1).then(|| [(c.y / r, c.x / r), (-c.y / r, -c.x / r)]);
+        let sin_cos1 = (phi == 0.0 && !on_axis).then(|| {
+            let r = (c.x * c.x + c.y * c.y).sqrt();
+            [(c.y / r, c.x / r), (-c.y / r, -c.x / r)]
+        });
         Ok(Prepared {
             rm,
             nx1,
