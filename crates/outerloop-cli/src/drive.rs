@@ -24,7 +24,13 @@ use outerloop_driver::robots::ur::Ur;
 use outerloop_driver::udp::{Event, RunEnd, UdpConfig, run_with_feed};
 use serde::Deserialize;
 
-use crate::sim::load;
+use outerloop_spec::cell::Cell;
+use outerloop_spec::laws::{LawKind, LawSpec, PredictorKind, Prepared};
+use outerloop_spec::learn::{RobotWorld, World};
+use outerloop_spec::scenario::{Resolved, Scenario, ScenarioError};
+use outerloop_spec::sensor::SensorConfig;
+
+use crate::cell::{Loaded, load};
 
 /// The drive configuration file.
 #[derive(Debug, Clone, Deserialize)]
@@ -67,31 +73,6 @@ pub struct DriveConfig {
     pub ros2: Option<toml::Value>,
 }
 
-/// Why `spec` cannot drive a real robot as it stands, if it cannot: an oracle predictor never,
-/// parts learned on the simulated plant only with `simulated_artifacts`.
-fn refusal(spec: &outerloop_sim::laws::LawSpec, simulated_ok: bool) -> Option<String> {
-    use outerloop_sim::laws::{FeedforwardSpec, PredictorKind};
-    if spec.predictor == PredictorKind::ReferencePath {
-        return Some(
-            "predictor = \"reference-path\" is the oracle (eq. 20 with the simulated environment's true path): it cannot run on a robot. Use \"extrapolate\" with predictor_file (outerloop fit-predictor on a logged run), \"linear\" or \"hold\"".to_owned(),
-        );
-    }
-    if simulated_ok {
-        return None;
-    }
-    if spec.feedforward == FeedforwardSpec::Identify {
-        return Some(
-            "feedforward = \"identify\" identifies the scenario's simulated plant, not the robot being driven: excite the robot, run `outerloop identify` on its log and write feedforward = \"inner.toml\" (or set simulated_artifacts = true in the drive config to drive outerloop-rsi-peer)".to_owned(),
-        );
-    }
-    if spec.predictor == PredictorKind::Extrapolate && spec.predictor_file.is_none() {
-        return Some(
-            "predictor = \"extrapolate\" without predictor_file fits eq. 19 on a simulated run: run the robot with eq. 6 + hold, fit with `outerloop fit-predictor` and write predictor_file = \"predictor.toml\" (or set simulated_artifacts = true to drive outerloop-rsi-peer)".to_owned(),
-        );
-    }
-    None
-}
-
 /// `[following]`: the robot must be where the commands should have brought it.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -109,7 +90,7 @@ pub struct FollowingSection {
     pub params: Option<PathBuf>,
     /// Largest |actual − expected| per joint, deg.
     #[serde(default = "default_following_tolerance")]
-    #[serde(deserialize_with = "outerloop_sim::exact::array")]
+    #[serde(deserialize_with = "outerloop_spec::exact::array")]
     pub tolerance_deg: [f64; DOF],
 }
 
@@ -341,20 +322,20 @@ fn default_max_late() -> u64 {
 #[serde(deny_unknown_fields)]
 pub struct LimitsSection {
     /// Largest command step per cycle, deg, per joint.
-    #[serde(deserialize_with = "outerloop_sim::exact::array")]
+    #[serde(deserialize_with = "outerloop_spec::exact::array")]
     pub max_step_deg: [f64; DOF],
     /// Largest correction from the start pose, deg, per joint.
-    #[serde(deserialize_with = "outerloop_sim::exact::array")]
+    #[serde(deserialize_with = "outerloop_spec::exact::array")]
     pub max_total_deg: [f64; DOF],
     /// Fraction of the robot model's joint speeds allowed.
     pub speed_fraction: f64,
     /// Time to reach the allowed speed at the acceleration limit, s.
     pub accel_time_s: f64,
     /// Workspace box of the flange, lower corner, mm.
-    #[serde(deserialize_with = "outerloop_sim::exact::array")]
+    #[serde(deserialize_with = "outerloop_spec::exact::array")]
     pub workspace_min_mm: [f64; 3],
     /// Upper corner, mm.
-    #[serde(deserialize_with = "outerloop_sim::exact::array")]
+    #[serde(deserialize_with = "outerloop_spec::exact::array")]
     pub workspace_max_mm: [f64; 3],
 }
 
@@ -457,6 +438,11 @@ fn open_logs(
     Ok((create(log)?, create(samples)?))
 }
 
+/// How a drive gets the simulated cell of its scenario as a law's world (with
+/// `simulated_artifacts`, to drive `outerloop-rsi-peer`, which simulates that cell): the
+/// command line passes the simulator's; `drive` itself knows no simulator.
+pub type SimulatedWorld = fn(&Scenario, &str) -> Result<Box<dyn World>, ScenarioError>;
+
 /// A drive configuration with its cell and its law, prepared (not yet built).
 pub struct DriveSetup {
     /// The configuration.
@@ -464,22 +450,24 @@ pub struct DriveSetup {
     /// Its folder.
     pub base: PathBuf,
     /// The cell's scenario.
-    pub loaded: crate::sim::Loaded,
-    /// The scenario built.
-    pub built: outerloop_sim::scenario::Built,
+    pub loaded: Loaded,
+    /// The scenario resolved: the cell (no world is built).
+    pub resolved: Resolved,
     /// Index of the law in the scenario.
     pub index: usize,
     /// What the law learned.
-    pub prepared: outerloop_sim::laws::Prepared,
+    pub prepared: Prepared,
 }
 
 impl DriveSetup {
-    /// Reads `config`, checks that its law may drive a robot and prepares it.
-    pub fn load(config: &Path) -> Result<Self> {
-        let text = outerloop_sim::input::read_text(config, outerloop_sim::input::Kind::DriveConfig)
-            .map_err(anyhow::Error::msg)?;
+    /// Reads `config`, checks that its law may drive a robot and prepares it: from its files,
+    /// or with `simulated_artifacts` also on the world `simulated` makes of the scenario.
+    pub fn load(config: &Path, simulated: SimulatedWorld) -> Result<Self> {
+        let text =
+            outerloop_spec::input::read_text(config, outerloop_spec::input::Kind::DriveConfig)
+                .map_err(anyhow::Error::msg)?;
         let cfg: DriveConfig = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(outerloop_sim::scenario::toml_error(
+            anyhow::anyhow!(outerloop_spec::scenario::toml_error(
                 &text,
                 &config.display().to_string(),
                 &e
@@ -487,7 +475,7 @@ impl DriveSetup {
         })?;
         let base = config.parent().unwrap_or(Path::new(".")).to_path_buf();
         let loaded = load(Some(&base.join(&cfg.scenario)))?;
-        let built = loaded.scenario.build(&loaded.file)?;
+        let (resolved, ()) = loaded.scenario.resolve(&loaded.file, |_| Ok(()))?;
         let (index, spec) = loaded
             .scenario
             .law
@@ -502,12 +490,23 @@ impl DriveSetup {
                     "no [[law]] of that name in the scenario",
                 )
             })?;
-        if let Some(why) = refusal(spec, cfg.simulated_artifacts) {
-            bail!("{}: law \"{}\": {why}", config.display(), cfg.law);
+        // The oracle never drives, not even the peer: it reads the simulated world's truth.
+        if spec.predictor == PredictorKind::ReferencePath {
+            bail!(
+                "{}: law \"{}\": predictor = \"reference-path\" {}",
+                config.display(),
+                cfg.law,
+                RobotWorld::ORACLE
+            );
         }
+        let world: Box<dyn World> = if cfg.simulated_artifacts {
+            simulated(&loaded.scenario, &loaded.file)?
+        } else {
+            Box::new(RobotWorld)
+        };
         let prepared = spec.prepare(
-            &loaded.scenario,
-            &built.sim,
+            &resolved.cell,
+            world.as_ref(),
             &loaded.file,
             &format!("law[{index}]"),
         )?;
@@ -523,14 +522,14 @@ impl DriveSetup {
             cfg,
             base,
             loaded,
-            built,
+            resolved,
             index,
             prepared,
         })
     }
 
     /// The law's spec.
-    pub fn spec(&self) -> &outerloop_sim::laws::LawSpec {
+    pub fn spec(&self) -> &LawSpec {
         &self.loaded.scenario.law[self.index]
     }
 
@@ -539,10 +538,10 @@ impl DriveSetup {
     /// robot (the law's feedforward file, else `[following] params`), else the declared
     /// `[following]` model.
     pub fn plant(&self, config: &Path) -> Result<(outerloop::stability::PlantModel, String)> {
-        let cycle_s = self.built.sim.plant.cycle_ns as f64 * 1e-9;
+        let cycle_s = self.resolved.cell.plant.cycle_ns as f64 * 1e-9;
         if self.cfg.simulated_artifacts {
             return Ok((
-                outerloop_sim::certify::plant_model(&self.built.sim.plant),
+                outerloop_spec::certify::plant_model(&self.resolved.cell.plant),
                 "the scenario's simulated plant (simulated_artifacts)".into(),
             ));
         }
@@ -553,7 +552,7 @@ impl DriveSetup {
                 "the loop model of the law's feedforward file".to_owned(),
             ),
             (None, params) => (
-                loop_model(config, &self.base, f, self.built.sim.plant.cycle_ns)?,
+                loop_model(config, &self.base, f, self.resolved.cell.plant.cycle_ns)?,
                 params.as_ref().map_or(
                     "the declared [following] model (identify the robot for a better one)".into(),
                     |p| format!("the loop model of {}", p.display()),
@@ -576,13 +575,13 @@ impl DriveSetup {
     pub fn certificate(
         &self,
         config: &Path,
-    ) -> Result<(outerloop_sim::certify::LawCertificate, String)> {
+    ) -> Result<(outerloop_spec::certify::LawCertificate, String)> {
         let (plant, what) = self.plant(config)?;
         Ok((
-            outerloop_sim::certify::certify_law(
+            outerloop_spec::certify::certify_law(
                 self.spec(),
                 &self.prepared,
-                &self.built.sim,
+                &self.resolved.cell,
                 plant,
             ),
             what,
@@ -592,15 +591,15 @@ impl DriveSetup {
 
 /// `outerloop drive`: certifies the law (refusing an uncertified one unless
 /// `allow_uncertified`), then drives.
-pub fn drive(config: &Path, allow_uncertified: bool) -> Result<Outcome> {
-    let setup = DriveSetup::load(config)?;
+pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) -> Result<Outcome> {
+    let setup = DriveSetup::load(config, simulated)?;
     for o in &setup.prepared.origins {
         eprintln!("outerloop drive: {o}");
     }
     let (cert, plant) = setup.certificate(config)?;
     eprintln!(
         "outerloop drive: certificate on {plant}: {}",
-        crate::sim::describe_certificate(&cert)
+        cert.describe()
     );
     if !cert.certified() {
         if allow_uncertified {
@@ -610,7 +609,7 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<Outcome> {
                 "{}: law \"{}\" is not certified ({}); fix the law or the artifacts, or pass --allow-uncertified to drive it anyway",
                 config.display(),
                 setup.cfg.law,
-                crate::sim::describe_certificate(&cert)
+                cert.describe()
             );
         }
     }
@@ -618,7 +617,9 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<Outcome> {
         cfg,
         base,
         loaded: l,
-        built,
+        resolved: Resolved {
+            cell, reference, ..
+        },
         index: i,
         prepared,
     } = setup;
@@ -626,12 +627,13 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<Outcome> {
     let spec = &l.scenario.law[i];
     let law = spec.build_prepared(
         &prepared,
-        &built.sim,
-        built.reference,
+        &cell,
+        reference,
+        &RobotWorld,
         &l.file,
         &format!("law[{i}]"),
     )?;
-    let robot = built.sim.robot.clone();
+    let robot = cell.robot.clone();
     run_law(RunSpec {
         config,
         cfg: &cfg,
@@ -639,11 +641,11 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<Outcome> {
         law,
         law_name: &cfg.law,
         robot,
-        scenario_cycle_ns: built.sim.plant.cycle_ns,
-        sensor: built.sim.task.sensor,
-        force_sensors: force_sensors(&built.sim),
+        scenario_cycle_ns: cell.plant.cycle_ns,
+        sensor: cell.task.sensor,
+        force_sensors: force_sensors(&cell),
         // A law that reads no sensor is never held for want of samples (issue 27).
-        watchdog: (spec.kind == outerloop_sim::laws::LawKind::Reference).then(SensorWatchdog::off),
+        watchdog: (spec.kind == LawKind::Reference).then(SensorWatchdog::off),
         log_path: base.join(&cfg.log.file),
         cell: &l.file,
     })
@@ -653,7 +655,7 @@ pub fn drive(config: &Path, allow_uncertified: bool) -> Result<Outcome> {
 /// the pose it stands at when RSI starts, within the config's limits; the cycle log is written
 /// to `out/log.csv` (the format `identify` reads).
 pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Result<Outcome> {
-    let text = outerloop_sim::input::read_text(config, outerloop_sim::input::Kind::DriveConfig)
+    let text = outerloop_spec::input::read_text(config, outerloop_spec::input::Kind::DriveConfig)
         .map_err(anyhow::Error::msg)?;
     let cfg: DriveConfig = toml::from_str(&text)
         .map_err(|e| anyhow::anyhow!("{}: {}", config.display(), e.message()))?;
@@ -665,10 +667,10 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
         bail!("--duration-s {duration_s}: must be 2..=3600 s");
     }
     let l = load(Some(&base.join(&cfg.scenario)))?;
-    let built = l.scenario.build(&l.file)?;
-    let robot = built.sim.robot.clone();
+    let (Resolved { cell, .. }, ()) = l.scenario.resolve(&l.file, |_| Ok(()))?;
+    let robot = cell.robot.clone();
     let lim = &cfg.limits;
-    let dt = built.sim.plant.cycle_ns as f64 * 1e-9;
+    let dt = cell.plant.cycle_ns as f64 * 1e-9;
     // The allowed speed: the monitor's (a fraction of the model's) and one max step per cycle.
     let speed: Joints = std::array::from_fn(|j| {
         (robot.max_speed[j] * lim.speed_fraction).min(lim.max_step_deg[j].to_radians() / dt)
@@ -699,7 +701,7 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
         law: Box::new(law),
         law_name: "excitation",
         robot,
-        scenario_cycle_ns: built.sim.plant.cycle_ns,
+        scenario_cycle_ns: cell.plant.cycle_ns,
         sensor: usize::MAX,
         force_sensors: Vec::new(),
         watchdog: Some(watchdog),
@@ -1090,7 +1092,7 @@ fn spawn_log_writer(
     std::thread::spawn(move || -> LogWritten {
         let mut w = std::io::BufWriter::new(log);
         let mut samples = csv::Writer::from_writer(samples);
-        samples.write_record(outerloop_sim::output::SAMPLE_HEADER)?;
+        samples.write_record(outerloop_spec::samples::SAMPLE_HEADER)?;
         writeln!(w, "{header}")?;
         let mut head = "k,ipoc,t_s,compute_us,robot_delay".to_owned();
         for p in ["q_actual", "q_request", "q_command", "ak"] {
@@ -1135,7 +1137,8 @@ fn spawn_log_writer(
                     )?;
                 }
                 Event::Sample(s) => {
-                    samples.write_record(outerloop_sim::output::sample_record(&sample_law, &s))?;
+                    samples
+                        .write_record(outerloop_spec::samples::sample_record(&sample_law, &s))?;
                 }
                 other_event => {
                     other += 1;
@@ -1430,9 +1433,9 @@ fn loop_model(
 ) -> Result<outerloop::feedforward::LagModel> {
     if let Some(p) = &f.params {
         let p = base.join(p);
-        let params = outerloop_sim::inner::InnerLoopParams::load(&p)
+        let params = outerloop_spec::inner::InnerLoopParams::load(&p)
             .map_err(|e| anyhow::anyhow!("{}: following.params: {e}", file.display()))?;
-        if outerloop_sim::exact::nan_or_above(
+        if outerloop_spec::exact::nan_or_above(
             (params.cycle_ms - cycle_ns as f64 * 1e-6).abs(),
             1e-6,
         ) {
@@ -1484,11 +1487,11 @@ mod tests {
     }
 }
 
-/// Whether each of the simulation's sensors measures force (else position).
-fn force_sensors(sim: &outerloop_sim::runner::Simulation) -> Vec<bool> {
-    sim.sensors
+/// Whether each of the cell's sensors measures force (else position).
+fn force_sensors(cell: &Cell) -> Vec<bool> {
+    cell.sensors
         .iter()
-        .map(|s| matches!(s, outerloop_sim::sensor::SensorConfig::Force(_)))
+        .map(|s| matches!(s, SensorConfig::Force(_)))
         .collect()
 }
 

@@ -39,6 +39,7 @@ pub(crate) fn out_dir(out: &Path) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))
 }
 
+mod cell;
 mod drive;
 mod plot;
 mod progress;
@@ -595,7 +596,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Drive {
             config,
             allow_uncertified,
-        } => return drive::drive(&config, allow_uncertified).map(|o| o.exit_code().into()),
+        } => {
+            return drive::drive(&config, allow_uncertified, sim::simulated_world)
+                .map(|o| o.exit_code().into());
+        }
         Command::Certify { file, json } => sim::certify(&file, json),
         Command::Ros2Echo {
             topic,

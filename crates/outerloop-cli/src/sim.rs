@@ -15,33 +15,23 @@ use outerloop::stability::{LoopLaw, PlantModel, analyse};
 use outerloop_sim::inner::{IdentifySettings, InnerLoopParams, excitation_run};
 use outerloop_sim::laws::{ExtrapolationFile, sensor_model};
 use outerloop_sim::output::{CsvSink, read_samples, write_summary};
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::{Discard, LogRow, RunSink, Summary};
-use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
+use outerloop_sim::scenario::Scenario;
 use rayon::prelude::*;
 
 use crate::plot::{self, Series};
 
-/// A scenario and the name its errors use.
-pub struct Loaded {
-    pub scenario: Scenario,
-    pub file: String,
-}
+pub use crate::cell::{Loaded, load};
 
-/// The scenario at `path`, or the built-in Fig. 5 cable experiment.
-pub fn load(path: Option<&Path>) -> Result<Loaded> {
-    match path {
-        Some(p) => Ok(Loaded {
-            scenario: Scenario::load(p)?,
-            file: p.display().to_string(),
-        }),
-        None => {
-            let file = "<built-in fig5_cable.toml>".to_owned();
-            Ok(Loaded {
-                scenario: Scenario::parse(PAPER_CABLE, &file)?,
-                file,
-            })
-        }
-    }
+/// The simulated cell of `scenario` as a law's world (`drive` with `simulated_artifacts`).
+pub fn simulated_world(
+    scenario: &Scenario,
+    file: &str,
+) -> Result<Box<dyn outerloop_spec::learn::World>, outerloop_spec::scenario::ScenarioError> {
+    Ok(Box::new(outerloop_sim::prepare::SimulatedCell::build(
+        scenario, file,
+    )?))
 }
 
 /// One law's run: its summary and the rows its plot needs.
@@ -1493,7 +1483,7 @@ pub fn calibrate(
         bail!("--max-offset-ms {max_offset_ms}: must be in (0, 10000] ms");
     }
     let run = logged_run(dir, scenario, law)?;
-    let model = sensor_model(&run.b.sim);
+    let model = sensor_model(&run.b.sim.cell());
     let own: Vec<_> = run
         .samples
         .iter()
@@ -1590,14 +1580,14 @@ pub fn fit_predictor(
         cycles,
         samples,
     } = logged_run(dir, scenario, law)?;
-    let model = sensor_model(&b.sim);
+    let model = sensor_model(&b.sim.cell());
     let obs = observations_from_log(&b.sim.robot, &model, &cycles, &samples);
     let cycle_ns = b.sim.plant.cycle_ns;
     let latency_cycles = outerloop_sim::laws::LawSpec {
         latency_cycles,
         ..Default::default()
     }
-    .latency(&b.sim, b.sim.task.sensor);
+    .latency(&b.sim.cell(), b.sim.task.sensor);
     let e = Extrapolate::fit(&obs, latency_cycles, cycle_ns, n_p, n_d, ridge)
         .with_context(|| format!("{}: fitting eq. 19", dir.display()))?;
     let origin = log_origin(&log_path);
@@ -1632,34 +1622,6 @@ pub fn fit_predictor(
     Ok(())
 }
 
-/// One certificate as a line: radius, verdict, κ̂ range, delay margin, note.
-pub fn describe_certificate(c: &outerloop_sim::certify::LawCertificate) -> String {
-    let note = c
-        .note
-        .as_deref()
-        .map_or(String::new(), |n| format!(" ({n})"));
-    let Some(k) = &c.certificate else {
-        return format!("NOT CERTIFIED{note}");
-    };
-    let range = match (k.kappa_min, k.kappa_max) {
-        (Some(lo), Some(hi)) if hi.is_finite() => format!("κ̂ stable in [{lo:.3}, {hi:.3}]"),
-        (Some(lo), Some(_)) => format!("κ̂ stable from {lo:.3} up"),
-        _ => "κ̂ range: none".to_owned(),
-    };
-    let margin = match k.delay_margin_ms {
-        Some(m) if m >= outerloop::certify::DELAY_SEARCH_MS => {
-            format!("unknown delay tolerated ≥ {m:.0} ms")
-        }
-        Some(m) => format!("unknown delay tolerated {m:.1} ms"),
-        None => "no delay margin".to_owned(),
-    };
-    format!(
-        "ρ = {:.6} per cycle, {}, {range}, {margin}{note}",
-        k.spectral_radius,
-        if k.stable { "stable" } else { "UNSTABLE" }
-    )
-}
-
 #[derive(serde::Serialize)]
 struct CertificateJson {
     law: String,
@@ -1686,7 +1648,7 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
         })
         .unwrap_or(false);
     let (certs, plant) = if is_drive {
-        let setup = crate::drive::DriveSetup::load(file)?;
+        let setup = crate::drive::DriveSetup::load(file, simulated_world)?;
         let (c, plant) = setup.certificate(file)?;
         (vec![c], plant)
     } else {
@@ -1698,9 +1660,13 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
         let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
         let mut certs = Vec::new();
         for (i, spec) in l.scenario.law.iter().enumerate() {
-            let prepared = spec.prepare(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+            let prepared =
+                spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
             certs.push(outerloop_sim::certify::certify_law(
-                spec, &prepared, &built.sim, plant,
+                spec,
+                &prepared,
+                &built.sim.cell(),
+                plant,
             ));
         }
         (certs, "the scenario's simulated plant".to_owned())
@@ -1731,7 +1697,7 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
             .unwrap_or(4)
             .max(4);
         for c in &certs {
-            println!("  {:<w$}  {}", c.law, describe_certificate(c));
+            println!("  {:<w$}  {}", c.law, c.describe());
         }
     }
     Ok(())

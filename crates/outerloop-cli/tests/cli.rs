@@ -1,6 +1,7 @@
 //! The `outerloop` command end to end: the default run writes its outputs and reproduces the
 //! ordering of the paper's Fig. 5; bad input gets errors that name the problem.
 
+use outerloop_sim::prelude::*;
 use std::process::Command;
 
 mod common;

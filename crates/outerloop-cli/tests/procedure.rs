@@ -6,6 +6,7 @@
 //! plant, and the final run's ground-truth error (the peer knows the truth) must be within 10 %
 //! of an in-process simulation of the peer's plant with the same artifacts.
 
+use outerloop_sim::prelude::*;
 use std::path::Path;
 use std::process::{Command, Output};
 

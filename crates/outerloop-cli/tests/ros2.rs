@@ -7,6 +7,7 @@
 
 mod common;
 
+use outerloop_sim::prelude::*;
 use std::path::Path;
 use std::process::{Child, Command, Output};
 use std::time::Duration;

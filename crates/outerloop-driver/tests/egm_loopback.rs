@@ -12,6 +12,7 @@ use outerloop_driver::robots::abb_egm::{
     self as egm, Egm, MCI_RUNNING, MCI_STOPPED, MOTORS_ON, MessageType, RobotMessage,
     decode_sensor, encode_robot,
 };
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Simulation;
 use outerloop_sim::scenario::Scenario;
 

@@ -9,6 +9,7 @@ use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor, SensorState, SensorW
 use outerloop_driver::RobotFrame;
 use outerloop_driver::pipeline::{CycleRecord, DriverCore, DriverSettings, Handled};
 use outerloop_driver::robots::kuka_rsi::{Correction, MAX_DATAGRAM, SensorFrame};
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Simulation;
 use outerloop_sim::scenario::Scenario;
 

@@ -10,6 +10,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use outerloop::laws::FollowReference;
 use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Discard;
 use outerloop_sim::scenario::Scenario;
 

@@ -401,6 +401,18 @@ pub enum Environment {
 }
 
 impl Environment {
+    /// The stiffness of the surface a force sensor touches, N/m: the block's, the contour's
+    /// wall's; `None` without a contact surface.
+    pub fn contact_stiffness(&self) -> Option<f64> {
+        match self {
+            Environment::Block { stiffness_n_m, .. } => Some(*stiffness_n_m),
+            Environment::Contour {
+                wall: Some((_, k)), ..
+            } => Some(*k),
+            _ => None,
+        }
+    }
+
     /// The sensed object point seen from the tool at time `t` (s), looking `ahead_m` along the
     /// travel direction `travel` (unit, base frame; only used by contours). `None` if there is
     /// nothing to see.

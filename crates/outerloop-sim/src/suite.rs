@@ -30,8 +30,9 @@ use serde::Serialize;
 
 use crate::error::ScenarioError;
 use crate::laws::{FeedforwardSpec, LawKind, LawSpec, PredictorKind, Prepared, sensor_model};
+use crate::prepare::{Prepare, SimWorld};
 use crate::runner::{Summary, Verdict};
-use crate::scenario::{Built, Scenario};
+use crate::scenario::{Built, Scenario, ScenarioExt};
 
 /// A family of scenarios: the Fig. 5 cell with one axis changed.
 #[derive(Debug, Clone, Copy)]
@@ -333,14 +334,26 @@ fn pd(kp: f64, kd: f64) -> LawSpec {
     }
 }
 
-/// Runs `spec` (already prepared) on the built instance.
+/// Runs `spec` (already prepared) on the instance `built` of `scenario`.
 fn run_law(
+    scenario: &Scenario,
     built: &Built,
     spec: &LawSpec,
     prepared: &Prepared,
     file: &str,
 ) -> Result<Summary, ScenarioError> {
-    let mut law = spec.build_prepared(prepared, &built.sim, built.reference, file, "law")?;
+    let world = SimWorld {
+        scenario,
+        sim: &built.sim,
+    };
+    let mut law = spec.build_prepared(
+        prepared,
+        &built.sim.cell(),
+        built.reference,
+        &world,
+        file,
+        "law",
+    )?;
     Ok(built.sim.run(law.as_mut()).summary)
 }
 
@@ -358,7 +371,7 @@ pub fn tune_pd(s: &Scenario, settings: &Settings, file: &str) -> Result<Tuned, S
     let none = Prepared::default();
     let eval = |pts: Vec<(f64, f64)>| -> Result<Vec<Tuned>, ScenarioError> {
         pts.into_par_iter()
-            .map(|(kp, kd)| Ok(((kp, kd), run_law(&built, &pd(kp, kd), &none, file)?)))
+            .map(|(kp, kd)| Ok(((kp, kd), run_law(s, &built, &pd(kp, kd), &none, file)?)))
             .collect()
     };
     if settings.kp.is_empty() || settings.kd.is_empty() {
@@ -428,14 +441,14 @@ pub fn run_family(
         feedforward: FeedforwardSpec::Identify,
         ..LawSpec::default()
     };
-    let ff = with_ff(PredictorKind::Hold).prepare(&eval, &built.sim, &file, "law")?;
+    let ff = with_ff(PredictorKind::Hold).prepare_on(&eval, &built.sim, &file, "law")?;
     let n_d = ff.inner.as_ref().map_or(0, |p| p.n_d);
     let eq19 = LawSpec {
         n_p: 10,
         n_d,
         ..with_ff(PredictorKind::Extrapolate)
     };
-    let model = sensor_model(&built.sim);
+    let model = sensor_model(&built.sim.cell());
     let fitted = |on: &Scenario| -> Result<Prepared, ScenarioError> {
         Ok(Prepared {
             extrapolation: Some(eq19.fit_extrapolation_on(on, &model, &file, "law")?),
@@ -483,7 +496,7 @@ pub fn run_family(
             let gains = name.starts_with("pd").then_some((spec.kp[0], spec.kd[0]));
             Ok(result(
                 name,
-                &run_law(&built, spec, &prepared, &file)?,
+                &run_law(&eval, &built, spec, &prepared, &file)?,
                 gains,
             ))
         })

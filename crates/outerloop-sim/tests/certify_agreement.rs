@@ -11,6 +11,7 @@
 use outerloop::control::CycleOutput;
 use outerloop_sim::certify::{certify_law, plant_model};
 use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
+use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::Scenario;
 
 const PUSH_M: f64 = 1e-10;
@@ -33,7 +34,17 @@ fn simulated_growth(s: &Scenario, path: &str, spec: &LawSpec, prepared: &Prepare
     let mut runs = Vec::new();
     for push in [false, true] {
         let mut law = spec
-            .build_prepared(prepared, &b.sim, b.reference, path, "law")
+            .build_prepared(
+                prepared,
+                &b.sim.cell(),
+                b.reference,
+                &outerloop_sim::prepare::SimWorld {
+                    scenario: s,
+                    sim: &b.sim,
+                },
+                path,
+                "law",
+            )
             .unwrap();
         law.reset(&b.sim.q0, 0).unwrap();
         let mut st = b.sim.stepper();
@@ -99,7 +110,7 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         .unwrap()
         .clone();
     let b0 = base.build(&path).unwrap();
-    let prepared = learned.prepare(&base, &b0.sim, &path, "law").unwrap();
+    let prepared = learned.prepare_on(&base, &b0.sim, &path, "law").unwrap();
     let without_ff = Prepared {
         inner: None,
         ..prepared.clone()
@@ -192,7 +203,7 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
                         name: Some(name.to_string()),
                         ..spec.clone()
                     };
-                    let c = certify_law(&spec, prep, &b.sim, plant);
+                    let c = certify_law(&spec, prep, &b.sim.cell(), plant);
                     let Some(cert) = c.certificate else {
                         // x_d(k) without delay: the sample's instant is always newer than the
                         // newest stand-in pose, as in the law, which then never uses a sample.

@@ -2,6 +2,7 @@
 //! NaN, ±infinity, just outside its range and far outside, is refused with an error that names
 //! the field (with its array index) — before anything is simulated.
 
+use outerloop_sim::prelude::*;
 use std::time::{Duration, Instant};
 
 use outerloop_sim::limits::{MAX_CYCLES_TOTAL, RANGES};

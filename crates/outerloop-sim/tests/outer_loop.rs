@@ -13,6 +13,7 @@ use outerloop::sensing::{Observation, SensorModel, observations_from_log};
 use outerloop::stability::{LoopLaw, PlantModel, analyse};
 use outerloop_sim::env::Environment;
 use outerloop_sim::laws::{LawSpec, ScenarioReference};
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Simulation;
 use outerloop_sim::scenario::Scenario;
 use outerloop_sim::sensor::SensorConfig;
@@ -182,7 +183,7 @@ fn fitted_extrapolation_predicts_a_held_out_contour_better_than_hold() {
             .build(&s, &b.sim, b.reference, "<test>", "law")
             .unwrap();
         let r = b.sim.run(law.as_mut());
-        let m = outerloop_sim::laws::sensor_model(&b.sim);
+        let m = outerloop_sim::laws::sensor_model(&b.sim.cell());
         observations_from_log(&b.sim.robot, &m, &r.actual_joints(), &r.samples)
     };
     let train = run_on(101);

@@ -3,6 +3,7 @@
 //! disagrees with the paper (eq. 16 with k_Δ = 7; see docs/experiments.md).
 
 use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Summary;
 use outerloop_sim::scenario::Scenario;
 

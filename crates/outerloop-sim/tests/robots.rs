@@ -2,6 +2,7 @@
 //! DH table, the OPW closed form), inverse kinematics round trips, and bad files refused by
 //! name.
 
+use outerloop_sim::prelude::*;
 use std::f64::consts::FRAC_PI_2;
 
 use nalgebra::Isometry3;

@@ -8,6 +8,7 @@ use outerloop::laws::FollowReference;
 use outerloop::reference::Reference;
 use outerloop::{Result, Vec6};
 use outerloop_sim::laws::ScenarioReference;
+use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::{Built, Scenario};
 
 fn paper(duration_s: f64, probe: bool) -> Built {

@@ -1,6 +1,7 @@
 //! The accuracy suite: instances that share no path, goals that can say no, and the ranking of
 //! the laws on a short Fig. 5 family.
 
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Verdict;
 use outerloop_sim::suite::{self, FamilyResult, LawResult, Role, Settings};
 

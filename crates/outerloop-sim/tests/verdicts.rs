@@ -2,6 +2,7 @@
 //! as built must agree with it where the linear model applies.
 
 use outerloop_sim::certify::{certify_law, plant_model};
+use outerloop_sim::prelude::*;
 use outerloop_sim::runner::{Summary, Verdict};
 use outerloop_sim::scenario::Scenario;
 
@@ -37,8 +38,8 @@ fn eq16_with_hold_at_k_delta_7_is_a_limit_cycle_not_stable() {
     let plant = plant_model(&b.sim.plant);
     for (name, stable) in [("eq6,eq16,smooth", false), ("eq19+ff,observer", true)] {
         let spec = s.law.iter().find(|l| l.display_name() == name).unwrap();
-        let prepared = spec.prepare(&s, &b.sim, &path, "law").unwrap();
-        let c = certify_law(spec, &prepared, &b.sim, plant);
+        let prepared = spec.prepare_on(&s, &b.sim, &path, "law").unwrap();
+        let c = certify_law(spec, &prepared, &b.sim.cell(), plant);
         assert_eq!(c.certified(), stable, "{name}: {c:?}");
     }
 }
@@ -90,8 +91,8 @@ fn force_sensor_certificate_puts_the_kappa_limit_where_the_simulation_finds_it()
     s.law.retain(|l| l.display_name() == "eq6-smooth");
     let b = s.build(&path).unwrap();
     let spec = s.law[0].clone();
-    let prepared = spec.prepare(&s, &b.sim, &path, "law").unwrap();
-    let c = certify_law(&spec, &prepared, &b.sim, plant_model(&b.sim.plant));
+    let prepared = spec.prepare_on(&s, &b.sim, &path, "law").unwrap();
+    let c = certify_law(&spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant));
     let k_max = c.certificate.and_then(|k| k.kappa_max).unwrap();
     assert!(k_max > 3.5 && k_max < 8.0, "{c:?}");
     for (kappa, stable) in [(0.95 * k_max, true), (1.08 * k_max, false)] {

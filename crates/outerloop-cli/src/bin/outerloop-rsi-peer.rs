@@ -30,6 +30,7 @@ use outerloop_driver::sensors::ols1::{SensorMessage, Stamp};
 use outerloop_driver::udp::{
     await_answer_frame, await_answer_with, enable_receive_stamps, wait_until,
 };
+use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::{PAPER_CABLE, Scenario};
 
 #[derive(Parser)]

@@ -11,6 +11,7 @@ use outerloop::reference::Fixed;
 use outerloop::safety::{SafetyLimits, SafetyMonitor, SensorWatchdog};
 use outerloop::sensing::SensorModel;
 use outerloop_driver::pipeline::{DriverCore, DriverSettings};
+use outerloop_sim::prelude::*;
 
 /// The start (and held) joints.
 pub const Q0: Joints = [0.0, -1.4, 1.6, 0.0, 0.9, 0.0];

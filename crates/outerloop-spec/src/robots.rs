@@ -1,5 +1,5 @@
 //! Robot models by name: the built-in KUKA models of `outerloop::kinematics::models` and the
-//! arms shipped as URDF files (`crates/outerloop-sim/robots/`), and any other serial 6-axis arm
+//! arms shipped as URDF files (`crates/outerloop-spec/robots/`), and any other serial 6-axis arm
 //! from a URDF file ([`from_urdf`]).
 //!
 //! A URDF chain runs from a named base link to a named tip link: its six revolute (or

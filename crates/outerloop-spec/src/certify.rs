@@ -15,10 +15,9 @@ use outerloop::certify::{
 };
 use outerloop::stability::PlantModel;
 
-use crate::env::Environment;
+use crate::cell::Cell;
 use crate::laws::{LawKind, LawSpec, PredictorKind, Prepared};
 use crate::plant::PlantConfig;
-use crate::runner::Simulation;
 use crate::sensor::SensorConfig;
 
 /// The certificate of one law.
@@ -37,6 +36,34 @@ impl LawCertificate {
     pub fn certified(&self) -> bool {
         self.certificate.is_some_and(|c| c.stable)
     }
+
+    /// One line: ρ per cycle, stable or not, the κ̂ range, the delay margin and the note.
+    pub fn describe(&self) -> String {
+        let note = self
+            .note
+            .as_deref()
+            .map_or(String::new(), |n| format!(" ({n})"));
+        let Some(k) = &self.certificate else {
+            return format!("NOT CERTIFIED{note}");
+        };
+        let range = match (k.kappa_min, k.kappa_max) {
+            (Some(lo), Some(hi)) if hi.is_finite() => format!("κ̂ stable in [{lo:.3}, {hi:.3}]"),
+            (Some(lo), Some(_)) => format!("κ̂ stable from {lo:.3} up"),
+            _ => "κ̂ range: none".to_owned(),
+        };
+        let margin = match k.delay_margin_ms {
+            Some(m) if m >= outerloop::certify::DELAY_SEARCH_MS => {
+                format!("unknown delay tolerated ≥ {m:.0} ms")
+            }
+            Some(m) => format!("unknown delay tolerated {m:.1} ms"),
+            None => "no delay margin".to_owned(),
+        };
+        format!(
+            "ρ = {:.6} per cycle, {}, {range}, {margin}{note}",
+            k.spectral_radius,
+            if k.stable { "stable" } else { "UNSTABLE" }
+        )
+    }
 }
 
 /// The position-loop model of a simulated plant (its own sub-step recursion).
@@ -50,17 +77,17 @@ pub fn plant_model(p: &PlantConfig) -> PlantModel {
     }
 }
 
-/// The loop models of `spec` as built with `prepared` on `sim`'s cell, with `plant` as the
+/// The loop models of `spec` as built with `prepared` on `cell`, with `plant` as the
 /// robot's position loop. `Ok(empty)`: no sensed loop (the reference law). `Err`: what the
 /// model cannot represent.
 pub fn loop_models(
     spec: &LawSpec,
     prepared: &Prepared,
-    sim: &Simulation,
+    cell: &Cell,
     plant: PlantModel,
 ) -> Result<Vec<LoopModel>, String> {
-    let primary = spec.sensor.unwrap_or(sim.task.sensor);
-    let cfg = sim
+    let primary = spec.sensor.unwrap_or(cell.task.sensor);
+    let cfg = cell
         .sensors
         .get(primary)
         .ok_or_else(|| format!("no sensor {primary}"))?;
@@ -69,16 +96,12 @@ pub fn loop_models(
     let gains: [f64; 3] = match cfg {
         SensorConfig::Camera(c) => [c.scale; 3],
         SensorConfig::Force(f) => {
-            if sim.plant.joint_compliance.iter().any(|&c| c != 0.0) {
+            if cell.plant.joint_compliance.iter().any(|&c| c != 0.0) {
                 return Err("a compliant arm (joint compliance) is not modelled".into());
             }
-            let k = match &sim.env {
-                Environment::Block { stiffness_n_m, .. } => *stiffness_n_m,
-                Environment::Contour {
-                    wall: Some((_, k)), ..
-                } => *k,
-                _ => return Err("a force sensor without a contact surface".into()),
-            };
+            let k = cell
+                .contact_stiffness_n_m
+                .ok_or("a force sensor without a contact surface")?;
             std::array::from_fn(|c| {
                 let comp = f.compliance[(c, c)];
                 comp / (comp + 1.0 / k)
@@ -105,7 +128,7 @@ pub fn loop_models(
     } else {
         vec![sensor]
     };
-    let components: Vec<usize> = (0..3).filter(|&c| sim.task.components[c]).collect();
+    let components: Vec<usize> = (0..3).filter(|&c| cell.task.components[c]).collect();
     let mut out = Vec::new();
     match spec.kind {
         LawKind::Reference => return Ok(out),
@@ -135,7 +158,7 @@ pub fn loop_models(
     if !spec.fuse.is_empty() {
         return Err("fused sensors are not modelled".into());
     }
-    if sim.task.switch.is_some() && primary == sim.task.sensor {
+    if cell.task.switch.is_some() && primary == cell.task.sensor {
         return Err("a switched task is not modelled".into());
     }
     let (source, n_d) = spec.source_and_horizon(prepared)?;
@@ -162,9 +185,9 @@ pub fn loop_models(
             // Eq. 20's path term is an input of the loop: it predicts like hold.
             PredictorKind::Hold | PredictorKind::ReferencePath => PredictorModel::Hold,
             PredictorKind::Linear => PredictorModel::Extrapolate {
-                latency_cycles: spec.latency(sim, primary),
+                latency_cycles: spec.latency(cell, primary),
                 k: (0..=n_d)
-                    .map(|i| vec![(spec.latency(sim, primary) + i) as f64])
+                    .map(|i| vec![(spec.latency(cell, primary) + i) as f64])
                     .collect(),
             },
             PredictorKind::Extrapolate => {
@@ -211,15 +234,15 @@ pub fn loop_models(
     Ok(out)
 }
 
-/// Certifies `spec` as built with `prepared` on `sim`'s cell and `plant`.
+/// Certifies `spec` as built with `prepared` on `cell` and `plant`.
 pub fn certify_law(
     spec: &LawSpec,
     prepared: &Prepared,
-    sim: &Simulation,
+    cell: &Cell,
     plant: PlantModel,
 ) -> LawCertificate {
     let law = spec.display_name();
-    let models = match loop_models(spec, prepared, sim, plant) {
+    let models = match loop_models(spec, prepared, cell, plant) {
         Ok(m) => m,
         Err(why) => {
             return LawCertificate {
@@ -257,7 +280,7 @@ pub fn certify_law(
         }
     }
     let (_, m) = worst.expect("at least one model");
-    let t = sim.sensors[spec.sensor.unwrap_or(sim.task.sensor)].timing();
+    let t = cell.sensors[spec.sensor.unwrap_or(cell.task.sensor)].timing();
     let note = match (t.jitter_ns > 0, t.loss_probability > 0.0) {
         (true, true) => {
             Some("the worse of the nominal delay and delay ± jitter; lost samples not analysed")
