@@ -1197,3 +1197,49 @@ fn fk_and_ik_take_their_flags_after_the_numbers_too() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--nope"));
 }
+
+/// A robot run resolves its cell from the scenario without building the simulated world: a
+/// scenario whose contour is a CSV file that is not there cannot be simulated (certified as a
+/// scenario, the simulator builds its environment and names the missing file), yet its law
+/// certifies and prepares as a drive config, because nothing of the environment but a contact
+/// stiffness is read for a robot.
+#[test]
+fn a_drive_builds_no_simulated_world() {
+    let out = temp("no-world");
+    let head = fig5_head(5.0).replace(
+        "kind = \"contour\"\n",
+        "kind = \"contour\"\ncsv = \"not-here.csv\"\n",
+    );
+    assert!(head.contains("not-here.csv"), "{head}");
+    std::fs::write(
+        out.join("cell.toml"),
+        format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
+    )
+    .unwrap();
+    let o = bin()
+        .current_dir(&out)
+        .args(["certify", "cell.toml"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("environment.csv") && err.contains("not-here.csv"),
+        "{err}"
+    );
+    let robot = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    drive_config(&out, "eq6", robot);
+    let o = bin()
+        .current_dir(&out)
+        .args(["certify", "drive.toml"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && text.contains("stable, κ̂ stable in"),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
