@@ -15,7 +15,8 @@ use anyhow::{Context, Result, bail};
 use outerloop::kinematics::{DOF, Joints, Robot};
 use outerloop::safety::{Cause, SafetyLimits, SafetyMonitor, SensorWatchdog};
 use outerloop_driver::pipeline::{
-    AkReference, DriverCore, DriverSettings, FollowingSettings, IpocSetting, IpocUnit,
+    AkReference, DriverCore, DriverSettings, FollowingBand, FollowingSettings, IpocSetting,
+    IpocUnit,
 };
 use outerloop_driver::robots::Protocol;
 use outerloop_driver::robots::abb_egm::Egm;
@@ -80,12 +81,15 @@ pub struct FollowingSection {
     /// Whether the monitor runs.
     #[serde(default = "yes")]
     pub enabled: bool,
-    /// Dead time of the robot's loop, cycles.
-    #[serde(default = "default_dead_time")]
-    pub dead_time_cycles: usize,
-    /// Lag of the robot's loop, ms.
-    #[serde(default = "default_lag_ms")]
-    pub time_constant_ms: f64,
+    /// Dead time of the robot's loop, cycles (declared: the band's slow end; default for the
+    /// certificate 2).
+    pub dead_time_cycles: Option<usize>,
+    /// Lag of the robot's loop, ms (declared: the band's slow end; default for the
+    /// certificate 60).
+    pub time_constant_ms: Option<f64>,
+    /// Judge with the commissioning band even when a loop model is known.
+    #[serde(default)]
+    pub commissioning: bool,
     /// Inner-loop parameter file (`outerloop identify`) whose observer model to use instead.
     pub params: Option<PathBuf>,
     /// Largest |actual − expected| per joint, deg.
@@ -97,12 +101,9 @@ pub struct FollowingSection {
 fn yes() -> bool {
     true
 }
-fn default_dead_time() -> usize {
-    2
-}
-fn default_lag_ms() -> f64 {
-    60.0
-}
+/// The loop model the certificate assumes when none is declared or identified.
+const DEFAULT_DEAD_TIME: usize = 2;
+const DEFAULT_LAG_MS: f64 = 60.0;
 fn default_following_tolerance() -> [f64; DOF] {
     [0.5; DOF]
 }
@@ -111,8 +112,9 @@ impl Default for FollowingSection {
     fn default() -> Self {
         FollowingSection {
             enabled: true,
-            dead_time_cycles: default_dead_time(),
-            time_constant_ms: default_lag_ms(),
+            dead_time_cycles: None,
+            time_constant_ms: None,
+            commissioning: false,
             params: None,
             tolerance_deg: default_following_tolerance(),
         }
@@ -552,7 +554,7 @@ impl DriveSetup {
                 "the loop model of the law's feedforward file".to_owned(),
             ),
             (None, params) => (
-                loop_model(config, &self.base, f, self.resolved.cell.plant.cycle_ns)?,
+                loop_model(config, &self.base, f, self.resolved.cell.plant.cycle_ns)?.0,
                 params.as_ref().map_or(
                     "the declared [following] model (identify the robot for a better one)".into(),
                     |p| format!("the loop model of {}", p.display()),
@@ -648,6 +650,10 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
         watchdog: (spec.kind == LawKind::Reference).then(SensorWatchdog::off),
         log_path: base.join(&cfg.log.file),
         cell: &l.file,
+        band: BandInputs {
+            identified: prepared.inner.as_ref().map(|p| p.observer.model()),
+            commissioning: false,
+        },
     })
 }
 
@@ -707,6 +713,11 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
         watchdog: Some(watchdog),
         log_path: out.join("log.csv"),
         cell: &l.file,
+        // The loop is not identified yet: the commissioning band.
+        band: BandInputs {
+            identified: None,
+            commissioning: true,
+        },
     })
 }
 
@@ -726,6 +737,8 @@ struct RunSpec<'a> {
     watchdog: Option<SensorWatchdog>,
     log_path: PathBuf,
     cell: &'a str,
+    /// What the following band knows beyond the config.
+    band: BandInputs,
 }
 
 /// Runs `law` over RSI with the config's limits, watchdog, following monitor and sockets;
@@ -744,6 +757,7 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         watchdog: watchdog_override,
         log_path,
         cell,
+        band,
     } = r;
     let robot_name = robot.name.clone();
     let limits = safety_limits(config, cfg, &robot)?;
@@ -765,7 +779,10 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     let samples_path = log_path.with_extension("samples.csv");
     let (log_file, samples_file) =
         open_logs(config, &log_path, &samples_path, &[config, Path::new(cell)])?;
-    let settings = driver_settings(config, base, cfg, scenario_cycle_ns)?;
+    let (settings, band_text) = driver_settings(config, base, cfg, scenario_cycle_ns, band)?;
+    if let Some(b) = band_text {
+        eprintln!("outerloop drive: following band {b}");
+    }
     let cycle_ns = settings.cycle_ns;
     if cycle_ns != scenario_cycle_ns {
         return Err(field_err(
@@ -1296,7 +1313,8 @@ fn driver_settings(
     base: &Path,
     cfg: &DriveConfig,
     scenario_cycle_ns: i64,
-) -> Result<DriverSettings> {
+    band: BandInputs,
+) -> Result<(DriverSettings, Option<String>)> {
     let r = &cfg.rsi;
     let cycle_ns = match r.cycle_ms {
         Some(ms) if ms == 4 || ms == 12 || (1..=100).contains(&ms) => ms as i64 * 1_000_000,
@@ -1394,7 +1412,7 @@ fn driver_settings(
     s.max_late_cycles = r.max_late_cycles;
     let f = &cfg.following;
     if f.enabled {
-        let model = loop_model(file, base, f, cycle_ns)?;
+        let (model, origin) = loop_model(file, base, f, cycle_ns)?;
         if let Some(t) = f
             .tolerance_deg
             .iter()
@@ -1415,22 +1433,112 @@ fn driver_settings(
                 "must be ≤ 32",
             ));
         }
-        s.following = Some(FollowingSettings {
-            model,
-            tolerance: f.tolerance_deg.map(f64::to_radians),
+        let tolerance = f.tolerance_deg.map(f64::to_radians);
+        let cycle_s = cycle_ns as f64 * 1e-9;
+        // An identified loop (the law's feedforward file, else `params`) is widened by its
+        // uncertainty; a declared one is the slow end as written; with neither, or for a
+        // commissioning run, the commissioning band.
+        let identified = band
+            .identified
+            .map(|m| (m, "the law's feedforward file".to_owned()));
+        let identified = identified.or(match &origin {
+            LoopOrigin::Params(p) => Some((model, p.display().to_string())),
+            _ => None,
         });
+        let (band, tolerance, what) = match (
+            band.commissioning || f.commissioning,
+            identified,
+            origin,
+        ) {
+            (false, Some((m, from)), _) => {
+                let slow = widened(&m, cycle_ns);
+                let extra = 3.0 * m.rms_error_rad;
+                (
+                    FollowingBand::UpTo(slow),
+                    tolerance.map(|t| t + extra),
+                    format!(
+                        "from the ideal response to {} cycles + {:.0} ms (the loop identified in {from}, {} cycles + {:.0} ms, widened by 1 cycle and 50 % of its lag + 1 cycle; tolerance + {:.3}° for its fit error)",
+                        slow.dead_time_cycles,
+                        slow.time_constant_s * 1e3,
+                        m.dead_time_cycles,
+                        m.time_constant_s * 1e3,
+                        extra.to_degrees()
+                    ),
+                )
+            }
+            (false, None, LoopOrigin::Declared) => (
+                FollowingBand::UpTo(model),
+                tolerance,
+                format!(
+                    "from the ideal response to the declared {} cycles + {:.0} ms",
+                    model.dead_time_cycles,
+                    model.time_constant_s * 1e3
+                ),
+            ),
+            (forced, _, _) => (
+                FollowingBand::Commissioning,
+                tolerance,
+                format!(
+                    "commissioning ({}): from the ideal response to {} cycles + {:.0} ms, slower than any position loop we know; a blocked axis, a robot that does not move and #RELATIVE still stop it",
+                    if forced {
+                        "a commissioning run"
+                    } else {
+                        "no loop model identified or declared"
+                    },
+                    ((outerloop::safety::COMMISSIONING_DEAD_TIME_S / cycle_s).ceil() as usize)
+                        .min(outerloop::safety::MAX_FOLLOWING_DEAD_TIME),
+                    outerloop::safety::COMMISSIONING_LAG_S * 1e3
+                ),
+            ),
+        };
+        s.following = Some(FollowingSettings { band, tolerance });
+        return Ok((s, Some(what)));
     }
-    Ok(s)
+    Ok((s, None))
+}
+
+/// What the following band of a run knows beyond its config.
+#[derive(Debug, Clone, Copy, Default)]
+struct BandInputs {
+    /// The loop identified with the law's feedforward file.
+    identified: Option<outerloop::feedforward::LagModel>,
+    /// A commissioning run (the excitation).
+    commissioning: bool,
+}
+
+/// An identified loop widened by its uncertainty: one more dead cycle (capped at 32) and
+/// 50 % more lag plus one cycle.
+fn widened(
+    m: &outerloop::feedforward::LagModel,
+    cycle_ns: i64,
+) -> outerloop::feedforward::LagModel {
+    outerloop::feedforward::LagModel {
+        dead_time_cycles: (m.dead_time_cycles + 1).min(outerloop::safety::MAX_FOLLOWING_DEAD_TIME),
+        time_constant_s: 1.5 * m.time_constant_s + cycle_ns as f64 * 1e-9,
+        rms_error_rad: m.rms_error_rad,
+    }
+}
+
+/// Where a `[following]` section's loop model comes from.
+#[derive(Debug, Clone, PartialEq)]
+enum LoopOrigin {
+    /// An `outerloop identify` file.
+    Params(PathBuf),
+    /// Declared dead time or lag.
+    Declared,
+    /// Neither: the certificate's default.
+    Default,
 }
 
 /// The robot's loop model a `[following]` section gives: the observer model of its `params`
-/// file (identified at `cycle_ns`), or the declared dead time and lag.
+/// file (identified at `cycle_ns`), or the declared dead time and lag (each defaulting to
+/// 2 cycles, 60 ms), and where it came from.
 fn loop_model(
     file: &Path,
     base: &Path,
     f: &FollowingSection,
     cycle_ns: i64,
-) -> Result<outerloop::feedforward::LagModel> {
+) -> Result<(outerloop::feedforward::LagModel, LoopOrigin)> {
     if let Some(p) = &f.params {
         let p = base.join(p);
         let params = outerloop_spec::inner::InnerLoopParams::load(&p)
@@ -1450,21 +1558,30 @@ fn loop_model(
                 ),
             ));
         }
-        return Ok(params.observer.model());
+        return Ok((params.observer.model(), LoopOrigin::Params(p)));
     }
-    if !(f.time_constant_ms.is_finite() && (0.0..=2000.0).contains(&f.time_constant_ms)) {
+    let lag_ms = f.time_constant_ms.unwrap_or(DEFAULT_LAG_MS);
+    if !(lag_ms.is_finite() && (0.0..=2000.0).contains(&lag_ms)) {
         return Err(field_err(
             file,
             "following.time_constant_ms",
-            f.time_constant_ms,
+            lag_ms,
             "must be 0..=2000",
         ));
     }
-    Ok(outerloop::feedforward::LagModel {
-        dead_time_cycles: f.dead_time_cycles,
-        time_constant_s: f.time_constant_ms * 1e-3,
-        rms_error_rad: 0.0,
-    })
+    let origin = if f.dead_time_cycles.is_some() || f.time_constant_ms.is_some() {
+        LoopOrigin::Declared
+    } else {
+        LoopOrigin::Default
+    };
+    Ok((
+        outerloop::feedforward::LagModel {
+            dead_time_cycles: f.dead_time_cycles.unwrap_or(DEFAULT_DEAD_TIME),
+            time_constant_s: lag_ms * 1e-3,
+            rms_error_rad: 0.0,
+        },
+        origin,
+    ))
 }
 
 #[cfg(test)]

@@ -281,7 +281,7 @@ fn restart_with_the_robot_moved_30_degrees_re_anchors_without_a_jump() {
 }
 
 #[test]
-fn relative_mode_is_stopped_within_10_cycles_and_held_with_zero_increments() {
+fn relative_mode_is_stopped_within_15_cycles_and_held_with_zero_increments() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run("relative", "", &["--cycles", "300", "--relative"], |_| {});
     let stop = r
@@ -296,7 +296,9 @@ fn relative_mode_is_stopped_within_10_cycles_and_held_with_zero_increments() {
         .unwrap()
         .parse()
         .unwrap();
-    assert!(ipoc <= IPOC0 + 10 * 12, "{stop}");
+    // The following band reaches down to the ideal response, which a run-away leaves one or
+    // two cycles later than it left the old point model (12 cycles here, was 10).
+    assert!(ipoc <= IPOC0 + 15 * 12, "{stop}");
     assert!(stop.contains("#RELATIVE"), "{stop}");
     // Exit status 3: stopped by a monitor (a script can tell it from a finished run).
     assert_eq!(r.drive.status.code(), Some(3), "{}", r.stderr());
@@ -686,4 +688,63 @@ fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {
         &all,
         during,
     )
+}
+
+/// Issue 27: the following monitor judges a band from the ideal response to the declared
+/// slowest one. A robot that applies each correction in one cycle (both RSI simulators, a
+/// third-party peer) was stopped within 0.5 s by the point model of 2 cycles + 60 ms; now it
+/// runs to the end. A robot far slower than declared (6 dead cycles, 300 ms) is still stopped,
+/// and with nothing declared the commissioning band lets that slow robot run.
+#[test]
+fn the_following_band_passes_an_ideal_robot_and_stops_one_slower_than_declared() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let declared =
+        |t: String| format!("{t}[following]\ndead_time_cycles = 2\ntime_constant_ms = 60.0\n");
+    let with_plant = |name: &str, plant: &str, patch: &dyn Fn(String) -> String| {
+        let dir = temp(name);
+        cell(&dir, 6.0);
+        let c = std::fs::read_to_string(dir.join("cell.toml")).unwrap();
+        let c = c.replace(
+            "dead_time_cycles = 1\nfilter_time_constant_ms = 24.0\nloop_time_constant_ms = 44.0\n",
+            plant,
+        );
+        assert!(c.contains(plant), "{c}");
+        std::fs::write(dir.join("cell.toml"), c).unwrap();
+        let (drive, robot) = start_drive(&dir, "", patch);
+        let p = peer(&dir, robot, &["--cycles", "300"]);
+        let peer = p.wait_with_output().unwrap();
+        let drive = drive.wait_with_output().unwrap();
+        let log = std::fs::read_to_string(dir.join("drive-log.csv")).unwrap_or_default();
+        let _ = std::fs::remove_dir_all(&dir);
+        Run { drive, peer, log }
+    };
+    let ideal =
+        "dead_time_cycles = 0\nfilter_time_constant_ms = 0.0\nloop_time_constant_ms = 0.0\n";
+    let r = with_plant("band-ideal", ideal, &declared);
+    assert_eq!(r.drive.status.code(), Some(0), "{}", r.stderr());
+    assert!(!r.log.contains("stop:"), "{}", r.log);
+    assert!(
+        r.stderr()
+            .contains("following band from the ideal response to the declared 2 cycles + 60 ms"),
+        "{}",
+        r.stderr()
+    );
+    let slow =
+        "dead_time_cycles = 6\nfilter_time_constant_ms = 0.0\nloop_time_constant_ms = 300.0\n";
+    let r = with_plant("band-slow", slow, &declared);
+    assert_eq!(r.drive.status.code(), Some(3), "{}", r.stderr());
+    assert!(
+        r.log
+            .contains("beyond where the commands could have brought it"),
+        "{}",
+        r.log
+    );
+    assert!(!r.log.contains("#RELATIVE"), "{}", r.log);
+    let r = with_plant("band-commissioning", slow, &|t| t);
+    assert_eq!(r.drive.status.code(), Some(0), "{}", r.stderr());
+    assert!(
+        r.stderr().contains("following band commissioning"),
+        "{}",
+        r.stderr()
+    );
 }

@@ -119,10 +119,20 @@ pub enum AkReference {
 /// The following monitor's settings (see [`FollowingMonitor`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FollowingSettings {
-    /// The loop model the expectation comes from.
-    pub model: outerloop::feedforward::LagModel,
-    /// Largest `|q_actual − expected|` per joint, rad.
+    /// The band of responses that count as following.
+    pub band: FollowingBand,
+    /// Largest distance outside the band per joint, rad.
     pub tolerance: Joints,
+}
+
+/// The slow end of a following band (its fast end is always the ideal response).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FollowingBand {
+    /// Up to this loop model (declared, or identified and widened by its uncertainty).
+    UpTo(outerloop::feedforward::LagModel),
+    /// The commissioning band ([`FollowingMonitor::commissioning`]): for a robot whose loop
+    /// is not known yet.
+    Commissioning,
 }
 
 /// How the driver talks RSI (all but `sen_type` and `cycle_ns` have documented defaults).
@@ -372,11 +382,14 @@ impl DriverCore {
         cfg: DriverSettings,
     ) -> outerloop::Result<Self> {
         let following = match &cfg.following {
-            Some(f) => Some(FollowingMonitor::new(
-                &f.model,
-                cfg.cycle_ns as f64 * 1e-9,
-                f.tolerance,
-            )?),
+            Some(f) => Some(match &f.band {
+                FollowingBand::UpTo(m) => {
+                    FollowingMonitor::new(m, cfg.cycle_ns as f64 * 1e-9, f.tolerance)?
+                }
+                FollowingBand::Commissioning => {
+                    FollowingMonitor::commissioning(cfg.cycle_ns as f64 * 1e-9, f.tolerance)?
+                }
+            }),
             None => None,
         };
         if cfg.cycle_ns < 1_000_000 || cfg.cycle_ns % 1_000_000 != 0 {

@@ -247,11 +247,11 @@ fn sensor_dropout_of_500_ms_predicts_then_brakes_to_hold() {
 fn watched(cycle_ns: i64) -> DriverSettings {
     let mut cfg = DriverSettings::new("ImFree", cycle_ns);
     cfg.following = Some(outerloop_driver::pipeline::FollowingSettings {
-        model: outerloop::feedforward::LagModel {
+        band: outerloop_driver::pipeline::FollowingBand::UpTo(outerloop::feedforward::LagModel {
             dead_time_cycles: 2,
             time_constant_s: 0.06,
             rms_error_rad: 0.0,
-        },
+        }),
         tolerance: [0.5f64.to_radians(); DOF],
     });
     cfg
@@ -376,7 +376,7 @@ fn a_restarted_session_with_the_robot_moved_is_re_anchored_and_ramps_in() {
 
 #[test]
 fn relative_mode_is_caught_by_the_following_monitor_in_process() {
-    let (_, recs, _) = session_run(60, None, true, None);
+    let (_, recs, commands) = session_run(60, None, true, None);
     let k = recs
         .iter()
         .position(|r| {
@@ -386,7 +386,15 @@ fn relative_mode_is_caught_by_the_following_monitor_in_process() {
             )
         })
         .expect("not caught");
-    assert!(k <= 10, "caught at cycle {k}");
+    // The band's ideal edge lets a run-away go one or two cycles longer than the old point
+    // model did (caught at 10; now 11, A5 11.1° from the start against 9.5°); the issue's
+    // measure, A1, stays within 5° of the start (2.5°).
+    assert!(k <= 15, "caught at cycle {k}");
+    let excursion = commands
+        .iter()
+        .map(|q| (q[0] - commands[0][0]).abs().to_degrees())
+        .fold(0.0, f64::max);
+    assert!(excursion < 5.0, "A1 {excursion}° from the start");
     // The same law on an absolute robot passes the monitor.
     let (_, recs, _) = session_run(400, None, false, None);
     assert!(

@@ -9,7 +9,6 @@
 //! limit, without reversing, and stays there.
 
 use crate::error::{Error, Result};
-use crate::feedforward::LagState;
 use crate::kinematics::{DOF, Joints, Robot};
 
 /// A 1-D velocity- and acceleration-limited tracker (time-optimal braking), stepped once a cycle.
@@ -142,7 +141,7 @@ pub enum Cause {
     Following {
         /// Joint (1-based).
         joint: usize,
-        /// Actual minus expected position, rad.
+        /// How far the actual position is outside the band of expected ones (signed), rad.
         error: f64,
         /// The tolerance, rad.
         tolerance: f64,
@@ -211,7 +210,7 @@ impl std::fmt::Display for Cause {
             Cause::Following { joint, error, tolerance, relative } => {
                 write!(
                     f,
-                    "A{joint} is {:.3}° away from where the commands should have brought it (tolerance {:.3}°)",
+                    "A{joint} is {:.3}° beyond where the commands could have brought it (outside the band from the ideal to the slowest allowed response; tolerance {:.3}°)",
                     deg(error),
                     deg(tolerance)
                 )?;
@@ -399,132 +398,10 @@ impl SafetyMonitor {
     }
 }
 
-/// Most dead-time cycles a [`FollowingMonitor`] models.
-pub const MAX_FOLLOWING_DEAD_TIME: usize = crate::feedforward::MAX_LAG_DEAD_TIME;
-
-/// Following monitor: where the robot should be, given what was commanded, against where it
-/// says it is. It catches a robot that does not execute the commands as absolute positions: RSI
-/// in `#RELATIVE` mode (each correction added to the last: a run-away), a blocked axis, a
-/// wrong interface mode.
-///
-/// The expected position comes from the loop's model ([`crate::feedforward::LagModel`], the
-/// observer model `identify` fits, or a declared one): `q̂(k+1) = q̂(k) + α·(q_c(k − d) − q̂(k))`,
-/// `α = 1 − e^(−T/τ)`. A joint whose `|q_a(k) − q̂(k)|` exceeds its tolerance stops the robot.
-/// Beside it runs the relative hypothesis (`u = q_start + Σ (q_c − q_start)`); the stop cause
-/// says which one explains the robot's motion better, so a driver can answer a robot in
-/// relative mode with zero increments instead of braking corrections it would add up.
-/// Allocation-free.
-#[derive(Debug, Clone, Copy)]
-pub struct FollowingMonitor {
-    dead_time: usize,
-    alpha: f64,
-    tolerance: Joints,
-    start: Joints,
-    absolute: LagState,
-    relative: LagState,
-    sum: Joints,
-}
-
-impl FollowingMonitor {
-    /// A monitor for a loop with `model` at cycle `cycle_s`, stopping beyond `tolerance` (rad,
-    /// per joint).
-    pub fn new(
-        model: &crate::feedforward::LagModel,
-        cycle_s: f64,
-        tolerance: Joints,
-    ) -> Result<Self> {
-        if model.dead_time_cycles > MAX_FOLLOWING_DEAD_TIME {
-            return Err(Error::InvalidValue {
-                field: "dead_time_cycles",
-                value: model.dead_time_cycles as f64,
-                reason: "the following monitor models at most 32 dead-time cycles",
-            });
-        }
-        if !(model.time_constant_s.is_finite() && model.time_constant_s >= 0.0) {
-            return Err(Error::InvalidValue {
-                field: "time_constant",
-                value: model.time_constant_s,
-                reason: "must be finite and ≥ 0",
-            });
-        }
-        if !(cycle_s.is_finite() && cycle_s > 0.0) {
-            return Err(Error::InvalidValue {
-                field: "cycle",
-                value: cycle_s,
-                reason: "must be positive",
-            });
-        }
-        if let Some(t) = tolerance.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
-            return Err(Error::InvalidValue {
-                field: "tolerance",
-                value: *t,
-                reason: "every joint's tolerance must be positive and finite",
-            });
-        }
-        let alpha = model.alpha(cycle_s);
-        let z = [0.0; DOF];
-        Ok(FollowingMonitor {
-            dead_time: model.dead_time_cycles,
-            alpha,
-            tolerance,
-            start: z,
-            absolute: LagState::at(&z),
-            relative: LagState::at(&z),
-            sum: z,
-        })
-    }
-
-    /// Starts over with the robot at rest at `q` (a new session).
-    pub fn reset(&mut self, q: &Joints) {
-        self.start = *q;
-        self.absolute = LagState::at(q);
-        self.relative = LagState::at(q);
-        self.sum = [0.0; DOF];
-    }
-
-    /// Where the robot is expected now, rad.
-    pub fn expected(&self) -> Joints {
-        *self.absolute.position()
-    }
-
-    /// The largest `|q_actual − expected|` over the joints, rad.
-    pub fn error(&self, q_actual: &Joints) -> f64 {
-        (0..DOF)
-            .map(|j| (q_actual[j] - self.absolute.position()[j]).abs())
-            .fold(0.0, f64::max)
-    }
-
-    /// Compares the reported joints with the expectation; the first joint beyond its tolerance.
-    pub fn check(&self, q_actual: &Joints) -> Option<Cause> {
-        let (j, error) = (0..DOF)
-            .map(|j| (j, q_actual[j] - self.absolute.position()[j]))
-            .find(|(j, e)| e.abs() > self.tolerance[*j])?;
-        let miss = |m: &LagState| {
-            (0..DOF)
-                .map(|i| (q_actual[i] - m.position()[i]).abs())
-                .sum::<f64>()
-        };
-        Some(Cause::Following {
-            joint: j + 1,
-            error,
-            tolerance: self.tolerance[j],
-            relative: miss(&self.relative) < 0.5 * miss(&self.absolute),
-        })
-    }
-
-    /// The robot holds `q_command` for the next `cycles` cycles (more than 1 when frames were
-    /// lost: the controller keeps the last correction).
-    pub fn advance(&mut self, q_command: &Joints, cycles: u64) {
-        for _ in 0..cycles.min(1000) {
-            for j in 0..DOF {
-                self.sum[j] += q_command[j] - self.start[j];
-            }
-            let u_rel: Joints = std::array::from_fn(|j| self.start[j] + self.sum[j]);
-            self.absolute.advance(q_command, self.dead_time, self.alpha);
-            self.relative.advance(&u_rel, self.dead_time, self.alpha);
-        }
-    }
-}
+mod following;
+pub use following::{
+    COMMISSIONING_DEAD_TIME_S, COMMISSIONING_LAG_S, FollowingMonitor, MAX_FOLLOWING_DEAD_TIME,
+};
 
 /// State of a sensor as the watchdog sees it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -760,75 +637,5 @@ mod tests {
         }
         w.sample(5);
         assert_eq!(w.state(i64::MAX), SensorState::Fresh);
-    }
-}
-
-#[cfg(test)]
-mod following_tests {
-    use super::*;
-    use crate::feedforward::LagModel;
-
-    const DT: f64 = 0.012;
-
-    /// A dead-time + lag robot fed `u`, as the monitor models it.
-    fn plant(model: &LagModel) -> impl FnMut(&Joints) -> Joints {
-        let mut l = LagState::at(&[0.0; DOF]);
-        let alpha = model.alpha(DT);
-        let d = model.dead_time_cycles;
-        move |u| {
-            let q = *l.position();
-            l.advance(u, d, alpha);
-            q
-        }
-    }
-
-    fn model(d: usize, tau: f64) -> LagModel {
-        LagModel {
-            dead_time_cycles: d,
-            time_constant_s: tau,
-            rms_error_rad: 0.0,
-        }
-    }
-
-    /// A law that commands 2 mrad beyond wherever the robot is (as eq. 6 does with an offset),
-    /// against a robot that adds each correction to the last (RSI #RELATIVE): stopped, and
-    /// recognised as relative, within 10 cycles; the same law on an absolute robot passes.
-    #[test]
-    fn relative_mode_is_caught_and_recognised() {
-        for relative in [true, false] {
-            let m = model(1, 0.07);
-            let mut mon = FollowingMonitor::new(&model(2, 0.06), DT, [0.0175; DOF]).unwrap();
-            mon.reset(&[0.0; DOF]);
-            let mut robot = plant(&m);
-            let mut r = [0.0; DOF];
-            let mut q = robot(&r);
-            let mut caught = None;
-            for k in 0..200 {
-                if let Some(c) = mon.check(&q) {
-                    caught = Some((k, c));
-                    break;
-                }
-                let cmd: Joints = std::array::from_fn(|j| q[j] + 0.002 * (j + 1) as f64);
-                mon.advance(&cmd, 1);
-                if relative {
-                    for j in 0..DOF {
-                        r[j] += cmd[j];
-                    }
-                } else {
-                    r = cmd;
-                }
-                q = robot(&r);
-            }
-            if relative {
-                let (k, c) = caught.expect("relative mode not caught");
-                assert!(k <= 10, "caught at cycle {k}");
-                assert!(
-                    matches!(c, Cause::Following { relative: true, .. }),
-                    "{c:?}"
-                );
-            } else {
-                assert!(caught.is_none(), "{caught:?}");
-            }
-        }
     }
 }
