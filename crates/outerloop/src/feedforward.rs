@@ -495,6 +495,61 @@ pub struct Excitation {
     ramp_s: f64,
 }
 
+/// The excitation planned ahead of its start pose ([`Excitation::plan`]).
+#[derive(Debug, Clone)]
+pub struct ExcitationPlan {
+    shape: Excitation,
+    peaks: (Joints, Joints, Joints),
+}
+
+impl ExcitationPlan {
+    /// The excitation around `q0` within `limits`, using `fraction` of the tightest room,
+    /// speed and acceleration per joint. Cheap (no grid). The same motion as
+    /// [`Excitation::new`] up to rounding (its peaks are taken around 0, not `q0`).
+    pub fn around(
+        &self,
+        q0: &Joints,
+        limits: &ExcitationLimits,
+        fraction: f64,
+    ) -> Result<Excitation> {
+        check_fraction(fraction)?;
+        check_inside(q0, limits)?;
+        let mut ex = self.shape.clone();
+        ex.q0 = *q0;
+        ex.scale(limits, self.peaks, fraction);
+        Ok(ex)
+    }
+}
+
+fn check_fraction(fraction: f64) -> Result<()> {
+    if fraction > 0.0 && fraction <= 1.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidValue {
+            field: "excitation",
+            value: fraction,
+            reason: "fraction in (0, 1], at least one harmonic, positive f_max",
+        })
+    }
+}
+
+fn check_inside(q0: &Joints, limits: &ExcitationLimits) -> Result<()> {
+    for j in 0..DOF {
+        if !(limits.min[j] < q0[j] && q0[j] < limits.max[j]) {
+            return Err(Error::JointLimit {
+                joint: j + 1,
+                value: q0[j],
+                limit: if q0[j] <= limits.min[j] {
+                    limits.min[j]
+                } else {
+                    limits.max[j]
+                },
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Excitation {
     /// Builds an excitation around `q0` (see the type docs); `f_max_hz` is the highest frequency.
     pub fn new(
@@ -505,6 +560,25 @@ impl Excitation {
         f_max_hz: f64,
         fraction: f64,
     ) -> Result<Self> {
+        check_fraction(fraction)?;
+        let mut ex = Self::unscaled(q0, duration_s, harmonics, f_max_hz)?;
+        check_inside(q0, limits)?;
+        let peaks = ex.peaks();
+        ex.scale(limits, peaks, fraction);
+        Ok(ex)
+    }
+
+    /// The excitation's shape planned ahead of its start pose (the multisine and its peaks,
+    /// the slow part: a 1 ms grid over the whole motion), to be placed around the start pose
+    /// by [`ExcitationPlan::around`] within a cycle.
+    pub fn plan(duration_s: f64, harmonics: usize, f_max_hz: f64) -> Result<ExcitationPlan> {
+        let shape = Self::unscaled(&[0.0; DOF], duration_s, harmonics, f_max_hz)?;
+        let peaks = shape.peaks();
+        Ok(ExcitationPlan { shape, peaks })
+    }
+
+    /// The multisine of unit amplitudes around `q0`.
+    fn unscaled(q0: &Joints, duration_s: f64, harmonics: usize, f_max_hz: f64) -> Result<Self> {
         let ramp_s = (0.1 * duration_s).min(2.0);
         if !(duration_s.is_finite() && duration_s > 1.0) {
             return Err(Error::InvalidValue {
@@ -513,29 +587,12 @@ impl Excitation {
                 reason: "excitation needs more than 1 s",
             });
         }
-        if !(fraction > 0.0 && fraction <= 1.0)
-            || harmonics == 0
-            || f_max_hz.is_nan()
-            || f_max_hz <= 0.0
-        {
+        if harmonics == 0 || f_max_hz.is_nan() || f_max_hz <= 0.0 {
             return Err(Error::InvalidValue {
                 field: "excitation",
-                value: fraction,
+                value: f_max_hz,
                 reason: "fraction in (0, 1], at least one harmonic, positive f_max",
             });
-        }
-        for j in 0..DOF {
-            if !(limits.min[j] < q0[j] && q0[j] < limits.max[j]) {
-                return Err(Error::JointLimit {
-                    joint: j + 1,
-                    value: q0[j],
-                    limit: if q0[j] <= limits.min[j] {
-                        limits.min[j]
-                    } else {
-                        limits.max[j]
-                    },
-                });
-            }
         }
         let period = duration_s - 2.0 * ramp_s;
         let w0 = 2.0 * std::f64::consts::PI / period;
@@ -550,14 +607,19 @@ impl Excitation {
                 t[j] = (1.0, h * w0, phase);
             }
         }
-        let mut ex = Excitation {
+        Ok(Excitation {
             q0: *q0,
             terms,
             duration_s,
             ramp_s,
-        };
-        // Scale each joint to the tightest of its limits, measured on a fine grid.
-        let (peak_q, peak_v, peak_a) = ex.peaks();
+        })
+    }
+
+    /// Scales each joint to the tightest of its limits (`peaks`: [`Excitation::peaks`] of the
+    /// unscaled motion), times `fraction`.
+    fn scale(&mut self, limits: &ExcitationLimits, peaks: (Joints, Joints, Joints), fraction: f64) {
+        let (peak_q, peak_v, peak_a) = peaks;
+        let q0 = self.q0;
         for j in 0..DOF {
             let room = (limits.max[j] - q0[j]).min(q0[j] - limits.min[j]);
             let s = [
@@ -568,11 +630,10 @@ impl Excitation {
             .into_iter()
             .fold(f64::INFINITY, f64::min)
                 * fraction;
-            for t in ex.terms.iter_mut() {
+            for t in self.terms.iter_mut() {
                 t[j].0 *= s;
             }
         }
-        Ok(ex)
     }
 
     /// Duration, s.
@@ -668,6 +729,30 @@ mod tests {
         assert_eq!(ex.at(0.0), q0);
         let end = ex.at(30.0 - 1e-6);
         assert!(end.iter().zip(&q0).all(|(a, b)| (a - b).abs() < 1e-6));
+    }
+
+    /// The plan made before the first cycle gives the motion `Excitation::new` gives at the
+    /// start pose (up to rounding: its peaks are measured around 0), and refuses what it
+    /// refuses.
+    #[test]
+    fn a_planned_excitation_is_the_excitation_at_the_start_pose() {
+        let q0 = [0.3, -1.2, 1.1, 0.2, -0.4, 0.9];
+        let plan = Excitation::plan(20.0, 6, 3.0).unwrap();
+        let a = plan.around(&q0, &limits(), 0.5).unwrap();
+        let b = Excitation::new(&q0, &limits(), 20.0, 6, 3.0, 0.5).unwrap();
+        let mut moved = 0.0f64;
+        for k in 0..2000 {
+            let t = k as f64 * 0.01;
+            let (qa, qb) = (a.at(t), b.at(t));
+            for j in 0..DOF {
+                assert!((qa[j] - qb[j]).abs() < 1e-12, "t = {t}, A{}", j + 1);
+                moved = moved.max((qa[j] - q0[j]).abs());
+            }
+        }
+        assert!(moved > 0.01, "{moved}");
+        assert!(plan.around(&[10.0; DOF], &limits(), 0.5).is_err());
+        assert!(plan.around(&q0, &limits(), 1.5).is_err());
+        assert!(Excitation::plan(0.5, 6, 3.0).is_err());
     }
 
     #[test]

@@ -6,7 +6,7 @@
 
 use crate::control::{ControlLaw, CycleInput, CycleOutput, Status};
 use crate::error::Result;
-use crate::feedforward::{Excitation, ExcitationLimits};
+use crate::feedforward::{Excitation, ExcitationLimits, ExcitationPlan};
 use crate::kinematics::{DOF, Joints};
 
 /// Harmonics per joint of the multisine.
@@ -18,9 +18,11 @@ pub struct ExcitationLaw {
     room: Joints,
     /// The robot's joint limits and the allowed speed and acceleration.
     limits: ExcitationLimits,
-    duration_s: f64,
-    f_max_hz: f64,
     fraction: f64,
+    /// The multisine and its peaks, planned before the first cycle (the slow part: a 4 ms
+    /// controller's first answer came 7–15 ms late when it was built inside that cycle).
+    plan: Result<ExcitationPlan>,
+    duration_s: f64,
     excitation: Option<Excitation>,
     q0: Joints,
     t0_ns: i64,
@@ -41,9 +43,9 @@ impl ExcitationLaw {
         ExcitationLaw {
             room,
             limits,
-            duration_s,
-            f_max_hz,
             fraction,
+            plan: Excitation::plan(duration_s, HARMONICS, f_max_hz),
+            duration_s,
             excitation: None,
             q0: [0.0; DOF],
             t0_ns: 0,
@@ -63,14 +65,8 @@ impl ControlLaw for ExcitationLaw {
             max: std::array::from_fn(|j| (q0[j] + self.room[j]).min(self.limits.max[j])),
             ..self.limits
         };
-        self.excitation = Some(Excitation::new(
-            q0,
-            &limits,
-            self.duration_s,
-            HARMONICS,
-            self.f_max_hz,
-            self.fraction,
-        )?);
+        let plan = self.plan.as_ref().map_err(Clone::clone)?;
+        self.excitation = Some(plan.around(q0, &limits, self.fraction)?);
         self.q0 = *q0;
         self.t0_ns = t0_ns;
         self.done = false;
