@@ -319,27 +319,8 @@ fn default_max_late() -> u64 {
     25
 }
 
-/// `[limits]`: degrees and millimetres, as on the pendant.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LimitsSection {
-    /// Largest command step per cycle, deg, per joint.
-    #[serde(deserialize_with = "outerloop_spec::exact::array")]
-    pub max_step_deg: [f64; DOF],
-    /// Largest correction from the start pose, deg, per joint.
-    #[serde(deserialize_with = "outerloop_spec::exact::array")]
-    pub max_total_deg: [f64; DOF],
-    /// Fraction of the robot model's joint speeds allowed.
-    pub speed_fraction: f64,
-    /// Time to reach the allowed speed at the acceleration limit, s.
-    pub accel_time_s: f64,
-    /// Workspace box of the flange, lower corner, mm.
-    #[serde(deserialize_with = "outerloop_spec::exact::array")]
-    pub workspace_min_mm: [f64; 3],
-    /// Upper corner, mm.
-    #[serde(deserialize_with = "outerloop_spec::exact::array")]
-    pub workspace_max_mm: [f64; 3],
-}
+/// `[limits]` (see [`outerloop_spec::safety_limits::LimitsSpec`]).
+pub type LimitsSection = outerloop_spec::safety_limits::LimitsSpec;
 
 /// `[watchdog]`.
 #[derive(Debug, Clone, Deserialize)]
@@ -897,9 +878,10 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     let why = end_in_words(&end, cfg);
     let stop_cause = core.stop_cause().map(|c| c.to_string());
     let totals = format!(
-        "ended ({why}): {} cycles answered in {} session(s), {} lost, {} late, {} duplicated, {} reordered, {} malformed, {} rejected, {} foreign; robot-reported Delay {}; stop cause: {}; log {} cycles + {} events, {} dropped (channel full)",
+        "ended ({why}): {} cycles answered in {} session(s), {} limited, {} lost, {} late, {} duplicated, {} reordered, {} malformed, {} rejected, {} foreign; robot-reported Delay {}; stop cause: {}; log {} cycles + {} events, {} dropped (channel full)",
         st.cycles,
         st.sessions,
+        st.limited,
         st.lost,
         st.late,
         st.duplicates,
@@ -918,6 +900,15 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         writeln!(w, "# ros2 {line}")?;
     }
     writeln!(w, "# end: {totals}")?;
+    // Limits that shape most cycles are a filter in the loop, not a guard: say so.
+    if st.cycles >= 100 && st.limited * 10 > st.cycles {
+        let line = format!(
+            "the [limits] changed {:.0} % of the commands: they act in normal operation and add lag to the loop (the certificate does not model them); at short cycles allow more acceleration (a smaller accel_time_s) and a larger max_step_deg, and check the law with the same [limits] in its scenario (`outerloop run`)",
+            100.0 * st.limited as f64 / st.cycles as f64
+        );
+        eprintln!("warning: {line}");
+        writeln!(w, "# warning: {line}")?;
+    }
     w.flush()?;
     println!("{totals}; log {}", log_path.display());
     let outcome = match end {
@@ -935,36 +926,9 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
 
 /// The safety limits of `[limits]` for `robot`, checked.
 fn safety_limits(config: &Path, cfg: &DriveConfig, robot: &Robot) -> Result<SafetyLimits> {
-    let lim = &cfg.limits;
-    if !(lim.speed_fraction > 0.0 && lim.speed_fraction <= 1.0) {
-        return Err(field_err(
-            config,
-            "limits.speed_fraction",
-            lim.speed_fraction,
-            "must be in (0, 1]",
-        ));
-    }
-    if lim.accel_time_s.is_nan() || lim.accel_time_s <= 0.0 {
-        return Err(field_err(
-            config,
-            "limits.accel_time_s",
-            lim.accel_time_s,
-            "must be positive",
-        ));
-    }
-    let max_speed = robot.max_speed.map(|v| v * lim.speed_fraction);
-    let limits = SafetyLimits {
-        max_step: lim.max_step_deg.map(f64::to_radians),
-        max_total: lim.max_total_deg.map(f64::to_radians),
-        max_speed,
-        max_accel: max_speed.map(|v| v / lim.accel_time_s),
-        workspace_min: lim.workspace_min_mm.map(|v| v * 1e-3),
-        workspace_max: lim.workspace_max_mm.map(|v| v * 1e-3),
-    };
-    limits
-        .validate()
-        .map_err(|e| field_err(config, "limits", "…", &e.to_string()))?;
-    Ok(limits)
+    Ok(cfg
+        .limits
+        .to_limits(robot, &config.display().to_string(), "limits")?)
 }
 
 /// The sensor watchdog of `[watchdog]`: each field finite and within its range, named when

@@ -204,6 +204,8 @@ pub struct DriverStats {
     pub robot_delay: u32,
     /// Sessions started (1 for a run without RSI restarts).
     pub sessions: u32,
+    /// Answered cycles whose command the safety limits changed (step capped or shaped).
+    pub limited: u64,
 }
 
 /// One answered cycle, for the log.
@@ -621,6 +623,14 @@ impl DriverCore {
         };
         let (q_command, verdict, sensor, following_error, following) =
             self.judge(&q_actual, &q_request, t_ns, law_failed);
+        // A shaped or capped command is what the robot gets: the law hears of it (an
+        // accumulating law takes it as its state instead of winding up against the limiter).
+        if matches!(verdict, Verdict::Limited(_)) {
+            self.stats.limited += 1;
+            if !law_failed {
+                self.law.sent(&q_command, t_ns);
+            }
+        }
         // A robot that adds corrections up (RSI #RELATIVE) is held with zero increments: seen
         // at the stop, or afterwards while braking (the following monitor keeps judging, so a
         // stop for another cause cannot brake a #RELATIVE robot away).

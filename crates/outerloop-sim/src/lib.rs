@@ -5,7 +5,9 @@
 //! as data (scenario files, law specs, artifacts, certificates) are `outerloop-spec`'s; its
 //! modules are re-exported here under their old paths.
 
-pub use outerloop_spec::{artifact, certify, error, exact, input, limits, robots, time};
+pub use outerloop_spec::{
+    artifact, certify, error, exact, input, limits, robots, safety_limits, time,
+};
 
 pub mod env;
 pub mod inner;

@@ -44,6 +44,7 @@ use crate::rng::{SimRng, stream};
 use crate::sensor::{SensorConfig, SensorSim, contact_force, true_reading};
 use crate::time::{Periodic, seconds};
 
+use outerloop::safety::{SafetyLimits, SafetyMonitor, Verdict as Limited};
 use outerloop_spec::cell::Cell;
 pub use outerloop_spec::task::{MetricsConfig, Task, TaskSwitch};
 
@@ -68,6 +69,8 @@ pub struct Simulation {
     pub task: Task,
     /// Metrics.
     pub metrics: MetricsConfig,
+    /// The drive's safety limiter between the law and the plant (`[limits]`), if any.
+    pub limits: Option<SafetyLimits>,
     /// Counts every simulated control cycle (of every run of this simulation and its clones),
     /// for a progress display; `None`: not counted.
     pub progress: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
@@ -123,6 +126,8 @@ pub enum Verdict {
     LimitCycle,
     /// The sensor lost the target.
     TargetLost,
+    /// The safety limits (`[limits]`) stopped the robot.
+    Stopped,
 }
 
 impl Verdict {
@@ -133,6 +138,7 @@ impl Verdict {
             Verdict::Unstable => "unstable",
             Verdict::LimitCycle => "limit-cycle",
             Verdict::TargetLost => "target-lost",
+            Verdict::Stopped => "stopped",
         }
     }
 }
@@ -182,6 +188,12 @@ pub struct Summary {
     pub peak_accel_desired_m_s2: f64,
     /// Largest acceleration of the true flange position after the start-up, m/s².
     pub peak_accel_actual_m_s2: f64,
+    /// With `[limits]`: the cycles whose command the limiter changed (step capped or shaped).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limited_cycles: Option<u64>,
+    /// With `[limits]`: why and when the limits stopped the robot, if they did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limit_stop: Option<String>,
 }
 
 /// Largest second differences of the desired and the true flange position over consecutive
@@ -298,6 +310,10 @@ struct Trace {
     losses: Losses,
     accel: PeakAccel,
     fault: Option<String>,
+    /// Cycles the limiter changed.
+    limited: u64,
+    /// The limiter's stop.
+    limit_stop: Option<String>,
 }
 
 impl Trace {
@@ -331,6 +347,7 @@ impl Simulation {
             seed: cell.seed,
             task: cell.task,
             metrics,
+            limits: None,
             progress: None,
         }
     }
@@ -441,7 +458,9 @@ impl Simulation {
         };
         let (lost_fraction, tail_lost) = Self::target_losses(&t.losses);
         let loss_declared = self.sensors[self.task.sensor].timing().loss_probability;
-        let verdict = if diverged {
+        let verdict = if t.limit_stop.is_some() {
+            Verdict::Stopped
+        } else if diverged {
             Verdict::Unstable
         } else if tail_lost || lost_fraction > loss_declared + TARGET_LOST_EXCESS {
             Verdict::TargetLost
@@ -474,6 +493,8 @@ impl Simulation {
             fault: t.fault.clone(),
             peak_accel_desired_m_s2: peak_desired,
             peak_accel_actual_m_s2: peak_actual,
+            limited_cycles: self.limits.map(|_| t.limited),
+            limit_stop: t.limit_stop.clone(),
         }
     }
 
@@ -581,11 +602,25 @@ impl Simulation {
             losses: Losses::default(),
             accel: PeakAccel::new(),
             fault: None,
+            limited: 0,
+            limit_stop: None,
         };
         if let Err(e) = law.reset(&self.q0, 0) {
             t.fault = Some(format!("reset: {e}"));
             return t;
         }
+        // The drive's limiter, as `drive` puts it between the law and the robot.
+        let mut guard = match self.limits {
+            Some(l) => match SafetyMonitor::new(self.robot.clone(), l, &self.q0) {
+                Ok(m) => Some(m),
+                Err(e) => {
+                    t.fault = Some(format!("limits: {e}"));
+                    return t;
+                }
+            },
+            None => None,
+        };
+        let dt = seconds(self.plant.cycle_ns);
         let mut stepper = self.stepper();
         let mut out = CycleOutput::default();
         loop {
@@ -602,6 +637,21 @@ impl Simulation {
             let input = stepper.input();
             self.count_losses(input.samples, &mut t.losses);
             let stepped = law.step(&input, &mut out);
+            if let Some(g) = guard.as_mut() {
+                let (q, verdict) = g.step(&out.q_command, dt);
+                out.q_command = q;
+                match verdict {
+                    Limited::Passed => {}
+                    Limited::Limited(_) => t.limited += 1,
+                    Limited::Stopping(c) => {
+                        t.limit_stop
+                            .get_or_insert_with(|| format!("cycle {k}: {c}"));
+                    }
+                }
+                if matches!(verdict, Limited::Limited(_)) {
+                    law.sent(&q, input.t_ns);
+                }
+            }
             let t_k = input.t_ns;
             let phase = self.task.at(t_k);
             let (error_m, error_task, true_value, desired_value) =

@@ -34,8 +34,14 @@ pub trait ScenarioExt {
 impl ScenarioExt for Scenario {
     fn build(&self, file: &str) -> Result<Built, ScenarioError> {
         let (r, env) = self.resolve(file, |c| build_environment(self, c, file))?;
+        let limits = match &self.limits {
+            Some(l) => Some(l.to_limits(&r.cell.robot, file, "limits")?),
+            None => None,
+        };
+        let mut sim = Simulation::from_cell(r.cell, env, r.duration_ns, r.metrics);
+        sim.limits = limits;
         Ok(Built {
-            sim: Simulation::from_cell(r.cell, env, r.duration_ns, r.metrics),
+            sim,
             reference: r.reference,
         })
     }

@@ -981,6 +981,12 @@ impl<L: ControlLaw> ControlLaw for Named<L> {
     ) -> outerloop::Result<()> {
         self.1.step(input, output)
     }
+    fn finished(&self) -> bool {
+        self.1.finished()
+    }
+    fn sent(&mut self, q_sent: &outerloop::kinematics::Joints, t_ns: i64) {
+        self.1.sent(q_sent, t_ns)
+    }
 }
 
 /// A fixed pose from position (m) and KUKA A B C (deg).

@@ -20,6 +20,7 @@ pub mod learn;
 pub mod limits;
 pub mod plant;
 pub mod robots;
+pub mod safety_limits;
 pub mod samples;
 pub mod scenario;
 pub mod sensor;

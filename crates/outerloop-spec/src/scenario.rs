@@ -53,6 +53,11 @@ pub struct Scenario {
     pub task: TaskSpec,
     /// Metrics and stability verdict.
     pub metrics: MetricsSpec,
+    /// The drive's safety limits in the simulated loop (as `[limits]` of a drive config):
+    /// every command is shaped and checked as `drive` would before it reaches the plant.
+    /// Absent: no limiter (the plant's own speed and acceleration limits only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits: Option<crate::safety_limits::LimitsSpec>,
     /// Laws to run (in order).
     pub law: Vec<LawSpec>,
 }
@@ -424,6 +429,7 @@ impl Default for Scenario {
             sensor: vec![SensorSpec::default()],
             task: TaskSpec::default(),
             metrics: MetricsSpec::default(),
+            limits: None,
             law: Vec::new(),
         }
     }

@@ -127,4 +127,13 @@ pub trait ControlLaw {
     fn finished(&self) -> bool {
         false
     }
+
+    /// This cycle's command was not sent as the law gave it: a safety limiter sent `q_sent`
+    /// instead (at the cycle of `t_ns`). A law that accumulates its command (eq. 1) takes the
+    /// sent one as its state, so it does not wind up against the limiter (back-calculation);
+    /// a law that computes its command anew from the pose at the sensing instant (eq. 6) needs
+    /// nothing. Called only when the command was changed. Must not allocate.
+    fn sent(&mut self, q_sent: &Joints, t_ns: i64) {
+        let _ = (q_sent, t_ns);
+    }
 }

@@ -285,6 +285,12 @@ impl SafetyMonitor {
         self.out.map(|t| t.x)
     }
 
+    /// The request the output is shaped towards: the last request after the step cap (what
+    /// the limiter will deliver if the request stays; the capped excess is dropped).
+    pub fn retained(&self) -> Joints {
+        self.last_request
+    }
+
     /// The cause of the stop, if stopping.
     pub fn stopped(&self) -> Option<Cause> {
         self.stopped
@@ -327,36 +333,126 @@ impl SafetyMonitor {
             }
             return (self.output(), Verdict::Stopping(cause));
         }
+        // Synchronous: the whole joint-space step is scaled, never one joint alone, so the
+        // joints keep their proportions and the tool its path and orientation (joint-by-joint
+        // shaping tilted the tool by up to 8° at 2 ms and turned certified PD laws unstable).
         let mut verdict = Verdict::Passed;
-        for j in 0..DOF {
-            let step = requested[j] - self.last_request[j];
-            let mut target = requested[j];
-            if step.abs() > l.max_step[j] {
-                target = self.last_request[j] + step.signum() * l.max_step[j];
-                if verdict == Verdict::Passed {
-                    verdict = Verdict::Limited(Cause::Step {
-                        joint: j + 1,
-                        value: step,
-                    });
-                }
+        let step: Joints = std::array::from_fn(|j| requested[j] - self.last_request[j]);
+        let (scale, tightest) = (0..DOF)
+            .filter(|&j| step[j].abs() > l.max_step[j])
+            .map(|j| (l.max_step[j] / step[j].abs(), j))
+            .fold(
+                (1.0, None),
+                |(s, at), (r, j)| if r < s { (r, Some(j)) } else { (s, at) },
+            );
+        if let Some(j) = tightest {
+            verdict = Verdict::Limited(Cause::Step {
+                joint: j + 1,
+                value: step[j],
+            });
+        }
+        let target: Joints = std::array::from_fn(|j| self.last_request[j] + scale * step[j]);
+        self.last_request = target;
+        // The output, too, moves at most `max_step` per cycle.
+        let v_max: Joints = std::array::from_fn(|j| l.max_speed[j].min(l.max_step[j] / dt));
+        let reachable = (0..DOF).all(|j| {
+            let v_req = (target[j] - self.out[j].x) / dt;
+            v_req.abs() <= v_max[j] && (v_req - self.out[j].v).abs() <= l.max_accel[j] * dt
+        });
+        if reachable {
+            // A request reachable within the limits passes exactly.
+            for j in 0..DOF {
+                let t = &mut self.out[j];
+                t.v = (target[j] - t.x) / dt;
+                t.x = target[j];
             }
-            self.last_request[j] = target;
-            let t = &mut self.out[j];
-            // The output, too, moves at most `max_step` per cycle.
-            let v_max = l.max_speed[j].min(l.max_step[j] / dt);
-            // A request reachable within the limits passes exactly; otherwise shape it.
-            let v_req = (target - t.x) / dt;
-            if v_req.abs() <= v_max && (v_req - t.v).abs() <= l.max_accel[j] * dt {
-                t.x = target;
-                t.v = v_req;
-            } else {
-                t.step(target, v_max, l.max_accel[j], dt);
-                if verdict == Verdict::Passed {
-                    verdict = Verdict::Limited(Cause::Dynamics { joint: j + 1 });
-                }
-            }
+            return (self.output(), verdict);
+        }
+        let slowest = match self.along_the_line(&target, &v_max, dt) {
+            Some(j) => j,
+            None => self.bent_towards(&target, &v_max, dt),
+        };
+        if verdict == Verdict::Passed {
+            verdict = Verdict::Limited(Cause::Dynamics { joint: slowest + 1 });
         }
         (self.output(), verdict)
+    }
+
+    /// The synchronous step when the output already moves along the line to `target` (or
+    /// rests): a time-optimal 1-D motion along the line with the path's speed and acceleration
+    /// limits (each joint's limit over its share of the line, the tightest), so every joint
+    /// stays on the line. `None` if the output's velocity points elsewhere (the target turned):
+    /// then the acceleration limits cannot keep it on the new line this cycle. Returns the
+    /// joint whose limit binds.
+    fn along_the_line(&mut self, target: &Joints, v_max: &Joints, dt: f64) -> Option<usize> {
+        let l = self.limits;
+        let e: Joints = std::array::from_fn(|j| target[j] - self.out[j].x);
+        let dist = e.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if dist <= 0.0 {
+            return None;
+        }
+        let u: Joints = std::array::from_fn(|j| e[j] / dist);
+        let v_par: f64 = (0..DOF).map(|j| self.out[j].v * u[j]).sum();
+        let (mut vp_max, mut ap_max, mut binding) = (f64::INFINITY, f64::INFINITY, 0);
+        for j in (0..DOF).filter(|&j| u[j] != 0.0) {
+            let (v, a) = (v_max[j] / u[j].abs(), l.max_accel[j] / u[j].abs());
+            if v.min(a * dt) < vp_max.min(ap_max * dt) {
+                binding = j;
+            }
+            vp_max = vp_max.min(v);
+            ap_max = ap_max.min(a);
+        }
+        let mut along = Tracker { x: -dist, v: v_par };
+        along.step(0.0, vp_max, ap_max, dt);
+        let moved = along.x + dist;
+        let fits = (0..DOF)
+            .all(|j| (along.v * u[j] - self.out[j].v).abs() <= l.max_accel[j] * dt * (1.0 + 1e-9));
+        if !fits {
+            return None;
+        }
+        for j in 0..DOF {
+            let t = &mut self.out[j];
+            t.x = if along.x == 0.0 {
+                target[j]
+            } else {
+                t.x + moved * u[j]
+            };
+            t.v = along.v * u[j];
+        }
+        Some(binding)
+    }
+
+    /// The step when the output's velocity points off the line to `target`: each joint's
+    /// time-optimal step towards it, then all joints advance by the smallest fraction of their
+    /// remaining way that any of them can, within each joint's acceleration and speed (the
+    /// path bends while the velocities come into proportion). Returns the slowest joint.
+    fn bent_towards(&mut self, target: &Joints, v_max: &Joints, dt: f64) -> usize {
+        let l = self.limits;
+        let mut lambda = 1.0f64;
+        let mut slowest = 0;
+        for j in 0..DOF {
+            let e = target[j] - self.out[j].x;
+            if e.abs() <= 1e-12 {
+                continue;
+            }
+            let mut free = self.out[j];
+            free.step(target[j], v_max[j], l.max_accel[j], dt);
+            let f = ((free.x - self.out[j].x) / e).clamp(0.0, 1.0);
+            if f < lambda {
+                lambda = f;
+                slowest = j;
+            }
+        }
+        for j in 0..DOF {
+            let t = &mut self.out[j];
+            let a_step = l.max_accel[j] * dt;
+            let v = (lambda * (target[j] - t.x) / dt)
+                .clamp(t.v - a_step, t.v + a_step)
+                .clamp(-v_max[j], v_max[j]);
+            t.x += v * dt;
+            t.v = v;
+        }
+        slowest
     }
 
     fn violation(&self, q: &Joints) -> Option<Cause> {
@@ -507,6 +603,106 @@ mod tests {
     }
 
     const Q0: Joints = [0.0, -1.4, 1.5, 0.0, 0.8, 0.0];
+
+    /// Distance of `q` from the joint-space line through `a` and `b`, rad.
+    fn off_line(q: &Joints, a: &Joints, b: &Joints) -> f64 {
+        let d: Joints = std::array::from_fn(|j| b[j] - a[j]);
+        let n = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let r: Joints = std::array::from_fn(|j| q[j] - a[j]);
+        let s = r.iter().zip(&d).map(|(x, y)| x * y).sum::<f64>() / n;
+        r.iter()
+            .zip(&d)
+            .map(|(x, y)| (x - s * y / n).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// Issue 27: the limiter shapes synchronously. A jump of the request to a pose the joints
+    /// reach at different paces (the sensor's update of a PD law) is followed on the straight
+    /// joint-space line — the tool keeps its path and orientation — within the step, speed and
+    /// acceleration limits, and arrives. Joint by joint (the old shaping, the same trackers)
+    /// the path leaves the line by degrees and tilts the tool.
+    #[test]
+    fn a_limited_jump_is_shaped_on_the_straight_joint_line() {
+        let robot = kr6_2();
+        let l = SafetyLimits {
+            max_speed: [1.0, 1.0, 1.0, 2.0, 2.0, 2.0],
+            max_accel: [5.0, 5.0, 5.0, 10.0, 10.0, 10.0],
+            ..limits()
+        };
+        let deg = 1f64.to_radians();
+        let goal: Joints =
+            std::array::from_fn(|j| Q0[j] + [6.0, -2.0, 4.0, 0.5, 8.0, -1.0][j] * deg);
+        let mut m = SafetyMonitor::new(robot.clone(), l, &Q0).unwrap();
+        let mut per_joint = Q0.map(Tracker::at);
+        let (mut prev_q, mut prev_v) = (Q0, [0.0; DOF]);
+        let (mut worst_sync, mut worst_joint) = (0.0f64, 0.0f64);
+        let (mut tilt_sync, mut tilt_joint) = (0.0f64, 0.0f64);
+        let tilt = |q: &Joints| {
+            // The tool axis against the axis on the line's nearest point.
+            let d: Joints = std::array::from_fn(|j| goal[j] - Q0[j]);
+            let n2 = d.iter().map(|x| x * x).sum::<f64>();
+            let s = (0..DOF).map(|j| (q[j] - Q0[j]) * d[j]).sum::<f64>() / n2;
+            let on: Joints = std::array::from_fn(|j| Q0[j] + s * d[j]);
+            let (za, zb) = (
+                robot.forward(q).rotation * nalgebra::Vector3::z(),
+                robot.forward(&on).rotation * nalgebra::Vector3::z(),
+            );
+            za.angle(&zb)
+        };
+        let mut arrived = None;
+        for k in 0..400 {
+            let (q, verdict) = m.step(&goal, DT);
+            assert!(!matches!(verdict, Verdict::Stopping(_)), "{verdict:?}");
+            for j in 0..DOF {
+                let v = (q[j] - prev_q[j]) / DT;
+                assert!(
+                    (q[j] - prev_q[j]).abs() <= l.max_step[j] + 1e-12,
+                    "step A{}",
+                    j + 1
+                );
+                assert!(v.abs() <= l.max_speed[j] + 1e-9, "speed A{}", j + 1);
+                assert!(
+                    (v - prev_v[j]).abs() <= l.max_accel[j] * DT + 1e-9,
+                    "accel A{}",
+                    j + 1
+                );
+                prev_v[j] = v;
+            }
+            prev_q = q;
+            if arrived.is_none() {
+                worst_sync = worst_sync.max(off_line(&q, &Q0, &goal));
+                tilt_sync = tilt_sync.max(tilt(&q));
+            }
+            for j in 0..DOF {
+                let v_max = l.max_speed[j].min(l.max_step[j] / DT);
+                per_joint[j].step(goal[j], v_max, l.max_accel[j], DT);
+            }
+            let qj = per_joint.map(|t| t.x);
+            worst_joint = worst_joint.max(off_line(&qj, &Q0, &goal));
+            tilt_joint = tilt_joint.max(tilt(&qj));
+            if arrived.is_none() && q == goal {
+                arrived = Some(k);
+            }
+        }
+        // On the way: on the line to rounding. It arrives with a speed the request's last step
+        // allowed and settles around the goal within 0.12 mrad (the pass-through of reachable
+        // requests checks one step's acceleration, not the stop after it, joint by joint too).
+        assert!(arrived.is_some(), "never arrived: {prev_q:?}");
+        assert!(worst_sync < 1e-9, "off the line by {worst_sync} rad");
+        // (1.5e-8: the floor of an angle from a dot product.)
+        assert!(tilt_sync < 1e-7, "tilted by {tilt_sync} rad");
+        assert!(
+            off_line(&prev_q, &goal, &Q0) < 1e-9
+                && (0..DOF).all(|j| (prev_q[j] - goal[j]).abs() < 1e-9),
+            "{prev_q:?}"
+        );
+        assert!(worst_joint > 0.02, "joint by joint: {worst_joint} rad");
+        assert!(
+            tilt_joint > 0.005,
+            "joint by joint: tilted by {tilt_joint} rad"
+        );
+    }
 
     #[test]
     fn small_smooth_requests_pass_unchanged() {

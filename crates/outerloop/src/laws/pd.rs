@@ -34,6 +34,13 @@ pub struct PdLaw<R> {
     profile: Option<crate::reference::Profile>,
     per_cycle: bool,
     newest: Option<[f64; 3]>,
+    /// Since when (ns) every cycle's command has been changed by a limiter (see
+    /// [`ControlLaw::sent`]); `None`: the last cycle's passed.
+    limited_since: Option<i64>,
+    /// Whether the last cycle's command was changed.
+    limited: bool,
+    /// Time of the last accumulated sample, ns.
+    last_sample_ns: i64,
 }
 
 impl<R: Reference> PdLaw<R> {
@@ -61,6 +68,9 @@ impl<R: Reference> PdLaw<R> {
             profile: None,
             per_cycle: false,
             newest: None,
+            limited_since: None,
+            limited: false,
+            last_sample_ns: i64::MIN,
         }
     }
 
@@ -108,6 +118,9 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
         self.c = [0.0; 3];
         self.prev = None;
         self.newest = None;
+        self.limited_since = None;
+        self.limited = false;
+        self.last_sample_ns = i64::MIN;
         self.last_q = *q0;
         Ok(())
     }
@@ -118,6 +131,15 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
             self.desired = Vector3::new(v[0], v[1], v[2]);
         }
         let s_d = self.sensor.desired_m(&self.desired);
+        if !self.limited {
+            self.limited_since = None;
+        }
+        self.limited = false;
+        // Anti-windup (conditional integration): a limiter that has been shaping since before
+        // the last sample has not delivered that update in a whole sample period; a new
+        // deviation is then not added to it (while it catches up within a sample period, the
+        // law integrates as without a limiter).
+        let wound_up = self.limited_since.is_some_and(|t| t <= self.last_sample_ns);
         let mut fresh = false;
         for sample in input.samples {
             if sample.sensor != self.sensor.sensor {
@@ -128,13 +150,17 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
             };
             let ds: [f64; 3] = std::array::from_fn(|i| s_d[i] - s[i]);
             self.newest = Some(ds);
-            if !self.per_cycle {
+            if !self.per_cycle && !wound_up {
                 self.accumulate(ds);
+                self.last_sample_ns = input.t_ns;
+            } else if wound_up {
+                self.prev = Some(ds);
             }
             fresh = true;
         }
-        if let (true, Some(ds)) = (self.per_cycle, self.newest) {
+        if let (true, Some(ds), false) = (self.per_cycle, self.newest, wound_up) {
             self.accumulate(ds);
+            self.last_sample_ns = input.t_ns;
         }
         let x_r = self.reference.pose(input.t_ns);
         let r = self.sensor.frame_coordinates(&x_r);
@@ -150,5 +176,13 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
             Status::Holding
         };
         Ok(())
+    }
+
+    /// Anti-windup: the next sample's deviation is not accumulated while the limiter has not
+    /// delivered the request (conditional integration), and IK continues from the sent joints.
+    fn sent(&mut self, q_sent: &Joints, t_ns: i64) {
+        self.limited = true;
+        self.limited_since.get_or_insert(t_ns);
+        self.last_q = *q_sent;
     }
 }
