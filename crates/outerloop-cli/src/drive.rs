@@ -283,15 +283,13 @@ pub struct RsiSection {
     /// Late frames in a row (driver stalled) before it brakes.
     #[serde(default = "default_max_late")]
     pub max_late_cycles: u64,
-    /// With `protocol = "ur"`: the controller's RTDE port (`listen` is then the reverse port
-    /// the URScript program connects to).
-    #[serde(default = "default_rtde_port")]
-    pub rtde_port: u16,
+    /// With `protocol = "ur"` only: the controller's RTDE port (`listen` is then the reverse
+    /// port the URScript program connects to; default 30004).
+    pub rtde_port: Option<u16>,
 }
 
-fn default_rtde_port() -> u16 {
-    30004
-}
+/// UR's RTDE port unless configured.
+const DEFAULT_RTDE_PORT: u16 = 30004;
 
 /// The read timeout the UR script uses between set-points: five cycles, at least 20 ms (it
 /// stops the arm when no set-point came within it).
@@ -409,6 +407,15 @@ fn open_logs(
         if path.is_dir() {
             return Err(field_err(config, "log.file", shown, "is a directory"));
         }
+        // A device or FIFO would swallow the log (or block): a run keeps every cycle.
+        if path.exists() && !path.metadata().is_ok_and(|m| m.is_file()) {
+            return Err(field_err(
+                config,
+                "log.file",
+                shown,
+                "exists and is not a regular file (a device or FIFO would not keep the log)",
+            ));
+        }
         std::fs::File::create(path).map_err(|e| {
             field_err(
                 config,
@@ -457,7 +464,13 @@ impl DriveSetup {
             ))
         })?;
         let base = config.parent().unwrap_or(Path::new(".")).to_path_buf();
-        let loaded = load(Some(&base.join(&cfg.scenario)))?;
+        let loaded = load(Some(&base.join(&cfg.scenario))).with_context(|| {
+            format!(
+                "{}: scenario = \"{}\"",
+                config.display(),
+                cfg.scenario.display()
+            )
+        })?;
         let (resolved, ()) = loaded.scenario.resolve(&loaded.file, |_| Ok(()))?;
         let (index, spec) = loaded
             .scenario
@@ -631,6 +644,7 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
         watchdog: (spec.kind == LawKind::Reference).then(SensorWatchdog::off),
         log_path: base.join(&cfg.log.file),
         cell: &l.file,
+        inputs: run_inputs(&l, Some(spec), &cfg, base),
         band: BandInputs {
             identified: prepared.inner.as_ref().map(|p| p.observer.model()),
             commissioning: false,
@@ -644,8 +658,13 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
 pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Result<Outcome> {
     let text = outerloop_spec::input::read_text(config, outerloop_spec::input::Kind::DriveConfig)
         .map_err(anyhow::Error::msg)?;
-    let cfg: DriveConfig = toml::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}: {}", config.display(), e.message()))?;
+    let cfg: DriveConfig = toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(outerloop_spec::scenario::toml_error(
+            &text,
+            &config.display().to_string(),
+            &e
+        ))
+    })?;
     let base = config.parent().unwrap_or(Path::new("."));
     if !(fraction > 0.0 && fraction <= 1.0) {
         bail!("--fraction {fraction}: must be in (0, 1]");
@@ -694,12 +713,31 @@ pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Resu
         watchdog: Some(watchdog),
         log_path: out.join("log.csv"),
         cell: &l.file,
+        inputs: run_inputs(&l, None, &cfg, base),
         // The loop is not identified yet: the commissioning band.
         band: BandInputs {
             identified: None,
             commissioning: true,
         },
     })
+}
+
+/// The files a run reads besides its config and cell: the law's feedforward and predictor
+/// files, the cell's URDF and contour CSV (beside the cell), the following monitor's params
+/// (beside the config).
+fn run_inputs(l: &Loaded, spec: Option<&LawSpec>, cfg: &DriveConfig, base: &Path) -> Vec<PathBuf> {
+    let cell_dir = Path::new(&l.file).parent().unwrap_or(Path::new("."));
+    let mut out: Vec<PathBuf> = Vec::new();
+    if let Some(s) = spec {
+        if let outerloop_spec::laws::FeedforwardSpec::File(f) = &s.feedforward {
+            out.push(cell_dir.join(f));
+        }
+        out.extend(s.predictor_file.iter().map(|f| cell_dir.join(f)));
+    }
+    out.extend(l.scenario.robot_urdf.iter().map(|u| cell_dir.join(&u.file)));
+    out.extend(l.scenario.environment.csv.iter().map(|f| cell_dir.join(f)));
+    out.extend(cfg.following.params.iter().map(|p| base.join(p)));
+    out
 }
 
 /// What [`run_law`] drives.
@@ -718,6 +756,8 @@ struct RunSpec<'a> {
     watchdog: Option<SensorWatchdog>,
     log_path: PathBuf,
     cell: &'a str,
+    /// Every file the run reads besides the config and the cell (the log must not be one).
+    inputs: Vec<PathBuf>,
     /// What the following band knows beyond the config.
     band: BandInputs,
 }
@@ -738,6 +778,7 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         watchdog: watchdog_override,
         log_path,
         cell,
+        inputs,
         band,
     } = r;
     let robot_name = robot.name.clone();
@@ -758,8 +799,11 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     // The log is opened before any socket: a robot is never driven without its log, and the
     // log never overwrites an input of the run.
     let samples_path = log_path.with_extension("samples.csv");
-    let (log_file, samples_file) =
-        open_logs(config, &log_path, &samples_path, &[config, Path::new(cell)])?;
+    let (log_file, samples_file) = open_logs(config, &log_path, &samples_path, &{
+        let mut all: Vec<&Path> = vec![config, Path::new(cell)];
+        all.extend(inputs.iter().map(PathBuf::as_path));
+        all
+    })?;
     let (settings, band_text) = driver_settings(config, base, cfg, scenario_cycle_ns, band)?;
     if let Some(b) = band_text {
         eprintln!("outerloop drive: following band {b}");
@@ -850,7 +894,10 @@ fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     let end = match ur_rtde {
         Some(rtde) => outerloop_driver::robots::ur::run(
             &outerloop_driver::robots::ur::UrConfig {
-                rtde: SocketAddr::new(cfg.rsi.robot_ip, cfg.rsi.rtde_port),
+                rtde: SocketAddr::new(
+                    cfg.rsi.robot_ip,
+                    cfg.rsi.rtde_port.unwrap_or(DEFAULT_RTDE_PORT),
+                ),
                 reverse_listen: cfg.rsi.listen,
                 sensor_listen: cfg.rsi.sensor_listen,
                 frequency_hz: 1e9 / cycle_ns as f64,
@@ -936,18 +983,17 @@ fn safety_limits(config: &Path, cfg: &DriveConfig, robot: &Robot) -> Result<Safe
 fn watchdog_of(config: &Path, cfg: &DriveConfig) -> Result<SensorWatchdog> {
     let w = &cfg.watchdog;
     // (field, value, whether 0 is allowed): a gap must be positive, a prediction may be 0.
-    for (field, v, zero_ok, hi) in [
-        ("watchdog.expected_ms", w.expected_ms, false, 10_000.0),
-        ("watchdog.predict_ms", w.predict_ms, true, 60_000.0),
+    // A gap of at least 1 ms (a sensor is not faster than that), a prediction of 0 or more.
+    for (field, v, lo, hi) in [
+        ("watchdog.expected_ms", w.expected_ms, 1.0, 10_000.0),
+        ("watchdog.predict_ms", w.predict_ms, 0.0, 60_000.0),
     ] {
-        let above_zero = v > 0.0 || (zero_ok && v == 0.0);
-        if !(v.is_finite() && above_zero && v <= hi) {
-            let range = if zero_ok { "[0, " } else { "(0, " };
+        if !(v.is_finite() && v >= lo && v <= hi) {
             return Err(field_err(
                 config,
                 field,
                 v,
-                &format!("must be a finite number of ms in {range}{hi}]"),
+                &format!("must be a finite number of ms in [{lo}, {hi}]"),
             ));
         }
     }
@@ -958,13 +1004,28 @@ fn watchdog_of(config: &Path, cfg: &DriveConfig) -> Result<SensorWatchdog> {
 
 /// `[rsi]` times that a loop would otherwise round up: zero is refused, not made 1 ms.
 fn check_times(config: &Path, cfg: &DriveConfig) -> Result<()> {
-    for (field, v) in [
-        ("rsi.silence_ms", Some(cfg.rsi.silence_ms)),
-        ("rsi.connect_timeout_ms", cfg.rsi.connect_timeout_ms),
+    // Silence ends a run: up to a minute. Waiting for the first frame: up to a day.
+    for (field, v, hi) in [
+        ("rsi.silence_ms", Some(cfg.rsi.silence_ms), 60_000),
+        (
+            "rsi.connect_timeout_ms",
+            cfg.rsi.connect_timeout_ms,
+            86_400_000,
+        ),
     ] {
-        if v == Some(0) {
-            return Err(field_err(config, field, 0, "must be at least 1 ms"));
+        if let Some(v) = v
+            && !(1..=hi).contains(&v)
+        {
+            return Err(field_err(config, field, v, &format!("must be 1..={hi} ms")));
         }
+    }
+    if !(1..=10_000).contains(&cfg.rsi.stop_frames) {
+        return Err(field_err(
+            config,
+            "rsi.stop_frames",
+            cfg.rsi.stop_frames,
+            "must be 1..=10000",
+        ));
     }
     Ok(())
 }
@@ -1003,7 +1064,10 @@ fn robot_protocol(
                     "UR's script ends on the reverse interface's IDLE mode, sent once a stop has braked to rest: remove it",
                 ));
             }
-            let rtde = SocketAddr::new(cfg.rsi.robot_ip, cfg.rsi.rtde_port);
+            let rtde = SocketAddr::new(
+                cfg.rsi.robot_ip,
+                cfg.rsi.rtde_port.unwrap_or(DEFAULT_RTDE_PORT),
+            );
             let timeout =
                 Duration::from_millis(cfg.rsi.connect_timeout_ms.unwrap_or(60_000).max(1));
             eprintln!("outerloop drive: connecting to RTDE at {rtde}");
@@ -1326,6 +1390,29 @@ fn driver_settings(
             ));
         }
         s.ipoc = IpocSetting::Fixed(IpocUnit::Ms);
+    }
+    // A field of another protocol is refused, not ignored.
+    if let (Some(p), false) = (r.rtde_port, cfg.protocol == "ur") {
+        return Err(field_err(
+            file,
+            "rsi.rtde_port",
+            p,
+            &format!(
+                "is UR's RTDE port: protocol \"{}\" has none, remove it",
+                cfg.protocol
+            ),
+        ));
+    }
+    if cfg.protocol != "rsi" && r.ak_reference != "auto" {
+        return Err(field_err(
+            file,
+            "rsi.ak_reference",
+            format!("\"{}\"", r.ak_reference),
+            &format!(
+                "is RSI's: protocol \"{}\" sends absolute set-points, remove it",
+                cfg.protocol
+            ),
+        ));
     }
     s.ak_reference = match r.ak_reference.as_str() {
         "auto" => AkReference::Auto,

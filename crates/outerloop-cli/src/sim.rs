@@ -1060,7 +1060,9 @@ struct JointLog {
     tau: Option<Vec<Joints>>,
 }
 
-fn read_joint_log(path: &Path, law: Option<&str>) -> Result<JointLog> {
+/// The joint columns of the cycle log at `path` (of law `law`, or the first), at most
+/// `max_rows` rows of it (refused beyond, naming the bound).
+fn read_joint_log(path: &Path, law: Option<&str>, max_rows: usize) -> Result<JointLog> {
     let name = path.display().to_string();
     outerloop_sim::input::check(path, outerloop_sim::input::Kind::Table)
         .map_err(anyhow::Error::msg)?;
@@ -1098,6 +1100,13 @@ fn read_joint_log(path: &Path, law: Option<&str>) -> Result<JointLog> {
                 (None, None) => first_law = Some(this.to_owned()),
                 _ => {}
             }
+        }
+        if log.t_s.len() == max_rows {
+            bail!(outerloop_spec::input::too_many_rows(
+                &name,
+                max_rows,
+                &law.map(|l| format!(" of law \"{l}\"")).unwrap_or_default()
+            ));
         }
         let num = |c: usize, what: &str| -> Result<f64> {
             let s = rec.get(c).unwrap_or("");
@@ -1163,7 +1172,7 @@ pub fn identify(
     if !(ridge.is_finite() && ridge >= 0.0) {
         bail!("--ridge {ridge}: must be finite and ≥ 0");
     }
-    let mut log = read_joint_log(log_path, law)?;
+    let mut log = read_joint_log(log_path, law, outerloop_spec::input::MAX_IDENTIFY_ROWS)?;
     // The cycle: the most common step. A robot log may miss frames (lost, late): the fit
     // needs consecutive cycles, so it takes the longest run of them.
     let mut steps: Vec<i64> = log
@@ -1302,6 +1311,13 @@ pub fn plot_log(log_path: &Path, out: &Path, radial: bool) -> Result<()> {
     let csat = head.iter().position(|h| h == "saturated");
     let mut by_law: Vec<(String, Vec<(PlotRow, bool)>)> = Vec::new();
     for (i, rec) in r.records().enumerate() {
+        if i == outerloop_spec::input::MAX_LOG_ROWS {
+            bail!(outerloop_spec::input::too_many_rows(
+                &name,
+                outerloop_spec::input::MAX_LOG_ROWS,
+                ""
+            ));
+        }
         let rec = rec.with_context(|| format!("{name}: row {}", i + 2))?;
         let f = |c: usize| {
             rec.get(c)
@@ -1451,7 +1467,7 @@ fn logged_run(dir: &Path, scenario: Option<&Path>, law: Option<&str>) -> Result<
         println!("law: {c} (the first eq. 6 + hold law in the log; --law to choose another)");
     }
     let law = chosen.as_deref();
-    let log = read_joint_log(&log_path, law)?;
+    let log = read_joint_log(&log_path, law, outerloop_spec::input::MAX_LOG_ROWS)?;
     let samples = read_samples(&samples_path, law).map_err(anyhow::Error::msg)?;
     let cycles: Vec<(i64, Joints)> = log
         .t_s

@@ -1243,3 +1243,41 @@ fn a_drive_builds_no_simulated_world() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// Issue 32: a log longer than a command reads is refused at the bound, naming it, before more
+/// is held (a 10-million-row drive log aborted `identify` at an 805 MB allocation). `identify`
+/// regresses on at most 200,000 rows; one more is refused, exactly 200,000 are read.
+#[test]
+fn a_log_beyond_the_row_bound_is_refused_naming_it() {
+    use std::io::Write;
+    let out = temp("rows");
+    let write = |rows: usize| {
+        let path = out.join(format!("log{rows}.csv"));
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut head = vec!["t_s".to_owned()];
+        for k in ["q_command", "q_actual"] {
+            head.extend((1..=6).map(|j| format!("{k}_a{j}_rad")));
+        }
+        writeln!(w, "{}", head.join(",")).unwrap();
+        for k in 0..rows {
+            let t = k as f64 * 0.004;
+            let q = (t * 3.0).sin() * 0.1;
+            writeln!(w, "{t},{q},{q},{q},{q},{q},{q},{q},{q},{q},{q},{q},{q}").unwrap();
+        }
+        path
+    };
+    let long = write(200_001);
+    let o = bin().arg("identify").arg(&long).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("more than 200000 rows") && err.contains("head -n 200001"),
+        "{err}"
+    );
+    // At the bound it is read (and then judged on its content: this one never excites).
+    let at = write(200_000);
+    let o = bin().arg("identify").arg(&at).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("more than 200000 rows"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -138,8 +138,9 @@ impl InnerLoopParams {
     /// Reads a parameter file; errors name the file and the problem.
     pub fn load(path: &Path) -> Result<Self, String> {
         let text = crate::input::read_text(path, crate::input::Kind::Artifact)?;
-        let p: InnerLoopParams =
-            toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))?;
+        let p: InnerLoopParams = toml::from_str(&text).map_err(|e| {
+            crate::scenario::toml_error(&text, &path.display().to_string(), &e).to_string()
+        })?;
         p.validate()
             .map_err(|e| format!("{}: {e}", path.display()))?;
         p.feedforward()

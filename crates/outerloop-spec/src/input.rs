@@ -9,6 +9,24 @@
 
 use std::path::Path;
 
+/// The most rows of a cycle log a command reads (`fit-predictor`, `calibrate`, `plot`): about
+/// 2.2 h at 4 ms, 6.7 h at 12 ms, held in memory within a few hundred MB.
+pub const MAX_LOG_ROWS: usize = 2_000_000;
+/// The most rows `identify` regresses on (its regression matrices hold every row): 13 min at
+/// 4 ms; an excitation is a minute long.
+pub const MAX_IDENTIFY_ROWS: usize = 200_000;
+/// The most sensor samples `fit-predictor` and `calibrate` read (one per sample, not per cycle).
+pub const MAX_SAMPLE_ROWS: usize = 2_000_000;
+
+/// The refusal of a table `name` longer than `bound` rows (read as a stream: refused at row
+/// `bound + 1`, before more is held), for `what`.
+pub fn too_many_rows(name: &str, bound: usize, what: &str) -> String {
+    format!(
+        "{name}: more than {bound} rows{what}: at most {bound} are read (held in memory); cut the log to the part to use, e.g. `head -n {} {name} > part.csv` (a drive log's `#` event lines do not count)",
+        bound + 1
+    )
+}
+
 /// What a file is for; each kind has its size bound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {

@@ -1040,8 +1040,9 @@ impl ExtrapolationFile {
     /// Reads a file; errors name the file.
     pub fn load(path: &std::path::Path) -> Result<Self, String> {
         let text = crate::input::read_text(path, crate::input::Kind::Artifact)?;
-        let f: Self =
-            toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.message()))?;
+        let f: Self = toml::from_str(&text).map_err(|e| {
+            crate::scenario::toml_error(&text, &path.display().to_string(), &e).to_string()
+        })?;
         f.validate()
             .map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(f)

@@ -52,11 +52,53 @@ impl LimitsSpec {
                 "must be in (0, 1]",
             ));
         }
-        if self.accel_time_s.is_nan() || self.accel_time_s <= 0.0 {
+        if !(self.accel_time_s > 0.0 && self.accel_time_s <= 60.0) {
             return Err(err(
                 "accel_time_s",
                 self.accel_time_s.to_string(),
-                "must be positive",
+                "must be in (0, 60] s",
+            ));
+        }
+        for (field, v) in [
+            ("max_step_deg", &self.max_step_deg),
+            ("max_total_deg", &self.max_total_deg),
+        ] {
+            if let Some((j, x)) = v
+                .iter()
+                .enumerate()
+                .find(|(_, x)| !(x.is_finite() && **x > 0.0 && **x <= 360.0))
+            {
+                return Err(err(
+                    &format!("{field}[{j}]"),
+                    x.to_string(),
+                    "every joint's limit must be in (0, 360] deg",
+                ));
+            }
+        }
+        for (field, v) in [
+            ("workspace_min_mm", &self.workspace_min_mm),
+            ("workspace_max_mm", &self.workspace_max_mm),
+        ] {
+            if let Some((i, x)) = v
+                .iter()
+                .enumerate()
+                .find(|(_, x)| !(x.is_finite() && x.abs() <= 1e6))
+            {
+                return Err(err(
+                    &format!("{field}[{i}]"),
+                    x.to_string(),
+                    "must be finite, within ±1e6 mm",
+                ));
+            }
+        }
+        if let Some(i) = (0..3).find(|&i| self.workspace_min_mm[i] >= self.workspace_max_mm[i]) {
+            return Err(err(
+                &format!("workspace_min_mm[{i}]"),
+                self.workspace_min_mm[i].to_string(),
+                &format!(
+                    "must lie below workspace_max_mm[{i}] = {}",
+                    self.workspace_max_mm[i]
+                ),
             ));
         }
         let max_speed = robot.max_speed.map(|v| v * self.speed_fraction);

@@ -72,6 +72,13 @@ pub fn read_samples(path: &Path, law: Option<&str>) -> Result<Vec<SensorSample>,
     let mut first: Option<String> = None;
     for (i, rec) in r.records().enumerate() {
         let row = i + 2;
+        if out.len() == crate::input::MAX_SAMPLE_ROWS {
+            return Err(crate::input::too_many_rows(
+                &name,
+                crate::input::MAX_SAMPLE_ROWS,
+                &law.map(|l| format!(" of law \"{l}\"")).unwrap_or_default(),
+            ));
+        }
         let rec = rec.map_err(|e| format!("{name}: row {row}: {e}"))?;
         let this = &rec[0];
         match (law, &first) {

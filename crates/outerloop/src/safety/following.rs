@@ -64,8 +64,7 @@ const BAND: usize = BAND_STEPS * BAND_STEPS;
 /// family with random commands.
 ///
 /// Beside it runs the relative hypothesis: the same band fed `u = q_start + Σ (q_c − q_start)`;
-/// the stop cause says whether its nearest model explains the robot's motion better than the
-/// nearest absolute one, so a driver can answer a robot in relative mode with zero increments
+/// the stop cause says whether the robot stands nearer that band than the absolute one, so a driver can answer a robot in relative mode with zero increments
 /// instead of braking corrections it would add up. Allocation-free.
 #[derive(Debug, Clone, Copy)]
 pub struct FollowingMonitor {
@@ -83,8 +82,6 @@ pub struct FollowingMonitor {
     tolerance: Joints,
     start: Joints,
     sum: Joints,
-    /// Per joint the lowest and highest command since the session's start (and the start).
-    commanded: (Joints, Joints),
 }
 
 /// Dead time of the commissioning band, s (rounded up to cycles, at most
@@ -149,7 +146,6 @@ impl FollowingMonitor {
             tolerance,
             start: z,
             sum: z,
-            commanded: (z, z),
         })
     }
 
@@ -184,7 +180,6 @@ impl FollowingMonitor {
         self.relative = [*q; BAND];
         self.relative_history = [*q; MAX_FOLLOWING_DEAD_TIME + 1];
         self.sum = [0.0; DOF];
-        self.commanded = (*q, *q);
     }
 
     /// The band now: per joint the lowest and highest position a loop of the band would be at,
@@ -212,16 +207,12 @@ impl FollowingMonitor {
             .into_iter()
             .enumerate()
             .find(|(j, e)| e.abs() > self.tolerance[*j])?;
-        // No absolute position loop (without overshoot) leaves the range of the commands it
-        // was given; a robot adding them up does. Only then, and if it is nearer the relative
-        // band than the absolute one, is the stop called relative (its answer, zero
-        // increments, would send an absolute robot back to the start).
-        let (lo, hi) = &self.commanded;
-        let beyond_commands = (0..DOF).any(|i| {
-            q_actual[i] > hi[i] + self.tolerance[i] || q_actual[i] < lo[i] - self.tolerance[i]
-        });
-        let relative =
-            beyond_commands && largest(&outside(&self.relative, q_actual)) < largest(&excess);
+        // Relative when the robot is nearer the band of the commands added up than the
+        // absolute band (summed over the joints). A blocked, still or slow robot is far nearer the absolute band (the
+        // relative one runs away from it), so it is not taken for #RELATIVE, whose answer,
+        // zero increments, would send an absolute robot back to the start.
+        let total = |e: &Joints| e.iter().map(|x| x.abs()).sum::<f64>();
+        let relative = total(&outside(&self.relative, q_actual)) < total(&excess);
         Some(Cause::Following {
             joint: j + 1,
             error,
@@ -237,8 +228,6 @@ impl FollowingMonitor {
         for _ in 0..cycles.min(1000) {
             for j in 0..DOF {
                 self.sum[j] += q_command[j] - self.start[j];
-                self.commanded.0[j] = self.commanded.0[j].min(q_command[j]);
-                self.commanded.1[j] = self.commanded.1[j].max(q_command[j]);
             }
             self.head = (self.head + 1) % N;
             self.history[self.head] = *q_command;
