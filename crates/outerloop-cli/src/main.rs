@@ -746,6 +746,8 @@ struct Solution {
 #[derive(Serialize)]
 struct IkOut {
     robot: String,
+    /// How the solutions were found (closed form or damped least squares).
+    method: &'static str,
     solutions: Vec<Solution>,
     nearest_rad: Option<Joints>,
 }
@@ -760,29 +762,43 @@ fn ik(robot: &Robot, pose_in: &[f64; 6], near_deg: Option<[f64; 6]>, json: bool)
         p[4].to_radians(),
         p[5].to_radians(),
     );
-    let sols = robot.ik_all(&pose).context("inverse kinematics")?;
+    // With a hint, the nearest solution is searched first and on its own: a list of all
+    // solutions that cannot be made does not hide it.
+    let nearest = near_deg
+        .map(|n| robot.ik_nearest_exhaustive(&pose, &n.map(f64::to_radians)))
+        .transpose()
+        .context("nearest solution within limits")?;
+    let sols = match (robot.ik_all(&pose), nearest) {
+        (Ok(s), _) => s.as_slice().to_vec(),
+        (Err(e), Some(_)) => {
+            eprintln!("note: no list of every solution ({e}); the nearest one follows");
+            Vec::new()
+        }
+        (Err(e), None) => return Err(e).context("inverse kinematics"),
+    };
     let solutions: Vec<Solution> = sols
-        .as_slice()
         .iter()
         .map(|q| Solution {
             joints_rad: *q,
             within_limits: robot.check_limits(q).is_ok(),
         })
         .collect();
-    let nearest = near_deg
-        .map(|n| robot.ik_nearest(&pose, &n.map(f64::to_radians)))
-        .transpose()
-        .context("nearest solution within limits")?;
     if json {
         let out = IkOut {
             robot: robot.name.clone(),
+            method: robot.ik_method(),
             solutions,
             nearest_rad: nearest,
         };
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("{}: {} solutions (deg)", robot.description, solutions.len());
+    println!(
+        "{}: {} solutions (deg), {}",
+        robot.description,
+        solutions.len(),
+        robot.ik_method()
+    );
     println!(
         "{:>3} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}  limits",
         "#", "A1", "A2", "A3", "A4", "A5", "A6"

@@ -443,3 +443,71 @@ fn the_ur5e_names_its_singularities_and_only_there() {
     assert!(sigma([0.3, -1.2, 1e-4, -1.5, 1.2, 0.4]) < 1e-3);
     assert!(sigma(at(t2)) < 5e-3, "{}", sigma(at(t2)));
 }
+
+/// Issue 28, item 2: the numeric fallback against a closed form as truth. The shipped UR5e with
+/// its closed form removed (damped least squares only), on 60 seeded reachable poses: every
+/// pose is solved (`ik_all` finds at least one solution, each FK-exact), and the exhaustive
+/// nearest to a hint 5°, 20° or 45° off the pose's joints is the closed form's nearest (the
+/// same joints to 1e-6 rad, or as near the hint to 1e-9). DLS from the hint alone was wrong
+/// in 5 / 14 / 34 % of such cases on a UR10e.
+#[test]
+fn the_numeric_fallback_solves_and_finds_the_true_nearest() {
+    let exact = outerloop_sim::robots::by_name("ur5e").unwrap();
+    assert!(exact.ur.is_some(), "the shipped UR5e has its closed form");
+    let mut dls = exact.clone();
+    dls.ur = None;
+    dls.opw = None;
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut unit = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (mut poses, mut wrong, mut cases) = (0, [0usize; 3], 0);
+    while poses < 60 {
+        // Joints within ±150° (A3 within ±150° too), away from the wrist singularity.
+        let q: [f64; 6] = std::array::from_fn(|_| (unit() * 300.0 - 150.0).to_radians());
+        if q[4].sin().abs() < 0.2 || q[2].sin().abs() < 0.2 {
+            continue;
+        }
+        let pose = exact.forward(&q);
+        poses += 1;
+        let all = dls.ik_all(&pose).expect("a reachable pose is solved");
+        assert!(!all.is_empty());
+        for s in all.as_slice() {
+            let x = dls.forward(s);
+            assert!((x.translation.vector - pose.translation.vector).norm() < 1e-8);
+            assert!(x.rotation.angle_to(&pose.rotation) < 1e-8);
+        }
+        for (i, off_deg) in [5.0f64, 20.0, 45.0].into_iter().enumerate() {
+            let dir: [f64; 6] = std::array::from_fn(|_| unit() - 0.5);
+            let n = dir.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let hint: [f64; 6] = std::array::from_fn(|j| q[j] + off_deg.to_radians() * dir[j] / n);
+            let (Ok(truth), Ok(found)) = (
+                exact.ik_nearest(&pose, &hint),
+                dls.ik_nearest_exhaustive(&pose, &hint),
+            ) else {
+                continue;
+            };
+            cases += 1;
+            let d = |a: &[f64; 6]| {
+                a.iter()
+                    .zip(&hint)
+                    .map(|(x, y)| (x - y).powi(2))
+                    .sum::<f64>()
+            };
+            let same = truth.iter().zip(&found).all(|(a, b)| (a - b).abs() < 1e-6)
+                || (d(&truth) - d(&found)).abs() < 1e-9;
+            if !same {
+                wrong[i] += 1;
+            }
+        }
+    }
+    assert!(cases >= 150, "{cases}");
+    assert_eq!(
+        wrong,
+        [0, 0, 0],
+        "wrong nearest at 5°, 20°, 45° off ({cases} cases)"
+    );
+}

@@ -64,6 +64,9 @@ pub struct IkSolutions {
 }
 
 impl IkSolutions {
+    /// The most solutions held.
+    pub const CAPACITY: usize = 8;
+
     pub(crate) const EMPTY: IkSolutions = IkSolutions {
         q: [[0.0; DOF]; 8],
         len: 0,

@@ -118,12 +118,28 @@ impl Robot {
         }
     }
 
+    /// How inverse kinematics is solved for this arm, in words.
+    pub fn ik_method(&self) -> &'static str {
+        match (&self.opw, &self.ur) {
+            (Some(_), _) => "closed form (OPW)",
+            (None, Some(_)) => "closed form (UR)",
+            (None, None) => "damped least squares from several seeds",
+        }
+    }
+
     /// Seeds of [`Robot::ik_all`] without a closed form: each of joints 1–3 at a quarter and at
-    /// three quarters of its range (clamped to ±π), the wrist at the middle of its ranges.
+    /// three quarters of its range (clamped to ±π), the wrist at two points of its ranges (a
+    /// wrist flip apart), 16 seeds; the first 8 distinct solutions reached, each FK-checked by
+    /// the solver's own tolerance.
     fn dls_all(&self, pose: &Pose) -> Result<IkSolutions> {
         let mut out = IkSolutions::EMPTY;
         let mut last = None;
-        for corner in 0..8 {
+        for seed in 0..16 {
+            if out.len() == IkSolutions::CAPACITY {
+                break;
+            }
+            let corner = seed % 8;
+            let flip = seed >= 8;
             let q0: Joints = std::array::from_fn(|j| {
                 let l = self.limits[j];
                 let (lo, hi) = (
@@ -134,7 +150,8 @@ impl Robot {
                     let f = if corner >> j & 1 == 1 { 0.75 } else { 0.25 };
                     lo + f * (hi - lo)
                 } else {
-                    0.5 * (lo + hi) + 0.1
+                    let f = if flip && j == 4 { 0.2 } else { 0.5 };
+                    lo + f * (hi - lo) + 0.1
                 }
             });
             match self.chain.inverse_dls(pose, &q0, &Self::DLS) {
@@ -266,6 +283,24 @@ impl Robot {
     /// Where it stalls (a singularity between `current` and the pose), the nearest of the
     /// solutions reached from [`Robot::ik_all`]'s seeds.
     fn dls_nearest(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        self.dls_nearest_of(pose, current, false)
+    }
+
+    /// The solution within limits nearest to `current` among every one found: for an arm with
+    /// a closed form [`Robot::ik_nearest`]; without, damped least squares from `current` and
+    /// from the 16 seeds of [`Robot::ik_all`] (DLS from a far hint converges to whatever branch
+    /// is downhill, not the nearest). For a one-off query (`outerloop ik --near`); a cycle
+    /// tracking a path uses [`Robot::ik_nearest`], whose DLS starts from the last solution.
+    pub fn ik_nearest_exhaustive(&self, pose: &Pose, current: &Joints) -> Result<Joints> {
+        match (&self.opw, &self.ur) {
+            (None, None) => self.dls_nearest_of(pose, current, true),
+            _ => self.ik_nearest(pose, current),
+        }
+    }
+
+    /// DLS from `current`, and (when it stalls, or `exhaustive`) the nearest of every
+    /// solution of [`Robot::dls_all`] and that one.
+    fn dls_nearest_of(&self, pose: &Pose, current: &Joints, exhaustive: bool) -> Result<Joints> {
         let within = |s: &Joints| -> Result<Joints> {
             let mut q = [0.0; DOF];
             for j in 0..DOF {
@@ -279,24 +314,40 @@ impl Robot {
             }
             Ok(q)
         };
-        let stalled = match self.chain.inverse_dls(pose, current, &Self::DLS) {
-            Ok(s) => return within(&s),
-            Err(e) => e,
-        };
+        let dist =
+            |q: &Joints| -> f64 { q.iter().zip(current).map(|(a, b)| (a - b) * (a - b)).sum() };
         let mut best: Option<(f64, Joints)> = None;
-        let mut last = stalled;
-        for s in self.dls_all(pose)?.as_slice() {
+        let mut last = match self.chain.inverse_dls(pose, current, &Self::DLS) {
+            Ok(s) => match within(&s) {
+                Ok(q) if !exhaustive => return Ok(q),
+                Ok(q) => {
+                    best = Some((dist(&q), q));
+                    None
+                }
+                Err(e) => Some(e),
+            },
+            Err(e) => Some(e),
+        };
+        let all = match self.dls_all(pose) {
+            Ok(all) => all,
+            Err(e) => return best.map(|b| b.1).ok_or(last.unwrap_or(e)),
+        };
+        for s in all.as_slice() {
             match within(s) {
                 Ok(q) => {
-                    let d: f64 = q.iter().zip(current).map(|(a, b)| (a - b) * (a - b)).sum();
+                    let d = dist(&q);
                     if best.is_none_or(|b| d < b.0) {
                         best = Some((d, q));
                     }
                 }
-                Err(e) => last = e,
+                Err(e) => last = Some(e),
             }
         }
-        best.map(|b| b.1).ok_or(last)
+        match (best, last) {
+            (Some((_, q)), _) => Ok(q),
+            (None, Some(e)) => Err(e),
+            (None, None) => unreachable_no_solutions(),
+        }
     }
 
     /// The value `v + n·2π` nearest `near` within joint `j`'s limits, or the nearest value and
