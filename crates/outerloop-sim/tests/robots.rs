@@ -511,3 +511,99 @@ fn the_numeric_fallback_solves_and_finds_the_true_nearest() {
         "wrong nearest at 5°, 20°, 45° off ({cases} cases)"
     );
 }
+
+/// `urdf` with a `world` link before `base` (a fixed joint `base_origin`) and a `tcp` link
+/// after `tip` (a fixed joint `tcp_origin`), each `xyz`/`rpy` as given.
+fn framed(urdf: &str, base: &str, tip: &str, base_origin: &str, tcp_origin: &str) -> String {
+    let extra = format!(
+        r#"  <link name="world"/>
+  <link name="tcp"/>
+  <joint name="world-base" type="fixed">
+    <parent link="world"/><child link="{base}"/>
+    <origin {base_origin}/>
+  </joint>
+  <joint name="tip-tcp" type="fixed">
+    <parent link="{tip}"/><child link="tcp"/>
+    <origin {tcp_origin}/>
+  </joint>
+</robot>"#
+    );
+    urdf.replacen("</robot>", &extra, 1)
+}
+
+/// Issue 28, item 1: closed forms found behind constant frames. The shipped IRB 120 (OPW) and
+/// UR5e (UR), each mounted on a base turned 30° and offset, on a wall (turned 90° about x), and
+/// with a tool frame offset sideways and tilted, or written with rounded constants like a
+/// ROS-Industrial GP7 (`rpy="3.1415926 -1.570796 0"`): every variant gets its closed form
+/// (not damped least squares), and every closed-form solution of 50 seeded postures is exact
+/// through the frames. A chain that is no closed-form arm (a wrist axis tilted by 5°) still
+/// gets none.
+#[test]
+fn closed_forms_are_found_behind_fixed_base_and_tool_frames() {
+    let bases = [
+        r#"xyz="0 0 0" rpy="0 0 0""#,
+        r#"xyz="0.3 -0.2 0.1" rpy="0 0 0.5235987755982988""#,
+        r#"xyz="0 1.2 0.8" rpy="1.5707963267948966 0 0""#,
+        r#"xyz="0.1 0.2 0.3" rpy="0.2 -0.3 1.1""#,
+    ];
+    let tools = [
+        r#"xyz="0 0 0" rpy="0 0 0""#,
+        r#"xyz="0.02 0.01 0.1" rpy="0.1 -0.2 0.3""#,
+        r#"xyz="0 0 0.05" rpy="3.1415926 -1.570796 0""#,
+    ];
+    for name in ["irb120", "ur5e"] {
+        let text = shipped_urdf(name).unwrap();
+        let (base, tip) = if name == "ur5e" {
+            ("base", "tool0")
+        } else {
+            ("base_link", "tool0")
+        };
+        for (bi, b) in bases.iter().enumerate() {
+            for (ti, t) in tools.iter().enumerate() {
+                let urdf = framed(text, base, tip, b, t);
+                let r = from_urdf(&urdf, "framed.urdf", "world", "tcp").unwrap();
+                assert!(
+                    r.opw.is_some() || r.ur.is_some(),
+                    "{name}, base {bi}, tool {ti}: {}",
+                    r.description
+                );
+                assert_eq!(
+                    r.frames.is_identity(),
+                    bi == 0 && ti == 0,
+                    "{name} {bi} {ti}"
+                );
+                let mut rng = SimRng::new(7, 1);
+                for _ in 0..50 {
+                    let q: [f64; 6] = std::array::from_fn(|j| {
+                        let l = r.limits[j];
+                        rng.uniform(l.min.max(-2.6), l.max.min(2.6))
+                    });
+                    let x = r.forward(&q);
+                    let sols = r.ik_all(&x).unwrap();
+                    assert!(!sols.is_empty());
+                    for s in sols.as_slice() {
+                        let (dp, dr) = distance(&r.forward(s), &x);
+                        assert!(dp < 1e-9 && dr < 1e-9, "{name} {bi} {ti}: {dp} m {dr} rad");
+                    }
+                    let near = r.ik_nearest(&x, &q).unwrap();
+                    let (dp, _) = distance(&r.forward(&near), &x);
+                    assert!(dp < 1e-9);
+                }
+            }
+        }
+    }
+    // Not a closed-form arm: A5's axis tilted by 5° (about x) — no closed form, numerics.
+    let text = shipped_urdf("irb120").unwrap();
+    let i = text.find("name=\"joint_5\"").unwrap();
+    let j = i + text[i..].find("<axis").unwrap();
+    let k = j + text[j..].find("/>").unwrap();
+    let tilted = format!(
+        "{}<axis xyz=\"0 {} {}\"{}",
+        &text[..j],
+        5f64.to_radians().cos(),
+        5f64.to_radians().sin(),
+        &text[k..]
+    );
+    let r = from_urdf(&tilted, "tilted.urdf", "base_link", "tool0").unwrap();
+    assert!(r.opw.is_none() && r.ur.is_none(), "{}", r.description);
+}

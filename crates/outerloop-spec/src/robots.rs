@@ -87,6 +87,7 @@ pub fn by_name(name: &str) -> Result<Robot, String> {
     r.description = s.description.to_owned();
     r.opw = s.opw;
     r.ur = s.ur;
+    r.frames = outerloop::kinematics::ClosedFormFrames::identity();
     Ok(r)
 }
 
@@ -313,25 +314,26 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
     let chain = SerialChain::new(joints, pending);
     // The closed form where the chain is an OPW arm (found and checked against the chain),
     // else damped least squares.
-    let opw = outerloop::kinematics::opw::detect(&chain);
-    let ur = match opw {
-        Some(_) => None,
-        None => outerloop::kinematics::ur::detect(&chain),
-    };
+    let (opw, ur, frames) = outerloop::kinematics::closed::detect(&chain);
     Ok(Robot {
         name: u.name.clone(),
         description: format!(
             "{} from {file} ({base} to {tip}; inverse kinematics: {})",
             u.name,
-            match (opw, ur) {
-                (Some(_), _) => "OPW closed form, parameters detected from the chain",
-                (None, Some(_)) => "UR closed form, parameters detected from the chain",
-                (None, None) => "damped least squares",
+            match (opw, ur, frames.is_identity()) {
+                (Some(_), _, true) => "OPW closed form, parameters detected from the chain",
+                (Some(_), _, false) =>
+                    "OPW closed form behind the chain's fixed base and tool frames, parameters detected from the chain",
+                (None, Some(_), true) => "UR closed form, parameters detected from the chain",
+                (None, Some(_), false) =>
+                    "UR closed form behind the chain's fixed base and tool frames, parameters detected from the chain",
+                (None, None, _) => "damped least squares",
             }
         ),
         chain,
         opw,
         ur,
+        frames,
         limits: std::array::from_fn(|i| limits[i]),
         max_speed: std::array::from_fn(|i| speeds[i]),
     })

@@ -73,6 +73,7 @@ pub fn kr6_2() -> Robot {
         name: "kr6-2".into(),
         description: "KUKA KR 6/2 (KRC1), DH table of the ARTE toolbox".into(),
         chain: SerialChain::from_dh(&rows, tip),
+        frames: crate::kinematics::ClosedFormFrames::identity(),
         opw: Some(OpwParameters {
             a1: 0.26,
             a2: 0.035,
@@ -129,6 +130,7 @@ pub fn kr6_r900_sixx() -> Robot {
         description: "KUKA KR 6 R900 sixx (KR AGILUS), ROS-Industrial kuka_experimental URDF"
             .into(),
         chain: SerialChain::new(joints, tool0),
+        frames: crate::kinematics::ClosedFormFrames::identity(),
         opw: Some(OpwParameters {
             a1: 0.025,
             a2: -0.035,

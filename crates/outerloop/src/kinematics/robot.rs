@@ -80,6 +80,10 @@ pub struct Robot {
     /// Closed-form parameters of a UR-type arm (offset wrist), if the chain is one (checked
     /// against the chain where a model sets it); used when `opw` is `None`.
     pub ur: Option<UrParameters>,
+    /// The constant frames around the closed form (`opw` or `ur`): the chain's flange is
+    /// `base · closed_form(q) · tool` ([`crate::kinematics::closed`]); identity for a chain that
+    /// is the closed form itself.
+    pub frames: crate::kinematics::ClosedFormFrames,
     /// Position limits per joint.
     pub limits: [JointLimit; DOF],
     /// Maximum joint speed per joint (rad/s).
@@ -112,8 +116,8 @@ impl Robot {
     /// corners of the arm's first three joints' ranges (at most 8, not all that exist).
     pub fn ik_all(&self, pose: &Pose) -> Result<IkSolutions> {
         match (&self.opw, &self.ur) {
-            (Some(opw), _) => opw.inverse(pose, 0.0),
-            (None, Some(ur)) => ur.inverse(pose, 0.0),
+            (Some(opw), _) => opw.inverse(&self.frames.to_arm(pose), 0.0),
+            (None, Some(ur)) => ur.inverse(&self.frames.to_arm(pose), 0.0),
             (None, None) => self.dls_all(pose),
         }
     }
@@ -193,8 +197,10 @@ impl Robot {
             });
         }
         let sols = match (&self.opw, &self.ur) {
-            (Some(opw), _) => opw.inverse_near(pose, current[0], current[3])?,
-            (None, Some(ur)) => ur.inverse(pose, current[5])?,
+            (Some(opw), _) => {
+                opw.inverse_near(&self.frames.to_arm(pose), current[0], current[3])?
+            }
+            (None, Some(ur)) => ur.inverse(&self.frames.to_arm(pose), current[5])?,
             (None, None) => return self.dls_nearest(pose, current),
         };
         let mut best: Option<(f64, Joints)> = None;
@@ -252,9 +258,12 @@ impl Robot {
             _ if !current.iter().all(|v| v.is_finite()) => None,
             (Some(opw), _) => {
                 let b = branch.unwrap_or_else(|| opw.branch_of(current));
-                opw.inverse_on(pose, current, b)?.map(|s| (s, Some(b)))
+                opw.inverse_on(&self.frames.to_arm(pose), current, b)?
+                    .map(|s| (s, Some(b)))
             }
-            (None, Some(ur)) => ur.inverse_on_branch(pose, current)?.map(|s| (s, None)),
+            (None, Some(ur)) => ur
+                .inverse_on_branch(&self.frames.to_arm(pose), current)?
+                .map(|s| (s, None)),
             (None, None) => None,
         };
         *branch = None;

@@ -223,6 +223,18 @@ fn pick(pair: &[f64; 2], first: Option<bool>) -> &[f64] {
 /// returns every one of 100 postures. A chain in other frames (a base or tool frame turned
 /// against UR's, joint zeros elsewhere) or of another geometry gets `None`.
 pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<UrParameters> {
+    let p = fit(chain)?;
+    crate::kinematics::chain::closed_form_matches(
+        chain,
+        |q| p.forward(q),
+        |x, q| p.inverse(x, q[5]).ok(),
+    )
+    .then_some(p)
+}
+
+/// The least-squares fit of [`detect`] without its check: the UR lengths that best place the
+/// chain's flange origin, assuming UR's DH base and joint zeros.
+pub fn fit(chain: &crate::kinematics::chain::SerialChain) -> Option<UrParameters> {
     use nalgebra::{DMatrix, DVector};
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut posture = move || -> Joints {
@@ -275,18 +287,12 @@ pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<UrParamet
         }
     }
     let x = m.svd(true, true).solve(&y, 1e-12).ok()?;
-    let p = UrParameters {
+    Some(UrParameters {
         d1: x[0],
         a2: x[1],
         a3: x[2],
         d4: x[3],
         d5: x[4],
         d6: x[5],
-    };
-    crate::kinematics::chain::closed_form_matches(
-        chain,
-        |q| p.forward(q),
-        |x, q| p.inverse(x, q[5]).ok(),
-    )
-    .then_some(p)
+    })
 }
