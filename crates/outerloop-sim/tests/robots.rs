@@ -607,3 +607,71 @@ fn closed_forms_are_found_behind_fixed_base_and_tool_frames() {
     let r = from_urdf(&tilted, "tilted.urdf", "base_link", "tool0").unwrap();
     assert!(r.opw.is_none() && r.ur.is_none(), "{}", r.description);
 }
+
+/// Issue 28, item 3: a base frame that is a sibling of the arm's root (ROS-Industrial's `base`
+/// beside `base_link`, KUKA's $ROBROOT) is reached through the common ancestor: the chain from
+/// it is the chain from `base_link` seen from it. A continuous joint without `<limit>` is
+/// accepted for kinematics (no speed is needed) and a run on it is refused naming the joint.
+#[test]
+fn sibling_base_frames_and_continuous_joints_without_limits() {
+    let text = shipped_urdf("irb120").unwrap();
+    let sibling = text.replacen(
+        "</robot>",
+        r#"  <link name="base"/>
+  <joint name="base_link-base" type="fixed">
+    <parent link="base_link"/><child link="base"/>
+    <origin xyz="0.1 -0.05 0.2" rpy="0 0 1.5707963267948966"/>
+  </joint>
+</robot>"#,
+        1,
+    );
+    let root = from_urdf(&sibling, "s.urdf", "base_link", "tool0").unwrap();
+    let from_base = from_urdf(&sibling, "s.urdf", "base", "tool0").unwrap();
+    let base_in_root = Isometry3::from_parts(
+        nalgebra::Translation3::new(0.1, -0.05, 0.2),
+        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, FRAC_PI_2),
+    );
+    let q = [0.3, -0.4, 0.5, 0.6, -0.7, 0.8];
+    let (dp, dr) = distance(
+        &from_base.forward(&q),
+        &(base_in_root.inverse() * root.forward(&q)),
+    );
+    assert!(dp < 1e-12 && dr < 1e-12, "{dp} {dr}");
+    // Behind its base frame the closed form is still found.
+    assert!(from_base.opw.is_some(), "{}", from_base.description);
+    // A base hanging from a moving joint (a turntable beside the arm) is refused by name.
+    let turntable = sibling.replacen(
+        "</robot>",
+        r#"  <link name="turntable"/>
+  <link name="fixture"/>
+  <joint name="table" type="revolute">
+    <parent link="base_link"/><child link="turntable"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="table-fixture" type="fixed">
+    <parent link="turntable"/><child link="fixture"/>
+  </joint>
+</robot>"#,
+        1,
+    );
+    let e = from_urdf(&turntable, "t.urdf", "fixture", "tool0").unwrap_err();
+    assert!(e.contains("by the moving joint \"table\""), "{e}");
+
+    // Continuous A6 without <limit>.
+    let ur = shipped_urdf("ur5e").unwrap();
+    let i = ur.find("name=\"wrist_3_joint\" type=\"revolute\"").unwrap();
+    let lim = i + ur[i..].find("<limit").unwrap();
+    let end = lim + ur[lim..].find("/>").unwrap() + 2;
+    let cont = format!(
+        "{}{}",
+        &ur[..lim].replacen(
+            "name=\"wrist_3_joint\" type=\"revolute\"",
+            "name=\"wrist_3_joint\" type=\"continuous\"",
+            1
+        ),
+        &ur[end..]
+    );
+    let r = from_urdf(&cont, "c.urdf", "base", "tool0").unwrap();
+    assert!(r.max_speed[5].is_nan() && r.max_speed[0] > 0.0);
+    assert!(r.ik_all(&r.forward(&q)).is_ok());
+}

@@ -203,21 +203,58 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
             ));
         }
     }
-    // Walk from the tip up to the base through each link's parent joint.
-    let mut path = Vec::new();
-    let mut at = tip;
-    while at != base {
-        let Some(j) = u.joints.iter().find(|j| j.child.link == at) else {
-            return Err(format!(
-                "{file}: link \"{tip}\" does not descend from \"{base}\" (\"{at}\" has no parent joint)"
-            ));
-        };
-        if path.len() > u.joints.len() {
-            return Err(format!("{file}: the joints form a loop at \"{at}\""));
+    // Each link's joints up to the root (the tree check makes this finite and unique).
+    let up = |from: &str| -> Vec<&urdf_rs::Joint> {
+        let mut out: Vec<&urdf_rs::Joint> = Vec::new();
+        let mut at = from;
+        while let Some(j) = u.joints.iter().find(|j| j.child.link == at) {
+            if out.len() > u.joints.len() {
+                break;
+            }
+            out.push(j);
+            at = &j.parent.link;
         }
-        path.push(j);
-        at = &j.parent.link;
+        out
+    };
+    let (tip_up, base_up) = (up(tip), up(base));
+    // The common ancestor: `base` itself, or the first link above it that `tip` descends from
+    // (a sibling frame such as ROS-Industrial's `base` beside `base_link`).
+    let descends = |a: &str| a == tip || tip_up.iter().any(|j| j.parent.link == a);
+    let Some((rise, common)) = (0..=base_up.len())
+        .map(|k| {
+            let a = if k == 0 {
+                base
+            } else {
+                base_up[k - 1].parent.link.as_str()
+            };
+            (k, a)
+        })
+        .find(|(_, a)| descends(a))
+    else {
+        return Err(format!(
+            "{file}: link \"{tip}\" does not descend from \"{base}\" nor from any link above it"
+        ));
+    };
+    // From `base` up to the common ancestor: fixed joints only.
+    let climb = &base_up[..rise];
+    if let Some(j) = climb
+        .iter()
+        .find(|j| j.joint_type != urdf_rs::JointType::Fixed)
+    {
+        if common == tip {
+            return Err(format!(
+                "{file}: link \"{tip}\" does not descend from \"{base}\": it is above it (base and tip swapped?)"
+            ));
+        }
+        return Err(format!(
+            "{file}: base \"{base}\" hangs from \"{common}\" by the moving joint \"{}\": a base frame must be fixed to the arm's root",
+            j.name
+        ));
     }
+    let mut path: Vec<&urdf_rs::Joint> = match tip_up.iter().position(|j| j.parent.link == common) {
+        Some(k) => tip_up[..=k].to_vec(),
+        None => Vec::new(),
+    };
     path.reverse();
     let pose = |o: &urdf_rs::Pose, joint: &str| -> Result<Isometry3<f64>, String> {
         let (x, r) = (o.xyz.0, o.rpy.0);
@@ -239,7 +276,12 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
     let mut joints = Vec::with_capacity(DOF);
     let mut limits = Vec::with_capacity(DOF);
     let mut speeds = Vec::with_capacity(DOF);
-    let mut pending = Isometry3::identity();
+    // The common ancestor's frame in the base frame (identity when the base is the ancestor).
+    let mut base_in_common = Isometry3::identity();
+    for j in climb {
+        base_in_common = pose(&j.origin, &j.name)? * base_in_common;
+    }
+    let mut pending = base_in_common.inverse();
     for j in &path {
         let origin = pose(&j.origin, &j.name)?;
         match j.joint_type {
@@ -292,7 +334,12 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
                 j.name
             ));
         }
-        if !(l.velocity.is_finite() && l.velocity > 0.0) {
+        // A continuous joint without <limit> has no speed limit in the file: its speed is
+        // unknown (NaN), which kinematics does not need and a run refuses by name.
+        let unlimited = j.joint_type == urdf_rs::JointType::Continuous
+            && j.limit == urdf_rs::JointLimit::default();
+        let velocity = if unlimited { f64::NAN } else { l.velocity };
+        if !(unlimited || l.velocity.is_finite() && l.velocity > 0.0) {
             return Err(format!(
                 "{file}: joint \"{}\": limit velocity = {}: the arm's speed limits need a positive velocity (rad/s) on every joint",
                 j.name, l.velocity
@@ -302,7 +349,7 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
             min: lower,
             max: upper,
         });
-        speeds.push(l.velocity);
+        speeds.push(velocity);
     }
     if joints.len() != DOF {
         return Err(format!(

@@ -101,6 +101,18 @@ impl LimitsSpec {
                 ),
             ));
         }
+        if let Some(j) =
+            (0..DOF).find(|&j| !(robot.max_speed[j] > 0.0 && robot.max_speed[j].is_finite()))
+        {
+            return Err(err(
+                "speed_fraction",
+                self.speed_fraction.to_string(),
+                &format!(
+                    "the robot's joint {} has no speed limit to take a fraction of (a URDF continuous joint without <limit velocity=…>)",
+                    j + 1
+                ),
+            ));
+        }
         let max_speed = robot.max_speed.map(|v| v * self.speed_fraction);
         let limits = SafetyLimits {
             max_step: self.max_step_deg.map(f64::to_radians),

@@ -665,6 +665,19 @@ impl Scenario {
             None => crate::robots::by_name(&self.robot)
                 .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e))?,
         };
+        // A URDF's continuous joint without <limit> has no speed: fk/ik need none, a run does.
+        if let Some(j) =
+            (0..6).find(|&j| !(robot.max_speed[j] > 0.0 && robot.max_speed[j].is_finite()))
+        {
+            return Err(c.err(
+                "robot_urdf",
+                format!("A{}", j + 1),
+                &format!(
+                    "joint {} has no speed limit (a continuous joint without <limit velocity=…>): a run needs every joint's speed",
+                    j + 1
+                ),
+            ));
+        }
         let duration_s = c.positive("duration_s", self.duration_s)?;
 
         let p = &self.plant;

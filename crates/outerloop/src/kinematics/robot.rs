@@ -86,7 +86,8 @@ pub struct Robot {
     pub frames: crate::kinematics::ClosedFormFrames,
     /// Position limits per joint.
     pub limits: [JointLimit; DOF],
-    /// Maximum joint speed per joint (rad/s).
+    /// Maximum joint speed per joint (rad/s; NaN: unknown, a URDF continuous joint without
+    /// `<limit>`, which kinematics does not need and a run refuses).
     pub max_speed: [f64; DOF],
 }
 
