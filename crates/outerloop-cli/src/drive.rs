@@ -567,6 +567,17 @@ impl DriveSetup {
         ))
     }
 
+    /// The law's plant margins around [`DriveSetup::plant`] (`None`: not certified there).
+    pub fn margins(&self, config: &Path) -> Result<Option<outerloop_spec::certify::PlantMargins>> {
+        let (plant, _) = self.plant(config)?;
+        Ok(outerloop_spec::certify::plant_margins(
+            self.spec(),
+            &self.prepared,
+            &self.resolved.cell,
+            plant,
+        ))
+    }
+
     /// The law's certificate on [`DriveSetup::plant`].
     pub fn certificate(
         &self,
@@ -597,6 +608,12 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
         "outerloop drive: certificate on {plant}: {}",
         cert.describe()
     );
+    if let Some(m) = setup.margins(config)? {
+        eprintln!(
+            "outerloop drive: plant margins: {} (the robot's true loop must lie within them)",
+            m.describe()
+        );
+    }
     if !cert.certified() {
         if allow_uncertified {
             eprintln!("warning: driving an uncertified law (--allow-uncertified)");

@@ -1647,6 +1647,8 @@ struct CertificateJson {
     kappa_max: Option<f64>,
     delay_margin_ms: Option<f64>,
     note: Option<String>,
+    dead_time_cycles: Option<(usize, usize)>,
+    lag_factor: Option<(f64, f64)>,
 }
 
 /// `outerloop certify FILE`.
@@ -1666,7 +1668,8 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
     let (certs, plant) = if is_drive {
         let setup = crate::drive::DriveSetup::load(file, simulated_world)?;
         let (c, plant) = setup.certificate(file)?;
-        (vec![c], plant)
+        let m = setup.margins(file)?;
+        (vec![(c, m)], plant)
     } else {
         let l = load(Some(file))?;
         let built = l.scenario.build(&l.file)?;
@@ -1678,11 +1681,10 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
         for (i, spec) in l.scenario.law.iter().enumerate() {
             let prepared =
                 spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
-            certs.push(outerloop_sim::certify::certify_law(
-                spec,
-                &prepared,
-                &built.sim.cell(),
-                plant,
+            let cell = built.sim.cell();
+            certs.push((
+                outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant),
+                outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant),
             ));
         }
         (certs, "the scenario's simulated plant".to_owned())
@@ -1690,7 +1692,9 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
     if json {
         let rows: Vec<CertificateJson> = certs
             .iter()
-            .map(|c| CertificateJson {
+            .map(|(c, m)| CertificateJson {
+                dead_time_cycles: m.map(|m| m.dead_time_cycles),
+                lag_factor: m.map(|m| m.lag_factor),
                 law: c.law.clone(),
                 spectral_radius: c.certificate.map(|k| k.spectral_radius),
                 stable: c.certified(),
@@ -1708,12 +1712,15 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
         println!("{}: linear loop on {plant}", file.display());
         let w = certs
             .iter()
-            .map(|c| c.law.chars().count())
+            .map(|(c, _)| c.law.chars().count())
             .max()
             .unwrap_or(4)
             .max(4);
-        for c in &certs {
+        for (c, m) in &certs {
             println!("  {:<w$}  {}", c.law, c.describe());
+            if let Some(m) = m {
+                println!("  {:<w$}  plant margins: {}", "", m.describe());
+            }
         }
     }
     Ok(())

@@ -303,3 +303,91 @@ pub fn certify_law(
         },
     }
 }
+
+/// How far the robot's position loop may be from the one a law was certified on and the law
+/// stay stable: its dead time and its lags, each varied alone with the rest as certified
+/// (small-signal, as the certificate). What the identification's uncertainty must stay within.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantMargins {
+    /// The dead time certified, cycles.
+    pub nominal_dead_time: usize,
+    /// The fewest and most dead-time cycles that stay stable (contiguous around the nominal;
+    /// scanned up to 8 more).
+    pub dead_time_cycles: (usize, usize),
+    /// The smallest and largest factor on both lags (filter and loop) that stays stable, of
+    /// 0, ¼, ½, ¾, 1, 1¼, 1½, 2, 3, 5 (contiguous around 1).
+    pub lag_factor: (f64, f64),
+}
+
+/// Dead-time cycles beyond the certified one scanned by [`plant_margins`].
+pub const MAX_EXTRA_DEAD_TIME: usize = 8;
+
+impl PlantMargins {
+    /// One line: the dead-time and lag ranges.
+    pub fn describe(&self) -> String {
+        let (lo, hi) = self.dead_time_cycles;
+        let top = self.nominal_dead_time + MAX_EXTRA_DEAD_TIME;
+        let (f_lo, f_hi) = self.lag_factor;
+        format!(
+            "stays stable with a dead time of {lo}…{hi}{} cycles (certified at {}), lags ×{f_lo}…×{f_hi}{}",
+            if hi >= top { "+" } else { "" },
+            self.nominal_dead_time,
+            if f_hi >= 5.0 { "+" } else { "" }
+        )
+    }
+}
+
+/// The plant margins of `spec` as built with `prepared` on `cell` around `plant`, if the law is
+/// certified there; `None` otherwise (not modelled, or unstable on `plant` itself).
+pub fn plant_margins(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    plant: PlantModel,
+) -> Option<PlantMargins> {
+    let stable = |p: PlantModel| -> bool {
+        match loop_models(spec, prepared, cell, p) {
+            Ok(models) => models
+                .iter()
+                .all(|m| spectral_radius(m).is_ok_and(|r| r < 1.0)),
+            Err(_) => false,
+        }
+    };
+    if !stable(plant) {
+        return None;
+    }
+    let d = plant.dead_time_cycles;
+    let with_dead = |k: usize| PlantModel {
+        dead_time_cycles: k,
+        ..plant
+    };
+    let lo = (0..d)
+        .rev()
+        .take_while(|&k| stable(with_dead(k)))
+        .last()
+        .unwrap_or(d);
+    let hi = (d + 1..=d + MAX_EXTRA_DEAD_TIME)
+        .take_while(|&k| stable(with_dead(k)))
+        .last()
+        .unwrap_or(d);
+    let with_lag = |f: f64| PlantModel {
+        filter_time_constant_s: plant.filter_time_constant_s * f,
+        loop_time_constant_s: plant.loop_time_constant_s * f,
+        ..plant
+    };
+    let f_lo = [0.75, 0.5, 0.25, 0.0]
+        .into_iter()
+        .take_while(|&f| stable(with_lag(f)))
+        .last()
+        .unwrap_or(1.0);
+    let f_hi = [1.25, 1.5, 2.0, 3.0, 5.0]
+        .into_iter()
+        .take_while(|&f| stable(with_lag(f)))
+        .last()
+        .unwrap_or(1.0);
+    Some(PlantMargins {
+        nominal_dead_time: d,
+        dead_time_cycles: (lo, hi),
+        lag_factor: (f_lo, f_hi),
+    })
+}
