@@ -283,6 +283,10 @@ pub struct RsiSection {
     /// Late frames in a row (driver stalled) before it brakes.
     #[serde(default = "default_max_late")]
     pub max_late_cycles: u64,
+    /// Adopt a new source port of `robot_ip` once the learned one has been silent for
+    /// `session_gap_ms` (a restarted interface); never with `robot_port` set.
+    #[serde(default = "yes")]
+    pub adopt_new_port: bool,
     /// With `protocol = "ur"` only: the controller's RTDE port (`listen` is then the reverse
     /// port the URScript program connects to; default 30004).
     pub rtde_port: Option<u16>,
@@ -1120,6 +1124,10 @@ fn udp_config(cfg: &DriveConfig) -> UdpConfig {
         listen: cfg.rsi.listen,
         robot_ip: cfg.rsi.robot_ip,
         robot_port: cfg.rsi.robot_port,
+        new_port_after: cfg
+            .rsi
+            .adopt_new_port
+            .then(|| Duration::from_secs_f64(cfg.rsi.session_gap_ms * 1e-3)),
         sensor_listen: cfg.rsi.sensor_listen,
         silence: Duration::from_millis(cfg.rsi.silence_ms.max(1)),
         connect_timeout: cfg
@@ -1339,6 +1347,10 @@ fn describe(e: &Event, rsi: bool) -> String {
         Event::Late { ipoc } => format!("ipoc={} late: skipped for a newer frame", opt(ipoc)),
         Event::Ignored { ipoc, why } => format!("ipoc={} ignored: {why:?}", opt(ipoc)),
         Event::Foreign(a) => format!("ipoc= foreign datagram from {a}, rejected"),
+        Event::NewPort { old, new } => format!(
+            "ipoc= the robot's port {} fell silent and its IP now sends from {new}: adopted (its frames start a session as a restart does)",
+            old.port()
+        ),
         Event::BadSensorMessage(e) => format!("ipoc= bad sensor message: {e}"),
         Event::Sample(s) => format!(
             "sample of sensor {} captured at {} ns",

@@ -39,6 +39,7 @@ fn start_driver(busy_poll: bool, egm: bool) -> std::net::SocketAddr {
             SensorWatchdog::new(1_000_000_000, 1_000_000_000_000).unwrap(),
         );
         let cfg = UdpConfig {
+            new_port_after: None,
             robot_port: None,
             stop_frames: 0,
             listen,

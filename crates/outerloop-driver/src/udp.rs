@@ -46,6 +46,12 @@ pub struct UdpConfig {
     pub robot_ip: IpAddr,
     /// The only source port accepted (`None`: learned from the first frame).
     pub robot_port: Option<u16>,
+    /// A learned port is given up for a new one of the robot's IP when it has been silent this
+    /// long (a restarted controller interface may send from a new port: abb_libegm answers
+    /// each datagram's source, a KRC is reported to take a new port per RSI session); the new
+    /// port's frames then go through the session check of any restart. `None`: never (as with
+    /// a configured `robot_port`).
+    pub new_port_after: Option<Duration>,
     /// Address sensor processes send [`SensorMessage`]s to (`None`: no sensor socket).
     pub sensor_listen: Option<SocketAddr>,
     /// Robot silence after which the loop ends (counted from the last answered frame).
@@ -212,6 +218,14 @@ pub enum Event {
     },
     /// A datagram from another address than the robot's.
     Foreign(SocketAddr),
+    /// The robot's IP sends from a new source port after its port fell silent (a restarted
+    /// interface): adopted, its frames then start a session as any restart does.
+    NewPort {
+        /// The port given up.
+        old: SocketAddr,
+        /// The port adopted.
+        new: SocketAddr,
+    },
     /// A sensor message that did not decode.
     BadSensorMessage(RsiError),
     /// A sensor sample handed to the driver (logged beside the cycles).
@@ -514,6 +528,17 @@ pub fn run_with_feed(
             Received::Deadline => return Ok(end_on_silence(core, stop, stop_sent)),
         };
         let received = Instant::now();
+        // A new port of the robot's IP, after the learned one fell silent: adopted (never while
+        // the old one still sends, never for a configured port).
+        if let (Some(old), Some(quiet), true) = (source, cfg.new_port_after, connected)
+            && cfg.robot_port.is_none()
+            && from.ip() == cfg.robot_ip
+            && from.port() != old.port()
+            && last_accepted.elapsed() >= quiet
+        {
+            source = Some(from);
+            log(Event::NewPort { old, new: from });
+        }
         if !accept(&from, &source) {
             core.count_foreign();
             foreign_seen = Some(from);

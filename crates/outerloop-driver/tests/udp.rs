@@ -128,6 +128,7 @@ fn loopback(cycle_ms: u64, cycles: u64, busy_poll: bool) -> (PeerResult, Vec<u64
     let (listen, sensor) = (free_addr(), free_addr());
     let cfg = UdpConfig {
         robot_port: None,
+        new_port_after: None,
         stop_frames: 0,
         listen,
         robot_ip: "127.0.0.1".parse().unwrap(),
@@ -193,4 +194,93 @@ fn udp_loopback_10000_cycles_at_4_ms_without_late_replies() {
     );
     assert_eq!(p.late, 0);
     assert_eq!(p.cycles, 10_000);
+}
+
+/// A robot at rest at Q0 sending `cycles` RSI frames from `sock` (IPOCs from `ipoc0`, 12 ms
+/// apart, in lock-step: each waits for its answer); the frames answered.
+fn frames_from(sock: &UdpSocket, driver: SocketAddr, ipoc0: u64, cycles: u64) -> u64 {
+    let (mut rob, mut ans) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM]);
+    let mut answered = 0;
+    for k in 0..cycles {
+        let ipoc = ipoc0 + 12 * k;
+        let n = RobotFrame {
+            ipoc,
+            actual_joints: Some(Q0),
+            ..RobotFrame::default()
+        }
+        .encode(&mut rob)
+        .unwrap();
+        let sent = Instant::now();
+        sock.send_to(&rob[..n], driver).unwrap();
+        if await_answer(sock, ipoc, sent + Duration::from_millis(12), &mut ans)
+            .unwrap()
+            .is_some()
+        {
+            answered += 1;
+        }
+        wait_until(sent + Duration::from_millis(12));
+    }
+    answered
+}
+
+/// Issue 27, item 5: a restarted interface that sends from a new source port (abb_libegm
+/// answers each datagram's source; a KRC is reported to take a new port per RSI session) is
+/// adopted once the old port has fallen silent, and its frames start a new session; with
+/// adoption off, or while the old port still sends, the new port stays foreign.
+#[test]
+fn a_new_source_port_is_adopted_after_the_old_one_falls_silent() {
+    for (adopt, old_keeps_sending) in [(true, false), (false, false), (true, true)] {
+        let listen = free_addr();
+        let cfg = UdpConfig {
+            robot_port: None,
+            new_port_after: adopt.then_some(Duration::from_millis(100)),
+            stop_frames: 0,
+            listen,
+            robot_ip: "127.0.0.1".parse().unwrap(),
+            sensor_listen: None,
+            silence: Duration::from_millis(400),
+            connect_timeout: Some(Duration::from_secs(10)),
+            busy_poll: false,
+        };
+        let drv = std::thread::spawn(move || {
+            let mut core = common::eq6_driver(12, SensorWatchdog::off());
+            let stop = AtomicBool::new(false);
+            let mut adopted = 0;
+            let end = run(&cfg, &mut core, &stop, &mut |e| {
+                if let Event::NewPort { .. } = e {
+                    adopted += 1;
+                }
+            })
+            .unwrap();
+            (end, adopted, core.stats().sessions)
+        });
+        std::thread::sleep(Duration::from_millis(50));
+        let (a, b) = (
+            UdpSocket::bind("127.0.0.1:0").unwrap(),
+            UdpSocket::bind("127.0.0.1:0").unwrap(),
+        );
+        assert_eq!(frames_from(&a, listen, 1000, 50), 50);
+        let from_b = if old_keeps_sending {
+            // The old port goes on while the new one sends: interleaved, never adopted.
+            let sender = std::thread::spawn(move || frames_from(&a, listen, 1000 + 600, 60));
+            let n = frames_from(&b, listen, 900_000, 50);
+            sender.join().unwrap();
+            n
+        } else {
+            std::thread::sleep(Duration::from_millis(200));
+            frames_from(&b, listen, 900_000, 60)
+        };
+        let (end, adopted, sessions) = drv.join().unwrap();
+        let what = format!("adopt {adopt}, old keeps sending {old_keeps_sending}");
+        assert_eq!(end, RunEnd::RobotSilent, "{what}");
+        if adopt && !old_keeps_sending {
+            assert_eq!(adopted, 1, "{what}");
+            assert_eq!(sessions, 2, "{what}");
+            // All but the few held while the new session is confirmed.
+            assert!(from_b >= 50, "{what}: {from_b} of 60 answered");
+        } else {
+            assert_eq!(adopted, 0, "{what}");
+            assert_eq!(from_b, 0, "{what}");
+        }
+    }
 }
