@@ -670,6 +670,29 @@ fn over_ur_the_program_ending_ends_the_driver_and_says_why() {
     steps_within_limits(&r);
 }
 
+/// Issue 27, item 9: over UR, the program stopping while its script stays connected and RTDE
+/// streams on (a read-timeout halt, a halt after a protective stop) ends the driver at once
+/// with an error that names the state; 1,500 packages used to be ignored without a word, then
+/// "robot silent", exit 0.
+#[test]
+fn over_ur_a_program_stop_while_rtde_streams_ends_the_driver_naming_it() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run_ur(
+        "ur-program-stops",
+        &["--cycles", "300", "--program-stops-at", "150"],
+        |_| {},
+    );
+    assert_eq!(r.drive.status.code(), Some(2), "{}", r.stderr());
+    assert!(
+        r.stderr()
+            .contains("the UR program stopped under the driver (runtime_state STOPPED"),
+        "{}",
+        r.stderr()
+    );
+    let cycles = r.cycles().len();
+    assert!((149..=152).contains(&cycles), "{cycles} cycles logged");
+}
+
 /// [`run_patched`] over UR: the config's `protocol = "ur"` and RTDE port, the peer's RTDE
 /// server there, then `args`.
 fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {

@@ -619,3 +619,123 @@ fn hostile_predictor_files_are_refused_by_name() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Hostile URDF files, generated from the shipped IRB 120: each read by `outerloop fk --urdf`
+/// is refused with exit status 2 and a message naming the file, no panic, no hang; the
+/// original is accepted.
+#[test]
+fn hostile_urdf_files_are_refused_by_name() {
+    let dir = temp("hostile-urdf");
+    let good = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../outerloop-spec/robots/irb120.urdf"
+    ))
+    .unwrap();
+    let sub = |from: &str, to: &str| {
+        assert!(good.contains(from), "{from}");
+        good.replacen(from, to, 1)
+    };
+    let deep = format!(
+        "<robot name=\"x\">{}{}</robot>",
+        "<a>".repeat(100_000),
+        "</a>".repeat(100_000)
+    );
+    let cases: Vec<(String, &str)> = vec![
+        (good.clone(), "accepted"),
+        (String::new(), "empty"),
+        ("not xml at all".into(), "text"),
+        ("<robot name=\"x\"></robot>".into(), "no links"),
+        (deep, "deep"),
+        (
+            sub("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"0 0 0\"/>"),
+            "zero axis",
+        ),
+        (
+            sub("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"nan 0 1\"/>"),
+            "nan axis",
+        ),
+        (sub("type=\"revolute\"", "type=\"prismatic\""), "prismatic"),
+        (sub("type=\"revolute\"", "type=\"floating\""), "floating"),
+        (
+            sub("<parent link=\"base_link\"/>", "<parent link=\"link_3\"/>"),
+            "cycle",
+        ),
+        (
+            sub("<parent link=\"base_link\"/>", "<parent link=\"nowhere\"/>"),
+            "dangling parent",
+        ),
+        (
+            sub("<origin xyz=\"0 0 0.29\"", "<origin xyz=\"0 0 1e308\""),
+            "far origin",
+        ),
+        (
+            sub("<origin xyz=\"0 0 0.29\"", "<origin xyz=\"0 0 nan\""),
+            "nan origin",
+        ),
+        (
+            sub("lower=\"-2.8797932657906435\"", "lower=\"3.5\""),
+            "lower above upper",
+        ),
+        (
+            sub("velocity=\"4.363323129985824\"", "velocity=\"0\""),
+            "zero velocity",
+        ),
+        (
+            sub("velocity=\"4.363323129985824\"", "velocity=\"-1\""),
+            "negative velocity",
+        ),
+        (
+            sub("</joint>", "<mimic joint=\"joint_4\"/></joint>"),
+            "mimic",
+        ),
+        (
+            sub(
+                "<link name=\"link_6\"/>",
+                "<link name=\"link_6\"/><joint name=\"twin\" type=\"fixed\"><parent link=\"link_1\"/><child link=\"link_6\"/></joint>",
+            ),
+            "two parents",
+        ),
+        (
+            format!("{good}<!-- {} -->", "x".repeat(65 << 20)),
+            "oversized",
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (text, what) in &cases {
+        let path = dir.join("arm.urdf");
+        std::fs::write(&path, text).unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_outerloop"))
+            .args(["fk", "--urdf"])
+            .arg(&path)
+            .args([
+                "--base",
+                "base_link",
+                "--tip",
+                "tool0",
+                "0",
+                "0",
+                "0",
+                "0",
+                "0",
+                "0",
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        let accepted = o.status.success();
+        let ok = if *what == "accepted" {
+            accepted
+        } else {
+            o.status.code() == Some(2) && err.contains("arm.urdf") && !err.contains("panicked")
+        };
+        if !ok {
+            failures.push(format!(
+                "{what}: exit {:?}: {}",
+                o.status.code(),
+                err.trim()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -101,6 +101,10 @@ struct Args {
     /// closes; RTDE streams on until the end).
     #[arg(allow_hyphen_values = true, long)]
     script_ends_at: Option<u64>,
+    /// With `--protocol ur`: the program stops at this cycle while its script stays connected
+    /// and RTDE streams on (`runtime_state` STOPPED from then on).
+    #[arg(allow_hyphen_values = true, long)]
+    program_stops_at: Option<u64>,
     /// An answer with this element set to 1 ends the run (RSI_MOVECORR returns).
     #[arg(long)]
     stop_element: Option<String>,
@@ -215,6 +219,8 @@ mod ur_peer {
         buf: [u8; 256],
         /// The driver closed RTDE (it ended).
         pub driver_gone: bool,
+        /// The program stopped (`runtime_state` STOPPED is streamed from now on).
+        pub stopped: bool,
     }
 
     impl Link {
@@ -246,6 +252,7 @@ mod ur_peer {
                 recipe,
                 buf: [0; 256],
                 driver_gone: false,
+                stopped: false,
             })
         }
 
@@ -259,7 +266,11 @@ mod ur_peer {
                     target_q: *target,
                     robot_mode: ur::ROBOT_MODE_RUNNING,
                     safety_mode: 1,
-                    runtime_state: ur::RUNTIME_PLAYING,
+                    runtime_state: if self.stopped {
+                        ur::RUNTIME_STOPPED
+                    } else {
+                        ur::RUNTIME_PLAYING
+                    },
                 },
                 &mut self.buf,
             )?;
@@ -624,6 +635,11 @@ fn run(a: Args) -> Result<()> {
             && a.script_ends_at == Some(k)
         {
             l.end_script();
+        }
+        if let Some(l) = ur_link.as_mut()
+            && a.program_stops_at == Some(k)
+        {
+            l.stopped = true;
         }
         let answer = if let Some(l) = ur_link.as_mut() {
             // The script applies the newest set-point of the cycle; IDLE ends the program.

@@ -271,6 +271,8 @@ pub fn run(
     let mut sensors = Sensors::new(cfg.sensor_listen, feed)?;
     let mut tx = [0u8; REVERSE_LEN];
     let mut stop_sent = 0u32;
+    // Whether the program has been seen playing since the script connected.
+    let mut played = false;
     loop {
         // The controller closing RTDE (its program ended, the cable pulled) ends the run as
         // silence does.
@@ -293,6 +295,35 @@ pub fn run(
         let received = Instant::now();
         if frame[2] != package::DATA_PACKAGE {
             continue;
+        }
+        // The program stopped under the driver while RTDE streams on (a read-timeout halt, a
+        // halt after a protective stop, the operator's stop): nobody runs the commands and a
+        // restarted program needs a restarted driver. Said at once, by the state's name (a
+        // pause is waited out: the frames carry no joints until the program plays again).
+        if let Ok(s) = super::decode_state(frame, frame[3]) {
+            if s.running() {
+                played = true;
+            } else if played
+                && matches!(
+                    s.runtime_state,
+                    super::RUNTIME_STOPPING | super::RUNTIME_STOPPED
+                )
+            {
+                core.stop(Cause::RobotSilent);
+                log(Event::Stop {
+                    ipoc: (s.timestamp * 1e3).round() as u64,
+                    cause: Cause::RobotSilent,
+                });
+                if stop_sent > 0 {
+                    return Ok(RunEnd::Halted);
+                }
+                return Err(std::io::Error::other(format!(
+                    "the UR program stopped under the driver (runtime_state {}, robot_mode {}, safety_mode {}): a read-timeout halt, a halt after a protective stop or the operator's stop; start the program and `outerloop drive` again",
+                    super::runtime_name(s.runtime_state),
+                    s.robot_mode,
+                    s.safety_mode
+                )));
+            }
         }
         sensors.drain(received, core, log);
         if stop.load(Ordering::Relaxed) {

@@ -68,6 +68,23 @@ pub const ROBOT_MODE_RUNNING: i32 = 7;
 pub const SAFETY_NORMAL: [i32; 2] = [1, 2];
 /// `runtime_state` PLAYING.
 pub const RUNTIME_PLAYING: u32 = 2;
+/// `runtime_state` STOPPING.
+pub const RUNTIME_STOPPING: u32 = 0;
+/// `runtime_state` STOPPED: no program runs.
+pub const RUNTIME_STOPPED: u32 = 1;
+
+/// The name of a `runtime_state` value.
+pub fn runtime_name(state: u32) -> &'static str {
+    match state {
+        0 => "STOPPING",
+        1 => "STOPPED",
+        2 => "PLAYING",
+        3 => "PAUSING",
+        4 => "PAUSED",
+        5 => "RESUMING",
+        _ => "unknown",
+    }
+}
 /// The largest RTDE package this side reads.
 pub const MAX_PACKAGE: usize = 4096;
 
