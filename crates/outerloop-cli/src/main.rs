@@ -776,11 +776,19 @@ fn ik(robot: &Robot, pose_in: &[f64; 6], near_deg: Option<[f64; 6]>, json: bool)
         }
         (Err(e), None) => return Err(e).context("inverse kinematics"),
     };
+    // Each solution on the turn of each joint that lies within its limits (a wrapped −170.6°
+    // is listed as the +189.4° the limits allow), else as wrapped and marked outside.
     let solutions: Vec<Solution> = sols
         .iter()
-        .map(|q| Solution {
-            joints_rad: *q,
-            within_limits: robot.check_limits(q).is_ok(),
+        .map(|q| match robot.within_turns(q) {
+            Some(w) => Solution {
+                joints_rad: w,
+                within_limits: true,
+            },
+            None => Solution {
+                joints_rad: *q,
+                within_limits: false,
+            },
         })
         .collect();
     if json {

@@ -345,8 +345,7 @@ fn a_scenario_takes_any_arm_from_a_urdf_file() {
     .unwrap();
     let file = dir.join("cell.toml");
     let file = file.to_str().unwrap();
-    // The UR5e's own file as "any other arm": its UR parameters are detected, and the start
-    // pose is the same as by name.
+    // The UR5e's own file as "any other arm": its UR parameters are detected.
     let text = cell.replace(
         "robot = \"ur5e\"",
         "[robot_urdf]\nfile = \"arm.urdf\"\nbase = \"base\"\ntip = \"tool0\"\n",
@@ -374,14 +373,16 @@ fn a_scenario_takes_any_arm_from_a_urdf_file() {
     ] {
         assert!((x - y).abs() < 1e-9, "{d:?} vs {g:?}");
     }
-    let dq = b
-        .sim
-        .q0
-        .iter()
-        .zip(&by_name.sim.q0)
-        .map(|(a, c)| (a - c).abs())
-        .fold(0.0, f64::max);
-    assert!(dq < 1e-6, "start joints differ by {dq} rad");
+    // The start: by name from the model's declared home (KUKA's, as the experiments were
+    // found), from the file from the arm's zero posture (issue 28: the KUKA home is no home of
+    // other arms); both reach the reference's start pose, within limits with 5° to spare.
+    let x0 = b.sim.robot.forward(&by_name.sim.q0);
+    for q in [&b.sim.q0, &by_name.sim.q0] {
+        let (dp, dr) = distance(&b.sim.robot.forward(q), &x0);
+        assert!(dp < 1e-9 && dr < 1e-9, "{q:?}");
+        assert!(b.sim.robot.limit_margin(q) >= 5f64.to_radians(), "{q:?}");
+    }
+    assert!(by_name.sim.robot.home.is_some() && b.sim.robot.home.is_none());
     // Both, or a missing file: refused by field.
     let both = text.replacen("[robot_urdf]", "robot = \"irb120\"\n[robot_urdf]", 1);
     let e = outerloop_sim::scenario::Scenario::parse(&both, file)
@@ -674,4 +675,61 @@ fn sibling_base_frames_and_continuous_joints_without_limits() {
     let r = from_urdf(&cont, "c.urdf", "base", "tool0").unwrap();
     assert!(r.max_speed[5].is_nan() && r.max_speed[0] > 0.0);
     assert!(r.ik_all(&r.forward(&q)).is_ok());
+}
+
+/// Issue 28, item 4: a default start never lies within 5° of a joint limit: the IRB 120's Fig. 5
+/// start has A1 = −30°; with A1's range narrowed to ±31° every solution of the start pose is
+/// within 1° of a limit, and the scenario is refused naming `start_joints_deg`; with ±40° the
+/// same start is taken.
+#[test]
+fn a_default_start_keeps_its_distance_from_the_joint_limits() {
+    let dir = std::env::temp_dir().join(format!("outerloop-start-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cell = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig5_cable_irb120.toml"
+    ))
+    .unwrap();
+    let urdf = shipped_urdf("irb120").unwrap();
+    let text = {
+        let t = cell.replace("robot = \"irb120\"\n", "");
+        t.replacen(
+            "[plant]",
+            "[robot_urdf]\nfile = \"arm.urdf\"\nbase = \"base_link\"\ntip = \"tool0\"\n\n[plant]",
+            1,
+        )
+    };
+    let file = dir.join("cell.toml");
+    let file = file.to_str().unwrap();
+    for (deg, ok) in [(31.0f64, false), (40.0, true)] {
+        let lim = deg.to_radians();
+        let narrowed = urdf.replacen(
+            "lower=\"-2.8797932657906435\" upper=\"2.8797932657906435\"",
+            &format!("lower=\"{}\" upper=\"{lim}\"", -lim),
+            1,
+        );
+        assert_ne!(narrowed, urdf);
+        std::fs::write(dir.join("arm.urdf"), narrowed).unwrap();
+        let r = outerloop_sim::scenario::Scenario::parse(&text, file)
+            .unwrap()
+            .build(file);
+        match (ok, r) {
+            (true, Ok(b)) => {
+                assert!(
+                    (b.sim.q0[0].to_degrees() + 30.0).abs() < 1e-6,
+                    "{:?}",
+                    b.sim.q0
+                )
+            }
+            (false, Err(e)) => {
+                let e = e.to_string();
+                assert!(
+                    e.contains("start_joints_deg") && e.contains("within 5°"),
+                    "{e}"
+                );
+            }
+            (ok, r) => panic!("±{deg}°: expected ok = {ok}, got {:?}", r.map(|b| b.sim.q0)),
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

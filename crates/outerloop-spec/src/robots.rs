@@ -88,6 +88,8 @@ pub fn by_name(name: &str) -> Result<Robot, String> {
     r.opw = s.opw;
     r.ur = s.ur;
     r.frames = outerloop::kinematics::ClosedFormFrames::identity();
+    // The experiments' start postures on these arms were found from KUKA's home.
+    r.home = Some(outerloop::kinematics::models::KUKA_HOME);
     Ok(r)
 }
 
@@ -381,6 +383,7 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
         opw,
         ur,
         frames,
+        home: None,
         limits: std::array::from_fn(|i| limits[i]),
         max_speed: std::array::from_fn(|i| speeds[i]),
     })

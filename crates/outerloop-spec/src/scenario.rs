@@ -857,20 +857,7 @@ impl Scenario {
                 })?;
                 q
             }
-            None => {
-                let x0 = reference.pose(0);
-                let home = [
-                    0.0,
-                    -std::f64::consts::FRAC_PI_2,
-                    std::f64::consts::FRAC_PI_2,
-                    0.0,
-                    std::f64::consts::FRAC_PI_2,
-                    0.0,
-                ];
-                robot.ik_nearest(&x0, &home).map_err(|e| {
-                    c.err("reference", "", &format!("start pose not reachable: {e}"))
-                })?
-            }
+            None => default_start(&robot, &reference.pose(0), &c)?,
         };
 
         let profile = if t.desired_profile.is_empty() {
@@ -989,6 +976,51 @@ impl Scenario {
         }
         Ok(out)
     }
+}
+
+/// The least distance from a joint limit a default start keeps, rad (5°).
+const START_MARGIN: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// The default start posture for the reference pose `x0`: the inverse kinematics nearest the
+/// arm's home (an arm from a URDF: its zero posture); if that lies within 5° of a joint limit,
+/// the solution within limits farthest from them. Refused naming the joint when every
+/// solution lies within 5° of a limit (give `start_joints_deg`).
+fn default_start(robot: &Robot, x0: &Pose, c: &Check<'_>) -> Result<Joints, ScenarioError> {
+    let home = robot.home.unwrap_or([0.0; 6]);
+    let near = robot
+        .ik_nearest(x0, &home)
+        .map_err(|e| c.err("reference", "", &format!("start pose not reachable: {e}")))?;
+    if robot.limit_margin(&near) >= START_MARGIN {
+        return Ok(near);
+    }
+    let best = robot
+        .ik_all(x0)
+        .ok()
+        .into_iter()
+        .flat_map(|s| s.as_slice().to_vec())
+        .filter_map(|q| robot.within_turns(&q))
+        .chain(std::iter::once(near))
+        .max_by(|a, b| robot.limit_margin(a).total_cmp(&robot.limit_margin(b)))
+        .unwrap_or(near);
+    if robot.limit_margin(&best) < START_MARGIN {
+        let j = (0..6)
+            .min_by(|&a, &b| {
+                let m =
+                    |i: usize| (best[i] - robot.limits[i].min).min(robot.limits[i].max - best[i]);
+                m(a).total_cmp(&m(b))
+            })
+            .unwrap_or(0);
+        return Err(c.err(
+            "start_joints_deg",
+            "(default)",
+            &format!(
+                "every inverse-kinematics solution of the reference's start pose lies within 5° of a joint limit (the best: A{} at {:.1}°): give start_joints_deg",
+                j + 1,
+                best[j].to_degrees()
+            ),
+        ));
+    }
+    Ok(best)
 }
 
 /// The field (`law[4].n_d`) and value written on line `line` (1-based) of a TOML text, when

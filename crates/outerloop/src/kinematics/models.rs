@@ -35,6 +35,17 @@ pub fn by_name(name: &str) -> Result<Robot> {
 const KUKA_SIGNS: [f64; 6] = [-1.0, 1.0, 1.0, -1.0, 1.0, -1.0];
 const KUKA_OFFSETS: [f64; 6] = [0.0, -FRAC_PI_2, 0.0, 0.0, 0.0, 0.0];
 
+/// KUKA's home posture A1..A6 = 0, −90, 90, 0, 90, 0 deg (the default start's hint of the
+/// models shipped).
+pub const KUKA_HOME: crate::kinematics::Joints = [
+    0.0,
+    -std::f64::consts::FRAC_PI_2,
+    std::f64::consts::FRAC_PI_2,
+    0.0,
+    std::f64::consts::FRAC_PI_2,
+    0.0,
+];
+
 /// KUKA KR 6/2 (KRC1 era), the arm of the paper's experiment.
 ///
 /// Chain: standard DH table of the ARTE toolbox (repository 4rtur1t0/ARTE,
@@ -74,6 +85,7 @@ pub fn kr6_2() -> Robot {
         description: "KUKA KR 6/2 (KRC1), DH table of the ARTE toolbox".into(),
         chain: SerialChain::from_dh(&rows, tip),
         frames: crate::kinematics::ClosedFormFrames::identity(),
+        home: Some(KUKA_HOME),
         opw: Some(OpwParameters {
             a1: 0.26,
             a2: 0.035,
@@ -131,6 +143,7 @@ pub fn kr6_r900_sixx() -> Robot {
             .into(),
         chain: SerialChain::new(joints, tool0),
         frames: crate::kinematics::ClosedFormFrames::identity(),
+        home: Some(KUKA_HOME),
         opw: Some(OpwParameters {
             a1: 0.025,
             a2: -0.035,

@@ -84,6 +84,9 @@ pub struct Robot {
     /// `base · closed_form(q) · tool` ([`crate::kinematics::closed`]); identity for a chain that
     /// is the closed form itself.
     pub frames: crate::kinematics::ClosedFormFrames,
+    /// The arm's declared home posture, what a scenario's default start is nearest to
+    /// (`None`: an arm from a URDF, whose zero posture is used).
+    pub home: Option<Joints>,
     /// Position limits per joint.
     pub limits: [JointLimit; DOF],
     /// Maximum joint speed per joint (rad/s; NaN: unknown, a URDF continuous joint without
@@ -358,6 +361,24 @@ impl Robot {
             (None, Some(e)) => Err(e),
             (None, None) => unreachable_no_solutions(),
         }
+    }
+
+    /// `q` with each joint on the turn (`± 2π`) that lies within its limits, nearest `q`
+    /// itself; `None` if some joint has none (a solution wrapped to `(−π, π]` may be outside
+    /// while its next turn is allowed and used).
+    pub fn within_turns(&self, q: &Joints) -> Option<Joints> {
+        let mut out = *q;
+        for j in 0..DOF {
+            out[j] = self.nearest_within(j, q[j], q[j]).ok()?;
+        }
+        Some(out)
+    }
+
+    /// The smallest distance of `q` from a joint limit over the joints, rad (negative: outside).
+    pub fn limit_margin(&self, q: &Joints) -> f64 {
+        (0..DOF)
+            .map(|j| (q[j] - self.limits[j].min).min(self.limits[j].max - q[j]))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// The value `v + n·2π` nearest `near` within joint `j`'s limits, or the nearest value and
