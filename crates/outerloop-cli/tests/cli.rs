@@ -1281,3 +1281,33 @@ fn a_log_beyond_the_row_bound_is_refused_naming_it() {
     assert!(!err.contains("more than 200000 rows"), "{err}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Issue 28, item 4: a fitting run (eq. 19's built-in fit: eq. 6 + hold on a test path) that
+/// faults is named in the refusal, not reported as too few observations to fit on.
+#[test]
+fn a_faulted_fitting_run_is_named() {
+    let out = temp("fit-fault");
+    // A divergence bound of 0.1 mm: the fitting run, which starts 27 mm off, "diverges" at once.
+    let head = fig5_head(5.0).replacen("[metrics]", "[metrics]\ndivergence_m = 0.0001", 1);
+    assert!(head.contains("divergence_m"), "{head}");
+    std::fs::write(
+        out.join("cell.toml"),
+        format!(
+            "{head}[[law]]\nkind = \"desired\"\nname = \"eq19\"\npredictor = \"extrapolate\"\n"
+        ),
+    )
+    .unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(out.join("cell.toml"))
+        .arg("--out")
+        .arg(out.join("o"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("the fitting run") && err.contains("faulted") && err.contains("diverged"),
+        "{err}"
+    );
+}

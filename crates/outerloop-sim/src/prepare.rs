@@ -214,6 +214,17 @@ impl Prepare for LawSpec {
         }
         .build(&test, &built.sim, built.reference, file, field)?;
         let run = built.sim.run(fit_law.as_mut());
+        // A fitting run that faulted fits on what came before the fault: say why instead.
+        if let Some(fault) = &run.summary.fault {
+            return Err(err(
+                "predictor",
+                "\"extrapolate\"".into(),
+                format!(
+                    "the fitting run (eq. 6 + hold on the test path, {} s) faulted: {fault}; give predictor_file, or a start the arm can run from (start_joints_deg)",
+                    test.duration_s
+                ),
+            ));
+        }
         let obs =
             observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
         Extrapolate::fit(
