@@ -1278,6 +1278,15 @@ pub fn identify(
         "observer model: {} dead cycles + {:.1} ms lag (rms {:.2e} rad)",
         p.observer.dead_time_cycles, p.observer.time_constant_ms, p.observer.rms_error_rad
     );
+    if let Some(s) = p.observer.spread {
+        println!(
+            "uncertainty: loop models of {}…{} dead cycles and {:.1}…{:.1} ms fit within 10 % of its error (`certify`/`drive` compare this with the law's plant margins)",
+            s.dead_time_cycles[0],
+            s.dead_time_cycles[1],
+            s.time_constant_ms[0],
+            s.time_constant_ms[1]
+        );
+    }
     println!("wrote {}", out.display());
     Ok(())
 }

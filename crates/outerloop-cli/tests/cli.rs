@@ -1311,3 +1311,51 @@ fn a_faulted_fitting_run_is_named() {
         "{err}"
     );
 }
+
+/// Issue 29, item 3: `drive` refuses a law whose plant margins are narrower than the
+/// identification's uncertainty (the loop models that fit the identification log nearly as
+/// well), and drives when they lie within. Here eq. 6 + the file's feedforward is stable for
+/// lags ×0.25…×5+ of the identified 50 ms: a file whose fitting models reach down to 5 ms is
+/// refused, one of 30…80 ms is driven.
+#[test]
+fn drive_refuses_an_identification_less_certain_than_the_margins() {
+    let out = temp("margins");
+    std::fs::write(
+        out.join("cell.toml"),
+        format!(
+            "{}[[law]]\nkind = \"desired\"\nname = \"eq6ff\"\nfeedforward = \"inner.toml\"\nkappa = 2.0\n",
+            fig5_head(5.0)
+        ),
+    )
+    .unwrap();
+    let inner = |lags: &str| {
+        format!(
+            "cycle_ms = 12.0\nn_d = 2\nk_q = [[0.1, 0.1, 0.1, 0.1, 0.1, 0.1], [0.05, 0.05, 0.05, 0.05, 0.05, 0.05]]\nk_tau = []\n[observer]\ndead_time_cycles = 2\ntime_constant_ms = 50.0\nrms_error_rad = 0.0001\n[observer.spread]\ndead_time_cycles = [1, 7]\ntime_constant_ms = {lags}\n[fit]\nsamples = 1000\nresidual_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\ntarget_rms_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nscan = [[1, 0.1], [2, 0.05]]\n"
+        )
+    };
+    let robot = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    drive_config(&out, "eq6ff", robot);
+    for (lags, refused) in [("[5.0, 80.0]", true), ("[30.0, 80.0]", false)] {
+        std::fs::write(out.join("inner.toml"), inner(lags)).unwrap();
+        let o = bin()
+            .current_dir(&out)
+            .args(["drive", "drive.toml"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(
+            err.contains("is not pinned down within the law's plant margins"),
+            refused,
+            "{lags}: {err}"
+        );
+        assert_eq!(
+            err.contains("no frame from the robot"),
+            !refused,
+            "{lags}: {err}"
+        );
+    }
+}

@@ -5,8 +5,8 @@ use std::path::Path;
 use std::sync::atomic::AtomicU64;
 
 use outerloop::feedforward::{
-    FeedforwardGains, Identification, JointFeedforward, LagModel, LoopLog, fit_lag_model,
-    identify_best,
+    FeedforwardGains, Identification, JointFeedforward, LagModel, LoopLog,
+    fit_lag_model_with_spread, identify_best,
 };
 use outerloop::kinematics::Joints;
 use serde::{Deserialize, Serialize};
@@ -55,6 +55,22 @@ pub struct ObserverParams {
     pub time_constant_ms: f64,
     /// RMS simulation error on the log, rad.
     pub rms_error_rad: f64,
+    /// The loop models that fit the log nearly as well (within 10 % of the error): how well
+    /// the log pins the loop down (absent in files of older versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spread: Option<ObserverSpread>,
+}
+
+/// The spread of the observer model in the parameter file (see
+/// `outerloop::feedforward::LagSpread`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObserverSpread {
+    /// Fewest and most dead-time cycles.
+    pub dead_time_cycles: [usize; 2],
+    /// Shortest and longest lag, ms.
+    #[serde(deserialize_with = "crate::exact::array")]
+    pub time_constant_ms: [f64; 2],
 }
 
 /// Fit statistics in the parameter file.
@@ -83,7 +99,7 @@ impl InnerLoopParams {
         progress: Option<&AtomicU64>,
     ) -> outerloop::Result<Self> {
         let (id, scan): (Identification, _) = identify_best(log, max_n_d, ridge, progress)?;
-        let lag: LagModel = fit_lag_model(log, cycle_s, 10)?;
+        let (lag, spread): (LagModel, _) = fit_lag_model_with_spread(log, cycle_s, 10)?;
         Ok(InnerLoopParams {
             cycle_ms: cycle_s * 1e3,
             n_d: id.gains.n_d(),
@@ -93,6 +109,13 @@ impl InnerLoopParams {
                 dead_time_cycles: lag.dead_time_cycles,
                 time_constant_ms: lag.time_constant_s * 1e3,
                 rms_error_rad: lag.rms_error_rad,
+                spread: Some(ObserverSpread {
+                    dead_time_cycles: [spread.dead_time_cycles.0, spread.dead_time_cycles.1],
+                    time_constant_ms: [
+                        spread.time_constant_s.0 * 1e3,
+                        spread.time_constant_s.1 * 1e3,
+                    ],
+                }),
             },
             fit: FitStats {
                 samples: id.samples,
@@ -194,6 +217,26 @@ impl InnerLoopParams {
                 "observer.time_constant_ms = {}: must be in [0, 10000]",
                 o.time_constant_ms
             ));
+        }
+        if let Some(s) = &o.spread {
+            let [d_lo, d_hi] = s.dead_time_cycles;
+            let [t_lo, t_hi] = s.time_constant_ms;
+            if !(d_lo <= o.dead_time_cycles && o.dead_time_cycles <= d_hi && d_hi <= 1000) {
+                return Err(format!(
+                    "observer.spread.dead_time_cycles = [{d_lo}, {d_hi}]: must hold dead_time_cycles = {} (and at most 1000)",
+                    o.dead_time_cycles
+                ));
+            }
+            if !(t_lo.is_finite()
+                && t_hi.is_finite()
+                && 0.0 <= t_lo
+                && t_lo <= t_hi
+                && t_hi <= 10_000.0)
+            {
+                return Err(format!(
+                    "observer.spread.time_constant_ms = [{t_lo}, {t_hi}]: must be 0 ≤ low ≤ high ≤ 10000"
+                ));
+            }
         }
         if !(o.rms_error_rad.is_finite() && o.rms_error_rad >= 0.0) {
             return Err(format!(

@@ -416,9 +416,33 @@ impl LagState {
     }
 }
 
+/// The loop models that fit a log nearly as well as the best: every dead time whose best lag
+/// leaves a simulation error within [`LAG_SPREAD_TOLERANCE`] of the best one's, and the range
+/// of those lags — how well the log pins the loop down (a smooth log trades dead time for lag).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LagSpread {
+    /// Fewest and most dead-time cycles.
+    pub dead_time_cycles: (usize, usize),
+    /// Shortest and longest lag, s.
+    pub time_constant_s: (f64, f64),
+}
+
+/// Relative excess of the simulation error within which a loop model counts as fitting
+/// ([`LagSpread`]): 10 %.
+pub const LAG_SPREAD_TOLERANCE: f64 = 0.1;
+
 /// Fits a [`LagModel`] to `log` (cycle `cycle_s`) by minimising the simulation error over dead
 /// times `0..=max_dead_cycles` and lags up to 2 s.
 pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) -> Result<LagModel> {
+    fit_lag_model_with_spread(log, cycle_s, max_dead_cycles).map(|(m, _)| m)
+}
+
+/// [`fit_lag_model`] and the spread of the models that fit nearly as well.
+pub fn fit_lag_model_with_spread(
+    log: &LoopLog<'_>,
+    cycle_s: f64,
+    max_dead_cycles: usize,
+) -> Result<(LagModel, LagSpread)> {
     let n = log.q_command.len();
     if log.q_actual.len() != n || n < 10 {
         return Err(Error::InvalidValue {
@@ -453,9 +477,12 @@ pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) ->
         time_constant_s: 0.0,
         rms_error_rad: f64::INFINITY,
     };
-    for d in 0..=max_dead_cycles.min(n / 2).min(MAX_LAG_DEAD_TIME) {
+    let mut fits = [(0.0, f64::INFINITY); MAX_LAG_DEAD_TIME + 1];
+    let top = max_dead_cycles.min(n / 2).min(MAX_LAG_DEAD_TIME);
+    for d in 0..=top {
         let tau = crate::numeric::golden_min(|tau| sim_error(d, tau), 0.0, 2.0, 1e-5);
         let e = sim_error(d, tau);
+        fits[d] = (tau, e);
         if e < best.rms_error_rad {
             best = LagModel {
                 dead_time_cycles: d,
@@ -464,7 +491,19 @@ pub fn fit_lag_model(log: &LoopLog<'_>, cycle_s: f64, max_dead_cycles: usize) ->
             };
         }
     }
-    Ok(best)
+    let bound = best.rms_error_rad * (1.0 + LAG_SPREAD_TOLERANCE);
+    let mut spread = LagSpread {
+        dead_time_cycles: (best.dead_time_cycles, best.dead_time_cycles),
+        time_constant_s: (best.time_constant_s, best.time_constant_s),
+    };
+    for (d, &(tau, e)) in fits[..=top].iter().enumerate() {
+        if e <= bound {
+            let s = &mut spread;
+            s.dead_time_cycles = (s.dead_time_cycles.0.min(d), s.dead_time_cycles.1.max(d));
+            s.time_constant_s = (s.time_constant_s.0.min(tau), s.time_constant_s.1.max(tau));
+        }
+    }
+    Ok((best, spread))
 }
 
 /// Limits the excitation must respect, per joint.
