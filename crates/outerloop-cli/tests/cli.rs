@@ -1287,7 +1287,8 @@ fn a_log_beyond_the_row_bound_is_refused_naming_it() {
 #[test]
 fn a_faulted_fitting_run_is_named() {
     let out = temp("fit-fault");
-    // A divergence bound of 0.1 mm: the fitting run, which starts 27 mm off, "diverges" at once.
+    // A divergence bound of 0.1 mm: the fitting run, which starts off the contour, "diverges" at
+    // once.
     let head = fig5_head(5.0).replacen("[metrics]", "[metrics]\ndivergence_m = 0.0001", 1);
     assert!(head.contains("divergence_m"), "{head}");
     std::fs::write(
