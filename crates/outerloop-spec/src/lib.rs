@@ -19,6 +19,7 @@ pub mod laws;
 pub mod learn;
 pub mod limits;
 pub mod plant;
+pub mod predictor_file;
 pub mod robots;
 pub mod safety_limits;
 pub mod samples;
