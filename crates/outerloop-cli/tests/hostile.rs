@@ -360,6 +360,29 @@ target_rms_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 scan = [[1, 0.1], [2, 0.05]]
 "#;
 
+/// Each of `cases` (text, the name its refusal must contain) written as `file` in `dir` must be
+/// refused by `drive`; then `valid` written there is accepted (the run waits for the robot).
+fn judge_files(dir: &Path, file: &str, valid: &str, cases: &[(String, &str)]) {
+    let mut failures = Vec::new();
+    for (text, named) in cases {
+        std::fs::write(dir.join(file), text).unwrap();
+        let what: String = text.chars().take(80).collect();
+        if let Some(f) = judge(dir, &format!("{file} {what:?}"), named) {
+            failures.push(f);
+        }
+    }
+    std::fs::write(dir.join(file), valid).unwrap();
+    let (_, err) = drive(dir);
+    assert!(err.contains("no frame from the robot"), "{err}");
+    assert!(
+        failures.is_empty(),
+        "{} of {}:\n{}",
+        failures.len(),
+        cases.len(),
+        failures.join("\n")
+    );
+}
+
 fn judge(dir: &Path, what: &str, named: &str) -> Option<String> {
     let (code, err) = drive(dir);
     let accepted = err.contains("no frame from the robot");
@@ -514,25 +537,7 @@ fn hostile_feedforward_files_are_refused_by_name() {
         ("\u{0}\u{1}binary".to_owned(), "inner.toml"),
         (format!("{INNER}# {}\n", "x".repeat(17 << 20)), "inner.toml"),
     ];
-    let mut failures = Vec::new();
-    for (text, named) in &cases {
-        std::fs::write(dir.join("inner.toml"), text).unwrap();
-        let what: String = text.chars().take(80).collect();
-        if let Some(f) = judge(&dir, &format!("inner.toml {what:?}"), named) {
-            failures.push(f);
-        }
-    }
-    // The valid file is accepted (the run then waits for the robot).
-    std::fs::write(dir.join("inner.toml"), INNER).unwrap();
-    let (_, err) = drive(&dir);
-    assert!(err.contains("no frame from the robot"), "{err}");
-    assert!(
-        failures.is_empty(),
-        "{} of {}:\n{}",
-        failures.len(),
-        cases.len(),
-        failures.join("\n")
-    );
+    judge_files(&dir, "inner.toml", INNER, &cases);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -599,24 +604,7 @@ fn hostile_predictor_files_are_refused_by_name() {
         (format!("{PREDICTOR}[provenance]\ntool = 1\n"), "tool"),
         ("\u{0}\u{1}".to_owned(), "predictor.toml"),
     ];
-    let mut failures = Vec::new();
-    for (text, named) in &cases {
-        std::fs::write(dir.join("predictor.toml"), text).unwrap();
-        let what: String = text.chars().take(80).collect();
-        if let Some(f) = judge(&dir, &format!("predictor.toml {what:?}"), named) {
-            failures.push(f);
-        }
-    }
-    std::fs::write(dir.join("predictor.toml"), PREDICTOR).unwrap();
-    let (_, err) = drive(&dir);
-    assert!(err.contains("no frame from the robot"), "{err}");
-    assert!(
-        failures.is_empty(),
-        "{} of {}:\n{}",
-        failures.len(),
-        cases.len(),
-        failures.join("\n")
-    );
+    judge_files(&dir, "predictor.toml", PREDICTOR, &cases);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -101,9 +101,7 @@ impl LimitsSpec {
                 ),
             ));
         }
-        if let Some(j) =
-            (0..DOF).find(|&j| !(robot.max_speed[j] > 0.0 && robot.max_speed[j].is_finite()))
-        {
+        if let Some(j) = robot.unknown_speed_joint() {
             return Err(err(
                 "speed_fraction",
                 self.speed_fraction.to_string(),

@@ -666,9 +666,7 @@ impl Scenario {
                 .map_err(|e| c.err("robot", format!("\"{}\"", self.robot), &e))?,
         };
         // A URDF's continuous joint without <limit> has no speed: fk/ik need none, a run does.
-        if let Some(j) =
-            (0..6).find(|&j| !(robot.max_speed[j] > 0.0 && robot.max_speed[j].is_finite()))
-        {
+        if let Some(j) = robot.unknown_speed_joint() {
             return Err(c.err(
                 "robot_urdf",
                 format!("A{}", j + 1),

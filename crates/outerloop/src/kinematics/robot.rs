@@ -374,6 +374,12 @@ impl Robot {
         Some(out)
     }
 
+    /// The first joint (0-based) without a known positive speed limit (a URDF continuous
+    /// joint without `<limit>`), if any: kinematics needs none, a run does.
+    pub fn unknown_speed_joint(&self) -> Option<usize> {
+        (0..DOF).find(|&j| !(self.max_speed[j] > 0.0 && self.max_speed[j].is_finite()))
+    }
+
     /// The smallest distance of `q` from a joint limit over the joints, rad (negative: outside).
     pub fn limit_margin(&self, q: &Joints) -> f64 {
         (0..DOF)
