@@ -582,21 +582,19 @@ impl DriveSetup {
         ))
     }
 
-    /// Why the identified loop is less certain than the law's plant margins allow, if it is:
+    /// Why the identified loop is less certain than the law's plant `margins` allow, if it is:
     /// the spread of the loop models that fit the identification log nearly as well (the law's
     /// feedforward file) reaching beyond the dead time or lag the law stays stable with.
-    pub fn beyond_margins(&self, config: &Path) -> Result<Option<String>> {
-        let Some(p) = self
+    pub fn beyond_margins(
+        &self,
+        margins: Option<&outerloop_spec::certify::PlantMargins>,
+    ) -> Option<String> {
+        let p = self
             .prepared
             .inner
             .as_ref()
-            .filter(|_| !self.cfg.simulated_artifacts)
-        else {
-            return Ok(None);
-        };
-        let (Some(s), Some(m)) = (p.observer.spread, self.margins(config)?) else {
-            return Ok(None);
-        };
+            .filter(|_| !self.cfg.simulated_artifacts)?;
+        let (s, m) = (p.observer.spread?, margins?);
         let (d_lo, d_hi) = m.dead_time_cycles;
         let top = m.nominal_dead_time + outerloop_spec::certify::MAX_EXTRA_DEAD_TIME;
         let (f_lo, f_hi) = m.lag_factor;
@@ -605,7 +603,7 @@ impl DriveSetup {
             s.dead_time_cycles[0] >= d_lo && (s.dead_time_cycles[1] <= d_hi || d_hi >= top);
         let lag_ok = s.time_constant_ms[0] >= f_lo * tau - 1e-9
             && (s.time_constant_ms[1] <= f_hi * tau + 1e-9 || f_hi >= 5.0);
-        Ok((!(dead_ok && lag_ok)).then(|| {
+        (!(dead_ok && lag_ok)).then(|| {
             format!(
                 "the identified loop is not pinned down within the law's plant margins: loop models of {}…{} cycles and {:.1}…{:.1} ms fit the identification log nearly as well, the law is stable for {}",
                 s.dead_time_cycles[0],
@@ -614,7 +612,7 @@ impl DriveSetup {
                 s.time_constant_ms[1],
                 m.describe()
             )
-        }))
+        })
     }
 
     /// The law's certificate on [`DriveSetup::plant`].
@@ -647,13 +645,14 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
         "outerloop drive: certificate on {plant}: {}",
         cert.describe()
     );
-    if let Some(m) = setup.margins(config)? {
+    let margins = setup.margins(config)?;
+    if let Some(m) = &margins {
         eprintln!(
             "outerloop drive: plant margins: {} (the robot's true loop must lie within them)",
             m.describe()
         );
     }
-    if let Some(why) = setup.beyond_margins(config)? {
+    if let Some(why) = setup.beyond_margins(margins.as_ref()) {
         if allow_uncertified {
             eprintln!("warning: {why} (--allow-uncertified)");
         } else {

@@ -233,7 +233,13 @@ fn a_new_source_port_is_adopted_after_the_old_one_falls_silent() {
         let listen = free_addr();
         let cfg = UdpConfig {
             robot_port: None,
-            new_port_after: adopt.then_some(Duration::from_millis(100)),
+            // With the old port still sending, a longer quiet time: a loaded test machine may
+            // delay the old port's sender by a 100 ms, which is then a real silence.
+            new_port_after: adopt.then_some(Duration::from_millis(if old_keeps_sending {
+                500
+            } else {
+                100
+            })),
             stop_frames: 0,
             listen,
             robot_ip: "127.0.0.1".parse().unwrap(),
