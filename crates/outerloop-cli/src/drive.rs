@@ -1439,6 +1439,23 @@ fn driver_settings(
         }
     };
     check_wire_name(file, "rsi.sen_type", &r.sen_type)?;
+    if let Some(sensor) = r.sensor_listen
+        && sensor.port() != 0
+        && sensor.port() == r.listen.port()
+        && (sensor.ip() == r.listen.ip()
+            || sensor.ip().is_unspecified()
+            || r.listen.ip().is_unspecified())
+    {
+        return Err(field_err(
+            file,
+            "rsi.sensor_listen",
+            sensor,
+            &format!(
+                "is the robot's socket too (rsi.listen = {}): give the sensors a port of their own",
+                r.listen
+            ),
+        ));
+    }
     let mut s = DriverSettings::new(&r.sen_type, cycle_ns);
     s.ipoc = match r.ipoc_unit.as_str() {
         "auto" => IpocSetting::Auto,

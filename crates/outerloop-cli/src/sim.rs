@@ -1120,7 +1120,17 @@ fn read_joint_log(path: &Path, law: Option<&str>, max_rows: usize) -> Result<Joi
                     )
                 })
         };
-        log.t_s.push(num(t, "t_s")?);
+        let t_s = num(t, "t_s")?;
+        // Time that runs backwards is a corrupt or concatenated log, not a run.
+        if let Some(&before) = log.t_s.last()
+            && t_s < before
+        {
+            bail!(
+                "{name}: row {}, column t_s: {t_s} is before the previous row's {before} (time runs backwards; give one run's rows in order)",
+                i + 2
+            );
+        }
+        log.t_s.push(t_s);
         let mut a = [0.0; DOF];
         let mut b = [0.0; DOF];
         for j in 0..DOF {

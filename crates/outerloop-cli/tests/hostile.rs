@@ -444,6 +444,26 @@ fn hostile_drive_configs_are_refused_by_name() {
 }
 
 #[test]
+fn a_sensor_socket_on_the_robots_port_is_refused_by_name() {
+    let dir = folder("hostile-ports");
+    // Refused before anything binds, so the port may be any.
+    for sensor in ["127.0.0.1:49391", "0.0.0.0:49391"] {
+        let mut lines = base("127.0.0.1:49391");
+        lines.push(("rsi", "sensor_listen".into(), format!("\"{sensor}\"")));
+        std::fs::write(dir.join("drive.toml"), render(&lines)).unwrap();
+        let f = judge(&dir, sensor, "rsi.sensor_listen");
+        assert!(f.is_none(), "{f:?}");
+    }
+    // A port of its own is fine.
+    let mut lines = base("127.0.0.1:0");
+    lines.push(("rsi", "sensor_listen".into(), "\"127.0.0.1:0\"".into()));
+    std::fs::write(dir.join("drive.toml"), render(&lines)).unwrap();
+    let (_, err) = drive(&dir);
+    assert!(err.contains("no frame from the robot"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn hostile_feedforward_files_are_refused_by_name() {
     let dir = folder("hostile-inner");
     std::fs::write(dir.join("drive.toml"), render(&base("127.0.0.1:0"))).unwrap();

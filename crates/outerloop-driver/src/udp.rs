@@ -299,6 +299,15 @@ pub(crate) struct Sensors<'f> {
     robot_clock_ok: bool,
 }
 
+/// A bind failure that names the socket and its address (the OS says only "Address already in
+/// use").
+pub(crate) fn bind_error(e: std::io::Error, what: &str, addr: SocketAddr) -> std::io::Error {
+    std::io::Error::new(
+        e.kind(),
+        format!("cannot listen for the {what} on {addr}: {e}"),
+    )
+}
+
 impl<'f> Sensors<'f> {
     /// Binds the OLS1 socket (if any).
     pub(crate) fn new(
@@ -307,7 +316,7 @@ impl<'f> Sensors<'f> {
     ) -> std::io::Result<Self> {
         let socket = match listen {
             Some(a) => {
-                let s = UdpSocket::bind(a)?;
+                let s = UdpSocket::bind(a).map_err(|e| bind_error(e, "sensor (OLS1)", a))?;
                 s.set_nonblocking(true)?;
                 Some(s)
             }
@@ -484,7 +493,7 @@ pub fn run_with_feed(
     feed: Option<&std::sync::mpsc::Receiver<FeedSample>>,
     log: &mut dyn FnMut(Event),
 ) -> std::io::Result<RunEnd> {
-    let robot = UdpSocket::bind(cfg.listen)?;
+    let robot = UdpSocket::bind(cfg.listen).map_err(|e| bind_error(e, "robot", cfg.listen))?;
     robot.set_nonblocking(true)?;
     let mut sensors = Sensors::new(cfg.sensor_listen, feed)?;
     let mut rx = [0u8; MAX_DATAGRAM];

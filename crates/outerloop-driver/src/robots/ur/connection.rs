@@ -241,7 +241,9 @@ pub fn run(
     let mut rtde = rtde;
     rtde.set_read_timeout(Some(cfg.silence))?;
     // The script connects when its program starts.
-    let listener = TcpListener::bind(cfg.reverse_listen)?;
+    let listener = TcpListener::bind(cfg.reverse_listen).map_err(|e| {
+        crate::udp::bind_error(e, "URScript's reverse connection", cfg.reverse_listen)
+    })?;
     listener.set_nonblocking(true)?;
     let deadline = Instant::now() + cfg.connect_timeout;
     let mut packages = Packages::new();
