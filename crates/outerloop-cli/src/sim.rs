@@ -1668,6 +1668,10 @@ struct CertificateJson {
     note: Option<String>,
     dead_time_cycles: Option<(usize, usize)>,
     lag_factor: Option<(f64, f64)>,
+    /// A switching predictor's small-gain loop gain (`stable` when below 1).
+    switched_loop_gain: Option<f64>,
+    /// The candidate with that gain.
+    switched_worst_candidate: Option<String>,
 }
 
 /// `outerloop certify FILE`.
@@ -1717,11 +1721,17 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
                 law: c.law.clone(),
                 spectral_radius: c.certificate.map(|k| k.spectral_radius),
                 stable: c.certified(),
-                kappa_min: c.certificate.and_then(|k| k.kappa_min),
+                kappa_min: c
+                    .certificate
+                    .and_then(|k| k.kappa_min)
+                    .or(c.switched.as_ref().and_then(|k| k.kappa_min)),
                 kappa_max: c
                     .certificate
                     .and_then(|k| k.kappa_max)
+                    .or(c.switched.as_ref().and_then(|k| k.kappa_max))
                     .filter(|v| v.is_finite()),
+                switched_loop_gain: c.switched.as_ref().map(|k| k.loop_gain),
+                switched_worst_candidate: c.switched.as_ref().map(|k| k.worst_candidate.clone()),
                 delay_margin_ms: c.certificate.and_then(|k| k.delay_margin_ms),
                 note: c.note.clone(),
             })

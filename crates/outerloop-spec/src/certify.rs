@@ -5,13 +5,15 @@
 //! model takes one joint's gains), and with sensor jitter per delay (the nominal one and both
 //! ends of its range), one [`LoopModel`]; a law's certificate is that of its worst model. What
 //! the linear model cannot represent is named, and such a law is *not certified*: fused and
-//! switched sensors, the motion models and look-ahead (adaptive or data-dependent), a compliant
-//! arm. A force sensor is analysed in contact: its loop gain is its compliance in series with
+//! switched sensors, look-ahead, a compliant arm. A predictor that switches among candidates
+//! (`adaptive`, a supervised motion model) is certified by small gain under arbitrary switching
+//! ([`outerloop::certify::certify_switched`]) when every candidate is linear; the shipped banks
+//! hold a nonlinear one (online eq. 19, the motion model), which the certificate names. A force sensor is analysed in contact: its loop gain is its compliance in series with
 //! the environment's stiffness, `C / (C + 1/k)` (the scenario's block or wall).
 
 use outerloop::certify::{
-    Certificate, DesiredModel, LawModel, LoopModel, PredictorModel, SensorTiming, certify,
-    spectral_radius,
+    Certificate, DesiredModel, LawModel, LoopModel, PredictorModel, SensorTiming,
+    SwitchedCertificate, certify, certify_switched, spectral_radius,
 };
 use outerloop::stability::PlantModel;
 
@@ -29,12 +31,17 @@ pub struct LawCertificate {
     pub certificate: Option<Certificate>,
     /// What limits the analysis (not modelled, nominal timing only), if anything.
     pub note: Option<String>,
+    /// For a predictor that switches among candidates (`adaptive`, a supervised motion
+    /// model): the small-gain certificate under arbitrary switching
+    /// ([`outerloop::certify::certify_switched`]) instead of `certificate`.
+    pub switched: Option<SwitchedCertificate>,
 }
 
 impl LawCertificate {
     /// Whether the law may drive a robot: modelled and stable.
     pub fn certified(&self) -> bool {
         self.certificate.is_some_and(|c| c.stable)
+            || self.switched.as_ref().is_some_and(|c| c.stable)
     }
 
     /// One line: ρ per cycle, stable or not, the κ̂ range, the delay margin and the note.
@@ -43,6 +50,20 @@ impl LawCertificate {
             .note
             .as_deref()
             .map_or(String::new(), |n| format!(" ({n})"));
+        if let Some(k) = &self.switched {
+            let range = match (k.kappa_min, k.kappa_max) {
+                (Some(lo), Some(hi)) => format!(", κ̂ stable in [{lo:.4}, {hi:.4}]"),
+                _ => String::new(),
+            };
+            return format!(
+                "{}: loop gain {:.3} through the worst candidate ({}) {} 1 under any switching (command → observation gain {:.2e}){range}{note}",
+                if k.stable { "stable" } else { "NOT CERTIFIED" },
+                k.loop_gain,
+                k.worst_candidate,
+                if k.stable { "<" } else { "≥" },
+                k.command_gain,
+            );
+        }
         let Some(k) = &self.certificate else {
             return format!("NOT CERTIFIED{note}");
         };
@@ -86,6 +107,33 @@ pub fn loop_models(
     cell: &Cell,
     plant: PlantModel,
 ) -> Result<Vec<LoopModel>, String> {
+    Ok(models(spec, prepared, cell, plant, false)?
+        .into_iter()
+        .map(|(_, m)| m)
+        .collect())
+}
+
+/// Whether `spec`'s predictor switches among candidates (certified by small gain).
+fn switches(spec: &LawSpec) -> bool {
+    spec.kind == LawKind::Desired
+        && match spec.predictor {
+            PredictorKind::Adaptive => true,
+            PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
+                spec.supervise
+            }
+            _ => false,
+        }
+}
+
+/// [`loop_models`] with the sensed component of each; `switched`: the predictor is left to
+/// [`certify_switched`] (modelled as hold here).
+fn models(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    plant: PlantModel,
+    switched: bool,
+) -> Result<Vec<(usize, LoopModel)>, String> {
     let primary = spec.sensor.unwrap_or(cell.task.sensor);
     let cfg = cell
         .sensors
@@ -137,19 +185,22 @@ pub fn loop_models(
                 .iter()
                 .flat_map(|c| sensors.iter().map(move |s| (c, s)))
             {
-                out.push(LoopModel {
-                    plant,
-                    sensor: SensorTiming {
-                        gain: gains[c],
-                        ..sensor
+                out.push((
+                    c,
+                    LoopModel {
+                        plant,
+                        sensor: SensorTiming {
+                            gain: gains[c],
+                            ..sensor
+                        },
+                        law: LawModel::Pd {
+                            kappa: spec.kappa,
+                            kp: spec.kp[c],
+                            kd: spec.kd[c],
+                            per_cycle: spec.pd_per_cycle,
+                        },
                     },
-                    law: LawModel::Pd {
-                        kappa: spec.kappa,
-                        kp: spec.kp[c],
-                        kd: spec.kd[c],
-                        per_cycle: spec.pd_per_cycle,
-                    },
-                });
+                ));
             }
             return Ok(out);
         }
@@ -203,6 +254,7 @@ pub fn loop_models(
                         .collect(),
                 }
             }
+            _ if switched => PredictorModel::Hold,
             other => {
                 return Err(format!(
                     "predictor \"{other}\" adapts to the data and is not a fixed linear map"
@@ -213,22 +265,25 @@ pub fn loop_models(
             .iter()
             .flat_map(|k| sensors.iter().map(move |s| (k, s)))
         {
-            out.push(LoopModel {
-                plant,
-                sensor: SensorTiming {
-                    gain: gains[c],
-                    ..sensor
+            out.push((
+                c,
+                LoopModel {
+                    plant,
+                    sensor: SensorTiming {
+                        gain: gains[c],
+                        ..sensor
+                    },
+                    law: LawModel::Desired(DesiredModel {
+                        kappa: spec.kappa,
+                        time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
+                        source,
+                        predictor: predictor.clone(),
+                        n_d,
+                        k_q: k_q.clone(),
+                        impedance_weight: impedance[c],
+                    }),
                 },
-                law: LawModel::Desired(DesiredModel {
-                    kappa: spec.kappa,
-                    time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
-                    source,
-                    predictor: predictor.clone(),
-                    n_d,
-                    k_q: k_q.clone(),
-                    impedance_weight: impedance[c],
-                }),
-            });
+            ));
         }
     }
     Ok(out)
@@ -242,15 +297,16 @@ pub fn certify_law(
     plant: PlantModel,
 ) -> LawCertificate {
     let law = spec.display_name();
-    let models = match loop_models(spec, prepared, cell, plant) {
+    let refused = |law: String, note: String| LawCertificate {
+        law,
+        certificate: None,
+        note: Some(note),
+        switched: None,
+    };
+    let switched = switches(spec);
+    let models = match models(spec, prepared, cell, plant, switched) {
         Ok(m) => m,
-        Err(why) => {
-            return LawCertificate {
-                law,
-                certificate: None,
-                note: Some(format!("not modelled: {why}")),
-            };
-        }
+        Err(why) => return refused(law, format!("not modelled: {why}")),
     };
     if models.is_empty() {
         return LawCertificate {
@@ -263,23 +319,9 @@ pub fn certify_law(
                 delay_margin_ms: None,
             }),
             note: Some("no sensor in the loop".into()),
+            switched: None,
         };
     }
-    let mut worst: Option<(f64, &LoopModel)> = None;
-    for m in &models {
-        match spectral_radius(m) {
-            Ok(r) if worst.is_none_or(|(w, _)| r > w) => worst = Some((r, m)),
-            Ok(_) => {}
-            Err(e) => {
-                return LawCertificate {
-                    law,
-                    certificate: None,
-                    note: Some(format!("not analysable: {e}")),
-                };
-            }
-        }
-    }
-    let (_, m) = worst.expect("at least one model");
     let t = cell.sensors[spec.sensor.unwrap_or(cell.task.sensor)].timing();
     let note = match (t.jitter_ns > 0, t.loss_probability > 0.0) {
         (true, true) => {
@@ -290,18 +332,67 @@ pub fn certify_law(
         (false, false) => None,
     }
     .map(str::to_owned);
+    if switched {
+        return match certify_bank(spec, prepared, cell, &models) {
+            Ok(c) => LawCertificate {
+                law,
+                certificate: None,
+                note,
+                switched: Some(c),
+            },
+            Err(why) => refused(law, format!("not certified under switching: {why}")),
+        };
+    }
+    let mut worst: Option<(f64, &LoopModel)> = None;
+    for (_, m) in &models {
+        match spectral_radius(m) {
+            Ok(r) if worst.is_none_or(|(w, _)| r > w) => worst = Some((r, m)),
+            Ok(_) => {}
+            Err(e) => return refused(law, format!("not analysable: {e}")),
+        }
+    }
+    let (_, m) = worst.expect("at least one model");
     match certify(m) {
         Ok(c) => LawCertificate {
             law,
             certificate: Some(c),
             note,
+            switched: None,
         },
-        Err(e) => LawCertificate {
-            law,
-            certificate: None,
-            note: Some(format!("not analysable: {e}")),
-        },
+        Err(e) => refused(law, format!("not analysable: {e}")),
     }
+}
+
+/// The small-gain certificate of a switching predictor's law: its candidates as the law builds
+/// them, certified per component and sensor timing (the joints' feedforwards together); the
+/// worst.
+fn certify_bank(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    models: &[(usize, LoopModel)],
+) -> Result<SwitchedCertificate, String> {
+    let mut predictor = spec.primary_predictor(prepared, cell)?;
+    let Some(candidates) = predictor.candidates_mut() else {
+        return Err(format!(
+            "predictor \"{}\" does not expose its candidates",
+            spec.predictor
+        ));
+    };
+    let mut worst: Option<SwitchedCertificate> = None;
+    let mut rest: Vec<&(usize, LoopModel)> = models.iter().collect();
+    while let Some(&(c, ref first)) = rest.first().copied() {
+        let (group, others): (Vec<_>, Vec<_>) = rest
+            .into_iter()
+            .partition(|(cc, m)| *cc == c && m.sensor.delay_ns == first.sensor.delay_ns);
+        rest = others;
+        let group: Vec<LoopModel> = group.into_iter().map(|(_, m)| m.clone()).collect();
+        let cert = certify_switched(&group, candidates, c).map_err(|e| e.to_string())?;
+        if worst.as_ref().is_none_or(|w| cert.loop_gain > w.loop_gain) {
+            worst = Some(cert);
+        }
+    }
+    worst.ok_or_else(|| "no sensed component".to_owned())
 }
 
 /// How far the robot's position loop may be from the one a law was certified on and the law

@@ -524,6 +524,33 @@ impl LawSpec {
         Ok((primary, model))
     }
 
+    /// The predictor of the primary sensor exactly as [`LawSpec::build_prepared`] builds it (at
+    /// the law's horizon), for a certificate; an eq. 20 oracle is not offered (`Err`).
+    pub fn primary_predictor(
+        &self,
+        prepared: &Prepared,
+        cell: &Cell,
+    ) -> Result<Box<dyn Predictor>, String> {
+        let (_, model) = self
+            .primary_model(cell, "certificate", "law")
+            .map_err(|e| e.to_string())?;
+        let (_, n_d) = self.source_and_horizon(prepared).map_err(str::to_owned)?;
+        let spec = LawSpec {
+            n_d,
+            ..self.clone()
+        };
+        let oracle = |_: &SensorModel| Err("the oracle is not certified".to_owned());
+        spec.predictor(
+            prepared.extrapolation.as_ref(),
+            cell,
+            &oracle,
+            &model,
+            "certificate",
+            "law",
+        )
+        .map_err(|e| e.to_string())
+    }
+
     /// Builds the law on `cell` from what [`LawSpec::prepare`] learned (no scenario: everything
     /// learned is in `prepared`); `world` offers the oracle predictor, if it has one.
     pub fn build_prepared(

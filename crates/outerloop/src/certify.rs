@@ -36,7 +36,11 @@
 //!
 //! Not modelled (reported by callers as not certifiable): jitter and lost samples (the nominal
 //! timing is analysed), saturation, the motion models and look-ahead (nonlinear or
-//! data-dependent), fusion and switching.
+//! data-dependent), fusion and switching. A predictor that switches among linear candidates is
+//! certified by [`certify_switched`] (small gain under arbitrary switching, [`switched`]).
+
+mod switched;
+pub use switched::{SwitchedCertificate, certify_switched};
 
 use crate::error::{Error, Result};
 use crate::feedforward::lag_alpha as alpha;
@@ -116,6 +120,30 @@ pub struct DesiredModel {
     pub k_q: Vec<f64>,
     /// Eq. 21 weight of the reference `w` (0: none).
     pub impedance_weight: f64,
+}
+
+impl DesiredModel {
+    /// The command of one cycle from the predicted object over the horizon,
+    /// `predicted[0..=n_d]` (scaled in place by eq. 21's `1 − w`): `(x_c, x_d(k))` of eq. 15.
+    pub fn command(&self, predicted: &mut [f64]) -> (f64, f64) {
+        for v in predicted.iter_mut() {
+            *v *= 1.0 - self.impedance_weight;
+        }
+        let x0 = predicted[0];
+        let last = predicted.len() - 1;
+        let mut xc = x0;
+        for (i, kq) in self.k_q.iter().enumerate() {
+            xc += kq * (predicted[(i + 1).min(last)] - x0);
+        }
+        (xc, x0)
+    }
+}
+
+/// The loop cut at the command (see [`switched`]): the command of the cycle, and the
+/// observations formed, `(capture number, value)`.
+struct Open {
+    command: f64,
+    observations: Vec<(i64, f64)>,
 }
 
 impl LawModel {
@@ -557,8 +585,16 @@ impl<'m> Engine<'m> {
         n
     }
 
-    /// One cycle `k` of the law and the plant.
-    fn cycle(&self, st: &mut State, k: i64, scratch: &mut Vec<f64>, subs: &mut Vec<f64>) {
+    /// One cycle `k` of the law and the plant; with `open`, the command is given instead of
+    /// the law's and the observations formed are recorded (the loop cut at the command).
+    fn cycle(
+        &self,
+        st: &mut State,
+        k: i64,
+        scratch: &mut Vec<f64>,
+        subs: &mut Vec<f64>,
+        mut open: Option<&mut Open>,
+    ) {
         let t = self.s.t;
         let law = &self.m.law;
         let g = self.m.sensor.gain * law.kappa();
@@ -596,6 +632,9 @@ impl<'m> Engine<'m> {
                         let o = self.pose_at(st, k, self.s.stamp(n)) - g * y;
                         st.obs.rotate_right(1);
                         st.obs[0] = o;
+                        if let Some(open) = open.as_deref_mut() {
+                            open.observations.push((n, o));
+                        }
                     }
                 }
             }
@@ -612,9 +651,10 @@ impl<'m> Engine<'m> {
             c -= g * (kp * y + kd * (y - st.y_prev[0]));
             st.y_prev[0] = y;
         }
-        let (x_c, x_d0) = match law {
-            LawModel::Pd { .. } => (c, c),
-            LawModel::Desired(d) => {
+        let (x_c, x_d0) = match (law, open) {
+            (_, Some(open)) => (open.command, open.command),
+            (LawModel::Pd { .. }, None) => (c, c),
+            (LawModel::Desired(d), None) => {
                 let n = d.n_d + 1;
                 scratch.clear();
                 let newest = self.newest_used(k);
@@ -642,16 +682,7 @@ impl<'m> Engine<'m> {
                         }
                     }
                 }
-                for v in scratch.iter_mut() {
-                    *v *= 1.0 - d.impedance_weight;
-                }
-                let x0 = scratch[0];
-                let last = n - 1;
-                let mut xc = x0;
-                for (i, kq) in d.k_q.iter().enumerate() {
-                    xc += kq * (scratch[(i + 1).min(last)] - x0);
-                }
-                (xc, x0)
+                d.command(scratch)
             }
         };
         st.cmd.rotate_right(1);
@@ -704,7 +735,7 @@ impl<'m> Engine<'m> {
             basis[col] = 1.0;
             self.unflatten(&basis, &mut st);
             for k in self.k0..self.k0 + self.n_cycles as i64 {
-                self.cycle(&mut st, k, &mut scratch, &mut subs);
+                self.cycle(&mut st, k, &mut scratch, &mut subs, None);
             }
             st.flatten(&mut v);
             debug_assert_eq!(v.len(), n);

@@ -117,6 +117,16 @@ pub enum Error {
         /// The known names, comma-separated.
         known: &'static str,
     },
+    /// A predictor candidate a certificate cannot bound.
+    #[error("candidate {name}: {reason} ({value})")]
+    Candidate {
+        /// The candidate's name.
+        name: String,
+        /// The measure that failed.
+        value: f64,
+        /// Why.
+        reason: &'static str,
+    },
 }
 
 /// Result with the crate's [`Error`].

@@ -59,6 +59,11 @@ pub trait Predictor: Send {
         let s = &mut scratch[..=i];
         self.predict(t0_ns, dt_ns, s).then(|| s[i])
     }
+    /// The predictors this one switches among (a supervised bank's candidates), for a
+    /// certificate ([`crate::certify::certify_switched`]); `None` for one that does not switch.
+    fn candidates_mut(&mut self) -> Option<&mut [Box<dyn Predictor>]> {
+        None
+    }
 }
 
 mod adaptive;

@@ -144,6 +144,9 @@ impl Predictor for Supervised {
     fn name(&self) -> &str {
         "supervised"
     }
+    fn candidates_mut(&mut self) -> Option<&mut [Box<dyn Predictor>]> {
+        Some(&mut self.candidates)
+    }
     fn reset(&mut self) {
         for c in &mut self.candidates {
             c.reset();
