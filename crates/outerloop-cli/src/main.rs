@@ -266,6 +266,10 @@ enum Command {
         /// delay_margin_ms (and note).
         #[arg(long)]
         json: bool,
+        /// Under a law whose predictor switches (adaptive, supervised), certify each candidate
+        /// alone: which ones stand between the law and its certificate (scenarios only).
+        #[arg(long)]
+        candidates: bool,
     },
     /// Streams an ATI Net F/T sensor (RDT over UDP) to the driver's sensor port as OLS1
     /// messages, until the sensor falls silent or Ctrl-C.
@@ -600,7 +604,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             return drive::drive(&config, allow_uncertified, sim::simulated_world)
                 .map(|o| o.exit_code().into());
         }
-        Command::Certify { file, json } => sim::certify(&file, json),
+        Command::Certify {
+            file,
+            json,
+            candidates,
+        } => sim::certify(&file, json, candidates),
         Command::Ros2Echo {
             topic,
             msg_type,

@@ -1675,7 +1675,7 @@ struct CertificateJson {
 }
 
 /// `outerloop certify FILE`.
-pub fn certify(file: &Path, json: bool) -> Result<()> {
+pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
     let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
         .map_err(anyhow::Error::msg)?;
     // A drive config names its cell (`scenario = "…"`) and one law by name (`law = "…"`); a
@@ -1705,8 +1705,26 @@ pub fn certify(file: &Path, json: bool) -> Result<()> {
             let prepared =
                 spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
             let cell = built.sim.cell();
+            let cert = outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant);
+            if candidates
+                && !json
+                && let Ok(v) =
+                    outerloop_spec::certify::candidate_verdicts(spec, &prepared, &cell, plant)
+            {
+                println!("{}: each candidate alone", cert.law);
+                for (name, r) in v {
+                    match r {
+                        Ok(k) => println!(
+                            "  {name:<12} loop gain {:.3}: {}",
+                            k.loop_gain,
+                            if k.stable { "stable" } else { "NOT CERTIFIED" }
+                        ),
+                        Err(why) => println!("  {name:<12} {why}"),
+                    }
+                }
+            }
             certs.push((
-                outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant),
+                cert,
                 outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant),
             ));
         }

@@ -482,6 +482,11 @@ pub fn run_family(
             with_ff(PredictorKind::Adaptive),
             Box::new(|| Ok(ff.clone())),
         ),
+        (
+            "kalman-bank+ff",
+            with_ff(PredictorKind::KalmanBank),
+            Box::new(|| Ok(ff.clone())),
+        ),
         ("floor", eq19.clone(), Box::new(|| fitted(&eval))),
         (
             "oracle",

@@ -115,3 +115,69 @@ fn a_run_whose_samples_never_arrive_is_target_lost() {
         assert!(!x.stable);
     }
 }
+
+/// Issue 29: the switching law certified by small gain, checked in the simulation. On the
+/// Fig. 5 cell (and its families' axes that move the loop: the delay, the cycle), every κ̂ the
+/// certificate calls stable for `kalman-bank + ff` runs stable (probe and limit-cycle checks
+/// of the verdict), and the recommended `adaptive` bank is refused by name (its online eq. 19
+/// candidates are not linear).
+#[test]
+fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
+    let (base, path) = load("fig5_cable.toml");
+    let kb = |kappa: f64| outerloop_sim::laws::LawSpec {
+        name: Some("kb".into()),
+        kind: outerloop_sim::laws::LawKind::Desired,
+        predictor: outerloop_sim::laws::PredictorKind::KalmanBank,
+        feedforward: outerloop_sim::laws::FeedforwardSpec::Identify,
+        kappa,
+        ..Default::default()
+    };
+    let mut certified = 0;
+    for (delay_ms, cycle_ms) in [(24.0, 12.0), (60.0, 12.0), (24.0, 4.0)] {
+        let mut s = base.clone();
+        s.duration_s = 12.0;
+        s.sensor[0].delay_ms = delay_ms;
+        s.plant.cycle_ms = cycle_ms;
+        s.law = vec![kb(1.0)];
+        let b = s.build(&path).unwrap();
+        let plant = plant_model(&b.sim.plant);
+        let prepared = s.law[0].prepare_on(&s, &b.sim, &path, "law").unwrap();
+        let c = certify_law(&s.law[0], &prepared, &b.sim.cell(), plant);
+        let k = c.switched.clone().unwrap_or_else(|| panic!("{c:?}"));
+        assert!(
+            k.stable,
+            "delay {delay_ms} ms, cycle {cycle_ms} ms: {}",
+            c.describe()
+        );
+        let (lo, hi) = (k.kappa_min.unwrap(), k.kappa_max.unwrap());
+        assert!(lo < 1.0 && hi > 1.0, "{k:?}");
+        eprintln!("delay {delay_ms} ms, cycle {cycle_ms} ms: {}", c.describe());
+        for kappa in [lo * 1.01, 0.5 * (lo + 1.0), 0.5 * (1.0 + hi), hi * 0.99] {
+            let mut t = s.clone();
+            t.law = vec![kb(kappa)];
+            let r = run(&t, &path, &["kb"]);
+            assert!(
+                r[0].stable,
+                "delay {delay_ms} ms, cycle {cycle_ms} ms: κ̂ {kappa} certified in [{lo}, {hi}] but {:?}",
+                r[0].verdict
+            );
+            certified += 1;
+        }
+    }
+    assert_eq!(certified, 12);
+    // The recommended bank: refused, naming the candidate.
+    let b = base.build(&path).unwrap();
+    let spec = base
+        .law
+        .iter()
+        .find(|l| l.predictor == outerloop_sim::laws::PredictorKind::Adaptive)
+        .unwrap();
+    let prepared = spec.prepare_on(&base, &b.sim, &path, "law").unwrap();
+    let c = certify_law(spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant));
+    assert!(!c.certified());
+    let note = c.note.unwrap_or_default();
+    assert!(
+        note.contains("online-eq19") && note.contains("not linear"),
+        "{note}"
+    );
+}

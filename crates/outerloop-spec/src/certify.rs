@@ -117,7 +117,7 @@ pub fn loop_models(
 fn switches(spec: &LawSpec) -> bool {
     spec.kind == LawKind::Desired
         && match spec.predictor {
-            PredictorKind::Adaptive => true,
+            PredictorKind::Adaptive | PredictorKind::KalmanBank => true,
             PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
                 spec.supervise
             }
@@ -333,7 +333,7 @@ pub fn certify_law(
     }
     .map(str::to_owned);
     if switched {
-        return match certify_bank(spec, prepared, cell, &models) {
+        return match certify_bank(spec, prepared, cell, &models, None) {
             Ok(c) => LawCertificate {
                 law,
                 certificate: None,
@@ -371,13 +371,18 @@ fn certify_bank(
     prepared: &Prepared,
     cell: &Cell,
     models: &[(usize, LoopModel)],
+    only: Option<usize>,
 ) -> Result<SwitchedCertificate, String> {
     let mut predictor = spec.primary_predictor(prepared, cell)?;
-    let Some(candidates) = predictor.candidates_mut() else {
+    let Some(all) = predictor.candidates_mut() else {
         return Err(format!(
             "predictor \"{}\" does not expose its candidates",
             spec.predictor
         ));
+    };
+    let candidates = match only {
+        Some(j) => &mut all[j..=j],
+        None => all,
     };
     let mut worst: Option<SwitchedCertificate> = None;
     let mut rest: Vec<&(usize, LoopModel)> = models.iter().collect();
@@ -393,6 +398,33 @@ fn certify_bank(
         }
     }
     worst.ok_or_else(|| "no sensed component".to_owned())
+}
+
+/// A candidate's name and its certificate alone (or why there is none).
+pub type CandidateVerdict = (String, Result<SwitchedCertificate, String>);
+
+/// Each candidate of a switching predictor's law certified alone (a bank of one), in the
+/// bank's order: which candidates stand between the law and its certificate.
+pub fn candidate_verdicts(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    plant: PlantModel,
+) -> Result<Vec<CandidateVerdict>, String> {
+    if !switches(spec) {
+        return Err(format!("predictor \"{}\" does not switch", spec.predictor));
+    }
+    let models = models(spec, prepared, cell, plant, true)?;
+    let mut predictor = spec.primary_predictor(prepared, cell)?;
+    let names: Vec<String> = predictor
+        .candidates_mut()
+        .map(|c| c.iter().map(|p| p.name().to_owned()).collect())
+        .unwrap_or_default();
+    Ok(names
+        .into_iter()
+        .enumerate()
+        .map(|(j, name)| (name, certify_bank(spec, prepared, cell, &models, Some(j))))
+        .collect())
 }
 
 /// How far the robot's position loop may be from the one a law was certified on and the law

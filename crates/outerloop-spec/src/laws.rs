@@ -83,6 +83,9 @@ pub enum PredictorKind {
     /// measured capture-to-use delay; no latency or horizon to set
     /// ([`outerloop::predict::adaptive`], [`outerloop::predict::Supervised`]).
     Adaptive,
+    /// `adaptive` without its online eq. 19 candidates: every candidate linear, so the law
+    /// can be certified under switching ([`outerloop::predict::kalman_bank`]).
+    KalmanBank,
 }
 
 /// `source`: where the desired-pose law takes the pose at the sensing instant from.
@@ -146,6 +149,7 @@ names!(PredictorKind {
     Hold => "hold", Linear => "linear", Extrapolate => "extrapolate",
     ReferencePath => "reference-path", Conveyor => "conveyor", Parabola => "parabola",
     Oscillation => "oscillation", LookAhead => "look-ahead", Adaptive => "adaptive",
+    KalmanBank => "kalman-bank",
 });
 names!(SourceKind {
     Measured => "measured", IgnoreStamp => "ignore-stamp", Commanded => "commanded",
@@ -195,7 +199,7 @@ pub struct LawSpec {
     /// Desired law: `hold`, `linear`, `extrapolate` (eq. 19 fitted offline), `reference-path`
     /// (eq. 20 with the true path), `conveyor`, `parabola`, `oscillation`, `look-ahead`,
     /// `adaptive` (the recommended causal predictor: Kalman predictors and eq. 19 adapted
-    /// online, chosen by the data).
+    /// online, chosen by the data) or `kalman-bank` (its Kalman predictors only: certifiable).
     pub predictor: PredictorKind,
     /// Future cycles computed each cycle.
     pub n_d: usize,
@@ -964,6 +968,16 @@ impl LawSpec {
                 Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
             }
             PredictorKind::Adaptive => Box::new(adaptive()?),
+            PredictorKind::KalmanBank => Box::new(
+                outerloop::predict::kalman_bank(object_noise_variance(cell, model), model.measured)
+                    .map_err(|e| {
+                        err(
+                            "predictor",
+                            format!("\"{}\"", self.predictor),
+                            e.to_string(),
+                        )
+                    })?,
+            ),
         })
     }
 }

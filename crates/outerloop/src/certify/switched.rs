@@ -15,11 +15,15 @@
 //! Every candidate sees the same observations whether it is in use or not (the bank feeds them
 //! all), so at each cycle the command is row `k` of one of the fixed linear maps `Q_j` applied
 //! to `o`, and through `o = G·x_c + w`, row `k` of `Q_j∘G` applied to the past commands plus
-//! `Q_j(w)(k)`. If every row of every `Q_j∘G` has an absolute sum below `γ < 1` (its
-//! start-up transient included: the candidates are measured from their reset, as the law
-//! starts them), then for every switching sequence, chosen by the supervisor or by an
-//! adversary, `max_{m≤k} |x_c(m)| ≤ max_j ‖Q_j‖·max|w| / (1 − γ)`: the loop is finite-gain ℓ∞
-//! stable (bounded object motion, reference and noise give bounded commands and errors). This
+//! `Q_j(w)(k)`. If, after some cycle `K`, every row of every `Q_j∘G` has an absolute sum below
+//! `γ < 1`, then for every switching sequence, chosen by the supervisor or by an adversary, the
+//! commands after `K` obey `max_{K<m≤k} |x_c(m)| ≤ (max_j ‖Q_j‖·max|w| + C·max_{m≤K}|x_c(m)|)
+//! / (1 − γ)`, and the first `K` cycles, finitely many rows each with a finite sum, amplify
+//! by a bounded factor: the loop is finite-gain ℓ∞ stable (bounded object motion, reference
+//! and noise give bounded commands and errors). The candidates are measured from their reset,
+//! as the law starts them, until their loops are periodic (the largest row sum of the last
+//! period within 1e-6 of the period before); `γ` is that periodic steady state's, and the
+//! start-up's largest row sum is reported beside it. This
 //! is the small-gain theorem applied to the one switched operator `x_c ↦ Q_σ(G·x_c)`; it is
 //! tighter than the product of the two gains `max_j ‖Q_j‖ · ‖G‖` (also reported, as the
 //! command → observation gain), because an extrapolating candidate amplifies what changes fast
@@ -69,7 +73,8 @@ pub const MAX_PROBE_S: f64 = 32.0;
 #[derive(Debug, Clone, PartialEq)]
 pub struct SwitchedCertificate {
     /// The largest ℓ∞ gain of the loop `Q_j∘G` around any candidate `j` (and any joint's
-    /// feedforward) at the configured κ̂: below 1, stable under any switching.
+    /// feedforward) at the configured κ̂, in the candidates' periodic steady state: below 1,
+    /// stable under any switching.
     pub loop_gain: f64,
     /// The candidate with that gain.
     pub worst_candidate: String,
@@ -228,6 +233,18 @@ impl LoopKernel {
     }
 }
 
+/// `n` numbers in [−0.5, 0.5) from `seed` (xorshift; the same every run).
+fn uniform(mut seed: u64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|_| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        })
+        .collect()
+}
+
 fn desired(model: &LoopModel) -> Result<&DesiredModel> {
     match &model.law {
         LawModel::Desired(d) => Ok(d),
@@ -240,12 +257,16 @@ fn desired(model: &LoopModel) -> Result<&DesiredModel> {
 }
 
 /// One candidate's loop `Q_j∘G` from the commands back to the commands, measured on the law's
-/// schedule from the start (the candidate reset): `kernel[l][(k·cycles + m)·2 + {0, 1}]` is
-/// the command of law `l` at cycle `k` caused by a unit command at cycle `m` through `A` and
-/// through `A − B`.
+/// schedule from the start (the candidate reset): the command of law `l` at cycle `k` caused by
+/// a unit command at cycle `m`, through `A` and through `A − B`. Kept in full for the rows of
+/// the periodic steady state (the last two periods of the window); of the start-up only the
+/// largest row sum at the configured κ̂.
 struct Composite {
     cycles: usize,
-    kernel: Vec<Vec<f64>>,
+    /// Cycles per common period of cycle and sensor.
+    period: usize,
+    /// Per law, the rows of the last two periods in full: `tail[l][(r·cycles + m)·2 + part]`.
+    tail: Vec<Vec<f64>>,
 }
 
 impl Composite {
@@ -256,6 +277,7 @@ impl Composite {
         laws: &[&DesiredModel],
         cand: &mut dyn Predictor,
         c: usize,
+        cg0: f64,
     ) -> Result<Composite> {
         let d = desired(model)?;
         let e = Engine::new(model)?;
@@ -285,78 +307,123 @@ impl Composite {
                     "fewer than two observations in the probe window",
                 ));
             }
+            let period = e.n_cycles;
+            if cycles < 8 * period {
+                window_s *= 2.0;
+                continue;
+            }
+            // The commands measured: the second half of the window (the kernel decays; the
+            // oldest eighth of them must already be negligible, checked below).
+            let first_command = cycles / 2;
             let mut horizon = vec![[0.0; 3]; d.n_d + 1];
             let mut values = vec![0.0; d.n_d + 1];
-            // The commands of every law, `out[k·nl + l]`, for observation values `input(i)`.
-            let mut run =
-                |cand: &mut dyn Predictor, input: &dyn Fn(usize) -> f64, out: &mut Vec<f64>| {
-                    cand.reset();
-                    out.clear();
-                    let mut i = 0;
-                    for k in 0..cycles as i64 {
-                        while i < timeline.len() && timeline[i].0 == k {
-                            let mut o = [0.0; 3];
-                            o[c] = input(i);
-                            cand.observe(&Observation::at(timeline[i].2, o));
-                            i += 1;
-                        }
-                        let have = cand.predict(k * e.s.t, e.s.t, &mut horizon);
-                        for law in laws {
-                            out.push(if have {
-                                for (v, h) in values.iter_mut().zip(&horizon) {
-                                    *v = h[c];
-                                }
-                                law.command(&mut values).0
-                            } else {
-                                0.0
-                            });
-                        }
+            // From cycle `from` on (observation `i` the first delivered then), the commands of
+            // every law, `out[(k − from)·nl + l]`, for observation values `input(i)`.
+            let mut run = |cand: &mut dyn Predictor,
+                           from: usize,
+                           input: &dyn Fn(usize) -> f64,
+                           out: &mut Vec<f64>| {
+                out.clear();
+                let mut i = timeline.partition_point(|x| x.0 < from as i64);
+                for k in from as i64..cycles as i64 {
+                    while i < timeline.len() && timeline[i].0 == k {
+                        let mut o = [0.0; 3];
+                        o[c] = input(i);
+                        cand.observe(&Observation::at(timeline[i].2, o));
+                        i += 1;
                     }
-                };
-            let mut col = Vec::new();
-            run(cand, &|_| 0.0, &mut col);
-            if let Some(v) = col.iter().find(|v| **v != 0.0) {
-                return Err(fail(
-                    *v,
-                    "answers zero observations with a nonzero command (not linear)",
-                ));
+                    let have = cand.predict(k * e.s.t, e.s.t, &mut horizon);
+                    for law in laws {
+                        out.push(if have {
+                            for (v, h) in values.iter_mut().zip(&horizon) {
+                                *v = h[c];
+                            }
+                            law.command(&mut values).0
+                        } else {
+                            0.0
+                        });
+                    }
+                }
+            };
+            // Zero input from the reset: nothing but zeros, and the candidate's state at the
+            // start of each measured command's cycle (its covariances, for a Kalman filter),
+            // from which that command's response starts.
+            let mut zh = vec![[0.0; 3]; d.n_d + 1];
+            cand.reset();
+            for k in 0..first_command {
+                if step_zero(cand, &timeline, k, e.s.t, &mut zh) {
+                    return Err(fail(
+                        k as f64,
+                        "answers zero observations with a nonzero prediction (not linear)",
+                    ));
+                }
             }
-            let mut kernel = vec![vec![0.0; cycles * cycles * 2]; nl];
-            for m in 0..cycles {
-                for part in 0..2 {
-                    let g = |i: usize| {
-                        let (a, ab) = loop_kernel.at(timeline[i].1, m as i64);
-                        if part == 0 { a } else { ab }
-                    };
-                    run(cand, &g, &mut col);
-                    for (r, v) in col.iter().enumerate() {
-                        let (k, l) = (r / nl, r % nl);
-                        kernel[l][(k * cycles + m) * 2 + part] = *v;
+            let clonable = cand.try_clone().is_some();
+            let mut snapshots: Vec<Box<dyn Predictor>> = Vec::new();
+            if clonable {
+                for m in first_command..cycles {
+                    snapshots.extend(cand.try_clone());
+                    step_zero(cand, &timeline, m, e.s.t, &mut zh);
+                }
+            }
+            // The candidate at the start of cycle `m` with zero input so far: a copy of the
+            // snapshot, or (a candidate that cannot be copied) itself, run again from its reset.
+            let mut start = |cand: &mut dyn Predictor, m: usize| -> Option<Box<dyn Predictor>> {
+                if clonable {
+                    snapshots[m - first_command].try_clone()
+                } else {
+                    cand.reset();
+                    for k in 0..m {
+                        step_zero(cand, &timeline, k, e.s.t, &mut zh);
+                    }
+                    None
+                }
+            };
+            let first_tail = cycles - 2 * period;
+            let mut tail = vec![vec![0.0; 2 * period * cycles * 2]; nl];
+            let (mut col, mut col_ab) = (Vec::new(), Vec::new());
+            for m in first_command..cycles {
+                let captures: &[(i64, i64, i64)] = &timeline;
+                let through_a = |i: usize| loop_kernel.at(captures[i].1, m as i64).0;
+                let through_ab = |i: usize| loop_kernel.at(captures[i].1, m as i64).1;
+                match start(cand, m) {
+                    Some(mut s) => run(s.as_mut(), m, &through_a, &mut col),
+                    None => run(cand, m, &through_a, &mut col),
+                }
+                match start(cand, m) {
+                    Some(mut s) => run(s.as_mut(), m, &through_ab, &mut col_ab),
+                    None => run(cand, m, &through_ab, &mut col_ab),
+                }
+                for (r, (va, vab)) in col.iter().zip(&col_ab).enumerate() {
+                    let (k, l) = (m + r / nl, r % nl);
+                    if k >= first_tail {
+                        let at = ((k - first_tail) * cycles + m) * 2;
+                        tail[l][at] = *va;
+                        tail[l][at + 1] = *vab;
                     }
                 }
             }
-            // Linear: a random command sequence answers as the superposition of the columns.
-            let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-            let x: Vec<f64> = (0..cycles)
-                .map(|_| {
-                    seed ^= seed << 13;
-                    seed ^= seed >> 7;
-                    seed ^= seed << 17;
-                    (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-                })
-                .collect();
+            // Linear: random commands answer as the superposition of the columns.
+            let x = uniform(0x9e37_79b9_7f4a_7c15, cycles);
             let obs: Vec<f64> = (0..timeline.len())
                 .map(|i| {
-                    (0..cycles)
+                    (first_command..cycles)
                         .map(|m| x[m] * loop_kernel.at(timeline[i].1, m as i64).0)
                         .sum()
                 })
                 .collect();
-            run(cand, &|i| obs[i], &mut col);
+            match start(cand, first_command) {
+                Some(mut s) => run(s.as_mut(), first_command, &|i| obs[i], &mut col),
+                None => run(cand, first_command, &|i| obs[i], &mut col),
+            }
             for (r, v) in col.iter().enumerate() {
-                let (k, l) = (r / nl, r % nl);
-                let row = &kernel[l][k * cycles * 2..(k + 1) * cycles * 2];
-                let sup: f64 = (0..cycles).map(|m| row[2 * m] * x[m]).sum();
+                let (k, l) = (first_command + r / nl, r % nl);
+                if k < first_tail {
+                    continue;
+                }
+                let row =
+                    &tail[l][(k - first_tail) * cycles * 2..(k - first_tail + 1) * cycles * 2];
+                let sup: f64 = (first_command..cycles).map(|m| row[2 * m] * x[m]).sum();
                 let scale: f64 = (0..cycles)
                     .map(|m| row[2 * m].abs())
                     .sum::<f64>()
@@ -369,33 +436,49 @@ impl Composite {
                 }
             }
             cand.reset();
-            let composite = Composite { cycles, kernel };
-            // Memory: the newest quarter of rows must not lean on the oldest half of the
-            // commands (at either end of κ̂·g in [0, 2]).
-            let long = (0..nl)
-                .flat_map(|l| [0.0, 2.0].map(|cg| (l, cg)))
-                .map(|(l, cg)| {
-                    let (all, old) = composite.row_sums(l, cg, cycles * 3 / 4, cycles / 2);
-                    old / all.max(1e-300)
-                })
-                .fold(0.0, f64::max);
-            if long <= 1e-9 {
+            let composite = Composite {
+                cycles,
+                period,
+                tail,
+            };
+            // Memory: the newest period's rows must not lean on the oldest eighth of the
+            // commands measured; steady state: the last period's rows as the period before (at
+            // either end of κ̂·g in [0, 2] and at the configured one).
+            let mut long = 0.0f64;
+            let mut drift = 0.0f64;
+            for l in 0..nl {
+                for cg in [0.0, cg0, 2.0] {
+                    let (last, old) = composite.row_sums(l, cg, 1, first_command + cycles / 8);
+                    let (before, _) = composite.row_sums(l, cg, 0, 0);
+                    long = long.max(old / last.max(1e-300));
+                    drift = drift.max((last - before).abs() / last.max(1e-300));
+                }
+            }
+            if long <= 1e-9 && drift <= STEADY {
                 return Ok(composite);
             }
             if window_s * 2.0 > MAX_PROBE_S {
-                return Err(fail(long, "its memory is longer than the longest probe"));
+                return Err(if long > 1e-9 {
+                    fail(long, "its memory is longer than the longest probe")
+                } else {
+                    fail(
+                        drift,
+                        "it has not settled to a periodic steady state within the longest probe",
+                    )
+                });
             }
             window_s *= 2.0;
         }
     }
 
-    /// For law `l` at `κ̂·g = cg`, from row `from` on: the largest row sum of absolute values,
-    /// and the largest sum over the commands before `old`.
-    fn row_sums(&self, l: usize, cg: f64, from: usize, old: usize) -> (f64, f64) {
+    /// For law `l` at `κ̂·g = cg`, over the rows of tail period `p` (0: the one before the
+    /// last, 1: the last): the largest row sum of absolute values, and the largest sum over the
+    /// commands before `old`.
+    fn row_sums(&self, l: usize, cg: f64, p: usize, old: usize) -> (f64, f64) {
         let n = self.cycles;
         let (mut all, mut early) = (0.0f64, 0.0f64);
-        for k in from..n {
-            let row = &self.kernel[l][k * n * 2..(k + 1) * n * 2];
+        for r in p * self.period..(p + 1) * self.period {
+            let row = &self.tail[l][r * n * 2..(r + 1) * n * 2];
             let (mut s, mut e) = (0.0, 0.0);
             for m in 0..n {
                 let v = ((1.0 - cg) * row[2 * m] + cg * row[2 * m + 1]).abs();
@@ -410,11 +493,32 @@ impl Composite {
         (all, early)
     }
 
-    /// The loop gain of law `l` through this candidate at `κ̂·g = cg`: the largest row sum.
+    /// The steady loop gain of law `l` through this candidate at `κ̂·g = cg`: the largest row
+    /// sum of the periodic steady state, widened by the tolerance of its check.
     fn gain(&self, l: usize, cg: f64) -> f64 {
-        self.row_sums(l, cg, 0, 0).0
+        self.row_sums(l, cg, 1, 0).0 * (1.0 + STEADY)
     }
 }
+
+/// One cycle `k` of `cand` with zero observations (those delivered at `k`, then the
+/// prediction); whether it predicted anything but zero.
+fn step_zero(
+    cand: &mut dyn Predictor,
+    timeline: &[(i64, i64, i64)],
+    k: usize,
+    t: i64,
+    horizon: &mut [[f64; 3]],
+) -> bool {
+    let lo = timeline.partition_point(|x| x.0 < k as i64);
+    for x in timeline[lo..].iter().take_while(|x| x.0 == k as i64) {
+        cand.observe(&Observation::at(x.2, [0.0; 3]));
+    }
+    cand.predict(k as i64 * t, t, horizon) && horizon.iter().flatten().any(|v| *v != 0.0)
+}
+
+/// Relative change of the largest row sum from one period to the next below which the
+/// candidate's loop counts as settled (and by which its gain is widened).
+const STEADY: f64 = 1e-6;
 
 /// Whether `cand`'s commands for the sum of two random observation sequences are the sum of
 /// its commands for each, over 2 s of `model`'s schedule (a necessary condition of linearity,
@@ -427,15 +531,11 @@ fn superposes(
 ) -> Result<()> {
     let e = Engine::new(model)?;
     let cycles = (2.0 / model.plant.cycle_s).ceil() as i64;
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut random = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
     let n = (e.s.delivered_by(cycles) + 1).max(0) as usize;
-    let (x, y): (Vec<f64>, Vec<f64>) = (0..n).map(|_| (random(), random())).unzip();
+    let (x, y) = (
+        uniform(0x2545_f491_4f6c_dd1d, n),
+        uniform(0x9e37_79b9_7f4a_7c15, n),
+    );
     let mut horizon = vec![[0.0; 3]; law.n_d + 1];
     let mut values = vec![0.0; law.n_d + 1];
     let mut run = |cand: &mut dyn Predictor, input: &dyn Fn(usize) -> f64| -> Vec<f64> {
@@ -512,11 +612,12 @@ pub fn certify_switched(
         superposes(first, laws[0], cand.as_mut(), c)?;
     }
     let loop_kernel = LoopKernel::new(first)?;
+    let cg0 = first.law.kappa() * loop_kernel.gain;
     let composites: Vec<(String, Composite)> = candidates
         .iter_mut()
         .map(|cand| {
             let name = cand.name().to_owned();
-            Composite::new(first, &loop_kernel, &laws, cand.as_mut(), c).map(|k| (name, k))
+            Composite::new(first, &loop_kernel, &laws, cand.as_mut(), c, cg0).map(|k| (name, k))
         })
         .collect::<Result<_>>()?;
     let g = loop_kernel.gain;

@@ -16,6 +16,22 @@ pub fn adaptive(
     cycle_ns: i64,
     n_d: usize,
 ) -> Result<Supervised> {
+    bank(r, measured, Some((latency_cycles, cycle_ns, n_d)))
+}
+
+/// [`adaptive`] without its online eq. 19 candidates and its three most aggressive white-jerk
+/// ones (`predictor = "kalman-bank"`): every candidate linear in the observations, so that the
+/// law can be certified under switching ([`crate::certify::certify_switched`]). The white-jerk
+/// candidates of 10², 10³ and 10⁴ m²/s⁵ break the small gain on the Fig. 5 cell (loop gains
+/// 1.02, 1.76, 2.60; the others ≤ 0.44) and are never chosen on the 17 families of the
+/// accuracy suite (docs/experiments.md), where this bank's RMS is 0.99× `adaptive`'s in the
+/// geometric mean.
+pub fn kalman_bank(r: Coords, measured: [bool; 3]) -> Result<Supervised> {
+    bank(r, measured, None)
+}
+
+/// The Kalman candidates, and with `online = (latency, cycle, n_d)` the online eq. 19 ones.
+fn bank(r: Coords, measured: [bool; 3], online: Option<(usize, i64, usize)>) -> Result<Supervised> {
     let mut bank: Vec<Box<dyn Predictor>> = Vec::with_capacity(MAX_CANDIDATES);
     for (order, exps) in [
         (0, &[-6, -4, -2, 0][..]),
@@ -23,23 +39,32 @@ pub fn adaptive(
         (2, &[-1, 0, 1, 2, 3, 4]),
     ] {
         for &e in exps {
+            if online.is_none() && order == 2 && e > KALMAN_BANK_MAX_JERK_EXPONENT {
+                continue;
+            }
             bank.push(Box::new(Kalman::new(order, 10f64.powi(e), r, measured)?));
         }
     }
-    for f in ADAPTIVE_FORGETTING {
-        bank.push(Box::new(OnlineExtrapolate::new(
-            measured,
-            latency_cycles,
-            cycle_ns,
-            10,
-            n_d,
-            f,
-        )?));
+    if let Some((latency_cycles, cycle_ns, n_d)) = online {
+        for f in ADAPTIVE_FORGETTING {
+            bank.push(Box::new(OnlineExtrapolate::new(
+                measured,
+                latency_cycles,
+                cycle_ns,
+                10,
+                n_d,
+                f,
+            )?));
+        }
     }
     Ok(Supervised::new(bank)?
         .judged_at(ADAPTIVE_JUDGED)
         .weighted(ADAPTIVE_WEIGHT))
 }
+
+/// The largest noise density exponent (`10^e` m²/s⁵) of [`kalman_bank`]'s white-jerk
+/// candidates.
+const KALMAN_BANK_MAX_JERK_EXPONENT: i32 = 1;
 
 /// Cycles ahead of the current instant at which [`adaptive`] judges its candidates (not 0, so
 /// that a sensor without delay is judged too).

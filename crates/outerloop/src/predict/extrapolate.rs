@@ -143,6 +143,9 @@ impl Extrapolate {
 }
 
 impl Predictor for Extrapolate {
+    fn try_clone(&self) -> Option<Box<dyn Predictor>> {
+        Some(Box::new(self.clone()))
+    }
     fn name(&self) -> &str {
         "extrapolate"
     }

@@ -10,6 +10,9 @@ pub struct Hold {
 }
 
 impl Predictor for Hold {
+    fn try_clone(&self) -> Option<Box<dyn Predictor>> {
+        Some(Box::new(self.clone()))
+    }
     fn name(&self) -> &str {
         "hold"
     }

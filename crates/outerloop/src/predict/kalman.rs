@@ -154,6 +154,9 @@ impl Kalman {
 const FACTORIAL: [f64; 3] = [1.0, 1.0, 2.0];
 
 impl Predictor for Kalman {
+    fn try_clone(&self) -> Option<Box<dyn Predictor>> {
+        Some(Box::new(self.clone()))
+    }
     fn name(&self) -> &str {
         ["kalman-0", "kalman-1", "kalman-2"][self.order]
     }

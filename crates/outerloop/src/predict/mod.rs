@@ -64,6 +64,11 @@ pub trait Predictor: Send {
     fn candidates_mut(&mut self) -> Option<&mut [Box<dyn Predictor>]> {
         None
     }
+    /// A copy in its current state, if the predictor can be copied (a certificate measures a
+    /// candidate's responses from copies of one run instead of running it again each time).
+    fn try_clone(&self) -> Option<Box<dyn Predictor>> {
+        None
+    }
 }
 
 mod adaptive;
@@ -79,7 +84,7 @@ mod supervised;
 mod tests;
 mod track;
 
-pub use adaptive::{ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive};
+pub use adaptive::{ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive, kalman_bank};
 pub use extrapolate::Extrapolate;
 pub use hold::Hold;
 pub use kalman::Kalman;
