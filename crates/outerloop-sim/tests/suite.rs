@@ -114,6 +114,7 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
             "eq19+ff",
             "eq19+ff-x",
             "adaptive+ff",
+            "kalman-bank+ff",
             "floor",
             "oracle"
         ]
@@ -131,6 +132,9 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
         adaptive < 0.8 * pd,
         "adaptive {adaptive:e} vs tuned PD {pd:e}"
     );
+    // The certifiable bank keeps the recommended law's accuracy.
+    let kb = r.score("kalman-bank+ff");
+    assert!(kb < 1.1 * adaptive, "kalman-bank {kb:e} vs adaptive {adaptive:e}");
     assert!(
         adaptive < 1.25 * floor,
         "adaptive {adaptive:e} vs floor {floor:e}"

@@ -461,18 +461,23 @@ impl PlantMargins {
 }
 
 /// The plant margins of `spec` as built with `prepared` on `cell` around `plant`, if the law is
-/// certified there; `None` otherwise (not modelled, or unstable on `plant` itself).
+/// certified there; `None` otherwise (not modelled, or unstable on `plant` itself). A switching
+/// predictor's law is certified by small gain at each plant scanned (each a whole certificate:
+/// about a second per plant on the Fig. 5 cell).
 pub fn plant_margins(
     spec: &LawSpec,
     prepared: &Prepared,
     cell: &Cell,
     plant: PlantModel,
 ) -> Option<PlantMargins> {
+    let switched = switches(spec);
     let stable = |p: PlantModel| -> bool {
-        match loop_models(spec, prepared, cell, p) {
+        match models(spec, prepared, cell, p, switched) {
+            Ok(models) if switched => certify_bank(spec, prepared, cell, &models, None)
+                .is_ok_and(|c| c.stable),
             Ok(models) => models
                 .iter()
-                .all(|m| spectral_radius(m).is_ok_and(|r| r < 1.0)),
+                .all(|(_, m)| spectral_radius(m).is_ok_and(|r| r < 1.0)),
             Err(_) => false,
         }
     };
