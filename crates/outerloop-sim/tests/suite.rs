@@ -134,7 +134,10 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
     );
     // The certifiable bank keeps the recommended law's accuracy.
     let kb = r.score("kalman-bank+ff");
-    assert!(kb < 1.1 * adaptive, "kalman-bank {kb:e} vs adaptive {adaptive:e}");
+    assert!(
+        kb < 1.1 * adaptive,
+        "kalman-bank {kb:e} vs adaptive {adaptive:e}"
+    );
     assert!(
         adaptive < 1.25 * floor,
         "adaptive {adaptive:e} vs floor {floor:e}"

@@ -473,8 +473,9 @@ pub fn plant_margins(
     let switched = switches(spec);
     let stable = |p: PlantModel| -> bool {
         match models(spec, prepared, cell, p, switched) {
-            Ok(models) if switched => certify_bank(spec, prepared, cell, &models, None)
-                .is_ok_and(|c| c.stable),
+            Ok(models) if switched => {
+                certify_bank(spec, prepared, cell, &models, None).is_ok_and(|c| c.stable)
+            }
             Ok(models) => models
                 .iter()
                 .all(|(_, m)| spectral_radius(m).is_ok_and(|r| r < 1.0)),
