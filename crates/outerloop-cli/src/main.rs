@@ -60,7 +60,7 @@ struct Cli {
 /// Which arm: a built-in or shipped model, or a URDF file's chain.
 #[derive(clap::Args)]
 struct RobotArgs {
-    /// Robot model: kr6-2 (the default), kr6-r900-sixx, irb120, ur5e.
+    /// Robot model: kr6-2 (the default), kr6-r900-sixx, irb120, ur5e, irb2400, m10ia, ur10e.
     #[arg(long)]
     robot: Option<String>,
     /// A URDF file instead of a model (six revolute joints from --base to --tip).

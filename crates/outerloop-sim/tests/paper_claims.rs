@@ -810,11 +810,18 @@ fn fusion_across_kinds_follows_a_contact_phase_within_one_run() {
     );
 }
 
-/// The Fig. 5 cell on the shipped ABB and UR models (assumed loop dynamics): every law but the
-/// KR 6/2's tuned PD is stable, and the recommended law beats the paper's PD by more than 2×.
+/// The Fig. 5 cell on the shipped ABB, FANUC and UR models (assumed loop dynamics): every law
+/// but the KR 6/2's tuned PD is stable, and the recommended law beats the paper's PD by more
+/// than 2×.
 #[test]
-fn the_fig5_cell_runs_on_the_irb120_and_the_ur5e() {
-    for file in ["fig5_cable_irb120.toml", "fig5_cable_ur5e.toml"] {
+fn the_fig5_cell_runs_on_the_other_shipped_arms() {
+    for file in [
+        "fig5_cable_irb120.toml",
+        "fig5_cable_ur5e.toml",
+        "fig5_cable_irb2400.toml",
+        "fig5_cable_m10ia.toml",
+        "fig5_cable_ur10e.toml",
+    ] {
         let s = run(file, 12.0);
         for x in s.iter().filter(|x| x.law != "pd-best") {
             assert!(x.stable, "{file}: {x:?}");

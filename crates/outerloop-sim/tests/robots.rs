@@ -198,7 +198,15 @@ fn bend_joint(text: &str, name: &str, axis: usize, d: f64) -> String {
 
 #[test]
 fn inverse_kinematics_round_trips_on_every_shipped_arm() {
-    for name in ["kr6-2", "kr6-r900-sixx", "irb120", "ur5e"] {
+    for name in [
+        "kr6-2",
+        "kr6-r900-sixx",
+        "irb120",
+        "ur5e",
+        "irb2400",
+        "m10ia",
+        "ur10e",
+    ] {
         let r = by_name(name).unwrap();
         let mut worst: f64 = 0.0;
         for (i, q) in samples(&r, 3).into_iter().enumerate() {
@@ -552,9 +560,9 @@ fn closed_forms_are_found_behind_fixed_base_and_tool_frames() {
         r#"xyz="0.02 0.01 0.1" rpy="0.1 -0.2 0.3""#,
         r#"xyz="0 0 0.05" rpy="3.1415926 -1.570796 0""#,
     ];
-    for name in ["irb120", "ur5e"] {
+    for name in ["irb120", "ur5e", "irb2400", "m10ia", "ur10e"] {
         let text = shipped_urdf(name).unwrap();
-        let (base, tip) = if name == "ur5e" {
+        let (base, tip) = if name.starts_with("ur") {
             ("base", "tool0")
         } else {
             ("base_link", "tool0")
@@ -732,4 +740,100 @@ fn a_default_start_keeps_its_distance_from_the_joint_limits() {
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 28, item 6: the arms shipped from public descriptions (ROS-Industrial's IRB 2400 and
+/// M-10iA, UR's UR10e) against an independent chain product of their published numbers (the
+/// xacro's joint origins, UR's DH table), and their closed forms found from the chain.
+#[test]
+fn the_arms_from_public_descriptions_match_their_published_numbers() {
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    let rot = |axis: [f64; 3], q: f64| {
+        UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(Vector3::new(axis[0], axis[1], axis[2])),
+            q,
+        )
+    };
+    // (origin xyz, axis) per joint, then the tool's rpy: as the xacro writes them (the
+    // IRB 2400's tool0 pitch is its 1.57079632679, 4.9e-12 rad short of a quarter turn).
+    let irb2400: [([f64; 3], [f64; 3]); 6] = [
+        ([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]),
+        ([0.1, 0.0, 0.615], [0.0, 1.0, 0.0]),
+        ([0.0, 0.0, 0.705], [0.0, 1.0, 0.0]),
+        ([0.258, 0.0, 0.135], [1.0, 0.0, 0.0]),
+        ([0.497, 0.0, 0.0], [0.0, 1.0, 0.0]),
+        ([0.085, 0.0, 0.0], [1.0, 0.0, 0.0]),
+    ];
+    let m10ia: [([f64; 3], [f64; 3]); 6] = [
+        ([0.0, 0.0, 0.45], [0.0, 0.0, 1.0]),
+        ([0.15, 0.0, 0.0], [0.0, 1.0, 0.0]),
+        ([0.0, 0.0, 0.6], [0.0, -1.0, 0.0]),
+        ([0.0, 0.0, 0.2], [-1.0, 0.0, 0.0]),
+        ([0.64, 0.0, 0.0], [0.0, -1.0, 0.0]),
+        ([0.1, 0.0, 0.0], [-1.0, 0.0, 0.0]),
+    ];
+    let chain = |j: &[([f64; 3], [f64; 3]); 6], tool: UnitQuaternion<f64>, q: &[f64; 6]| {
+        let mut x = Isometry3::identity();
+        for (k, (o, a)) in j.iter().enumerate() {
+            x *= Isometry3::from_parts(Translation3::new(o[0], o[1], o[2]), rot(*a, q[k]));
+        }
+        x * Isometry3::from_parts(Translation3::identity(), tool)
+    };
+    // UR's standard DH for the UR10e.
+    let dh = |q: &[f64; 6]| {
+        let d = [0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655];
+        let a = [0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0];
+        let alpha = [
+            std::f64::consts::FRAC_PI_2,
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+            -std::f64::consts::FRAC_PI_2,
+            0.0,
+        ];
+        let mut x = Isometry3::identity();
+        for k in 0..6 {
+            x =
+                x * Isometry3::from_parts(
+                    Translation3::new(0.0, 0.0, d[k]),
+                    rot([0.0, 0.0, 1.0], q[k]),
+                ) * Isometry3::from_parts(
+                    Translation3::new(a[k], 0.0, 0.0),
+                    rot([1.0, 0.0, 0.0], alpha[k]),
+                );
+        }
+        x
+    };
+    let pi = std::f64::consts::PI;
+    for name in ["irb2400", "m10ia", "ur10e"] {
+        let r = by_name(name).unwrap();
+        assert!(
+            r.opw.is_some() || r.ur.is_some(),
+            "{name}: {}",
+            r.description
+        );
+        for q in samples(&r, 5) {
+            let want = match name {
+                "irb2400" => chain(
+                    &irb2400,
+                    UnitQuaternion::from_euler_angles(0.0, "1.57079632679".parse().unwrap(), 0.0),
+                    &q,
+                ),
+                "m10ia" => chain(
+                    &m10ia,
+                    UnitQuaternion::from_euler_angles(pi, -pi / 2.0, 0.0),
+                    &q,
+                ),
+                _ => dh(&q),
+            };
+            let got = r.forward(&q);
+            // UR's DH flange frame is the URDF's `tool0` turned; compare positions for the UR,
+            // whole poses for the others.
+            let (d, rotation) = distance(&got, &want);
+            assert!(d < 1e-12, "{name} {q:?}: {d:e} m");
+            if name != "ur10e" {
+                assert!(rotation < 1e-12, "{name} {q:?}: {rotation:e} rad");
+            }
+        }
+    }
 }

@@ -473,8 +473,13 @@ pub fn plant_margins(
     let switched = switches(spec);
     let stable = |p: PlantModel| -> bool {
         match models(spec, prepared, cell, p, switched) {
+            // An open loop (the observations independent of the motion) is stable whatever
+            // the candidates; otherwise the whole certificate.
             Ok(models) if switched => {
-                certify_bank(spec, prepared, cell, &models, None).is_ok_and(|c| c.stable)
+                models
+                    .iter()
+                    .all(|(_, m)| outerloop::certify::command_gain(m).is_ok_and(|g| g == 0.0))
+                    || certify_bank(spec, prepared, cell, &models, None).is_ok_and(|c| c.stable)
             }
             Ok(models) => models
                 .iter()

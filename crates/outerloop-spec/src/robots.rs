@@ -25,11 +25,16 @@ struct Shipped {
     urdf: &'static str,
     base: &'static str,
     tip: &'static str,
+    /// The closed form's parameters as written (checked against the chain in the tests);
+    /// both `None`: detected from the chain, behind its fixed frames.
     opw: Option<OpwParameters>,
     ur: Option<UrParameters>,
+    /// Start postures found from KUKA's home (the first shipped arms' experiments were); else
+    /// the arm's zero posture is the hint.
+    kuka_home: bool,
 }
 
-const SHIPPED: [Shipped; 2] = [
+const SHIPPED: [Shipped; 5] = [
     Shipped {
         name: "irb120",
         description: "ABB IRB 120-3/0.6, URDF from ABB's product specification (robots/irb120.urdf)",
@@ -50,6 +55,7 @@ const SHIPPED: [Shipped; 2] = [
             signs: [1.0; DOF],
         }),
         ur: None,
+        kuka_home: true,
     },
     Shipped {
         name: "ur5e",
@@ -68,11 +74,45 @@ const SHIPPED: [Shipped; 2] = [
             d5: 0.0997,
             d6: 0.0996,
         }),
+        kuka_home: true,
+    },
+    Shipped {
+        name: "irb2400",
+        description: "ABB IRB 2400, URDF from ROS-Industrial's abb_irb2400_support (robots/irb2400.urdf); \
+                      OPW closed form detected from the chain",
+        urdf: include_str!("../robots/irb2400.urdf"),
+        base: "base_link",
+        tip: "tool0",
+        opw: None,
+        ur: None,
+        kuka_home: false,
+    },
+    Shipped {
+        name: "m10ia",
+        description: "FANUC M-10iA, URDF from ROS-Industrial's fanuc_m10ia_support (robots/m10ia.urdf); \
+                      OPW closed form detected from the chain",
+        urdf: include_str!("../robots/m10ia.urdf"),
+        base: "base_link",
+        tip: "tool0",
+        opw: None,
+        ur: None,
+        kuka_home: false,
+    },
+    Shipped {
+        name: "ur10e",
+        description: "Universal Robots UR10e, URDF from UR's ROS 2 description (robots/ur10e.urdf); \
+                      UR closed form detected from the chain",
+        urdf: include_str!("../robots/ur10e.urdf"),
+        base: "base",
+        tip: "tool0",
+        opw: None,
+        ur: None,
+        kuka_home: false,
     },
 ];
 
 /// Every name [`by_name`] accepts.
-pub const NAMES: &str = "kr6-2, kr6-r900-sixx, irb120, ur5e";
+pub const NAMES: &str = "kr6-2, kr6-r900-sixx, irb120, ur5e, irb2400, m10ia, ur10e";
 
 /// A robot model by its command-line name: a built-in KUKA model or a shipped URDF.
 pub fn by_name(name: &str) -> Result<Robot, String> {
@@ -85,11 +125,19 @@ pub fn by_name(name: &str) -> Result<Robot, String> {
     let mut r = from_urdf(s.urdf, &format!("robots/{name}.urdf"), s.base, s.tip)?;
     r.name = s.name.to_owned();
     r.description = s.description.to_owned();
-    r.opw = s.opw;
-    r.ur = s.ur;
-    r.frames = outerloop::kinematics::ClosedFormFrames::identity();
-    // The experiments' start postures on these arms were found from KUKA's home.
-    r.home = Some(outerloop::kinematics::models::KUKA_HOME);
+    if s.opw.is_some() || s.ur.is_some() {
+        r.opw = s.opw;
+        r.ur = s.ur;
+        r.frames = outerloop::kinematics::ClosedFormFrames::identity();
+    } else if r.opw.is_none() && r.ur.is_none() {
+        return Err(format!(
+            "robots/{name}.urdf: no closed form detected (the shipped arm must have one)"
+        ));
+    }
+    if s.kuka_home {
+        // The experiments' start postures on these arms were found from KUKA's home.
+        r.home = Some(outerloop::kinematics::models::KUKA_HOME);
+    }
     Ok(r)
 }
 

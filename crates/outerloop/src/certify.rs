@@ -40,7 +40,7 @@
 //! certified by [`certify_switched`] (small gain under arbitrary switching, [`switched`]).
 
 mod switched;
-pub use switched::{SwitchedCertificate, certify_switched};
+pub use switched::{SwitchedCertificate, certify_switched, command_gain};
 
 use crate::error::{Error, Result};
 use crate::feedforward::lag_alpha as alpha;

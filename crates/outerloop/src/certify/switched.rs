@@ -582,6 +582,14 @@ fn superposes(
     }
 }
 
+/// `γ_G` of `model` at its κ̂: the ℓ∞ gain from the command to the observations. Zero when
+/// the observations do not depend on the motion at all (κ̂ = κ, exact stamps, every capture on
+/// a cycle instant): then no candidate closes a loop and the law is stable whatever its
+/// candidates, at no cost (plant margins use it).
+pub fn command_gain(model: &LoopModel) -> Result<f64> {
+    Ok(LoopKernel::new(model)?.gain(model.law.kappa()))
+}
+
 /// Certifies `models` (desired-pose laws of one component `c` on one sensor timing and
 /// plant, differing in their feedforward or eq. 21 weight: a law's joints; their predictor
 /// field ignored) with a predictor that switches among `candidates` (see the module docs); the
