@@ -133,10 +133,18 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
         ..Default::default()
     };
     let mut certified = 0;
-    for (delay_ms, cycle_ms) in [(24.0, 12.0), (60.0, 12.0), (24.0, 4.0)] {
+    // (delay, cycle, capture phase): at 4 ms the captures fall on cycle instants unless the
+    // camera's phase puts them between cycles.
+    for (delay_ms, cycle_ms, phase_ms) in [
+        (24.0, 12.0, 0.0),
+        (60.0, 12.0, 0.0),
+        (24.0, 4.0, 0.0),
+        (24.0, 4.0, 1.0),
+    ] {
         let mut s = base.clone();
         s.duration_s = 12.0;
         s.sensor[0].delay_ms = delay_ms;
+        s.sensor[0].phase_ms = phase_ms;
         s.plant.cycle_ms = cycle_ms;
         s.law = vec![kb(1.0)];
         let b = s.build(&path).unwrap();
@@ -151,7 +159,10 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
         );
         let (lo, hi) = (k.kappa_min.unwrap(), k.kappa_max.unwrap());
         assert!(lo < 1.0 && hi > 1.0, "{k:?}");
-        eprintln!("delay {delay_ms} ms, cycle {cycle_ms} ms: {}", c.describe());
+        eprintln!(
+            "delay {delay_ms} ms, cycle {cycle_ms} ms, phase {phase_ms} ms: {}",
+            c.describe()
+        );
         for kappa in [lo * 1.01, 0.5 * (lo + 1.0), 0.5 * (1.0 + hi), hi * 0.99] {
             let mut t = s.clone();
             t.law = vec![kb(kappa)];
@@ -164,7 +175,7 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
             certified += 1;
         }
     }
-    assert_eq!(certified, 12);
+    assert_eq!(certified, 16);
     // The recommended bank: refused, naming the candidate.
     let b = base.build(&path).unwrap();
     let spec = base

@@ -337,7 +337,15 @@ pub fn certify_law(
             Ok(c) => LawCertificate {
                 law,
                 certificate: None,
-                note,
+                // An open loop holds only for the capture phase analysed.
+                note: if c.command_gain == 0.0 {
+                    Some(
+                        note.map_or(String::new(), |n| format!("{n}; "))
+                            + "every capture falls on a cycle instant, so the observations do not depend on the motion: this holds for a camera synchronised to the robot's cycle only; certify an unsynchronised one with its capture phase (sensor phase_ms)",
+                    )
+                } else {
+                    note
+                },
                 switched: Some(c),
             },
             Err(why) => refused(law, format!("not certified under switching: {why}")),

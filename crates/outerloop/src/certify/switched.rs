@@ -256,28 +256,28 @@ fn desired(model: &LoopModel) -> Result<&DesiredModel> {
     }
 }
 
-/// One candidate's loop `Q_j∘G` from the commands back to the commands, measured on the law's
-/// schedule from the start (the candidate reset): the command of law `l` at cycle `k` caused by
-/// a unit command at cycle `m`, through `A` and through `A − B`. Kept in full for the rows of
-/// the periodic steady state (the last two periods of the window); of the start-up only the
-/// largest row sum at the configured κ̂.
+/// One candidate's loop `Q_j∘G` from the commands back to the commands in its periodic steady
+/// state, measured on the law's schedule from the candidate's reset: the responses of the
+/// commands of law `l` to a unit command at each phase of one common period of cycle and sensor
+/// (`N` cycles), through `A` and through `A − B`. In the steady state a command one period
+/// later has the same response one period later, so these `N` responses are the whole kernel.
 struct Composite {
-    cycles: usize,
-    /// Cycles per common period of cycle and sensor.
+    /// Cycles per common period, `N`.
     period: usize,
-    /// Per law, the rows of the last two periods in full: `tail[l][(r·cycles + m)·2 + part]`.
-    tail: Vec<Vec<f64>>,
+    /// `resp[l][p][j]`: `(A, A − B)` of law `l`'s command `j` cycles after a unit command at
+    /// phase `p`.
+    resp: Vec<Vec<Vec<(f64, f64)>>>,
 }
 
 impl Composite {
-    /// Runs candidate `cand` on component `c` (checked linear, its memory within the window).
+    /// Runs candidate `cand` on component `c` (checked linear, settled and within its
+    /// memory; the window doubles up to [`MAX_PROBE_S`] until it is).
     fn new(
         model: &LoopModel,
         loop_kernel: &LoopKernel,
         laws: &[&DesiredModel],
         cand: &mut dyn Predictor,
         c: usize,
-        cg0: f64,
     ) -> Result<Composite> {
         let d = desired(model)?;
         let e = Engine::new(model)?;
@@ -288,9 +288,14 @@ impl Composite {
             reason,
         };
         let nl = laws.len();
+        let period = e.n_cycles;
         let mut window_s = 4.0f64;
         loop {
             let cycles = (window_s / model.plant.cycle_s).ceil() as usize;
+            if cycles < 16 * period {
+                window_s *= 2.0;
+                continue;
+            }
             // Used observations delivered at each cycle: (cycle, capture, stamp).
             let mut timeline: Vec<(i64, i64, i64)> = Vec::new();
             for k in 0..cycles as i64 {
@@ -307,18 +312,14 @@ impl Composite {
                     "fewer than two observations in the probe window",
                 ));
             }
-            let period = e.n_cycles;
-            if cycles < 8 * period {
-                window_s *= 2.0;
-                continue;
-            }
-            // The commands measured: the second half of the window (the kernel decays; the
-            // oldest eighth of them must already be negligible, checked below).
-            let first_command = cycles / 2;
+            // The commands measured start at `m0` (the candidate settled by then: checked by
+            // the same responses one period later) and are followed to the window's end.
+            let m0 = cycles / 2;
+            let len = cycles - m0 - 2 * period;
             let mut horizon = vec![[0.0; 3]; d.n_d + 1];
             let mut values = vec![0.0; d.n_d + 1];
-            // From cycle `from` on (observation `i` the first delivered then), the commands of
-            // every law, `out[(k − from)·nl + l]`, for observation values `input(i)`.
+            // From cycle `from` on, the commands of every law, `out[(k − from)·nl + l]`, for
+            // observation values `input(i)`.
             let mut run = |cand: &mut dyn Predictor,
                            from: usize,
                            input: &dyn Fn(usize) -> f64,
@@ -345,12 +346,15 @@ impl Composite {
                     }
                 }
             };
-            // Zero input from the reset: nothing but zeros, and the candidate's state at the
-            // start of each measured command's cycle (its covariances, for a Kalman filter),
-            // from which that command's response starts.
+            // Zero input from the reset up to each measured command: zeros only, and the
+            // candidate's state there (its covariances, for a Kalman filter).
             let mut zh = vec![[0.0; 3]; d.n_d + 1];
             cand.reset();
-            for k in 0..first_command {
+            let mut snapshots: Vec<Option<Box<dyn Predictor>>> = Vec::new();
+            for k in 0..m0 + 2 * period {
+                if k >= m0 {
+                    snapshots.push(cand.try_clone());
+                }
                 if step_zero(cand, &timeline, k, e.s.t, &mut zh) {
                     return Err(fail(
                         k as f64,
@@ -358,31 +362,26 @@ impl Composite {
                     ));
                 }
             }
-            let clonable = cand.try_clone().is_some();
-            let mut snapshots: Vec<Box<dyn Predictor>> = Vec::new();
-            if clonable {
-                for m in first_command..cycles {
-                    snapshots.extend(cand.try_clone());
-                    step_zero(cand, &timeline, m, e.s.t, &mut zh);
-                }
-            }
             // The candidate at the start of cycle `m` with zero input so far: a copy of the
             // snapshot, or (a candidate that cannot be copied) itself, run again from its reset.
             let mut start = |cand: &mut dyn Predictor, m: usize| -> Option<Box<dyn Predictor>> {
-                if clonable {
-                    snapshots[m - first_command].try_clone()
-                } else {
-                    cand.reset();
-                    for k in 0..m {
-                        step_zero(cand, &timeline, k, e.s.t, &mut zh);
+                match snapshots[m - m0].as_ref() {
+                    Some(s) => s.try_clone(),
+                    None => {
+                        cand.reset();
+                        for k in 0..m {
+                            step_zero(cand, &timeline, k, e.s.t, &mut zh);
+                        }
+                        None
                     }
-                    None
                 }
             };
-            let first_tail = cycles - 2 * period;
-            let mut tail = vec![vec![0.0; 2 * period * cycles * 2]; nl];
+            // Unit commands at m0 + p and one period later, through A and through A − B.
+            let mut resp = vec![vec![Vec::with_capacity(len); period]; nl];
+            let mut later = vec![vec![Vec::with_capacity(len); period]; nl];
             let (mut col, mut col_ab) = (Vec::new(), Vec::new());
-            for m in first_command..cycles {
+            for p in 0..2 * period {
+                let m = m0 + p;
                 let captures: &[(i64, i64, i64)] = &timeline;
                 let through_a = |i: usize| loop_kernel.at(captures[i].1, m as i64).0;
                 let through_ab = |i: usize| loop_kernel.at(captures[i].1, m as i64).1;
@@ -394,75 +393,78 @@ impl Composite {
                     Some(mut s) => run(s.as_mut(), m, &through_ab, &mut col_ab),
                     None => run(cand, m, &through_ab, &mut col_ab),
                 }
-                for (r, (va, vab)) in col.iter().zip(&col_ab).enumerate() {
-                    let (k, l) = (m + r / nl, r % nl);
-                    if k >= first_tail {
-                        let at = ((k - first_tail) * cycles + m) * 2;
-                        tail[l][at] = *va;
-                        tail[l][at + 1] = *vab;
+                for l in 0..nl {
+                    let r: Vec<(f64, f64)> = (0..len)
+                        .map(|j| (col[j * nl + l], col_ab[j * nl + l]))
+                        .collect();
+                    if p < period {
+                        resp[l][p] = r;
+                    } else {
+                        later[l][p - period] = r;
                     }
                 }
             }
-            // Linear: random commands answer as the superposition of the columns.
-            let x = uniform(0x9e37_79b9_7f4a_7c15, cycles);
+            // Linear: random commands over one period answer as the superposition of the
+            // responses.
+            let x = uniform(0x9e37_79b9_7f4a_7c15, period);
             let obs: Vec<f64> = (0..timeline.len())
                 .map(|i| {
-                    (first_command..cycles)
-                        .map(|m| x[m] * loop_kernel.at(timeline[i].1, m as i64).0)
+                    (0..period)
+                        .map(|p| x[p] * loop_kernel.at(timeline[i].1, (m0 + p) as i64).0)
                         .sum()
                 })
                 .collect();
-            match start(cand, first_command) {
-                Some(mut s) => run(s.as_mut(), first_command, &|i| obs[i], &mut col),
-                None => run(cand, first_command, &|i| obs[i], &mut col),
+            match start(cand, m0) {
+                Some(mut s) => run(s.as_mut(), m0, &|i| obs[i], &mut col),
+                None => run(cand, m0, &|i| obs[i], &mut col),
             }
-            for (r, v) in col.iter().enumerate() {
-                let (k, l) = (first_command + r / nl, r % nl);
-                if k < first_tail {
-                    continue;
-                }
-                let row =
-                    &tail[l][(k - first_tail) * cycles * 2..(k - first_tail + 1) * cycles * 2];
-                let sup: f64 = (first_command..cycles).map(|m| row[2 * m] * x[m]).sum();
-                let scale: f64 = (0..cycles)
-                    .map(|m| row[2 * m].abs())
-                    .sum::<f64>()
-                    .max(1e-12);
-                if (v - sup).abs() > 1e-7 * scale || (v - sup).is_nan() {
-                    return Err(fail(
-                        (v - sup).abs() / scale,
-                        "its response is not the superposition of its responses to single observations (not linear)",
-                    ));
+            for l in 0..nl {
+                for k in period..len {
+                    let sup: f64 = (0..period).map(|p| x[p] * resp[l][p][k - p].0).sum();
+                    let scale: f64 = (0..period)
+                        .map(|p| resp[l][p][k - p].0.abs())
+                        .sum::<f64>()
+                        .max(1e-12);
+                    let v = col[k * nl + l];
+                    if (v - sup).abs() > 1e-7 * scale || (v - sup).is_nan() {
+                        return Err(fail(
+                            (v - sup).abs() / scale,
+                            "its response is not the superposition of its responses to single observations (not linear)",
+                        ));
+                    }
                 }
             }
             cand.reset();
-            let composite = Composite {
-                cycles,
-                period,
-                tail,
-            };
-            // Memory: the newest period's rows must not lean on the oldest eighth of the
-            // commands measured; steady state: the last period's rows as the period before (at
-            // either end of κ̂·g in [0, 2] and at the configured one).
-            let mut long = 0.0f64;
-            let mut drift = 0.0f64;
+            // Settled: the responses one period later are the same; memory: the responses'
+            // last half carries nothing.
+            let (mut drift, mut long, mut total) = (0.0f64, 0.0f64, 0.0f64);
             for l in 0..nl {
-                for cg in [0.0, cg0, 2.0] {
-                    let (last, old) = composite.row_sums(l, cg, 1, first_command + cycles / 8);
-                    let (before, _) = composite.row_sums(l, cg, 0, 0);
-                    long = long.max(old / last.max(1e-300));
-                    drift = drift.max((last - before).abs() / last.max(1e-300));
+                for p in 0..period {
+                    for (j, (r, q)) in resp[l][p].iter().zip(&later[l][p]).enumerate() {
+                        if j + period >= len {
+                            break;
+                        }
+                        let size = r.0.abs() + r.1.abs();
+                        total += size;
+                        drift += (r.0 - q.0).abs() + (r.1 - q.1).abs();
+                        if j >= len / 2 {
+                            long += size;
+                        }
+                    }
                 }
             }
-            if long <= 1e-9 && drift <= STEADY {
-                return Ok(composite);
+            // (The drift bounds how much any row sum changes from one period to the next;
+            // a row sum is at least the total over the period's rows divided by N.)
+            let total = total.max(1e-300);
+            if drift <= STEADY * total / period as f64 && long <= 1e-9 * total {
+                return Ok(Composite { period, resp });
             }
             if window_s * 2.0 > MAX_PROBE_S {
-                return Err(if long > 1e-9 {
-                    fail(long, "its memory is longer than the longest probe")
+                return Err(if long > 1e-9 * total {
+                    fail(long / total, "its memory is longer than the longest probe")
                 } else {
                     fail(
-                        drift,
+                        drift / total,
                         "it has not settled to a periodic steady state within the longest probe",
                     )
                 });
@@ -471,32 +473,24 @@ impl Composite {
         }
     }
 
-    /// For law `l` at `κ̂·g = cg`, over the rows of tail period `p` (0: the one before the
-    /// last, 1: the last): the largest row sum of absolute values, and the largest sum over the
-    /// commands before `old`.
-    fn row_sums(&self, l: usize, cg: f64, p: usize, old: usize) -> (f64, f64) {
-        let n = self.cycles;
-        let (mut all, mut early) = (0.0f64, 0.0f64);
-        for r in p * self.period..(p + 1) * self.period {
-            let row = &self.tail[l][r * n * 2..(r + 1) * n * 2];
-            let (mut s, mut e) = (0.0, 0.0);
-            for m in 0..n {
-                let v = ((1.0 - cg) * row[2 * m] + cg * row[2 * m + 1]).abs();
-                s += v;
-                if m < old {
-                    e += v;
+    /// The steady loop gain of law `l` through this candidate at `κ̂·g = cg`: the largest sum
+    /// over all past commands of the absolute response of one command (a row of `Q_j∘G`),
+    /// widened by the tolerance of the steady-state check.
+    fn gain(&self, l: usize, cg: f64) -> f64 {
+        let n = self.period;
+        let mut worst = 0.0f64;
+        for q in 0..n {
+            // Row phase q: the command j cycles back has phase (q − j) mod N.
+            let mut sum = 0.0;
+            for j in 0..self.resp[l][0].len() {
+                let p = (q + n - j % n) % n;
+                if let Some(&(a, ab)) = self.resp[l][p].get(j) {
+                    sum += ((1.0 - cg) * a + cg * ab).abs();
                 }
             }
-            all = all.max(s);
-            early = early.max(e);
+            worst = worst.max(sum);
         }
-        (all, early)
-    }
-
-    /// The steady loop gain of law `l` through this candidate at `κ̂·g = cg`: the largest row
-    /// sum of the periodic steady state, widened by the tolerance of its check.
-    fn gain(&self, l: usize, cg: f64) -> f64 {
-        self.row_sums(l, cg, 1, 0).0 * (1.0 + STEADY)
+        worst * (1.0 + STEADY)
     }
 }
 
@@ -620,12 +614,11 @@ pub fn certify_switched(
         superposes(first, laws[0], cand.as_mut(), c)?;
     }
     let loop_kernel = LoopKernel::new(first)?;
-    let cg0 = first.law.kappa() * loop_kernel.gain;
     let composites: Vec<(String, Composite)> = candidates
         .iter_mut()
         .map(|cand| {
             let name = cand.name().to_owned();
-            Composite::new(first, &loop_kernel, &laws, cand.as_mut(), c, cg0).map(|k| (name, k))
+            Composite::new(first, &loop_kernel, &laws, cand.as_mut(), c).map(|k| (name, k))
         })
         .collect::<Result<_>>()?;
     let g = loop_kernel.gain;
