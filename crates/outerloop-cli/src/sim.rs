@@ -1750,7 +1750,10 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
                     .filter(|v| v.is_finite()),
                 switched_loop_gain: c.switched.as_ref().map(|k| k.loop_gain),
                 switched_worst_candidate: c.switched.as_ref().map(|k| k.worst_candidate.clone()),
-                delay_margin_ms: c.certificate.and_then(|k| k.delay_margin_ms),
+                delay_margin_ms: c
+                    .certificate
+                    .and_then(|k| k.delay_margin_ms)
+                    .or(c.switched.as_ref().and_then(|k| k.delay_margin_ms)),
                 note: c.note.clone(),
             })
             .collect();

@@ -55,8 +55,15 @@ impl LawCertificate {
                 (Some(lo), Some(hi)) => format!(", κ̂ stable in [{lo:.4}, {hi:.4}]"),
                 _ => String::new(),
             };
+            let margin = match k.delay_margin_ms {
+                Some(m) if m >= outerloop::certify::DELAY_SEARCH_MS => {
+                    format!(", unknown delay tolerated ≥ {m:.0} ms")
+                }
+                Some(m) => format!(", unknown delay tolerated {m:.1} ms"),
+                None => String::new(),
+            };
             return format!(
-                "{}: loop gain {:.3} through the worst candidate ({}) {} 1 under any switching (command → observation gain {:.2e}){range}{note}",
+                "{}: loop gain {:.3} through the worst candidate ({}) {} 1 under any switching (command → observation gain {:.2e}){range}{margin}{note}",
                 if k.stable { "stable" } else { "NOT CERTIFIED" },
                 k.loop_gain,
                 k.worst_candidate,
@@ -333,7 +340,7 @@ pub fn certify_law(
     }
     .map(str::to_owned);
     if switched {
-        return match certify_bank(spec, prepared, cell, &models, None) {
+        return match certify_bank(spec, prepared, cell, &models, None, true) {
             Ok(c) => LawCertificate {
                 law,
                 certificate: None,
@@ -380,6 +387,7 @@ fn certify_bank(
     cell: &Cell,
     models: &[(usize, LoopModel)],
     only: Option<usize>,
+    delay_margin: bool,
 ) -> Result<SwitchedCertificate, String> {
     let mut predictor = spec.primary_predictor(prepared, cell)?;
     let Some(all) = predictor.candidates_mut() else {
@@ -400,7 +408,8 @@ fn certify_bank(
             .partition(|(cc, m)| *cc == c && m.sensor.delay_ns == first.sensor.delay_ns);
         rest = others;
         let group: Vec<LoopModel> = group.into_iter().map(|(_, m)| m.clone()).collect();
-        let cert = certify_switched(&group, candidates, c).map_err(|e| e.to_string())?;
+        let cert =
+            certify_switched(&group, candidates, c, delay_margin).map_err(|e| e.to_string())?;
         if worst.as_ref().is_none_or(|w| cert.loop_gain > w.loop_gain) {
             worst = Some(cert);
         }
@@ -431,7 +440,12 @@ pub fn candidate_verdicts(
     Ok(names
         .into_iter()
         .enumerate()
-        .map(|(j, name)| (name, certify_bank(spec, prepared, cell, &models, Some(j))))
+        .map(|(j, name)| {
+            (
+                name,
+                certify_bank(spec, prepared, cell, &models, Some(j), false),
+            )
+        })
         .collect())
 }
 
@@ -487,7 +501,8 @@ pub fn plant_margins(
                 models
                     .iter()
                     .all(|(_, m)| outerloop::certify::command_gain(m).is_ok_and(|g| g == 0.0))
-                    || certify_bank(spec, prepared, cell, &models, None).is_ok_and(|c| c.stable)
+                    || certify_bank(spec, prepared, cell, &models, None, false)
+                        .is_ok_and(|c| c.stable)
             }
             Ok(models) => models
                 .iter()

@@ -20,10 +20,11 @@
 //! commands after `K` obey `max_{K<m≤k} |x_c(m)| ≤ (max_j ‖Q_j‖·max|w| + C·max_{m≤K}|x_c(m)|)
 //! / (1 − γ)`, and the first `K` cycles, finitely many rows each with a finite sum, amplify
 //! by a bounded factor: the loop is finite-gain ℓ∞ stable (bounded object motion, reference
-//! and noise give bounded commands and errors). The candidates are measured from their reset,
-//! as the law starts them, until their loops are periodic (the largest row sum of the last
-//! period within 1e-6 of the period before); `γ` is that periodic steady state's, and the
-//! start-up's largest row sum is reported beside it. This
+//! and noise give bounded commands and errors). The candidates are run from their reset, as
+//! the law starts them, and their loops measured once periodic: in the steady state a command
+//! one common period `N` of cycle and sensor later has the same response one period later, so
+//! the responses to unit commands at the `N` phases of one period are the whole kernel, and
+//! `γ` is its largest row sum. The start-up (the first `K` cycles) is not bounded. This
 //! is the small-gain theorem applied to the one switched operator `x_c ↦ Q_σ(G·x_c)`; it is
 //! tighter than the product of the two gains `max_j ‖Q_j‖ · ‖G‖` (also reported, as the
 //! command → observation gain), because an extrapolating candidate amplifies what changes fast
@@ -47,10 +48,11 @@
 //!   online and the motion models are not, and a bank with one is not certified by this
 //!   argument (it would need the adapted coefficients projected onto a set whose every member
 //!   passes, which the online estimator does not do).
-//! - Kernels are measured over a finite window (4 s, doubled up to [`MAX_PROBE_S`]); the
-//!   window is long enough when the weight of its oldest half of commands on its newest quarter
-//!   of rows is below 1e-9 of theirs (checked; else not certified). The rows after the window
-//!   are those of the periodic steady state, which the newest rows have reached by then.
+//! - The responses are measured from the middle of a finite window (4 s, doubled up to
+//!   [`MAX_PROBE_S`]) to its end; the window is long enough when the same commands one period
+//!   later answer the same (the sum of the differences below 1e-6 of a row sum: settled, and
+//!   the gain widened by that much) and the responses' last half carries below 1e-9 of their
+//!   weight (the memory fits; checked, else not certified).
 //! - The same small-signal, unsaturated loop as [`super`]: saturation, jitter and losses are
 //!   outside it (callers say so).
 //! - Small gain is sufficient, not necessary: a "no" means "not shown stable", and for the
@@ -86,6 +88,10 @@ pub struct SwitchedCertificate {
     pub kappa_min: Option<f64>,
     /// Largest κ̂ of that range.
     pub kappa_max: Option<f64>,
+    /// Largest extra unknown sensing delay (the true capture earlier than its stamp) that keeps
+    /// the loop gain below 1, ms, to 10 % (capped at [`super::DELAY_SEARCH_MS`]; `None`: not
+    /// stable without one).
+    pub delay_margin_ms: Option<f64>,
 }
 
 /// The command-to-observation kernel of `model`'s loop, split by κ̂: the observation is
@@ -587,11 +593,13 @@ pub fn command_gain(model: &LoopModel) -> Result<f64> {
 /// Certifies `models` (desired-pose laws of one component `c` on one sensor timing and
 /// plant, differing in their feedforward or eq. 21 weight: a law's joints; their predictor
 /// field ignored) with a predictor that switches among `candidates` (see the module docs); the
-/// certificate of the worst.
+/// certificate of the worst; with `delay_margin`, also the unknown delay it tolerates (each step
+/// of that search a whole certificate).
 pub fn certify_switched(
     models: &[LoopModel],
     candidates: &mut [Box<dyn Predictor>],
     c: usize,
+    delay_margin: bool,
 ) -> Result<SwitchedCertificate> {
     let Some(first) = models.first() else {
         return Err(invalid("models", 0.0, "no loop to certify"));
@@ -657,13 +665,56 @@ pub fn certify_switched(
         kappa_min = Some(edge(kappa, 0.0));
         kappa_max = Some(edge(kappa, 2.0 / g));
     }
+    let worst_candidate = composites[j].0.clone();
+    let command_gain = loop_kernel.gain(kappa);
+    drop(composites);
+    // Unknown delay: the true captures earlier than their stamps say (stamps and arrivals as
+    // before, so the candidates see the same schedule; only G changes): doubling from 1 ms,
+    // then bisected to 10 %.
+    let delay_margin_ms = if stable && delay_margin {
+        let mut stable_with = |ms: f64| -> Result<bool> {
+            let m = super::with_unknown_delay(first, (ms * 1e6).round() as i64);
+            let lk = LoopKernel::new(&m)?;
+            for cand in candidates.iter_mut() {
+                let k = Composite::new(&m, &lk, &laws, cand.as_mut(), c)?;
+                if (0..laws.len()).any(|l| k.gain(l, kappa * g) >= 1.0) {
+                    return Ok(false);
+                }
+            }
+            Ok(true)
+        };
+        let mut good = 0.0f64;
+        let mut next = 1.0f64;
+        loop {
+            if next > super::DELAY_SEARCH_MS {
+                break Some(super::DELAY_SEARCH_MS);
+            }
+            if !stable_with(next)? {
+                let mut bad = next;
+                while bad - good > 0.1 * bad.max(1.0) {
+                    let mid = 0.5 * (good + bad);
+                    if stable_with(mid)? {
+                        good = mid;
+                    } else {
+                        bad = mid;
+                    }
+                }
+                break Some(good);
+            }
+            good = next;
+            next *= 2.0;
+        }
+    } else {
+        None
+    };
     Ok(SwitchedCertificate {
         loop_gain: gain,
-        worst_candidate: composites[j].0.clone(),
-        command_gain: loop_kernel.gain(kappa),
+        worst_candidate,
+        command_gain,
         stable,
         kappa_min,
         kappa_max,
+        delay_margin_ms,
     })
 }
 
@@ -729,7 +780,8 @@ mod tests {
                     let m = cell(kappa, latency, n_d, dead, lag);
                     let rho = spectral_radius(&m).unwrap();
                     let mut bank = vec![candidate(latency, n_d)];
-                    let k = certify_switched(std::slice::from_ref(&m), &mut bank, 0).unwrap();
+                    let k =
+                        certify_switched(std::slice::from_ref(&m), &mut bank, 0, false).unwrap();
                     cases += 1;
                     assert!(
                         !k.stable || rho < 1.0,
@@ -768,14 +820,14 @@ mod tests {
             ]
         };
         let m = cell(1.0, None, 4, 1, 0.05);
-        let k = certify_switched(std::slice::from_ref(&m), &mut bank(), 0).unwrap();
+        let k = certify_switched(std::slice::from_ref(&m), &mut bank(), 0, false).unwrap();
         assert!(k.stable, "{k:?}");
         let (lo, hi) = (k.kappa_min.unwrap(), k.kappa_max.unwrap());
         assert!(lo < 1.0 && hi > 1.0 && hi < 2.0, "{k:?}");
         // Outside its range the verdict is no.
         for kappa in [lo * 0.9, hi * 1.1] {
             let m = cell(kappa, None, 4, 1, 0.05);
-            let k = certify_switched(std::slice::from_ref(&m), &mut bank(), 0).unwrap();
+            let k = certify_switched(std::slice::from_ref(&m), &mut bank(), 0, false).unwrap();
             assert!(!k.stable, "κ̂ {kappa}: {k:?}");
         }
     }
@@ -788,7 +840,7 @@ mod tests {
             Box::new(Hold::default()),
             Box::new(OnlineExtrapolate::new([true; 3], 4, 12_000_000, 10, 4, 0.998).unwrap()),
         ];
-        let e = certify_switched(std::slice::from_ref(&m), &mut bank, 0).unwrap_err();
+        let e = certify_switched(std::slice::from_ref(&m), &mut bank, 0, false).unwrap_err();
         let text = e.to_string();
         assert!(
             text.contains("online-eq19") && text.contains("not linear"),
