@@ -516,6 +516,68 @@ fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
     assert!((k - 3.08).abs() < 0.03, "{k}");
 }
 
+/// Issue 29: a switching law on the Fig. 5 cell — `adaptive` refused naming its nonlinear
+/// candidate, `kalman-bank` certified under switching in text and JSON, and `--candidates`
+/// naming the candidates that would break the bound.
+#[test]
+fn certify_says_which_switching_law_it_can_vouch_for_and_why() {
+    let dir = temp("certify-switched");
+    let cell = dir.join("cell.toml");
+    std::fs::write(
+        &cell,
+        format!(
+            "{}[[law]]\nkind = \"desired\"\nname = \"adaptive+ff\"\npredictor = \"adaptive\"\nfeedforward = \"identify\"\n\n[[law]]\nkind = \"desired\"\nname = \"kb+ff\"\npredictor = \"kalman-bank\"\nfeedforward = \"identify\"\n",
+            fig5_head(5.0)
+        ),
+    )
+    .unwrap();
+    let o = bin()
+        .args(["certify", "--json"])
+        .arg(&cell)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let law = |name: &str| {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["law"] == name)
+            .unwrap_or_else(|| panic!("{name} missing: {v}"))
+            .clone()
+    };
+    let adaptive = law("adaptive+ff");
+    assert_eq!(adaptive["stable"], false, "{adaptive}");
+    let why = adaptive["note"].as_str().unwrap_or_default();
+    assert!(
+        why.contains("online-eq19") && why.contains("not linear"),
+        "{why}"
+    );
+    let kb = law("kb+ff");
+    assert_eq!(kb["stable"], true, "{kb}");
+    let gain = kb["switched_loop_gain"].as_f64().unwrap();
+    assert!(gain > 0.0 && gain < 1.0, "{kb}");
+    let (lo, hi) = (
+        kb["kappa_min"].as_f64().unwrap(),
+        kb["kappa_max"].as_f64().unwrap(),
+    );
+    assert!(lo < 1.0 && 1.0 < hi && hi < 2.0, "{kb}");
+    let o = bin()
+        .args(["certify", "--candidates"])
+        .arg(&cell)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("adaptive+ff: each candidate alone"), "{text}");
+    // Within the adaptive bank, the most aggressive white-jerk candidates break the bound.
+    let section = text.split("kb+ff: each candidate alone").next().unwrap();
+    assert!(
+        section.contains("NOT CERTIFIED") && section.contains("stable"),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A drive config for `law` of `cell.toml` in `dir`, listening on `robot`.
 fn drive_config(dir: &std::path::Path, law: &str, robot: std::net::SocketAddr) {
     std::fs::write(
