@@ -472,6 +472,16 @@ fn drive_against_the_peer(protocol: &str) {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// The row of law `name` in `certify --json` output.
+fn law_of(v: &serde_json::Value, name: &str) -> serde_json::Value {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["law"] == name)
+        .unwrap_or_else(|| panic!("{name} missing: {v}"))
+        .clone()
+}
+
 #[test]
 fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
     let o = bin()
@@ -484,14 +494,7 @@ fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let law = |name: &str| {
-        v.as_array()
-            .unwrap()
-            .iter()
-            .find(|x| x["law"] == name)
-            .unwrap_or_else(|| panic!("{name} missing: {v}"))
-            .clone()
-    };
+    let law = |name: &str| law_of(&v, name);
     for key in [
         "law",
         "spectral_radius",
@@ -538,14 +541,7 @@ fn certify_says_which_switching_law_it_can_vouch_for_and_why() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let law = |name: &str| {
-        v.as_array()
-            .unwrap()
-            .iter()
-            .find(|x| x["law"] == name)
-            .unwrap_or_else(|| panic!("{name} missing: {v}"))
-            .clone()
-    };
+    let law = |name: &str| law_of(&v, name);
     let adaptive = law("adaptive+ff");
     assert_eq!(adaptive["stable"], false, "{adaptive}");
     let why = adaptive["note"].as_str().unwrap_or_default();
