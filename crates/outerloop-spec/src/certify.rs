@@ -184,6 +184,20 @@ fn models(
         vec![sensor]
     };
     let components: Vec<usize> = (0..3).filter(|&c| cell.task.components[c]).collect();
+    // Component `c`'s loop with `law`, the sensor at its timing `sensor` and its gain.
+    let model = |c: usize, sensor: SensorTiming, law: LawModel| {
+        (
+            c,
+            LoopModel {
+                plant,
+                sensor: SensorTiming {
+                    gain: gains[c],
+                    ..sensor
+                },
+                law,
+            },
+        )
+    };
     let mut out = Vec::new();
     match spec.kind {
         LawKind::Reference => return Ok(out),
@@ -192,20 +206,14 @@ fn models(
                 .iter()
                 .flat_map(|c| sensors.iter().map(move |s| (c, s)))
             {
-                out.push((
+                out.push(model(
                     c,
-                    LoopModel {
-                        plant,
-                        sensor: SensorTiming {
-                            gain: gains[c],
-                            ..sensor
-                        },
-                        law: LawModel::Pd {
-                            kappa: spec.kappa,
-                            kp: spec.kp[c],
-                            kd: spec.kd[c],
-                            per_cycle: spec.pd_per_cycle,
-                        },
+                    sensor,
+                    LawModel::Pd {
+                        kappa: spec.kappa,
+                        kp: spec.kp[c],
+                        kd: spec.kd[c],
+                        per_cycle: spec.pd_per_cycle,
                     },
                 ));
             }
@@ -272,24 +280,18 @@ fn models(
             .iter()
             .flat_map(|k| sensors.iter().map(move |s| (k, s)))
         {
-            out.push((
+            out.push(model(
                 c,
-                LoopModel {
-                    plant,
-                    sensor: SensorTiming {
-                        gain: gains[c],
-                        ..sensor
-                    },
-                    law: LawModel::Desired(DesiredModel {
-                        kappa: spec.kappa,
-                        time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
-                        source,
-                        predictor: predictor.clone(),
-                        n_d,
-                        k_q: k_q.clone(),
-                        impedance_weight: impedance[c],
-                    }),
-                },
+                sensor,
+                LawModel::Desired(DesiredModel {
+                    kappa: spec.kappa,
+                    time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
+                    source,
+                    predictor: predictor.clone(),
+                    n_d,
+                    k_q: k_q.clone(),
+                    impedance_weight: impedance[c],
+                }),
             ));
         }
     }

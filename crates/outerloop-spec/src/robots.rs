@@ -34,6 +34,28 @@ struct Shipped {
     kuka_home: bool,
 }
 
+impl Shipped {
+    /// An arm from a public description whose closed form is detected from its chain, tip
+    /// `tool0`, starting from its zero posture hint.
+    const fn detected(
+        name: &'static str,
+        description: &'static str,
+        urdf: &'static str,
+        base: &'static str,
+    ) -> Shipped {
+        Shipped {
+            name,
+            description,
+            urdf,
+            base,
+            tip: "tool0",
+            opw: None,
+            ur: None,
+            kuka_home: false,
+        }
+    }
+}
+
 const SHIPPED: [Shipped; 5] = [
     Shipped {
         name: "irb120",
@@ -76,39 +98,27 @@ const SHIPPED: [Shipped; 5] = [
         }),
         kuka_home: true,
     },
-    Shipped {
-        name: "irb2400",
-        description: "ABB IRB 2400, URDF from ROS-Industrial's abb_irb2400_support (robots/irb2400.urdf); \
+    Shipped::detected(
+        "irb2400",
+        "ABB IRB 2400, URDF from ROS-Industrial's abb_irb2400_support (robots/irb2400.urdf); \
                       OPW closed form detected from the chain",
-        urdf: include_str!("../robots/irb2400.urdf"),
-        base: "base_link",
-        tip: "tool0",
-        opw: None,
-        ur: None,
-        kuka_home: false,
-    },
-    Shipped {
-        name: "m10ia",
-        description: "FANUC M-10iA, URDF from ROS-Industrial's fanuc_m10ia_support (robots/m10ia.urdf); \
+        include_str!("../robots/irb2400.urdf"),
+        "base_link",
+    ),
+    Shipped::detected(
+        "m10ia",
+        "FANUC M-10iA, URDF from ROS-Industrial's fanuc_m10ia_support (robots/m10ia.urdf); \
                       OPW closed form detected from the chain",
-        urdf: include_str!("../robots/m10ia.urdf"),
-        base: "base_link",
-        tip: "tool0",
-        opw: None,
-        ur: None,
-        kuka_home: false,
-    },
-    Shipped {
-        name: "ur10e",
-        description: "Universal Robots UR10e, URDF from UR's ROS 2 description (robots/ur10e.urdf); \
+        include_str!("../robots/m10ia.urdf"),
+        "base_link",
+    ),
+    Shipped::detected(
+        "ur10e",
+        "Universal Robots UR10e, URDF from UR's ROS 2 description (robots/ur10e.urdf); \
                       UR closed form detected from the chain",
-        urdf: include_str!("../robots/ur10e.urdf"),
-        base: "base",
-        tip: "tool0",
-        opw: None,
-        ur: None,
-        kuka_home: false,
-    },
+        include_str!("../robots/ur10e.urdf"),
+        "base",
+    ),
 ];
 
 /// Every name [`by_name`] accepts.

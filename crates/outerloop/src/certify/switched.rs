@@ -262,6 +262,86 @@ fn desired(model: &LoopModel) -> Result<&DesiredModel> {
     }
 }
 
+/// A candidate run on the law's schedule: the used observations in delivery order, each
+/// `(delivery cycle, capture number, stamp)`, over `cycles` cycles, and the commands of every
+/// law in `laws` from the candidate's predictions (component `c`).
+struct Probe<'a> {
+    timeline: Vec<(i64, i64, i64)>,
+    cycles: usize,
+    t: i64,
+    c: usize,
+    laws: &'a [&'a DesiredModel],
+    horizon: Vec<[f64; 3]>,
+    values: Vec<f64>,
+}
+
+impl<'a> Probe<'a> {
+    fn new(e: &Engine, cycles: usize, c: usize, laws: &'a [&'a DesiredModel]) -> Self {
+        let mut timeline = Vec::new();
+        for k in 0..cycles as i64 {
+            for n in e.s.delivered_by(k - 1).max(0)..e.s.delivered_by(k) {
+                if e.s.used(n) {
+                    timeline.push((k, n, e.s.stamp(n)));
+                }
+            }
+        }
+        let n = laws.first().map_or(0, |l| l.n_d) + 1;
+        Probe {
+            timeline,
+            cycles,
+            t: e.s.t,
+            c,
+            laws,
+            horizon: vec![[0.0; 3]; n],
+            values: vec![0.0; n],
+        }
+    }
+
+    /// From cycle `from` on (the candidate as it stands), the commands of every law,
+    /// `out[(k − from)·laws + l]`, for observation values `input(index, capture number)`.
+    fn run(
+        &mut self,
+        cand: &mut dyn Predictor,
+        from: usize,
+        input: &dyn Fn(usize, i64) -> f64,
+        out: &mut Vec<f64>,
+    ) {
+        out.clear();
+        let c = self.c;
+        let mut i = self.timeline.partition_point(|x| x.0 < from as i64);
+        for k in from as i64..self.cycles as i64 {
+            while i < self.timeline.len() && self.timeline[i].0 == k {
+                let mut o = [0.0; 3];
+                o[c] = input(i, self.timeline[i].1);
+                cand.observe(&Observation::at(self.timeline[i].2, o));
+                i += 1;
+            }
+            let have = cand.predict(k * self.t, self.t, &mut self.horizon);
+            for law in self.laws {
+                out.push(if have {
+                    for (v, h) in self.values.iter_mut().zip(&self.horizon) {
+                        *v = h[c];
+                    }
+                    law.command(&mut self.values).0
+                } else {
+                    0.0
+                });
+            }
+        }
+    }
+
+    /// One cycle `k` of `cand` with zero observations (those delivered at `k`, then the
+    /// prediction); whether it predicted anything but zero.
+    fn step_zero(&mut self, cand: &mut dyn Predictor, k: usize) -> bool {
+        let lo = self.timeline.partition_point(|x| x.0 < k as i64);
+        for x in self.timeline[lo..].iter().take_while(|x| x.0 == k as i64) {
+            cand.observe(&Observation::at(x.2, [0.0; 3]));
+        }
+        cand.predict(k as i64 * self.t, self.t, &mut self.horizon)
+            && self.horizon.iter().flatten().any(|v| *v != 0.0)
+    }
+}
+
 /// One candidate's loop `Q_j∘G` from the commands back to the commands in its periodic steady
 /// state, measured on the law's schedule from the candidate's reset: the responses of the
 /// commands of law `l` to a unit command at each phase of one common period of cycle and sensor
@@ -285,7 +365,6 @@ impl Composite {
         cand: &mut dyn Predictor,
         c: usize,
     ) -> Result<Composite> {
-        let d = desired(model)?;
         let e = Engine::new(model)?;
         let name = cand.name().to_owned();
         let fail = |value: f64, reason: &'static str| crate::Error::Candidate {
@@ -299,19 +378,17 @@ impl Composite {
         loop {
             let cycles = (window_s / model.plant.cycle_s).ceil() as usize;
             if cycles < 16 * period {
+                if window_s * 2.0 > MAX_PROBE_S {
+                    return Err(fail(
+                        period as f64,
+                        "the common period of cycle and sensor is too long for the longest probe",
+                    ));
+                }
                 window_s *= 2.0;
                 continue;
             }
-            // Used observations delivered at each cycle: (cycle, capture, stamp).
-            let mut timeline: Vec<(i64, i64, i64)> = Vec::new();
-            for k in 0..cycles as i64 {
-                for n in e.s.delivered_by(k - 1).max(0)..e.s.delivered_by(k) {
-                    if e.s.used(n) {
-                        timeline.push((k, n, e.s.stamp(n)));
-                    }
-                }
-            }
-            if timeline.len() < 2 {
+            let mut probe = Probe::new(&e, cycles, c, laws);
+            if probe.timeline.len() < 2 {
                 return Err(invalid(
                     "sensor period",
                     e.s.p as f64 * 1e-6,
@@ -322,63 +399,37 @@ impl Composite {
             // the same responses one period later) and are followed to the window's end.
             let m0 = cycles / 2;
             let len = cycles - m0 - 2 * period;
-            let mut horizon = vec![[0.0; 3]; d.n_d + 1];
-            let mut values = vec![0.0; d.n_d + 1];
-            // From cycle `from` on, the commands of every law, `out[(k − from)·nl + l]`, for
-            // observation values `input(i)`.
-            let mut run = |cand: &mut dyn Predictor,
-                           from: usize,
-                           input: &dyn Fn(usize) -> f64,
-                           out: &mut Vec<f64>| {
-                out.clear();
-                let mut i = timeline.partition_point(|x| x.0 < from as i64);
-                for k in from as i64..cycles as i64 {
-                    while i < timeline.len() && timeline[i].0 == k {
-                        let mut o = [0.0; 3];
-                        o[c] = input(i);
-                        cand.observe(&Observation::at(timeline[i].2, o));
-                        i += 1;
-                    }
-                    let have = cand.predict(k * e.s.t, e.s.t, &mut horizon);
-                    for law in laws {
-                        out.push(if have {
-                            for (v, h) in values.iter_mut().zip(&horizon) {
-                                *v = h[c];
-                            }
-                            law.command(&mut values).0
-                        } else {
-                            0.0
-                        });
-                    }
-                }
-            };
             // Zero input from the reset up to each measured command: zeros only, and the
             // candidate's state there (its covariances, for a Kalman filter).
-            let mut zh = vec![[0.0; 3]; d.n_d + 1];
             cand.reset();
             let mut snapshots: Vec<Option<Box<dyn Predictor>>> = Vec::new();
             for k in 0..m0 + 2 * period {
                 if k >= m0 {
                     snapshots.push(cand.try_clone());
                 }
-                if step_zero(cand, &timeline, k, e.s.t, &mut zh) {
+                if probe.step_zero(cand, k) {
                     return Err(fail(
                         k as f64,
                         "answers zero observations with a nonzero prediction (not linear)",
                     ));
                 }
             }
-            // The candidate at the start of cycle `m` with zero input so far: a copy of the
-            // snapshot, or (a candidate that cannot be copied) itself, run again from its reset.
-            let mut start = |cand: &mut dyn Predictor, m: usize| -> Option<Box<dyn Predictor>> {
-                match snapshots[m - m0].as_ref() {
-                    Some(s) => s.try_clone(),
+            // Runs `input` from cycle `m` with zero input before: on a copy of the snapshot, or
+            // (a candidate that cannot be copied) on the candidate itself, run again from its
+            // reset.
+            let from_rest = |probe: &mut Probe,
+                             cand: &mut dyn Predictor,
+                             m: usize,
+                             input: &dyn Fn(usize, i64) -> f64,
+                             out: &mut Vec<f64>| {
+                match snapshots[m - m0].as_ref().and_then(|s| s.try_clone()) {
+                    Some(mut s) => probe.run(s.as_mut(), m, input, out),
                     None => {
                         cand.reset();
                         for k in 0..m {
-                            step_zero(cand, &timeline, k, e.s.t, &mut zh);
+                            probe.step_zero(cand, k);
                         }
-                        None
+                        probe.run(cand, m, input, out);
                     }
                 }
             };
@@ -388,17 +439,10 @@ impl Composite {
             let (mut col, mut col_ab) = (Vec::new(), Vec::new());
             for p in 0..2 * period {
                 let m = m0 + p;
-                let captures: &[(i64, i64, i64)] = &timeline;
-                let through_a = |i: usize| loop_kernel.at(captures[i].1, m as i64).0;
-                let through_ab = |i: usize| loop_kernel.at(captures[i].1, m as i64).1;
-                match start(cand, m) {
-                    Some(mut s) => run(s.as_mut(), m, &through_a, &mut col),
-                    None => run(cand, m, &through_a, &mut col),
-                }
-                match start(cand, m) {
-                    Some(mut s) => run(s.as_mut(), m, &through_ab, &mut col_ab),
-                    None => run(cand, m, &through_ab, &mut col_ab),
-                }
+                let through_a = |_: usize, n: i64| loop_kernel.at(n, m as i64).0;
+                let through_ab = |_: usize, n: i64| loop_kernel.at(n, m as i64).1;
+                from_rest(&mut probe, cand, m, &through_a, &mut col);
+                from_rest(&mut probe, cand, m, &through_ab, &mut col_ab);
                 for l in 0..nl {
                     let r: Vec<(f64, f64)> = (0..len)
                         .map(|j| (col[j * nl + l], col_ab[j * nl + l]))
@@ -413,17 +457,16 @@ impl Composite {
             // Linear: random commands over one period answer as the superposition of the
             // responses.
             let x = uniform(0x9e37_79b9_7f4a_7c15, period);
-            let obs: Vec<f64> = (0..timeline.len())
-                .map(|i| {
+            let obs: Vec<f64> = probe
+                .timeline
+                .iter()
+                .map(|&(_, n, _)| {
                     (0..period)
-                        .map(|p| x[p] * loop_kernel.at(timeline[i].1, (m0 + p) as i64).0)
+                        .map(|p| x[p] * loop_kernel.at(n, (m0 + p) as i64).0)
                         .sum()
                 })
                 .collect();
-            match start(cand, m0) {
-                Some(mut s) => run(s.as_mut(), m0, &|i| obs[i], &mut col),
-                None => run(cand, m0, &|i| obs[i], &mut col),
-            }
+            from_rest(&mut probe, cand, m0, &|i, _| obs[i], &mut col);
             for l in 0..nl {
                 for k in period..len {
                     let sup: f64 = (0..period).map(|p| x[p] * resp[l][p][k - p].0).sum();
@@ -459,8 +502,8 @@ impl Composite {
                     }
                 }
             }
-            // (The drift bounds how much any row sum changes from one period to the next;
-            // a row sum is at least the total over the period's rows divided by N.)
+            // The drift is measured against the weight of an average row: the total over
+            // every phase, both parts and every law, divided by the N rows of a period.
             let total = total.max(1e-300);
             if drift <= STEADY * total / period as f64 && long <= 1e-9 * total {
                 return Ok(Composite { period, resp });
@@ -500,22 +543,6 @@ impl Composite {
     }
 }
 
-/// One cycle `k` of `cand` with zero observations (those delivered at `k`, then the
-/// prediction); whether it predicted anything but zero.
-fn step_zero(
-    cand: &mut dyn Predictor,
-    timeline: &[(i64, i64, i64)],
-    k: usize,
-    t: i64,
-    horizon: &mut [[f64; 3]],
-) -> bool {
-    let lo = timeline.partition_point(|x| x.0 < k as i64);
-    for x in timeline[lo..].iter().take_while(|x| x.0 == k as i64) {
-        cand.observe(&Observation::at(x.2, [0.0; 3]));
-    }
-    cand.predict(k as i64 * t, t, horizon) && horizon.iter().flatten().any(|v| *v != 0.0)
-}
-
 /// Relative change of the largest row sum from one period to the next below which the
 /// candidate's loop counts as settled (and by which its gain is widened).
 const STEADY: f64 = 1e-6;
@@ -530,38 +557,23 @@ fn superposes(
     c: usize,
 ) -> Result<()> {
     let e = Engine::new(model)?;
-    let cycles = (2.0 / model.plant.cycle_s).ceil() as i64;
-    let n = (e.s.delivered_by(cycles) + 1).max(0) as usize;
+    let cycles = (2.0 / model.plant.cycle_s).ceil() as usize;
+    let laws = [law];
+    let mut probe = Probe::new(&e, cycles, c, &laws);
+    let n = (e.s.delivered_by(cycles as i64) + 1).max(0) as usize;
     let (x, y) = (
         uniform(0x2545_f491_4f6c_dd1d, n),
         uniform(0x9e37_79b9_7f4a_7c15, n),
     );
-    let mut horizon = vec![[0.0; 3]; law.n_d + 1];
-    let mut values = vec![0.0; law.n_d + 1];
-    let mut run = |cand: &mut dyn Predictor, input: &dyn Fn(usize) -> f64| -> Vec<f64> {
+    let mut run = |input: &dyn Fn(usize, i64) -> f64| {
+        let mut out = Vec::with_capacity(cycles);
         cand.reset();
-        let mut out = Vec::with_capacity(cycles as usize);
-        for k in 0..cycles {
-            for n in e.s.delivered_by(k - 1).max(0)..e.s.delivered_by(k) {
-                if e.s.used(n) {
-                    let mut o = [0.0; 3];
-                    o[c] = input(n as usize);
-                    cand.observe(&Observation::at(e.s.stamp(n), o));
-                }
-            }
-            out.push(if cand.predict(k * e.s.t, e.s.t, &mut horizon) {
-                for (v, h) in values.iter_mut().zip(&horizon) {
-                    *v = h[c];
-                }
-                law.command(&mut values).0
-            } else {
-                0.0
-            });
-        }
+        probe.run(cand, 0, input, &mut out);
         out
     };
-    let (rx, ry) = (run(cand, &|i| x[i]), run(cand, &|i| y[i]));
-    let rxy = run(cand, &|i| x[i] + y[i]);
+    let rx = run(&|_, n| x[n as usize]);
+    let ry = run(&|_, n| y[n as usize]);
+    let rxy = run(&|_, n| x[n as usize] + y[n as usize]);
     cand.reset();
     let scale = rx
         .iter()
