@@ -28,23 +28,7 @@ fn in_run(dir: &Path, name: &str) -> PathBuf {
     }
 }
 
-/// Creates the output folder `out`, or says that it is a file.
-pub(crate) fn out_dir(out: &Path) -> Result<()> {
-    if out.exists() && !out.is_dir() {
-        bail!(
-            "--out {}: exists and is not a folder (give a folder for the outputs)",
-            out.display()
-        );
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("--out {}", out.display()))
-}
-
-mod cell;
-mod drive;
-mod plot;
-mod progress;
-mod sim;
-mod suite;
+use outerloop_cli::{drive, sim, suite};
 
 #[derive(Parser)]
 #[command(

@@ -42,6 +42,35 @@ pub struct LawRun {
     pub plot: Vec<PlotRow>,
     /// Times of the saturated cycles (of longer runs, of the buckets with one), s.
     pub saturated: Vec<f64>,
+    /// With [`Keep::Rows`]: every row of the log and every sample delivered, in order.
+    pub rows: Option<Rows>,
+}
+
+/// A run's log in memory: the rows of `log.csv` and the samples of `samples.csv`.
+#[derive(Default)]
+pub struct Rows {
+    /// One row per cycle.
+    pub log: Vec<LogRow>,
+    /// The samples delivered to the law, in delivery order.
+    pub samples: Vec<SensorSample>,
+}
+
+impl RunSink for Rows {
+    fn row(&mut self, r: &LogRow) {
+        self.log.push(*r);
+    }
+    fn samples(&mut self, s: &[SensorSample]) {
+        self.samples.extend_from_slice(s);
+    }
+}
+
+/// What a run keeps of each law beside its summary.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Keep {
+    /// The summary only (with no output folder), or the files and the plot rows.
+    Files,
+    /// Also every row and sample in memory ([`LawRun::rows`]).
+    Rows,
 }
 
 /// Rows a law's plot keeps at most.
@@ -133,8 +162,13 @@ fn parts(out: &Path, i: usize) -> [PathBuf; 2] {
 /// Runs the scenario's laws (all, or those named in `only`). With `out`, each law streams its
 /// rows and samples to files while it runs, merged in law order into `out/log.csv` and
 /// `out/samples.csv` at the end (memory does not grow with the log); without, only the
-/// summaries are kept.
-pub fn run_laws(l: &Loaded, only: Option<&[String]>, out: Option<&Path>) -> Result<Vec<LawRun>> {
+/// summaries are kept. With [`Keep::Rows`], every row and sample is also kept in memory.
+pub fn run_laws(
+    l: &Loaded,
+    only: Option<&[String]>,
+    out: Option<&Path>,
+    keep: Keep,
+) -> Result<Vec<LawRun>> {
     let s = &l.scenario;
     let built = s.build(&l.file)?;
     if s.law.is_empty() {
@@ -173,7 +207,7 @@ pub fn run_laws(l: &Loaded, only: Option<&[String]>, out: Option<&Path>) -> Resu
     let expected = built.sim.cycles() * specs.len() as u64 * 2;
     crate::progress::with_bar(expected, expected > PROGRESS_CYCLES, "cycles", |counter| {
         built.sim.progress = Some(counter.clone());
-        run_specs(l, &built, &specs, out)
+        run_specs(l, &built, &specs, out, keep)
     })
 }
 
@@ -183,6 +217,7 @@ fn run_specs(
     built: &outerloop_sim::scenario::Built,
     specs: &[(usize, &outerloop_sim::laws::LawSpec)],
     out: Option<&Path>,
+    keep: Keep,
 ) -> Result<Vec<LawRun>> {
     let s = &l.scenario;
     let cycles = built.sim.cycles();
@@ -196,12 +231,17 @@ fn run_specs(
                 &l.file,
                 &format!("law[{i}]"),
             )?;
+            let mut rows = (keep == Keep::Rows).then(Rows::default);
             let Some(out) = out else {
-                let summary = built.sim.run_into(law.as_mut(), &mut Discard);
+                let summary = match rows.as_mut() {
+                    Some(r) => built.sim.run_into(law.as_mut(), r),
+                    None => built.sim.run_into(law.as_mut(), &mut Discard),
+                };
                 return Ok(LawRun {
                     summary,
                     plot: Vec::new(),
                     saturated: Vec::new(),
+                    rows,
                 });
             };
             let [log, samples] = parts(out, *i);
@@ -212,9 +252,14 @@ fn run_specs(
             };
             let mut csv = CsvSink::new(&spec.display_name(), create(&log)?, create(&samples)?);
             let mut keeper = PlotKeeper::new(cycles);
-            let summary = built
-                .sim
-                .run_into(law.as_mut(), &mut Tee(&mut csv, &mut keeper));
+            let summary = match rows.as_mut() {
+                Some(r) => built
+                    .sim
+                    .run_into(law.as_mut(), &mut Tee(&mut csv, &mut Tee(&mut keeper, r))),
+                None => built
+                    .sim
+                    .run_into(law.as_mut(), &mut Tee(&mut csv, &mut keeper)),
+            };
             csv.finish()
                 .with_context(|| format!("{} / {}", log.display(), samples.display()))?;
             let (plot, saturated) = keeper.finish();
@@ -222,6 +267,7 @@ fn run_specs(
                 summary,
                 plot,
                 saturated,
+                rows,
             })
         })
         .collect();
@@ -404,7 +450,7 @@ fn unit_of(s: &Scenario, i: usize) -> &'static str {
 
 /// The unit suffix of the task sensor's columns: `m`, `n`, or e.g. `m_then_n` when the task
 /// switches between sensor kinds.
-fn sensor_unit(s: &Scenario) -> String {
+pub fn sensor_unit(s: &Scenario) -> String {
     let first = unit_of(s, s.task.sensor);
     match s.task.switch.as_ref().map(|w| unit_of(s, w.to_sensor)) {
         Some(then) if then != first => format!("{first}_then_{then}"),
@@ -525,7 +571,7 @@ pub fn run(
     let l = load(scenario)?;
     crate::out_dir(out)?;
     let t = std::time::Instant::now();
-    let runs = run_laws(&l, only, Some(out))?;
+    let runs = run_laws(&l, only, Some(out), Keep::Files)?;
     let summaries: Vec<Summary> = runs.iter().map(|r| r.summary.clone()).collect();
     println!(
         "{} ({} s simulated, {:.1} s wall)",
@@ -555,6 +601,12 @@ fn set_path(doc: &mut toml::Value, path: &str, value: &str) -> Result<()> {
         .ok()
         .and_then(|mut t| t.remove("v"))
         .unwrap_or_else(|| toml::Value::String(value.to_owned()));
+    set_field(doc, path, v, "--param ")
+}
+
+/// Sets `path` (dotted; array indices as numbers, e.g. `law.0.kp`) in a TOML document to `v`;
+/// errors name the path after `prefix` (the flag that gave it, or nothing).
+pub fn set_field(doc: &mut toml::Value, path: &str, v: toml::Value, prefix: &str) -> Result<()> {
     let mut cur = doc;
     let parts: Vec<&str> = path.split('.').collect();
     for (i, p) in parts.iter().enumerate() {
@@ -571,10 +623,10 @@ fn set_path(doc: &mut toml::Value, path: &str, value: &str) -> Result<()> {
             toml::Value::Array(a) => {
                 let idx: usize = p
                     .parse()
-                    .with_context(|| format!("--param {path}: \"{p}\" must be an array index"))?;
+                    .with_context(|| format!("{prefix}{path}: \"{p}\" must be an array index"))?;
                 let n = a.len();
                 let slot = a.get_mut(idx).with_context(|| {
-                    format!("--param {path}: index {idx} out of range (length {n})")
+                    format!("{prefix}{path}: index {idx} out of range (length {n})")
                 })?;
                 if last {
                     *slot = v;
@@ -582,10 +634,10 @@ fn set_path(doc: &mut toml::Value, path: &str, value: &str) -> Result<()> {
                 }
                 slot
             }
-            _ => bail!("--param {path}: \"{p}\" is not inside a table or array"),
+            _ => bail!("{prefix}{path}: \"{p}\" is not inside a table or array"),
         };
     }
-    bail!("--param: empty path")
+    bail!("{}: empty path", prefix.trim_end())
 }
 
 /// One grid point's parameter values and the summaries of its laws.
@@ -678,7 +730,7 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
                 file: file.clone(),
                 scenario: s,
             };
-            let r = run_laws(&l, None, None)
+            let r = run_laws(&l, None, None, Keep::Files)
                 .map(|runs| (pt, runs.into_iter().map(|r| r.summary).collect()));
             bar.inc(1);
             r
@@ -946,13 +998,39 @@ pub fn stability(a: &StabilityArgs) -> Result<()> {
 /// `outerloop excite`: the identification run on the scenario's simulated plant, written as a
 /// log in the format `identify` reads.
 pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f64) -> Result<()> {
+    check_excitation(duration_s, torque_nm)?;
+    let l = load(scenario)?;
+    let (path, cycles, dt) = excitation_log(&l, out, duration_s, torque_nm, true)?;
+    println!(
+        "wrote {} ({cycles} cycles of excitation, {} ms cycle)",
+        path.display(),
+        dt * 1e3
+    );
+    Ok(())
+}
+
+/// The ranges of `excite`'s duration and torque.
+fn check_excitation(duration_s: f64, torque_nm: f64) -> Result<()> {
     if !(torque_nm.is_finite() && torque_nm >= 0.0) {
         bail!("--torque-nm {torque_nm}: must be finite and ≥ 0 (N·m)");
     }
     if !(duration_s.is_finite() && (2.0..=3600.0).contains(&duration_s)) {
         bail!("--duration-s {duration_s}: must be 2..=3600 s");
     }
-    let l = load(scenario)?;
+    Ok(())
+}
+
+/// The identification motion of `excite` on the scenario's simulated plant, written to
+/// `out/log.csv`; the log's path, its cycles and the cycle (s). `bar`: a progress bar for long
+/// motions.
+pub fn excitation_log(
+    l: &Loaded,
+    out: &Path,
+    duration_s: f64,
+    torque_nm: f64,
+    bar: bool,
+) -> Result<(PathBuf, usize, f64)> {
+    check_excitation(duration_s, torque_nm)?;
     let b = l.scenario.build(&l.file)?;
     let settings = IdentifySettings {
         duration_s,
@@ -960,7 +1038,8 @@ pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f
         ..IdentifySettings::default()
     };
     let cycles = (duration_s / (b.sim.plant.cycle_ns as f64 * 1e-9)).ceil() as u64;
-    let rec = crate::progress::with_bar(cycles, cycles > EXCITE_PROGRESS_CYCLES, "cycles", |c| {
+    let shown = bar && cycles > EXCITE_PROGRESS_CYCLES;
+    let rec = crate::progress::with_bar(cycles, shown, "cycles", |c| {
         excitation_run(
             &b.sim.robot,
             &b.sim.plant,
@@ -997,13 +1076,7 @@ pub fn excite(scenario: Option<&Path>, out: &Path, duration_s: f64, torque_nm: f
         w.write_record(&r)?;
     }
     w.flush()?;
-    println!(
-        "wrote {} ({} cycles of excitation, {} ms cycle)",
-        path.display(),
-        rec.q_command.len(),
-        dt * 1e3
-    );
-    Ok(())
+    Ok((path, rec.q_command.len(), dt))
 }
 
 /// What a log says about where it came from.
@@ -1165,14 +1238,27 @@ fn read_joint_log(path: &Path, law: Option<&str>, max_rows: usize) -> Result<Joi
     Ok(log)
 }
 
-/// `outerloop identify`.
-pub fn identify(
+/// The loop identified from a log: the feedforward and observer parameters, and what they
+/// were fitted on.
+pub struct Identified {
+    /// The parameters (with their provenance), as `params.toml` holds them.
+    pub params: InnerLoopParams,
+    /// Consecutive cycles fitted on.
+    pub rows: usize,
+    /// The cycle, s.
+    pub cycle_s: f64,
+    /// A note on the rows used, if not all of them.
+    pub note: Option<String>,
+}
+
+/// The fit behind `outerloop identify`: the log's longest run of consecutive cycles, eq. 15's
+/// gains for horizons 1..=`max_n_d` and the observer model.
+pub fn identify_params(
     log_path: &Path,
-    out: &Path,
     law: Option<&str>,
     max_n_d: usize,
     ridge: f64,
-) -> Result<()> {
+) -> Result<Identified> {
     if !(1..=outerloop::feedforward::MAX_HORIZON).contains(&max_n_d) {
         bail!(
             "--max-n-d {max_n_d}: must be 1..={}",
@@ -1215,14 +1301,15 @@ pub fn identify(
             log.t_s.len()
         );
     }
+    let mut note = None;
     if b - a < log.t_s.len() {
-        eprintln!(
-            "note: {}: using the longest run of consecutive cycles, rows {}..{} of {}",
+        note = Some(format!(
+            "{}: using the longest run of consecutive cycles, rows {}..{} of {}",
             log_path.display(),
             a + 2,
             b + 1,
             log.t_s.len()
-        );
+        ));
         log.t_s = log.t_s[a..b].to_vec();
         log.q_command = log.q_command[a..b].to_vec();
         log.q_actual = log.q_actual[a..b].to_vec();
@@ -1253,12 +1340,37 @@ pub fn identify(
         origin.kind,
         origin.robot.as_deref(),
     );
+    Ok(Identified {
+        params: p,
+        rows: log.t_s.len(),
+        cycle_s: dt,
+        note,
+    })
+}
+
+/// `outerloop identify`.
+pub fn identify(
+    log_path: &Path,
+    out: &Path,
+    law: Option<&str>,
+    max_n_d: usize,
+    ridge: f64,
+) -> Result<()> {
+    let Identified {
+        params: p,
+        rows,
+        cycle_s: dt,
+        note,
+    } = identify_params(log_path, law, max_n_d, ridge)?;
+    if let Some(n) = note {
+        eprintln!("note: {n}");
+    }
     let mut f = std::fs::File::create(out).with_context(|| out.display().to_string())?;
     f.write_all(p.to_toml().as_bytes())
         .with_context(|| out.display().to_string())?;
     println!(
         "{} cycles at {:.3} ms: recommended n_d = {}{}",
-        log.t_s.len(),
+        rows,
         dt * 1e3,
         p.n_d,
         if p.k_tau.is_empty() {
@@ -1442,6 +1554,8 @@ struct LoggedRun {
     samples_path: PathBuf,
     cycles: Vec<(i64, Joints)>,
     samples: Vec<outerloop::control::SensorSample>,
+    /// Which scenario and law were taken (printed by the commands).
+    notes: Vec<String>,
 }
 
 /// Reads a run folder (log.csv, samples.csv) or a drive log (X.csv beside X.samples.csv), for
@@ -1455,7 +1569,7 @@ fn logged_run(dir: &Path, scenario: Option<&Path>, law: Option<&str>) -> Result<
         None => None,
     };
     let l = load(scenario.as_deref())?;
-    println!("scenario: {}", l.file);
+    let mut notes = vec![format!("scenario: {}", l.file)];
     let b = l.scenario.build(&l.file)?;
     // A run folder (log.csv, samples.csv) or a drive log (X.csv beside X.samples.csv).
     let (log_path, samples_path) = if dir.is_file() {
@@ -1483,7 +1597,9 @@ fn logged_run(dir: &Path, scenario: Option<&Path>, law: Option<&str>) -> Result<
     if law.is_none()
         && let Some(c) = &chosen
     {
-        println!("law: {c} (the first eq. 6 + hold law in the log; --law to choose another)");
+        notes.push(format!(
+            "law: {c} (the first eq. 6 + hold law in the log; --law to choose another)"
+        ));
     }
     let law = chosen.as_deref();
     let log = read_joint_log(&log_path, law, outerloop_spec::input::MAX_LOG_ROWS)?;
@@ -1501,6 +1617,7 @@ fn logged_run(dir: &Path, scenario: Option<&Path>, law: Option<&str>) -> Result<
         samples_path,
         cycles,
         samples,
+        notes,
     })
 }
 
@@ -1518,6 +1635,9 @@ pub fn calibrate(
         bail!("--max-offset-ms {max_offset_ms}: must be in (0, 10000] ms");
     }
     let run = logged_run(dir, scenario, law)?;
+    for n in &run.notes {
+        println!("{n}");
+    }
     let model = sensor_model(&run.b.sim.cell());
     let own: Vec<_> = run
         .samples
@@ -1581,10 +1701,25 @@ pub fn calibrate(
     Ok(())
 }
 
-/// `outerloop fit-predictor`: eq. 19's `K_e` by least squares from a run's `log.csv` (actual
-/// joints) and `samples.csv` (stamped sensor samples), with the robot and sensor of `scenario`.
-#[allow(clippy::too_many_arguments)]
-pub fn fit_predictor(
+/// Eq. 19 fitted from a logged run: the predictor file (with its provenance) and what it was
+/// fitted on.
+pub struct FittedPredictor {
+    /// The file `fit-predictor` writes (`predictor_file = "…"`).
+    pub file: ExtrapolationFile,
+    /// Object observations fitted on.
+    pub observations: usize,
+    /// Cycles in the log.
+    pub cycles: usize,
+    /// The latency the fit assumed, cycles.
+    pub latency_cycles: usize,
+    /// Which scenario and law were taken.
+    pub notes: Vec<String>,
+}
+
+/// The fit behind `outerloop fit-predictor`: eq. 19's `K_e` by least squares from a run's
+/// `log.csv` (actual joints) and `samples.csv` (stamped sensor samples), with the robot and
+/// sensor of `scenario`.
+pub fn fit_predictor_file(
     dir: &Path,
     scenario: Option<&Path>,
     law: Option<&str>,
@@ -1592,8 +1727,7 @@ pub fn fit_predictor(
     n_d: usize,
     latency_cycles: Option<usize>,
     ridge: f64,
-    out: &Path,
-) -> Result<()> {
+) -> Result<FittedPredictor> {
     // The flags first (the ranges of the law fields they stand for), then the files.
     for (flag, field, v) in [
         ("--n-p", "law.n_p", n_p as f64),
@@ -1614,6 +1748,7 @@ pub fn fit_predictor(
         samples_path,
         cycles,
         samples,
+        notes,
     } = logged_run(dir, scenario, law)?;
     let model = sensor_model(&b.sim.cell());
     let obs = observations_from_log(&b.sim.robot, &model, &cycles, &samples);
@@ -1637,15 +1772,39 @@ pub fn fit_predictor(
         residual: None,
         created_utc: outerloop_sim::artifact::utc_now(),
     });
-    std::fs::write(out, file.to_toml()).with_context(|| out.display().to_string())?;
+    Ok(FittedPredictor {
+        file,
+        observations: obs.len(),
+        cycles: cycles.len(),
+        latency_cycles,
+        notes,
+    })
+}
+
+/// `outerloop fit-predictor`: [`fit_predictor_file`], written to `out`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_predictor(
+    dir: &Path,
+    scenario: Option<&Path>,
+    law: Option<&str>,
+    n_p: usize,
+    n_d: usize,
+    latency_cycles: Option<usize>,
+    ridge: f64,
+    out: &Path,
+) -> Result<()> {
+    let f = fit_predictor_file(dir, scenario, law, n_p, n_d, latency_cycles, ridge)?;
+    for n in &f.notes {
+        println!("{n}");
+    }
+    std::fs::write(out, f.file.to_toml()).with_context(|| out.display().to_string())?;
     println!(
-        "{} observations from {} cycles: eq. 19 with n_p = {n_p}, n_d = {n_d}, latency {latency_cycles} cycles",
-        obs.len(),
-        cycles.len()
+        "{} observations from {} cycles: eq. 19 with n_p = {n_p}, n_d = {n_d}, latency {} cycles",
+        f.observations, f.cycles, f.latency_cycles
     );
     println!(
         "K_e for horizon 0, x: {:?}",
-        &file.k[0]
+        &f.file.k[0]
             .iter()
             .map(|v| (v[0] * 1e3).round() / 1e3)
             .collect::<Vec<_>>()
@@ -1657,106 +1816,130 @@ pub fn fit_predictor(
     Ok(())
 }
 
+/// One law's certificate as `certify --json` prints it (SI units; `null` where not known).
 #[derive(serde::Serialize)]
-struct CertificateJson {
-    law: String,
-    spectral_radius: Option<f64>,
-    stable: bool,
-    kappa_min: Option<f64>,
-    kappa_max: Option<f64>,
-    delay_margin_ms: Option<f64>,
-    note: Option<String>,
-    dead_time_cycles: Option<(usize, usize)>,
-    lag_factor: Option<(f64, f64)>,
+pub struct CertificateJson {
+    /// The law's name.
+    pub law: String,
+    /// Spectral radius of the linear loop (below 1: stable), for a fixed linear law.
+    pub spectral_radius: Option<f64>,
+    /// Whether the law is certified stable on the plant.
+    pub stable: bool,
+    /// Smallest calibration gain κ̂ (eq. 13) the certificate keeps stable.
+    pub kappa_min: Option<f64>,
+    /// Largest κ̂ the certificate keeps stable (finite values only).
+    pub kappa_max: Option<f64>,
+    /// Extra sensor delay the loop stays stable under, ms.
+    pub delay_margin_ms: Option<f64>,
+    /// Why there is no certificate, or what it assumes.
+    pub note: Option<String>,
+    /// The plant dead times (cycles) the law stays stable on, `[min, max]`.
+    pub dead_time_cycles: Option<(usize, usize)>,
+    /// The factors on the plant's lags the law stays stable under, `[min, max]`.
+    pub lag_factor: Option<(f64, f64)>,
     /// A switching predictor's small-gain loop gain (`stable` when below 1).
-    switched_loop_gain: Option<f64>,
+    pub switched_loop_gain: Option<f64>,
     /// The candidate with that gain.
-    switched_worst_candidate: Option<String>,
+    pub switched_worst_candidate: Option<String>,
 }
 
-/// `outerloop certify FILE`.
-pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
-    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
-        .map_err(anyhow::Error::msg)?;
-    // A drive config names its cell (`scenario = "…"`) and one law by name (`law = "…"`); a
-    // scenario's laws are a `[[law]]` array. A drive config without `[rsi]` is still one, and
-    // its error says what is missing (it was parsed as a scenario: "expected a sequence").
-    let is_drive = toml::from_str::<toml::Table>(&text)
+/// A law's certificate and its plant margins.
+pub type Certified = (
+    outerloop_spec::certify::LawCertificate,
+    Option<outerloop_spec::certify::PlantMargins>,
+);
+
+impl CertificateJson {
+    /// The row of one certified law.
+    pub fn of((c, m): &Certified) -> Self {
+        CertificateJson {
+            dead_time_cycles: m.map(|m| m.dead_time_cycles),
+            lag_factor: m.map(|m| m.lag_factor),
+            law: c.law.clone(),
+            spectral_radius: c.certificate.map(|k| k.spectral_radius),
+            stable: c.certified(),
+            kappa_min: c
+                .certificate
+                .and_then(|k| k.kappa_min)
+                .or(c.switched.as_ref().and_then(|k| k.kappa_min)),
+            kappa_max: c
+                .certificate
+                .and_then(|k| k.kappa_max)
+                .or(c.switched.as_ref().and_then(|k| k.kappa_max))
+                .filter(|v| v.is_finite()),
+            switched_loop_gain: c.switched.as_ref().map(|k| k.loop_gain),
+            switched_worst_candidate: c.switched.as_ref().map(|k| k.worst_candidate.clone()),
+            delay_margin_ms: c
+                .certificate
+                .and_then(|k| k.delay_margin_ms)
+                .or(c.switched.as_ref().and_then(|k| k.delay_margin_ms)),
+            note: c.note.clone(),
+        }
+    }
+}
+
+/// Whether the file at `file` is a drive config rather than a scenario: it names its cell
+/// (`scenario = "…"`) and one law by name (`law = "…"`), or has `[rsi]`. A drive config without
+/// `[rsi]` is still one, and its error says what is missing (parsed as a scenario it would say
+/// "expected a sequence").
+fn is_drive_config(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text)
         .map(|t| {
             t.contains_key("rsi")
                 || t.get("law").is_some_and(toml::Value::is_str)
                 || t.get("scenario").is_some_and(toml::Value::is_str)
         })
-        .unwrap_or(false);
-    let (certs, plant) = if is_drive {
+        .unwrap_or(false)
+}
+
+/// Every law of a scenario certified on its simulated plant, with its plant margins.
+pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
+    let built = l.scenario.build(&l.file)?;
+    if l.scenario.law.is_empty() {
+        bail!("{}: the scenario lists no [[law]]", l.file);
+    }
+    let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
+    let cell = built.sim.cell();
+    let mut certs = Vec::new();
+    for (i, spec) in l.scenario.law.iter().enumerate() {
+        let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+        let cert = outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant);
+        certs.push((
+            cert,
+            outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant),
+        ));
+    }
+    Ok(certs)
+}
+
+/// The certificates of a file (a scenario's laws, or a drive config's one law on the loop model
+/// it drives with) and the plant they are for.
+pub fn certify_file(file: &Path) -> Result<(Vec<Certified>, String)> {
+    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+        .map_err(anyhow::Error::msg)?;
+    if is_drive_config(&text) {
         let setup = crate::drive::DriveSetup::load(file, simulated_world)?;
         let (c, plant) = setup.certificate(file)?;
         let m = setup.margins(file)?;
-        (vec![(c, m)], plant)
+        Ok((vec![(c, m)], plant))
     } else {
-        let l = load(Some(file))?;
-        let built = l.scenario.build(&l.file)?;
-        if l.scenario.law.is_empty() {
-            bail!("{}: the scenario lists no [[law]]", l.file);
+        let certs = certify_scenario(&load(Some(file))?)?;
+        Ok((certs, "the scenario's simulated plant".to_owned()))
+    }
+}
+
+/// `outerloop certify FILE`.
+pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
+    let (certs, plant) = certify_file(file)?;
+    if candidates && !json {
+        let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+            .map_err(anyhow::Error::msg)?;
+        if !is_drive_config(&text) {
+            print_candidates(&load(Some(file))?)?;
         }
-        let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
-        let mut certs = Vec::new();
-        for (i, spec) in l.scenario.law.iter().enumerate() {
-            let prepared =
-                spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
-            let cell = built.sim.cell();
-            let cert = outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant);
-            if candidates
-                && !json
-                && let Ok(v) =
-                    outerloop_spec::certify::candidate_verdicts(spec, &prepared, &cell, plant)
-            {
-                println!("{}: each candidate alone", cert.law);
-                for (name, r) in v {
-                    match r {
-                        Ok(k) => println!(
-                            "  {name:<12} loop gain {:.3}: {}",
-                            k.loop_gain,
-                            if k.stable { "stable" } else { "NOT CERTIFIED" }
-                        ),
-                        Err(why) => println!("  {name:<12} {why}"),
-                    }
-                }
-            }
-            certs.push((
-                cert,
-                outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant),
-            ));
-        }
-        (certs, "the scenario's simulated plant".to_owned())
-    };
+    }
     if json {
-        let rows: Vec<CertificateJson> = certs
-            .iter()
-            .map(|(c, m)| CertificateJson {
-                dead_time_cycles: m.map(|m| m.dead_time_cycles),
-                lag_factor: m.map(|m| m.lag_factor),
-                law: c.law.clone(),
-                spectral_radius: c.certificate.map(|k| k.spectral_radius),
-                stable: c.certified(),
-                kappa_min: c
-                    .certificate
-                    .and_then(|k| k.kappa_min)
-                    .or(c.switched.as_ref().and_then(|k| k.kappa_min)),
-                kappa_max: c
-                    .certificate
-                    .and_then(|k| k.kappa_max)
-                    .or(c.switched.as_ref().and_then(|k| k.kappa_max))
-                    .filter(|v| v.is_finite()),
-                switched_loop_gain: c.switched.as_ref().map(|k| k.loop_gain),
-                switched_worst_candidate: c.switched.as_ref().map(|k| k.worst_candidate.clone()),
-                delay_margin_ms: c
-                    .certificate
-                    .and_then(|k| k.delay_margin_ms)
-                    .or(c.switched.as_ref().and_then(|k| k.delay_margin_ms)),
-                note: c.note.clone(),
-            })
-            .collect();
+        let rows: Vec<CertificateJson> = certs.iter().map(CertificateJson::of).collect();
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!("{}: linear loop on {plant}", file.display());
@@ -1770,6 +1953,30 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
             println!("  {:<w$}  {}", c.law, c.describe());
             if let Some(m) = m {
                 println!("  {:<w$}  plant margins: {}", "", m.describe());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `certify --candidates`: each switching law's candidates certified alone.
+fn print_candidates(l: &Loaded) -> Result<()> {
+    let built = l.scenario.build(&l.file)?;
+    let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
+    let cell = built.sim.cell();
+    for (i, spec) in l.scenario.law.iter().enumerate() {
+        let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+        if let Ok(v) = outerloop_spec::certify::candidate_verdicts(spec, &prepared, &cell, plant) {
+            println!("{}: each candidate alone", spec.display_name());
+            for (name, r) in v {
+                match r {
+                    Ok(k) => println!(
+                        "  {name:<12} loop gain {:.3}: {}",
+                        k.loop_gain,
+                        if k.stable { "stable" } else { "NOT CERTIFIED" }
+                    ),
+                    Err(why) => println!("  {name:<12} {why}"),
+                }
             }
         }
     }
