@@ -23,3 +23,4 @@ for k, t_ns in enumerate(run.t_ns):
     q_command = law.step(run.q_actual[k], int(t_ns), arrived)  # rad, one cycle of the core
     worst = max(worst, float(np.abs(q_command - run.q_command[k]).max()))
 print(f"{law.cycles} cycles stepped from Python; largest difference to the simulator: {worst} rad")
+assert worst == 0.0, "the stepped law is not the simulator's"
