@@ -86,6 +86,28 @@ def test_a_sweep_is_each_of_its_runs_and_can_say_unstable():
     assert [len(r["eq6"].t_s) for _, r in pts] == [334, 417]
 
 
+def test_runs_and_sweeps_release_the_gil():
+    """While a sweep runs in a thread, Python code in the main thread keeps running."""
+    import threading
+
+    sc = outerloop.default_scenario()
+    sc["duration_s"] = 20.0
+    done = []
+    worker = threading.Thread(
+        target=lambda: done.append(
+            outerloop.sweep(sc, "sensor.0.delay_ms", [10.0, 20.0, 30.0, 40.0], laws=["eq6"])
+        )
+    )
+    ticks = 0
+    worker.start()
+    while worker.is_alive():
+        ticks += 1
+    worker.join()
+    assert len(done[0]) == 4
+    # Held, the main thread would get the GIL only at the sweep's few Python steps.
+    assert ticks > 10_000, ticks
+
+
 @pytest.mark.parametrize(
     "edit, message",
     [

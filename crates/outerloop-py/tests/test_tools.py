@@ -41,8 +41,7 @@ def test_identify_on_an_excitation_is_the_commands(tmp_path, cli):
     assert log.endswith("log.csv")
     p = outerloop.identify(log, out=tmp_path / "params.toml")
     cli("identify", log, "--out", tmp_path / "cli_params.toml")
-    import tomllib
-
+    tomllib = pytest.importorskip("tomllib")  # Python ≥ 3.11
     theirs = tomllib.loads((tmp_path / "cli_params.toml").read_text())
     written = tomllib.loads((tmp_path / "params.toml").read_text())
     for d in (p, written):
@@ -68,8 +67,7 @@ def test_fit_predictor_on_a_run_is_the_commands(tmp_path, cli):
     outerloop.run(sc, out=run_dir, plots=False)
     f = outerloop.fit_predictor(run_dir, out=tmp_path / "p.toml")
     cli("fit-predictor", run_dir, "--out", tmp_path / "cli_p.toml")
-    import tomllib
-
+    tomllib = pytest.importorskip("tomllib")  # Python ≥ 3.11
     theirs = tomllib.loads((tmp_path / "cli_p.toml").read_text())
     for key in theirs:
         if key != "provenance":

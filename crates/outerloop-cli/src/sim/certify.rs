@@ -1,0 +1,174 @@
+//! `outerloop certify`: each law's certificate and plant margins.
+
+use std::path::Path;
+
+use super::{Loaded, load, simulated_world};
+use anyhow::{Result, bail};
+use outerloop_sim::prelude::*;
+
+/// One law's certificate as `certify --json` prints it (SI units; `null` where not known).
+#[derive(serde::Serialize)]
+pub struct CertificateJson {
+    /// The law's name.
+    pub law: String,
+    /// Spectral radius of the linear loop (below 1: stable), for a fixed linear law.
+    pub spectral_radius: Option<f64>,
+    /// Whether the law is certified stable on the plant.
+    pub stable: bool,
+    /// Smallest calibration gain κ̂ (eq. 13) the certificate keeps stable.
+    pub kappa_min: Option<f64>,
+    /// Largest κ̂ the certificate keeps stable (finite values only).
+    pub kappa_max: Option<f64>,
+    /// Extra sensor delay the loop stays stable under, ms.
+    pub delay_margin_ms: Option<f64>,
+    /// Why there is no certificate, or what it assumes.
+    pub note: Option<String>,
+    /// The plant dead times (cycles) the law stays stable on, `[min, max]`.
+    pub dead_time_cycles: Option<(usize, usize)>,
+    /// The factors on the plant's lags the law stays stable under, `[min, max]`.
+    pub lag_factor: Option<(f64, f64)>,
+    /// A switching predictor's small-gain loop gain (`stable` when below 1).
+    pub switched_loop_gain: Option<f64>,
+    /// The candidate with that gain.
+    pub switched_worst_candidate: Option<String>,
+}
+
+/// A law's certificate and its plant margins.
+pub type Certified = (
+    outerloop_spec::certify::LawCertificate,
+    Option<outerloop_spec::certify::PlantMargins>,
+);
+
+impl CertificateJson {
+    /// The row of one certified law.
+    pub fn of((c, m): &Certified) -> Self {
+        CertificateJson {
+            dead_time_cycles: m.map(|m| m.dead_time_cycles),
+            lag_factor: m.map(|m| m.lag_factor),
+            law: c.law.clone(),
+            spectral_radius: c.certificate.map(|k| k.spectral_radius),
+            stable: c.certified(),
+            kappa_min: c
+                .certificate
+                .and_then(|k| k.kappa_min)
+                .or(c.switched.as_ref().and_then(|k| k.kappa_min)),
+            kappa_max: c
+                .certificate
+                .and_then(|k| k.kappa_max)
+                .or(c.switched.as_ref().and_then(|k| k.kappa_max))
+                .filter(|v| v.is_finite()),
+            switched_loop_gain: c.switched.as_ref().map(|k| k.loop_gain),
+            switched_worst_candidate: c.switched.as_ref().map(|k| k.worst_candidate.clone()),
+            delay_margin_ms: c
+                .certificate
+                .and_then(|k| k.delay_margin_ms)
+                .or(c.switched.as_ref().and_then(|k| k.delay_margin_ms)),
+            note: c.note.clone(),
+        }
+    }
+}
+
+/// Whether the file at `file` is a drive config rather than a scenario: it names its cell
+/// (`scenario = "…"`) and one law by name (`law = "…"`), or has `[rsi]`. A drive config without
+/// `[rsi]` is still one, and its error says what is missing (parsed as a scenario it would say
+/// "expected a sequence").
+fn is_drive_config(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text)
+        .map(|t| {
+            t.contains_key("rsi")
+                || t.get("law").is_some_and(toml::Value::is_str)
+                || t.get("scenario").is_some_and(toml::Value::is_str)
+        })
+        .unwrap_or(false)
+}
+
+/// Every law of a scenario certified on its simulated plant, with its plant margins.
+pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
+    let built = l.scenario.build(&l.file)?;
+    if l.scenario.law.is_empty() {
+        bail!("{}: the scenario lists no [[law]]", l.file);
+    }
+    let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
+    let cell = built.sim.cell();
+    let mut certs = Vec::new();
+    for (i, spec) in l.scenario.law.iter().enumerate() {
+        let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+        let cert = outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant);
+        certs.push((
+            cert,
+            outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant),
+        ));
+    }
+    Ok(certs)
+}
+
+/// The certificates of a file (a scenario's laws, or a drive config's one law on the loop model
+/// it drives with) and the plant they are for.
+pub fn certify_file(file: &Path) -> Result<(Vec<Certified>, String)> {
+    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+        .map_err(anyhow::Error::msg)?;
+    if is_drive_config(&text) {
+        let setup = crate::drive::DriveSetup::load(file, simulated_world)?;
+        let (c, plant) = setup.certificate(file)?;
+        let m = setup.margins(file)?;
+        Ok((vec![(c, m)], plant))
+    } else {
+        let certs = certify_scenario(&load(Some(file))?)?;
+        Ok((certs, "the scenario's simulated plant".to_owned()))
+    }
+}
+
+/// `outerloop certify FILE`.
+pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
+    let (certs, plant) = certify_file(file)?;
+    if candidates && !json {
+        let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+            .map_err(anyhow::Error::msg)?;
+        if !is_drive_config(&text) {
+            print_candidates(&load(Some(file))?)?;
+        }
+    }
+    if json {
+        let rows: Vec<CertificateJson> = certs.iter().map(CertificateJson::of).collect();
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        println!("{}: linear loop on {plant}", file.display());
+        let w = certs
+            .iter()
+            .map(|(c, _)| c.law.chars().count())
+            .max()
+            .unwrap_or(4)
+            .max(4);
+        for (c, m) in &certs {
+            println!("  {:<w$}  {}", c.law, c.describe());
+            if let Some(m) = m {
+                println!("  {:<w$}  plant margins: {}", "", m.describe());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `certify --candidates`: each switching law's candidates certified alone.
+fn print_candidates(l: &Loaded) -> Result<()> {
+    let built = l.scenario.build(&l.file)?;
+    let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
+    let cell = built.sim.cell();
+    for (i, spec) in l.scenario.law.iter().enumerate() {
+        let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+        if let Ok(v) = outerloop_spec::certify::candidate_verdicts(spec, &prepared, &cell, plant) {
+            println!("{}: each candidate alone", spec.display_name());
+            for (name, r) in v {
+                match r {
+                    Ok(k) => println!(
+                        "  {name:<12} loop gain {:.3}: {}",
+                        k.loop_gain,
+                        if k.stable { "stable" } else { "NOT CERTIFIED" }
+                    ),
+                    Err(why) => println!("  {name:<12} {why}"),
+                }
+            }
+        }
+    }
+    Ok(())
+}
