@@ -1,5 +1,6 @@
 """Shared fixtures: the repository's folders and the `outerloop` command the results are
-compared with (the binary `cargo test` / `cargo build` left in target/, else built here)."""
+compared with (the newest binary `cargo test` / `cargo build` left in target/, else built
+here)."""
 
 import json
 import os
@@ -15,10 +16,11 @@ ROBOTS = ROOT / "crates" / "outerloop-spec" / "robots"
 
 def _cli() -> pathlib.Path:
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
-    for profile in ("release", "debug"):
-        exe = target / profile / "outerloop"
-        if exe.exists():
-            return exe
+    # The newest build (a stale release binary must not stand in for the code under test).
+    built = [target / p / "outerloop" for p in ("release", "debug")]
+    built = [b for b in built if b.exists()]
+    if built:
+        return max(built, key=lambda b: b.stat().st_mtime)
     subprocess.run(
         ["cargo", "build", "--locked", "-p", "outerloop-cli", "--bin", "outerloop"],
         cwd=ROOT,
