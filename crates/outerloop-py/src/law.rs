@@ -157,7 +157,9 @@ struct Stepper {
 }
 
 /// A control law of a scenario, built exactly as `outerloop run` builds it (learning what it
-/// learns from the scenario's simulated cell), stepped from the caller's own loop.
+/// learns from the scenario's simulated cell), or a drive config's law as `outerloop drive`
+/// builds it (`drive=`: from its identified and fitted files), stepped from the caller's own
+/// loop.
 ///
 /// `Law(scenario=None, law=0)`: `law` is the index or the name of one of the scenario's
 /// `[[law]]` entries, or a dict with a law spec (the fields of a `[[law]]` table) that replaces
@@ -175,7 +177,7 @@ pub(crate) struct Law {
 #[pymethods]
 impl Law {
     #[new]
-    #[pyo3(signature = (path = None, json = None, index = None, name = None, spec = None))]
+    #[pyo3(signature = (path = None, json = None, index = None, name = None, spec = None, drive = None))]
     fn new(
         py: Python<'_>,
         path: Option<std::path::PathBuf>,
@@ -183,10 +185,26 @@ impl Law {
         index: Option<usize>,
         name: Option<String>,
         spec: Option<String>,
+        drive: Option<std::path::PathBuf>,
     ) -> PyResult<Self> {
         let src = Source::new(path, json)?;
         let built = py
             .detach(|| -> anyhow::Result<_> {
+                // A drive config's law, built as `drive` builds it (its files, the robot's world).
+                if let Some(config) = &drive {
+                    let setup = outerloop_cli::drive::DriveSetup::load(
+                        config,
+                        outerloop_cli::sim::simulated_world,
+                    )?;
+                    let cell = &setup.resolved.cell;
+                    return Ok((
+                        setup.build_law()?,
+                        setup.cfg.law.clone(),
+                        cell.plant.cycle_ns,
+                        cell.q0,
+                        setup.spec().clone(),
+                    ));
+                }
                 use outerloop_sim::prelude::*;
                 let edits = match &spec {
                     Some(j) => {

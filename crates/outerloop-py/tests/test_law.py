@@ -149,3 +149,22 @@ def test_the_sensor_sender_speaks_ols1():
         tx.send_position([0, float("inf"), 0], age_ns=1)
     with pytest.raises(ValueError, match="nohost.invalid"):
         outerloop.SensorSender("nohost.invalid:1")
+
+
+def test_a_drive_configs_law_is_the_law_drive_runs(tmp_path):
+    from conftest import EXPERIMENTS
+
+    config = EXPERIMENTS / "drive_peer.toml"
+    law = outerloop.Law.from_drive(config)
+    assert law.name == "eq19+ff" and law.cycle_ns == 12_000_000
+    # With simulated_artifacts the drive law learns on the same simulated cell as `run`, so it
+    # replays the simulator's eq19+ff run exactly.
+    r = outerloop.run(EXPERIMENTS / "fig5_cable.toml", laws=["eq19+ff"])["eq19+ff"]
+    np.testing.assert_array_equal(replay(law, r), r.q_command)
+    # Without them a law that must learn from the robot is refused, saying what to give it.
+    text = config.read_text().replace("simulated_artifacts = true", "simulated_artifacts = false")
+    text = text.replace('scenario = "fig5_cable.toml"', f'scenario = "{EXPERIMENTS / "fig5_cable.toml"}"')
+    own = tmp_path / "robot.toml"
+    own.write_text(text)
+    with pytest.raises(ValueError, match="feedforward"):
+        outerloop.Law.from_drive(own)

@@ -123,6 +123,20 @@ impl DriveSetup {
         })
     }
 
+    /// The law as `drive` runs it: built from what it prepared, in the robot's world (nothing
+    /// simulated is reachable from it).
+    pub fn build_law(&self) -> Result<Box<dyn outerloop::control::ControlLaw + Send>> {
+        let i = self.index;
+        Ok(self.spec().build_prepared(
+            &self.prepared,
+            &self.resolved.cell,
+            self.resolved.reference,
+            &RobotWorld,
+            &self.loaded.file,
+            &format!("law[{i}]"),
+        )?)
+    }
+
     /// The law's spec.
     pub fn spec(&self) -> &LawSpec {
         &self.loaded.scenario.law[self.index]
@@ -270,26 +284,17 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
             );
         }
     }
+    let law = setup.build_law()?;
     let DriveSetup {
         cfg,
         base,
         loaded: l,
-        resolved: Resolved {
-            cell, reference, ..
-        },
+        resolved: Resolved { cell, .. },
         index: i,
         prepared,
     } = setup;
     let base = base.as_path();
     let spec = &l.scenario.law[i];
-    let law = spec.build_prepared(
-        &prepared,
-        &cell,
-        reference,
-        &RobotWorld,
-        &l.file,
-        &format!("law[{i}]"),
-    )?;
     let robot = cell.robot.clone();
     run_law(RunSpec {
         config,

@@ -282,6 +282,19 @@ class Law:
             inner = _native.Law(path, js, name=law)
         else:
             inner = _native.Law(path, js, index=int(law))
+        self._bind(inner)
+
+    @classmethod
+    def from_drive(cls, config: Union[str, "_os.PathLike[str]"]) -> "Law":
+        """The law of a drive config, built as ``outerloop drive`` builds it: from the files
+        the config names (identified feedforward, fitted predictor), in the robot's world (with
+        ``simulated_artifacts = true``, learned on the simulated cell). Not certified here:
+        ``certify(config)`` says whether ``drive`` would run it."""
+        law = cls.__new__(cls)
+        law._bind(_native.Law(drive=_os.fspath(config)))
+        return law
+
+    def _bind(self, inner: Any) -> None:
         self._law = inner
         # The native methods themselves, so a cycle costs one call into Rust.
         self.step = inner.step

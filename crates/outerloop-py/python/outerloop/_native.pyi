@@ -108,6 +108,7 @@ class Law:
         index: Optional[int] = None,
         name: Optional[str] = None,
         spec: Optional[str] = None,
+        drive: Optional[str] = None,
     ) -> None: ...
     @property
     def name(self) -> str: ...
