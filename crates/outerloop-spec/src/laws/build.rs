@@ -1,0 +1,539 @@
+//! Building a law: its predictor and its pose source from the spec and what it learned.
+
+use nalgebra::Vector3;
+use outerloop::control::ControlLaw;
+use outerloop::laws::{
+    DesiredPoseConfig, DesiredPoseLaw, FollowReference, FusionChannel, PdLaw, PoseSource, Smoothing,
+};
+use outerloop::predict::{
+    Extrapolate, Hold, LookAheadPredictor, MotionKind, MotionModel, Predictor, Supervised,
+};
+use outerloop::sensing::SensorModel;
+
+use crate::cell::Cell;
+use crate::error::ScenarioError;
+use crate::learn::World;
+use crate::sensor::SensorConfig;
+
+use super::*;
+
+/// The eq. 20 oracle of a world for a sensor model (see [`World::oracle`]).
+pub(crate) type Oracle<'a> = dyn Fn(&SensorModel) -> Result<Box<dyn Predictor>, String> + 'a;
+
+impl LawSpec {
+    /// The law's primary sensor and its model (κ̂ and Δt̂ applied), after checking the fields
+    /// every kind shares.
+    pub(crate) fn primary_model(
+        &self,
+        cell: &Cell,
+        file: &str,
+        field: &str,
+    ) -> Result<(usize, SensorModel), ScenarioError> {
+        let err = |f: &str, v: String, reason: &str| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason: reason.to_owned(),
+        };
+        if !(self.kappa.is_finite() && self.kappa > 0.0) {
+            return Err(err("kappa", self.kappa.to_string(), "must be positive"));
+        }
+        if !self.time_offset_ms.is_finite() {
+            return Err(err(
+                "time_offset_ms",
+                self.time_offset_ms.to_string(),
+                "must be finite",
+            ));
+        }
+        let primary = self.sensor.unwrap_or(cell.task.sensor);
+        if primary >= cell.sensors.len() {
+            return Err(err(
+                "sensor",
+                primary.to_string(),
+                "the scenario has no sensor with this index",
+            ));
+        }
+        let mut model = sensor_model_of(cell, primary, &cell.task.components);
+        model.kappa = self.kappa;
+        model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
+        Ok((primary, model))
+    }
+
+    /// The predictor of the primary sensor exactly as [`LawSpec::build_prepared`] builds it (at
+    /// the law's horizon), for a certificate; an eq. 20 oracle is not offered (`Err`).
+    pub fn primary_predictor(
+        &self,
+        prepared: &Prepared,
+        cell: &Cell,
+    ) -> Result<Box<dyn Predictor>, String> {
+        let (_, model) = self
+            .primary_model(cell, "certificate", "law")
+            .map_err(|e| e.to_string())?;
+        let (_, n_d) = self.source_and_horizon(prepared).map_err(str::to_owned)?;
+        let spec = LawSpec {
+            n_d,
+            ..self.clone()
+        };
+        let oracle = |_: &SensorModel| Err("the oracle is not certified".to_owned());
+        spec.predictor(
+            prepared.extrapolation.as_ref(),
+            cell,
+            &oracle,
+            &model,
+            "certificate",
+            "law",
+        )
+        .map_err(|e| e.to_string())
+    }
+
+    /// Builds the law on `cell` from what [`LawSpec::prepare`] learned (no scenario: everything
+    /// learned is in `prepared`); `world` offers the oracle predictor, if it has one.
+    pub fn build_prepared(
+        &self,
+        prepared: &Prepared,
+        cell: &Cell,
+        reference: ScenarioReference,
+        world: &dyn World,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let err = |f: &str, v: String, reason: &str| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason: reason.to_owned(),
+        };
+        let name = self.display_name();
+        if let Some((f, v, why)) = self.silent_field(cell) {
+            return Err(err(f, v, &why));
+        }
+        let (primary, model) = self.primary_model(cell, file, field)?;
+        let oracle = |m: &SensorModel| world.oracle(reference, m);
+        // The task's switch applies to laws that follow the task's sensor.
+        let switch = cell.task.switch.filter(|_| primary == cell.task.sensor);
+        let desired = Vector3::new(
+            cell.task.desired[0],
+            cell.task.desired[1],
+            cell.task.desired[2],
+        );
+        let robot = cell.robot.clone();
+        match self.kind {
+            LawKind::Reference => Ok(Box::new(Named(
+                name,
+                FollowReference::new(robot, reference),
+            ))),
+            LawKind::Pd => {
+                if switch.is_some() {
+                    return Err(err(
+                        "kind",
+                        "\"pd\"".into(),
+                        "the PD law follows one sensor and cannot switch: set its sensor = i",
+                    ));
+                }
+                for (f, v) in [("kp", self.kp), ("kd", self.kd)] {
+                    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                        return Err(err(f, x.to_string(), "must be finite"));
+                    }
+                }
+                let mut pd = PdLaw::new(name, robot, reference, model, desired, self.kp, self.kd);
+                if self.pd_per_cycle {
+                    pd = pd.per_cycle();
+                }
+                Ok(match cell.task.profile {
+                    Some(p) => Box::new(pd.with_desired_profile(p)),
+                    None => Box::new(pd),
+                })
+            }
+            LawKind::Desired => {
+                let params = prepared.inner.clone();
+                let (source, n_d) = self
+                    .source_and_horizon(prepared)
+                    .map_err(|why| err("source", format!("\"{}\"", self.source), why))?;
+                let spec = LawSpec {
+                    n_d,
+                    ..self.clone()
+                };
+                let predictor = spec.predictor(
+                    prepared.extrapolation.as_ref(),
+                    cell,
+                    &oracle,
+                    &model,
+                    file,
+                    field,
+                )?;
+                let smoothing = self.smoothing.then_some(Smoothing {
+                    max_speed_m_s: self.smoothing_max_speed_m_s,
+                    max_accel_m_s2: self.smoothing_max_accel_m_s2,
+                });
+                let cfg = DesiredPoseConfig {
+                    cycle_ns: cell.plant.cycle_ns,
+                    n_d,
+                    source,
+                    history_s: 2.0,
+                    smoothing,
+                };
+                let mut law =
+                    DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
+                        .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+                // A further sensor with the law's predictor (fitted on that sensor for eq. 19),
+                // weighted by its declared noise variance.
+                let channel = |f: &str, j: usize, components: &[bool; 6], desired: &[f64]| {
+                    if j >= cell.sensors.len() || j == primary {
+                        return Err(err(
+                            f,
+                            j.to_string(),
+                            "must name another sensor of the scenario",
+                        ));
+                    }
+                    let mut model = sensor_model_of(cell, j, components);
+                    model.kappa = self.kappa;
+                    Ok(FusionChannel {
+                        model,
+                        predictor: spec.predictor(
+                            prepared.channel(j),
+                            cell,
+                            &oracle,
+                            &model,
+                            file,
+                            field,
+                        )?,
+                        variance_m2: noise_variance(cell, j),
+                        desired: Vector3::new(desired[0], desired[1], desired[2]),
+                        // Out of contact a force sensor says nothing about the surface: below
+                        // three noise deviations a reading is not an observation.
+                        contact_threshold_n: match &cell.sensors[j] {
+                            SensorConfig::Force(f) => Some(3.0 * f.noise_std_n),
+                            SensorConfig::Camera(_) => None,
+                        },
+                    })
+                };
+                if !self.fuse.is_empty() {
+                    if cell.task.profile.is_some() {
+                        return Err(err(
+                            "fuse",
+                            format!("{:?}", self.fuse),
+                            "fused sensors keep task.desired: not combinable with task.desired_profile",
+                        ));
+                    }
+                    // Fusion weighs by the declared noise: every fused sensor and the primary
+                    // must declare one (a 0 would take all the weight).
+                    for &j in std::iter::once(&primary).chain(&self.fuse) {
+                        if cell.sensors.get(j).is_some_and(|c| c.noise_std() <= 0.0) {
+                            return Err(err(
+                                "fuse",
+                                format!("{:?}", self.fuse),
+                                &format!(
+                                    "sensor {j} declares noise_std = 0: fusion weighs sensors by their declared noise, so give each fused sensor its noise_std"
+                                ),
+                            ));
+                        }
+                    }
+                    if !self.fuse_desired.is_empty() && self.fuse_desired.len() != self.fuse.len() {
+                        return Err(err(
+                            "fuse_desired",
+                            format!("{:?}", self.fuse_desired),
+                            &format!(
+                                "needs one value per fused sensor ({} for fuse = {:?})",
+                                self.fuse.len(),
+                                self.fuse
+                            ),
+                        ));
+                    }
+                    let is_force =
+                        |j: usize| matches!(cell.sensors.get(j), Some(SensorConfig::Force(_)));
+                    let channels = self
+                        .fuse
+                        .iter()
+                        .enumerate()
+                        .map(|(n, &j)| {
+                            let own = match self.fuse_desired.get(n) {
+                                Some(v) => *v,
+                                None if is_force(j) != is_force(primary) => {
+                                    return Err(err(
+                                        "fuse_desired",
+                                        "[]".into(),
+                                        &format!(
+                                            "sensor {j} is a {} and the primary a {}: its desired value has other units (N or m), give fuse_desired",
+                                            if is_force(j) { "force sensor" } else { "camera" },
+                                            if is_force(primary) { "force sensor" } else { "camera" }
+                                        ),
+                                    ));
+                                }
+                                None => [desired[0], desired[1], desired[2]],
+                            };
+                            channel("fuse", j, &cell.task.components, &own)
+                        })
+                        .collect::<Result<Vec<_>, _>>()?;
+                    law = law
+                        .with_fusion(noise_variance(cell, primary), channels)
+                        .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
+                    if let Some(a) = self.fusion_aging_m_per_s {
+                        law = law.with_fusion_aging(a).map_err(|e| {
+                            err("fusion_aging_m_per_s", a.to_string(), &e.to_string())
+                        })?;
+                    }
+                } else if let Some(a) = self.fusion_aging_m_per_s {
+                    return Err(err(
+                        "fusion_aging_m_per_s",
+                        a.to_string(),
+                        "needs fused sensors (fuse = [...])",
+                    ));
+                }
+                if let Some(w) = switch {
+                    if !self.fuse.is_empty() {
+                        return Err(err(
+                            "fuse",
+                            format!("{:?}", self.fuse),
+                            "cannot be combined with a switched task",
+                        ));
+                    }
+                    let ns = |s: f64| (s * 1e9).round() as i64;
+                    // A switched-to force sensor approaches the surface on its out-of-contact
+                    // readings (the force law's approach), so no contact gating here.
+                    let ch = FusionChannel {
+                        contact_threshold_n: None,
+                        ..channel(
+                            "task.switch.to_sensor",
+                            w.sensor,
+                            &w.components,
+                            w.desired.as_slice(),
+                        )?
+                    };
+                    law = law
+                        .with_switch(ch, w.at_ns, ns(self.switch_ramp_s))
+                        .map_err(|e| {
+                            err(
+                                "switch_ramp_s",
+                                self.switch_ramp_s.to_string(),
+                                &e.to_string(),
+                            )
+                        })?;
+                }
+                if let Some(p) = cell.task.profile {
+                    law = law.with_desired_profile(p, self.profile_look_ahead);
+                }
+                if let Some(e) = self.impedance_n_per_m {
+                    law = law.with_impedance(e).map_err(|er| {
+                        err("impedance_n_per_m", format!("{e:?}"), &er.to_string())
+                    })?;
+                }
+                if let Some(p) = params {
+                    let ff_err = |e: outerloop::Error| {
+                        err(
+                            "feedforward",
+                            format!("\"{}\"", self.feedforward),
+                            &e.to_string(),
+                        )
+                    };
+                    law = p
+                        .feedforward()
+                        .and_then(|ff| law.with_feedforward(Box::new(ff)))
+                        .map_err(ff_err)?;
+                    // A force term and a force sensor: feed it the desired contact torques.
+                    if let (true, false, SensorConfig::Force(f)) = (
+                        self.contact_torque,
+                        p.k_tau.is_empty(),
+                        &cell.sensors[primary],
+                    ) {
+                        law = law.with_contact_torque(f.tip_m).map_err(ff_err)?;
+                    }
+                }
+                Ok(Box::new(law))
+            }
+        }
+    }
+
+    /// The desired-pose law's pose source and horizon `n_d` with what `prepared` holds: an
+    /// identified loop model replaces the observer's declared one, and the feedforward's
+    /// horizon raises `n_d`.
+    pub fn source_and_horizon(
+        &self,
+        prepared: &Prepared,
+    ) -> Result<(PoseSource, usize), &'static str> {
+        let inner = prepared.inner.as_ref();
+        let source = match self.source {
+            SourceKind::Measured => PoseSource::Measured,
+            SourceKind::IgnoreStamp => PoseSource::MeasuredIgnoringStamp,
+            SourceKind::Commanded => PoseSource::Commanded {
+                k_delta: self.k_delta,
+            },
+            SourceKind::Desired => PoseSource::Desired {
+                k_delta: self.k_delta,
+            },
+            SourceKind::Observer => PoseSource::Observer(match inner {
+                Some(p) => p.observer.model(),
+                None => outerloop::feedforward::LagModel {
+                    dead_time_cycles: self.observer_dead_time_cycles,
+                    time_constant_s: self.observer_time_constant_ms * 1e-3,
+                    rms_error_rad: 0.0,
+                },
+            }),
+        };
+        Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
+    }
+
+    /// The predictor; `extrapolation` is the prepared eq. 19 of this sensor, `oracle` the
+    /// world's eq. 20 oracle for a sensor model.
+    fn predictor(
+        &self,
+        extrapolation: Option<&Extrapolate>,
+        cell: &Cell,
+        oracle: &Oracle<'_>,
+        model: &SensorModel,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn Predictor>, ScenarioError> {
+        let err = |f: &str, v: String, reason: String| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason,
+        };
+        let cycle = cell.plant.cycle_ns;
+        let adaptive = || {
+            outerloop::predict::adaptive(
+                object_noise_variance(cell, model),
+                model.measured,
+                self.latency(cell, model.sensor),
+                cycle,
+                self.n_d,
+            )
+            .map_err(|e| {
+                err(
+                    "predictor",
+                    format!("\"{}\"", self.predictor),
+                    e.to_string(),
+                )
+            })
+        };
+        Ok(match self.predictor {
+            PredictorKind::Hold => Box::new(Hold::default()),
+            PredictorKind::Linear => Box::new(
+                Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d).map_err(
+                    |e| {
+                        err(
+                            "latency_cycles",
+                            self.latency(cell, model.sensor).to_string(),
+                            e.to_string(),
+                        )
+                    },
+                )?,
+            ),
+            PredictorKind::Extrapolate => match extrapolation {
+                Some(e) => Box::new(e.clone()),
+                None => {
+                    return Err(err(
+                        "predictor",
+                        "\"extrapolate\"".into(),
+                        "eq. 19 was not prepared for this sensor (build with LawSpec::prepare first)".into(),
+                    ));
+                }
+            },
+            PredictorKind::ReferencePath => oracle(model)
+                .map_err(|why| err("predictor", format!("\"{}\"", self.predictor), why))?,
+            PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
+                let kind = match self.predictor {
+                    PredictorKind::Conveyor => MotionKind::Conveyor,
+                    PredictorKind::Parabola => MotionKind::Parabola {
+                        gravity: self.gravity_m_s2,
+                    },
+                    _ => MotionKind::Oscillation {
+                        period_s: self.period_s,
+                    },
+                };
+                // The noisiest measured component's variance: what the data are judged against.
+                let r = object_noise_variance(cell, model);
+                let r = (0..3)
+                    .filter(|&c| model.measured[c])
+                    .map(|c| r[c])
+                    .fold(0.0, f64::max);
+                let motion = |forgetting: f64, estimate_period: bool| {
+                    let m = MotionModel::new(kind, forgetting)?;
+                    if estimate_period {
+                        m.estimating_period(r)
+                    } else {
+                        Ok(m)
+                    }
+                };
+                let motion_err = |e: outerloop::Error| {
+                    err(
+                        "predictor",
+                        format!("\"{}\"", self.predictor),
+                        e.to_string(),
+                    )
+                };
+                if self.supervise {
+                    let fallback =
+                        Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d)
+                            .map_err(|e| {
+                                err(
+                                    "latency_cycles",
+                                    self.latency(cell, model.sensor).to_string(),
+                                    e.to_string(),
+                                )
+                            })?;
+                    let mut bank: Vec<Box<dyn Predictor>> = vec![Box::new(fallback)];
+                    let periods: &[bool] = if self.estimate_period {
+                        &[false, true]
+                    } else {
+                        &[false]
+                    };
+                    for &estimate in periods {
+                        let m = motion(self.forgetting, estimate)
+                            .and_then(|m| m.forgetting_from_data(r))
+                            .map_err(motion_err)?;
+                        bank.push(Box::new(m));
+                    }
+                    Box::new(
+                        Supervised::new(bank)
+                            .map_err(|e| err("supervise", "true".into(), e.to_string()))?
+                            .monitored()
+                            .judged_at(outerloop::predict::ADAPTIVE_JUDGED),
+                    )
+                } else {
+                    Box::new(motion(self.forgetting, self.estimate_period).map_err(motion_err)?)
+                }
+            }
+            // Beyond the rows, or with none ahead, the recommended causal predictor.
+            PredictorKind::LookAhead => {
+                Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
+            }
+            PredictorKind::Adaptive => Box::new(adaptive()?),
+            PredictorKind::KalmanBank => Box::new(
+                outerloop::predict::kalman_bank(object_noise_variance(cell, model), model.measured)
+                    .map_err(|e| {
+                        err(
+                            "predictor",
+                            format!("\"{}\"", self.predictor),
+                            e.to_string(),
+                        )
+                    })?,
+            ),
+        })
+    }
+}
+
+/// A law under another name.
+pub(crate) struct Named<L>(String, L);
+
+impl<L: ControlLaw> ControlLaw for Named<L> {
+    fn name(&self) -> &str {
+        &self.0
+    }
+    fn reset(&mut self, q0: &outerloop::kinematics::Joints, t0: i64) -> outerloop::Result<()> {
+        self.1.reset(q0, t0)
+    }
+    fn step(
+        &mut self,
+        input: &outerloop::control::CycleInput<'_>,
+        output: &mut outerloop::control::CycleOutput,
+    ) -> outerloop::Result<()> {
+        self.1.step(input, output)
+    }
+    fn finished(&self) -> bool {
+        self.1.finished()
+    }
+    fn sent(&mut self, q_sent: &outerloop::kinematics::Joints, t_ns: i64) {
+        self.1.sent(q_sent, t_ns)
+    }
+}
