@@ -760,27 +760,19 @@ fn ik(robot: &Robot, pose_in: &[f64; 6], near_deg: Option<[f64; 6]>, json: bool)
         .map(|n| robot.ik_nearest_exhaustive(&pose, &n.map(f64::to_radians)))
         .transpose()
         .context("nearest solution within limits")?;
-    let sols = match (robot.ik_all(&pose), nearest) {
-        (Ok(s), _) => s.as_slice().to_vec(),
+    let sols = match (robot.ik_listed(&pose), nearest) {
+        (Ok(s), _) => s,
         (Err(e), Some(_)) => {
             eprintln!("note: no list of every solution ({e}); the nearest one follows");
             Vec::new()
         }
         (Err(e), None) => return Err(e).context("inverse kinematics"),
     };
-    // Each solution on the turn of each joint that lies within its limits (a wrapped −170.6°
-    // is listed as the +189.4° the limits allow), else as wrapped and marked outside.
     let solutions: Vec<Solution> = sols
-        .iter()
-        .map(|q| match robot.within_turns(q) {
-            Some(w) => Solution {
-                joints_rad: w,
-                within_limits: true,
-            },
-            None => Solution {
-                joints_rad: *q,
-                within_limits: false,
-            },
+        .into_iter()
+        .map(|(joints_rad, within_limits)| Solution {
+            joints_rad,
+            within_limits,
         })
         .collect();
     if json {

@@ -53,15 +53,11 @@ impl Sample {
         sensor: usize,
         arrival_ns: Option<i64>,
     ) -> PyResult<Self> {
-        let v: [f64; 3] = finite("Sample.position: s", "values", &s.as_array().to_vec())?;
         Ok(Sample {
             sensor,
             capture_ns,
             arrival_ns,
-            reading: Reading::Position {
-                s: Vector3::from(v),
-                lookahead: LookAhead::NONE,
-            },
+            reading: position("Sample.position: s", &s)?,
         })
     }
 
@@ -425,17 +421,31 @@ pub(crate) struct SensorSender {
 impl SensorSender {
     fn send(&self, reading: Reading, stamp: Stamp) -> PyResult<usize> {
         let mut buf = [0u8; 512];
-        let n = SensorMessage {
-            sensor: self.sensor,
-            stamp,
-            reading,
-        }
-        .encode(&mut buf)
-        .map_err(err)?;
+        let n = encode(self.sensor, reading, stamp, &mut buf)?;
         self.socket
             .send_to(&buf[..n], self.target)
             .map_err(|e| err(anyhow::anyhow!("sending to {}: {e}", self.target)))
     }
+}
+
+/// One OLS1 datagram into `buf`; its length.
+fn encode(sensor: usize, reading: Reading, stamp: Stamp, buf: &mut [u8]) -> PyResult<usize> {
+    SensorMessage {
+        sensor,
+        stamp,
+        reading,
+    }
+    .encode(buf)
+    .map_err(err)
+}
+
+/// A position reading of three finite values (m), or an error naming `what`.
+fn position(what: &str, s: &PyArrayLike1<'_, f64, AllowTypeChange>) -> PyResult<Reading> {
+    let v: [f64; 3] = finite(what, "values", &s.as_array().to_vec())?;
+    Ok(Reading::Position {
+        s: Vector3::from(v),
+        lookahead: LookAhead::NONE,
+    })
 }
 
 fn stamp(age_ns: Option<i64>, capture_ipoc_ms: Option<f64>) -> PyResult<Stamp> {
@@ -487,12 +497,8 @@ impl SensorSender {
         age_ns: Option<i64>,
         capture_ipoc_ms: Option<f64>,
     ) -> PyResult<usize> {
-        let v: [f64; 3] = finite("send_position: s", "values", &s.as_array().to_vec())?;
         self.send(
-            Reading::Position {
-                s: Vector3::from(v),
-                lookahead: LookAhead::NONE,
-            },
+            position("send_position: s", &s)?,
             stamp(age_ns, capture_ipoc_ms)?,
         )
     }
@@ -527,18 +533,13 @@ impl SensorSender {
         age_ns: Option<i64>,
         capture_ipoc_ms: Option<f64>,
     ) -> PyResult<String> {
-        let v: [f64; 3] = finite("format_position: s", "values", &s.as_array().to_vec())?;
         let mut buf = [0u8; 512];
-        let n = SensorMessage {
+        let n = encode(
             sensor,
-            stamp: stamp(age_ns, capture_ipoc_ms)?,
-            reading: Reading::Position {
-                s: Vector3::from(v),
-                lookahead: LookAhead::NONE,
-            },
-        }
-        .encode(&mut buf)
-        .map_err(err)?;
+            position("format_position: s", &s)?,
+            stamp(age_ns, capture_ipoc_ms)?,
+            &mut buf,
+        )?;
         Ok(String::from_utf8_lossy(&buf[..n]).into_owned())
     }
 

@@ -216,16 +216,8 @@ impl PyRobot {
         let pose = self::pose(&pose)?;
         let near = near.map(|n| joints("near", &n)).transpose()?;
         let robot = &self.inner;
-        let listed = robot.ik_all(&pose);
-        let mut sols: Vec<(Joints, bool)> = match (listed, near) {
-            (Ok(s), _) => s
-                .as_slice()
-                .iter()
-                .map(|q| match robot.within_turns(q) {
-                    Some(w) => (w, true),
-                    None => (*q, false),
-                })
-                .collect(),
+        let mut sols: Vec<(Joints, bool)> = match (robot.ik_listed(&pose), near) {
+            (Ok(s), _) => s,
             (Err(_), Some(n)) => vec![(
                 robot.ik_nearest_exhaustive(&pose, &n).map_err(|e| {
                     err(anyhow::Error::new(e).context("nearest solution within limits"))

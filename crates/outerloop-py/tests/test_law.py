@@ -138,9 +138,8 @@ def test_the_sensor_sender_speaks_ols1():
     assert float(fields["capture_ipoc_ms"]) == 1234.5
     tx.send_lost(age_ns=0)
     assert "kind=lost" in rx.recv(512).decode()
-    assert outerloop.SensorSender.format_position([0, 0, 0], age_ns=5) == msg.replace(
-        msg, outerloop.SensorSender.format_position([0, 0, 0], age_ns=5)
-    )
+    # format_position gives the very datagram send_position sent.
+    assert outerloop.SensorSender.format_position([0.00123, -0.5, 0.0], sensor=1, age_ns=24_000_000) == msg
     with pytest.raises(ValueError, match="cannot be negative"):
         tx.send_position([0, 0, 0], age_ns=-1)
     with pytest.raises(ValueError, match="one of them"):

@@ -1,7 +1,7 @@
 """Certificates, identification and fitting: the command's results, as Python objects."""
 
 import json
-import shutil
+import math
 
 import numpy as np
 import pytest
@@ -49,10 +49,13 @@ def test_identify_on_an_excitation_is_the_commands(tmp_path, cli):
             if key == "provenance":
                 continue
             assert d[key] == theirs[key], key
-    assert p["rows"] == round(20.0 / 0.012) + 1 or p["rows"] > 1600
+    assert p["rows"] == math.ceil(20.0 / 0.012)  # every cycle of the excitation
     assert p["cycle_s"] == pytest.approx(0.012)
-    # The identified loop is the simulated KRC1's: 1 dead cycle and ≈ 68 ms of lag.
-    assert p["observer"]["dead_time_cycles"] in (1, 2, 3, 4, 5, 6)
+    # The simulated KRC1 is 1 dead cycle + 24 ms + 44 ms of lags (80 ms in all); its
+    # first-order model (measured: 2 cycles + 56 ms) keeps that total to within a cycle.
+    o = p["observer"]
+    total_ms = o["dead_time_cycles"] * 12.0 + o["time_constant_ms"]
+    assert abs(total_ms - 80.0) < 12.0, o
     with pytest.raises(ValueError, match="max-n-d 0"):
         outerloop.identify(log, max_n_d=0)
     with pytest.raises(ValueError, match="nothing.csv"):

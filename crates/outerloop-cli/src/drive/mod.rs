@@ -48,20 +48,24 @@ pub struct DriveSetup {
     pub prepared: Prepared,
 }
 
+/// The drive config at `config`, parsed (errors name the file, the line's field and value).
+fn read_config(config: &Path) -> Result<DriveConfig> {
+    let text = outerloop_spec::input::read_text(config, outerloop_spec::input::Kind::DriveConfig)
+        .map_err(anyhow::Error::msg)?;
+    toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(outerloop_spec::scenario::toml_error(
+            &text,
+            &config.display().to_string(),
+            &e
+        ))
+    })
+}
+
 impl DriveSetup {
     /// Reads `config`, checks that its law may drive a robot and prepares it: from its files,
     /// or with `simulated_artifacts` also on the world `simulated` makes of the scenario.
     pub fn load(config: &Path, simulated: SimulatedWorld) -> Result<Self> {
-        let text =
-            outerloop_spec::input::read_text(config, outerloop_spec::input::Kind::DriveConfig)
-                .map_err(anyhow::Error::msg)?;
-        let cfg: DriveConfig = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!(outerloop_spec::scenario::toml_error(
-                &text,
-                &config.display().to_string(),
-                &e
-            ))
-        })?;
+        let cfg = read_config(config)?;
         let base = config.parent().unwrap_or(Path::new(".")).to_path_buf();
         let loaded = load(Some(&base.join(&cfg.scenario))).with_context(|| {
             format!(
@@ -322,15 +326,7 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
 /// the pose it stands at when RSI starts, within the config's limits; the cycle log is written
 /// to `out/log.csv` (the format `identify` reads).
 pub fn excite(config: &Path, out: &Path, duration_s: f64, fraction: f64) -> Result<Outcome> {
-    let text = outerloop_spec::input::read_text(config, outerloop_spec::input::Kind::DriveConfig)
-        .map_err(anyhow::Error::msg)?;
-    let cfg: DriveConfig = toml::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(outerloop_spec::scenario::toml_error(
-            &text,
-            &config.display().to_string(),
-            &e
-        ))
-    })?;
+    let cfg = read_config(config)?;
     let base = config.parent().unwrap_or(Path::new("."));
     if !(fraction > 0.0 && fraction <= 1.0) {
         bail!("--fraction {fraction}: must be in (0, 1]");

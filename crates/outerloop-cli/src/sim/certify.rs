@@ -4,7 +4,10 @@ use std::path::Path;
 
 use super::{Loaded, load, simulated_world};
 use anyhow::{Result, bail};
+use outerloop::stability::PlantModel;
 use outerloop_sim::prelude::*;
+use outerloop_spec::cell::Cell;
+use outerloop_spec::laws::{LawSpec, Prepared};
 
 /// One law's certificate as `certify --json` prints it (SI units; `null` where not known).
 #[derive(serde::Serialize)]
@@ -82,8 +85,17 @@ fn is_drive_config(text: &str) -> bool {
         .unwrap_or(false)
 }
 
+/// What a scenario's certification shows of each law besides its certificate (the
+/// `--candidates` listing).
+type EachLaw<'a> = &'a mut dyn FnMut(&LawSpec, &Prepared, &Cell, PlantModel);
+
 /// Every law of a scenario certified on its simulated plant, with its plant margins.
 pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
+    certify_each(l, &mut |_, _, _, _| {})
+}
+
+/// [`certify_scenario`], handing each law as prepared to `each` before its certificate.
+fn certify_each(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<Certified>> {
     let built = l.scenario.build(&l.file)?;
     if l.scenario.law.is_empty() {
         bail!("{}: the scenario lists no [[law]]", l.file);
@@ -93,6 +105,7 @@ pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
     let mut certs = Vec::new();
     for (i, spec) in l.scenario.law.iter().enumerate() {
         let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
+        each(spec, &prepared, &cell, plant);
         let cert = outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant);
         certs.push((
             cert,
@@ -105,6 +118,11 @@ pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
 /// The certificates of a file (a scenario's laws, or a drive config's one law on the loop model
 /// it drives with) and the plant they are for.
 pub fn certify_file(file: &Path) -> Result<(Vec<Certified>, String)> {
+    certify_file_with(file, &mut |_, _, _, _| {})
+}
+
+/// [`certify_file`], handing each law of a scenario to `each` (a drive config's law is not).
+fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, String)> {
     let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
         .map_err(anyhow::Error::msg)?;
     if is_drive_config(&text) {
@@ -113,21 +131,18 @@ pub fn certify_file(file: &Path) -> Result<(Vec<Certified>, String)> {
         let m = setup.margins(file)?;
         Ok((vec![(c, m)], plant))
     } else {
-        let certs = certify_scenario(&load(Some(file))?)?;
+        let certs = certify_each(&load(Some(file))?, each)?;
         Ok((certs, "the scenario's simulated plant".to_owned()))
     }
 }
 
 /// `outerloop certify FILE`.
 pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
-    let (certs, plant) = certify_file(file)?;
-    if candidates && !json {
-        let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
-            .map_err(anyhow::Error::msg)?;
-        if !is_drive_config(&text) {
-            print_candidates(&load(Some(file))?)?;
+    let (certs, plant) = certify_file_with(file, &mut |spec, prepared, cell, plant| {
+        if candidates && !json {
+            print_candidates(spec, prepared, cell, plant);
         }
-    }
+    })?;
     if json {
         let rows: Vec<CertificateJson> = certs.iter().map(CertificateJson::of).collect();
         println!("{}", serde_json::to_string_pretty(&rows)?);
@@ -149,26 +164,19 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
     Ok(())
 }
 
-/// `certify --candidates`: each switching law's candidates certified alone.
-fn print_candidates(l: &Loaded) -> Result<()> {
-    let built = l.scenario.build(&l.file)?;
-    let plant = outerloop_sim::certify::plant_model(&built.sim.plant);
-    let cell = built.sim.cell();
-    for (i, spec) in l.scenario.law.iter().enumerate() {
-        let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
-        if let Ok(v) = outerloop_spec::certify::candidate_verdicts(spec, &prepared, &cell, plant) {
-            println!("{}: each candidate alone", spec.display_name());
-            for (name, r) in v {
-                match r {
-                    Ok(k) => println!(
-                        "  {name:<12} loop gain {:.3}: {}",
-                        k.loop_gain,
-                        if k.stable { "stable" } else { "NOT CERTIFIED" }
-                    ),
-                    Err(why) => println!("  {name:<12} {why}"),
-                }
+/// `certify --candidates`: a switching law's candidates, each certified alone.
+fn print_candidates(spec: &LawSpec, prepared: &Prepared, cell: &Cell, plant: PlantModel) {
+    if let Ok(v) = outerloop_spec::certify::candidate_verdicts(spec, prepared, cell, plant) {
+        println!("{}: each candidate alone", spec.display_name());
+        for (name, r) in v {
+            match r {
+                Ok(k) => println!(
+                    "  {name:<12} loop gain {:.3}: {}",
+                    k.loop_gain,
+                    if k.stable { "stable" } else { "NOT CERTIFIED" }
+                ),
+                Err(why) => println!("  {name:<12} {why}"),
             }
         }
     }
-    Ok(())
 }

@@ -101,10 +101,9 @@ class LawResult(dict):
 
     def __repr__(self) -> str:
         s = self["summary"]
-        return (
-            f"LawResult({s['law']!r}: rms {s['rms_error_task']:.6g} {s['task_unit']}, "
-            f"{s['verdict']}, {len(self['t_s'])} cycles)"
-        )
+        rms = s["rms_error_task"]
+        shown = "no rms" if rms is None else f"rms {rms:.6g} {s['task_unit']}"
+        return f"LawResult({s['law']!r}: {shown}, {s['verdict']}, {len(self['t_s'])} cycles)"
 
 
 def _result(raw: Dict[str, Any]) -> LawResult:

@@ -374,6 +374,19 @@ impl Robot {
         Some(out)
     }
 
+    /// Every solution of `pose` ([`Robot::ik_all`]) as listed for a person: each on the turn of
+    /// each joint that lies within its limits where there is one (`true`: a wrapped −170.6° is
+    /// listed as the +189.4° the limits allow), else as wrapped (`false`: outside the limits).
+    /// Allocates; not for a control step.
+    pub fn ik_listed(&self, pose: &Pose) -> Result<Vec<(Joints, bool)>> {
+        Ok(self
+            .ik_all(pose)?
+            .as_slice()
+            .iter()
+            .map(|q| self.within_turns(q).map_or((*q, false), |w| (w, true)))
+            .collect())
+    }
+
     /// The first joint (0-based) without a known positive speed limit (a URDF continuous
     /// joint without `<limit>`), if any: kinematics needs none, a run does.
     pub fn unknown_speed_joint(&self) -> Option<usize> {
