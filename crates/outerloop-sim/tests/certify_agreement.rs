@@ -5,8 +5,10 @@
 //! same stable/unstable verdict wherever the radius is not within 0.2 % of 1, and the same
 //! growth rate where both are unstable (the exponent `ln ρ` within 20 %; measured over the
 //! later half of 1500 cycles, a growth below 1 % per cycle is still mixed with neighbouring
-//! modes and may read as low as half). On this grid (260 points, 2026-12-15) the median ratio
-//! of the exponents is 0.997 and 90 % lie within 0.90–1.04.
+//! modes and may read as low as half). On this grid (260 points, 146 of them unstable;
+//! 2026-12-18, with the instrumented feedforward of n_d = 14) the median ratio of the exponents
+//! is 1.001, 90 % lie within 0.93–1.07 and all within 0.79–1.13 (2026-12-15, least-squares
+//! feedforward of n_d = 4, one push per point: 0.997 and 0.90–1.04).
 
 use outerloop::control::CycleOutput;
 use outerloop_sim::certify::{certify_law, plant_model};
@@ -27,8 +29,27 @@ fn fig5() -> (Scenario, String) {
 }
 
 /// Per-cycle growth of a push's effect on the flange position (nominal vs pushed run), from
-/// the envelope over windows where it is above rounding and below the linear limit.
+/// the envelope over windows where it is above rounding and below the linear limit: the larger
+/// of two pushes' (one at one cycle, one of alternating signs over five cycles). Each run is a
+/// power iteration from its push; a push at one instant excites the modes of the periodic loop
+/// by the phase it falls on and can leave the dominant one too weak to show within the linear
+/// range (measured: κ̂ 1.5, 60 ms, 20 ms camera, eq. 19 + ff + eq. 16: one push reads 1.090,
+/// rounding noise as the push 1.10–1.13 against the certificate's 1.128), and the other push
+/// can do the same elsewhere, so neither alone is the measurement.
 fn simulated_growth(s: &Scenario, path: &str, spec: &LawSpec, prepared: &Prepared) -> f64 {
+    const SIGNS: [f64; 5] = [1.0, -1.0, -1.0, 1.0, -1.0];
+    growth_after_push(s, path, spec, prepared, &SIGNS[..1])
+        .max(growth_after_push(s, path, spec, prepared, &SIGNS))
+}
+
+/// [`simulated_growth`] for a push of `signs[i]`·[`PUSH_M`] at cycle 50 + i.
+fn growth_after_push(
+    s: &Scenario,
+    path: &str,
+    spec: &LawSpec,
+    prepared: &Prepared,
+    signs: &[f64],
+) -> f64 {
     let b = s.build(path).unwrap();
     let k_push = 50u64;
     let mut runs = Vec::new();
@@ -54,9 +75,9 @@ fn simulated_growth(s: &Scenario, path: &str, spec: &LawSpec, prepared: &Prepare
             let q = st.actual();
             let x = b.sim.robot.forward(&q);
             xs.push(x.translation.vector);
-            if push && k == k_push {
-                let dir = (x.rotation * nalgebra::Vector3::x()) * PUSH_M;
-                st.push(&dir);
+            if push && (k_push..k_push + signs.len() as u64).contains(&k) {
+                let sign = signs[(k - k_push) as usize];
+                st.push(&((x.rotation * nalgebra::Vector3::x()) * (PUSH_M * sign)));
             }
             let input = st.input();
             if law.step(&input, &mut out).is_err() {

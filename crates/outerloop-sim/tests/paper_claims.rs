@@ -757,9 +757,9 @@ fn supervised_motion_models_hold_on_families_of_changing_motion() {
 }
 
 /// Sect. IV-C on the Fig. 5 cell: rows 10–40 mm ahead of and behind the camera centre beat the
-/// best causal law without look-ahead, and rows on one side only still do through the
-/// reversals of the back-and-forth path (behind the tool, the adaptive predictor takes over
-/// instead of holding the last row).
+/// best causal law without look-ahead and come within 1.3 × of the oracle, and rows on one side
+/// only still beat the causal law through the reversals of the back-and-forth path (behind the
+/// tool, the adaptive predictor takes over instead of holding the last row).
 #[test]
 fn look_ahead_rows_help_in_both_directions_of_travel() {
     let s = run("lookahead.toml", 14.0);
@@ -771,7 +771,14 @@ fn look_ahead_rows_help_in_both_directions_of_travel() {
     let best = eq19.rms_error_m.min(adaptive.rms_error_m);
     assert!(both.rms_error_m < 0.7 * best, "{both:?} vs {best:e}");
     assert!(ahead.rms_error_m < best, "{ahead:?} vs {best:e}");
-    assert!(get(&s, "eq20+ff").rms_error_m < both.rms_error_m);
+    // The oracle is no floor for pooled rows: it shifts the true path by the newest field's
+    // noise, the rows average theirs out. Since the feedforward's horizon is chosen for noise
+    // (issue 27) the look-ahead law is within 1.3 × of it (issue 31's goal; before: 1.9 ×).
+    let oracle = get(&s, "eq20+ff");
+    assert!(
+        both.rms_error_m < 1.3 * oracle.rms_error_m,
+        "{both:?} vs {oracle:?}"
+    );
 }
 
 /// A contact phase inside one run: the wall stands over path angles 0…30° only. Where it

@@ -98,8 +98,9 @@ impl InnerLoopParams {
         ridge: f64,
         progress: Option<&AtomicU64>,
     ) -> outerloop::Result<Self> {
-        let (id, scan): (Identification, _) = identify_best(log, max_n_d, ridge, progress)?;
         let (lag, spread): (LagModel, _) = fit_lag_model_with_spread(log, cycle_s, 10)?;
+        let (id, scan): (Identification, _) =
+            identify_best(log, &lag, cycle_s, max_n_d, ridge, progress)?;
         Ok(InnerLoopParams {
             cycle_ms: cycle_s * 1e3,
             n_d: id.gains.n_d(),

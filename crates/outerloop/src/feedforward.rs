@@ -20,22 +20,42 @@
 //!
 //! The controller must invert the robot's closed position loop: if the commands `q_c` of a
 //! logged run had been computed from the *actual* trajectory `q_a` as desired values, the robot
-//! would have executed them exactly. So for every joint the gains come from the linear least
-//! squares problem (ridge-regularised)
+//! would have executed them exactly. So for every joint the gains solve the linear regression
 //!
 //! ```text
 //! q_c(k) − q_a(k) = Σ_{i=1..n_d} K_qi·(q_a(k+i) − q_a(k)) + Σ_{i=0..n_d} K_τi·τ(k+i) + r(k)
 //! ```
 //!
 //! over every `k` with `k + n_d` inside the log, `τ` being the measured (or simulated) contact
-//! torque. The residual `r` is reported per joint; [`identify_best`] scans `n_d` and recommends
-//! the smallest horizon whose residual is within 5 % of the best. Noise on `q_a` biases the fit
-//! (errors in variables); log at the robot's resolution and excite well above the noise.
+//! torque. [`identify`] solves it by (ridge-regularised) least squares. That is biased as soon
+//! as `q_a` carries measurement noise (errors in variables: the noise of `q_a(k)` sits on both
+//! sides, and the regression learns to undo it rather than the loop), and the bias grows with
+//! the horizon: with encoder-level noise of 1e-6 rad the least-squares gains track an unseen
+//! path 5–50 × worse than noise-free ones, and the residual keeps falling with every added
+//! horizon (a rule "smallest within 5 % of the best" then lands anywhere on a flat tail: the
+//! 2, 8, 10 and 12 of four identical physics-engine runs of issue 27). [`identify_instrumented`] therefore solves it by two-stage least squares
+//! with instruments that carry no noise: the same differences of the identified dead-time +
+//! lag model driven by the log's *commands* (which are known exactly). The instruments need
+//! not be the true loop, only correlated with it and not with the noise, so the estimate is
+//! consistent for the true loop.
+//!
+//! [`identify_best`] scans `n_d` by least squares (cheap and smooth in `n_d`); among the
+//! horizons whose residual is within [`HORIZON_TOLERANCE`] (2 ×) of the best it recommends the
+//! one whose gains amplify noise on the desired values least (the controller is fed
+//! *predicted* desired values, never smooth: on the Fig. 5 cell the smallest such horizon, 4,
+//! made the adaptive law 40 % worse than the 8 this picks), so on a flat tail the choice
+//! follows neither the noise nor the last digits; then it fits that horizon instrumented. The
+//! residual `r` reported is the instrumented gains' on the log itself, so with noisy logs it
+//! contains the noise as the gains amplify it; the controller acts on desired values, which
+//! have none. Measured on independent plants (two lags, second-order servos; 2, 4, 12 ms;
+//! noise 1e-6…1e-4 rad; four seeds each; `tests::identification_*`): the recommended `n_d`
+//! within one across seeds and the feedforward's tracking of an unseen path below half the
+//! noise level, 4–200 × better than least-squares gains of the same horizon at 1e-5 rad.
 //!
 //! The observer of Sect. III-B uses a dead-time + first-order-lag model of the same loop,
 //! fitted to the same log by [`fit_lag_model`] (simulation-error minimisation).
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 
 use crate::error::{Error, Result};
 use crate::kinematics::{DOF, Joints};
@@ -192,10 +212,71 @@ const LOG_JOINT: [&str; DOF] = [
 ];
 
 /// Fits the gains of eq. (15) with horizon `n_d` and ridge `ridge` (relative to the regressor
-/// scale) from `log` (see the module docs).
+/// scale) from `log` by least squares (see the module docs).
 pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identification> {
+    fit_gains(log, n_d, ridge, None)
+}
+
+/// Fits the gains of eq. (15) with horizon `n_d` from `log` with instrumental variables: the
+/// regressors `q_a(k+i) − q_a(k)` are instrumented by the same differences of the loop
+/// `model` driven by the log's commands (cycle `cycle_s`), which carry no measurement noise,
+/// so noise on `q_a` no longer biases the gains (see the module docs).
+pub fn identify_instrumented(
+    log: &LoopLog<'_>,
+    n_d: usize,
+    model: &LagModel,
+    cycle_s: f64,
+) -> Result<Identification> {
+    let modelled = model_response(log, model, cycle_s)?;
+    fit_gains(log, n_d, INSTRUMENTED_RIDGE, Some(&modelled))
+}
+
+/// Ridge of the instrumented fit's two stages (relative, as in [`identify`]): only what keeps
+/// the nearly collinear differences of a smooth log solvable.
+const INSTRUMENTED_RIDGE: f64 = 1e-12;
+
+/// The positions `model` predicts for the log's commands, from the log's first actual
+/// position (the noise-free instruments of [`identify_instrumented`]).
+fn model_response(log: &LoopLog<'_>, model: &LagModel, cycle_s: f64) -> Result<Vec<Joints>> {
+    if !(cycle_s > 0.0 && cycle_s.is_finite()) {
+        return Err(Error::InvalidValue {
+            field: "cycle_s",
+            value: cycle_s,
+            reason: "must be positive",
+        });
+    }
+    let (Some(q0), Some(a0)) = (log.q_command.first(), log.q_actual.first()) else {
+        return Err(Error::InvalidValue {
+            field: "log",
+            value: 0.0,
+            reason: "q_command, q_actual and tau must have one row per cycle each",
+        });
+    };
+    let alpha = model.alpha(cycle_s);
+    let mut m = LagState::at(q0);
+    m.q = *a0;
+    let mut out = Vec::with_capacity(log.q_command.len());
+    out.push(m.q);
+    for qc in &log.q_command[..log.q_command.len() - 1] {
+        m.advance(qc, model.dead_time_cycles, alpha);
+        out.push(m.q);
+    }
+    Ok(out)
+}
+
+/// The regression of eq. (15) per joint: least squares, or with `instruments` (the modelled
+/// positions, one row per cycle) two-stage least squares.
+fn fit_gains(
+    log: &LoopLog<'_>,
+    n_d: usize,
+    ridge: f64,
+    instruments: Option<&[Joints]>,
+) -> Result<Identification> {
     let n = log.q_command.len();
-    if log.q_actual.len() != n || log.tau.is_some_and(|t| t.len() != n) {
+    if log.q_actual.len() != n
+        || log.tau.is_some_and(|t| t.len() != n)
+        || instruments.is_some_and(|z| z.len() != n)
+    {
         return Err(Error::InvalidValue {
             field: "log",
             value: log.q_actual.len() as f64,
@@ -236,7 +317,8 @@ pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identificat
     };
     let (mut residual_rad, mut target_rms_rad) = ([0.0; DOF], [0.0; DOF]);
     let mut x = DMatrix::<f64>::zeros(rows, p);
-    let mut y = DVector::<f64>::zeros(rows);
+    let mut z = instruments.map(|_| DMatrix::<f64>::zeros(rows, p));
+    let mut y = DMatrix::<f64>::zeros(rows, 1);
     for j in 0..DOF {
         for k in 0..rows {
             let qa = log.q_actual[k][j];
@@ -258,11 +340,26 @@ pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identificat
                 reason: "the regressor of this index is identically zero: the joint (or its torque) was not excited",
             });
         }
-        let theta = ridge_solve(&x, &y, ridge).ok_or(Error::InvalidValue {
+        let singular = Error::InvalidValue {
             field: LOG_JOINT[j],
             value: f64::NAN,
             reason: "the regression for this joint is singular: the joint (or its torque) was not excited",
-        })?;
+        };
+        let theta = match (&mut z, instruments) {
+            (Some(z), Some(m)) => {
+                // Two stages: the regressors' part explained by the instruments, then the
+                // regression on that part.
+                z.copy_from(&x);
+                for k in 0..rows {
+                    for i in 1..=n_d {
+                        z[(k, i - 1)] = m[k + i][j] - m[k][j];
+                    }
+                }
+                let explained = &*z * ridge_solve(z, &x, ridge).ok_or(singular.clone())?;
+                ridge_solve(&explained, &y, ridge).ok_or(singular)?
+            }
+            _ => ridge_solve(&x, &y, ridge).ok_or(singular)?,
+        };
         for i in 0..n_d {
             gains.k_q[i][j] = theta[i];
         }
@@ -284,38 +381,60 @@ pub fn identify(log: &LoopLog<'_>, n_d: usize, ridge: f64) -> Result<Identificat
     })
 }
 
-/// Identifies with every horizon `1..=max_n_d` and returns the recommended one (the smallest
-/// whose total residual is within 5 % of the best) with the residual per horizon; `progress`
-/// counts the horizons fitted.
+/// How far above the scan's best residual a horizon's may lie to be recommended
+/// ([`identify_best`]): 2 ×.
+pub const HORIZON_TOLERANCE: f64 = 2.0;
+
+impl FeedforwardGains {
+    /// How much eq. (15) amplifies white noise on the desired joints, per joint (the RMS gain
+    /// `√((1 − ΣK_qi)² + ΣK_qi²)`): a short horizon inverts the loop with large alternating
+    /// gains, a longer one spreads them.
+    pub fn noise_gain(&self) -> Joints {
+        std::array::from_fn(|j| {
+            let sum: f64 = self.k_q.iter().map(|k| k[j]).sum();
+            let squares: f64 = self.k_q.iter().map(|k| k[j] * k[j]).sum();
+            ((1.0 - sum).powi(2) + squares).sqrt()
+        })
+    }
+}
+
+/// Scans every horizon `1..=max_n_d` by least squares ([`identify`]) and recommends, among
+/// those whose total residual is within [`HORIZON_TOLERANCE`] × the best, the one whose gains
+/// amplify noise on the desired values least ([`FeedforwardGains::noise_gain`], worst joint;
+/// the predicted desired values the controller is fed are never smooth), and fits its gains
+/// with instrumental variables from the loop `model` ([`identify_instrumented`], cycle
+/// `cycle_s`). Returns that fit and the least-squares residual per horizon; `progress` counts
+/// the horizons scanned.
 pub fn identify_best(
     log: &LoopLog<'_>,
+    model: &LagModel,
+    cycle_s: f64,
     max_n_d: usize,
     ridge: f64,
     progress: Option<&std::sync::atomic::AtomicU64>,
 ) -> Result<(Identification, Vec<(usize, f64)>)> {
-    let mut fits = Vec::with_capacity(max_n_d);
+    let mut scan = Vec::with_capacity(max_n_d);
+    let mut noise = Vec::with_capacity(max_n_d);
     for n_d in 1..=max_n_d {
-        fits.push(identify(log, n_d, ridge)?);
+        let fit = identify(log, n_d, ridge)?;
+        scan.push((n_d, fit.residual_total_rad()));
+        noise.push(fit.gains.noise_gain().into_iter().fold(0.0, f64::max));
         if let Some(p) = progress {
             p.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
     }
-    let scan: Vec<(usize, f64)> = fits
-        .iter()
-        .map(|f| (f.gains.n_d(), f.residual_total_rad()))
-        .collect();
     let best = scan.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
-    let pick = scan
-        .iter()
-        .position(|s| s.1 <= 1.05 * best + 1e-15)
-        .unwrap_or(scan.len() - 1);
-    Ok((fits.swap_remove(pick), scan))
+    let pick = (0..max_n_d)
+        .filter(|&i| scan[i].1 <= HORIZON_TOLERANCE * best)
+        .min_by(|&a, &b| noise[a].total_cmp(&noise[b]))
+        .map_or(max_n_d, |i| i + 1);
+    Ok((identify_instrumented(log, pick, model, cycle_s)?, scan))
 }
 
 /// Ridge least squares `min |X·θ − y|² + λ·s·|θ|²` (`s` the mean squared column norm of
-/// `X`), solved by SVD of the augmented system for accuracy on the nearly collinear regressors
-/// that smooth trajectories give.
-fn ridge_solve(x: &DMatrix<f64>, y: &DVector<f64>, ridge: f64) -> Option<DVector<f64>> {
+/// `X`) for every column of `y`, solved by SVD of the augmented system for accuracy on the
+/// nearly collinear regressors that smooth trajectories give.
+fn ridge_solve(x: &DMatrix<f64>, y: &DMatrix<f64>, ridge: f64) -> Option<DMatrix<f64>> {
     let (rows, p) = x.shape();
     let scale = x.norm_squared() / p as f64;
     if !(scale > 0.0 && scale.is_finite()) {
@@ -323,7 +442,7 @@ fn ridge_solve(x: &DMatrix<f64>, y: &DVector<f64>, ridge: f64) -> Option<DVector
     }
     let mut a = DMatrix::<f64>::zeros(rows + p, p);
     a.rows_mut(0, rows).copy_from(x);
-    let mut b = DVector::<f64>::zeros(rows + p);
+    let mut b = DMatrix::<f64>::zeros(rows + p, y.ncols());
     b.rows_mut(0, rows).copy_from(y);
     let l = (ridge * scale).sqrt();
     for i in 0..p {

@@ -418,6 +418,13 @@ pub fn identify(
         print!(" {n}: {r:.2e}");
     }
     println!();
+    let noise = p.feedforward()?.gains().noise_gain();
+    println!(
+        "n_d = {}: of the horizons within {}× of the best residual, the one whose gains amplify noise on the desired values least ({:.1}×, worst joint); its gains fitted with the loop model's response as instruments",
+        p.n_d,
+        outerloop::feedforward::HORIZON_TOLERANCE,
+        noise.into_iter().fold(0.0, f64::max)
+    );
     println!(
         "observer model: {} dead cycles + {:.1} ms lag (rms {:.2e} rad)",
         p.observer.dead_time_cycles, p.observer.time_constant_ms, p.observer.rms_error_rad
