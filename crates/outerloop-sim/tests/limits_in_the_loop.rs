@@ -1,6 +1,6 @@
 //! Issue 27: the drive's safety limits in the simulated loop (`[limits]` in a scenario). With
 //! the example drive configs' limits, every law the certificate calls stable stays stable on
-//! the 12 ms Fig. 5 cell and on the 2 ms UR5e cell; the PD law keeps its stability only
+//! the 12 ms Fig. 5 cell, the 4 ms Fig. 5 cell and the 2 ms UR5e cell; the PD law keeps its stability only
 //! because it does not wind up against the limiter (a PD that ignores what was sent loses it).
 
 use outerloop::control::{ControlLaw, CycleInput, CycleOutput};
@@ -114,6 +114,27 @@ fn certified_laws_stay_stable_under_the_example_limits_at_2_ms() {
     // At 2 ms the example accel_time_s = 0.2 s shapes nearly every cycle (a 20 ms sensor's
     // updates are steps): the desired-pose laws stay within 1.5 mm, the PD stays stable but
     // far from its unlimited 0.82 mm.
+    let rms = |name: &str| r.iter().find(|x| x.0 == name).unwrap().2;
+    assert!(rms("eq6") < 1.5e-3 && rms("adaptive+ff") < 0.5e-3, "{r:?}");
+    assert!(r.iter().all(|x| x.3 > 0.9), "{r:?}");
+}
+
+#[test]
+fn certified_laws_stay_stable_under_the_example_limits_at_4_ms() {
+    // The 4 ms Fig. 5 cell with the Fig. 5 laws (its file holds eq. 6 only). As at 2 ms, the
+    // acceleration limit shapes nearly every cycle: every law stays stable, the desired-pose
+    // laws within 1.5 mm (measured eq. 6 1.13, adaptive + ff 0.26 mm), the PD laws at 15–16 mm.
+    let (mut s, path) = cell("fig5_cable_4ms", &["eq6"]);
+    let (laws, _) = cell("fig5_cable", &["pd", "pd-best", "adaptive+ff"]);
+    s.law.extend(laws.law);
+    let r = runs(&s, &path, false);
+    for (law, verdict, rms, limited) in &r {
+        assert_eq!(
+            *verdict,
+            Verdict::Stable,
+            "{law}: {rms} m, {limited} limited"
+        );
+    }
     let rms = |name: &str| r.iter().find(|x| x.0 == name).unwrap().2;
     assert!(rms("eq6") < 1.5e-3 && rms("adaptive+ff") < 0.5e-3, "{r:?}");
     assert!(r.iter().all(|x| x.3 > 0.9), "{r:?}");
