@@ -1418,3 +1418,40 @@ fn drive_refuses_an_identification_less_certain_than_the_margins() {
         );
     }
 }
+
+/// Limits that act in normal operation are said before the robot (issue 27): `run` on a
+/// scenario with the drive's `[limits]` names each law whose commands they changed in more
+/// than 10 % of the cycles, and `certify` says the certificate leaves them out; with limits
+/// that only guard (`WIDE_LIMITS`) or none, neither says a word.
+#[test]
+fn limits_that_shape_most_cycles_are_said_by_run_and_certify() {
+    let dir = temp("limits-said");
+    let law = "[[law]]\nkind = \"desired\"\nname = \"eq6\"\n";
+    for (name, limits, said) in [
+        ("tight", LIMITS, true),
+        ("wide", common::WIDE_LIMITS, false),
+        ("none", "", false),
+    ] {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, format!("{}{limits}\n{law}", fig5_head(4.0))).unwrap();
+        let o = bin()
+            .arg("run")
+            .arg(&file)
+            .arg("--out")
+            .arg(dir.join(name))
+            .arg("--no-plot")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let out = String::from_utf8_lossy(&o.stdout);
+        let line = out.lines().find(|l| l.starts_with("limits:"));
+        assert_eq!(line.is_some(), said, "{name}: {out}");
+        if let Some(line) = line {
+            assert!(line.contains("eq6 "), "{line}");
+        }
+        let o = bin().arg("certify").arg(&file).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let noted = String::from_utf8_lossy(&o.stdout).contains("leaves out the [limits]");
+        assert_eq!(noted, !limits.is_empty(), "{name}");
+    }
+}

@@ -85,6 +85,11 @@ fn is_drive_config(text: &str) -> bool {
         .unwrap_or(false)
 }
 
+/// Whether `text` (a scenario or a drive config) has a `[limits]` table.
+fn has_limits(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("limits"))
+}
+
 /// What a scenario's certification shows of each law besides its certificate (the
 /// `--candidates` listing).
 type EachLaw<'a> = &'a mut dyn FnMut(&LawSpec, &Prepared, &Cell, PlantModel);
@@ -159,6 +164,13 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
             if let Some(m) = m {
                 println!("  {:<w$}  plant margins: {}", "", m.describe());
             }
+        }
+        let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+            .map_err(anyhow::Error::msg)?;
+        if has_limits(&text) {
+            println!(
+                "note: the certificate leaves out the [limits] (step cap, speed and acceleration shaping): where they act in normal operation they add lag; `outerloop run` the cell's scenario with the same [limits] to see how often they act and whether the law stays stable"
+            );
         }
     }
     Ok(())

@@ -371,6 +371,21 @@ pub fn print_table(summaries: &[Summary]) {
             SATURATED_NOTE * 100.0
         );
     }
+    // The drive's warning, before the robot: limits that shape most cycles are a filter in
+    // the loop, not a guard.
+    let shaped: Vec<String> = summaries
+        .iter()
+        .filter_map(|s| {
+            let share = s.limited_cycles? as f64 / s.cycles.max(1) as f64;
+            (s.cycles >= 100 && share > 0.1).then(|| format!("{} {:.0} %", s.law, share * 100.0))
+        })
+        .collect();
+    if !shaped.is_empty() {
+        println!(
+            "limits: the [limits] changed the commands in {} of the cycles: they act in normal operation and add lag the certificate does not model (`drive` with them warns the same); at short cycles allow more acceleration (a smaller accel_time_s) and a larger max_step_deg",
+            shaped.join(", ")
+        );
+    }
 }
 
 /// `sc` with every file it names (contour CSV, feedforward and predictor files) made absolute
