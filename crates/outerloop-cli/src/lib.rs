@@ -9,6 +9,7 @@ use anyhow::{Context, Result, bail};
 
 pub mod cell;
 pub mod drive;
+pub mod kinematics;
 pub mod plot;
 pub mod progress;
 pub mod sim;
