@@ -199,6 +199,79 @@ mod ros2_node {
         }
         Ok(tx)
     }
+
+    /// The peer's sensor as a ROS 2 topic (`--ros2-topic`): each sample published once, at its
+    /// arrival instant, stamped on a sensor clock of its own (offset and drift from the flags).
+    pub struct Feed {
+        tx: Sender<(Instant, i64, Reading)>,
+        published: std::collections::HashSet<(usize, i64)>,
+        /// The real-time clock at the run's start (the sensor clock's reference), ns.
+        wall0: i64,
+    }
+
+    impl Feed {
+        /// The feed of `a.ros2_topic` for the task sensor of `sim` (none without the flag).
+        pub fn start(
+            a: &super::Args,
+            sim: &outerloop_sim::runner::Simulation,
+        ) -> Result<Option<Self>> {
+            let Some(t) = &a.ros2_topic else {
+                return Ok(None);
+            };
+            if a.restart_at.is_some() || a.stall_at.is_some() {
+                anyhow::bail!("--ros2-topic: not with --restart-at or --stall-at");
+            }
+            let force = matches!(
+                sim.sensors.get(sim.task.sensor),
+                Some(outerloop_sim::sensor::SensorConfig::Force(_))
+            );
+            Ok(Some(Feed {
+                tx: start(t, &a.ros2_frame, force)?,
+                published: Default::default(),
+                wall0: 0,
+            }))
+        }
+
+        /// Takes the real-time clock as the sensor clock's reference (at the run's `t0`).
+        pub fn begin(&mut self) {
+            self.wall0 = std::time::SystemTime::now()
+                .duration_since(std::time::SystemTime::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as i64);
+        }
+
+        /// Publishes the samples of cycle `k` (at `t_k`) and those arriving before the next
+        /// cycle, each once, unless the topic fell silent (`--ros2-silent-at`).
+        pub fn publish(
+            &mut self,
+            a: &super::Args,
+            (k, t_k, cycle_ns): (u64, i64, i64),
+            t0: Instant,
+            samples: &[outerloop::control::SensorSample],
+            stepper: &outerloop_sim::runner::Stepper<'_>,
+        ) {
+            if a.ros2_silent_at.is_some_and(|s| k >= s) {
+                return;
+            }
+            let next = t_k + cycle_ns;
+            let due: Vec<outerloop::control::SensorSample> = samples
+                .iter()
+                .chain(stepper.in_flight().filter(|s| s.arrival_ns <= next))
+                .copied()
+                .collect();
+            for s in due {
+                if matches!(s.reading, Reading::Lost)
+                    || !self.published.insert((s.sensor, s.capture_ns))
+                {
+                    continue;
+                }
+                let stamp = self.wall0
+                    + (a.ros2_clock_offset_ms * 1e6) as i64
+                    + (s.capture_ns as f64 * (1.0 + a.ros2_clock_drift_ppm * 1e-6)) as i64;
+                let at = t0 + std::time::Duration::from_nanos(s.arrival_ns.max(0) as u64);
+                let _ = self.tx.send((at, stamp, s.reading));
+            }
+        }
+    }
 }
 
 /// The controller side of UR's RTDE and reverse interface.
@@ -374,14 +447,9 @@ fn deg(v: f64) -> f64 {
     v.to_degrees()
 }
 
-fn run(a: Args) -> Result<()> {
-    let (scenario, file) = match &a.scenario {
-        Some(p) => (Scenario::load(p)?, p.display().to_string()),
-        None => (
-            Scenario::parse(PAPER_CABLE, "<built-in fig5_cable.toml>")?,
-            "<built-in fig5_cable.toml>".to_owned(),
-        ),
-    };
+/// The protocol switches of `a`: (IPOC counts milliseconds, EGM, UR), refusing RSI's own
+/// switches with another protocol.
+fn protocol_modes(a: &Args) -> Result<(bool, bool, bool)> {
     let ipoc_per_cycle_ms = match a.ipoc_unit.as_str() {
         "ms" => true,
         "cycle" => false,
@@ -408,10 +476,263 @@ fn run(a: Args) -> Result<()> {
             }
         }
     }
+    Ok((ipoc_per_cycle_ms, egm, ur))
+}
+
+/// The `--out` log with its header, if asked for.
+fn log_writer(a: &Args) -> Result<Option<csv::Writer<std::fs::File>>> {
+    let Some(p) = &a.out else {
+        return Ok(None);
+    };
+    let mut w = csv::Writer::from_path(p).with_context(|| p.display().to_string())?;
+    let mut h = vec!["k".to_owned(), "t_s".to_owned()];
+    for p in ["q_actual", "q_command"] {
+        h.extend((1..=6).map(|j| format!("{p}_a{j}_rad")));
+    }
+    h.push("late".to_owned());
+    h.push("error_m".to_owned());
+    w.write_record(&h)?;
+    Ok(Some(w))
+}
+
+/// What the robot's session holds between cycles.
+struct Session {
+    /// Joints at the session's start (AK is relative to them).
+    start: Joints,
+    /// The command the robot follows.
+    command: Joints,
+    /// Late or missing answers counted in the frame's Delay.
+    delay: u32,
+    /// Sessions so far.
+    sessions: u32,
+    /// No answer taken in this session yet.
+    first: bool,
+}
+
+impl Session {
+    /// Takes the answer `ak` (AK relative to the session's start, or to the last command with
+    /// `relative`, as a controller in #RELATIVE adds it up) and notes the step in `max_step`
+    /// (deg; the first answer of a session is not a step).
+    fn take(&mut self, ak: &Joints, relative: bool, max_step: &mut [f64; 6]) {
+        let before = self.command;
+        self.command = if relative {
+            std::array::from_fn(|j| self.command[j] + ak[j])
+        } else {
+            std::array::from_fn(|j| self.start[j] + ak[j])
+        };
+        if !self.first {
+            for j in 0..6 {
+                max_step[j] = max_step[j].max(deg((self.command[j] - before[j]).abs()));
+            }
+        }
+        self.first = false;
+    }
+}
+
+/// Sends the cycle's frame to the driver: UR's RTDE state (`q`, the command) or the encoded
+/// RSI/EGM `frame`; without one (`--malformed-at`) a frame the driver cannot read.
+fn send_frame(
+    ur_link: Option<&mut ur_peer::Link>,
+    egm: bool,
+    sock: &UdpSocket,
+    driver: SocketAddr,
+    ipoc: u64,
+    (q, command): (&Joints, &Joints),
+    frame: Option<&[u8]>,
+) -> Result<()> {
+    match (ur_link, frame) {
+        (Some(l), None) => l.send_foreign_recipe(ipoc)?,
+        (Some(l), Some(_)) => l.send_state(ipoc, q, command)?,
+        (None, None) => {
+            let cut: &[u8] = if egm { &[0xff; 16] } else { b"<Rob><IPOC>12" };
+            sock.send_to(cut, driver)?;
+        }
+        (None, Some(f)) => {
+            sock.send_to(f, driver)?;
+        }
+    }
+    Ok(())
+}
+
+/// RSI off for `--restart-at` (the operator moves A1 by `--restart-move-deg`, a new session
+/// starts at rest there) or the controller silent for `--stall-at`: the plant runs on the last
+/// command for the gap. Returns the gap in cycles.
+fn gap(
+    a: &Args,
+    k: u64,
+    cycle_ms: u64,
+    stepper: &mut outerloop_sim::runner::Stepper<'_>,
+    s: &mut Session,
+) -> u64 {
+    let restart = a.restart_at == Some(k);
+    let gap_ms = if restart {
+        a.restart_gap_ms
+    } else {
+        a.stall_ms
+    };
+    let n = (gap_ms / cycle_ms).max(1);
+    let from = s.command;
+    let mut to = from;
+    if restart {
+        to[0] += a.restart_move_deg.to_radians();
+    }
+    for _ in 0..n {
+        let _ = stepper.input();
+        stepper.advance(&from);
+    }
+    if restart {
+        // The operator moved the robot; it stands at rest there when RSI comes on.
+        stepper.rest_at(&to);
+        s.start = to;
+        s.command = to;
+        s.delay = 0;
+        s.sessions += 1;
+        s.first = true;
+    } else {
+        s.delay += n as u32;
+    }
+    n
+}
+
+/// The cycle's sensor samples as OLS1 datagrams to `addr`, stamped on the robot's clock (as a
+/// camera triggered by the controller would be); lost detections too (the driver counts them).
+fn send_samples(
+    cam: &UdpSocket,
+    addr: SocketAddr,
+    samples: &[SensorSample],
+    cycle_ns: i64,
+    ticks: u64,
+    msg: &mut [u8],
+) -> Result<()> {
+    for s in samples {
+        let m = SensorMessage {
+            sensor: s.sensor,
+            stamp: Stamp::Ipoc(IPOC0 as f64 + s.capture_ns as f64 / cycle_ns as f64 * ticks as f64),
+            reading: s.reading,
+        };
+        let n = m.encode(msg)?;
+        cam.send_to(&msg[..n], addr)?;
+    }
+    Ok(())
+}
+
+/// The test's stray frames of cycle `k`: a spoofed frame (`--spoof-at`: 5° off, a far IPOC) on
+/// the robot's socket and 20 frames from a foreign port (`--foreign-at`).
+#[allow(clippy::too_many_arguments)]
+fn send_strays(
+    a: &Args,
+    k: u64,
+    egm: bool,
+    (ipoc, ticks): (u64, u64),
+    q: &Joints,
+    delay: u32,
+    (sock, other): (&UdpSocket, &UdpSocket),
+    rob: &mut [u8],
+) -> Result<()> {
+    let frame = |ipoc, q| RobotFrame {
+        ipoc,
+        actual_joints: Some(q),
+        delay: Some(delay),
+        ..RobotFrame::default()
+    };
+    if a.spoof_at == Some(k) {
+        let f = frame(ipoc + 100 * ticks, q.map(|v| v + 5f64.to_radians()));
+        let n = encode_robot(egm, &f, ticks, rob)?;
+        sock.send_to(&rob[..n], a.driver)?;
+    }
+    if a.foreign_at.is_some_and(|f| (f..f + 20).contains(&k)) {
+        let n = encode_robot(egm, &frame(ipoc + 50 * ticks, *q), ticks, rob)?;
+        other.send_to(&rob[..n], a.driver)?;
+    }
+    Ok(())
+}
+
+/// The driver's answer to the frame `ipoc` by `deadline`, as (AK relative to the session's
+/// start, stop element): UR's newest set-point of the cycle (IDLE ends the program, noted in
+/// `idle`), EGM's absolute set-point, or RSI's AK.
+#[allow(clippy::too_many_arguments)]
+fn answer(
+    ur_link: Option<&mut ur_peer::Link>,
+    egm: bool,
+    sock: &UdpSocket,
+    ipoc: u64,
+    deadline: Instant,
+    sen: &mut [u8],
+    start: &Joints,
+    idle: &mut bool,
+) -> Result<Option<(Joints, bool)>> {
+    let relative = |q: Joints| -> Joints { std::array::from_fn(|j| q[j] - start[j]) };
+    Ok(if let Some(l) = ur_link {
+        l.await_command(deadline)?.map(|(q, stop)| {
+            if stop {
+                *idle = true;
+            }
+            (relative(q), false)
+        })
+    } else if egm {
+        await_answer_with(sock, deadline, sen, |b| {
+            match outerloop_driver::robots::abb_egm::decode_sensor(b) {
+                Ok(m) if u64::from(m.tm_ms) == ipoc => m.joints.map(|q| (relative(q), false)),
+                _ => None,
+            }
+        })?
+    } else {
+        await_answer_frame(sock, ipoc, deadline, sen)?
+    })
+}
+
+/// The peer's robot: the simulated cell, its sockets, the session and what the run counts.
+struct Peer<'s> {
+    a: &'s Args,
+    sim: &'s outerloop_sim::runner::Simulation,
+    egm: bool,
+    ur: bool,
+    /// IPOC ticks per cycle.
+    ticks: u64,
+    cycle_ms: u64,
+    /// Where the sensor's OLS1 datagrams go.
+    sensor: Option<SocketAddr>,
+    sock: UdpSocket,
+    /// A second robot socket (a foreign port).
+    other: UdpSocket,
+    cam: UdpSocket,
+    ur_link: Option<ur_peer::Link>,
+    out: Option<csv::Writer<std::fs::File>>,
+    stepper: outerloop_sim::runner::Stepper<'s>,
+    #[cfg(feature = "ros2")]
+    ros2: Option<ros2_node::Feed>,
+    rob: [u8; MAX_DATAGRAM],
+    sen: [u8; MAX_DATAGRAM],
+    msg: [u8; 256],
+    first_start: Joints,
+    s: Session,
+    late_total: u32,
+    late_run: u32,
+    late_sends: u32,
+    max_step: [f64; 6],
+    max_excursion: f64,
+    foreign_answers: u32,
+    stopped_by_element: bool,
+    period: Duration,
+    t0: Instant,
+    samples: Vec<SensorSample>,
+    /// Time shift of the wall clock after silent spells, cycles.
+    silent_cycles: u64,
+    k_sent: u64,
+}
+
+fn run(a: Args) -> Result<()> {
+    let (scenario, file) = match &a.scenario {
+        Some(p) => (Scenario::load(p)?, p.display().to_string()),
+        None => (
+            Scenario::parse(PAPER_CABLE, "<built-in fig5_cable.toml>")?,
+            "<built-in fig5_cable.toml>".to_owned(),
+        ),
+    };
+    let (ipoc_per_cycle_ms, egm, ur) = protocol_modes(&a)?;
     let built = scenario.build(&file)?;
     let sim = built.sim;
     let cycle_ms = (sim.plant.cycle_ns / 1_000_000) as u64;
-    let ticks = if ipoc_per_cycle_ms { cycle_ms } else { 1 };
     let cycles = a.cycles.unwrap_or(sim.cycles());
     let sensor: Option<SocketAddr> = match a.sensor.as_str() {
         "none" => None,
@@ -423,308 +744,262 @@ fn run(a: Args) -> Result<()> {
     other.set_nonblocking(true)?;
     let cam = UdpSocket::bind("127.0.0.1:0").context("sensor socket")?;
     // UR: the controller's RTDE server, then the URScript program's reverse connection.
-    let mut ur_link = if ur {
+    let ur_link = if ur {
         Some(ur_peer::Link::open(a.rtde_listen, a.driver, cycle_ms)?)
     } else {
         None
     };
-    let mut out = match &a.out {
-        Some(p) => Some(csv::Writer::from_path(p).with_context(|| p.display().to_string())?),
-        None => None,
-    };
-    if let Some(w) = out.as_mut() {
-        let mut h = vec!["k".to_owned(), "t_s".to_owned()];
-        for p in ["q_actual", "q_command"] {
-            h.extend((1..=6).map(|j| format!("{p}_a{j}_rad")));
-        }
-        h.push("late".to_owned());
-        h.push("error_m".to_owned());
-        w.write_record(&h)?;
-    }
-    let mut stepper = sim.stepper();
+    let out = log_writer(&a)?;
+    let stepper = sim.stepper();
     #[cfg(feature = "ros2")]
-    let ros2 = match &a.ros2_topic {
-        Some(t) => {
-            if a.restart_at.is_some() || a.stall_at.is_some() {
-                anyhow::bail!("--ros2-topic: not with --restart-at or --stall-at");
-            }
-            let force = matches!(
-                sim.sensors.get(sim.task.sensor),
-                Some(outerloop_sim::sensor::SensorConfig::Force(_))
-            );
-            Some(ros2_node::start(t, &a.ros2_frame, force)?)
-        }
-        None => None,
-    };
+    let ros2 = ros2_node::Feed::start(&a, &sim)?;
     #[cfg(not(feature = "ros2"))]
     if a.ros2_topic.is_some() {
         anyhow::bail!("--ros2-topic: this peer was built without the ros2 feature");
     }
-    #[cfg(feature = "ros2")]
-    let mut published: std::collections::HashSet<(usize, i64)> = Default::default();
-    let (mut rob, mut sen, mut msg) = ([0u8; MAX_DATAGRAM], [0u8; MAX_DATAGRAM], [0u8; 256]);
     let first_start: Joints = stepper.actual();
-    let mut start = first_start;
-    let mut command = start;
-    let (mut late_total, mut late_run, mut late_sends, mut delay) = (0u32, 0u32, 0u32, 0u32);
-    let (mut max_step, mut max_excursion) = ([0.0f64; 6], 0.0f64);
-    let (mut foreign_answers, mut sessions, mut stopped_by_element) = (0u32, 1u32, false);
-    let mut session_first = true;
-    let period = Duration::from_millis(cycle_ms);
-    let t0 = Instant::now();
-    // The real-time clock at t0 (the sensor clock's reference).
+    let mut p = Peer {
+        a: &a,
+        sim: &sim,
+        egm,
+        ur,
+        ticks: if ipoc_per_cycle_ms { cycle_ms } else { 1 },
+        cycle_ms,
+        sensor,
+        sock,
+        other,
+        cam,
+        ur_link,
+        out,
+        stepper,
+        #[cfg(feature = "ros2")]
+        ros2,
+        rob: [0u8; MAX_DATAGRAM],
+        sen: [0u8; MAX_DATAGRAM],
+        msg: [0u8; 256],
+        first_start,
+        s: Session {
+            start: first_start,
+            command: first_start,
+            delay: 0,
+            sessions: 1,
+            first: true,
+        },
+        late_total: 0,
+        late_run: 0,
+        late_sends: 0,
+        max_step: [0.0; 6],
+        max_excursion: 0.0,
+        foreign_answers: 0,
+        stopped_by_element: false,
+        period: Duration::from_millis(cycle_ms),
+        t0: Instant::now(),
+        samples: Vec::with_capacity(64),
+        silent_cycles: 0,
+        k_sent: 0,
+    };
     #[cfg(feature = "ros2")]
-    let wall0 = std::time::SystemTime::now()
-        .duration_since(std::time::SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as i64);
-    let mut samples: Vec<SensorSample> = Vec::with_capacity(64);
-    // Time shift of the wall clock after silent spells, cycles.
-    let mut silent_cycles = 0u64;
-    let mut k_sent = 0u64;
+    if let Some(f) = p.ros2.as_mut() {
+        f.begin();
+    }
     for k in 0..cycles {
-        // RSI off, operator moves the robot, RSI on: a new session.
-        if a.restart_at == Some(k) || a.stall_at == Some(k) {
-            let restart = a.restart_at == Some(k);
-            let gap_ms = if restart {
-                a.restart_gap_ms
-            } else {
-                a.stall_ms
-            };
-            let n = (gap_ms / cycle_ms).max(1);
-            let from = command;
-            let mut to = from;
-            if restart {
-                to[0] += a.restart_move_deg.to_radians();
-            }
-            for _ in 0..n {
-                let _ = stepper.input();
-                stepper.advance(&from);
-            }
-            if restart {
-                // The operator moved the robot; it stands at rest there when RSI comes on.
-                stepper.rest_at(&to);
-                start = to;
-                command = to;
-                delay = 0;
-                sessions += 1;
-                session_first = true;
-            } else {
-                delay += n as u32;
-            }
-            silent_cycles += n;
-            wait_until(t0 + period * (k + silent_cycles) as u32);
+        if !p.cycle(k)? {
+            break;
         }
-        let due = t0 + period * (k + silent_cycles) as u32;
+    }
+    p.finish()
+}
+
+impl Peer<'_> {
+    /// Cycle `k`: the robot's frame out, the driver's answer in, the plant on; `false` when
+    /// the run ends (stop element, IDLE, too many late answers, the driver gone).
+    fn cycle(&mut self, k: u64) -> Result<bool> {
+        // RSI off, operator moves the robot, RSI on: a new session.
+        if self.a.restart_at == Some(k) || self.a.stall_at == Some(k) {
+            self.silent_cycles += gap(self.a, k, self.cycle_ms, &mut self.stepper, &mut self.s);
+            wait_until(self.t0 + self.period * (k + self.silent_cycles) as u32);
+        }
+        let due = self.t0 + self.period * (k + self.silent_cycles) as u32;
         wait_until(due);
-        let input = stepper.input();
+        let input = self.stepper.input();
         let t_k = input.t_ns;
         let measured = input.q_actual;
-        samples.clear();
-        samples.extend_from_slice(input.samples);
-        let q = measured.unwrap_or_else(|| stepper.actual());
-        let ipoc = IPOC0 + (k + silent_cycles) * ticks;
+        self.samples.clear();
+        self.samples.extend_from_slice(input.samples);
+        let q = measured.unwrap_or_else(|| self.stepper.actual());
+        let ipoc = IPOC0 + (k + self.silent_cycles) * self.ticks;
         #[cfg(feature = "ros2")]
-        if let Some(tx) = &ros2
-            && a.ros2_silent_at.is_none_or(|s| k < s)
-        {
-            // Each sample once, at its arrival instant (the ones arriving before the next cycle
-            // are known now), stamped on the sensor clock.
-            let next = t_k + sim.plant.cycle_ns;
-            let due: Vec<SensorSample> = samples
-                .iter()
-                .chain(stepper.in_flight().filter(|s| s.arrival_ns <= next))
-                .copied()
-                .collect();
-            for s in due {
-                if matches!(s.reading, outerloop::control::Reading::Lost)
-                    || !published.insert((s.sensor, s.capture_ns))
-                {
-                    continue;
-                }
-                let stamp = wall0
-                    + (a.ros2_clock_offset_ms * 1e6) as i64
-                    + (s.capture_ns as f64 * (1.0 + a.ros2_clock_drift_ppm * 1e-6)) as i64;
-                let at = t0 + Duration::from_nanos(s.arrival_ns.max(0) as u64);
-                let _ = tx.send((at, stamp, s.reading));
-            }
+        if let Some(f) = self.ros2.as_mut() {
+            f.publish(
+                self.a,
+                (k, t_k, self.sim.plant.cycle_ns),
+                self.t0,
+                &self.samples,
+                &self.stepper,
+            );
         }
-        if let Some(addr) = sensor {
-            for s in &samples {
-                // Stamped on the robot's clock, as a camera triggered by the controller would be.
-                let m = SensorMessage {
-                    sensor: s.sensor,
-                    stamp: Stamp::Ipoc(
-                        IPOC0 as f64
-                            + s.capture_ns as f64 / sim.plant.cycle_ns as f64 * ticks as f64,
-                    ),
-                    reading: s.reading,
-                };
-                // Lost detections are sent too: the driver counts them.
-                let n = m.encode(&mut msg)?;
-                cam.send_to(&msg[..n], addr)?;
-            }
-        }
-        if a.spoof_at == Some(k) {
-            let n = encode_robot(
-                egm,
-                &RobotFrame {
-                    ipoc: ipoc + 100 * ticks,
-                    actual_joints: Some(q.map(|v| v + 5f64.to_radians())),
-                    delay: Some(delay),
-                    ..RobotFrame::default()
-                },
-                ticks,
-                &mut rob,
+        if let Some(addr) = self.sensor {
+            send_samples(
+                &self.cam,
+                addr,
+                &self.samples,
+                self.sim.plant.cycle_ns,
+                self.ticks,
+                &mut self.msg,
             )?;
-            sock.send_to(&rob[..n], a.driver)?;
         }
-        if a.foreign_at.is_some_and(|f| (f..f + 20).contains(&k)) {
-            let n = encode_robot(
-                egm,
-                &RobotFrame {
-                    ipoc: ipoc + 50 * ticks,
-                    actual_joints: Some(q),
-                    delay: Some(delay),
-                    ..RobotFrame::default()
-                },
-                ticks,
-                &mut rob,
-            )?;
-            other.send_to(&rob[..n], a.driver)?;
-        }
-        while let Ok((_, _)) = other.recv_from(&mut sen) {
-            foreign_answers += 1;
+        send_strays(
+            self.a,
+            k,
+            self.egm,
+            (ipoc, self.ticks),
+            &q,
+            self.s.delay,
+            (&self.sock, &self.other),
+            &mut self.rob,
+        )?;
+        while let Ok((_, _)) = self.other.recv_from(&mut self.sen) {
+            self.foreign_answers += 1;
         }
         let n = encode_robot(
-            egm,
+            self.egm,
             &RobotFrame {
                 ipoc,
                 actual_joints: Some(q),
-                setpoint_joints: (!a.no_aspos).then_some(command),
-                delay: Some(delay),
+                setpoint_joints: (!self.a.no_aspos).then_some(self.s.command),
+                delay: Some(self.s.delay),
                 ..RobotFrame::default()
             },
-            ticks,
-            &mut rob,
+            self.ticks,
+            &mut self.rob,
         )?;
         // The driver has one period from when the frame left (the instant is taken just before
         // sending, so that a stall of this process after the send counts against the driver);
         // a frame this peer sent late (its own scheduling) is counted apart.
         let sent = Instant::now();
-        let malformed = a.malformed_at == Some(k);
-        match ur_link.as_mut() {
-            Some(l) if malformed => l.send_foreign_recipe(ipoc)?,
-            Some(l) => l.send_state(ipoc, &q, &command)?,
-            None if malformed => {
-                let cut: &[u8] = if egm { &[0xff; 16] } else { b"<Rob><IPOC>12" };
-                sock.send_to(cut, a.driver)?;
-            }
-            None => {
-                sock.send_to(&rob[..n], a.driver)?;
-            }
-        }
-        if ur_link.as_ref().is_some_and(|l| l.driver_gone) {
-            eprintln!("the driver closed RTDE at cycle {k}");
-            break;
-        }
-        k_sent += 1;
-        if sent > due + period / 4 {
-            late_sends += 1;
-        }
-        if let Some(l) = ur_link.as_mut()
-            && a.script_ends_at == Some(k)
-        {
-            l.end_script();
-        }
-        if let Some(l) = ur_link.as_mut()
-            && a.program_stops_at == Some(k)
-        {
-            l.stopped = true;
-        }
-        let answer = if let Some(l) = ur_link.as_mut() {
-            // The script applies the newest set-point of the cycle; IDLE ends the program.
-            l.await_command(sent + period)?.map(|(q, idle)| {
-                if idle {
-                    stopped_by_element = true;
-                }
-                (std::array::from_fn(|j| q[j] - start[j]), false)
-            })
-        } else if egm {
-            await_answer_with(&sock, sent + period, &mut sen, |b| {
-                match outerloop_driver::robots::abb_egm::decode_sensor(b) {
-                    // An absolute set-point: as AK relative to the session's start.
-                    Ok(m) if u64::from(m.tm_ms) == ipoc => m
-                        .joints
-                        .map(|q| (std::array::from_fn(|j| q[j] - start[j]), false)),
-                    _ => None,
-                }
-            })?
+        let frame = if self.a.malformed_at == Some(k) {
+            None
         } else {
-            await_answer_frame(&sock, ipoc, sent + period, &mut sen)?
+            Some(&self.rob[..n])
         };
+        send_frame(
+            self.ur_link.as_mut(),
+            self.egm,
+            &self.sock,
+            self.a.driver,
+            ipoc,
+            (&q, &self.s.command),
+            frame,
+        )?;
+        if self.ur_link.as_ref().is_some_and(|l| l.driver_gone) {
+            eprintln!("the driver closed RTDE at cycle {k}");
+            return Ok(false);
+        }
+        self.k_sent += 1;
+        if sent > due + self.period / 4 {
+            self.late_sends += 1;
+        }
+        if let Some(l) = self.ur_link.as_mut() {
+            if self.a.script_ends_at == Some(k) {
+                l.end_script();
+            }
+            if self.a.program_stops_at == Some(k) {
+                l.stopped = true;
+            }
+        }
+        self.take_answer(k, t_k, &q, ipoc, sent)
+    }
+
+    /// The driver's answer to cycle `k`'s frame (sent at `sent`, for `ipoc`, the robot at
+    /// `q`): the command taken, lateness counted, the cycle logged, the plant advanced;
+    /// `false` when the run ends.
+    fn take_answer(
+        &mut self,
+        k: u64,
+        t_k: i64,
+        q: &Joints,
+        ipoc: u64,
+        sent: Instant,
+    ) -> Result<bool> {
+        let answer = answer(
+            self.ur_link.as_mut(),
+            self.egm,
+            &self.sock,
+            ipoc,
+            sent + self.period,
+            &mut self.sen,
+            &self.s.start,
+            &mut self.stopped_by_element,
+        )?;
         let got = answer.is_some();
         if let Some((ak, stop)) = answer {
-            let before = command;
-            command = if a.relative {
-                std::array::from_fn(|j| command[j] + ak[j])
-            } else {
-                std::array::from_fn(|j| start[j] + ak[j])
-            };
-            if !session_first {
-                for j in 0..6 {
-                    max_step[j] = max_step[j].max(deg((command[j] - before[j]).abs()));
-                }
-            }
-            session_first = false;
-            if stop && a.stop_element.is_some() {
-                stopped_by_element = true;
+            self.s.take(&ak, self.a.relative, &mut self.max_step);
+            if stop && self.a.stop_element.is_some() {
+                self.stopped_by_element = true;
             }
         }
         for j in 0..6 {
-            max_excursion = max_excursion.max(deg((q[j] - first_start[j]).abs()));
+            self.max_excursion = self
+                .max_excursion
+                .max(deg((q[j] - self.first_start[j]).abs()));
         }
         if got {
-            late_run = 0;
+            self.late_run = 0;
         } else {
-            late_total += 1;
-            late_run += 1;
-            delay += 1;
+            self.late_total += 1;
+            self.late_run += 1;
+            self.s.delay += 1;
         }
-        if let Some(w) = out.as_mut() {
-            let mut r = vec![k.to_string(), format!("{:.6}", t_k as f64 * 1e-9)];
-            r.extend(q.iter().chain(&command).map(|v| format!("{v:.12}")));
-            r.push(u8::from(!got).to_string());
+        if let Some(w) = self.out.as_mut() {
             // The ground truth at the true pose of this cycle (the robot's report may be noisy).
-            let x = sim.robot.forward(&stepper.actual());
-            r.push(format!("{:.9}", sim.error_at(t_k, &x)));
+            let error = self
+                .sim
+                .error_at(t_k, &self.sim.robot.forward(&self.stepper.actual()));
+            let mut r = vec![k.to_string(), format!("{:.6}", t_k as f64 * 1e-9)];
+            r.extend(q.iter().chain(&self.s.command).map(|v| format!("{v:.12}")));
+            r.push(u8::from(!got).to_string());
+            r.push(format!("{error:.9}"));
             w.write_record(&r)?;
         }
-        if stopped_by_element {
-            if ur {
+        if self.stopped_by_element {
+            if self.ur {
                 eprintln!("the script ended on the driver's IDLE at cycle {k}");
             } else {
                 eprintln!("RSI_MOVECORR ended by the stop element at cycle {k}");
             }
-            break;
+            return Ok(false);
         }
-        if late_run >= a.timeout {
+        if self.late_run >= self.a.timeout {
             eprintln!(
                 "stopping after {} late answers in a row (cycle {k})",
-                late_run
+                self.late_run
             );
-            break;
+            return Ok(false);
         }
-        stepper.advance(&command);
+        self.stepper.advance(&self.s.command);
+        Ok(true)
     }
-    if let Some(w) = out.as_mut() {
-        w.flush()?;
+
+    /// Flushes the log and prints the run's counts.
+    fn finish(mut self) -> Result<()> {
+        if let Some(w) = self.out.as_mut() {
+            w.flush()?;
+        }
+        println!(
+            "{} cycles of {} ms, {} late or missing answers; \
+             {} frames sent more than a quarter cycle late by this peer; \
+             sessions {}; max command step {} deg; max excursion {:.3} deg; \
+             foreign answers {}; stopped by element {}",
+            self.k_sent,
+            self.cycle_ms,
+            self.late_total,
+            self.late_sends,
+            self.s.sessions,
+            self.max_step.map(|v| format!("{v:.4}")).join(" "),
+            self.max_excursion,
+            self.foreign_answers,
+            self.stopped_by_element
+        );
+        Ok(())
     }
-    println!(
-        "{k_sent} cycles of {cycle_ms} ms, {late_total} late or missing answers; \
-         {late_sends} frames sent more than a quarter cycle late by this peer; \
-         sessions {sessions}; max command step {} deg; max excursion {max_excursion:.3} deg; \
-         foreign answers {foreign_answers}; stopped by element {stopped_by_element}",
-        max_step.map(|v| format!("{v:.4}")).join(" ")
-    );
-    Ok(())
 }
