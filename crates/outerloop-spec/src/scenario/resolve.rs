@@ -97,6 +97,80 @@ impl Scenario {
                 ));
             }
         }
+        let robot = self.resolve_robot(&c, file)?;
+        let duration_s = c.positive("duration_s", self.duration_s)?;
+
+        let plant = self.resolve_plant(&c, &robot)?;
+
+        let reference = self.resolve_reference(&c)?;
+
+        let world = world(&c)?;
+        let contact_stiffness_n_m = self.environment.contact_stiffness(&c)?;
+        let sensors = self.build_sensors(&c)?;
+
+        let t = &self.task;
+        if t.sensor >= sensors.len() {
+            return Err(c.err(
+                "task.sensor",
+                t.sensor,
+                &format!("only {} sensor(s) defined", sensors.len()),
+            ));
+        }
+        let (components, switch) = self.resolve_task(&c, &sensors)?;
+
+        let m = &self.metrics;
+        let metrics = MetricsConfig {
+            startup_ns: ns_from_ms(c.non_negative("metrics.startup_s", m.startup_s)? * 1e3),
+            divergence_m: c.positive("metrics.divergence_m", m.divergence_m)?,
+            probe: m.probe,
+            probe_m: c.positive("metrics.probe_m", m.probe_m)?,
+            probe_decay: c.positive("metrics.probe_decay", m.probe_decay)?,
+        };
+
+        let q0 = match self.start_joints_deg {
+            Some(q) => {
+                c.finite("start_joints_deg", &q)?;
+                let q: Joints = q.map(f64::to_radians);
+                robot.check_limits(&q).map_err(|e| {
+                    c.err(
+                        "start_joints_deg",
+                        format!("{:?}", self.start_joints_deg.unwrap_or_default()),
+                        &e.to_string(),
+                    )
+                })?;
+                q
+            }
+            None => default_start(&robot, &reference.pose(0), &c)?,
+        };
+
+        let profile = self.resolve_profile(&c)?;
+        Ok((
+            Resolved {
+                cell: Cell {
+                    robot,
+                    plant,
+                    sensors,
+                    task: Task {
+                        sensor: t.sensor,
+                        components,
+                        desired: Vec6::from(t.desired),
+                        profile,
+                        switch,
+                    },
+                    q0,
+                    seed: self.seed,
+                    contact_stiffness_n_m,
+                },
+                reference,
+                duration_ns: ns_from_ms(duration_s * 1e3),
+                metrics,
+            },
+            world,
+        ))
+    }
+
+    /// The robot: a shipped model by name or a URDF's chain (not both), every joint with a speed.
+    fn resolve_robot(&self, c: &Check<'_>, file: &str) -> Result<Robot, ScenarioError> {
         let robot: Robot = match &self.robot_urdf {
             Some(_) if self.robot != Scenario::default().robot => {
                 return Err(c.err(
@@ -127,8 +201,11 @@ impl Scenario {
                 ),
             ));
         }
-        let duration_s = c.positive("duration_s", self.duration_s)?;
+        Ok(robot)
+    }
 
+    /// `[plant]`: the simulated position loop of `robot`.
+    fn resolve_plant(&self, c: &Check<'_>, robot: &Robot) -> Result<PlantConfig, ScenarioError> {
         let p = &self.plant;
         let cycle_ns = ns_from_ms(c.positive("plant.cycle_ms", p.cycle_ms)?);
         if cycle_ns < 100_000 {
@@ -158,7 +235,7 @@ impl Scenario {
             return Err(c.err("plant.joint_compliance_rad_per_nm", v, "must be ≥ 0"));
         }
         let max_speed = robot.max_speed.map(|v| v * speed_scale);
-        let plant = PlantConfig {
+        Ok(PlantConfig {
             cycle_ns,
             dead_time_cycles: p.dead_time_cycles,
             filter_time_constant_s: c
@@ -173,13 +250,16 @@ impl Scenario {
             noise_std_rad: c.non_negative("plant.noise_std_rad", p.noise_std_rad)?,
             joint_compliance: p.joint_compliance_rad_per_nm,
             reports_actual: p.reports_actual,
-        };
+        })
+    }
 
+    /// `[reference]`: the path of the unsensed components.
+    fn resolve_reference(&self, c: &Check<'_>) -> Result<ScenarioReference, ScenarioError> {
         let r = &self.reference;
         c.finite("reference.tool_abc_deg", &r.tool_abc_deg)?;
         let abc = r.tool_abc_deg.map(f64::to_radians);
         let orientation0 = pose_from_xyz_abc(0.0, 0.0, 0.0, abc[0], abc[1], abc[2]).rotation;
-        let reference = match r.kind.as_str() {
+        Ok(match r.kind.as_str() {
             "arc" => ScenarioReference::Arc(
                 ArcSweep::new(&ArcSweepParams {
                     radius_m: r.radius_m,
@@ -214,20 +294,17 @@ impl Scenario {
             other => {
                 return Err(c.err("reference.kind", format!("\"{other}\""), "use arc or fixed"));
             }
-        };
+        })
+    }
 
-        let world = world(&c)?;
-        let contact_stiffness_n_m = self.environment.contact_stiffness(&c)?;
-        let sensors = self.build_sensors(&c)?;
-
+    /// `[task]`: the sensed components (a camera's positions only) and the switch to another
+    /// sensor.
+    fn resolve_task(
+        &self,
+        c: &Check<'_>,
+        sensors: &[SensorConfig],
+    ) -> Result<([bool; 6], Option<TaskSwitch>), ScenarioError> {
         let t = &self.task;
-        if t.sensor >= sensors.len() {
-            return Err(c.err(
-                "task.sensor",
-                t.sensor,
-                &format!("only {} sensor(s) defined", sensors.len()),
-            ));
-        }
         c.finite("task.desired", &t.desired)?;
         let components = c.components(
             "task.components",
@@ -284,32 +361,16 @@ impl Scenario {
             }
         };
 
-        let m = &self.metrics;
-        let metrics = MetricsConfig {
-            startup_ns: ns_from_ms(c.non_negative("metrics.startup_s", m.startup_s)? * 1e3),
-            divergence_m: c.positive("metrics.divergence_m", m.divergence_m)?,
-            probe: m.probe,
-            probe_m: c.positive("metrics.probe_m", m.probe_m)?,
-            probe_decay: c.positive("metrics.probe_decay", m.probe_decay)?,
-        };
+        Ok((components, switch))
+    }
 
-        let q0 = match self.start_joints_deg {
-            Some(q) => {
-                c.finite("start_joints_deg", &q)?;
-                let q: Joints = q.map(f64::to_radians);
-                robot.check_limits(&q).map_err(|e| {
-                    c.err(
-                        "start_joints_deg",
-                        format!("{:?}", self.start_joints_deg.unwrap_or_default()),
-                        &e.to_string(),
-                    )
-                })?;
-                q
-            }
-            None => default_start(&robot, &reference.pose(0), &c)?,
-        };
-
-        let profile = if t.desired_profile.is_empty() {
+    /// `task.desired_profile`: the desired sensor value over time.
+    fn resolve_profile(
+        &self,
+        c: &Check<'_>,
+    ) -> Result<Option<outerloop::reference::Profile>, ScenarioError> {
+        let t = &self.task;
+        Ok(if t.desired_profile.is_empty() {
             None
         } else {
             let points: Vec<(i64, [f64; 6])> = t
@@ -324,30 +385,7 @@ impl Scenario {
                     &e.to_string(),
                 )
             })?)
-        };
-        Ok((
-            Resolved {
-                cell: Cell {
-                    robot,
-                    plant,
-                    sensors,
-                    task: Task {
-                        sensor: t.sensor,
-                        components,
-                        desired: Vec6::from(t.desired),
-                        profile,
-                        switch,
-                    },
-                    q0,
-                    seed: self.seed,
-                    contact_stiffness_n_m,
-                },
-                reference,
-                duration_ns: ns_from_ms(duration_s * 1e3),
-                metrics,
-            },
-            world,
-        ))
+        })
     }
 
     fn build_sensors(&self, c: &Check<'_>) -> Result<Vec<SensorConfig>, ScenarioError> {
