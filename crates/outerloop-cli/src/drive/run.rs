@@ -143,16 +143,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     // Checked even when a run replaces it (a bad value is a bad config either way).
     let configured = watchdog_of(config, cfg)?;
     let watchdog = watchdog_override.unwrap_or(configured);
-    check_times(config, cfg)?;
-    check_realtime(config, &cfg.realtime)?;
-    if !(1..=MAX_LOG_CAPACITY).contains(&cfg.log.capacity) {
-        return Err(field_err(
-            config,
-            "log.capacity",
-            cfg.log.capacity,
-            &format!("must be 1..={MAX_LOG_CAPACITY} events"),
-        ));
-    }
+    check_run_fields(config, cfg)?;
     // The log is opened before any socket: a robot is never driven without its log, and the
     // log never overwrites an input of the run.
     let samples_path = log_path.with_extension("samples.csv");
@@ -216,17 +207,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         law_name.to_owned(),
         cfg.protocol == "rsi",
     );
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        if let Err(e) =
-            ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed))
-        {
-            eprintln!(
-                "warning: Ctrl-C handler not installed ({e}); end the run by stopping the robot"
-            );
-        }
-    }
+    let stop = operator_stop();
     apply_realtime(&cfg.realtime);
     let mut overflow = 0u64;
     let conventions = conventions(cfg);
@@ -250,18 +231,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     };
     let end = match ur_rtde {
         Some(rtde) => outerloop_driver::robots::ur::run(
-            &outerloop_driver::robots::ur::UrConfig {
-                rtde: SocketAddr::new(
-                    cfg.rsi.robot_ip,
-                    cfg.rsi.rtde_port.unwrap_or(DEFAULT_RTDE_PORT),
-                ),
-                reverse_listen: cfg.rsi.listen,
-                sensor_listen: cfg.rsi.sensor_listen,
-                frequency_hz: 1e9 / cycle_ns as f64,
-                silence: udp.silence,
-                connect_timeout: udp.connect_timeout.unwrap_or(Duration::from_secs(3600)),
-                stop_frames: cfg.rsi.stop_frames,
-            },
+            &ur_config(cfg, &udp, cycle_ns),
             rtde,
             &mut core,
             &stop,
@@ -278,8 +248,81 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     let (mut w, cycles, events) = writer
         .join()
         .map_err(|_| anyhow::anyhow!("log writer panicked"))??;
-    let st = core.stats();
     let why = end_in_words(&end, cfg);
+    let totals = end_report(&mut w, &core, &why, (cycles, events, overflow), &ros2_lines)?;
+    w.flush()?;
+    println!("{totals}; log {}", log_path.display());
+    let outcome = match end {
+        Ok(RunEnd::NoRobot(_)) => bail!("{why}"),
+        Err(e) => return Err(e).context("robot loop"),
+        Ok(end) => Outcome::of(end, core.stop_cause()),
+    };
+    eprintln!(
+        "outerloop drive: exit status {} ({})",
+        outcome.exit_code(),
+        outcome.describe()
+    );
+    Ok(outcome)
+}
+
+/// The fields of the config the run checks besides limits and watchdog: times, the real-time
+/// settings, the log's capacity.
+fn check_run_fields(config: &Path, cfg: &DriveConfig) -> Result<()> {
+    check_times(config, cfg)?;
+    check_realtime(config, &cfg.realtime)?;
+    if !(1..=MAX_LOG_CAPACITY).contains(&cfg.log.capacity) {
+        return Err(field_err(
+            config,
+            "log.capacity",
+            cfg.log.capacity,
+            &format!("must be 1..={MAX_LOG_CAPACITY} events"),
+        ));
+    }
+    Ok(())
+}
+
+/// The operator's stop flag, set by Ctrl-C (or SIGTERM).
+fn operator_stop() -> std::sync::Arc<AtomicBool> {
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    if let Err(e) =
+        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+    {
+        eprintln!("warning: Ctrl-C handler not installed ({e}); end the run by stopping the robot");
+    }
+    stop
+}
+
+/// The UR loop's settings from the config.
+fn ur_config(
+    cfg: &DriveConfig,
+    udp: &UdpConfig,
+    cycle_ns: i64,
+) -> outerloop_driver::robots::ur::UrConfig {
+    outerloop_driver::robots::ur::UrConfig {
+        rtde: SocketAddr::new(
+            cfg.rsi.robot_ip,
+            cfg.rsi.rtde_port.unwrap_or(DEFAULT_RTDE_PORT),
+        ),
+        reverse_listen: cfg.rsi.listen,
+        sensor_listen: cfg.rsi.sensor_listen,
+        frequency_hz: 1e9 / cycle_ns as f64,
+        silence: udp.silence,
+        connect_timeout: udp.connect_timeout.unwrap_or(Duration::from_secs(3600)),
+        stop_frames: cfg.rsi.stop_frames,
+    }
+}
+
+/// The run's end in the log and on the console: the ROS 2 bridge's lines, the totals (returned
+/// for the last line), and a warning when the limits acted in normal operation.
+fn end_report(
+    w: &mut impl Write,
+    core: &DriverCore,
+    why: &str,
+    (cycles, events, overflow): (u64, u64, u64),
+    ros2_lines: &[String],
+) -> Result<String> {
+    let st = core.stats();
     let stop_cause = core.stop_cause().map(|c| c.to_string());
     let totals = format!(
         "ended ({why}): {} cycles answered in {} session(s), {} limited, {} lost, {} late, {} duplicated, {} reordered, {} malformed, {} rejected, {} foreign; robot-reported Delay {}; stop cause: {}; log {} cycles + {} events, {} dropped (channel full)",
@@ -299,7 +342,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         events,
         overflow
     );
-    for line in &ros2_lines {
+    for line in ros2_lines {
         eprintln!("outerloop drive: ros2 {line}");
         writeln!(w, "# ros2 {line}")?;
     }
@@ -313,19 +356,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         eprintln!("warning: {line}");
         writeln!(w, "# warning: {line}")?;
     }
-    w.flush()?;
-    println!("{totals}; log {}", log_path.display());
-    let outcome = match end {
-        Ok(RunEnd::NoRobot(_)) => bail!("{why}"),
-        Err(e) => return Err(e).context("robot loop"),
-        Ok(end) => Outcome::of(end, core.stop_cause()),
-    };
-    eprintln!(
-        "outerloop drive: exit status {} ({})",
-        outcome.exit_code(),
-        outcome.describe()
-    );
-    Ok(outcome)
+    Ok(totals)
 }
 
 /// The safety limits of `[limits]` for `robot`, checked.

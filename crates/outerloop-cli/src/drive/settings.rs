@@ -60,6 +60,23 @@ pub(crate) fn driver_settings(
         ));
     }
     let mut s = DriverSettings::new(&r.sen_type, cycle_ns);
+    session_settings(file, cfg, cycle_ns, &mut s)?;
+    let band = following_settings(file, base, &cfg.following, cycle_ns, band)?;
+    let what = band.as_ref().map(|b| b.1.clone());
+    s.following = band.map(|b| b.0);
+    Ok((s, what))
+}
+
+/// The session and protocol settings of `[rsi]` into `s`: the clock's unit, the AK reference,
+/// session gaps and confirmation, the stop element, the late-cycle limit (a field of another
+/// protocol refused, not ignored).
+fn session_settings(
+    file: &Path,
+    cfg: &DriveConfig,
+    cycle_ns: i64,
+    s: &mut DriverSettings,
+) -> Result<()> {
+    let r = &cfg.rsi;
     s.ipoc = match r.ipoc_unit.as_str() {
         "auto" => IpocSetting::Auto,
         "ms" => IpocSetting::Fixed(IpocUnit::Ms),
@@ -155,91 +172,98 @@ pub(crate) fn driver_settings(
         ));
     }
     s.max_late_cycles = r.max_late_cycles;
-    let f = &cfg.following;
-    if f.enabled {
-        let (model, origin) = loop_model(file, base, f, cycle_ns)?;
-        if let Some(t) = f
-            .tolerance_deg
-            .iter()
-            .find(|t| !(t.is_finite() && **t > 0.0 && **t <= 90.0))
-        {
-            return Err(field_err(
-                file,
-                "following.tolerance_deg",
-                t,
-                "every joint's tolerance must be in (0, 90]",
-            ));
-        }
-        if model.dead_time_cycles > outerloop::safety::MAX_FOLLOWING_DEAD_TIME {
-            return Err(field_err(
-                file,
-                "following.dead_time_cycles",
-                model.dead_time_cycles,
-                "must be ≤ 32",
-            ));
-        }
-        let tolerance = f.tolerance_deg.map(f64::to_radians);
-        let cycle_s = cycle_ns as f64 * 1e-9;
-        // An identified loop (the law's feedforward file, else `params`) is widened by its
-        // uncertainty; a declared one is the slow end as written; with neither, or for a
-        // commissioning run, the commissioning band.
-        let identified = band
-            .identified
-            .map(|m| (m, "the law's feedforward file".to_owned()));
-        let identified = identified.or(match &origin {
-            LoopOrigin::Params(p) => Some((model, p.display().to_string())),
-            _ => None,
-        });
-        let (band, tolerance, what) = match (
-            band.commissioning || f.commissioning,
-            identified,
-            origin,
-        ) {
-            (false, Some((m, from)), _) => {
-                let slow = widened(&m, cycle_ns);
-                let extra = 3.0 * m.rms_error_rad;
-                (
-                    FollowingBand::UpTo(slow),
-                    tolerance.map(|t| t + extra),
-                    format!(
-                        "from the ideal response to {} cycles + {:.0} ms (the loop identified in {from}, {} cycles + {:.0} ms, widened by 1 cycle and 50 % of its lag + 1 cycle; tolerance + {:.3}° for its fit error)",
-                        slow.dead_time_cycles,
-                        slow.time_constant_s * 1e3,
-                        m.dead_time_cycles,
-                        m.time_constant_s * 1e3,
-                        extra.to_degrees()
-                    ),
-                )
-            }
-            (false, None, LoopOrigin::Declared) => (
-                FollowingBand::UpTo(model),
-                tolerance,
-                format!(
-                    "from the ideal response to the declared {} cycles + {:.0} ms",
-                    model.dead_time_cycles,
-                    model.time_constant_s * 1e3
-                ),
-            ),
-            (forced, _, _) => (
-                FollowingBand::Commissioning,
-                tolerance,
-                format!(
-                    "commissioning ({}): from the ideal response to {} cycles + {:.0} ms, slower than any position loop we know; a blocked axis, a robot that does not move and #RELATIVE still stop it",
-                    if forced {
-                        "a commissioning run"
-                    } else {
-                        "no loop model identified or declared"
-                    },
-                    ((outerloop::safety::COMMISSIONING_DEAD_TIME_S / cycle_s).ceil() as usize)
-                        .min(outerloop::safety::MAX_FOLLOWING_DEAD_TIME),
-                    outerloop::safety::COMMISSIONING_LAG_S * 1e3
-                ),
-            ),
-        };
-        s.following = Some(FollowingSettings { band, tolerance });
-        return Ok((s, Some(what)));
+    Ok(())
+}
+
+/// The following monitor's settings from `[following]` (none when it is off) and what its band
+/// is, in words.
+fn following_settings(
+    file: &Path,
+    base: &Path,
+    f: &FollowingSection,
+    cycle_ns: i64,
+    band: BandInputs,
+) -> Result<Option<(FollowingSettings, String)>> {
+    if !f.enabled {
+        return Ok(None);
     }
-    Ok((s, None))
+    let (model, origin) = loop_model(file, base, f, cycle_ns)?;
+    if let Some(t) = f
+        .tolerance_deg
+        .iter()
+        .find(|t| !(t.is_finite() && **t > 0.0 && **t <= 90.0))
+    {
+        return Err(field_err(
+            file,
+            "following.tolerance_deg",
+            t,
+            "every joint's tolerance must be in (0, 90]",
+        ));
+    }
+    if model.dead_time_cycles > outerloop::safety::MAX_FOLLOWING_DEAD_TIME {
+        return Err(field_err(
+            file,
+            "following.dead_time_cycles",
+            model.dead_time_cycles,
+            "must be ≤ 32",
+        ));
+    }
+    let tolerance = f.tolerance_deg.map(f64::to_radians);
+    let cycle_s = cycle_ns as f64 * 1e-9;
+    // An identified loop (the law's feedforward file, else `params`) is widened by its
+    // uncertainty; a declared one is the slow end as written; with neither, or for a
+    // commissioning run, the commissioning band.
+    let identified = band
+        .identified
+        .map(|m| (m, "the law's feedforward file".to_owned()));
+    let identified = identified.or(match &origin {
+        LoopOrigin::Params(p) => Some((model, p.display().to_string())),
+        _ => None,
+    });
+    let (band, tolerance, what) = match (band.commissioning || f.commissioning, identified, origin)
+    {
+        (false, Some((m, from)), _) => {
+            let slow = widened(&m, cycle_ns);
+            let extra = 3.0 * m.rms_error_rad;
+            (
+                FollowingBand::UpTo(slow),
+                tolerance.map(|t| t + extra),
+                format!(
+                    "from the ideal response to {} cycles + {:.0} ms (the loop identified in {from}, {} cycles + {:.0} ms, widened by 1 cycle and 50 % of its lag + 1 cycle; tolerance + {:.3}° for its fit error)",
+                    slow.dead_time_cycles,
+                    slow.time_constant_s * 1e3,
+                    m.dead_time_cycles,
+                    m.time_constant_s * 1e3,
+                    extra.to_degrees()
+                ),
+            )
+        }
+        (false, None, LoopOrigin::Declared) => (
+            FollowingBand::UpTo(model),
+            tolerance,
+            format!(
+                "from the ideal response to the declared {} cycles + {:.0} ms",
+                model.dead_time_cycles,
+                model.time_constant_s * 1e3
+            ),
+        ),
+        (forced, _, _) => (
+            FollowingBand::Commissioning,
+            tolerance,
+            format!(
+                "commissioning ({}): from the ideal response to {} cycles + {:.0} ms, slower than any position loop we know; a blocked axis, a robot that does not move and #RELATIVE still stop it",
+                if forced {
+                    "a commissioning run"
+                } else {
+                    "no loop model identified or declared"
+                },
+                ((outerloop::safety::COMMISSIONING_DEAD_TIME_S / cycle_s).ceil() as usize)
+                    .min(outerloop::safety::MAX_FOLLOWING_DEAD_TIME),
+                outerloop::safety::COMMISSIONING_LAG_S * 1e3
+            ),
+        ),
+    };
+    Ok(Some((FollowingSettings { band, tolerance }, what)))
 }
 
 /// What the following band of a run knows beyond its config.
