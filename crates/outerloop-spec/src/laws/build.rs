@@ -14,11 +14,74 @@ use crate::cell::Cell;
 use crate::error::ScenarioError;
 use crate::learn::World;
 use crate::sensor::SensorConfig;
+use crate::task::TaskSwitch;
 
 use super::*;
 
 /// The eq. 20 oracle of a world for a sensor model (see [`World::oracle`]).
 pub(crate) type Oracle<'a> = dyn Fn(&SensorModel) -> Result<Box<dyn Predictor>, String> + 'a;
+
+/// What a further sensor's channel of a desired-pose law is built from.
+struct Channels<'a> {
+    /// The law (its horizon set).
+    spec: &'a LawSpec,
+    prepared: &'a Prepared,
+    cell: &'a Cell,
+    oracle: &'a Oracle<'a>,
+    /// The law's primary sensor.
+    primary: usize,
+    kappa: f64,
+    file: &'a str,
+    field: &'a str,
+}
+
+impl Channels<'_> {
+    /// Sensor `j` as a further channel (field `f` in errors): the law's predictor (fitted on
+    /// that sensor for eq. 19), weighted by its declared noise variance.
+    fn channel(
+        &self,
+        f: &str,
+        j: usize,
+        components: &[bool; 6],
+        desired: &[f64],
+    ) -> Result<FusionChannel, ScenarioError> {
+        let (cell, primary) = (self.cell, self.primary);
+        let err = |f: &str, v: String, reason: &str| ScenarioError {
+            file: self.file.to_owned(),
+            field: format!("{}.{f}", self.field),
+            value: v,
+            reason: reason.to_owned(),
+        };
+        if j >= cell.sensors.len() || j == primary {
+            return Err(err(
+                f,
+                j.to_string(),
+                "must name another sensor of the scenario",
+            ));
+        }
+        let mut model = sensor_model_of(cell, j, components);
+        model.kappa = self.kappa;
+        Ok(FusionChannel {
+            model,
+            predictor: self.spec.predictor(
+                self.prepared.channel(j),
+                cell,
+                self.oracle,
+                &model,
+                self.file,
+                self.field,
+            )?,
+            variance_m2: noise_variance(cell, j),
+            desired: Vector3::new(desired[0], desired[1], desired[2]),
+            // Out of contact a force sensor says nothing about the surface: below three noise
+            // deviations a reading is not an observation.
+            contact_threshold_n: match &cell.sensors[j] {
+                SensorConfig::Force(f) => Some(3.0 * f.noise_std_n),
+                SensorConfig::Camera(_) => None,
+            },
+        })
+    }
+}
 
 impl LawSpec {
     /// The law's primary sensor and its model (κ̂ and Δt̂ applied), after checking the fields
@@ -144,203 +207,232 @@ impl LawSpec {
                     None => Box::new(pd),
                 })
             }
-            LawKind::Desired => {
-                let params = prepared.inner.clone();
-                let (source, n_d) = self
-                    .source_and_horizon(prepared)
-                    .map_err(|why| err("source", format!("\"{}\"", self.source), why))?;
-                let spec = LawSpec {
-                    n_d,
-                    ..self.clone()
-                };
-                let predictor = spec.predictor(
-                    prepared.extrapolation.as_ref(),
-                    cell,
-                    &oracle,
-                    &model,
-                    file,
-                    field,
-                )?;
-                let smoothing = self.smoothing.then_some(Smoothing {
-                    max_speed_m_s: self.smoothing_max_speed_m_s,
-                    max_accel_m_s2: self.smoothing_max_accel_m_s2,
-                });
-                let cfg = DesiredPoseConfig {
-                    cycle_ns: cell.plant.cycle_ns,
-                    n_d,
-                    source,
-                    history_s: 2.0,
-                    smoothing,
-                };
-                let mut law =
-                    DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
-                        .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
-                // A further sensor with the law's predictor (fitted on that sensor for eq. 19),
-                // weighted by its declared noise variance.
-                let channel = |f: &str, j: usize, components: &[bool; 6], desired: &[f64]| {
-                    if j >= cell.sensors.len() || j == primary {
-                        return Err(err(
-                            f,
-                            j.to_string(),
-                            "must name another sensor of the scenario",
-                        ));
-                    }
-                    let mut model = sensor_model_of(cell, j, components);
-                    model.kappa = self.kappa;
-                    Ok(FusionChannel {
-                        model,
-                        predictor: spec.predictor(
-                            prepared.channel(j),
-                            cell,
-                            &oracle,
-                            &model,
-                            file,
-                            field,
-                        )?,
-                        variance_m2: noise_variance(cell, j),
-                        desired: Vector3::new(desired[0], desired[1], desired[2]),
-                        // Out of contact a force sensor says nothing about the surface: below
-                        // three noise deviations a reading is not an observation.
-                        contact_threshold_n: match &cell.sensors[j] {
-                            SensorConfig::Force(f) => Some(3.0 * f.noise_std_n),
-                            SensorConfig::Camera(_) => None,
-                        },
-                    })
-                };
-                if !self.fuse.is_empty() {
-                    if cell.task.profile.is_some() {
-                        return Err(err(
-                            "fuse",
-                            format!("{:?}", self.fuse),
-                            "fused sensors keep task.desired: not combinable with task.desired_profile",
-                        ));
-                    }
-                    // Fusion weighs by the declared noise: every fused sensor and the primary
-                    // must declare one (a 0 would take all the weight).
-                    for &j in std::iter::once(&primary).chain(&self.fuse) {
-                        if cell.sensors.get(j).is_some_and(|c| c.noise_std() <= 0.0) {
+            LawKind::Desired => self.build_desired(
+                prepared,
+                cell,
+                (reference, &oracle),
+                (primary, model),
+                (desired, switch),
+                (file, field),
+            ),
+        }
+    }
+
+    /// [`LawSpec::build_prepared`] for a desired-pose law: its predictor, fusion or switch,
+    /// profile, impedance and feedforward.
+    fn build_desired(
+        &self,
+        prepared: &Prepared,
+        cell: &Cell,
+        (reference, oracle): (ScenarioReference, &Oracle<'_>),
+        (primary, model): (usize, SensorModel),
+        (desired, switch): (Vector3<f64>, Option<TaskSwitch>),
+        (file, field): (&str, &str),
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let err = |f: &str, v: String, reason: &str| ScenarioError {
+            file: file.to_owned(),
+            field: format!("{field}.{f}"),
+            value: v,
+            reason: reason.to_owned(),
+        };
+        let name = self.display_name();
+        let robot = cell.robot.clone();
+        let params = prepared.inner.clone();
+        let (source, n_d) = self
+            .source_and_horizon(prepared)
+            .map_err(|why| err("source", format!("\"{}\"", self.source), why))?;
+        let spec = LawSpec {
+            n_d,
+            ..self.clone()
+        };
+        let predictor = spec.predictor(
+            prepared.extrapolation.as_ref(),
+            cell,
+            &oracle,
+            &model,
+            file,
+            field,
+        )?;
+        let smoothing = self.smoothing.then_some(Smoothing {
+            max_speed_m_s: self.smoothing_max_speed_m_s,
+            max_accel_m_s2: self.smoothing_max_accel_m_s2,
+        });
+        let cfg = DesiredPoseConfig {
+            cycle_ns: cell.plant.cycle_ns,
+            n_d,
+            source,
+            history_s: 2.0,
+            smoothing,
+        };
+        let mut law = DesiredPoseLaw::new(name, robot, reference, model, desired, predictor, cfg)
+            .map_err(|e| err("kind", "\"desired\"".into(), &e.to_string()))?;
+        let c = Channels {
+            spec: &spec,
+            prepared,
+            cell,
+            oracle,
+            primary,
+            kappa: self.kappa,
+            file,
+            field,
+        };
+        law = self.with_fused(law, &c, primary, desired, &err)?;
+        if let Some(w) = switch {
+            law = self.with_switched(law, &c, w, &err)?;
+        }
+        if let Some(p) = cell.task.profile {
+            law = law.with_desired_profile(p, self.profile_look_ahead);
+        }
+        if let Some(e) = self.impedance_n_per_m {
+            law = law
+                .with_impedance(e)
+                .map_err(|er| err("impedance_n_per_m", format!("{e:?}"), &er.to_string()))?;
+        }
+        if let Some(p) = params {
+            let ff_err = |e: outerloop::Error| {
+                err(
+                    "feedforward",
+                    format!("\"{}\"", self.feedforward),
+                    &e.to_string(),
+                )
+            };
+            law = p
+                .feedforward()
+                .and_then(|ff| law.with_feedforward(Box::new(ff)))
+                .map_err(ff_err)?;
+            // A force term and a force sensor: feed it the desired contact torques.
+            if let (true, false, SensorConfig::Force(f)) = (
+                self.contact_torque,
+                p.k_tau.is_empty(),
+                &cell.sensors[primary],
+            ) {
+                law = law.with_contact_torque(f.tip_m).map_err(ff_err)?;
+            }
+        }
+        Ok(Box::new(law))
+    }
+
+    /// The law fused with the further sensors of `fuse` (checked: noise declared, one desired
+    /// value per sensor, the units of each), or refused `fusion_aging_m_per_s` without them.
+    fn with_fused(
+        &self,
+        mut law: DesiredPoseLaw<ScenarioReference>,
+        c: &Channels<'_>,
+        primary: usize,
+        desired: Vector3<f64>,
+        err: &dyn Fn(&str, String, &str) -> ScenarioError,
+    ) -> Result<DesiredPoseLaw<ScenarioReference>, ScenarioError> {
+        if !self.fuse.is_empty() {
+            if c.cell.task.profile.is_some() {
+                return Err(err(
+                    "fuse",
+                    format!("{:?}", self.fuse),
+                    "fused sensors keep task.desired: not combinable with task.desired_profile",
+                ));
+            }
+            // Fusion weighs by the declared noise: every fused sensor and the primary
+            // must declare one (a 0 would take all the weight).
+            for &j in std::iter::once(&primary).chain(&self.fuse) {
+                if c.cell.sensors.get(j).is_some_and(|c| c.noise_std() <= 0.0) {
+                    return Err(err(
+                        "fuse",
+                        format!("{:?}", self.fuse),
+                        &format!(
+                            "sensor {j} declares noise_std = 0: fusion weighs sensors by their declared noise, so give each fused sensor its noise_std"
+                        ),
+                    ));
+                }
+            }
+            if !self.fuse_desired.is_empty() && self.fuse_desired.len() != self.fuse.len() {
+                return Err(err(
+                    "fuse_desired",
+                    format!("{:?}", self.fuse_desired),
+                    &format!(
+                        "needs one value per fused sensor ({} for fuse = {:?})",
+                        self.fuse.len(),
+                        self.fuse
+                    ),
+                ));
+            }
+            let is_force = |j: usize| matches!(c.cell.sensors.get(j), Some(SensorConfig::Force(_)));
+            let channels = self
+                .fuse
+                .iter()
+                .enumerate()
+                .map(|(n, &j)| {
+                    let own = match self.fuse_desired.get(n) {
+                        Some(v) => *v,
+                        None if is_force(j) != is_force(primary) => {
                             return Err(err(
-                                "fuse",
-                                format!("{:?}", self.fuse),
+                                "fuse_desired",
+                                "[]".into(),
                                 &format!(
-                                    "sensor {j} declares noise_std = 0: fusion weighs sensors by their declared noise, so give each fused sensor its noise_std"
+                                    "sensor {j} is a {} and the primary a {}: its desired value has other units (N or m), give fuse_desired",
+                                    if is_force(j) { "force sensor" } else { "camera" },
+                                    if is_force(primary) { "force sensor" } else { "camera" }
                                 ),
                             ));
                         }
-                    }
-                    if !self.fuse_desired.is_empty() && self.fuse_desired.len() != self.fuse.len() {
-                        return Err(err(
-                            "fuse_desired",
-                            format!("{:?}", self.fuse_desired),
-                            &format!(
-                                "needs one value per fused sensor ({} for fuse = {:?})",
-                                self.fuse.len(),
-                                self.fuse
-                            ),
-                        ));
-                    }
-                    let is_force =
-                        |j: usize| matches!(cell.sensors.get(j), Some(SensorConfig::Force(_)));
-                    let channels = self
-                        .fuse
-                        .iter()
-                        .enumerate()
-                        .map(|(n, &j)| {
-                            let own = match self.fuse_desired.get(n) {
-                                Some(v) => *v,
-                                None if is_force(j) != is_force(primary) => {
-                                    return Err(err(
-                                        "fuse_desired",
-                                        "[]".into(),
-                                        &format!(
-                                            "sensor {j} is a {} and the primary a {}: its desired value has other units (N or m), give fuse_desired",
-                                            if is_force(j) { "force sensor" } else { "camera" },
-                                            if is_force(primary) { "force sensor" } else { "camera" }
-                                        ),
-                                    ));
-                                }
-                                None => [desired[0], desired[1], desired[2]],
-                            };
-                            channel("fuse", j, &cell.task.components, &own)
-                        })
-                        .collect::<Result<Vec<_>, _>>()?;
-                    law = law
-                        .with_fusion(noise_variance(cell, primary), channels)
-                        .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
-                    if let Some(a) = self.fusion_aging_m_per_s {
-                        law = law.with_fusion_aging(a).map_err(|e| {
-                            err("fusion_aging_m_per_s", a.to_string(), &e.to_string())
-                        })?;
-                    }
-                } else if let Some(a) = self.fusion_aging_m_per_s {
-                    return Err(err(
-                        "fusion_aging_m_per_s",
-                        a.to_string(),
-                        "needs fused sensors (fuse = [...])",
-                    ));
-                }
-                if let Some(w) = switch {
-                    if !self.fuse.is_empty() {
-                        return Err(err(
-                            "fuse",
-                            format!("{:?}", self.fuse),
-                            "cannot be combined with a switched task",
-                        ));
-                    }
-                    let ns = |s: f64| (s * 1e9).round() as i64;
-                    // A switched-to force sensor approaches the surface on its out-of-contact
-                    // readings (the force law's approach), so no contact gating here.
-                    let ch = FusionChannel {
-                        contact_threshold_n: None,
-                        ..channel(
-                            "task.switch.to_sensor",
-                            w.sensor,
-                            &w.components,
-                            w.desired.as_slice(),
-                        )?
+                        None => [desired[0], desired[1], desired[2]],
                     };
-                    law = law
-                        .with_switch(ch, w.at_ns, ns(self.switch_ramp_s))
-                        .map_err(|e| {
-                            err(
-                                "switch_ramp_s",
-                                self.switch_ramp_s.to_string(),
-                                &e.to_string(),
-                            )
-                        })?;
-                }
-                if let Some(p) = cell.task.profile {
-                    law = law.with_desired_profile(p, self.profile_look_ahead);
-                }
-                if let Some(e) = self.impedance_n_per_m {
-                    law = law.with_impedance(e).map_err(|er| {
-                        err("impedance_n_per_m", format!("{e:?}"), &er.to_string())
-                    })?;
-                }
-                if let Some(p) = params {
-                    let ff_err = |e: outerloop::Error| {
-                        err(
-                            "feedforward",
-                            format!("\"{}\"", self.feedforward),
-                            &e.to_string(),
-                        )
-                    };
-                    law = p
-                        .feedforward()
-                        .and_then(|ff| law.with_feedforward(Box::new(ff)))
-                        .map_err(ff_err)?;
-                    // A force term and a force sensor: feed it the desired contact torques.
-                    if let (true, false, SensorConfig::Force(f)) = (
-                        self.contact_torque,
-                        p.k_tau.is_empty(),
-                        &cell.sensors[primary],
-                    ) {
-                        law = law.with_contact_torque(f.tip_m).map_err(ff_err)?;
-                    }
-                }
-                Ok(Box::new(law))
+                    c.channel("fuse", j, &c.cell.task.components, &own)
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            law = law
+                .with_fusion(noise_variance(c.cell, primary), channels)
+                .map_err(|e| err("fuse", format!("{:?}", self.fuse), &e.to_string()))?;
+            if let Some(a) = self.fusion_aging_m_per_s {
+                law = law
+                    .with_fusion_aging(a)
+                    .map_err(|e| err("fusion_aging_m_per_s", a.to_string(), &e.to_string()))?;
             }
+        } else if let Some(a) = self.fusion_aging_m_per_s {
+            return Err(err(
+                "fusion_aging_m_per_s",
+                a.to_string(),
+                "needs fused sensors (fuse = [...])",
+            ));
         }
+        Ok(law)
+    }
+
+    /// The law switching to the task's other sensor at `w` (not with fused sensors).
+    fn with_switched(
+        &self,
+        law: DesiredPoseLaw<ScenarioReference>,
+        c: &Channels<'_>,
+        w: TaskSwitch,
+        err: &dyn Fn(&str, String, &str) -> ScenarioError,
+    ) -> Result<DesiredPoseLaw<ScenarioReference>, ScenarioError> {
+        if !self.fuse.is_empty() {
+            return Err(err(
+                "fuse",
+                format!("{:?}", self.fuse),
+                "cannot be combined with a switched task",
+            ));
+        }
+        let ns = |s: f64| (s * 1e9).round() as i64;
+        // A switched-to force sensor approaches the surface on its out-of-contact
+        // readings (the force law's approach), so no contact gating here.
+        let ch = FusionChannel {
+            contact_threshold_n: None,
+            ..c.channel(
+                "task.switch.to_sensor",
+                w.sensor,
+                &w.components,
+                w.desired.as_slice(),
+            )?
+        };
+        let law = law
+            .with_switch(ch, w.at_ns, ns(self.switch_ramp_s))
+            .map_err(|e| {
+                err(
+                    "switch_ramp_s",
+                    self.switch_ramp_s.to_string(),
+                    &e.to_string(),
+                )
+            })?;
+        Ok(law)
     }
 
     /// The desired-pose law's pose source and horizon `n_d` with what `prepared` holds: an
