@@ -463,7 +463,9 @@ fn main() -> ExitCode {
     }
 }
 
-/// Runs a command; its exit status (0, or a drive run's [`drive::Outcome`]).
+/// Runs a command; its exit status (0, or a drive run's [`drive::Outcome`]). Over 120 lines on
+/// purpose: one arm per command, each only unpacking its flags and calling the library, so
+/// the table of commands reads whole.
 fn run(cli: Cli) -> Result<ExitCode> {
     let done: Result<()> = match cli.command {
         Command::Fk {

@@ -188,6 +188,8 @@ struct Columns {
     run: LawRun,
 }
 
+/// A run's result as the Python dict: the summary, and every log column as a numpy array under
+/// its `log.csv` name. A table of columns (one line each), so longer than a function should be.
 fn columns_to_py(py: Python<'_>, c: Columns) -> PyResult<Py<PyAny>> {
     let d = PyDict::new(py);
     d.set_item("summary", json_to_py(py, &c.summary)?)?;

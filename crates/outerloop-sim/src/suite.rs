@@ -61,7 +61,8 @@ fn rough(s: &mut Scenario) {
     (e.smoothness, e.components, e.amplitude_m) = (0.0, 12, 0.02);
 }
 
-/// The families, in the order of the table.
+/// The families, in the order of the table. A data table (one literal per family, 17), so
+/// longer than a function should be.
 pub fn families() -> Vec<Family> {
     vec![
         Family {

@@ -254,6 +254,97 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
     check_depth(text, file)?;
     let u = urdf_rs::read_from_string(text).map_err(|e| format!("{file}: not a URDF: {e}"))?;
     check_tree(&u, file)?;
+    let (climb, path) = joint_path(&u, file, base, tip)?;
+    let pose = |o: &urdf_rs::Pose, joint: &str| origin_pose(file, o, joint);
+    let mut joints = Vec::with_capacity(DOF);
+    let mut limits = Vec::with_capacity(DOF);
+    let mut speeds = Vec::with_capacity(DOF);
+    // The common ancestor's frame in the base frame (identity when the base is the ancestor).
+    let mut base_in_common = Isometry3::identity();
+    for j in climb {
+        base_in_common = pose(&j.origin, &j.name)? * base_in_common;
+    }
+    let mut pending = base_in_common.inverse();
+    for j in &path {
+        let origin = pose(&j.origin, &j.name)?;
+        match j.joint_type {
+            urdf_rs::JointType::Fixed => {
+                pending *= origin;
+                continue;
+            }
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {}
+            ref other => {
+                return Err(format!(
+                    "{file}: joint \"{}\" is {other:?}: only revolute, continuous and fixed joints form an arm here",
+                    j.name
+                ));
+            }
+        }
+        if let Some(m) = &j.mimic {
+            return Err(format!(
+                "{file}: joint \"{}\" is a <mimic> of \"{}\": it is not an independent joint, and an arm here has {DOF} independent joints",
+                j.name, m.joint
+            ));
+        }
+        if j.joint_type == urdf_rs::JointType::Revolute && j.limit == urdf_rs::JointLimit::default()
+        {
+            return Err(format!(
+                "{file}: joint \"{}\" is revolute with no <limit> element: a revolute joint needs lower, upper and velocity",
+                j.name
+            ));
+        }
+        let axis = j.axis.xyz.0;
+        let spec = JointSpec::urdf([0.0; 3], [0.0; 3], axis).map_err(|_| {
+            format!(
+                "{file}: joint \"{}\": axis {axis:?} is not a direction",
+                j.name
+            )
+        })?;
+        joints.push(JointSpec {
+            origin: pending * origin,
+            axis: spec.axis,
+        });
+        pending = Isometry3::identity();
+        let (limit, velocity) = joint_limit(file, j)?;
+        limits.push(limit);
+        speeds.push(velocity);
+    }
+    if joints.len() != DOF {
+        return Err(format!(
+            "{file}: \"{base}\" to \"{tip}\" has {} moving joints: an arm here has {DOF}",
+            joints.len()
+        ));
+    }
+    let joints: [JointSpec; DOF] = std::array::from_fn(|i| joints[i]);
+    let chain = SerialChain::new(joints, pending);
+    // The closed form where the chain is an OPW arm (found and checked against the chain),
+    // else damped least squares.
+    let (opw, ur, frames) = outerloop::kinematics::closed::detect(&chain);
+    Ok(Robot {
+        name: u.name.clone(),
+        description: format!(
+            "{} from {file} ({base} to {tip}; inverse kinematics: {})",
+            u.name,
+            inverse_kinematics_in_words(opw.is_some(), ur.is_some(), frames.is_identity())
+        ),
+        chain,
+        opw,
+        ur,
+        frames,
+        home: None,
+        limits: std::array::from_fn(|i| limits[i]),
+        max_speed: std::array::from_fn(|i| speeds[i]),
+    })
+}
+
+/// The joints of `u` (read from `file`) from link `base` up to the common ancestor of `base`
+/// and `tip` (fixed joints only), and from there down to `tip`, in chain order.
+fn joint_path<'u>(
+    u: &'u urdf_rs::Robot,
+    file: &str,
+    base: &str,
+    tip: &str,
+) -> Result<(Vec<&'u urdf_rs::Joint>, Vec<&'u urdf_rs::Joint>), String> {
     for link in [base, tip] {
         if !u.links.iter().any(|l| l.name == link) {
             let names: Vec<&str> = u.links.iter().map(|l| l.name.as_str()).collect();
@@ -316,133 +407,75 @@ pub fn from_urdf(text: &str, file: &str, base: &str, tip: &str) -> Result<Robot,
         None => Vec::new(),
     };
     path.reverse();
-    let pose = |o: &urdf_rs::Pose, joint: &str| -> Result<Isometry3<f64>, String> {
-        let (x, r) = (o.xyz.0, o.rpy.0);
-        if !x.iter().chain(&r).all(|v| v.is_finite()) {
-            return Err(format!(
-                "{file}: joint \"{joint}\": origin xyz {x:?} rpy {r:?} is not finite"
-            ));
-        }
-        if x.iter().any(|v| v.abs() > MAX_ORIGIN_M) {
-            return Err(format!(
-                "{file}: joint \"{joint}\": origin xyz {x:?} is beyond ±{MAX_ORIGIN_M} m: not an arm's joint"
-            ));
-        }
-        Ok(Isometry3::from_parts(
-            Translation3::new(x[0], x[1], x[2]),
-            UnitQuaternion::from_euler_angles(r[0], r[1], r[2]),
-        ))
-    };
-    let mut joints = Vec::with_capacity(DOF);
-    let mut limits = Vec::with_capacity(DOF);
-    let mut speeds = Vec::with_capacity(DOF);
-    // The common ancestor's frame in the base frame (identity when the base is the ancestor).
-    let mut base_in_common = Isometry3::identity();
-    for j in climb {
-        base_in_common = pose(&j.origin, &j.name)? * base_in_common;
-    }
-    let mut pending = base_in_common.inverse();
-    for j in &path {
-        let origin = pose(&j.origin, &j.name)?;
-        match j.joint_type {
-            urdf_rs::JointType::Fixed => {
-                pending *= origin;
-                continue;
-            }
-            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {}
-            ref other => {
-                return Err(format!(
-                    "{file}: joint \"{}\" is {other:?}: only revolute, continuous and fixed joints form an arm here",
-                    j.name
-                ));
-            }
-        }
-        if let Some(m) = &j.mimic {
-            return Err(format!(
-                "{file}: joint \"{}\" is a <mimic> of \"{}\": it is not an independent joint, and an arm here has {DOF} independent joints",
-                j.name, m.joint
-            ));
-        }
-        if j.joint_type == urdf_rs::JointType::Revolute && j.limit == urdf_rs::JointLimit::default()
-        {
-            return Err(format!(
-                "{file}: joint \"{}\" is revolute with no <limit> element: a revolute joint needs lower, upper and velocity",
-                j.name
-            ));
-        }
-        let axis = j.axis.xyz.0;
-        let spec = JointSpec::urdf([0.0; 3], [0.0; 3], axis).map_err(|_| {
-            format!(
-                "{file}: joint \"{}\": axis {axis:?} is not a direction",
-                j.name
-            )
-        })?;
-        joints.push(JointSpec {
-            origin: pending * origin,
-            axis: spec.axis,
-        });
-        pending = Isometry3::identity();
-        let l = &j.limit;
-        let (lower, upper) = if j.joint_type == urdf_rs::JointType::Continuous {
-            (-2.0 * PI, 2.0 * PI)
-        } else {
-            (l.lower, l.upper)
-        };
-        if !(lower.is_finite() && upper.is_finite() && lower < upper) {
-            return Err(format!(
-                "{file}: joint \"{}\": limit lower = {lower}, upper = {upper}: need lower < upper",
-                j.name
-            ));
-        }
-        // A continuous joint without <limit> has no speed limit in the file: its speed is
-        // unknown (NaN), which kinematics does not need and a run refuses by name.
-        let unlimited = j.joint_type == urdf_rs::JointType::Continuous
-            && j.limit == urdf_rs::JointLimit::default();
-        let velocity = if unlimited { f64::NAN } else { l.velocity };
-        if !(unlimited || l.velocity.is_finite() && l.velocity > 0.0) {
-            return Err(format!(
-                "{file}: joint \"{}\": limit velocity = {}: the arm's speed limits need a positive velocity (rad/s) on every joint",
-                j.name, l.velocity
-            ));
-        }
-        limits.push(JointLimit {
-            min: lower,
-            max: upper,
-        });
-        speeds.push(velocity);
-    }
-    if joints.len() != DOF {
+    Ok((climb.to_vec(), path))
+}
+
+/// A joint's `<origin>` as a pose, refused when not finite or beyond an arm's reach.
+fn origin_pose(file: &str, o: &urdf_rs::Pose, joint: &str) -> Result<Isometry3<f64>, String> {
+    let (x, r) = (o.xyz.0, o.rpy.0);
+    if !x.iter().chain(&r).all(|v| v.is_finite()) {
         return Err(format!(
-            "{file}: \"{base}\" to \"{tip}\" has {} moving joints: an arm here has {DOF}",
-            joints.len()
+            "{file}: joint \"{joint}\": origin xyz {x:?} rpy {r:?} is not finite"
         ));
     }
-    let joints: [JointSpec; DOF] = std::array::from_fn(|i| joints[i]);
-    let chain = SerialChain::new(joints, pending);
-    // The closed form where the chain is an OPW arm (found and checked against the chain),
-    // else damped least squares.
-    let (opw, ur, frames) = outerloop::kinematics::closed::detect(&chain);
-    Ok(Robot {
-        name: u.name.clone(),
-        description: format!(
-            "{} from {file} ({base} to {tip}; inverse kinematics: {})",
-            u.name,
-            match (opw, ur, frames.is_identity()) {
-                (Some(_), _, true) => "OPW closed form, parameters detected from the chain",
-                (Some(_), _, false) =>
-                    "OPW closed form behind the chain's fixed base and tool frames, parameters detected from the chain",
-                (None, Some(_), true) => "UR closed form, parameters detected from the chain",
-                (None, Some(_), false) =>
-                    "UR closed form behind the chain's fixed base and tool frames, parameters detected from the chain",
-                (None, None, _) => "damped least squares",
-            }
-        ),
-        chain,
-        opw,
-        ur,
-        frames,
-        home: None,
-        limits: std::array::from_fn(|i| limits[i]),
-        max_speed: std::array::from_fn(|i| speeds[i]),
-    })
+    if x.iter().any(|v| v.abs() > MAX_ORIGIN_M) {
+        return Err(format!(
+            "{file}: joint \"{joint}\": origin xyz {x:?} is beyond ±{MAX_ORIGIN_M} m: not an arm's joint"
+        ));
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(x[0], x[1], x[2]),
+        UnitQuaternion::from_euler_angles(r[0], r[1], r[2]),
+    ))
+}
+
+/// A moving joint's limits from its `<limit>` (a continuous joint: ±2π, its speed unknown
+/// without one) and its speed limit, rad/s.
+fn joint_limit(file: &str, j: &urdf_rs::Joint) -> Result<(JointLimit, f64), String> {
+    let l = &j.limit;
+    let (lower, upper) = if j.joint_type == urdf_rs::JointType::Continuous {
+        (-2.0 * PI, 2.0 * PI)
+    } else {
+        (l.lower, l.upper)
+    };
+    if !(lower.is_finite() && upper.is_finite() && lower < upper) {
+        return Err(format!(
+            "{file}: joint \"{}\": limit lower = {lower}, upper = {upper}: need lower < upper",
+            j.name
+        ));
+    }
+    // A continuous joint without <limit> has no speed limit in the file: its speed is
+    // unknown (NaN), which kinematics does not need and a run refuses by name.
+    let unlimited =
+        j.joint_type == urdf_rs::JointType::Continuous && j.limit == urdf_rs::JointLimit::default();
+    let velocity = if unlimited { f64::NAN } else { l.velocity };
+    if !(unlimited || l.velocity.is_finite() && l.velocity > 0.0) {
+        return Err(format!(
+            "{file}: joint \"{}\": limit velocity = {}: the arm's speed limits need a positive velocity (rad/s) on every joint",
+            j.name, l.velocity
+        ));
+    }
+    Ok((
+        JointLimit {
+            min: lower,
+            max: upper,
+        },
+        velocity,
+    ))
+}
+
+/// How inverse kinematics is solved, in words: a closed form (OPW or UR, behind fixed base and
+/// tool frames unless `bare`), else damped least squares.
+fn inverse_kinematics_in_words(opw: bool, ur: bool, bare: bool) -> &'static str {
+    match (opw, ur, bare) {
+        (true, _, true) => "OPW closed form, parameters detected from the chain",
+        (true, _, false) => {
+            "OPW closed form behind the chain's fixed base and tool frames, parameters detected from the chain"
+        }
+        (false, true, true) => "UR closed form, parameters detected from the chain",
+        (false, true, false) => {
+            "UR closed form behind the chain's fixed base and tool frames, parameters detected from the chain"
+        }
+        (false, false, _) => "damped least squares",
+    }
 }
