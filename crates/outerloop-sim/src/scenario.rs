@@ -59,89 +59,7 @@ fn build_environment(
     };
     let stiffness = || e.stiffness(c);
     match e.kind.as_str() {
-        "contour" => {
-            let contour = match &e.csv {
-                Some(path) => {
-                    c.finite("environment.z_m", &[e.z_m])?;
-                    load_contour_csv(c, file, path, e.z_m)?
-                }
-                None => {
-                    let radius_m = c.positive("environment.radius_m", e.radius_m)?;
-                    let min_w = c.positive("environment.min_wavelength_m", e.min_wavelength_m)?;
-                    let max_w = c.positive("environment.max_wavelength_m", e.max_wavelength_m)?;
-                    if max_w < min_w {
-                        return Err(c.err(
-                            "environment.max_wavelength_m",
-                            max_w,
-                            "must be ≥ min_wavelength_m",
-                        ));
-                    }
-                    if e.components == 0 {
-                        return Err(c.err("environment.components", 0, "must be ≥ 1"));
-                    }
-                    let params = ContourParams {
-                        radius_m,
-                        z_m: {
-                            c.finite("environment.z_m", &[e.z_m])?;
-                            e.z_m
-                        },
-                        amplitude_m: c.non_negative("environment.amplitude_m", e.amplitude_m)?,
-                        min_wavelength_m: min_w,
-                        max_wavelength_m: max_w,
-                        smoothness: c.non_negative("environment.smoothness", e.smoothness)?,
-                        components: e.components,
-                    };
-                    let seed = e.contour_seed.unwrap_or(s.seed);
-                    let mut rng = SimRng::new(seed, stream::CONTOUR);
-                    match e.shape.as_str() {
-                        "harmonics" => Contour::generate(&params, &mut rng),
-                        "triangle" => Contour::cornered(&params, Cornered::Triangle, &mut rng),
-                        "steps" => Contour::cornered(
-                            &params,
-                            Cornered::Steps {
-                                step_m: c.positive("environment.step_m", e.step_m)?,
-                            },
-                            &mut rng,
-                        ),
-                        "line" => {
-                            let normal = rng.uniform(-3.0, 3.0).to_radians();
-                            Contour::straight(radius_m, normal, params.z_m, 1.2)
-                        }
-                        other => {
-                            return Err(c.err(
-                                "environment.shape",
-                                format!("\"{other}\""),
-                                "use harmonics, triangle, steps or line",
-                            ));
-                        }
-                    }
-                }
-            };
-            let wall = match e.wall.as_str() {
-                "none" => None,
-                "outside" => Some((WallSide::Outside, stiffness()?)),
-                "inside" => Some((WallSide::Inside, stiffness()?)),
-                other => {
-                    return Err(c.err(
-                        "environment.wall",
-                        format!("\"{other}\""),
-                        "use none, outside or inside",
-                    ));
-                }
-            };
-            if e.wall_to_deg <= e.wall_from_deg {
-                return Err(c.err(
-                    "environment.wall_to_deg",
-                    e.wall_to_deg,
-                    "must be greater than wall_from_deg",
-                ));
-            }
-            Ok(Environment::Contour {
-                contour,
-                wall,
-                wall_span_rad: (e.wall_from_deg.to_radians(), e.wall_to_deg.to_radians()),
-            })
-        }
+        "contour" => contour_environment(s, c, file),
         "block" => {
             let n = v3("normal", e.normal)?;
             if n.norm() < 1e-9 {
@@ -157,34 +75,7 @@ fn build_environment(
                 stiffness_n_m: stiffness()?,
             })
         }
-        "conveyor" => {
-            if e.speed_changes.len() > MAX_SPEED_CHANGES {
-                return Err(c.err(
-                    "environment.speed_changes",
-                    e.speed_changes.len(),
-                    "at most 8 velocity changes",
-                ));
-            }
-            let mut changes = [(0.0, Vector3::zeros()); MAX_SPEED_CHANGES];
-            let mut last = 0.0;
-            for (i, (t, v)) in e.speed_changes.iter().enumerate() {
-                if !(t.is_finite() && *t > last) {
-                    return Err(c.err(
-                        &format!("environment.speed_changes[{i}]"),
-                        t,
-                        "change times must be finite, positive and increasing (s)",
-                    ));
-                }
-                last = *t;
-                changes[i] = (*t, v3(&format!("speed_changes[{i}]"), *v)?);
-            }
-            Ok(Environment::Moving(Motion::Conveyor {
-                p0: v3("point_m", e.point_m)?,
-                velocity: v3("velocity_m_s", e.velocity_m_s)?,
-                changes,
-                n_changes: e.speed_changes.len(),
-            }))
-        }
+        "conveyor" => conveyor(e, c),
         "parabola" => Ok(Environment::Moving(Motion::Parabola {
             p0: v3("point_m", e.point_m)?,
             v0: v3("velocity_m_s", e.velocity_m_s)?,
@@ -218,6 +109,135 @@ fn build_environment(
             "use contour, block, conveyor, parabola or oscillation",
         )),
     }
+}
+
+/// `environment.kind = "contour"`: a contour from a CSV file or generated (harmonics, corners,
+/// steps, a line), with an optional wall along it.
+fn contour_environment(
+    s: &Scenario,
+    c: &Check<'_>,
+    file: &str,
+) -> Result<Environment, ScenarioError> {
+    let e = &s.environment;
+    let stiffness = || e.stiffness(c);
+    let contour = match &e.csv {
+        Some(path) => {
+            c.finite("environment.z_m", &[e.z_m])?;
+            load_contour_csv(c, file, path, e.z_m)?
+        }
+        None => {
+            let radius_m = c.positive("environment.radius_m", e.radius_m)?;
+            let min_w = c.positive("environment.min_wavelength_m", e.min_wavelength_m)?;
+            let max_w = c.positive("environment.max_wavelength_m", e.max_wavelength_m)?;
+            if max_w < min_w {
+                return Err(c.err(
+                    "environment.max_wavelength_m",
+                    max_w,
+                    "must be ≥ min_wavelength_m",
+                ));
+            }
+            if e.components == 0 {
+                return Err(c.err("environment.components", 0, "must be ≥ 1"));
+            }
+            let params = ContourParams {
+                radius_m,
+                z_m: {
+                    c.finite("environment.z_m", &[e.z_m])?;
+                    e.z_m
+                },
+                amplitude_m: c.non_negative("environment.amplitude_m", e.amplitude_m)?,
+                min_wavelength_m: min_w,
+                max_wavelength_m: max_w,
+                smoothness: c.non_negative("environment.smoothness", e.smoothness)?,
+                components: e.components,
+            };
+            let seed = e.contour_seed.unwrap_or(s.seed);
+            let mut rng = SimRng::new(seed, stream::CONTOUR);
+            match e.shape.as_str() {
+                "harmonics" => Contour::generate(&params, &mut rng),
+                "triangle" => Contour::cornered(&params, Cornered::Triangle, &mut rng),
+                "steps" => Contour::cornered(
+                    &params,
+                    Cornered::Steps {
+                        step_m: c.positive("environment.step_m", e.step_m)?,
+                    },
+                    &mut rng,
+                ),
+                "line" => {
+                    let normal = rng.uniform(-3.0, 3.0).to_radians();
+                    Contour::straight(radius_m, normal, params.z_m, 1.2)
+                }
+                other => {
+                    return Err(c.err(
+                        "environment.shape",
+                        format!("\"{other}\""),
+                        "use harmonics, triangle, steps or line",
+                    ));
+                }
+            }
+        }
+    };
+    let wall = match e.wall.as_str() {
+        "none" => None,
+        "outside" => Some((WallSide::Outside, stiffness()?)),
+        "inside" => Some((WallSide::Inside, stiffness()?)),
+        other => {
+            return Err(c.err(
+                "environment.wall",
+                format!("\"{other}\""),
+                "use none, outside or inside",
+            ));
+        }
+    };
+    if e.wall_to_deg <= e.wall_from_deg {
+        return Err(c.err(
+            "environment.wall_to_deg",
+            e.wall_to_deg,
+            "must be greater than wall_from_deg",
+        ));
+    }
+    Ok(Environment::Contour {
+        contour,
+        wall,
+        wall_span_rad: (e.wall_from_deg.to_radians(), e.wall_to_deg.to_radians()),
+    })
+}
+
+/// `environment.kind = "conveyor"`: an object moving at a velocity that changes at given times.
+fn conveyor(
+    e: &outerloop_spec::scenario::EnvironmentSpec,
+    c: &Check<'_>,
+) -> Result<Environment, ScenarioError> {
+    let v3 = |field: &str, v: [f64; 3]| -> Result<Vector3<f64>, ScenarioError> {
+        c.finite(&format!("environment.{field}"), &v)?;
+        Ok(Vector3::from(v))
+    };
+    if e.speed_changes.len() > MAX_SPEED_CHANGES {
+        return Err(c.err(
+            "environment.speed_changes",
+            e.speed_changes.len(),
+            "at most 8 velocity changes",
+        ));
+    }
+    let mut changes = [(0.0, Vector3::zeros()); MAX_SPEED_CHANGES];
+    let mut last = 0.0;
+    for (i, (t, v)) in e.speed_changes.iter().enumerate() {
+        if !(t.is_finite() && *t > last) {
+            return Err(c.err(
+                &format!("environment.speed_changes[{i}]"),
+                t,
+                "change times must be finite, positive and increasing (s)",
+            ));
+        }
+        last = *t;
+        changes[i] = (*t, v3(&format!("speed_changes[{i}]"), *v)?);
+    }
+    Ok(Environment::Moving(Motion::Conveyor {
+        p0: v3("point_m", e.point_m)?,
+        velocity: v3("velocity_m_s", e.velocity_m_s)?,
+        changes,
+        n_changes: e.speed_changes.len(),
+    }))
 }
 
 fn load_contour_csv(
