@@ -146,28 +146,15 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     check_run_fields(config, cfg)?;
     // The log is opened before any socket: a robot is never driven without its log, and the
     // log never overwrites an input of the run.
+    let mut all: Vec<&Path> = vec![config, Path::new(cell)];
+    all.extend(inputs.iter().map(PathBuf::as_path));
     let samples_path = log_path.with_extension("samples.csv");
-    let (log_file, samples_file) = open_logs(config, &log_path, &samples_path, &{
-        let mut all: Vec<&Path> = vec![config, Path::new(cell)];
-        all.extend(inputs.iter().map(PathBuf::as_path));
-        all
-    })?;
+    let (log_file, samples_file) = open_logs(config, &log_path, &samples_path, &all)?;
     let (settings, band_text) = driver_settings(config, base, cfg, scenario_cycle_ns, band)?;
     if let Some(b) = band_text {
         eprintln!("outerloop drive: following band {b}");
     }
-    let cycle_ns = settings.cycle_ns;
-    if cycle_ns != scenario_cycle_ns {
-        return Err(field_err(
-            config,
-            "rsi.cycle_ms",
-            cycle_ns / 1_000_000,
-            &format!(
-                "the law is built for the scenario's {} ms cycle: set the scenario's [plant] cycle_ms to the interface's",
-                scenario_cycle_ns as f64 * 1e-6
-            ),
-        ));
-    }
+    let cycle_ns = same_cycle(config, settings.cycle_ns, scenario_cycle_ns)?;
     let (protocol, ur_rtde) = robot_protocol(config, cfg, &settings, cycle_ns)?;
     let fk_robot = robot.clone();
     let mut core = DriverCore::with_protocol(
@@ -182,15 +169,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     #[cfg(feature = "ros2")]
     let mut ros2 = ros2::start(config, cfg, &force_sensors, cycle_ns, fk_robot)?;
     #[cfg(not(feature = "ros2"))]
-    {
-        let _ = (fk_robot, &force_sensors);
-        if cfg.ros2.is_some() {
-            bail!(
-                "{}: [ros2]: this outerloop was built without the ros2 feature",
-                config.display()
-            );
-        }
-    }
+    no_ros2(config, cfg, (fk_robot, &force_sensors))?;
     let udp = udp_config(cfg);
     // The log writer: every cycle as a CSV row, every event as a `#` line with its IPOC, and
     // the stop causes also on the console.
@@ -199,23 +178,21 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         "# outerloop drive: robot {robot_name}, cell {cell}, law {law_name}, cycle {} ms",
         cycle_ns as f64 * 1e-6
     );
+    let rsi = cfg.protocol == "rsi";
     let writer = spawn_log_writer(
-        log_file,
-        samples_file,
+        (log_file, samples_file),
         rx,
         header,
         law_name.to_owned(),
-        cfg.protocol == "rsi",
+        rsi,
     );
     let stop = operator_stop();
     apply_realtime(&cfg.realtime);
     let mut overflow = 0u64;
-    let conventions = conventions(cfg);
     eprintln!(
-        "outerloop drive: law {} on {} ({} ms cycle, {conventions}); waiting for the robot on {}",
-        law_name,
-        cell,
+        "outerloop drive: law {law_name} on {cell} ({} ms cycle, {}); waiting for the robot on {}",
         cycle_ns / 1_000_000,
+        conventions(cfg),
         cfg.rsi.listen
     );
     #[cfg(feature = "ros2")]
@@ -252,6 +229,12 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     let totals = end_report(&mut w, &core, &why, (cycles, events, overflow), &ros2_lines)?;
     w.flush()?;
     println!("{totals}; log {}", log_path.display());
+    outcome(end, &why, &core)
+}
+
+/// The run's outcome from how its loop ended (a robot that never came, or a loop error, fail
+/// the run), said on the console with its exit status.
+fn outcome(end: std::io::Result<RunEnd>, why: &str, core: &DriverCore) -> Result<Outcome> {
     let outcome = match end {
         Ok(RunEnd::NoRobot(_)) => bail!("{why}"),
         Err(e) => return Err(e).context("robot loop"),
@@ -263,6 +246,34 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         outcome.describe()
     );
     Ok(outcome)
+}
+
+/// Without the ros2 feature a `[ros2]` section is refused (its inputs unused).
+#[cfg(not(feature = "ros2"))]
+fn no_ros2<T>(config: &Path, cfg: &DriveConfig, _unused: T) -> Result<()> {
+    if cfg.ros2.is_some() {
+        bail!(
+            "{}: [ros2]: this outerloop was built without the ros2 feature",
+            config.display()
+        );
+    }
+    Ok(())
+}
+
+/// The interface's cycle, which must be the one the law was built for (the scenario's).
+fn same_cycle(config: &Path, cycle_ns: i64, scenario_cycle_ns: i64) -> Result<i64> {
+    if cycle_ns != scenario_cycle_ns {
+        return Err(field_err(
+            config,
+            "rsi.cycle_ms",
+            cycle_ns / 1_000_000,
+            &format!(
+                "the law is built for the scenario's {} ms cycle: set the scenario's [plant] cycle_ms to the interface's",
+                scenario_cycle_ns as f64 * 1e-6
+            ),
+        ));
+    }
+    Ok(cycle_ns)
 }
 
 /// The fields of the config the run checks besides limits and watchdog: times, the real-time
@@ -523,8 +534,7 @@ pub(crate) type LogWritten = Result<(std::io::BufWriter<std::fs::File>, u64, u64
 /// `samples`, every other event as a `#` line with its IPOC (sessions, the IPOC unit and stops
 /// also on the console); `header` is the first line.
 pub(crate) fn spawn_log_writer(
-    log: std::fs::File,
-    samples: std::fs::File,
+    (log, samples): (std::fs::File, std::fs::File),
     rx: std::sync::mpsc::Receiver<Event>,
     header: String,
     sample_law: String,
