@@ -60,14 +60,11 @@ pub fn set_field(doc: &mut toml::Value, path: &str, v: toml::Value, prefix: &str
 }
 
 /// One grid point's parameter values and the summaries of its laws.
-type SweepPoint = (Vec<(String, String)>, Vec<Summary>);
+type SweepPoint = (Point, Vec<Summary>);
 
-/// `outerloop sweep`.
-pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
-    let text = outerloop_sim::input::read_text(scenario, outerloop_sim::input::Kind::Scenario)
-        .map_err(anyhow::Error::msg)?;
-    let base: toml::Value =
-        toml::from_str(&text).with_context(|| format!("{}: not valid TOML", scenario.display()))?;
+/// The grid of `params` (`PATH=v1,v2,...` each) for `scenario`: its axes and every point of
+/// their product, refused above [`MAX_SWEEP_POINTS`] before it is expanded.
+fn grid(scenario: &Path, params: &[String]) -> Result<SweepGrid> {
     let mut axes: Vec<(String, Vec<String>)> = Vec::new();
     for p in params {
         let (path, values) = p
@@ -108,9 +105,25 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
             })
             .collect();
     }
-    let file = scenario.display().to_string();
+    Ok((axes, points))
+}
+
+/// A sweep's axes (path and values) and its points.
+type SweepGrid = (Vec<(String, Vec<String>)>, Vec<Point>);
+
+/// One grid point: the path and value of each axis.
+type Point = Vec<(String, String)>;
+
+/// Every point's scenario (`base` with the point's values set), each checked and built before
+/// any runs (a bad value leaves no partial sweep), and the whole refused above
+/// [`MAX_SWEEP_CYCLES`].
+fn point_scenarios(
+    base: &toml::Value,
+    file: &str,
+    points: &[Point],
+) -> Result<Vec<(Point, Scenario)>> {
     let mut prepared = Vec::with_capacity(points.len());
-    for pt in &points {
+    for pt in points {
         let mut doc = base.clone();
         for (p, v) in pt {
             set_path(&mut doc, p, v)?;
@@ -119,7 +132,6 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
         let label: Vec<String> = pt.iter().map(|(p, v)| format!("{p}={v}")).collect();
         let name = format!("{file} [{}]", label.join(", "));
         let s = Scenario::parse(&text, &name)?;
-        // Every point is checked before any runs: a bad value leaves no partial sweep.
         s.build(&name)?;
         outerloop_sim::limits::check_work(&s, s.law.len(), &name)?;
         prepared.push((pt.clone(), s));
@@ -134,6 +146,18 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
             prepared.len()
         );
     }
+    Ok(prepared)
+}
+
+/// `outerloop sweep`.
+pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
+    let text = outerloop_sim::input::read_text(scenario, outerloop_sim::input::Kind::Scenario)
+        .map_err(anyhow::Error::msg)?;
+    let base: toml::Value =
+        toml::from_str(&text).with_context(|| format!("{}: not valid TOML", scenario.display()))?;
+    let (axes, points) = grid(scenario, params)?;
+    let file = scenario.display().to_string();
+    let prepared = point_scenarios(&base, &file, &points)?;
     let bar = ProgressBar::new(prepared.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} points, {elapsed} elapsed, eta {eta}")
@@ -153,6 +177,15 @@ pub fn sweep(scenario: &Path, params: &[String], out: &Path) -> Result<()> {
         })
         .collect();
     bar.finish_and_clear();
+    write_sweep(out, &axes, results)
+}
+
+/// The sweep's table on the console and in `out/sweep.csv`, and `out/sweep.json`.
+fn write_sweep(
+    out: &Path,
+    axes: &[(String, Vec<String>)],
+    results: Vec<Result<SweepPoint>>,
+) -> Result<()> {
     crate::out_dir(out)?;
     let csv_path = out.join("sweep.csv");
     let mut w =
