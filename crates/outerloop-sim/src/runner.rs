@@ -317,6 +317,32 @@ impl Simulation {
     }
 
     /// One run; with a `sink`, every row and sample goes to it as well.
+    /// What ends a run at cycle `k` (at `t_k`): the law's error, a non-finite command, or a
+    /// ground-truth error beyond the divergence limit.
+    fn fault(
+        &self,
+        k: u64,
+        t_k: i64,
+        stepped: outerloop::Result<()>,
+        q_command: &Joints,
+        error_m: f64,
+    ) -> Option<String> {
+        if let Err(e) = stepped {
+            return Some(format!("cycle {k}: {e}"));
+        }
+        if let Some(bad) = q_command.iter().find(|v| !v.is_finite()) {
+            return Some(format!("cycle {k}: commanded joint is {bad}"));
+        }
+        if !error_m.is_finite() || error_m > self.metrics.divergence_m {
+            return Some(format!(
+                "diverged at t = {:.3} s (cycle {k}): error {error_m:.4} m beyond divergence limit {} m",
+                seconds(t_k),
+                self.metrics.divergence_m
+            ));
+        }
+        None
+    }
+
     fn run_once(
         &self,
         law: &mut dyn ControlLaw,
@@ -365,19 +391,7 @@ impl Simulation {
             self.count_losses(input.samples, &mut t.losses);
             let stepped = law.step(&input, &mut out);
             if let Some(g) = guard.as_mut() {
-                let (q, verdict) = g.step(&out.q_command, dt);
-                out.q_command = q;
-                match verdict {
-                    Limited::Passed => {}
-                    Limited::Limited(_) => t.limited += 1,
-                    Limited::Stopping(c) => {
-                        t.limit_stop
-                            .get_or_insert_with(|| format!("cycle {k}: {c}"));
-                    }
-                }
-                if matches!(verdict, Limited::Limited(_)) {
-                    law.sent(&q, input.t_ns);
-                }
+                limit(g, law, &mut out, &mut t, (k, input.t_ns, dt));
             }
             let t_k = input.t_ns;
             let phase = self.task.at(t_k);
@@ -385,18 +399,7 @@ impl Simulation {
                 self.truth(phase, t_k, &x_actual);
             let mut sensor_value = f64::NAN;
             if let Some(sink) = sink.as_deref_mut() {
-                let (task_sensor, components, _) = phase;
-                let first = components.iter().position(|&c| c).unwrap_or(0);
-                sensor_value = input
-                    .samples
-                    .iter()
-                    .rev()
-                    .find(|s| s.sensor == task_sensor)
-                    .map_or(f64::NAN, |s| match &s.reading {
-                        Reading::Position { s, .. } => s[first % 3],
-                        Reading::Wrench(w) => w[first],
-                        Reading::Lost => f64::NAN,
-                    });
+                sensor_value = task_reading(input.samples, phase.0, phase.1);
                 sink.samples(input.samples);
             }
             let saturated = stepper.saturated();
@@ -433,20 +436,8 @@ impl Simulation {
                     saturated,
                 });
             }
-            if let Err(e) = stepped {
-                t.fault = Some(format!("cycle {k}: {e}"));
-                break;
-            }
-            if let Some(bad) = out.q_command.iter().find(|v| !v.is_finite()) {
-                t.fault = Some(format!("cycle {k}: commanded joint is {bad}"));
-                break;
-            }
-            if !error_m.is_finite() || error_m > self.metrics.divergence_m {
-                t.fault = Some(format!(
-                    "diverged at t = {:.3} s (cycle {k}): error {error_m:.4} m beyond divergence limit {} m",
-                    seconds(t_k),
-                    self.metrics.divergence_m
-                ));
+            t.fault = self.fault(k, t_k, stepped, &out.q_command, error_m);
+            if t.fault.is_some() {
                 break;
             }
             if k == n {
@@ -479,4 +470,43 @@ fn probe_effect(nominal: &Trace, probed: &Trace, k_probe: usize) -> f64 {
     let tail = &diff[diff.len() * 3 / 4..];
     let last = tail.iter().copied().fold(0.0, f64::max);
     if peak > 0.0 { last / peak } else { 0.0 }
+}
+
+/// The drive's limiter on cycle `k`'s command (at `t_ns`, step `dt`): shaped or capped in
+/// place, counted, a stop noted, and the law told what was sent when it was changed.
+fn limit(
+    g: &mut SafetyMonitor,
+    law: &mut dyn ControlLaw,
+    out: &mut CycleOutput,
+    t: &mut Trace,
+    (k, t_ns, dt): (u64, i64, f64),
+) {
+    let (q, verdict) = g.step(&out.q_command, dt);
+    out.q_command = q;
+    match verdict {
+        Limited::Passed => {}
+        Limited::Limited(_) => t.limited += 1,
+        Limited::Stopping(c) => {
+            t.limit_stop
+                .get_or_insert_with(|| format!("cycle {k}: {c}"));
+        }
+    }
+    if matches!(verdict, Limited::Limited(_)) {
+        law.sent(&q, t_ns);
+    }
+}
+
+/// The newest reading of `sensor` among `samples` in the first of its `components` (NaN for
+/// none or a lost one): the log's `sensor_value`.
+fn task_reading(samples: &[SensorSample], sensor: usize, components: [bool; 6]) -> f64 {
+    let first = components.iter().position(|&c| c).unwrap_or(0);
+    samples
+        .iter()
+        .rev()
+        .find(|s| s.sensor == sensor)
+        .map_or(f64::NAN, |s| match &s.reading {
+            Reading::Position { s, .. } => s[first % 3],
+            Reading::Wrench(w) => w[first],
+            Reading::Lost => f64::NAN,
+        })
 }
