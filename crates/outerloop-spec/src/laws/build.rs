@@ -464,6 +464,77 @@ impl LawSpec {
         Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
     }
 
+    /// A motion model (conveyor, parabola, oscillation; the period estimated or not), alone or
+    /// supervised against linear extrapolation with a residual monitor.
+    fn motion_predictor(
+        &self,
+        cell: &Cell,
+        model: &SensorModel,
+        err: &dyn Fn(&str, String, String) -> ScenarioError,
+    ) -> Result<Box<dyn Predictor>, ScenarioError> {
+        let cycle = cell.plant.cycle_ns;
+        let kind = match self.predictor {
+            PredictorKind::Conveyor => MotionKind::Conveyor,
+            PredictorKind::Parabola => MotionKind::Parabola {
+                gravity: self.gravity_m_s2,
+            },
+            _ => MotionKind::Oscillation {
+                period_s: self.period_s,
+            },
+        };
+        // The noisiest measured component's variance: what the data are judged against.
+        let r = object_noise_variance(cell, model);
+        let r = (0..3)
+            .filter(|&c| model.measured[c])
+            .map(|c| r[c])
+            .fold(0.0, f64::max);
+        let motion = |forgetting: f64, estimate_period: bool| {
+            let m = MotionModel::new(kind, forgetting)?;
+            if estimate_period {
+                m.estimating_period(r)
+            } else {
+                Ok(m)
+            }
+        };
+        let motion_err = |e: outerloop::Error| {
+            err(
+                "predictor",
+                format!("\"{}\"", self.predictor),
+                e.to_string(),
+            )
+        };
+        Ok(if self.supervise {
+            let fallback = Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d)
+                .map_err(|e| {
+                err(
+                    "latency_cycles",
+                    self.latency(cell, model.sensor).to_string(),
+                    e.to_string(),
+                )
+            })?;
+            let mut bank: Vec<Box<dyn Predictor>> = vec![Box::new(fallback)];
+            let periods: &[bool] = if self.estimate_period {
+                &[false, true]
+            } else {
+                &[false]
+            };
+            for &estimate in periods {
+                let m = motion(self.forgetting, estimate)
+                    .and_then(|m| m.forgetting_from_data(r))
+                    .map_err(motion_err)?;
+                bank.push(Box::new(m));
+            }
+            Box::new(
+                Supervised::new(bank)
+                    .map_err(|e| err("supervise", "true".into(), e.to_string()))?
+                    .monitored()
+                    .judged_at(outerloop::predict::ADAPTIVE_JUDGED),
+            )
+        } else {
+            Box::new(motion(self.forgetting, self.estimate_period).map_err(motion_err)?)
+        })
+    }
+
     /// The predictor; `extrapolation` is the prepared eq. 19 of this sensor, `oracle` the
     /// world's eq. 20 oracle for a sensor model.
     fn predictor(
@@ -524,67 +595,7 @@ impl LawSpec {
             PredictorKind::ReferencePath => oracle(model)
                 .map_err(|why| err("predictor", format!("\"{}\"", self.predictor), why))?,
             PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
-                let kind = match self.predictor {
-                    PredictorKind::Conveyor => MotionKind::Conveyor,
-                    PredictorKind::Parabola => MotionKind::Parabola {
-                        gravity: self.gravity_m_s2,
-                    },
-                    _ => MotionKind::Oscillation {
-                        period_s: self.period_s,
-                    },
-                };
-                // The noisiest measured component's variance: what the data are judged against.
-                let r = object_noise_variance(cell, model);
-                let r = (0..3)
-                    .filter(|&c| model.measured[c])
-                    .map(|c| r[c])
-                    .fold(0.0, f64::max);
-                let motion = |forgetting: f64, estimate_period: bool| {
-                    let m = MotionModel::new(kind, forgetting)?;
-                    if estimate_period {
-                        m.estimating_period(r)
-                    } else {
-                        Ok(m)
-                    }
-                };
-                let motion_err = |e: outerloop::Error| {
-                    err(
-                        "predictor",
-                        format!("\"{}\"", self.predictor),
-                        e.to_string(),
-                    )
-                };
-                if self.supervise {
-                    let fallback =
-                        Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d)
-                            .map_err(|e| {
-                                err(
-                                    "latency_cycles",
-                                    self.latency(cell, model.sensor).to_string(),
-                                    e.to_string(),
-                                )
-                            })?;
-                    let mut bank: Vec<Box<dyn Predictor>> = vec![Box::new(fallback)];
-                    let periods: &[bool] = if self.estimate_period {
-                        &[false, true]
-                    } else {
-                        &[false]
-                    };
-                    for &estimate in periods {
-                        let m = motion(self.forgetting, estimate)
-                            .and_then(|m| m.forgetting_from_data(r))
-                            .map_err(motion_err)?;
-                        bank.push(Box::new(m));
-                    }
-                    Box::new(
-                        Supervised::new(bank)
-                            .map_err(|e| err("supervise", "true".into(), e.to_string()))?
-                            .monitored()
-                            .judged_at(outerloop::predict::ADAPTIVE_JUDGED),
-                    )
-                } else {
-                    Box::new(motion(self.forgetting, self.estimate_period).map_err(motion_err)?)
-                }
+                self.motion_predictor(cell, model, &err)?
             }
             // Beyond the rows, or with none ahead, the recommended causal predictor.
             PredictorKind::LookAhead => {
