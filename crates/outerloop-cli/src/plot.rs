@@ -111,6 +111,39 @@ pub fn write(
     Ok(())
 }
 
+/// RMS of a series' error from `from_s` on (infinite without a finite value).
+fn rms_after(s: &Series, from_s: f64) -> f64 {
+    let e: Vec<f64> = s
+        .points
+        .iter()
+        .filter(|p| p.0 >= from_s && p.3.is_finite())
+        .map(|p| p.3 * p.3)
+        .collect();
+    if e.is_empty() {
+        f64::INFINITY
+    } else {
+        (e.iter().sum::<f64>() / e.len() as f64).sqrt()
+    }
+}
+
+/// The range of `f` over every series from `from_s` on, padded by 5 % (−1…1 without a finite
+/// value).
+fn value_range(series: &[Series], from_s: f64, f: &dyn Fn(&Point) -> f64) -> (f64, f64) {
+    let (lo, hi) = series
+        .iter()
+        .flat_map(|s| s.points.iter().filter(|p| p.0 >= from_s).map(f))
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if lo.is_finite() {
+        let pad = ((hi - lo) * 0.05).max(1e-6);
+        (lo - pad, hi + pad)
+    } else {
+        (-1.0, 1.0)
+    }
+}
+
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
@@ -129,41 +162,14 @@ where
     let (top, bottom) = plots.split_vertically(390);
     // The best law (least RMS error after the start-up) is drawn last, on top; each keeps its
     // colour by its place in the run.
-    let rms = |s: &Series| {
-        let e: Vec<f64> = s
-            .points
-            .iter()
-            .filter(|p| p.0 >= from_s && p.3.is_finite())
-            .map(|p| p.3 * p.3)
-            .collect();
-        if e.is_empty() {
-            f64::INFINITY
-        } else {
-            (e.iter().sum::<f64>() / e.len() as f64).sqrt()
-        }
-    };
+    let rms = |s: &Series| rms_after(s, from_s);
     let mut order: Vec<usize> = (0..series.len()).collect();
     order.sort_by(|&a, &b| rms(&series[b]).total_cmp(&rms(&series[a])));
     let t_max = series
         .iter()
         .flat_map(|s| s.points.last().map(|p| p.0))
         .fold(1e-3, f64::max);
-    let finite = |v: f64| v.is_finite();
-    let range = |f: &dyn Fn(&Point) -> f64| {
-        let (lo, hi) = series
-            .iter()
-            .flat_map(|s| s.points.iter().filter(|p| p.0 >= from_s).map(f))
-            .filter(|v| finite(*v))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(v), b.max(v))
-            });
-        if lo.is_finite() {
-            let pad = ((hi - lo) * 0.05).max(1e-6);
-            (lo - pad, hi + pad)
-        } else {
-            (-1.0, 1.0)
-        }
-    };
+    let range = |f: &dyn Fn(&Point) -> f64| value_range(series, from_s, f);
     let (r0, r1) = {
         let a = range(&|p| p.1);
         let b = range(&|p| p.2);
