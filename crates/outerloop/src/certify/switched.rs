@@ -602,6 +602,51 @@ pub fn command_gain(model: &LoopModel) -> Result<f64> {
     Ok(LoopKernel::new(model)?.gain(model.law.kappa()))
 }
 
+/// The unknown delay a stable switched law tolerates (the true captures earlier than their
+/// stamps; stamps and arrivals as before, so the candidates see the same schedule; only G
+/// changes), ms: doubling from 1 ms, then bisected to 10 %, capped at
+/// [`super::DELAY_SEARCH_MS`]. `cg` is κ̂ times the command gain.
+fn switched_delay_margin(
+    first: &LoopModel,
+    laws: &[&DesiredModel],
+    candidates: &mut [Box<dyn Predictor>],
+    c: usize,
+    cg: f64,
+) -> Result<f64> {
+    let mut stable_with = |ms: f64| -> Result<bool> {
+        let m = super::with_unknown_delay(first, (ms * 1e6).round() as i64);
+        let lk = LoopKernel::new(&m)?;
+        for cand in candidates.iter_mut() {
+            let k = Composite::new(&m, &lk, laws, cand.as_mut(), c)?;
+            if (0..laws.len()).any(|l| k.gain(l, cg) >= 1.0) {
+                return Ok(false);
+            }
+        }
+        Ok(true)
+    };
+    let mut good = 0.0f64;
+    let mut next = 1.0f64;
+    Ok(loop {
+        if next > super::DELAY_SEARCH_MS {
+            break super::DELAY_SEARCH_MS;
+        }
+        if !stable_with(next)? {
+            let mut bad = next;
+            while bad - good > 0.1 * bad.max(1.0) {
+                let mid = 0.5 * (good + bad);
+                if stable_with(mid)? {
+                    good = mid;
+                } else {
+                    bad = mid;
+                }
+            }
+            break good;
+        }
+        good = next;
+        next *= 2.0;
+    })
+}
+
 /// Certifies `models` (desired-pose laws of one component `c` on one sensor timing and
 /// plant, differing in their feedforward or eq. 21 weight: a law's joints; their predictor
 /// field ignored) with a predictor that switches among `candidates` (see the module docs); the
@@ -684,38 +729,13 @@ pub fn certify_switched(
     // before, so the candidates see the same schedule; only G changes): doubling from 1 ms,
     // then bisected to 10 %.
     let delay_margin_ms = if stable && delay_margin {
-        let mut stable_with = |ms: f64| -> Result<bool> {
-            let m = super::with_unknown_delay(first, (ms * 1e6).round() as i64);
-            let lk = LoopKernel::new(&m)?;
-            for cand in candidates.iter_mut() {
-                let k = Composite::new(&m, &lk, &laws, cand.as_mut(), c)?;
-                if (0..laws.len()).any(|l| k.gain(l, kappa * g) >= 1.0) {
-                    return Ok(false);
-                }
-            }
-            Ok(true)
-        };
-        let mut good = 0.0f64;
-        let mut next = 1.0f64;
-        loop {
-            if next > super::DELAY_SEARCH_MS {
-                break Some(super::DELAY_SEARCH_MS);
-            }
-            if !stable_with(next)? {
-                let mut bad = next;
-                while bad - good > 0.1 * bad.max(1.0) {
-                    let mid = 0.5 * (good + bad);
-                    if stable_with(mid)? {
-                        good = mid;
-                    } else {
-                        bad = mid;
-                    }
-                }
-                break Some(good);
-            }
-            good = next;
-            next *= 2.0;
-        }
+        Some(switched_delay_margin(
+            first,
+            &laws,
+            candidates,
+            c,
+            kappa * g,
+        )?)
     } else {
         None
     };
