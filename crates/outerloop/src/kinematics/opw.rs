@@ -435,7 +435,17 @@ fn clamped_acos(x: f64) -> Option<f64> {
 /// 100 postures; otherwise `None` (an offset wrist, a tool offset off the flange axis, axes
 /// that are not ortho-parallel).
 pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParameters> {
-    use nalgebra::{DMatrix, DVector};
+    let samples = wrist_samples(chain)?;
+    let arm = fit_arm(&samples)?;
+    fit_wrist(chain, &samples, arm)
+}
+
+/// A sample posture, the wrist centre there and the chain's flange pose.
+type WristSample = (Joints, Vector3<f64>, Pose);
+
+/// The chain's wrist centre (where axes 4 and 5 meet) and flange at 24 deterministic postures
+/// within ±170° (None where axes 4 and 5 do not meet).
+fn wrist_samples(chain: &crate::kinematics::chain::SerialChain) -> Option<Vec<WristSample>> {
     // Deterministic sample postures (a small LCG), within ±170°.
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut posture = || -> Joints {
@@ -469,16 +479,22 @@ pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParame
         let (x, y) = (p + u * s, r + v * t);
         ((x - y).norm() < 1e-9).then_some((x + y) * 0.5)
     };
-    let samples: Vec<(Joints, Vector3<f64>, Pose)> = (0..24)
+    (0..24)
         .map(|_| {
             let q = posture();
             let (axes, tip) = frames(&q);
             wrist(&axes).map(|c| (q, c, tip))
         })
-        .collect::<Option<_>>()?;
+        .collect::<Option<_>>()
+}
+
+/// Stage 1: the signs and offsets of A1–A3 and the six lengths that put the wrist centre of
+/// every sample where the chain has it, by least squares over every quarter-turn offset and
+/// sign; the best fit, if exact.
+fn fit_arm(samples: &[WristSample]) -> Option<OpwParameters> {
+    use nalgebra::{DMatrix, DVector};
     let quarter = [0.0, PI / 2.0, PI, -PI / 2.0];
     let signs2 = [1.0, -1.0];
-    // Stage 1: signs and offsets of A1–A3 and the six lengths, by least squares.
     // (residual, signs, offsets, lengths) of the best arm candidate.
     type Arm = (f64, [f64; 3], [f64; 3], [f64; 6]);
     let mut best: Option<Arm> = None;
@@ -536,7 +552,7 @@ pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParame
     if res > 1e-9 {
         return None;
     }
-    let arm = OpwParameters {
+    Some(OpwParameters {
         a1: l[0],
         a2: l[1],
         b: l[2],
@@ -546,8 +562,18 @@ pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParame
         c4: 0.0,
         offsets: [o123[0], o123[1], o123[2], 0.0, 0.0, 0.0],
         signs: [s123[0], s123[1], s123[2], 1.0, 1.0, 1.0],
-    };
-    // Stage 2: the wrist. The chain's flange = OPW flange turned by β about its z axis.
+    })
+}
+
+/// Stage 2: the wrist's signs and offsets (A4–A6) and `c4`, the chain's flange being the OPW
+/// flange turned about its z axis; the parameters whose closed form matches the chain.
+fn fit_wrist(
+    chain: &crate::kinematics::chain::SerialChain,
+    samples: &[WristSample],
+    arm: OpwParameters,
+) -> Option<OpwParameters> {
+    let quarter = [0.0, PI / 2.0, PI, -PI / 2.0];
+    let signs2 = [1.0, -1.0];
     for s4 in signs2 {
         for s5 in signs2 {
             for s6 in signs2 {
