@@ -103,17 +103,22 @@ fn certified_laws_stay_stable_under_the_example_limits_at_12_ms() {
 #[test]
 fn certified_laws_stay_stable_under_the_example_limits_at_2_ms() {
     let (s, path) = cell("fig5_cable_ur5e", &["pd", "eq6", "adaptive+ff"]);
-    let r = runs(&s, &path, false);
-    for (law, verdict, rms, limited) in &r {
+    // At 2 ms the example accel_time_s = 0.2 s shapes nearly every cycle (a 20 ms sensor's
+    // updates are steps): the desired-pose laws stay within 1.5 mm, the PD stays stable but
+    // far from its unlimited 0.82 mm.
+    stable_though_shaped(&runs(&s, &path, false));
+}
+
+/// Every law stable, eq. 6 within 1.5 mm and adaptive + ff within 0.5 mm, while the limits
+/// shape more than 90 % of every law's cycles.
+fn stable_though_shaped(r: &[(String, Verdict, f64, f64)]) {
+    for (law, verdict, rms, limited) in r {
         assert_eq!(
             *verdict,
             Verdict::Stable,
             "{law}: {rms} m, {limited} limited"
         );
     }
-    // At 2 ms the example accel_time_s = 0.2 s shapes nearly every cycle (a 20 ms sensor's
-    // updates are steps): the desired-pose laws stay within 1.5 mm, the PD stays stable but
-    // far from its unlimited 0.82 mm.
     let rms = |name: &str| r.iter().find(|x| x.0 == name).unwrap().2;
     assert!(rms("eq6") < 1.5e-3 && rms("adaptive+ff") < 0.5e-3, "{r:?}");
     assert!(r.iter().all(|x| x.3 > 0.9), "{r:?}");
@@ -127,15 +132,5 @@ fn certified_laws_stay_stable_under_the_example_limits_at_4_ms() {
     let (mut s, path) = cell("fig5_cable_4ms", &["eq6"]);
     let (laws, _) = cell("fig5_cable", &["pd", "pd-best", "adaptive+ff"]);
     s.law.extend(laws.law);
-    let r = runs(&s, &path, false);
-    for (law, verdict, rms, limited) in &r {
-        assert_eq!(
-            *verdict,
-            Verdict::Stable,
-            "{law}: {rms} m, {limited} limited"
-        );
-    }
-    let rms = |name: &str| r.iter().find(|x| x.0 == name).unwrap().2;
-    assert!(rms("eq6") < 1.5e-3 && rms("adaptive+ff") < 0.5e-3, "{r:?}");
-    assert!(r.iter().all(|x| x.3 > 0.9), "{r:?}");
+    stable_though_shaped(&runs(&s, &path, false));
 }

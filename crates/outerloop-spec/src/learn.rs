@@ -97,12 +97,7 @@ impl LawSpec {
         field: &str,
     ) -> Result<Prepared, ScenarioError> {
         if let Some((f, v, why)) = self.silent_field(cell) {
-            return Err(ScenarioError {
-                file: file.to_owned(),
-                field: format!("{field}.{f}"),
-                value: v,
-                reason: why,
-            });
+            return Err(crate::laws::law_error(file, field, f, v, &why));
         }
         if self.kind != LawKind::Desired {
             return Ok(Prepared::default());

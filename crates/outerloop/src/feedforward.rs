@@ -101,6 +101,17 @@ impl FeedforwardGains {
         self.k_q.len()
     }
 
+    /// How much eq. (15) amplifies white noise on the desired joints, per joint (the RMS gain
+    /// `√((1 − ΣK_qi)² + ΣK_qi²)`): a short horizon inverts the loop with large alternating
+    /// gains, a longer one spreads them.
+    pub fn noise_gain(&self) -> Joints {
+        std::array::from_fn(|j| {
+            let sum: f64 = self.k_q.iter().map(|k| k[j]).sum();
+            let squares: f64 = self.k_q.iter().map(|k| k[j] * k[j]).sum();
+            ((1.0 - sum).powi(2) + squares).sqrt()
+        })
+    }
+
     /// Checks lengths and finiteness.
     pub fn validate(&self) -> Result<()> {
         let n = self.n_d();

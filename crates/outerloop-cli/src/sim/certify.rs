@@ -123,27 +123,29 @@ fn certify_each(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<Certified>> {
 /// The certificates of a file (a scenario's laws, or a drive config's one law on the loop model
 /// it drives with) and the plant they are for.
 pub fn certify_file(file: &Path) -> Result<(Vec<Certified>, String)> {
-    certify_file_with(file, &mut |_, _, _, _| {})
+    certify_file_with(file, &mut |_, _, _, _| {}).map(|(c, plant, _)| (c, plant))
 }
 
-/// [`certify_file`], handing each law of a scenario to `each` (a drive config's law is not).
-fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, String)> {
+/// [`certify_file`], handing each law of a scenario to `each` (a drive config's law is not),
+/// and whether the file has a `[limits]` table (which no certificate models).
+fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, String, bool)> {
     let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
         .map_err(anyhow::Error::msg)?;
+    let limits = has_limits(&text);
     if is_drive_config(&text) {
         let setup = crate::drive::DriveSetup::load(file, simulated_world)?;
         let (c, plant) = setup.certificate(file)?;
         let m = setup.margins(file)?;
-        Ok((vec![(c, m)], plant))
+        Ok((vec![(c, m)], plant, limits))
     } else {
         let certs = certify_each(&load(Some(file))?, each)?;
-        Ok((certs, "the scenario's simulated plant".to_owned()))
+        Ok((certs, "the scenario's simulated plant".to_owned(), limits))
     }
 }
 
 /// `outerloop certify FILE`.
 pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
-    let (certs, plant) = certify_file_with(file, &mut |spec, prepared, cell, plant| {
+    let (certs, plant, limits) = certify_file_with(file, &mut |spec, prepared, cell, plant| {
         if candidates && !json {
             print_candidates(spec, prepared, cell, plant);
         }
@@ -165,9 +167,7 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
                 println!("  {:<w$}  plant margins: {}", "", m.describe());
             }
         }
-        let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
-            .map_err(anyhow::Error::msg)?;
-        if has_limits(&text) {
+        if limits {
             println!(
                 "note: the certificate leaves out the [limits] (step cap, speed and acceleration shaping): where they act in normal operation they add lag; `outerloop run` the cell's scenario with the same [limits] to see how often they act and whether the law stays stable"
             );

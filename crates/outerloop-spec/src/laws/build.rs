@@ -21,6 +21,22 @@ use super::*;
 /// The eq. 20 oracle of a world for a sensor model (see [`World::oracle`]).
 pub(crate) type Oracle<'a> = dyn Fn(&SensorModel) -> Result<Box<dyn Predictor>, String> + 'a;
 
+/// The error of field `f` of the law at `field` (e.g. `law[2]`) in `file`: value `v`, `reason`.
+pub(crate) fn law_error(
+    file: &str,
+    field: &str,
+    f: &str,
+    v: String,
+    reason: &str,
+) -> ScenarioError {
+    ScenarioError {
+        file: file.to_owned(),
+        field: format!("{field}.{f}"),
+        value: v,
+        reason: reason.to_owned(),
+    }
+}
+
 /// What a further sensor's channel of a desired-pose law is built from.
 struct Channels<'a> {
     /// The law (its horizon set).
@@ -46,12 +62,7 @@ impl Channels<'_> {
         desired: &[f64],
     ) -> Result<FusionChannel, ScenarioError> {
         let (cell, primary) = (self.cell, self.primary);
-        let err = |f: &str, v: String, reason: &str| ScenarioError {
-            file: self.file.to_owned(),
-            field: format!("{}.{f}", self.field),
-            value: v,
-            reason: reason.to_owned(),
-        };
+        let err = |f: &str, v: String, reason: &str| law_error(self.file, self.field, f, v, reason);
         if j >= cell.sensors.len() || j == primary {
             return Err(err(
                 f,
@@ -92,12 +103,7 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<(usize, SensorModel), ScenarioError> {
-        let err = |f: &str, v: String, reason: &str| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason: reason.to_owned(),
-        };
+        let err = |f: &str, v: String, reason: &str| law_error(file, field, f, v, reason);
         if !(self.kappa.is_finite() && self.kappa > 0.0) {
             return Err(err("kappa", self.kappa.to_string(), "must be positive"));
         }
@@ -160,12 +166,7 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
-        let err = |f: &str, v: String, reason: &str| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason: reason.to_owned(),
-        };
+        let err = |f: &str, v: String, reason: &str| law_error(file, field, f, v, reason);
         let name = self.display_name();
         if let Some((f, v, why)) = self.silent_field(cell) {
             return Err(err(f, v, &why));
@@ -229,12 +230,7 @@ impl LawSpec {
         (desired, switch): (Vector3<f64>, Option<TaskSwitch>),
         (file, field): (&str, &str),
     ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
-        let err = |f: &str, v: String, reason: &str| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason: reason.to_owned(),
-        };
+        let err = |f: &str, v: String, reason: &str| law_error(file, field, f, v, reason);
         let name = self.display_name();
         let robot = cell.robot.clone();
         let params = prepared.inner.clone();
@@ -546,12 +542,7 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<Box<dyn Predictor>, ScenarioError> {
-        let err = |f: &str, v: String, reason: String| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason,
-        };
+        let err = |f: &str, v: String, reason: String| law_error(file, field, f, v, &reason);
         let cycle = cell.plant.cycle_ns;
         let adaptive = || {
             outerloop::predict::adaptive(

@@ -12,6 +12,7 @@ use crate::cell::Cell;
 use crate::inner::InnerLoopParams;
 
 mod build;
+pub(crate) use build::law_error;
 mod check;
 mod sensors;
 

@@ -219,21 +219,11 @@ fn fit_gains(
 }
 
 /// How far above the scan's best residual a horizon's may lie to be recommended
-/// ([`identify_best`]): 2 ×.
+/// ([`identify_best`]): 2 ×. Chosen among 1.2, 1.5 and 2 on the Fig. 5 and look-ahead cells
+/// (look-ahead law 0.131 / 0.078 / 0.069 mm, adaptive + ff 0.302 / 0.306 / 0.305 mm, an unseen
+/// sensorless fast path 1.7e-5 / 6.9e-5 / 6.7e-5 rad) and checked on look-ahead instances not
+/// used for the choice (seed 7: 0.164 / 0.099 / 0.085 mm).
 pub const HORIZON_TOLERANCE: f64 = 2.0;
-
-impl FeedforwardGains {
-    /// How much eq. (15) amplifies white noise on the desired joints, per joint (the RMS gain
-    /// `√((1 − ΣK_qi)² + ΣK_qi²)`): a short horizon inverts the loop with large alternating
-    /// gains, a longer one spreads them.
-    pub fn noise_gain(&self) -> Joints {
-        std::array::from_fn(|j| {
-            let sum: f64 = self.k_q.iter().map(|k| k[j]).sum();
-            let squares: f64 = self.k_q.iter().map(|k| k[j] * k[j]).sum();
-            ((1.0 - sum).powi(2) + squares).sqrt()
-        })
-    }
-}
 
 /// Scans every horizon `1..=max_n_d` by least squares ([`identify`]) and recommends, among
 /// those whose total residual is within [`HORIZON_TOLERANCE`] × the best, the one whose gains
