@@ -837,3 +837,83 @@ fn the_arms_from_public_descriptions_match_their_published_numbers() {
         }
     }
 }
+
+/// The KUKA KR 120 R2500 pro as its ROS-Industrial support package describes it
+/// (kuka_kr120_support/urdf/kr120r2500pro_macro.xacro expanded by hand, links without meshes):
+/// axes 1, 4 and 6 negated, a 41 mm drop to the wrist, `flange` along x and `tool0` turned a
+/// quarter turn about y, `base` a sibling frame of `base_link`.
+const KR120: &str = r#"<?xml version="1.0"?>
+<robot name="kr120r2500pro">
+  <link name="base_link"/><link name="link_1"/><link name="link_2"/><link name="link_3"/>
+  <link name="link_4"/><link name="link_5"/><link name="link_6"/><link name="flange"/>
+  <link name="base"/><link name="tool0"/>
+  <joint name="joint_a1" type="revolute">
+    <origin xyz="0 0 0.675" rpy="0 0 0"/><parent link="base_link"/><child link="link_1"/>
+    <axis xyz="0 0 -1"/><limit effort="0" lower="-3.2288591161895095" upper="3.2288591161895095" velocity="2.722713633111154"/>
+  </joint>
+  <joint name="joint_a2" type="revolute">
+    <origin xyz="0.35 0 0" rpy="0 0 0"/><parent link="link_1"/><child link="link_2"/>
+    <axis xyz="0 1 0"/><limit effort="0" lower="-2.705260340591211" upper="0.6108652381980153" velocity="2.722713633111154"/>
+  </joint>
+  <joint name="joint_a3" type="revolute">
+    <origin xyz="1.150 0 0" rpy="0 0 0"/><parent link="link_2"/><child link="link_3"/>
+    <axis xyz="0 1 0"/><limit effort="0" lower="-2.2689280275926285" upper="2.6878070480712677" velocity="2.722713633111154"/>
+  </joint>
+  <joint name="joint_a4" type="revolute">
+    <origin xyz="1.0 0 -0.041" rpy="0 0 0"/><parent link="link_3"/><child link="link_4"/>
+    <axis xyz="-1 0 0"/><limit effort="0" lower="-6.1086523819801535" upper="6.1086523819801535" velocity="5.759586531581287"/>
+  </joint>
+  <joint name="joint_a5" type="revolute">
+    <origin xyz="0 0 0" rpy="0 0 0"/><parent link="link_4"/><child link="link_5"/>
+    <axis xyz="0 1 0"/><limit effort="0" lower="-2.2689280275926285" upper="2.2689280275926285" velocity="5.759586531581287"/>
+  </joint>
+  <joint name="joint_a6" type="revolute">
+    <origin xyz="0 0 0" rpy="0 0 0"/><parent link="link_5"/><child link="link_6"/>
+    <axis xyz="-1 0 0"/><limit effort="0" lower="-6.1086523819801535" upper="6.1086523819801535" velocity="10.733774899765127"/>
+  </joint>
+  <joint name="joint_a6-flange" type="fixed">
+    <parent link="link_6"/><child link="flange"/><origin xyz="0.215 0 0" rpy="0 0 0"/>
+  </joint>
+  <joint name="base_link-base" type="fixed">
+    <origin xyz="0 0 0" rpy="0 0 0"/><parent link="base_link"/><child link="base"/>
+  </joint>
+  <joint name="flange-tool0" type="fixed">
+    <parent link="flange"/><child link="tool0"/><origin xyz="0 0 0" rpy="0 1.5707963267948966 0"/>
+  </joint>
+</robot>
+"#;
+
+/// Issue 28, item 1: the KR 120's first stage has many exact arm fits (mirrored signs and
+/// offsets that put the wrist centre in the same places); the one with the lowest residual
+/// (by 1e-16) has no matching wrist. Every exact arm fit is a candidate now: the closed form
+/// is found from `base_link` and `base`, to `tool0` (as the arm itself) and `flange` (behind a
+/// tool frame), and is exact on 50 postures.
+#[test]
+fn the_kr120_gets_its_closed_form_from_every_frame() {
+    for (base, tip) in [
+        ("base_link", "tool0"),
+        ("base_link", "flange"),
+        ("base", "tool0"),
+        ("base", "flange"),
+    ] {
+        let r = from_urdf(KR120, "kr120.urdf", base, tip).unwrap();
+        assert!(r.opw.is_some(), "{base} -> {tip}: {}", r.description);
+        // To `tool0` the chain is the OPW arm itself (z out of the flange): found without
+        // factoring frames out, which is where the mirrored fit used to stop it.
+        assert_eq!(r.frames.is_identity(), tip == "tool0", "{base} -> {tip}");
+        let mut rng = SimRng::new(3, 1);
+        for _ in 0..50 {
+            let q: [f64; 6] = std::array::from_fn(|j| {
+                let l = r.limits[j];
+                rng.uniform(l.min.max(-2.6), l.max.min(2.6))
+            });
+            let x = r.forward(&q);
+            let sols = r.ik_all(&x).unwrap();
+            assert!(!sols.is_empty());
+            for s in sols.as_slice() {
+                let (dp, dr) = distance(&r.forward(s), &x);
+                assert!(dp < 1e-9 && dr < 1e-9, "{base} -> {tip}: {dp} m {dr} rad");
+            }
+        }
+    }
+}

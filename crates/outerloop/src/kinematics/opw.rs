@@ -436,8 +436,12 @@ fn clamped_acos(x: f64) -> Option<f64> {
 /// that are not ortho-parallel).
 pub fn detect(chain: &crate::kinematics::chain::SerialChain) -> Option<OpwParameters> {
     let samples = wrist_samples(chain)?;
-    let arm = fit_arm(&samples)?;
-    fit_wrist(chain, &samples, arm)
+    // Several arm fits can be exact (mirrored signs and offsets that put the wrist centre in
+    // the same places, e.g. 16 on a KR 120 from `base_link`), their residuals apart by
+    // rounding only: each is tried, in the order of their residuals, until one has a wrist.
+    fit_arm(&samples)
+        .into_iter()
+        .find_map(|arm| fit_wrist(chain, &samples, arm))
 }
 
 /// A sample posture, the wrist centre there and the chain's flange pose.
@@ -490,14 +494,14 @@ fn wrist_samples(chain: &crate::kinematics::chain::SerialChain) -> Option<Vec<Wr
 
 /// Stage 1: the signs and offsets of A1–A3 and the six lengths that put the wrist centre of
 /// every sample where the chain has it, by least squares over every quarter-turn offset and
-/// sign; the best fit, if exact.
-fn fit_arm(samples: &[WristSample]) -> Option<OpwParameters> {
+/// sign; every exact fit (residual ≤ 1e-9 m), the smallest residual first.
+fn fit_arm(samples: &[WristSample]) -> Vec<OpwParameters> {
     use nalgebra::{DMatrix, DVector};
     let quarter = [0.0, PI / 2.0, PI, -PI / 2.0];
     let signs2 = [1.0, -1.0];
-    // (residual, signs, offsets, lengths) of the best arm candidate.
+    // (residual, signs, offsets, lengths) of the exact arm candidates.
     type Arm = (f64, [f64; 3], [f64; 3], [f64; 6]);
-    let mut best: Option<Arm> = None;
+    let mut exact: Vec<Arm> = Vec::new();
     for s1 in signs2 {
         for s2 in signs2 {
             for s3 in signs2 {
@@ -534,8 +538,8 @@ fn fit_arm(samples: &[WristSample]) -> Option<OpwParameters> {
                                 continue;
                             };
                             let r = (&m * &x - &y).norm() / (n as f64).sqrt();
-                            if best.is_none_or(|b| r < b.0) {
-                                best = Some((
+                            if r <= 1e-9 {
+                                exact.push((
                                     r,
                                     [s1, s2, s3],
                                     [o1, o2, o3],
@@ -548,21 +552,22 @@ fn fit_arm(samples: &[WristSample]) -> Option<OpwParameters> {
             }
         }
     }
-    let (res, s123, o123, l) = best?;
-    if res > 1e-9 {
-        return None;
-    }
-    Some(OpwParameters {
-        a1: l[0],
-        a2: l[1],
-        b: l[2],
-        c1: l[3],
-        c2: l[4],
-        c3: l[5],
-        c4: 0.0,
-        offsets: [o123[0], o123[1], o123[2], 0.0, 0.0, 0.0],
-        signs: [s123[0], s123[1], s123[2], 1.0, 1.0, 1.0],
-    })
+    // Stable: equal residuals keep the loop's order (the one the single best fit had).
+    exact.sort_by(|a, b| a.0.total_cmp(&b.0));
+    exact
+        .into_iter()
+        .map(|(_, s123, o123, l)| OpwParameters {
+            a1: l[0],
+            a2: l[1],
+            b: l[2],
+            c1: l[3],
+            c2: l[4],
+            c3: l[5],
+            c4: 0.0,
+            offsets: [o123[0], o123[1], o123[2], 0.0, 0.0, 0.0],
+            signs: [s123[0], s123[1], s123[2], 1.0, 1.0, 1.0],
+        })
+        .collect()
 }
 
 /// Stage 2: the wrist's signs and offsets (A4–A6) and `c4`, the chain's flange being the OPW
