@@ -11,7 +11,10 @@ use crate::env::Environment;
 pub use outerloop_spec::laws::*;
 
 /// Eq. (20)'s known path taken from the simulated environment itself: the true object
-/// coordinates seen from the reference pose. An oracle no causal law can beat.
+/// coordinates seen from the reference pose, in the reference sensor frame of each instant
+/// (the law's coordinates but for the reference's own travel along its measured axes: exact
+/// where the reference does not move along them, as on the Fig. 5 arc, whose travel across a
+/// turn is perpendicular to the radial axis). An oracle no causal law can beat.
 #[derive(Debug, Clone)]
 pub struct EnvironmentPath {
     env: Environment,
@@ -39,7 +42,7 @@ impl KnownPath for EnvironmentPath {
         };
         std::array::from_fn(|i| {
             if self.model.measured[i] {
-                (xs.rotation * Vector3::ith(i, 1.0)).dot(&o)
+                (xs.rotation * Vector3::ith(i, 1.0)).dot(&(o - xs.translation.vector))
             } else {
                 0.0
             }

@@ -87,30 +87,42 @@ impl SensorModel {
         flange * self.mount
     }
 
-    /// Object coordinates (eq. 18) along the measured directions from the sensor pose `x_s` at
-    /// the sensing instant and the reading `s` (already times κ̂); unmeasured entries are 0.
-    pub fn object_coordinates(&self, x_s: &Pose, s: &Vector3<f64>) -> [f64; 3] {
-        let mut o = [0.0; 3];
+    /// The sensed object point (eq. 18): the sensor position `x_s` at the sensing instant moved
+    /// by the reading `s` (already times κ̂) along each measured axis, `x_s − Σ u_i·s_i`.
+    pub fn object_point(&self, x_s: &Pose, s: &Vector3<f64>) -> Vector3<f64> {
+        let mut p = x_s.translation.vector;
         for i in 0..3 {
             if self.measured[i] {
-                let u = x_s.rotation * Vector3::ith(i, 1.0);
-                o[i] = u.dot(&x_s.translation.vector) - s[i];
+                p -= x_s.rotation * Vector3::ith(i, s[i]);
             }
         }
-        o
+        p
     }
 
-    /// Coordinates of the sensor frame's origin along its own axes (base frame) for the flange
-    /// at `flange`: the values [`Self::desired_flange`] targets, here for a given pose.
-    pub fn frame_coordinates(&self, flange: &Pose) -> [f64; 3] {
-        let xs = flange * self.mount;
-        std::array::from_fn(|i| (xs.rotation * Vector3::ith(i, 1.0)).dot(&xs.translation.vector))
+    /// Object coordinates (eq. 18) in `frame` along the measured directions, from the sensor
+    /// pose `x_s` at the sensing instant and the reading `s` (already times κ̂); unmeasured
+    /// entries are 0.
+    pub fn object_coordinates(&self, x_s: &Pose, s: &Vector3<f64>, frame: &AxisFrame) -> [f64; 3] {
+        let c = frame.coordinates(&self.object_point(x_s, s));
+        std::array::from_fn(|i| if self.measured[i] { c[i] } else { 0.0 })
+    }
+
+    /// Coordinates in `frame` of the sensor frame's origin for the flange at `flange`: the
+    /// values [`Self::desired_flange`] targets, here for a given pose.
+    pub fn frame_coordinates(&self, flange: &Pose, frame: &AxisFrame) -> [f64; 3] {
+        frame.coordinates(&(flange * self.mount).translation.vector)
     }
 
     /// Eqs. (9), (17): the flange pose whose sensor frame has the reference orientation and
-    /// position, except along the measured directions, where its coordinate is `target[i]`.
-    pub fn desired_flange(&self, reference_flange: &Pose, target: &[f64; 3]) -> Pose {
-        self.place_flange(reference_flange, target, &self.measured)
+    /// position, except along the measured directions, where its coordinate in `frame` is
+    /// `target[i]` (`frame`'s axes being the reference sensor frame's).
+    pub fn desired_flange(
+        &self,
+        reference_flange: &Pose,
+        target: &[f64; 3],
+        frame: &AxisFrame,
+    ) -> Pose {
+        self.place_flange(reference_flange, target, &self.measured, frame)
     }
 
     /// [`Self::desired_flange`] along the components of `mask` instead of the measured ones
@@ -120,13 +132,14 @@ impl SensorModel {
         reference_flange: &Pose,
         target: &[f64; 3],
         mask: &[bool; 3],
+        frame: &AxisFrame,
     ) -> Pose {
         let xs = reference_flange * self.mount;
         let mut p = xs.translation.vector;
         for i in 0..3 {
             if mask[i] {
                 let u = xs.rotation * Vector3::ith(i, 1.0);
-                p += u * (target[i] - u.dot(&p));
+                p += u * (target[i] - frame.coordinate(i, &p));
             }
         }
         // Only the sensor frame's origin moves, so the flange moves by as much: the reference
@@ -134,6 +147,46 @@ impl SensorModel {
         let mut x = *reference_flange;
         x.translation.vector += p - xs.translation.vector;
         x
+    }
+}
+
+/// The frame in which a law takes object coordinates: the coordinate of a point `p` along axis
+/// `i` is `u_i·(p − origin) + rho_i`.
+///
+/// [`AxisFrame::of_sensor`] is the plain reading of eq. 18, coordinates along a sensor's axes
+/// from the base frame's origin; a point's coordinate then depends on where the base is as
+/// soon as the axis turns. The desired-pose law takes them in the *reference* sensor frame of
+/// the instant (origin at the reference sensor position, `rho` the reference's own travel
+/// along its axes), so that they depend on the object and the task only (module docs of
+/// [`crate::laws::desired`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisFrame {
+    /// The frame's axes (columns of the rotation), base frame.
+    pub axes: nalgebra::UnitQuaternion<f64>,
+    /// The point whose coordinates are `rho`, base frame, m.
+    pub origin: Vector3<f64>,
+    /// Coordinates of `origin`, m.
+    pub rho: [f64; 3],
+}
+
+impl AxisFrame {
+    /// Coordinates along the axes of the sensor frame `x_s`, from the base frame's origin.
+    pub fn of_sensor(x_s: &Pose) -> Self {
+        AxisFrame {
+            axes: x_s.rotation,
+            origin: Vector3::zeros(),
+            rho: [0.0; 3],
+        }
+    }
+
+    /// The coordinate of `p` along axis `i`.
+    pub fn coordinate(&self, i: usize, p: &Vector3<f64>) -> f64 {
+        (self.axes * Vector3::ith(i, 1.0)).dot(&(p - self.origin)) + self.rho[i]
+    }
+
+    /// The coordinates of `p` along the three axes.
+    pub fn coordinates(&self, p: &Vector3<f64>) -> [f64; 3] {
+        std::array::from_fn(|i| self.coordinate(i, p))
     }
 }
 
@@ -167,9 +220,11 @@ impl Observation {
 }
 
 /// Object observations (eq. 18) recomputed from a logged run: the actual joints of every cycle
-/// and the samples of `model.sensor`, as a law using the measured pose would have seen them.
-/// For fitting predictors offline (e.g. eq. 19 on a test path). Samples outside the logged time
-/// span or without a detection are skipped.
+/// and the samples of `model.sensor`, along the sensor's axes from the base origin
+/// ([`AxisFrame::of_sensor`]; a log holds no reference). For fitting predictors offline (e.g.
+/// eq. 19 on a test path, which sees differences only): where the measured axes do not turn, or
+/// turn about the base origin as on the Fig. 5 arc, these are the law's coordinates up to a
+/// constant. Samples outside the logged time span or without a detection are skipped.
 pub fn observations_from_log(
     robot: &crate::kinematics::Robot,
     model: &SensorModel,
@@ -188,7 +243,10 @@ pub fn observations_from_log(
             let reading = model.reading_m(&s.reading)?;
             let t = s.capture_ns + model.time_offset_ns;
             let x = model.sensor_pose(&history.at(t).ok()?);
-            Some((t, model.object_coordinates(&x, &reading)))
+            Some((
+                t,
+                model.object_coordinates(&x, &reading, &AxisFrame::of_sensor(&x)),
+            ))
         })
         .collect()
 }
@@ -209,11 +267,12 @@ mod tests {
         let u = xs.rotation * Vector3::x();
         // An object 0.02 m behind the sensor along u: s_a = uᵀ(x_s − x_o) = 0.02.
         let s = Vector3::new(0.02, 0.0, 0.0);
-        let o = m.object_coordinates(&xs, &s);
+        let frame = AxisFrame::of_sensor(&xs);
+        let o = m.object_coordinates(&xs, &s, &frame);
         assert_relative_eq!(o[0], u.dot(&xs.translation.vector) - 0.02, epsilon = 1e-15);
         // With s_d = 0 the desired sensor position lies on the object along u, elsewhere on the
         // reference.
-        let xd = m.desired_flange(&flange, &o);
+        let xd = m.desired_flange(&flange, &o, &frame);
         let xds = m.sensor_pose(&xd);
         assert_relative_eq!(u.dot(&xds.translation.vector), o[0], epsilon = 1e-12);
         let d = xds.translation.vector - xs.translation.vector;

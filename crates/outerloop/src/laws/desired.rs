@@ -6,11 +6,13 @@
 //! on each sample (capture t_c, reading s_a):
 //!     t_s  = t_c + Δt̂                                   assumed sensing instant (eq. 13)
 //!     x_s  = X(t_s)·mount                               sensor pose at t_s from the pose source
-//!     o_i  = u_iᵀ·x_s − κ̂·s_a,i                         object along each measured direction (eq. 18)
+//!     x_o  = x_s − Σ u_i·κ̂·s_a,i                        the object point (eq. 18)
+//!     o_i  = c_i(x_o)                                   its coordinates in the reference sensor
+//!                                                       frame (frame.rs: not from the base origin)
 //!     predictor.observe(t_s, o)
 //! every cycle k, for i = 0..n_d:
 //!     ô(t_k + iT)       = predictor                     (hold, eq. 19, eq. 20, model, look-ahead)
-//!     x_d(k+i)          = x_r(k+i) with u_iᵀ·x_s,d = ô_i + s_d,i   (eqs. 9, 17)
+//!     x_d(k+i)          = x_r(k+i) with c_i(x_s,d) = ô_i + s_d,i   (eqs. 9, 17)
 //!     q_d(k+i)          = IK(x_d(k+i)) nearest q_d(k+i−1)
 //! q_c(k) = feedforward(q_d(k..k+n_d))                   (eq. 15; without one: q_c = q_d(k), eq. 5)
 //! ```
@@ -31,10 +33,13 @@ use crate::kinematics::{DOF, Joints, Robot};
 use crate::predict::{Coords, Predictor};
 use crate::reference::Reference;
 use crate::safety::Tracker;
-use crate::sensing::{Observation, SensorModel};
+use crate::sensing::{AxisFrame, Observation, SensorModel};
 
 mod cycle;
+mod frame;
 mod fusion;
+
+use frame::Travel;
 
 use fusion::Fusion;
 pub use fusion::FusionChannel;
@@ -132,6 +137,9 @@ pub struct DesiredPoseLaw<R> {
     x_ref: Vec<Pose>,
     /// The instant of `x_ref[0]`, when `x_ref` holds the horizon from it.
     x_ref_t0: Option<i64>,
+    /// The coordinate frames of the horizon's instants (frame.rs).
+    frames: Vec<AxisFrame>,
+    travel: Travel,
     ref_coords: Vec<Coords>,
     q_future: Vec<Joints>,
     last_q: Joints,
@@ -209,6 +217,8 @@ impl<R: Reference> DesiredPoseLaw<R> {
             object: vec![[0.0; 3]; cfg.n_d + 1],
             x_ref: vec![Pose::identity(); cfg.n_d + 1],
             x_ref_t0: None,
+            frames: vec![AxisFrame::of_sensor(&Pose::identity()); cfg.n_d + 1],
+            travel: Travel::new(capacity + cfg.n_d + 2),
             ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
             q_future: vec![[0.0; DOF]; cfg.n_d + 1],
             last_q: [0.0; DOF],
@@ -478,12 +488,13 @@ impl<R: Reference> DesiredPoseLaw<R> {
             return;
         };
         let xs = self.sensor.sensor_pose(&flange);
-        let o = self.sensor.object_coordinates(&xs, &s);
+        let (tau, frame) = self.observation_frame(t_s, &flange);
+        let o = self.sensor.object_coordinates(&xs, &s, &frame);
         let mut obs = Observation::at(t_s, o);
         if let Reading::Position { lookahead, .. } = reading
             && lookahead.len > 0
         {
-            self.look_ahead(&mut obs, &xs, lookahead, t_k);
+            self.look_ahead(&mut obs, &xs, lookahead, tau, t_k);
         }
         self.predictor.observe(&obs);
         if let Some(f) = self.fusion.as_mut() {
@@ -495,18 +506,20 @@ impl<R: Reference> DesiredPoseLaw<R> {
     /// Maps look-ahead rows to the instants the sensor will be there and to the object
     /// coordinate it will measure then. A row at distance `a` along the sensor's y axis is the
     /// point `p = x_s + a·y − κ̂·v·u` (`u` the measured axis, `v` the row's value); the reference
-    /// says when the sensor's origin will have moved by `a` along that y axis (scanned cycle by
-    /// cycle up to the law's horizon, so a row behind the tool becomes a row ahead after a
-    /// reversal, and a row is timed by the reference's actual speed through the reversal, not
-    /// by the speed at the capture); the coordinate is `p` along the measured axis of the
-    /// sensor at that instant (on a curved path the axis turns: measured along the capture's
-    /// axis, a row 40 mm ahead on a 1 m arc would be 0.8 mm off). Rows the sensor does not reach
-    /// within the horizon are left out.
+    /// says when the sensor's origin will have moved by `a` along that y axis from where it was
+    /// at the observation's reference instant `tau` (scanned cycle by cycle up to the law's
+    /// horizon, so a row behind the tool becomes a row ahead after a reversal, and a row is
+    /// timed by the reference's actual speed through the reversal, not by the speed at the
+    /// capture); the coordinate is `p`'s in the reference sensor frame of that instant (on a
+    /// curved path the axis turns: measured along the capture's axis, a row 40 mm ahead on a
+    /// 1 m arc would be 0.8 mm off). Rows the sensor does not reach within the horizon are left
+    /// out.
     fn look_ahead(
         &self,
         obs: &mut Observation,
         xs: &Pose,
         rows: &crate::control::LookAhead,
+        tau: i64,
         t_k: i64,
     ) {
         let Some(c) = self.sensor.measured.iter().position(|&m| m) else {
@@ -515,17 +528,15 @@ impl<R: Reference> DesiredPoseLaw<R> {
         let dt = self.cfg.cycle_ns;
         let y = xs.rotation * Vector3::y();
         let u = xs.rotation * Vector3::ith(c, 1.0);
-        let start = (self.reference.pose(obs.t_ns) * self.sensor.mount)
-            .translation
-            .vector;
+        let start = self.reference_sensor(tau).translation.vector;
         let end = t_k + (self.cfg.n_d as i64 + 2) * dt;
-        // d(t): the reference sensor's displacement along y since the capture.
-        let (mut t0, mut d0) = (obs.t_ns, 0.0);
+        // d(t): the reference sensor's displacement along y since the reference instant.
+        let (mut t0, mut d0) = (tau, 0.0);
         let mut found = [false; MAX_LOOKAHEAD];
         let mut n = 0;
         while t0 < end && n < rows.len {
             let t1 = (t0 + dt).min(end);
-            let x1 = self.reference.pose(t1) * self.sensor.mount;
+            let x1 = self.reference_sensor(t1);
             let d1 = y.dot(&(x1.translation.vector - start));
             for r in 0..rows.len {
                 let a = rows.ahead_m[r];
@@ -535,11 +546,10 @@ impl<R: Reference> DesiredPoseLaw<R> {
                 found[r] = true;
                 let w = (a - d0) / (d1 - d0);
                 let t_r = t0 + (w * (t1 - t0) as f64) as i64;
-                let x_r = self.reference.pose(t_r) * self.sensor.mount;
-                let u_r = x_r.rotation * Vector3::ith(c, 1.0);
+                let x_r = self.reference_sensor(t_r);
                 let p = xs.translation.vector + y * a - u * (self.sensor.kappa * rows.value_m[r]);
                 obs.ahead_t_ns[n] = t_r;
-                obs.ahead_o[n] = u_r.dot(&p);
+                obs.ahead_o[n] = self.travel.frame(t_r, &x_r).coordinate(c, &p);
                 n += 1;
             }
             (t0, d0) = (t1, d1);
@@ -552,17 +562,20 @@ impl<R: Reference> DesiredPoseLaw<R> {
         self.history.push(t_ns, x)
     }
 
-    fn effective_desired(&mut self, first_target: Option<(&Pose, &Coords)>) -> Vector3<f64> {
+    fn effective_desired(
+        &mut self,
+        first_target: Option<(&Pose, &AxisFrame, &Coords)>,
+    ) -> Vector3<f64> {
         let s_d = self.sensor.desired_m(&self.desired);
         let Some(lim) = self.cfg.smoothing else {
             return s_d;
         };
         if !self.smoother_started {
             // Start so that the first target equals the reference: no initial step.
-            let Some((xr, o)) = first_target else {
+            let Some((xr, frame, o)) = first_target else {
                 return s_d;
             };
-            let r = self.sensor.frame_coordinates(xr);
+            let r = self.sensor.frame_coordinates(xr, frame);
             for i in 0..3 {
                 self.smoother[i] = Tracker {
                     x: r[i] - o[i],
@@ -587,6 +600,8 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
     fn reset(&mut self, q0: &Joints, t0_ns: i64) -> Result<()> {
         self.history.clear();
         self.x_ref_t0 = None;
+        let xs0 = self.reference_sensor(t0_ns);
+        self.travel.restart(t0_ns, &xs0);
         self.predictor.reset();
         if let Some(f) = self.fusion.as_mut() {
             for ch in f.channels.iter_mut() {
@@ -621,7 +636,7 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         // The paper's data path, one block per equation.
         let t_k = input.t_ns;
         self.pose_source_before(input)?; // X(t_k) into the history (eq. 6 / observer)
-        self.observe_samples(input); // o = X(t_s)·u − κ̂·s (eqs. 13, 18)
+        self.observe_samples(input); // o = c(X(t_s)·mount − u·κ̂·s) (eqs. 13, 18)
         let mut have = self.predict(t_k); // x̂_o(k..k+n_d) (Sect. IV) + s_d (eq. 17)
         let mut mask = self.sensor.measured;
         if let Some((covered, m)) = self.fuse_channels(t_k, have) {

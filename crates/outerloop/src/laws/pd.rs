@@ -17,7 +17,7 @@ use crate::control::{ControlLaw, CycleInput, CycleOutput, Status};
 use crate::error::Result;
 use crate::kinematics::{Joints, Robot};
 use crate::reference::Reference;
-use crate::sensing::SensorModel;
+use crate::sensing::{AxisFrame, SensorModel};
 
 /// The PD law of eq. (1).
 pub struct PdLaw<R> {
@@ -163,9 +163,11 @@ impl<R: Reference + Send> ControlLaw for PdLaw<R> {
             self.last_sample_ns = input.t_ns;
         }
         let x_r = self.reference.pose(input.t_ns);
-        let r = self.sensor.frame_coordinates(&x_r);
+        // The reference shifted by the accumulated correction along its sensor axes.
+        let frame = AxisFrame::of_sensor(&self.sensor.sensor_pose(&x_r));
+        let r = self.sensor.frame_coordinates(&x_r, &frame);
         let target: [f64; 3] = std::array::from_fn(|i| r[i] + self.c[i]);
-        let x_c = self.sensor.desired_flange(&x_r, &target);
+        let x_c = self.sensor.desired_flange(&x_r, &target, &frame);
         let q = self.robot.ik_nearest(&x_c, &self.last_q)?;
         self.last_q = q;
         output.q_command = q;

@@ -23,9 +23,9 @@ use outerloop::sensing::SensorModel;
 
 pub const CYCLE_NS: i64 = 12_000_000;
 
-pub struct Rig {
+pub struct Rig<R = ArcSweep> {
     pub robot: Robot,
-    pub reference: ArcSweep,
+    pub reference: R,
     pub q0: Joints,
     pub model: SensorModel,
 }
@@ -90,26 +90,26 @@ pub fn feedforward(n_d: usize) -> JointFeedforward {
     .unwrap()
 }
 
-fn desired(
-    rig: &Rig,
+fn desired<R: Reference + Copy>(
+    rig: &Rig<R>,
     name: &str,
     predictor: Box<dyn Predictor>,
     source: PoseSource,
     n_d: usize,
     smoothing: bool,
-) -> DesiredPoseLaw<ArcSweep> {
+) -> DesiredPoseLaw<R> {
     desired_with(rig, rig.model, name, predictor, source, n_d, smoothing)
 }
 
-fn desired_with(
-    rig: &Rig,
+fn desired_with<R: Reference + Copy>(
+    rig: &Rig<R>,
     model: SensorModel,
     name: &str,
     predictor: Box<dyn Predictor>,
     source: PoseSource,
     n_d: usize,
     smoothing: bool,
-) -> DesiredPoseLaw<ArcSweep> {
+) -> DesiredPoseLaw<R> {
     DesiredPoseLaw::new(
         name,
         rig.robot.clone(),
@@ -133,7 +133,10 @@ fn desired_with(
 
 /// Every law and predictor, with horizon `n_d` where the law has one. Pose sources that
 /// model the robot are matched to the rig's ideal one (one cycle of delay).
-pub fn laws(rig: &Rig, n_d: usize) -> Vec<Box<dyn ControlLaw + Send>> {
+pub fn laws<R: Reference + Copy + Send + 'static>(
+    rig: &Rig<R>,
+    n_d: usize,
+) -> Vec<Box<dyn ControlLaw + Send>> {
     let m = PoseSource::Measured;
     let models: [(&str, MotionKind); 3] = [
         ("conveyor", MotionKind::Conveyor),

@@ -32,7 +32,8 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         for s in input.samples {
             if s.sensor == self.sensor.sensor {
                 self.observe(s.capture_ns, &s.reading, t_k);
-            } else if let Some(f) = self.fusion.as_mut() {
+            } else if let Some(mut f) = self.fusion.take() {
+                // Taken out for the cycle's frame (`&self`) and put back below.
                 for (j, ch) in f.channels.iter_mut().enumerate() {
                     if ch.model.sensor != s.sensor {
                         continue;
@@ -49,12 +50,15 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
                     };
                     let t_s = s.capture_ns + ch.model.time_offset_ns;
                     if let Some(flange) = sensing_pose(self.cfg.source, &self.history, t_s) {
+                        // The channel's object point in the primary's frame.
                         let xs = ch.model.sensor_pose(&flange);
-                        ch.predictor
-                            .observe(&Observation::at(t_s, ch.model.object_coordinates(&xs, &r)));
+                        let (_, frame) = self.observation_frame(t_s, &flange);
+                        let o = ch.model.object_coordinates(&xs, &r, &frame);
+                        ch.predictor.observe(&Observation::at(t_s, o));
                         f.last_ns[j] = Some(t_s);
                     }
                 }
+                self.fusion = Some(f);
             }
         }
     }
@@ -80,13 +84,18 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
             _ => 0,
         };
         self.x_ref.copy_within(n - kept..n, 0);
+        self.frames.copy_within(n - kept..n, 0);
         for i in kept..n {
-            self.x_ref[i] = self.reference.pose(t_k + i as i64 * dt);
+            let t = t_k + i as i64 * dt;
+            self.x_ref[i] = self.reference.pose(t);
+            let xs = self.x_ref[i] * self.sensor.mount;
+            self.travel.extend(t, &xs);
+            self.frames[i] = self.travel.frame(t, &xs);
         }
         self.x_ref_t0 = Some(t_k);
         let first = self.coords[0];
-        let x_r0 = self.x_ref[0];
-        let s_d0 = self.effective_desired(have.then_some((&x_r0, &first)));
+        let (x_r0, frame0) = (self.x_ref[0], self.frames[0]);
+        let s_d0 = self.effective_desired(have.then_some((&x_r0, &frame0, &first)));
         // The future s_d: the profile's future values, through the same smoothing as the
         // current one (a copy of the smoother run ahead), so that the horizon and the current
         // cycle agree (Sect. IV-D applied to the whole future of s_d).
@@ -129,7 +138,9 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         // Switching stands in the reference where a sensor does not measure.
         if f.switch.is_some() {
             for i in 0..n {
-                self.ref_coords[i] = self.sensor.frame_coordinates(&self.x_ref[i]);
+                self.ref_coords[i] = self
+                    .sensor
+                    .frame_coordinates(&self.x_ref[i], &self.frames[i]);
             }
         }
         let covered = f.blend(
@@ -157,13 +168,14 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
                 let target = &mut self.coords[i];
                 if self.impedance_weight.iter().any(|&w| w > 0.0) {
                     // Eq. 21: blend towards the reference's coordinate along each axis.
-                    let r = self.sensor.frame_coordinates(&x_r);
+                    let r = self.sensor.frame_coordinates(&x_r, &self.frames[i]);
                     for (c, t) in target.iter_mut().enumerate() {
                         let w = self.impedance_weight[c];
                         *t = w * r[c] + (1.0 - w) * *t;
                     }
                 }
-                self.sensor.place_flange(&x_r, target, mask)
+                self.sensor
+                    .place_flange(&x_r, target, mask, &self.frames[i])
             } else {
                 x_r
             };

@@ -1,0 +1,139 @@
+//! The law's object coordinates, independent of where the robot's base frame is (eqs. 17, 18).
+//!
+//! Eq. 18 read literally, `o_i = u_iᵀ·x_s − κ̂·s_a,i`, is a coordinate along the sensor axis
+//! `u_i` *from the base frame's origin*. Placed again along the reference's axis (eq. 17), it
+//! is off by `|x_s| × tilt` whenever the two axes differ (the actual orientation lagging a
+//! turning reference, a limiter reshaping a command): 6–7 mm at 1.5 m and 0.3°. And when the
+//! axis turns, a coordinate from the base origin changes with the turn by `u̇ᵀ·p`, so the
+//! signal the predictor sees, and the errors, depend on where the robot is mounted.
+//!
+//! The law takes every coordinate in the *reference sensor frame of the instant* instead:
+//!
+//! ```text
+//! c_i(p; t) = u_r,i(t)ᵀ·(p − p_r(t)) + ρ_i(t),     ρ̇_i = u_r,i(t)ᵀ·ṗ_r(t)
+//! ```
+//!
+//! `p_r`, `u_r` the reference sensor frame's origin and axes, `ρ_i` the reference's own travel
+//! along its axis `i` since the start (0 at the start). A static object keeps its coordinate
+//! while the reference moves along an axis (ρ grows as the distance to it shrinks), and a
+//! contour parallel to a turning reference keeps its coordinate while the axis turns (the
+//! travel of a turn is perpendicular to the axis): on an arc about any centre, the same signal
+//! the literal reading gives about the arc's own centre. Everything is a difference of points
+//! dotted with axes, so a robot mounted elsewhere sees the same coordinates. The object point
+//! is eq. 18's `x_s − Σ u_a,i·κ̂·s_a,i` along the *actual* sensor axes `u_a` (where the sensor
+//! looked).
+//!
+//! The frame of an observation is the reference's at the instant `τ` whose sensor axes the
+//! actual ones had at the sensing instant `t_s` (the robot lags a turning reference): one
+//! Gauss–Newton step `τ = t_s + ωᵀ·δφ / (|ω|² + ε)` on the orientation error `δφ` from the
+//! reference to the actual sensor frame, `ω` the reference's angular velocity. Without it, a
+//! contour point seen 0.02 rad behind on a 1 m arc would read `R·(1 − cos 0.02)` = 0.2 mm
+//! inward. `ε` keeps the step bounded where the reference stops turning (a reversal) and it
+//! never goes further than the pose history.
+//!
+//! `ρ` is integrated along the reference at the instants the law evaluates it (the horizon of
+//! every cycle), each step `ū_iᵀ·Δp_r` with `ū_i` the mean of the axis at both ends (exact on a
+//! circular arc), and kept for as long as the pose history.
+
+use std::collections::VecDeque;
+
+use nalgebra::Vector3;
+
+use super::DesiredPoseLaw;
+use crate::geometry::Pose;
+use crate::reference::Reference;
+use crate::sensing::AxisFrame;
+
+/// Regularisation of the lag step, (rad/s)²: below ≈ 0.01 rad/s of turn the step shrinks.
+const TURN_EPS: f64 = 1e-4;
+
+/// The reference's travel `ρ` along its sensor axes at the instants it was evaluated.
+pub(super) struct Travel {
+    points: VecDeque<(i64, Pose, [f64; 3])>,
+    capacity: usize,
+}
+
+impl Travel {
+    /// Room for `capacity` instants (allocated here, never in a cycle).
+    pub(super) fn new(capacity: usize) -> Self {
+        Travel {
+            points: VecDeque::with_capacity(capacity),
+            capacity,
+        }
+    }
+
+    /// Starts over at `t_ns` with the reference sensor frame `xs` there (ρ = 0).
+    pub(super) fn restart(&mut self, t_ns: i64, xs: &Pose) {
+        self.points.clear();
+        self.points.push_back((t_ns, *xs, [0.0; 3]));
+    }
+
+    /// Keeps the instant `t_ns` (reference sensor frame `xs`) if it is after the newest kept.
+    pub(super) fn extend(&mut self, t_ns: i64, xs: &Pose) {
+        if self.points.back().is_some_and(|(t, _, _)| t_ns <= *t) {
+            return;
+        }
+        let rho = self.frame(t_ns, xs).rho;
+        if self.points.len() == self.capacity {
+            self.points.pop_front();
+        }
+        self.points.push_back((t_ns, *xs, rho));
+    }
+
+    /// The frame at `t_ns`, the reference sensor frame being `xs` there: ρ carried from the
+    /// newest kept instant not after `t_ns` (the oldest for an earlier one).
+    pub(super) fn frame(&self, t_ns: i64, xs: &Pose) -> AxisFrame {
+        let j = self.points.partition_point(|(t, _, _)| *t <= t_ns);
+        let rho = match self.points.get(j.saturating_sub(1)) {
+            Some((_, from, rho)) => carry(from, xs, rho),
+            None => [0.0; 3],
+        };
+        AxisFrame {
+            axes: xs.rotation,
+            origin: xs.translation.vector,
+            rho,
+        }
+    }
+}
+
+/// ρ carried from the frame `from` to the frame `to`: along each axis, the displacement
+/// along the mean of the two axes.
+fn carry(from: &Pose, to: &Pose, rho: &[f64; 3]) -> [f64; 3] {
+    let d = to.translation.vector - from.translation.vector;
+    std::array::from_fn(|i| {
+        let (a, b) = (
+            from.rotation * Vector3::ith(i, 1.0),
+            to.rotation * Vector3::ith(i, 1.0),
+        );
+        let m = a + b;
+        let n = m.norm();
+        let u = if n > 1e-9 { m / n } else { b };
+        rho[i] + u.dot(&d)
+    })
+}
+
+impl<R: Reference> DesiredPoseLaw<R> {
+    /// The reference sensor frame at `t_ns`.
+    pub(super) fn reference_sensor(&self, t_ns: i64) -> Pose {
+        self.reference.pose(t_ns) * self.sensor.mount
+    }
+
+    /// The reference instant `τ` of an observation at `t_s` with the actual flange at `flange`
+    /// (module docs), and the frame there.
+    pub(super) fn observation_frame(&self, t_s: i64, flange: &Pose) -> (i64, AxisFrame) {
+        let xa = flange * self.sensor.mount;
+        let x0 = self.reference_sensor(t_s);
+        let h = self.cfg.cycle_ns;
+        let x1 = self.reference_sensor(t_s - h);
+        let w = (x0.rotation * x1.rotation.inverse()).scaled_axis() / (h as f64 * 1e-9);
+        let dphi = (xa.rotation * x0.rotation.inverse()).scaled_axis();
+        let limit = self.cfg.history_s;
+        let dt = (w.dot(&dphi) / (w.norm_squared() + TURN_EPS)).clamp(-limit, limit);
+        let tau = t_s + (dt * 1e9).round() as i64;
+        if tau == t_s {
+            return (t_s, self.travel.frame(t_s, &x0));
+        }
+        let xr = self.reference_sensor(tau);
+        (tau, self.travel.frame(tau, &xr))
+    }
+}
