@@ -717,7 +717,10 @@ fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {
 /// slowest one. A robot that applies each correction in one cycle (both RSI simulators, a
 /// third-party peer) was stopped within 0.5 s by the point model of 2 cycles + 60 ms; now it
 /// runs to the end. A robot far slower than declared (6 dead cycles, 300 ms) is still stopped,
-/// and with nothing declared the commissioning band lets that slow robot run.
+/// and with nothing declared the commissioning band lets that slow robot run. The ideal robot
+/// has no acceleration limit either: the cell's 0.2 s (with the drive's limiter shaping 46 % of
+/// the commands) put it 0.49° off the band's ideal end, within 2 % of the tolerance — the band
+/// does not model a robot's acceleration limit.
 #[test]
 fn the_following_band_passes_an_ideal_robot_and_stops_one_slower_than_declared() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -732,6 +735,11 @@ fn the_following_band_passes_an_ideal_robot_and_stops_one_slower_than_declared()
             plant,
         );
         assert!(c.contains(plant), "{c}");
+        let c = if plant == IDEAL {
+            c.replace("accel_time_s = 0.2\n", "accel_time_s = 0.001\n")
+        } else {
+            c
+        };
         std::fs::write(dir.join("cell.toml"), c).unwrap();
         let (drive, robot) = start_drive(&dir, "", patch);
         let p = peer(&dir, robot, &["--cycles", "300"]);
@@ -741,9 +749,9 @@ fn the_following_band_passes_an_ideal_robot_and_stops_one_slower_than_declared()
         let _ = std::fs::remove_dir_all(&dir);
         Run { drive, peer, log }
     };
-    let ideal =
+    const IDEAL: &str =
         "dead_time_cycles = 0\nfilter_time_constant_ms = 0.0\nloop_time_constant_ms = 0.0\n";
-    let r = with_plant("band-ideal", ideal, &declared);
+    let r = with_plant("band-ideal", IDEAL, &declared);
     assert_eq!(r.drive.status.code(), Some(0), "{}", r.stderr());
     assert!(!r.log.contains("stop:"), "{}", r.log);
     assert!(

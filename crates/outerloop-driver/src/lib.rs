@@ -19,6 +19,7 @@
 
 pub mod pipeline;
 pub mod robots;
+pub mod run;
 pub mod sensors;
 pub mod udp;
 pub mod wire;

@@ -38,6 +38,9 @@ pub struct CameraConfig {
     pub fov_half_width_m: f64,
     /// Look-ahead rows: signed distances along the camera's y axis, m (at most 8).
     pub lookahead_m: Vec<f64>,
+    /// Where the object lies along the camera's unmeasured axes (its working distance along
+    /// the view axis), camera frame, m; 0 on measured axes.
+    pub standoff_m: Vector3<f64>,
 }
 
 /// A compliant force/torque sensor between flange and tool.
@@ -79,6 +82,16 @@ impl SensorConfig {
         match self {
             SensorConfig::Camera(c) => c.noise_std_m,
             SensorConfig::Force(f) => f.noise_std_n * f.compliance[(0, 0)],
+        }
+    }
+
+    /// Where the sensed object lies along the sensor's unmeasured axes, sensor frame, m (the
+    /// law's [`outerloop::sensing::SensorModel::standoff_m`]): a camera's declared standoff, a
+    /// force sensor's tool tip (the contact).
+    pub fn standoff_m(&self) -> Vector3<f64> {
+        match self {
+            SensorConfig::Camera(c) => c.standoff_m,
+            SensorConfig::Force(f) => f.tip_m,
         }
     }
 

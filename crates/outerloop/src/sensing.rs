@@ -40,6 +40,11 @@ pub struct SensorModel {
     pub time_offset_ns: i64,
     /// Force sensors: compliance along x, y, z of the sensor frame, m/N (eq. 4).
     pub compliance_m_per_n: [f64; 3],
+    /// Where the sensed object lies along the sensor's *unmeasured* axes, sensor frame, m: a
+    /// camera's working distance along its view axis; 0 for a sensor at the contact (a force
+    /// sensor's tool tip, a probe). Entries of measured axes are not used. Only the sensor's
+    /// tilt against the reference couples it into the coordinates (eq. 18 in frame.rs).
+    pub standoff_m: [f64; 3],
 }
 
 impl SensorModel {
@@ -52,6 +57,7 @@ impl SensorModel {
             kappa: 1.0,
             time_offset_ns: 0,
             compliance_m_per_n: [0.0; 3],
+            standoff_m: [0.0; 3],
         }
     }
 
@@ -88,15 +94,17 @@ impl SensorModel {
     }
 
     /// The sensed object point (eq. 18): the sensor position `x_s` at the sensing instant moved
-    /// by the reading `s` (already times κ̂) along each measured axis, `x_s − Σ u_i·s_i`.
+    /// by the reading `s` (already times κ̂) along each measured axis and by the standoff along
+    /// the others, `x_s + Σ_measured u_i·(−s_i) + Σ_unmeasured u_i·standoff_i`.
     pub fn object_point(&self, x_s: &Pose, s: &Vector3<f64>) -> Vector3<f64> {
-        let mut p = x_s.translation.vector;
-        for i in 0..3 {
+        let local = Vector3::from_fn(|i, _| {
             if self.measured[i] {
-                p -= x_s.rotation * Vector3::ith(i, s[i]);
+                -s[i]
+            } else {
+                self.standoff_m[i]
             }
-        }
-        p
+        });
+        x_s.translation.vector + x_s.rotation * local
     }
 
     /// Object coordinates (eq. 18) in `frame` along the measured directions, from the sensor

@@ -3,16 +3,6 @@
 
 use super::*;
 
-/// Retries `f` while it fails with `EINTR` (a signal arrived during the call).
-pub(super) fn retry<T>(mut f: impl FnMut() -> std::io::Result<T>) -> std::io::Result<T> {
-    loop {
-        match f() {
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            r => return r,
-        }
-    }
-}
-
 /// What [`receive`] got.
 pub(super) enum Received {
     /// A datagram of this length from this address.

@@ -36,5 +36,7 @@ pub fn sensor_model_of(cell: &Cell, i: usize, c: &[bool; 6]) -> SensorModel {
         let d = f.compliance.diagonal();
         m.compliance_m_per_n = [d[0], d[1], d[2]];
     }
+    let st = cell.sensors[i].standoff_m();
+    m.standoff_m = [st.x, st.y, st.z];
     m
 }

@@ -290,6 +290,12 @@ pub struct SensorSpec {
     pub fov_half_width_m: f64,
     /// Camera: look-ahead rows, signed distances along the camera y axis, m.
     pub lookahead_m: Vec<f64>,
+    /// Camera: where the object lies along the camera's unmeasured axes (its working distance
+    /// along the view axis z), camera frame, m; 0 on measured axes. Where the camera tilts
+    /// against the reference (a lagging robot), the image moves by tilt × standoff, which the
+    /// law takes into account with it.
+    #[serde(deserialize_with = "crate::exact::array")]
+    pub standoff_m: [f64; 3],
     /// Force: tool tip in the sensor frame, m.
     #[serde(deserialize_with = "crate::exact::array")]
     pub tip_m: [f64; 3],
@@ -318,6 +324,7 @@ impl Default for SensorSpec {
             noise_std: 0.0,
             fov_half_width_m: 0.05,
             lookahead_m: Vec::new(),
+            standoff_m: [0.0; 3],
             tip_m: [0.0, 0.0, 0.1],
             compliance_m_per_n: [1e-4; 3],
             compliance_rad_per_nm: [1e-3; 3],

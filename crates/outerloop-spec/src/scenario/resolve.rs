@@ -430,6 +430,17 @@ impl Scenario {
                         ));
                     }
                     c.finite(&f("lookahead_m"), &s.lookahead_m)?;
+                    c.finite(&f("standoff_m"), &s.standoff_m)?;
+                    if let Some(k) = (0..3).find(|&k| m[k] && s.standoff_m[k] != 0.0) {
+                        return Err(c.err(
+                            &f("standoff_m"),
+                            s.standoff_m[k],
+                            &format!(
+                                "is along the measured axis {}: the reading says where the object is there; give the standoff along the unmeasured axes only",
+                                ["x", "y", "z"][k]
+                            ),
+                        ));
+                    }
                     out.push(SensorConfig::Camera(CameraConfig {
                         timing,
                         mount: mount(s),
@@ -438,6 +449,7 @@ impl Scenario {
                         noise_std_m: noise,
                         fov_half_width_m: c.positive(&f("fov_half_width_m"), s.fov_half_width_m)?,
                         lookahead_m: s.lookahead_m.clone(),
+                        standoff_m: Vector3::from(s.standoff_m),
                     }));
                 }
                 "force" => {

@@ -1,6 +1,6 @@
 //! The TCP side of the UR driver: the RTDE client (handshake, recipe, whole packages across
-//! read timeouts), the reverse interface the URScript program connects to, and the run loop
-//! that answers each RTDE data package through the pipeline.
+//! read timeouts), the reverse interface the URScript program connects to, and the robot
+//! interface through which the run loop ([`crate::run`]) answers each RTDE data package.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -10,8 +10,11 @@ use std::time::{Duration, Instant};
 use outerloop::safety::Cause;
 
 use super::{MAX_PACKAGE, RECIPE, RECIPE_TYPES, REVERSE_LEN, encode_package, header, package};
-use crate::pipeline::{DriverCore, Handled, Ignore};
-use crate::udp::{Event, FeedSample, RunEnd, Sensors, end_at_rest, end_on_silence, log_answered};
+use crate::pipeline::DriverCore;
+use crate::run::{
+    Answer, Event, FeedSample, Incoming, Outcome, RobotInterface, RunEnd, Sensors, bind_error,
+    drive, end_on_silence,
+};
 
 /// Where to connect and listen.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -241,13 +244,12 @@ pub fn run(
     let mut rtde = rtde;
     rtde.set_read_timeout(Some(cfg.silence))?;
     // The script connects when its program starts.
-    let listener = TcpListener::bind(cfg.reverse_listen).map_err(|e| {
-        crate::udp::bind_error(e, "URScript's reverse connection", cfg.reverse_listen)
-    })?;
+    let listener = TcpListener::bind(cfg.reverse_listen)
+        .map_err(|e| bind_error(e, "URScript's reverse connection", cfg.reverse_listen))?;
     listener.set_nonblocking(true)?;
     let deadline = Instant::now() + cfg.connect_timeout;
     let mut packages = Packages::new();
-    let mut reverse = loop {
+    let reverse = loop {
         match listener.accept() {
             Ok((s, _)) => break s,
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
@@ -271,14 +273,41 @@ pub fn run(
     reverse.set_nonblocking(false)?;
     reverse.set_nodelay(true)?;
     let mut sensors = Sensors::new(cfg.sensor_listen, feed)?;
-    let mut tx = [0u8; REVERSE_LEN];
-    let mut stop_sent = 0u32;
-    // Whether the program has been seen playing since the script connected.
-    let mut played = false;
-    loop {
+    let mut robot = UrRobot {
+        rtde,
+        packages,
+        reverse,
+        played: false,
+    };
+    drive(&mut robot, &mut sensors, core, stop, cfg.stop_frames, log)
+}
+
+/// The robot over RTDE (frames in) and the reverse interface (set-points out).
+struct UrRobot {
+    rtde: TcpStream,
+    packages: Packages,
+    reverse: TcpStream,
+    /// Whether the program has been seen playing since the script connected.
+    played: bool,
+}
+
+impl RobotInterface for UrRobot {
+    const MAX_FRAME: usize = MAX_PACKAGE;
+    const MAX_ANSWER: usize = REVERSE_LEN;
+    const HOLDS_UNTIL_SILENT: bool = false;
+    const REPORTS_CLOCK_UNIT: bool = false;
+
+    fn receive(
+        &mut self,
+        rx: &mut [u8],
+        core: &mut DriverCore,
+        stop: &AtomicBool,
+        stop_sent: u32,
+        log: &mut dyn FnMut(Event),
+    ) -> std::io::Result<Incoming> {
         // The controller closing RTDE (its program ended, the cable pulled) ends the run as
         // silence does.
-        let next = match packages.next(&mut rtde) {
+        let next = match self.packages.next(&mut self.rtde) {
             Err(e)
                 if matches!(
                     e.kind(),
@@ -292,11 +321,11 @@ pub fn run(
             r => r?,
         };
         let Some(frame) = next else {
-            return Ok(end_on_silence(core, stop, stop_sent));
+            return Ok(Incoming::End(end_on_silence(core, stop, stop_sent)));
         };
         let received = Instant::now();
         if frame[2] != package::DATA_PACKAGE {
-            continue;
+            return Ok(Incoming::Skip);
         }
         // The program stopped under the driver while RTDE streams on (a read-timeout halt, a
         // halt after a protective stop, the operator's stop): nobody runs the commands and a
@@ -304,8 +333,8 @@ pub fn run(
         // pause is waited out: the frames carry no joints until the program plays again).
         if let Ok(s) = super::decode_state(frame, frame[3]) {
             if s.running() {
-                played = true;
-            } else if played
+                self.played = true;
+            } else if self.played
                 && matches!(
                     s.runtime_state,
                     super::RUNTIME_STOPPING | super::RUNTIME_STOPPED
@@ -317,7 +346,7 @@ pub fn run(
                     cause: Cause::RobotSilent,
                 });
                 if stop_sent > 0 {
-                    return Ok(RunEnd::Halted);
+                    return Ok(Incoming::End(RunEnd::Halted));
                 }
                 return Err(std::io::Error::other(format!(
                     "the UR program stopped under the driver (runtime_state {}, robot_mode {}, safety_mode {}): a read-timeout halt, a halt after a protective stop or the operator's stop; start the program and `outerloop drive` again",
@@ -327,28 +356,31 @@ pub fn run(
                 )));
             }
         }
-        sensors.drain(received, core, log);
-        if stop.load(Ordering::Relaxed) {
-            core.stop(Cause::Operator);
-        }
-        match core.on_robot(frame, &mut tx) {
-            Handled::Answered {
-                len,
-                record,
-                session,
-                lost,
-            } => {
-                if let Err(e) = reverse.write_all(&tx[..len]) {
+        rx[..frame.len()].copy_from_slice(frame);
+        Ok(Incoming::Frame(frame.len(), received))
+    }
+
+    fn send(
+        &mut self,
+        kind: Answer,
+        bytes: &[u8],
+        core: &mut DriverCore,
+        stop_sent: u32,
+        log: &mut dyn FnMut(Event),
+    ) -> std::io::Result<Outcome> {
+        match kind {
+            Answer::Cycle { ipoc } => {
+                if let Err(e) = self.reverse.write_all(bytes) {
                     // The script ended (its program stopped; the controller stops the arm):
                     // nobody to command. The run ends here — a restarted program needs a
                     // restarted driver, so no command ever continues across a program stop.
                     core.stop(Cause::RobotSilent);
                     log(Event::Stop {
-                        ipoc: record.ipoc,
+                        ipoc,
                         cause: Cause::RobotSilent,
                     });
                     return if stop_sent > 0 {
-                        Ok(RunEnd::Halted)
+                        Ok(Outcome::End(RunEnd::Halted))
                     } else {
                         Err(std::io::Error::new(
                             e.kind(),
@@ -358,27 +390,15 @@ pub fn run(
                         ))
                     };
                 }
-                let took = received.elapsed().as_nanos() as u64;
-                sensors.answered(record.t_ns, received);
-                log_answered(core, &record, session, lost, took, log);
-                if core.at_rest() {
-                    stop_sent += 1;
-                    if stop_sent > cfg.stop_frames {
-                        return Ok(end_at_rest(core, stop));
-                    }
-                }
+                Ok(Outcome::Sent)
             }
-            Handled::Repeated { len, ipoc } => {
-                let _ = reverse.write_all(&tx[..len]);
-                log(Event::Repeated { ipoc });
+            Answer::Repeat => {
+                let _ = self.reverse.write_all(bytes);
+                Ok(Outcome::Sent)
             }
             // Not given by `Ur` (`holds_unconfirmed` is false): an extra message in the
             // reverse stream would put every later set-point a cycle late, so none is sent.
-            Handled::Held { ipoc, .. } => log(Event::Ignored {
-                ipoc: Some(ipoc),
-                why: Ignore::Rejected,
-            }),
-            Handled::Ignored { ipoc, why } => log(Event::Ignored { ipoc, why }),
+            Answer::Hold => Ok(Outcome::NotSent),
         }
     }
 }
