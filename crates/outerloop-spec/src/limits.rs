@@ -105,6 +105,7 @@ pub const RANGES: &[Range] = &[
     r("sensor.noise_std", 0.0, 10_000.0),
     pos("sensor.fov_half_width_m", 10.0),
     r("sensor.lookahead_m", -10.0, 10.0),
+    r("sensor.standoff_m", -10.0, 10.0),
     r("sensor.tip_m", -10.0, 10.0),
     r("sensor.compliance_m_per_n", 0.0, 1.0),
     r("sensor.compliance_rad_per_nm", 0.0, 10.0),

@@ -20,8 +20,12 @@
 //! travel of a turn is perpendicular to the axis): on an arc about any centre, the same signal
 //! the literal reading gives about the arc's own centre. Everything is a difference of points
 //! dotted with axes, so a robot mounted elsewhere sees the same coordinates. The object point
-//! is eq. 18's `x_s − Σ u_a,i·κ̂·s_a,i` along the *actual* sensor axes `u_a` (where the sensor
-//! looked).
+//! is eq. 18's reading along the *actual* sensor axes `u_a` (where the sensor looked), placed
+//! at the sensor's standoff along the axes it does not measure:
+//! `x_s − Σ_measured u_a,i·κ̂·s_a,i + Σ_unmeasured u_a,i·standoff_i`
+//! ([`crate::sensing::SensorModel::standoff_m`]: a camera's working distance, a force sensor's
+//! tool tip). Where the actual axes are the reference's, the standoff does not matter; where the
+//! sensor tilts by `ε`, an error `e` in it costs `ε·e`.
 //!
 //! The frame of an observation is the reference's at the instant `τ` whose sensor axes the
 //! actual ones had at the sensing instant `t_s` (the robot lags a turning reference): one
