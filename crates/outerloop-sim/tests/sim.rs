@@ -294,14 +294,15 @@ fn scenario_errors_name_file_field_and_value() {
         .unwrap_err();
     assert_eq!(
         e.to_string(),
-        "s.toml: sensor[0].standoff_m = 0.01: is along the measured axis x: the reading says where the object is there; give the standoff along the unmeasured axes only"
+        "s.toml: sensor[0].standoff_m[0] = 0.01: is along the measured axis x: the reading says where the object is there; give the standoff along the unmeasured axes only"
     );
     let e = Scenario::parse("[[sensor]]\nstandoff_m = [0.0, 0.0, 11.0]\n", "s.toml")
         .unwrap()
         .build("s.toml")
         .unwrap_err();
     assert!(
-        e.to_string().starts_with("s.toml: sensor[0].standoff_m = 11"),
+        e.to_string()
+            .starts_with("s.toml: sensor[0].standoff_m[2] = 11: out of range"),
         "{e}"
     );
     let e = Scenario::load(std::path::Path::new("/nonexistent/x.toml")).unwrap_err();

@@ -433,7 +433,7 @@ impl Scenario {
                     c.finite(&f("standoff_m"), &s.standoff_m)?;
                     if let Some(k) = (0..3).find(|&k| m[k] && s.standoff_m[k] != 0.0) {
                         return Err(c.err(
-                            &f("standoff_m"),
+                            &f(&format!("standoff_m[{k}]")),
                             s.standoff_m[k],
                             &format!(
                                 "is along the measured axis {}: the reading says where the object is there; give the standoff along the unmeasured axes only",
