@@ -117,48 +117,7 @@ impl<'m> Engine<'m> {
         let pl = &m.plant;
         let t = (pl.cycle_s * 1e9).round() as i64;
         let sen = &m.sensor;
-        if t <= 0 {
-            return Err(invalid(
-                "cycle",
-                pl.cycle_s,
-                "must be positive (at least 1 ns)",
-            ));
-        }
-        if pl.substeps == 0 || pl.substeps > 1000 {
-            return Err(invalid(
-                "substeps",
-                pl.substeps as f64,
-                "must be in 1..=1000",
-            ));
-        }
-        if !(pl.filter_time_constant_s >= 0.0 && pl.loop_time_constant_s >= 0.0) {
-            return Err(invalid(
-                "plant time constant",
-                pl.filter_time_constant_s.min(pl.loop_time_constant_s),
-                "must be ≥ 0",
-            ));
-        }
-        if sen.period_ns <= 0 || sen.delay_ns < 0 {
-            return Err(invalid(
-                "sensor period / delay",
-                sen.period_ns as f64,
-                "the period must be positive and the delay ≥ 0",
-            ));
-        }
-        if !(sen.gain.is_finite() && m.law.kappa().is_finite()) {
-            return Err(invalid(
-                "gain",
-                sen.gain,
-                "κ̂ and the sensor gain must be finite",
-            ));
-        }
-        if sen.period_ns.saturating_mul(64) < t {
-            return Err(invalid(
-                "sensor period",
-                sen.period_ns as f64 * 1e-6,
-                "more than 64 samples per cycle: a law sees only the newest; give the period it delivers at",
-            ));
-        }
+        check_model(m, t)?;
         let period = t / gcd(t, sen.period_ns) * sen.period_ns;
         let n_cycles = (period / t) as usize;
         if n_cycles > MAX_PERIOD_CYCLES {
@@ -168,81 +127,12 @@ impl<'m> Engine<'m> {
                 "cycle and sensor period have no common period within 2000 cycles: round the period (ms) so that the two share one",
             ));
         }
-        let (shift, lead, ignore_stamp, d_obs, alpha_o, k_delta) = match &m.law {
-            LawModel::Pd { .. } => (0, 0, false, 0, 0.0, 0),
-            LawModel::Desired(d) => {
-                let shift = sen.stamp_error_ns + d.time_offset_ns;
-                match d.source {
-                    PoseSource::Measured => (shift, 0, false, 0, 0.0, 0),
-                    PoseSource::MeasuredIgnoringStamp => (shift, 0, true, 0, 0.0, 0),
-                    PoseSource::Commanded { k_delta } | PoseSource::Desired { k_delta } => {
-                        (shift, k_delta as i64 - 1, false, 0, 0.0, k_delta)
-                    }
-                    PoseSource::Observer(m) => {
-                        (shift, 0, false, m.dead_time_cycles, m.alpha(pl.cycle_s), 0)
-                    }
-                }
-            }
-        };
-        let s = Schedule {
-            t,
-            p: sen.period_ns,
-            phase: sen.phase_ns,
-            delay: sen.delay_ns,
-            shift,
-            lead,
-            ignore_stamp,
-        };
+        let (s, d_obs, alpha_o, k_delta) = schedule(m, t);
+        let shift = s.shift;
         // Far enough from the start that every history is in steady state.
         let k0 =
             (n_cycles as i64) * (1 + (sen.delay_ns.abs() + shift.abs() + 4 * period) / period) + 64;
-        // Pose history: back to the oldest sensing instant read in a period, plus the
-        // interpolation neighbour.
-        let mut back = 0i64;
-        let (mut obs_need, mut any) = (1usize, false);
-        for k in k0..k0 + n_cycles as i64 {
-            let hi = s.delivered_by(k);
-            let lo = s.delivered_by(k - 1);
-            for n in lo..hi {
-                if s.used(n) {
-                    any = true;
-                    back = back.max(div_ceil(s.newest_entry(k) - s.stamp(n), t));
-                }
-            }
-            if let LawModel::Desired(DesiredModel {
-                predictor:
-                    PredictorModel::Extrapolate {
-                        latency_cycles,
-                        k: coeffs,
-                    },
-                ..
-            }) = &m.law
-            {
-                let n_p = coeffs.iter().map(Vec::len).max().unwrap_or(0) as i64;
-                let oldest_query = (k - *latency_cycles as i64 - n_p) * t;
-                // Used observations at or after the oldest query, plus the one below it.
-                let newest_n = hi - 1;
-                let mut count = 0usize;
-                let mut n = newest_n;
-                while n >= newest_n - 100_000 {
-                    if s.used(n) {
-                        count += 1;
-                        if s.stamp(n) <= oldest_query && count >= 2 {
-                            break;
-                        }
-                    }
-                    n -= 1;
-                }
-                obs_need = obs_need.max(count + 1);
-            }
-        }
-        if !any && !matches!(m.law, LawModel::Pd { .. }) {
-            return Err(invalid(
-                "sensing instant",
-                shift as f64 * 1e-6,
-                "no sample is ever usable: every sensing instant lies after the newest pose the law has when the sample arrives",
-            ));
-        }
+        let (back, obs_need) = history_needs(m, &s, k0, n_cycles)?;
         let pd = matches!(m.law, LawModel::Pd { .. });
         let len_xh = if pd { 0 } else { (back.max(0) as usize) + 3 };
         let len_cmd = pl.dead_time_cycles.max(d_obs).max(k_delta) + 2;
@@ -549,6 +439,142 @@ impl<'m> Engine<'m> {
         }
         m
     }
+}
+
+/// The loop model's values the analysis needs in range: cycle, sub-steps, time constants,
+/// sensor period and delay, gains, at most 64 samples per cycle.
+fn check_model(m: &LoopModel, t: i64) -> Result<()> {
+    let (pl, sen) = (&m.plant, &m.sensor);
+    if t <= 0 {
+        return Err(invalid(
+            "cycle",
+            pl.cycle_s,
+            "must be positive (at least 1 ns)",
+        ));
+    }
+    if pl.substeps == 0 || pl.substeps > 1000 {
+        return Err(invalid(
+            "substeps",
+            pl.substeps as f64,
+            "must be in 1..=1000",
+        ));
+    }
+    if !(pl.filter_time_constant_s >= 0.0 && pl.loop_time_constant_s >= 0.0) {
+        return Err(invalid(
+            "plant time constant",
+            pl.filter_time_constant_s.min(pl.loop_time_constant_s),
+            "must be ≥ 0",
+        ));
+    }
+    if sen.period_ns <= 0 || sen.delay_ns < 0 {
+        return Err(invalid(
+            "sensor period / delay",
+            sen.period_ns as f64,
+            "the period must be positive and the delay ≥ 0",
+        ));
+    }
+    if !(sen.gain.is_finite() && m.law.kappa().is_finite()) {
+        return Err(invalid(
+            "gain",
+            sen.gain,
+            "κ̂ and the sensor gain must be finite",
+        ));
+    }
+    if sen.period_ns.saturating_mul(64) < t {
+        return Err(invalid(
+            "sensor period",
+            sen.period_ns as f64 * 1e-6,
+            "more than 64 samples per cycle: a law sees only the newest; give the period it delivers at",
+        ));
+    }
+    Ok(())
+}
+
+/// The sample schedule of the law's pose source, and the observer's dead time and gain and
+/// `k_Δ` (`(schedule, d_obs, alpha_o, k_delta)`).
+fn schedule(m: &LoopModel, t: i64) -> (Schedule, usize, f64, usize) {
+    let (pl, sen) = (&m.plant, &m.sensor);
+    let (shift, lead, ignore_stamp, d_obs, alpha_o, k_delta) = match &m.law {
+        LawModel::Pd { .. } => (0, 0, false, 0, 0.0, 0),
+        LawModel::Desired(d) => {
+            let shift = sen.stamp_error_ns + d.time_offset_ns;
+            match d.source {
+                PoseSource::Measured => (shift, 0, false, 0, 0.0, 0),
+                PoseSource::MeasuredIgnoringStamp => (shift, 0, true, 0, 0.0, 0),
+                PoseSource::Commanded { k_delta } | PoseSource::Desired { k_delta } => {
+                    (shift, k_delta as i64 - 1, false, 0, 0.0, k_delta)
+                }
+                PoseSource::Observer(m) => {
+                    (shift, 0, false, m.dead_time_cycles, m.alpha(pl.cycle_s), 0)
+                }
+            }
+        }
+    };
+    let s = Schedule {
+        t,
+        p: sen.period_ns,
+        phase: sen.phase_ns,
+        delay: sen.delay_ns,
+        shift,
+        lead,
+        ignore_stamp,
+    };
+    (s, d_obs, alpha_o, k_delta)
+}
+
+/// How far back the pose history and how many used observations the law reads in one period
+/// from `k0` (`(back cycles, observations)`); refused if no sample is ever usable.
+fn history_needs(m: &LoopModel, s: &Schedule, k0: i64, n_cycles: usize) -> Result<(i64, usize)> {
+    let t = s.t;
+    let shift = s.shift;
+    // Pose history: back to the oldest sensing instant read in a period, plus the
+    // interpolation neighbour.
+    let mut back = 0i64;
+    let (mut obs_need, mut any) = (1usize, false);
+    for k in k0..k0 + n_cycles as i64 {
+        let hi = s.delivered_by(k);
+        let lo = s.delivered_by(k - 1);
+        for n in lo..hi {
+            if s.used(n) {
+                any = true;
+                back = back.max(div_ceil(s.newest_entry(k) - s.stamp(n), t));
+            }
+        }
+        if let LawModel::Desired(DesiredModel {
+            predictor:
+                PredictorModel::Extrapolate {
+                    latency_cycles,
+                    k: coeffs,
+                },
+            ..
+        }) = &m.law
+        {
+            let n_p = coeffs.iter().map(Vec::len).max().unwrap_or(0) as i64;
+            let oldest_query = (k - *latency_cycles as i64 - n_p) * t;
+            // Used observations at or after the oldest query, plus the one below it.
+            let newest_n = hi - 1;
+            let mut count = 0usize;
+            let mut n = newest_n;
+            while n >= newest_n - 100_000 {
+                if s.used(n) {
+                    count += 1;
+                    if s.stamp(n) <= oldest_query && count >= 2 {
+                        break;
+                    }
+                }
+                n -= 1;
+            }
+            obs_need = obs_need.max(count + 1);
+        }
+    }
+    if !any && !matches!(m.law, LawModel::Pd { .. }) {
+        return Err(invalid(
+            "sensing instant",
+            shift as f64 * 1e-6,
+            "no sample is ever usable: every sensing instant lies after the newest pose the law has when the sample arrives",
+        ));
+    }
+    Ok((back, obs_need))
 }
 
 /// Largest eigenvalue magnitude of a square matrix, as the limit `‖Mᵏ‖^(1/k)` (Gelfand) by

@@ -488,7 +488,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             return;
         };
         let xs = self.sensor.sensor_pose(&flange);
-        let (tau, frame) = self.observation_frame(t_s, &flange);
+        let (tau, frame) = self.observation_frame(t_s, &self.sensor.object_point(&xs, &s));
         let o = self.sensor.object_coordinates(&xs, &s, &frame);
         let mut obs = Observation::at(t_s, o);
         if let Reading::Position { lookahead, .. } = reading

@@ -52,7 +52,8 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
                     if let Some(flange) = sensing_pose(self.cfg.source, &self.history, t_s) {
                         // The channel's object point in the primary's frame.
                         let xs = ch.model.sensor_pose(&flange);
-                        let (_, frame) = self.observation_frame(t_s, &flange);
+                        let p_o = ch.model.object_point(&xs, &r);
+                        let (_, frame) = self.observation_frame(t_s, &p_o);
                         let o = ch.model.object_coordinates(&xs, &r, &frame);
                         ch.predictor.observe(&Observation::at(t_s, o));
                         f.last_ns[j] = Some(t_s);

@@ -27,13 +27,19 @@
 //! tool tip). Where the actual axes are the reference's, the standoff does not matter; where the
 //! sensor tilts by `ε`, an error `e` in it costs `ε·e`.
 //!
-//! The frame of an observation is the reference's at the instant `τ` whose sensor axes the
-//! actual ones had at the sensing instant `t_s` (the robot lags a turning reference): one
-//! Gauss–Newton step `τ = t_s + ωᵀ·δφ / (|ω|² + ε)` on the orientation error `δφ` from the
-//! reference to the actual sensor frame, `ω` the reference's angular velocity. Without it, a
-//! contour point seen 0.02 rad behind on a 1 m arc would read `R·(1 − cos 0.02)` = 0.2 mm
-//! inward. `ε` keeps the step bounded where the reference stops turning (a reversal) and it
-//! never goes further than the pose history.
+//! The frame of an observation is the reference's at the instant `τ` nearest which the
+//! object point lies across the measured axes: where the robot, lagging its reference along
+//! the path, actually looked. `τ` is the nearest of the cycle instants from 0.5 s before the
+//! sensing instant `t_s` to 2 cycles after it (ties keep the one nearest `t_s`: a reference at
+//! rest keeps `t_s`), refined within a cycle by one Gauss–Newton step. There the coordinate is
+//! stationary in `τ`, so an error of `τ` costs nothing to first order. Without it, a contour
+//! point seen 0.024 rad behind on a 1 m arc read `R·(1 − cos 0.024)` = 0.29 mm inward.
+//! Measured against two simpler rules on the Fig. 5 cell at 1 m/s: one Gauss–Newton step from
+//! `t_s` alone jumps at the reversals, where the reference is slow and the robot still far,
+//! and put eq. 6 into a limit cycle; matching the *orientation* (the instant whose axes the
+//! actual ones had) is exact in a steady turn but not stationary, so the wrist's own motion
+//! moved the coordinate, again a limit cycle. The search gives the literal reading's numbers
+//! on every shipped arc (about the base axis, where that reading was exact).
 //!
 //! `ρ` is integrated along the reference at the instants the law evaluates it (the horizon of
 //! every cycle), each step `ū_iᵀ·Δp_r` with `ū_i` the mean of the axis at both ends (exact on a
@@ -48,8 +54,14 @@ use crate::geometry::Pose;
 use crate::reference::Reference;
 use crate::sensing::AxisFrame;
 
-/// Regularisation of the lag step, (rad/s)²: below ≈ 0.01 rad/s of turn the step shrinks.
-const TURN_EPS: f64 = 1e-4;
+/// Regularisation of the refining step, (m/s)²: below ≈ 1 mm/s of reference speed it shrinks.
+const TRAVEL_EPS: f64 = 1e-6;
+/// How far back the reference instant of an observation is looked for, s (a robot lagging its
+/// reference by more is not following it).
+const LAG_WINDOW_S: f64 = 0.5;
+/// How many cycles ahead of the sensing instant it is looked for (a robot ahead of its
+/// reference).
+const LEAD_CYCLES: i64 = 2;
 
 /// The reference's travel `ρ` along its sensor axes at the instants it was evaluated.
 pub(super) struct Travel {
@@ -122,20 +134,44 @@ impl<R: Reference> DesiredPoseLaw<R> {
         self.reference.pose(t_ns) * self.sensor.mount
     }
 
-    /// The reference instant `τ` of an observation at `t_s` with the actual flange at `flange`
-    /// (module docs), and the frame there.
-    pub(super) fn observation_frame(&self, t_s: i64, flange: &Pose) -> (i64, AxisFrame) {
-        let xa = flange * self.sensor.mount;
-        let x0 = self.reference_sensor(t_s);
+    /// The reference instant `τ` of an observation at `t_s` of the object point `p_o` (module
+    /// docs), and the frame there.
+    pub(super) fn observation_frame(&self, t_s: i64, p_o: &Vector3<f64>) -> (i64, AxisFrame) {
         let h = self.cfg.cycle_ns;
-        let x1 = self.reference_sensor(t_s - h);
-        let w = (x0.rotation * x1.rotation.inverse()).scaled_axis() / (h as f64 * 1e-9);
-        let dphi = (xa.rotation * x0.rotation.inverse()).scaled_axis();
-        let limit = self.cfg.history_s;
-        let dt = (w.dot(&dphi) / (w.norm_squared() + TURN_EPS)).clamp(-limit, limit);
-        let tau = t_s + (dt * 1e9).round() as i64;
-        if tau == t_s {
-            return (t_s, self.travel.frame(t_s, &x0));
+        let x0 = self.reference_sensor(t_s);
+        // The object point's offset from the reference sensor at `t`, across the measured axes
+        // of the reference at `t_s` (along them the offset is what the sensor measures).
+        let across = |x: &Pose| {
+            let mut w = p_o - x.translation.vector;
+            for i in (0..3).filter(|&i| self.sensor.measured[i]) {
+                let u = x0.rotation * Vector3::ith(i, 1.0);
+                w -= u * u.dot(&w);
+            }
+            w
+        };
+        // The nearest reference instant on the cycle grid around `t_s` (ties keep the one
+        // nearest `t_s`, so a reference at rest keeps `t_s`).
+        let back = ((LAG_WINDOW_S.min(self.cfg.history_s) * 1e9) as i64 / h).max(1);
+        let (mut best, mut best_d2, mut best_x) = (t_s, across(&x0).norm_squared(), x0);
+        for j in (-LEAD_CYCLES..=back).filter(|&j| j != 0) {
+            let t = t_s - j * h;
+            let x = self.reference_sensor(t);
+            let d2 = across(&x).norm_squared();
+            if d2 < best_d2 - 1e-18 {
+                (best, best_d2, best_x) = (t, d2, x);
+            }
+        }
+        if best_d2 <= 1e-18 {
+            return (best, self.travel.frame(best, &best_x));
+        }
+        // Refined within a cycle by one Gauss–Newton step on the offset.
+        let xb = self.reference_sensor(best - h);
+        let v = (best_x.translation.vector - xb.translation.vector) / (h as f64 * 1e-9);
+        let dt = (v.dot(&across(&best_x)) / (v.norm_squared() + TRAVEL_EPS))
+            .clamp(-(h as f64) * 1e-9, h as f64 * 1e-9);
+        let tau = best + (dt * 1e9).round() as i64;
+        if tau == best {
+            return (best, self.travel.frame(best, &best_x));
         }
         let xr = self.reference_sensor(tau);
         (tau, self.travel.frame(tau, &xr))
