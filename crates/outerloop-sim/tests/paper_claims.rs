@@ -468,7 +468,7 @@ fn smoothed_force_steps_do_not_overshoot() {
 fn impedance_on_a_compliant_arm_settles_where_eq_21_says() {
     // The force term is fed the torques of the force each target implies: eq. 21 holds to
     // 0.02 N for E_d ≤ 2000 N/m (before: −0.87 and −3.97 N), and to 10 µm of position at
-    // 10⁶ N/m (before: 3.7 mm); without torques the deflection stays (3.7 N).
+    // 10⁶ N/m (before: 3.7 mm); without torques the deflection stays (7.1 N).
     let (sc, path) = load("compliant_impedance.toml");
     let b = sc.build(&path).unwrap();
     let (z_r, f_d) = (0.49, -20.0);

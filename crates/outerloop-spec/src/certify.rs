@@ -146,43 +146,8 @@ fn models(
         .sensors
         .get(primary)
         .ok_or_else(|| format!("no sensor {primary}"))?;
-    // The loop gain per sensed component: a camera's true scale; a force sensor's compliance in
-    // series with the contact (f = depth / (C + 1/k), read back as C·f), in contact.
-    let gains: [f64; 3] = match cfg {
-        SensorConfig::Camera(c) => [c.scale; 3],
-        SensorConfig::Force(f) => {
-            if cell.plant.joint_compliance.iter().any(|&c| c != 0.0) {
-                return Err("a compliant arm (joint compliance) is not modelled".into());
-            }
-            let k = cell
-                .contact_stiffness_n_m
-                .ok_or("a force sensor without a contact surface")?;
-            std::array::from_fn(|c| {
-                let comp = f.compliance[(c, c)];
-                comp / (comp + 1.0 / k)
-            })
-        }
-    };
-    let t = cfg.timing();
-    let sensor = SensorTiming {
-        period_ns: t.schedule.period_ns,
-        phase_ns: t.schedule.phase_ns,
-        delay_ns: t.delay_ns,
-        stamp_error_ns: t.stamp_error_ns,
-        gain: 1.0,
-    };
-    // With jitter: the nominal delay and both ends of its range (the worst counts).
-    let sensors: Vec<SensorTiming> = if t.jitter_ns > 0 {
-        [0, -t.jitter_ns, t.jitter_ns]
-            .iter()
-            .map(|j| SensorTiming {
-                delay_ns: (t.delay_ns + j).max(0),
-                ..sensor
-            })
-            .collect()
-    } else {
-        vec![sensor]
-    };
+    let gains = loop_gains(cfg, cell)?;
+    let sensors = timings(cfg);
     let components: Vec<usize> = (0..3).filter(|&c| cell.task.components[c]).collect();
     // Component `c`'s loop with `law`, the sensor at its timing `sensor` and its gain.
     let model = |c: usize, sensor: SensorTiming, law: LawModel| {
@@ -234,48 +199,9 @@ fn models(
             .map(|j| p.k_q.iter().map(|row| row[j]).collect())
             .collect(),
     };
-    // Eq. 21: the reference's weight per component, as the law computes it.
-    let impedance: [f64; 3] = match (spec.impedance_n_per_m, cfg) {
-        (Some(e), SensorConfig::Force(f)) => std::array::from_fn(|c| {
-            let comp = f.compliance[(c, c)];
-            if e[c] > 0.0 {
-                e[c] / (e[c] + 1.0 / comp)
-            } else {
-                0.0
-            }
-        }),
-        _ => [0.0; 3],
-    };
+    let impedance = impedance_weights(spec, cfg);
     for &c in &components {
-        let predictor = match spec.predictor {
-            // Eq. 20's path term is an input of the loop: it predicts like hold.
-            PredictorKind::Hold | PredictorKind::ReferencePath => PredictorModel::Hold,
-            PredictorKind::Linear => PredictorModel::Extrapolate {
-                latency_cycles: spec.latency(cell, primary),
-                k: (0..=n_d)
-                    .map(|i| vec![(spec.latency(cell, primary) + i) as f64])
-                    .collect(),
-            },
-            PredictorKind::Extrapolate => {
-                let e = prepared
-                    .extrapolation
-                    .as_ref()
-                    .ok_or("eq. 19 was not prepared")?;
-                PredictorModel::Extrapolate {
-                    latency_cycles: e.latency_cycles(),
-                    k: e.coefficients()
-                        .iter()
-                        .map(|row| row[..e.n_p()].iter().map(|k| k[c]).collect())
-                        .collect(),
-                }
-            }
-            _ if switched => PredictorModel::Hold,
-            other => {
-                return Err(format!(
-                    "predictor \"{other}\" adapts to the data and is not a fixed linear map"
-                ));
-            }
-        };
+        let predictor = predictor_model(spec, prepared, cell, primary, n_d, c, switched)?;
         for (k_q, &sensor) in joints
             .iter()
             .flat_map(|k| sensors.iter().map(move |s| (k, s)))
@@ -296,6 +222,107 @@ fn models(
         }
     }
     Ok(out)
+}
+
+/// The loop gain per sensed component: a camera's true scale; a force sensor's compliance in
+/// series with the contact (f = depth / (C + 1/k), read back as C·f), in contact.
+fn loop_gains(cfg: &SensorConfig, cell: &Cell) -> Result<[f64; 3], String> {
+    Ok(match cfg {
+        SensorConfig::Camera(c) => [c.scale; 3],
+        SensorConfig::Force(f) => {
+            if cell.plant.joint_compliance.iter().any(|&c| c != 0.0) {
+                return Err("a compliant arm (joint compliance) is not modelled".into());
+            }
+            let k = cell
+                .contact_stiffness_n_m
+                .ok_or("a force sensor without a contact surface")?;
+            std::array::from_fn(|c| {
+                let comp = f.compliance[(c, c)];
+                comp / (comp + 1.0 / k)
+            })
+        }
+    })
+}
+
+/// The sensor's timing, and with jitter the nominal delay and both ends of its range (the
+/// worst counts).
+fn timings(cfg: &SensorConfig) -> Vec<SensorTiming> {
+    let t = cfg.timing();
+    let sensor = SensorTiming {
+        period_ns: t.schedule.period_ns,
+        phase_ns: t.schedule.phase_ns,
+        delay_ns: t.delay_ns,
+        stamp_error_ns: t.stamp_error_ns,
+        gain: 1.0,
+    };
+    if t.jitter_ns > 0 {
+        [0, -t.jitter_ns, t.jitter_ns]
+            .iter()
+            .map(|j| SensorTiming {
+                delay_ns: (t.delay_ns + j).max(0),
+                ..sensor
+            })
+            .collect()
+    } else {
+        vec![sensor]
+    }
+}
+
+/// Eq. 21: the reference's weight per component, as the law computes it.
+fn impedance_weights(spec: &LawSpec, cfg: &SensorConfig) -> [f64; 3] {
+    match (spec.impedance_n_per_m, cfg) {
+        (Some(e), SensorConfig::Force(f)) => std::array::from_fn(|c| {
+            let comp = f.compliance[(c, c)];
+            if e[c] > 0.0 {
+                e[c] / (e[c] + 1.0 / comp)
+            } else {
+                0.0
+            }
+        }),
+        _ => [0.0; 3],
+    }
+}
+
+/// The linear model of the law's predictor on component `c` (a switching law's candidates are
+/// certified apart: here it stands as hold).
+fn predictor_model(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    primary: usize,
+    n_d: usize,
+    c: usize,
+    switched: bool,
+) -> Result<PredictorModel, String> {
+    Ok(match spec.predictor {
+        // Eq. 20's path term is an input of the loop: it predicts like hold.
+        PredictorKind::Hold | PredictorKind::ReferencePath => PredictorModel::Hold,
+        PredictorKind::Linear => PredictorModel::Extrapolate {
+            latency_cycles: spec.latency(cell, primary),
+            k: (0..=n_d)
+                .map(|i| vec![(spec.latency(cell, primary) + i) as f64])
+                .collect(),
+        },
+        PredictorKind::Extrapolate => {
+            let e = prepared
+                .extrapolation
+                .as_ref()
+                .ok_or("eq. 19 was not prepared")?;
+            PredictorModel::Extrapolate {
+                latency_cycles: e.latency_cycles(),
+                k: e.coefficients()
+                    .iter()
+                    .map(|row| row[..e.n_p()].iter().map(|k| k[c]).collect())
+                    .collect(),
+            }
+        }
+        _ if switched => PredictorModel::Hold,
+        other => {
+            return Err(format!(
+                "predictor \"{other}\" adapts to the data and is not a fixed linear map"
+            ));
+        }
+    })
 }
 
 /// Certifies `spec` as built with `prepared` on `cell` and `plant`.

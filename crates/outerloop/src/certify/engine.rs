@@ -289,14 +289,13 @@ impl<'m> Engine<'m> {
         subs: &mut Vec<f64>,
         mut open: Option<&mut Open>,
     ) {
-        let t = self.s.t;
         let law = &self.m.law;
         let g = self.m.sensor.gain * law.kappa();
-        // 1. The pose of this cycle enters the history.
         let source = match law {
             LawModel::Desired(d) => Some(d.source),
             LawModel::Pd { .. } => None,
         };
+        // 1. The pose of this cycle enters the history.
         match source {
             Some(PoseSource::Measured | PoseSource::MeasuredIgnoringStamp) => {
                 st.xh.rotate_right(1);
@@ -309,6 +308,51 @@ impl<'m> Engine<'m> {
             _ => {}
         }
         // 2. Deliveries, oldest first.
+        let mut c = self.deliver(st, k, g, open.as_deref_mut());
+        // 3.–5. Desired values over the horizon and the command.
+        if let LawModel::Pd {
+            kp,
+            kd,
+            per_cycle: true,
+            ..
+        } = law
+        {
+            let y = st.y_new[0];
+            c -= g * (kp * y + kd * (y - st.y_prev[0]));
+            st.y_prev[0] = y;
+        }
+        let (x_c, x_d0) = match (law, open) {
+            (_, Some(open)) => (open.command, open.command),
+            (LawModel::Pd { .. }, None) => (c, c),
+            (LawModel::Desired(d), None) => {
+                self.predict(st, k, d, scratch, subs);
+                d.command(scratch)
+            }
+        };
+        st.cmd.rotate_right(1);
+        st.cmd[0] = x_c;
+        match source {
+            Some(PoseSource::Commanded { .. }) => {
+                st.xh.rotate_right(1);
+                st.xh[0] = x_c;
+            }
+            Some(PoseSource::Desired { .. }) => {
+                st.xh.rotate_right(1);
+                st.xh[0] = x_d0;
+            }
+            Some(PoseSource::Observer(_)) => {
+                st.ob[0] += self.alpha_o * (st.cmd[self.d_obs] - st.ob[0]);
+            }
+            _ => {}
+        }
+        // 6. The plant through (t_k, t_k+1], captures on its sub-step trajectory.
+        self.advance_plant(st, k, subs);
+    }
+
+    /// The samples delivered at cycle `k`, oldest first: eq. 1's correction of the last
+    /// command (returned), or the desired-pose law's observations (eq. 18).
+    fn deliver(&self, st: &mut State, k: i64, g: f64, mut open: Option<&mut Open>) -> f64 {
+        let law = &self.m.law;
         let (lo, hi) = (self.s.delivered_by(k - 1), self.s.delivered_by(k));
         let mut c = st.cmd[0];
         for n in lo..hi {
@@ -333,69 +377,51 @@ impl<'m> Engine<'m> {
                 }
             }
         }
-        // 3.–5. Desired values over the horizon and the command.
-        if let LawModel::Pd {
-            kp,
-            kd,
-            per_cycle: true,
-            ..
-        } = law
-        {
-            let y = st.y_new[0];
-            c -= g * (kp * y + kd * (y - st.y_prev[0]));
-            st.y_prev[0] = y;
-        }
-        let (x_c, x_d0) = match (law, open) {
-            (_, Some(open)) => (open.command, open.command),
-            (LawModel::Pd { .. }, None) => (c, c),
-            (LawModel::Desired(d), None) => {
-                let n = d.n_d + 1;
-                scratch.clear();
-                let newest = self.newest_used(k);
-                match &d.predictor {
-                    PredictorModel::Hold => scratch.resize(n, st.obs[0]),
-                    PredictorModel::Extrapolate {
-                        latency_cycles,
-                        k: coeffs,
-                    } => {
-                        let base = (k - *latency_cycles as i64) * t;
-                        let n_p = coeffs.iter().map(Vec::len).max().unwrap_or(0);
-                        let g0 = self.track_at(st, newest, base);
-                        subs.clear();
-                        for j in 1..=n_p {
-                            subs.push(self.track_at(st, newest, base - j as i64 * t));
-                        }
-                        let last = coeffs.len() - 1;
-                        for i in 0..n {
-                            let row = &coeffs[i.min(last)];
-                            let mut v = g0;
-                            for (j, kij) in row.iter().enumerate() {
-                                v += kij * (g0 - subs[j]);
-                            }
-                            scratch.push(v);
-                        }
-                    }
+        c
+    }
+
+    /// The predicted object over the horizon `k..=k + n_d` into `scratch` (hold or eq. 19).
+    fn predict(
+        &self,
+        st: &State,
+        k: i64,
+        d: &DesiredModel,
+        scratch: &mut Vec<f64>,
+        subs: &mut Vec<f64>,
+    ) {
+        let t = self.s.t;
+        let n = d.n_d + 1;
+        scratch.clear();
+        let newest = self.newest_used(k);
+        match &d.predictor {
+            PredictorModel::Hold => scratch.resize(n, st.obs[0]),
+            PredictorModel::Extrapolate {
+                latency_cycles,
+                k: coeffs,
+            } => {
+                let base = (k - *latency_cycles as i64) * t;
+                let n_p = coeffs.iter().map(Vec::len).max().unwrap_or(0);
+                let g0 = self.track_at(st, newest, base);
+                subs.clear();
+                for j in 1..=n_p {
+                    subs.push(self.track_at(st, newest, base - j as i64 * t));
                 }
-                d.command(scratch)
+                let last = coeffs.len() - 1;
+                for i in 0..n {
+                    let row = &coeffs[i.min(last)];
+                    let mut v = g0;
+                    for (j, kij) in row.iter().enumerate() {
+                        v += kij * (g0 - subs[j]);
+                    }
+                    scratch.push(v);
+                }
             }
-        };
-        st.cmd.rotate_right(1);
-        st.cmd[0] = x_c;
-        match source {
-            Some(PoseSource::Commanded { .. }) => {
-                st.xh.rotate_right(1);
-                st.xh[0] = x_c;
-            }
-            Some(PoseSource::Desired { .. }) => {
-                st.xh.rotate_right(1);
-                st.xh[0] = x_d0;
-            }
-            Some(PoseSource::Observer(_)) => {
-                st.ob[0] += self.alpha_o * (st.cmd[self.d_obs] - st.ob[0]);
-            }
-            _ => {}
         }
-        // 6. The plant through (t_k, t_k+1], captures on its sub-step trajectory.
+    }
+
+    /// The plant through `(t_k, t_k+1]` in sub-steps, and the captures on its trajectory.
+    fn advance_plant(&self, st: &mut State, k: i64, subs: &mut Vec<f64>) {
+        let t = self.s.t;
         let u = st.cmd[self.m.plant.dead_time_cycles];
         let sub = self.m.plant.substeps;
         subs.clear();
