@@ -241,7 +241,8 @@ enum Command {
     /// Certifies each law as built (a scenario's laws on its simulated plant, or a drive
     /// config's law on the robot's identified or declared loop): spectral radius of the linear
     /// loop, stable or not, the κ̂ range that stays stable and the unknown extra sensing delay
-    /// that does.
+    /// that does; for a scenario also the part of that κ̂ range that stays stable when the
+    /// cell is simulated from its start (the certificate itself is small-signal).
     Certify {
         /// A scenario or a drive configuration (TOML).
         file: PathBuf,

@@ -519,6 +519,75 @@ fn certify_json_calls_eq16_with_eq19_unstable_and_the_observer_stable() {
     assert!((k - 3.08).abs() < 0.03, "{k}");
 }
 
+/// Issue 29, item 5: a scenario's certified κ̂ range is checked from the cell's own start (the
+/// start-up and the plant's limits, which the linear certificate leaves out): `eq6,kappa=2` is
+/// certified but does not stay stable from the start, its smoothed start does; on the Fig. 5
+/// cell eq. 6's range from the start is narrower than the certified one, and it is the edge of
+/// the simulation: stable at its top, not 10 % above.
+#[test]
+fn certify_checks_the_kappa_range_from_the_cells_start() {
+    let exp = |f: &str| format!("{}/../../experiments/{f}", env!("CARGO_MANIFEST_DIR"));
+    let json = |f: &str| -> serde_json::Value {
+        let o = bin().args(["certify", "--json", &exp(f)]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let v = json("fig6_cable.toml");
+    let s = &law_of(&v, "eq6,kappa=2")["from_start"];
+    assert_eq!(s["own_kappa_stable"], false, "{s}");
+    assert!(s["kappa_range"].is_null(), "{s}");
+    let s = &law_of(&v, "eq6,kappa=2,smooth")["from_start"];
+    assert_eq!(s["own_kappa_stable"], true, "{s}");
+    // An uncertified law gets no check.
+    assert!(law_of(&v, "eq19,eq16")["from_start"].is_null());
+    let v = json("fig5_cable.toml");
+    let eq6 = law_of(&v, "eq6");
+    let hi = eq6["from_start"]["kappa_range"][1].as_f64().unwrap();
+    let certified = eq6["kappa_max"].as_f64().unwrap();
+    assert!(hi > 1.2 && hi < 0.9 * certified, "{hi} of {certified}");
+    // The edge, run by `outerloop run` as a user would.
+    let dir = temp("from-start");
+    let head = std::fs::read_to_string(exp("fig5_cable.toml"))
+        .unwrap()
+        .split("[[law]]")
+        .next()
+        .unwrap()
+        .replace("duration_s = 30.0", "duration_s = 10.0");
+    let stable_at = |kappa: f64| -> bool {
+        let f = dir.join(format!("k{kappa}.toml"));
+        std::fs::write(
+            &f,
+            format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\nkappa = {kappa}\n"),
+        )
+        .unwrap();
+        let out = dir.join(format!("out{kappa}"));
+        let o = bin()
+            .arg("run")
+            .arg(&f)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        s.as_array().map_or(&s, |a| &a[0])["stable"] == true
+    };
+    assert!(stable_at(hi));
+    assert!(!stable_at(1.1 * hi));
+    let o = bin()
+        .args(["certify", &exp("fig5_cable.toml")])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("from the cell's start") && text.contains("small signals only"),
+        "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Issue 29: a switching law on the Fig. 5 cell — `adaptive` refused naming its nonlinear
 /// candidate, `kalman-bank` certified under switching in text and JSON, and `--candidates`
 /// naming the candidates that would break the bound.

@@ -591,6 +591,70 @@ fn a_supervised_motion_model_notices_when_it_is_wrong() {
     );
 }
 
+/// Issue 31, item 6: a motion model given without `supervise` is the supervised one (and an
+/// oscillation model estimates its period): the default is the model that holds when the
+/// motion is not what was declared. On the drifting oscillation it is far better than the
+/// exact model and than linear extrapolation; on the conveyor's speed steps it is not worse
+/// than linear by more than 10 %; on steady motion within 2× of the exact model.
+#[test]
+fn a_motion_model_is_supervised_by_default() {
+    let defaulted = |file: &str, exact: &str| {
+        let (mut s, path) = load(file);
+        let spec = s
+            .law
+            .iter()
+            .find(|l| l.display_name() == exact)
+            .unwrap()
+            .clone();
+        assert_eq!(
+            spec.supervise,
+            Some(false),
+            "{file}: {exact} is the exact model"
+        );
+        let d = LawSpec {
+            name: Some("default".into()),
+            supervise: None,
+            estimate_period: None,
+            ..spec
+        };
+        assert!(d.supervised());
+        s.law.push(d);
+        run_laws(&s, &path)
+    };
+    let s = defaulted("moving_oscillation_drift.toml", "model+ff");
+    let (linear, exact, d) = (
+        get(&s, "linear+ff"),
+        get(&s, "model+ff"),
+        get(&s, "default"),
+    );
+    assert!(
+        d.stable && d.rms_error_m < 0.3 * linear.rms_error_m,
+        "{d:?} vs {linear:?}"
+    );
+    assert!(
+        d.rms_error_m < 0.05 * exact.rms_error_m,
+        "{d:?} vs {exact:?}"
+    );
+    let s = defaulted("moving_conveyor_steps.toml", "model+ff");
+    let (linear, d) = (get(&s, "linear+ff"), get(&s, "default"));
+    assert!(
+        d.stable && d.rms_error_m < 1.1 * linear.rms_error_m,
+        "{d:?} vs {linear:?}"
+    );
+    for file in [
+        "moving_oscillation.toml",
+        "moving_conveyor.toml",
+        "moving_parabola.toml",
+    ] {
+        let s = defaulted(file, "model+ff");
+        let (exact, d) = (get(&s, "model+ff"), get(&s, "default"));
+        assert!(
+            d.stable && d.rms_error_m < 2.0 * exact.rms_error_m,
+            "{file}: {d:?} vs {exact:?}"
+        );
+    }
+}
+
 /// Runs the laws `laws` (name, spec) on `scenario` changed by `change`.
 fn run_variant(
     file: &str,
@@ -625,8 +689,8 @@ fn supervised_motion_models_hold_on_families_of_changing_motion() {
     let osc = |period_s: f64, estimate_period: bool, supervise: bool| LawSpec {
         predictor: PredictorKind::Oscillation,
         period_s,
-        estimate_period,
-        supervise,
+        estimate_period: Some(estimate_period),
+        supervise: Some(supervise),
         ..ff.clone()
     };
     // (true period, drift s/s): the model declares 2.0 s.
@@ -715,7 +779,7 @@ fn supervised_motion_models_hold_on_families_of_changing_motion() {
     );
     let conveyor = LawSpec {
         predictor: PredictorKind::Conveyor,
-        supervise: true,
+        supervise: Some(true),
         ..ff.clone()
     };
     let v = |x: f64| [x, 0.0, 0.0];

@@ -492,6 +492,13 @@ fn fields_that_cannot_act_are_refused() {
             "forgetting",
             "chosen from the data",
         ),
+        // Supervised is the default of a motion model: a fixed forgetting needs it off.
+        (
+            "predictor = \"conveyor\"\nforgetting = 0.9",
+            "forgetting",
+            "supervise = false",
+        ),
+        ("supervise = false", "supervise", "motion model"),
         ("switch_ramp_s = 1.0", "switch_ramp_s", "task.switch"),
     ] {
         let text = format!("{head}[[law]]\n{law}\n");

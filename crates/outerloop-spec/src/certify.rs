@@ -126,7 +126,7 @@ fn switches(spec: &LawSpec) -> bool {
         && match spec.predictor {
             PredictorKind::Adaptive | PredictorKind::KalmanBank => true,
             PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
-                spec.supervise
+                spec.supervised()
             }
             _ => false,
         }

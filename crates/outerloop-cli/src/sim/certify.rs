@@ -101,6 +101,14 @@ pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
 
 /// [`certify_scenario`], handing each law as prepared to `each` before its certificate.
 fn certify_each(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<Certified>> {
+    Ok(certify_prepared(l, each)?
+        .into_iter()
+        .map(|(c, _)| c)
+        .collect())
+}
+
+/// [`certify_each`], with each law as prepared.
+fn certify_prepared(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<(Certified, Prepared)>> {
     let built = l.scenario.build(&l.file)?;
     if l.scenario.law.is_empty() {
         bail!("{}: the scenario lists no [[law]]", l.file);
@@ -112,12 +120,130 @@ fn certify_each(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<Certified>> {
         let prepared = spec.prepare_on(&l.scenario, &built.sim, &l.file, &format!("law[{i}]"))?;
         each(spec, &prepared, &cell, plant);
         let cert = outerloop_sim::certify::certify_law(spec, &prepared, &cell, plant);
-        certs.push((
-            cert,
-            outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant),
-        ));
+        let margins = outerloop_sim::certify::plant_margins(spec, &prepared, &cell, plant);
+        certs.push(((cert, margins), prepared));
     }
     Ok(certs)
+}
+
+/// Longest simulated run of the check from the cell's start, s.
+const FROM_START_S: f64 = 10.0;
+
+/// What the simulation of the cell from its own start says of a certified κ̂ range: the
+/// certificate is the loop linearised at rest, and leaves out the start-up transient and the
+/// plant's speed and acceleration limits (issue 29: a certified κ̂ of 2.4 diverged from the
+/// cell's start).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct FromStart {
+    /// The law at its own κ̂ stays stable from the cell's start.
+    pub own_kappa_stable: bool,
+    /// The κ̂ range within the certified one whose runs stayed stable (bisected to 1/64 of each
+    /// side), when the law's own κ̂ does.
+    pub kappa_range: Option<(f64, f64)>,
+    /// The simulated time, s.
+    pub duration_s: f64,
+}
+
+impl FromStart {
+    /// One line for `certify`, against the certified range `certified`.
+    fn describe(&self, kappa: f64, certified: (f64, f64)) -> String {
+        let head = format!(
+            "from the cell's start (simulated {:.0} s, start-up and the plant's speed and acceleration limits included):",
+            self.duration_s
+        );
+        match self.kappa_range {
+            None => format!(
+                "{head} NOT stable at the law's own κ̂ = {kappa:.3} — the certificate holds for small signals only"
+            ),
+            Some((lo, hi)) if lo <= certified.0 && hi >= certified.1 => {
+                format!("{head} stable over the whole certified κ̂ range")
+            }
+            Some((lo, hi)) => format!(
+                "{head} stable for κ̂ in [{lo:.3}, {hi:.3}]; the rest of the certified range holds for small signals only"
+            ),
+        }
+    }
+}
+
+/// The check from the cell's start of law `i` (`spec` as `prepared`), within the certified κ̂
+/// range `certified`: its own κ̂, then each side of the range bisected.
+fn from_start(
+    l: &Loaded,
+    i: usize,
+    spec: &LawSpec,
+    prepared: &Prepared,
+    certified: (f64, f64),
+) -> Result<FromStart> {
+    let mut short = l.scenario.clone();
+    short.duration_s = short.duration_s.min(FROM_START_S);
+    let built = short.build(&l.file)?;
+    let world = outerloop_sim::prepare::SimWorld {
+        scenario: &short,
+        sim: &built.sim,
+    };
+    let cell = built.sim.cell();
+    let field = format!("law[{i}]");
+    let stable = |kappa: f64| -> Result<bool> {
+        let k = LawSpec {
+            kappa,
+            ..spec.clone()
+        };
+        let mut law =
+            k.build_prepared(prepared, &cell, built.reference, &world, &l.file, &field)?;
+        Ok(built.sim.run(law.as_mut()).summary.stable)
+    };
+    let own = spec.kappa;
+    let duration_s = short.duration_s;
+    if !stable(own)? {
+        return Ok(FromStart {
+            own_kappa_stable: false,
+            kappa_range: None,
+            duration_s,
+        });
+    }
+    // (stable end, unstable end) bisected six times; the stable end is returned.
+    let bisect = |mut good: f64, mut bad: f64| -> Result<f64> {
+        for _ in 0..6 {
+            let mid = 0.5 * (good + bad);
+            if stable(mid)? {
+                good = mid;
+            } else {
+                bad = mid;
+            }
+        }
+        Ok(good)
+    };
+    let (lo, hi) = certified;
+    let hi = if hi <= own || stable(hi)? {
+        hi
+    } else {
+        bisect(own, hi)?
+    };
+    let lo = if lo >= own || lo <= 0.0 || stable(lo)? {
+        lo
+    } else {
+        bisect(own, lo)?
+    };
+    Ok(FromStart {
+        own_kappa_stable: true,
+        kappa_range: Some((lo, hi)),
+        duration_s,
+    })
+}
+
+/// The certified κ̂ range of a certificate, if finite and the law certified.
+fn certified_range(c: &outerloop_spec::certify::LawCertificate) -> Option<(f64, f64)> {
+    if !c.certified() {
+        return None;
+    }
+    let (lo, hi) = c
+        .certificate
+        .and_then(|k| k.kappa_min.zip(k.kappa_max))
+        .or(c
+            .switched
+            .as_ref()
+            .and_then(|k| k.kappa_min.zip(k.kappa_max)))?;
+    hi.is_finite().then_some((lo, hi))
 }
 
 /// The certificates of a file (a scenario's laws, or a drive config's one law on the loop model
@@ -145,13 +271,48 @@ fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, 
 
 /// `outerloop certify FILE`.
 pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
-    let (certs, plant, limits) = certify_file_with(file, &mut |spec, prepared, cell, plant| {
+    let mut each = |spec: &LawSpec, prepared: &Prepared, cell: &Cell, plant: PlantModel| {
         if candidates && !json {
             print_candidates(spec, prepared, cell, plant);
         }
-    })?;
+    };
+    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+        .map_err(anyhow::Error::msg)?;
+    // A scenario's laws are also run from the cell's start over their certified κ̂ range; a
+    // drive config's certificate is on the robot's loop model, which has no start to run.
+    let (certs, plant, limits, starts) = if is_drive_config(&text) {
+        let (c, plant, limits) = certify_file_with(file, &mut each)?;
+        let n = c.len();
+        (c, plant, limits, vec![None; n])
+    } else {
+        let l = load(Some(file))?;
+        let prepared = certify_prepared(&l, &mut each)?;
+        let mut starts = Vec::new();
+        for (i, ((c, _), p)) in prepared.iter().enumerate() {
+            let spec = &l.scenario.law[i];
+            starts.push(match certified_range(c) {
+                Some(r) => Some((from_start(&l, i, spec, p, r)?, spec.kappa)),
+                None => None,
+            });
+        }
+        let certs = prepared.into_iter().map(|(c, _)| c).collect();
+        (
+            certs,
+            "the scenario's simulated plant".to_owned(),
+            has_limits(&text),
+            starts,
+        )
+    };
     if json {
-        let rows: Vec<CertificateJson> = certs.iter().map(CertificateJson::of).collect();
+        let rows: Vec<serde_json::Value> = certs
+            .iter()
+            .zip(&starts)
+            .map(|(c, s)| {
+                let mut v = serde_json::to_value(CertificateJson::of(c))?;
+                v["from_start"] = serde_json::to_value(s.map(|(f, _)| f))?;
+                Ok(v)
+            })
+            .collect::<Result<_>>()?;
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!("{}: linear loop on {plant}", file.display());
@@ -161,10 +322,13 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
             .max()
             .unwrap_or(4)
             .max(4);
-        for (c, m) in &certs {
+        for (i, (c, m)) in certs.iter().enumerate() {
             println!("  {:<w$}  {}", c.law, c.describe());
             if let Some(m) = m {
                 println!("  {:<w$}  plant margins: {}", "", m.describe());
+            }
+            if let (Some((s, kappa)), Some(r)) = (&starts[i], certified_range(c)) {
+                println!("  {:<w$}  {}", "", s.describe(*kappa, r));
             }
         }
         if limits {

@@ -499,7 +499,7 @@ impl LawSpec {
                 e.to_string(),
             )
         };
-        Ok(if self.supervise {
+        Ok(if self.supervised() {
             let fallback = Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d)
                 .map_err(|e| {
                 err(
@@ -509,7 +509,7 @@ impl LawSpec {
                 )
             })?;
             let mut bank: Vec<Box<dyn Predictor>> = vec![Box::new(fallback)];
-            let periods: &[bool] = if self.estimate_period {
+            let periods: &[bool] = if self.estimating_period() {
                 &[false, true]
             } else {
                 &[false]
@@ -527,7 +527,7 @@ impl LawSpec {
                     .judged_at(outerloop::predict::ADAPTIVE_JUDGED),
             )
         } else {
-            Box::new(motion(self.forgetting, self.estimate_period).map_err(motion_err)?)
+            Box::new(motion(self.forgetting, self.estimating_period()).map_err(motion_err)?)
         })
     }
 

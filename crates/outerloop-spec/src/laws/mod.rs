@@ -217,12 +217,16 @@ pub struct LawSpec {
     /// as the model's errors exceed what its past accuracy explains
     /// ([`outerloop::predict::Supervised::monitored`]). The model's forgetting is chosen from
     /// the data ([`MotionModel::forgetting_from_data`]); with `estimate_period`, the model with
-    /// the declared period and the one estimating it are both candidates.
-    pub supervise: bool,
+    /// the declared period and the one estimating it are both candidates. Default (`None`):
+    /// on for a motion model — the model a user gets who says only which motion to expect;
+    /// `supervise = false` is the exact a-priori model ([`LawSpec::supervised`]).
+    pub supervise: Option<bool>,
     /// Oscillation model: period, s (with `estimate_period`, the initial estimate).
     pub period_s: f64,
     /// Oscillation model: estimate the period online ([`MotionModel::estimating_period`]).
-    pub estimate_period: bool,
+    /// Default (`None`): on for a supervised oscillation model, off for an exact one
+    /// ([`LawSpec::estimating_period`]).
+    pub estimate_period: Option<bool>,
     /// Parabola model: acceleration per sensor-frame component, m/s².
     #[serde(deserialize_with = "crate::exact::array")]
     pub gravity_m_s2: [f64; 3],
@@ -297,9 +301,9 @@ impl Default for LawSpec {
             fit_duration_s: 60.0,
             ridge: 1e-6,
             forgetting: 0.99,
-            supervise: false,
+            supervise: None,
             period_s: 1.0,
-            estimate_period: false,
+            estimate_period: None,
             gravity_m_s2: [0.0; 3],
             smoothing: false,
             smoothing_max_speed_m_s: 0.1,
@@ -337,6 +341,26 @@ impl LawSpec {
     /// The name used in outputs.
     pub fn display_name(&self) -> String {
         self.name.clone().unwrap_or_else(|| self.kind.to_string())
+    }
+
+    /// Whether the predictor is an a-priori motion model (conveyor, parabola, oscillation).
+    pub fn is_motion_model(&self) -> bool {
+        matches!(
+            self.predictor,
+            PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation
+        )
+    }
+
+    /// Whether a motion model is supervised: `supervise`, by default on.
+    pub fn supervised(&self) -> bool {
+        self.supervise.unwrap_or(self.is_motion_model())
+    }
+
+    /// Whether an oscillation model estimates its period: `estimate_period`, by default as it
+    /// is supervised (the exact model, `supervise = false`, keeps the declared period).
+    pub fn estimating_period(&self) -> bool {
+        self.estimate_period
+            .unwrap_or(self.predictor == PredictorKind::Oscillation && self.supervised())
     }
 }
 
