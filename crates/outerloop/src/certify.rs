@@ -217,8 +217,13 @@ fn stable_at(model: &LoopModel, kappa: f64) -> Result<bool> {
     Ok(spectral_radius(&m)? < 1.0)
 }
 
-/// Bisects the boundary between `good` (stable) and `bad` (unstable) to 0.1 % relative.
-fn bisect(mut good: f64, mut bad: f64, mut stable: impl FnMut(f64) -> Result<bool>) -> Result<f64> {
+/// Bisects the boundary between `good` (stable) and `bad` (unstable) to 0.1 % relative; the
+/// stable end is returned (one boundary between them assumed).
+pub fn bisect<E>(
+    mut good: f64,
+    mut bad: f64,
+    mut stable: impl FnMut(f64) -> std::result::Result<bool, E>,
+) -> std::result::Result<f64, E> {
     while (bad - good).abs() > 1e-3 * good.abs().max(bad.abs()).max(1e-9) {
         let mid = 0.5 * (good + bad);
         if stable(mid)? {

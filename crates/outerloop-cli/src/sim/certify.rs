@@ -137,8 +137,8 @@ const FROM_START_S: f64 = 10.0;
 pub struct FromStart {
     /// The law at its own κ̂ stays stable from the cell's start.
     pub own_kappa_stable: bool,
-    /// The κ̂ range within the certified one whose runs stayed stable (bisected to 1/64 of each
-    /// side), when the law's own κ̂ does.
+    /// The κ̂ range within the certified one whose runs stayed stable (each side bisected to
+    /// 0.1 %), when the law's own κ̂ does.
     pub kappa_range: Option<(f64, f64)>,
     /// The simulated time, s.
     pub duration_s: f64,
@@ -201,19 +201,8 @@ fn from_start(
             duration_s,
         });
     }
-    // (stable end, unstable end) bisected six times; the stable end is returned.
-    let bisect = |mut good: f64, mut bad: f64| -> Result<f64> {
-        for _ in 0..6 {
-            let mid = 0.5 * (good + bad);
-            if stable(mid)? {
-                good = mid;
-            } else {
-                bad = mid;
-            }
-        }
-        Ok(good)
-    };
     let (lo, hi) = certified;
+    let bisect = |good: f64, bad: f64| outerloop::certify::bisect(good, bad, &stable);
     let hi = if hi <= own || stable(hi)? {
         hi
     } else {
