@@ -18,6 +18,12 @@ use crate::geometry::Pose;
 pub trait Reference {
     /// Reference pose at `t_ns` (ns since the start of the run).
     fn pose(&self, t_ns: i64) -> Pose;
+    /// Where along its path the reference is at `t_ns`, m: the same value at the same place
+    /// on every pass (`None`: a reference without a path coordinate). What a map of a static
+    /// contour is keyed by ([`crate::predict::PathMap`]).
+    fn path_position(&self, _t_ns: i64) -> Option<f64> {
+        None
+    }
 }
 
 /// A fixed pose (eq. 7: `x_r(k) = x_a(0)`).
@@ -154,6 +160,11 @@ impl Reference for ArcSweep {
             Translation3::new(self.radius_m * c, self.radius_m * s, self.height_m),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), phi) * self.orientation0,
         )
+    }
+
+    /// The arc length from path angle 0.
+    fn path_position(&self, t_ns: i64) -> Option<f64> {
+        Some(self.arc_position(t_ns as f64 * 1e-9).0)
     }
 }
 

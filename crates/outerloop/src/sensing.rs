@@ -212,6 +212,9 @@ pub struct Observation {
     pub ahead_t_ns: [i64; MAX_LOOKAHEAD],
     /// Object coordinate of the first measured component at those instants, m.
     pub ahead_o: [f64; MAX_LOOKAHEAD],
+    /// The reference's path coordinate where the observation was taken, m (NaN: none; see
+    /// [`crate::reference::Reference::path_position`]).
+    pub path_m: f64,
 }
 
 impl Observation {
@@ -223,6 +226,7 @@ impl Observation {
             ahead_len: 0,
             ahead_t_ns: [0; MAX_LOOKAHEAD],
             ahead_o: [0.0; MAX_LOOKAHEAD],
+            path_m: f64::NAN,
         }
     }
 }

@@ -28,6 +28,9 @@ impl<R: Reference> Reference for Moved<R> {
     fn pose(&self, t_ns: i64) -> Pose {
         self.t * self.inner.pose(t_ns)
     }
+    fn path_position(&self, t_ns: i64) -> Option<f64> {
+        self.inner.path_position(t_ns)
+    }
 }
 
 /// The robot whose base frame is `t` in the old one's: same joints, flange `t · forward(q)`.

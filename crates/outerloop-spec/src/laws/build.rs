@@ -593,6 +593,16 @@ impl LawSpec {
                 Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
             }
             PredictorKind::Adaptive => Box::new(adaptive()?),
+            PredictorKind::Map => Box::new(
+                outerloop::predict::PathMap::new(
+                    self.map_bin_m,
+                    MAP_BINS,
+                    self.n_d + 1,
+                    model.measured,
+                    Box::new(adaptive()?),
+                )
+                .map_err(|e| err("map_bin_m", self.map_bin_m.to_string(), e.to_string()))?,
+            ),
             PredictorKind::KalmanBank => Box::new(
                 outerloop::predict::kalman_bank(object_noise_variance(cell, model), model.measured)
                     .map_err(|e| {
@@ -606,6 +616,9 @@ impl LawSpec {
         })
     }
 }
+
+/// Bins of a path map (`predictor = "map"`): 8 m of path at the default 2 mm.
+const MAP_BINS: usize = 4096;
 
 /// A law under another name.
 pub(crate) struct Named<L>(String, L);

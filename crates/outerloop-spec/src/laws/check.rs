@@ -67,6 +67,7 @@ impl LawSpec {
                     | PredictorKind::Linear
                     | PredictorKind::Adaptive
                     | PredictorKind::LookAhead
+                    | PredictorKind::Map
             );
             let fitted = self.predictor == PredictorKind::Extrapolate;
             let built_in_fit = fitted && self.predictor_file.is_none();
@@ -81,6 +82,7 @@ impl LawSpec {
                 ("fit_contour_seed", self.fit_contour_seed != d.fit_contour_seed && !built_in_fit, self.fit_contour_seed.to_string(), needs("the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)")),
                 ("fit_duration_s", self.fit_duration_s != d.fit_duration_s && !built_in_fit, self.fit_duration_s.to_string(), needs("the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)")),
                 ("ridge", self.ridge != d.ridge && !built_in_fit, self.ridge.to_string(), needs("the built-in eq. 19 fit")),
+                ("map_bin_m", self.map_bin_m != d.map_bin_m && self.predictor != PredictorKind::Map, self.map_bin_m.to_string(), needs("predictor = \"map\"")),
                 ("forgetting", self.forgetting != d.forgetting && !matches!(self.predictor, PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation), self.forgetting.to_string(), needs("a motion model (conveyor, parabola, oscillation)")),
                 ("supervise", self.supervise.is_some() && !self.is_motion_model(), format!("{}", self.supervised()), needs("a motion model (conveyor, parabola, oscillation)")),
                 ("forgetting", self.forgetting != d.forgetting && self.is_motion_model() && self.supervised(), self.forgetting.to_string(), "is chosen from the data when the model is supervised (the default for a motion model): give supervise = false for a fixed forgetting".into()),

@@ -34,6 +34,13 @@ impl Reference for ScenarioReference {
             ScenarioReference::Fixed(f) => f.pose(t_ns),
         }
     }
+
+    fn path_position(&self, t_ns: i64) -> Option<f64> {
+        match self {
+            ScenarioReference::Arc(a) => a.path_position(t_ns),
+            ScenarioReference::Fixed(f) => f.path_position(t_ns),
+        }
+    }
 }
 
 /// `kind`: which law.
@@ -79,6 +86,10 @@ pub enum PredictorKind {
     /// `adaptive` without its online eq. 19 candidates: every candidate linear, so the law
     /// can be certified under switching ([`outerloop::predict::kalman_bank`]).
     KalmanBank,
+    /// A static contour mapped over the reference's path coordinate, read at the positions
+    /// the reference will have; `adaptive` where the map has nothing yet
+    /// ([`outerloop::predict::PathMap`], bins of `map_bin_m`).
+    Map,
 }
 
 /// `source`: where the desired-pose law takes the pose at the sensing instant from.
@@ -142,7 +153,7 @@ names!(PredictorKind {
     Hold => "hold", Linear => "linear", Extrapolate => "extrapolate",
     ReferencePath => "reference-path", Conveyor => "conveyor", Parabola => "parabola",
     Oscillation => "oscillation", LookAhead => "look-ahead", Adaptive => "adaptive",
-    KalmanBank => "kalman-bank",
+    KalmanBank => "kalman-bank", Map => "map",
 });
 names!(SourceKind {
     Measured => "measured", IgnoreStamp => "ignore-stamp", Commanded => "commanded",
@@ -192,7 +203,8 @@ pub struct LawSpec {
     /// Desired law: `hold`, `linear`, `extrapolate` (eq. 19 fitted offline), `reference-path`
     /// (eq. 20 with the true path), `conveyor`, `parabola`, `oscillation`, `look-ahead`,
     /// `adaptive` (the recommended causal predictor: Kalman predictors and eq. 19 adapted
-    /// online, chosen by the data) or `kalman-bank` (its Kalman predictors only: certifiable).
+    /// online, chosen by the data), `kalman-bank` (its Kalman predictors only: certifiable) or
+    /// `map` (a static contour mapped over the path; `adaptive` where the map has nothing).
     pub predictor: PredictorKind,
     /// Future cycles computed each cycle.
     pub n_d: usize,
@@ -208,6 +220,8 @@ pub struct LawSpec {
     pub fit_duration_s: f64,
     /// Eq. 19: ridge regularisation of the fit.
     pub ridge: f64,
+    /// `map`: width of a bin of the path map, m.
+    pub map_bin_m: f64,
     /// Motion models: forgetting factor per observation (with `supervise`, chosen from the
     /// data instead).
     pub forgetting: f64,
@@ -300,6 +314,7 @@ impl Default for LawSpec {
             fit_contour_seed: 1000,
             fit_duration_s: 60.0,
             ridge: 1e-6,
+            map_bin_m: 0.002,
             forgetting: 0.99,
             supervise: None,
             period_s: 1.0,

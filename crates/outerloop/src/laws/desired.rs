@@ -139,6 +139,8 @@ pub struct DesiredPoseLaw<R> {
     x_ref_t0: Option<i64>,
     /// The coordinate frames of the horizon's instants (frame.rs).
     frames: Vec<AxisFrame>,
+    /// The reference's path coordinate at the horizon's instants (NaN: none).
+    path: Vec<f64>,
     travel: Travel,
     ref_coords: Vec<Coords>,
     q_future: Vec<Joints>,
@@ -218,6 +220,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             x_ref: vec![Pose::identity(); cfg.n_d + 1],
             x_ref_t0: None,
             frames: vec![AxisFrame::of_sensor(&Pose::identity()); cfg.n_d + 1],
+            path: vec![f64::NAN; cfg.n_d + 1],
             travel: Travel::new(capacity + cfg.n_d + 2),
             ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
             q_future: vec![[0.0; DOF]; cfg.n_d + 1],
@@ -491,6 +494,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
         let (tau, frame) = self.observation_frame(t_s, &self.sensor.object_point(&xs, &s));
         let o = self.sensor.object_coordinates(&xs, &s, &frame);
         let mut obs = Observation::at(t_s, o);
+        obs.path_m = self.reference.path_position(tau).unwrap_or(f64::NAN);
         if let Reading::Position { lookahead, .. } = reading
             && lookahead.len > 0
         {

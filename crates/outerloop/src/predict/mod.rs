@@ -21,10 +21,12 @@
 //! - [`OnlineExtrapolate`]: eq. (19) with its coefficients adapted online.
 //! - [`Supervised`]: candidates judged by how well each predicted what the sensor later saw;
 //!   [`adaptive`] is the recommended bank of Kalman and online eq. 19 candidates.
+//! - [`PathMap`]: a static contour mapped over the reference's path coordinate, read at the
+//!   positions the reference will have (a temporal predictor where the map has nothing).
 //!
 //! One file per predictor: `hold`, `track` (the observation window the grid predictors read),
 //! `extrapolate`, `online`, `reference_path`, `motion`, `kalman`, `supervised`, `adaptive`,
-//! `lookahead`; this module holds the [`Predictor`] trait and the shared argument checks.
+//! `lookahead`, `map`; this module holds the [`Predictor`] trait and the shared argument checks.
 //!
 //! After construction no predictor allocates.
 
@@ -69,6 +71,10 @@ pub trait Predictor: Send {
     fn try_clone(&self) -> Option<Box<dyn Predictor>> {
         None
     }
+    /// The reference's path coordinate at the instants of the next [`Predictor::predict`]
+    /// (`t0 + i·dt`; NaN where the reference has none), for a predictor that maps the object
+    /// over the path ([`PathMap`]); the others ignore it.
+    fn set_path(&mut self, _path_m: &[f64]) {}
 }
 
 mod adaptive;
@@ -76,6 +82,7 @@ mod extrapolate;
 mod hold;
 mod kalman;
 mod lookahead;
+mod map;
 mod motion;
 mod online;
 mod reference_path;
@@ -89,6 +96,7 @@ pub use extrapolate::Extrapolate;
 pub use hold::Hold;
 pub use kalman::Kalman;
 pub use lookahead::LookAheadPredictor;
+pub use map::PathMap;
 pub use motion::{MotionKind, MotionModel};
 pub use online::OnlineExtrapolate;
 pub use reference_path::{KnownPath, ReferencePath};

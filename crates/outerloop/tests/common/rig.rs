@@ -16,7 +16,7 @@ use outerloop::laws::{
 };
 use outerloop::predict::{
     Coords, Extrapolate, Hold, KnownPath, LookAheadPredictor, MAX_NP, MotionKind, MotionModel,
-    Predictor, ReferencePath,
+    PathMap, Predictor, ReferencePath,
 };
 use outerloop::reference::{ArcSweep, ArcSweepParams, Reference};
 use outerloop::sensing::SensorModel;
@@ -207,6 +207,23 @@ pub fn laws<R: Reference + Copy + Send + 'static>(
             rig,
             "look-ahead",
             Box::new(LookAheadPredictor::default()),
+            m,
+            n_d,
+            false,
+        )),
+        Box::new(desired(
+            rig,
+            "map",
+            Box::new(
+                PathMap::new(
+                    0.002,
+                    4096,
+                    n_d + 1,
+                    rig.model.measured,
+                    Box::new(Hold::default()),
+                )
+                .unwrap(),
+            ),
             m,
             n_d,
             false,

@@ -1,0 +1,96 @@
+//! Issue 31: a static contour as a map over the path (`predictor = "map"`). Measured on the
+//! Fig. 5 cell, whose arc passes over the same cable every ≈ 5.7 s, on the evaluated contour and
+//! on two contours it was not written for (other seeds), per pass: on the first pass the map
+//! has nothing ahead and the law is the recommended `adaptive` (within 2 %); on later passes it
+//! reads the contour where the tool will be and the error falls towards the oracle's. Where the
+//! reference has no path coordinate (a fixed pose over a moving part) the map never predicts
+//! and the law is `adaptive` exactly.
+
+use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::prelude::*;
+use outerloop_sim::runner::LogRow;
+use outerloop_sim::scenario::Scenario;
+
+fn load(file: &str) -> (Scenario, String) {
+    let path = format!("{}/../../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+    (Scenario::load(std::path::Path::new(&path)).unwrap(), path)
+}
+
+fn law(name: &str, predictor: PredictorKind) -> LawSpec {
+    LawSpec {
+        name: Some(name.into()),
+        predictor,
+        feedforward: FeedforwardSpec::Identify,
+        ..LawSpec::default()
+    }
+}
+
+/// The rows of each law in `laws` on `s`.
+fn rows(s: &Scenario, path: &str, laws: &[LawSpec]) -> Vec<Vec<LogRow>> {
+    let b = s.build(path).unwrap();
+    laws.iter()
+        .map(|spec| {
+            let mut l = spec.build(s, &b.sim, b.reference, path, "law").unwrap();
+            let r = b.sim.run(l.as_mut());
+            assert!(r.summary.stable, "{:?}", r.summary);
+            r.rows
+        })
+        .collect()
+}
+
+/// RMS ground-truth error over `[from, to)` s, m.
+fn rms(rows: &[LogRow], from: f64, to: f64) -> f64 {
+    let e: Vec<f64> = rows
+        .iter()
+        .filter(|r| (from..to).contains(&(r.t_ns as f64 * 1e-9)))
+        .map(|r| r.error_m)
+        .collect();
+    (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt()
+}
+
+#[test]
+fn the_map_learns_a_static_contour_pass_by_pass() {
+    for seed in [None, Some(7), Some(23)] {
+        let (mut s, path) = load("fig5_cable.toml");
+        s.environment.contour_seed = seed;
+        let r = rows(
+            &s,
+            &path,
+            &[
+                law("adaptive", PredictorKind::Adaptive),
+                law("map", PredictorKind::Map),
+            ],
+        );
+        let (adaptive, map) = (&r[0], &r[1]);
+        // The first pass after the start-up (2–5 s: the map holds only what lies behind).
+        let (a1, m1) = (rms(adaptive, 2.0, 5.0), rms(map, 2.0, 5.0));
+        assert!(m1 <= 1.02 * a1, "seed {seed:?}: first pass {m1} vs {a1}");
+        // The last passes (20–30 s).
+        let (a, m) = (rms(adaptive, 20.0, 30.0), rms(map, 20.0, 30.0));
+        assert!(m < 0.6 * a, "seed {seed:?}: later passes {m} vs {a}");
+        // The error falls from pass to pass.
+        let passes: Vec<f64> = (1..6)
+            .map(|p| rms(map, 5.0 * p as f64, 5.0 * (p + 1) as f64))
+            .collect();
+        assert!(passes[4] < 0.7 * passes[0], "seed {seed:?}: {passes:?}");
+    }
+}
+
+#[test]
+fn without_a_path_coordinate_the_map_is_its_fallback() {
+    let (mut s, path) = load("moving_conveyor.toml");
+    s.duration_s = 6.0;
+    let r = rows(
+        &s,
+        &path,
+        &[
+            law("adaptive", PredictorKind::Adaptive),
+            law("map", PredictorKind::Map),
+        ],
+    );
+    let same = r[0]
+        .iter()
+        .zip(&r[1])
+        .all(|(a, b)| a.q_command == b.q_command);
+    assert!(same, "the map predicted without a path coordinate");
+}

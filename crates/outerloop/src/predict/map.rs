@@ -1,0 +1,164 @@
+//! A static contour as a map over the path (issue 31): each observation placed at the
+//! reference's position along its path at the observation's instant, averaged per bin, and
+//! read back at the positions the reference will have over the horizon.
+//!
+//! What a sensor reports of a contour that does not move is a function of *where* along the
+//! path the tool is, not of time: the Fig. 5 arc passes over the same cable again and again,
+//! and every sample taken at the same place averages the noise. The map is a row of bins of
+//! width `h` along the path coordinate `s` (the reference's own, [`crate::reference::Reference::path_position`]),
+//! each holding the weighted mean of the coordinates observed around it (an observation at
+//! `s` is split between the two bins around it, weights `1 − f` and `f`); the prediction at a
+//! horizon instant is the linear interpolation of the two bins around the reference's `s`
+//! there, where both hold at least [`PathMap::MIN_WEIGHT`] of observations; elsewhere (the
+//! first pass, a reference without a path coordinate, a position outside the map) the
+//! temporal `fallback` predicts. O(1) per observation and per horizon instant, nothing
+//! allocated after construction.
+//!
+//! For a contour that moves from pass to pass the map is wrong: it is a predictor for users
+//! who know their contour is static (the coordinates are the law's, relative to the reference:
+//! `laws/desired/frame.rs`).
+
+use super::{Coords, Predictor};
+use crate::error::{Error, Result};
+use crate::sensing::Observation;
+
+/// A static contour mapped over the path coordinate, with a temporal fallback.
+pub struct PathMap {
+    bin_m: f64,
+    /// Path coordinate of bin 0 (set by the first observation: the map is centred on it).
+    origin: Option<f64>,
+    weight: Vec<Coords>,
+    sum: Vec<Coords>,
+    measured: [bool; 3],
+    /// The reference's path coordinate at the horizon's instants (NaN: none).
+    path: Vec<f64>,
+    fallback: Box<dyn Predictor>,
+}
+
+impl PathMap {
+    /// The map predicts alone where both bins around a position hold this much observation
+    /// weight (one observation splits a weight of 1 between two bins), blended below.
+    pub const FULL_WEIGHT: f64 = 2.0;
+
+    /// A map of `bins` bins of `bin_m` over the path, predicting up to `horizon` instants, for
+    /// the `measured` components; `fallback` predicts where the map has nothing.
+    pub fn new(
+        bin_m: f64,
+        bins: usize,
+        horizon: usize,
+        measured: [bool; 3],
+        fallback: Box<dyn Predictor>,
+    ) -> Result<Self> {
+        if !(bin_m.is_finite() && bin_m > 0.0) {
+            return Err(Error::InvalidValue {
+                field: "map_bin_m",
+                value: bin_m,
+                reason: "must be positive",
+            });
+        }
+        if bins < 2 {
+            return Err(Error::InvalidValue {
+                field: "map bins",
+                value: bins as f64,
+                reason: "at least 2",
+            });
+        }
+        Ok(PathMap {
+            bin_m,
+            origin: None,
+            weight: vec![[0.0; 3]; bins],
+            sum: vec![[0.0; 3]; bins],
+            measured,
+            path: vec![f64::NAN; horizon.max(1)],
+            fallback,
+        })
+    }
+
+    /// The bin below `s` and the fraction towards the next, if both are in the map.
+    fn locate(&self, s: f64) -> Option<(usize, f64)> {
+        let x = (s - self.origin?) / self.bin_m;
+        let i = x.floor();
+        (x.is_finite() && i >= 0.0 && (i as usize) + 1 < self.weight.len())
+            .then_some((i as usize, x - i))
+    }
+
+    /// The mapped coordinates at `s` and the weight of the thinner bin around it (0: none).
+    fn read(&self, s: f64) -> Option<(Coords, f64)> {
+        let (i, f) = self.locate(s)?;
+        let mut o = [0.0; 3];
+        let mut thinnest = f64::INFINITY;
+        for (c, oc) in o.iter_mut().enumerate() {
+            if !self.measured[c] {
+                continue;
+            }
+            let (w0, w1) = (self.weight[i][c], self.weight[i + 1][c]);
+            thinnest = thinnest.min(w0).min(w1);
+            if w0 <= 0.0 || w1 <= 0.0 {
+                return None;
+            }
+            *oc = (1.0 - f) * self.sum[i][c] / w0 + f * self.sum[i + 1][c] / w1;
+        }
+        thinnest.is_finite().then_some((o, thinnest))
+    }
+}
+
+impl Predictor for PathMap {
+    fn name(&self) -> &str {
+        "path-map"
+    }
+
+    fn reset(&mut self) {
+        self.origin = None;
+        for (w, s) in self.weight.iter_mut().zip(self.sum.iter_mut()) {
+            *w = [0.0; 3];
+            *s = [0.0; 3];
+        }
+        self.path.fill(f64::NAN);
+        self.fallback.reset();
+    }
+
+    fn observe(&mut self, obs: &Observation) {
+        self.fallback.observe(obs);
+        if !obs.path_m.is_finite() {
+            return;
+        }
+        let half = (self.weight.len() / 2) as f64 * self.bin_m;
+        self.origin.get_or_insert(obs.path_m - half);
+        let Some((i, f)) = self.locate(obs.path_m) else {
+            return;
+        };
+        for c in (0..3).filter(|&c| self.measured[c]) {
+            self.weight[i][c] += 1.0 - f;
+            self.sum[i][c] += (1.0 - f) * obs.o[c];
+            self.weight[i + 1][c] += f;
+            self.sum[i + 1][c] += f * obs.o[c];
+        }
+    }
+
+    fn set_path(&mut self, path_m: &[f64]) {
+        let n = path_m.len().min(self.path.len());
+        self.path[..n].copy_from_slice(&path_m[..n]);
+        self.path[n..].fill(f64::NAN);
+    }
+
+    fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
+        let have = self.fallback.predict(t0_ns, dt_ns, out);
+        let mut mapped = false;
+        for (i, o) in out.iter_mut().enumerate() {
+            let Some((m, w)) = self.path.get(i).and_then(|&s| self.read(s)) else {
+                continue;
+            };
+            // Without a temporal prediction yet the map stands alone.
+            let a = if have {
+                (w / Self::FULL_WEIGHT).min(1.0)
+            } else {
+                1.0
+            };
+            for c in 0..3 {
+                o[c] += a * (m[c] - o[c]);
+            }
+            mapped = true;
+        }
+        have || mapped
+    }
+}
