@@ -406,17 +406,9 @@ fn sweep(
 fn certify(py: Python<'_>, path: Option<PathBuf>, json: Option<String>) -> PyResult<Py<PyAny>> {
     let src = Source::new(path, json)?;
     let rows = py
-        .detach(|| {
-            let certs = match &src {
-                Source::File(p) => sim::certify_file(p)?.0,
-                _ => sim::certify_scenario(&src.load(&[])?)?,
-            };
-            Ok::<_, anyhow::Error>(
-                certs
-                    .iter()
-                    .map(sim::CertificateJson::of)
-                    .collect::<Vec<_>>(),
-            )
+        .detach(|| match &src {
+            Source::File(p) => sim::certify_file_json(p),
+            _ => sim::certify_scenario_json(&src.load(&[])?),
         })
         .map_err(err)?;
     to_py(py, &rows)

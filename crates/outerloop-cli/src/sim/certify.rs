@@ -258,6 +258,58 @@ fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, 
     }
 }
 
+/// A scenario's certificates, each certified law checked from the cell's start too (with the
+/// law's own κ̂).
+pub type FromStarts = Vec<Option<(FromStart, f64)>>;
+
+/// [`certify_scenario`] with each certified law's check from the cell's start.
+fn certify_from_start(l: &Loaded, each: EachLaw<'_>) -> Result<(Vec<Certified>, FromStarts)> {
+    let prepared = certify_prepared(l, each)?;
+    let mut starts = Vec::new();
+    for (i, ((c, _), p)) in prepared.iter().enumerate() {
+        let spec = &l.scenario.law[i];
+        starts.push(match certified_range(c) {
+            Some(r) => Some((from_start(l, i, spec, p, r)?, spec.kappa)),
+            None => None,
+        });
+    }
+    Ok((prepared.into_iter().map(|(c, _)| c).collect(), starts))
+}
+
+/// The rows `certify --json` prints: each certificate and its check from the cell's start
+/// (`from_start`, null where there is none).
+fn json_rows(certs: &[Certified], starts: &FromStarts) -> Result<Vec<serde_json::Value>> {
+    certs
+        .iter()
+        .zip(starts)
+        .map(|(c, s)| {
+            let mut v = serde_json::to_value(CertificateJson::of(c))?;
+            v["from_start"] = serde_json::to_value(s.map(|(f, _)| f))?;
+            Ok(v)
+        })
+        .collect()
+}
+
+/// What `outerloop certify --json` prints for a scenario (its laws checked from the cell's
+/// start too) — for the Python package.
+pub fn certify_scenario_json(l: &Loaded) -> Result<Vec<serde_json::Value>> {
+    let (certs, starts) = certify_from_start(l, &mut |_, _, _, _| {})?;
+    json_rows(&certs, &starts)
+}
+
+/// What `outerloop certify --json FILE` prints (a scenario or a drive config).
+pub fn certify_file_json(file: &Path) -> Result<Vec<serde_json::Value>> {
+    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
+        .map_err(anyhow::Error::msg)?;
+    if is_drive_config(&text) {
+        let (certs, _) = certify_file(file)?;
+        let n = certs.len();
+        json_rows(&certs, &vec![None; n])
+    } else {
+        certify_scenario_json(&load(Some(file))?)
+    }
+}
+
 /// `outerloop certify FILE`.
 pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
     let mut each = |spec: &LawSpec, prepared: &Prepared, cell: &Cell, plant: PlantModel| {
@@ -274,17 +326,7 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
         let n = c.len();
         (c, plant, limits, vec![None; n])
     } else {
-        let l = load(Some(file))?;
-        let prepared = certify_prepared(&l, &mut each)?;
-        let mut starts = Vec::new();
-        for (i, ((c, _), p)) in prepared.iter().enumerate() {
-            let spec = &l.scenario.law[i];
-            starts.push(match certified_range(c) {
-                Some(r) => Some((from_start(&l, i, spec, p, r)?, spec.kappa)),
-                None => None,
-            });
-        }
-        let certs = prepared.into_iter().map(|(c, _)| c).collect();
+        let (certs, starts) = certify_from_start(&load(Some(file))?, &mut each)?;
         (
             certs,
             "the scenario's simulated plant".to_owned(),
@@ -293,15 +335,7 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
         )
     };
     if json {
-        let rows: Vec<serde_json::Value> = certs
-            .iter()
-            .zip(&starts)
-            .map(|(c, s)| {
-                let mut v = serde_json::to_value(CertificateJson::of(c))?;
-                v["from_start"] = serde_json::to_value(s.map(|(f, _)| f))?;
-                Ok(v)
-            })
-            .collect::<Result<_>>()?;
+        let rows = json_rows(&certs, &starts)?;
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         println!("{}: linear loop on {plant}", file.display());
