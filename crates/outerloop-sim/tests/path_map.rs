@@ -68,11 +68,15 @@ fn the_map_learns_a_static_contour_pass_by_pass() {
         // The last passes (20–30 s).
         let (a, m) = (rms(adaptive, 20.0, 30.0), rms(map, 20.0, 30.0));
         assert!(m < 0.6 * a, "seed {seed:?}: later passes {m} vs {a}");
-        // The error falls from pass to pass.
+        // From the second pass on, every 5 s below 0.8× the first pass, and the last below
+        // the second: the error falls as the passes add up.
         let passes: Vec<f64> = (1..6)
             .map(|p| rms(map, 5.0 * p as f64, 5.0 * (p + 1) as f64))
             .collect();
-        assert!(passes[4] < 0.7 * passes[0], "seed {seed:?}: {passes:?}");
+        assert!(
+            passes.iter().all(|&p| p < 0.8 * m1) && passes[4] < passes[0],
+            "seed {seed:?}: first {m1}, then {passes:?}"
+        );
     }
 }
 

@@ -36,9 +36,11 @@ pub struct PathMap {
 }
 
 impl PathMap {
-    /// The map predicts alone where both bins around a position hold this much observation
-    /// weight (one observation splits a weight of 1 between two bins), blended below.
+    /// The map predicts alone where its reading rests on this much observation weight (one
+    /// observation splits a weight of 1 between two bins), blended with the fallback below.
     pub const FULL_WEIGHT: f64 = 2.0;
+    /// Widest half-width of the reading's kernel, bins.
+    pub const MAX_HALF_WIDTH: usize = 3;
 
     /// A map of `bins` bins of `bin_m` over the path, predicting up to `horizon` instants, for
     /// the `measured` components; `fallback` predicts where the map has nothing.
@@ -82,23 +84,59 @@ impl PathMap {
             .then_some((i as usize, x - i))
     }
 
-    /// The mapped coordinates at `s` and the weight of the thinner bin around it (0: none).
+    /// The mapped coordinates at `s` and the observation weight they rest on: a local linear
+    /// fit of the bins' means around `s` (bin `j` sits at `origin + j·h`) under a triangular
+    /// kernel of half-width `R` bins, `R` growing from 1 (the interpolation between the two
+    /// bins around `s`) up to [`PathMap::MAX_HALF_WIDTH`] until the kernel holds
+    /// [`PathMap::FULL_WEIGHT`]: where the map is thin it averages more bins (less noise), where
+    /// it is full it keeps to the nearest (less curvature bias). `None` where it holds nothing
+    /// on one side of `s`.
     fn read(&self, s: f64) -> Option<(Coords, f64)> {
-        let (i, f) = self.locate(s)?;
-        let mut o = [0.0; 3];
-        let mut thinnest = f64::INFINITY;
-        for (c, oc) in o.iter_mut().enumerate() {
-            if !self.measured[c] {
-                continue;
-            }
-            let (w0, w1) = (self.weight[i][c], self.weight[i + 1][c]);
-            thinnest = thinnest.min(w0).min(w1);
-            if w0 <= 0.0 || w1 <= 0.0 {
-                return None;
-            }
-            *oc = (1.0 - f) * self.sum[i][c] / w0 + f * self.sum[i + 1][c] / w1;
+        let x = (s - self.origin?) / self.bin_m;
+        if !x.is_finite() || x < 0.0 || x + 1.0 >= self.weight.len() as f64 {
+            return None;
         }
-        thinnest.is_finite().then_some((o, thinnest))
+        let i0 = x.floor() as i64;
+        let mut o = [0.0; 3];
+        let mut held = f64::INFINITY;
+        for c in (0..3).filter(|&c| self.measured[c]) {
+            let mut fit = None;
+            for r in 1..=Self::MAX_HALF_WIDTH {
+                let (mut s0, mut s1, mut s2, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0, 0.0);
+                let (mut behind, mut ahead) = (0.0, 0.0);
+                for j in (i0 - r as i64 + 1)..=(i0 + r as i64) {
+                    let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len()) else {
+                        continue;
+                    };
+                    let d = j as f64 - x;
+                    let k = (1.0 - d.abs() / r as f64).max(0.0);
+                    let (w, sum) = (k * self.weight[b][c], k * self.sum[b][c]);
+                    if d <= 0.0 {
+                        behind += w;
+                    } else {
+                        ahead += w;
+                    }
+                    s0 += w;
+                    s1 += w * d;
+                    s2 += w * d * d;
+                    t0 += sum;
+                    t1 += sum * d;
+                }
+                // Data on both sides of `s`: the map interpolates, never extrapolates (at the
+                // edge of what has been seen, on the first pass, the fallback predicts).
+                let det = s0 * s2 - s1 * s1;
+                if behind > 0.0 && ahead > 0.0 && det > 1e-12 * s0 * s0 {
+                    fit = Some(((s2 * t0 - s1 * t1) / det, s0));
+                    if s0 >= Self::FULL_WEIGHT {
+                        break;
+                    }
+                }
+            }
+            let (a, w) = fit?;
+            o[c] = a;
+            held = held.min(w);
+        }
+        held.is_finite().then_some((o, held))
     }
 }
 
