@@ -43,6 +43,19 @@ fn moved_robot(r: &Robot, t: &Pose) -> Robot {
     m
 }
 
+/// The rig `a` described from the base frame `t`: the same arm, start joints and sensor.
+fn moved_rig(a: &Rig, t: Pose) -> Rig<Moved<outerloop::reference::ArcSweep>> {
+    Rig {
+        robot: moved_robot(&a.robot, &t),
+        reference: Moved {
+            t,
+            inner: a.reference,
+        },
+        q0: a.q0,
+        model: a.model,
+    }
+}
+
 /// The moved base: 0.3 m off, turned 30° about z and 10° about x.
 fn shift() -> Pose {
     Pose::from_parts(
@@ -148,15 +161,7 @@ fn run(
 fn every_law_commands_the_same_joints_from_a_moved_base_frame() {
     let a = rig::rig();
     let t = shift();
-    let b = Rig {
-        robot: moved_robot(&a.robot, &t),
-        reference: Moved {
-            t,
-            inner: a.reference,
-        },
-        q0: a.q0,
-        model: a.model,
-    };
+    let b = moved_rig(&a, t);
     // The moved description is the same arm: the same flange in the world for every posture.
     for q in [a.q0, [0.3, -1.2, 1.4, 0.5, 1.0, -0.4]] {
         let d = (t * a.robot.forward(&q)).inverse() * b.robot.forward(&q);
@@ -195,15 +200,7 @@ fn every_law_commands_the_same_joints_from_a_moved_base_frame() {
 fn the_target_has_no_bias_when_the_orientation_lags_a_turning_reference() {
     let a = rig::rig();
     let t = shift();
-    let b = Rig {
-        robot: moved_robot(&a.robot, &t),
-        reference: Moved {
-            t,
-            inner: a.reference,
-        },
-        q0: a.q0,
-        model: a.model,
-    };
+    let b = moved_rig(&a, t);
     let world = World { wave: 0.0 };
     let mut worst_lag: f64 = 0.0;
     for (label, frame) in [("base on the arc's axis", None), ("moved base", Some(t))] {

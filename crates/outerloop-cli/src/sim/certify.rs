@@ -94,20 +94,8 @@ fn has_limits(text: &str) -> bool {
 /// `--candidates` listing).
 type EachLaw<'a> = &'a mut dyn FnMut(&LawSpec, &Prepared, &Cell, PlantModel);
 
-/// Every law of a scenario certified on its simulated plant, with its plant margins.
-pub fn certify_scenario(l: &Loaded) -> Result<Vec<Certified>> {
-    certify_each(l, &mut |_, _, _, _| {})
-}
-
-/// [`certify_scenario`], handing each law as prepared to `each` before its certificate.
-fn certify_each(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<Certified>> {
-    Ok(certify_prepared(l, each)?
-        .into_iter()
-        .map(|(c, _)| c)
-        .collect())
-}
-
-/// [`certify_each`], with each law as prepared.
+/// Every law of a scenario certified on its simulated plant, with its plant margins and as
+/// prepared, handing each to `each` before its certificate.
 fn certify_prepared(l: &Loaded, each: EachLaw<'_>) -> Result<Vec<(Certified, Prepared)>> {
     let built = l.scenario.build(&l.file)?;
     if l.scenario.law.is_empty() {
@@ -235,26 +223,31 @@ fn certified_range(c: &outerloop_spec::certify::LawCertificate) -> Option<(f64, 
     hi.is_finite().then_some((lo, hi))
 }
 
-/// The certificates of a file (a scenario's laws, or a drive config's one law on the loop model
-/// it drives with) and the plant they are for.
-pub fn certify_file(file: &Path) -> Result<(Vec<Certified>, String)> {
-    certify_file_with(file, &mut |_, _, _, _| {}).map(|(c, plant, _)| (c, plant))
-}
-
-/// [`certify_file`], handing each law of a scenario to `each` (a drive config's law is not),
-/// and whether the file has a `[limits]` table (which no certificate models).
-fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, String, bool)> {
+/// The certificates of a file — a scenario's laws (each handed to `each` as prepared, and each
+/// certified one checked from the cell's start) or a drive config's one law on the loop model
+/// it drives with — the plant they are for, and whether the file has a `[limits]` table (which
+/// no certificate models).
+fn certify_all(
+    file: &Path,
+    each: EachLaw<'_>,
+) -> Result<(Vec<Certified>, String, bool, FromStarts)> {
     let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
         .map_err(anyhow::Error::msg)?;
     let limits = has_limits(&text);
     if is_drive_config(&text) {
+        // A drive config's certificate is on the robot's loop model: no start to run.
         let setup = crate::drive::DriveSetup::load(file, simulated_world)?;
         let (c, plant) = setup.certificate(file)?;
         let m = setup.margins(file)?;
-        Ok((vec![(c, m)], plant, limits))
+        Ok((vec![(c, m)], plant, limits, vec![None]))
     } else {
-        let certs = certify_each(&load(Some(file))?, each)?;
-        Ok((certs, "the scenario's simulated plant".to_owned(), limits))
+        let (certs, starts) = certify_from_start(&load(Some(file))?, each)?;
+        Ok((
+            certs,
+            "the scenario's simulated plant".to_owned(),
+            limits,
+            starts,
+        ))
     }
 }
 
@@ -262,7 +255,7 @@ fn certify_file_with(file: &Path, each: EachLaw<'_>) -> Result<(Vec<Certified>, 
 /// law's own κ̂).
 pub type FromStarts = Vec<Option<(FromStart, f64)>>;
 
-/// [`certify_scenario`] with each certified law's check from the cell's start.
+/// [`certify_prepared`] with each certified law's check from the cell's start.
 fn certify_from_start(l: &Loaded, each: EachLaw<'_>) -> Result<(Vec<Certified>, FromStarts)> {
     let prepared = certify_prepared(l, each)?;
     let mut starts = Vec::new();
@@ -299,15 +292,8 @@ pub fn certify_scenario_json(l: &Loaded) -> Result<Vec<serde_json::Value>> {
 
 /// What `outerloop certify --json FILE` prints (a scenario or a drive config).
 pub fn certify_file_json(file: &Path) -> Result<Vec<serde_json::Value>> {
-    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
-        .map_err(anyhow::Error::msg)?;
-    if is_drive_config(&text) {
-        let (certs, _) = certify_file(file)?;
-        let n = certs.len();
-        json_rows(&certs, &vec![None; n])
-    } else {
-        certify_scenario_json(&load(Some(file))?)
-    }
+    let (certs, _, _, starts) = certify_all(file, &mut |_, _, _, _| {})?;
+    json_rows(&certs, &starts)
 }
 
 /// `outerloop certify FILE`.
@@ -317,23 +303,7 @@ pub fn certify(file: &Path, json: bool, candidates: bool) -> Result<()> {
             print_candidates(spec, prepared, cell, plant);
         }
     };
-    let text = outerloop_sim::input::read_text(file, outerloop_sim::input::Kind::Scenario)
-        .map_err(anyhow::Error::msg)?;
-    // A scenario's laws are also run from the cell's start over their certified κ̂ range; a
-    // drive config's certificate is on the robot's loop model, which has no start to run.
-    let (certs, plant, limits, starts) = if is_drive_config(&text) {
-        let (c, plant, limits) = certify_file_with(file, &mut each)?;
-        let n = c.len();
-        (c, plant, limits, vec![None; n])
-    } else {
-        let (certs, starts) = certify_from_start(&load(Some(file))?, &mut each)?;
-        (
-            certs,
-            "the scenario's simulated plant".to_owned(),
-            has_limits(&text),
-            starts,
-        )
-    };
+    let (certs, plant, limits, starts) = certify_all(file, &mut each)?;
     if json {
         let rows = json_rows(&certs, &starts)?;
         println!("{}", serde_json::to_string_pretty(&rows)?);

@@ -7,12 +7,14 @@
 //! and every sample taken at the same place averages the noise. The map is a row of bins of
 //! width `h` along the path coordinate `s` (the reference's own, [`crate::reference::Reference::path_position`]),
 //! each holding the weighted mean of the coordinates observed around it (an observation at
-//! `s` is split between the two bins around it, weights `1 − f` and `f`); the prediction at a
-//! horizon instant is the linear interpolation of the two bins around the reference's `s`
-//! there, where both hold at least [`PathMap::MIN_WEIGHT`] of observations; elsewhere (the
-//! first pass, a reference without a path coordinate, a position outside the map) the
-//! temporal `fallback` predicts. O(1) per observation and per horizon instant, nothing
-//! allocated after construction.
+//! `s` is split between the two bins around it, weights `1 − f` and `f`). The prediction at a
+//! horizon instant is a local linear fit of the bins around the reference's `s` there (one to
+//! [`PathMap::MAX_HALF_WIDTH`] bins each side, wider where the map is thin, only between data
+//! on both sides), blended with the temporal `fallback`'s by the observation weight the fit
+//! rests on (the map alone from [`PathMap::FULL_WEIGHT`] on: the desired values do not jump
+//! where the map begins); elsewhere (the first pass, a reference without a path coordinate, a
+//! position outside the map) the fallback predicts. O(1) per observation and per horizon
+//! instant, nothing allocated after construction.
 //!
 //! For a contour that moves from pass to pass the map is wrong: it is a predictor for users
 //! who know their contour is static (the coordinates are the law's, relative to the reference:
@@ -171,6 +173,10 @@ impl Predictor for PathMap {
             self.weight[i + 1][c] += f;
             self.sum[i + 1][c] += f * obs.o[c];
         }
+    }
+
+    fn uses_path(&self) -> bool {
+        true
     }
 
     fn set_path(&mut self, path_m: &[f64]) {

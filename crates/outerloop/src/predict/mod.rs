@@ -75,6 +75,11 @@ pub trait Predictor: Send {
     /// (`t0 + i·dt`; NaN where the reference has none), for a predictor that maps the object
     /// over the path ([`PathMap`]); the others ignore it.
     fn set_path(&mut self, _path_m: &[f64]) {}
+    /// Whether [`Predictor::set_path`] is read (the law evaluates the reference's path
+    /// coordinates over the horizon only then).
+    fn uses_path(&self) -> bool {
+        false
+    }
 }
 
 mod adaptive;

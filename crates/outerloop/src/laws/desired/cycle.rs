@@ -74,13 +74,15 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
         }
         let n = self.cfg.n_d + 1;
         let dt = self.cfg.cycle_ns;
-        for (i, s) in self.path[..n].iter_mut().enumerate() {
-            *s = self
-                .reference
-                .path_position(t_k + i as i64 * dt)
-                .unwrap_or(f64::NAN);
+        if self.predictor.uses_path() {
+            for (i, s) in self.path[..n].iter_mut().enumerate() {
+                *s = self
+                    .reference
+                    .path_position(t_k + i as i64 * dt)
+                    .unwrap_or(f64::NAN);
+            }
+            self.predictor.set_path(&self.path[..n]);
         }
-        self.predictor.set_path(&self.path[..n]);
         let have = self.predictor.predict(t_k, dt, &mut self.coords[..n]);
         self.object[..n].copy_from_slice(&self.coords[..n]);
         // The reference is a function of time: the poses of instants the last cycle's horizon
@@ -97,8 +99,7 @@ impl<R: Reference + Send> DesiredPoseLaw<R> {
             let t = t_k + i as i64 * dt;
             self.x_ref[i] = self.reference.pose(t);
             let xs = self.x_ref[i] * self.sensor.mount;
-            self.travel.extend(t, &xs);
-            self.frames[i] = self.travel.frame(t, &xs);
+            self.frames[i] = self.travel.extend(t, &xs);
         }
         self.x_ref_t0 = Some(t_k);
         let first = self.coords[0];

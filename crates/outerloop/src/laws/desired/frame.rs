@@ -84,16 +84,17 @@ impl Travel {
         self.points.push_back((t_ns, *xs, [0.0; 3]));
     }
 
-    /// Keeps the instant `t_ns` (reference sensor frame `xs`) if it is after the newest kept.
-    pub(super) fn extend(&mut self, t_ns: i64, xs: &Pose) {
-        if self.points.back().is_some_and(|(t, _, _)| t_ns <= *t) {
-            return;
+    /// The frame at `t_ns` (reference sensor frame `xs`), the instant kept if it is after the
+    /// newest kept.
+    pub(super) fn extend(&mut self, t_ns: i64, xs: &Pose) -> AxisFrame {
+        let frame = self.frame(t_ns, xs);
+        if self.points.back().is_none_or(|(t, _, _)| t_ns > *t) {
+            if self.points.len() == self.capacity {
+                self.points.pop_front();
+            }
+            self.points.push_back((t_ns, *xs, frame.rho));
         }
-        let rho = self.frame(t_ns, xs).rho;
-        if self.points.len() == self.capacity {
-            self.points.pop_front();
-        }
-        self.points.push_back((t_ns, *xs, rho));
+        frame
     }
 
     /// The frame at `t_ns`, the reference sensor frame being `xs` there: ρ carried from the
