@@ -101,7 +101,7 @@ res=docs/results.md
   echo "## Library claims (tests, with their measured numbers)"
   echo
   echo '```text'
-  cargo test --release -q -p outerloop-sim --test inner_loop --test outer_loop -- --nocapture 2>&1 \
+  cargo test --release -q -p outerloop-sim --test it -- inner_loop:: outer_loop:: --nocapture 2>&1 \
     | grep -E "RMS|test result" || true
   echo '```'
 } > "$res"

@@ -370,7 +370,9 @@ fn ros2_echo(
 
 #[cfg(not(feature = "ros2"))]
 fn ros2_echo(_: &str, _: &str, _: u64, _: f64, _: u16, _: std::net::IpAddr) -> Result<()> {
-    bail!("this outerloop was built without the ros2 feature")
+    bail!(
+        "ros2-echo: this outerloop was built without ROS 2; build it with `cargo build --release -p outerloop-cli --features ros2` (docs/ros2.md)"
+    )
 }
 
 /// `fk` and `ik` take six numbers that may be negative in exponent form (`-5e-17`), so their

@@ -1,6 +1,8 @@
 //! The sensor bridge over real DDS on loopback, each test in a network namespace of its own:
 //! a publisher in this process, the bridge's feed checked sample by sample.
 
+#![cfg(feature = "dds")]
+
 use std::net::{IpAddr, Ipv4Addr};
 use std::sync::mpsc::{Receiver, sync_channel};
 use std::time::{Duration, Instant, SystemTime};

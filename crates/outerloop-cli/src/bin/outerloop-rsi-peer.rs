@@ -755,7 +755,9 @@ fn run(a: Args) -> Result<()> {
     let ros2 = ros2_node::Feed::start(&a, &sim)?;
     #[cfg(not(feature = "ros2"))]
     if a.ros2_topic.is_some() {
-        anyhow::bail!("--ros2-topic: this peer was built without the ros2 feature");
+        anyhow::bail!(
+            "--ros2-topic: this peer was built without ROS 2 (`--features ros2`, docs/ros2.md)"
+        );
     }
     let first_start: Joints = stepper.actual();
     let mut p = Peer {

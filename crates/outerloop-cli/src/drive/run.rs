@@ -253,7 +253,7 @@ fn outcome(end: std::io::Result<RunEnd>, why: &str, core: &DriverCore) -> Result
 fn no_ros2<T>(config: &Path, cfg: &DriveConfig, _unused: T) -> Result<()> {
     if cfg.ros2.is_some() {
         bail!(
-            "{}: [ros2]: this outerloop was built without the ros2 feature",
+            "{}: [ros2]: this outerloop was built without ROS 2; build it with `cargo build --release -p outerloop-cli --features ros2` (docs/ros2.md)",
             config.display()
         );
     }

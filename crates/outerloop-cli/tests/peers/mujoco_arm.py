@@ -1,6 +1,6 @@
 """A six-joint arm simulated by MuJoCo (rigid-body physics nobody here wrote) as a
 position-controlled robot, for the identification test of issue 27
-(`crates/outerloop-cli/tests/physics_plant.rs`).
+(`crates/outerloop-cli/tests/it/physics_plant.rs`).
 
 Each controller cycle the arm's joint positions are read (with Gaussian encoder noise), then the
 cycle's commanded joints drive MuJoCo position actuators (a PD servo per joint) over the cycle's

@@ -12,7 +12,7 @@
 //! start pose, 26.7 ms); and the identified feedforward tracks a path the excitation never took,
 //! on the arm itself, far better than the plain commands.
 
-mod common;
+use crate::common;
 
 use outerloop::feedforward::{Feedforward, JointFeedforward};
 use outerloop::kinematics::{DOF, Joints};

@@ -4,8 +4,8 @@
 use outerloop_sim::prelude::*;
 use std::process::Command;
 
-mod common;
-use common::{LIMITS, bin, fig5_head, temp};
+use crate::common;
+use common::{LIMITS, bin, fig5_head, free, temp};
 
 #[test]
 fn default_run_writes_log_summary_and_plots() {
@@ -355,19 +355,10 @@ fn drive_against_the_peer(protocol: &str) {
         format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n"),
     )
     .unwrap();
-    let free = || {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-    };
     let (robot, sensor) = (free(), free());
     let limits = common::WIDE_LIMITS;
     // UR: the peer's RTDE server; `listen` is the driver's reverse port (TCP).
-    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let rtde = common::free_tcp();
     let rtde_port = if protocol == "ur" {
         format!("rtde_port = {}\n", rtde.port())
     } else {
@@ -680,10 +671,7 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
         ),
     )
     .unwrap();
-    let robot = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let robot = common::free();
     // Eq. 16 with k_Δ = 7 on the declared loop model (2 cycles + 60 ms): unstable, refused
     // with exit 2 before the socket is even opened.
     drive_config(&out, "eq16", robot);
@@ -852,6 +840,15 @@ fn drive_refuses_an_uncertified_law_before_any_cycle() {
             "{want}: {err}"
         );
         assert!(err.len() < 300, "{err}");
+    }
+    // Built without ROS 2 (the default), a [ros2] section is refused saying how to build it.
+    #[cfg(not(feature = "ros2"))]
+    {
+        let err = refused(&format!("{drive}[ros2]\ndomain_id = 0\n"));
+        assert!(
+            err.contains("[ros2]") && err.contains("--features ros2"),
+            "{err}"
+        );
     }
     // A bad [ros2] section is refused naming the field and value before any DDS traffic.
     #[cfg(feature = "ros2")]
@@ -1353,10 +1350,7 @@ fn a_drive_builds_no_simulated_world() {
         !o.status.success() && err.contains("environment.csv") && err.contains("not-here.csv"),
         "{err}"
     );
-    let robot = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let robot = common::free();
     drive_config(&out, "eq6", robot);
     let o = bin()
         .current_dir(&out)
@@ -1461,10 +1455,7 @@ fn drive_refuses_an_identification_less_certain_than_the_margins() {
             "cycle_ms = 12.0\nn_d = 2\nk_q = [[0.1, 0.1, 0.1, 0.1, 0.1, 0.1], [0.05, 0.05, 0.05, 0.05, 0.05, 0.05]]\nk_tau = []\n[observer]\ndead_time_cycles = 2\ntime_constant_ms = 50.0\nrms_error_rad = 0.0001\n[observer.spread]\ndead_time_cycles = [1, 7]\ntime_constant_ms = {lags}\n[fit]\nsamples = 1000\nresidual_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\ntarget_rms_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\nscan = [[1, 0.1], [2, 0.05]]\n"
         )
     };
-    let robot = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let robot = common::free();
     drive_config(&out, "eq6ff", robot);
     for (lags, refused) in [("[5.0, 80.0]", true), ("[30.0, 80.0]", false)] {
         std::fs::write(out.join("inner.toml"), inner(lags)).unwrap();

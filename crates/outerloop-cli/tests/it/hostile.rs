@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-mod common;
+use crate::common;
 use common::{fig5_head, temp};
 
 /// The valid base: each line `key = value` under its section, so one can be replaced.

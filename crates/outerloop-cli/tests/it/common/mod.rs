@@ -3,12 +3,28 @@
 
 #![allow(dead_code)]
 
-/// A free loopback UDP address.
+/// A free loopback UDP address, never one this process handed out before (the tests run
+/// concurrently: a port released here and not yet bound by its user could otherwise be
+/// handed to another test).
 pub fn free() -> std::net::SocketAddr {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
+    unused(|| std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()))
+}
+
+/// A free loopback TCP address, as [`free`].
+pub fn free_tcp() -> std::net::SocketAddr {
+    unused(|| std::net::TcpListener::bind("127.0.0.1:0").and_then(|s| s.local_addr()))
+}
+
+fn unused(bind: impl Fn() -> std::io::Result<std::net::SocketAddr>) -> std::net::SocketAddr {
+    static GIVEN: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+    let mut given = GIVEN.lock().unwrap_or_else(|e| e.into_inner());
+    loop {
+        let a = bind().unwrap();
+        if !given.contains(&a.port()) {
+            given.push(a.port());
+            return a;
+        }
+    }
 }
 
 /// The Fig. 5 scenario without its laws, `duration_s` long.

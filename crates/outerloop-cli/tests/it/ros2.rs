@@ -5,7 +5,7 @@
 
 #![cfg(feature = "ros2")]
 
-mod common;
+use crate::common;
 
 use outerloop_sim::prelude::*;
 use std::path::Path;
@@ -102,7 +102,7 @@ fn peer_rms(out: &Path) -> f64 {
 
 #[test]
 fn drive_steers_from_a_ros2_topic_on_a_clock_37_ms_off_drifting_50_ppm() {
-    if !isolated("drive_steers_from_a_ros2_topic_on_a_clock_37_ms_off_drifting_50_ppm") {
+    if !isolated("ros2::drive_steers_from_a_ros2_topic_on_a_clock_37_ms_off_drifting_50_ppm") {
         return;
     }
     let out = temp("drift");
@@ -232,7 +232,7 @@ fn drive_steers_from_a_ros2_topic_on_a_clock_37_ms_off_drifting_50_ppm() {
 
 #[test]
 fn a_silent_topic_stops_the_robot_by_the_watchdog() {
-    if !isolated("a_silent_topic_stops_the_robot_by_the_watchdog") {
+    if !isolated("ros2::a_silent_topic_stops_the_robot_by_the_watchdog") {
         return;
     }
     let out = temp("silent");
@@ -270,7 +270,7 @@ fn a_silent_topic_stops_the_robot_by_the_watchdog() {
 #[test]
 #[ignore = "needs the cyclonedds Python package (pip install cyclonedds)"]
 fn a_cyclonedds_node_reaches_ros2_echo() {
-    if !isolated("a_cyclonedds_node_reaches_ros2_echo") {
+    if !isolated("ros2::a_cyclonedds_node_reaches_ros2_echo") {
         return;
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/cyclone_wrench.py");
@@ -308,7 +308,7 @@ fn a_cyclonedds_node_reaches_ros2_echo() {
 #[test]
 #[ignore = "needs the cyclonedds Python package (pip install cyclonedds)"]
 fn a_cyclonedds_force_node_steers_drive() {
-    if !isolated("a_cyclonedds_force_node_steers_drive") {
+    if !isolated("ros2::a_cyclonedds_force_node_steers_drive") {
         return;
     }
     let out = temp("cyclone-drive");

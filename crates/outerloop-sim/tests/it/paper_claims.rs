@@ -881,27 +881,43 @@ fn fusion_across_kinds_follows_a_contact_phase_within_one_run() {
     );
 }
 
-/// The Fig. 5 cell on the shipped ABB, FANUC and UR models (assumed loop dynamics): every law
-/// but the KR 6/2's tuned PD is stable, and the recommended law beats the paper's PD by more
-/// than 2×.
-#[test]
-fn the_fig5_cell_runs_on_the_other_shipped_arms() {
-    for file in [
-        "fig5_cable_irb120.toml",
-        "fig5_cable_ur5e.toml",
-        "fig5_cable_irb2400.toml",
-        "fig5_cable_m10ia.toml",
-        "fig5_cable_ur10e.toml",
-    ] {
-        let s = run(file, 12.0);
-        for x in s.iter().filter(|x| x.law != "pd-best") {
-            assert!(x.stable, "{file}: {x:?}");
-        }
-        let (pd, adaptive) = (get(&s, "pd"), get(&s, "adaptive+ff"));
-        assert!(
-            adaptive.rms_error_m < 0.5 * pd.rms_error_m,
-            "{file}: {adaptive:?} vs {pd:?}"
-        );
-        assert!(get(&s, "eq20+ff").rms_error_m < adaptive.rms_error_m);
+/// The Fig. 5 cell on one of the shipped ABB, FANUC and UR models (assumed loop dynamics):
+/// every law but the KR 6/2's tuned PD is stable, and the recommended law beats the paper's PD
+/// by more than 2×. One test per arm, so that the harness runs them side by side.
+fn fig5_cell_runs_on(file: &str) {
+    let s = run(file, 12.0);
+    for x in s.iter().filter(|x| x.law != "pd-best") {
+        assert!(x.stable, "{file}: {x:?}");
     }
+    let (pd, adaptive) = (get(&s, "pd"), get(&s, "adaptive+ff"));
+    assert!(
+        adaptive.rms_error_m < 0.5 * pd.rms_error_m,
+        "{file}: {adaptive:?} vs {pd:?}"
+    );
+    assert!(get(&s, "eq20+ff").rms_error_m < adaptive.rms_error_m);
+}
+
+#[test]
+fn the_fig5_cell_runs_on_the_irb120() {
+    fig5_cell_runs_on("fig5_cable_irb120.toml");
+}
+
+#[test]
+fn the_fig5_cell_runs_on_the_ur5e() {
+    fig5_cell_runs_on("fig5_cable_ur5e.toml");
+}
+
+#[test]
+fn the_fig5_cell_runs_on_the_irb2400() {
+    fig5_cell_runs_on("fig5_cable_irb2400.toml");
+}
+
+#[test]
+fn the_fig5_cell_runs_on_the_m10ia() {
+    fig5_cell_runs_on("fig5_cable_m10ia.toml");
+}
+
+#[test]
+fn the_fig5_cell_runs_on_the_ur10e() {
+    fig5_cell_runs_on("fig5_cable_ur10e.toml");
 }

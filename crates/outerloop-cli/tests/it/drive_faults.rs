@@ -1,17 +1,16 @@
 //! `outerloop drive` against `outerloop-rsi-peer` with the peer's fault switches and signals
 //! sent to the driver: what a real KUKA controller and its operator do. Each run is the Fig. 5
-//! cell at 12 ms over loopback UDP; the runs are serialised so that timing on a 2-core machine
-//! stays honest.
+//! cell at 12 ms over loopback UDP. The runs are not serialised: each pair of processes
+//! spends most of its 12 ms waiting, and measured on the 2-core machine the 17 runs pass four
+//! at a time, also with both cores kept busy by two other processes (33 s, not 104 s one
+//! after another).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::Mutex;
 use std::time::Duration;
 
-mod common;
+use crate::common;
 use common::{LIMITS, free};
-
-static SERIAL: Mutex<()> = Mutex::new(());
 
 const IPOC0: u64 = 1_000_000;
 
@@ -241,7 +240,6 @@ fn steps_within_limits(r: &Run) {
 
 #[test]
 fn restart_with_the_robot_moved_30_degrees_re_anchors_without_a_jump() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // The exit status: from the pose moved +30° the law's sweep needs more than
     // max_total_deg = 70° on A1 relative to the new session's start, a monitor stop (3).
     for (gap, moved, status) in [("200", "30", 3), ("200", "-30", 0), ("300", "0", 0)] {
@@ -282,7 +280,6 @@ fn restart_with_the_robot_moved_30_degrees_re_anchors_without_a_jump() {
 
 #[test]
 fn relative_mode_is_stopped_within_15_cycles_and_held_with_zero_increments() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run("relative", "", &["--cycles", "300", "--relative"], |_| {});
     let stop = r
         .log
@@ -331,7 +328,6 @@ fn relative_mode_is_stopped_within_15_cycles_and_held_with_zero_increments() {
 
 #[test]
 fn a_spoofed_frame_and_frames_from_another_port_are_rejected() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run(
         "spoof",
         "",
@@ -357,7 +353,6 @@ fn a_spoofed_frame_and_frames_from_another_port_are_rejected() {
 
 #[test]
 fn an_ipoc_counting_frames_is_detected_and_time_runs_right() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run(
         "count",
         "",
@@ -384,7 +379,6 @@ fn an_ipoc_counting_frames_is_detected_and_time_runs_right() {
 
 #[test]
 fn silence_within_the_session_is_bridged_and_counted() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run(
         "stall",
         "",
@@ -400,7 +394,6 @@ fn silence_within_the_session_is_bridged_and_counted() {
 
 #[test]
 fn ctrl_c_and_sigterm_brake_to_rest_and_the_stop_element_ends_movecorr() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     for sig in [2, 15] {
         let r = run(
             "sigint",
@@ -427,7 +420,6 @@ fn ctrl_c_and_sigterm_brake_to_rest_and_the_stop_element_ends_movecorr() {
 #[test]
 fn ctrl_c_before_the_first_frame_ends_the_run_at_once() {
     use std::io::BufRead;
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp("ctrl-c-idle");
     cell(&dir, 10.0);
     let (mut drive, _robot) = start_drive(&dir, "", &|t| t);
@@ -452,7 +444,6 @@ fn ctrl_c_before_the_first_frame_ends_the_run_at_once() {
 
 #[test]
 fn sigstop_and_sigcont_do_not_end_the_run() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run("sigstop", "", &["--cycles", "400"], |pid| {
         std::thread::sleep(Duration::from_millis(1500));
         signal(pid, 19);
@@ -468,7 +459,6 @@ fn sigstop_and_sigcont_do_not_end_the_run() {
 
 #[test]
 fn a_wrong_robot_ip_times_out_naming_the_source_seen() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp("wrong-ip");
     cell(&dir, 6.0);
     let (drive, robot) = start_drive(&dir, "", &|t| {
@@ -487,7 +477,6 @@ fn a_wrong_robot_ip_times_out_naming_the_source_seen() {
 
 #[test]
 fn a_start_pose_beyond_the_total_cap_is_said_as_a_sentence() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // A1 may move only 5° from the start: the Fig. 5 sweep needs 60°.
     let r = run_patched(
         "cap",
@@ -555,7 +544,6 @@ fn drive_refuses_an_oracle_predictor_and_parts_learned_on_the_simulated_plant() 
 /// ends the run).
 #[test]
 fn over_egm_a_restart_re_anchors_and_ctrl_c_brakes_to_rest() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let egm = |t: String| format!("protocol = \"egm\"\n{t}");
     let r = run_patched(
         "egm-restart",
@@ -600,7 +588,6 @@ fn over_egm_a_restart_re_anchors_and_ctrl_c_brakes_to_rest() {
 /// reports it), and the driver ends when RTDE closes.
 #[test]
 fn over_ur_ctrl_c_brakes_to_rest_and_idle_ends_the_script() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run_ur("ur-sigint", &["--cycles", "600"], |pid| {
         std::thread::sleep(Duration::from_millis(2500));
         signal(pid, 2);
@@ -621,7 +608,6 @@ fn over_ur_ctrl_c_brakes_to_rest_and_idle_ends_the_script() {
 /// package is counted as malformed and not answered; the run goes on within the limits.
 #[test]
 fn over_ur_silence_and_a_malformed_package_are_survived() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run_ur(
         "ur-faults",
         &[
@@ -648,7 +634,6 @@ fn over_ur_silence_and_a_malformed_package_are_survived() {
 /// command continues across a program stop.
 #[test]
 fn over_ur_the_program_ending_ends_the_driver_and_says_why() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run_ur(
         "ur-script-ends",
         &["--cycles", "300", "--script-ends-at", "150"],
@@ -676,7 +661,6 @@ fn over_ur_the_program_ending_ends_the_driver_and_says_why() {
 /// "robot silent", exit 0.
 #[test]
 fn over_ur_a_program_stop_while_rtde_streams_ends_the_driver_naming_it() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let r = run_ur(
         "ur-program-stops",
         &["--cycles", "300", "--program-stops-at", "150"],
@@ -696,10 +680,7 @@ fn over_ur_a_program_stop_while_rtde_streams_ends_the_driver_naming_it() {
 /// [`run_patched`] over UR: the config's `protocol = "ur"` and RTDE port, the peer's RTDE
 /// server there, then `args`.
 fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {
-    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let rtde = common::free_tcp();
     let ur = |t: String| format!("protocol = \"ur\"\n{t}");
     let addr = rtde.to_string();
     let mut all = vec!["--protocol", "ur", "--rtde-listen", &addr];
@@ -723,7 +704,6 @@ fn run_ur(name: &str, args: &[&str], during: impl FnOnce(u32)) -> Run {
 /// does not model a robot's acceleration limit.
 #[test]
 fn the_following_band_passes_an_ideal_robot_and_stops_one_slower_than_declared() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let declared =
         |t: String| format!("{t}[following]\ndead_time_cycles = 2\ntime_constant_ms = 60.0\n");
     let with_plant = |name: &str, plant: &str, patch: &dyn Fn(String) -> String| {

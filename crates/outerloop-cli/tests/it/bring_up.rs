@@ -10,7 +10,7 @@ use outerloop_sim::prelude::*;
 use std::path::Path;
 use std::process::{Command, Output};
 
-mod common;
+use crate::common;
 use common::{LIMITS, fig5_head, free};
 
 fn bin() -> Command {
@@ -333,10 +333,7 @@ fn excite_and_identify_over_ur_find_the_robots_loop() {
     .unwrap();
     std::fs::write(dir.join("peer.toml"), cell(120.0, true, Some(77))).unwrap();
     let (robot, _) = drive_config(&dir, "drive.toml", "eq6", "log.csv", false);
-    let rtde = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    let rtde = common::free_tcp();
     let text = std::fs::read_to_string(dir.join("drive.toml")).unwrap();
     std::fs::write(
         dir.join("drive.toml"),
