@@ -10,15 +10,11 @@
 //! is 1.001, 90 % lie within 0.93–1.07 and all within 0.79–1.13 (2026-12-15, least-squares
 //! feedforward of n_d = 4, one push per point: 0.997 and 0.90–1.04).
 
-use outerloop::control::CycleOutput;
+use crate::push::{CYCLES, simulated_growth};
 use outerloop_sim::certify::{certify_law, plant_model};
 use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
 use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::Scenario;
-
-const PUSH_M: f64 = 1e-10;
-const CYCLES: u64 = 1500;
-const WINDOW: usize = 10;
 
 fn fig5() -> (Scenario, String) {
     let path = format!(
@@ -26,97 +22,6 @@ fn fig5() -> (Scenario, String) {
         env!("CARGO_MANIFEST_DIR")
     );
     (Scenario::load(std::path::Path::new(&path)).unwrap(), path)
-}
-
-/// Per-cycle growth of a push's effect on the flange position (nominal vs pushed run), from
-/// the envelope over windows where it is above rounding and below the linear limit: the larger
-/// of two pushes' (one at one cycle, one of alternating signs over five cycles). Each run is a
-/// power iteration from its push; a push at one instant excites the modes of the periodic loop
-/// by the phase it falls on and can leave the dominant one too weak to show within the linear
-/// range (measured: κ̂ 1.5, 60 ms, 20 ms camera, eq. 19 + ff + eq. 16: one push reads 1.090,
-/// rounding noise as the push 1.10–1.13 against the certificate's 1.128), and the other push
-/// can do the same elsewhere, so neither alone is the measurement.
-fn simulated_growth(s: &Scenario, path: &str, spec: &LawSpec, prepared: &Prepared) -> f64 {
-    const SIGNS: [f64; 5] = [1.0, -1.0, -1.0, 1.0, -1.0];
-    growth_after_push(s, path, spec, prepared, &SIGNS[..1])
-        .max(growth_after_push(s, path, spec, prepared, &SIGNS))
-}
-
-/// [`simulated_growth`] for a push of `signs[i]`·[`PUSH_M`] at cycle 50 + i.
-fn growth_after_push(
-    s: &Scenario,
-    path: &str,
-    spec: &LawSpec,
-    prepared: &Prepared,
-    signs: &[f64],
-) -> f64 {
-    let b = s.build(path).unwrap();
-    let k_push = 50u64;
-    let mut runs = Vec::new();
-    for push in [false, true] {
-        let mut law = spec
-            .build_prepared(
-                prepared,
-                &b.sim.cell(),
-                b.reference,
-                &outerloop_sim::prepare::SimWorld {
-                    scenario: s,
-                    sim: &b.sim,
-                },
-                path,
-                "law",
-            )
-            .unwrap();
-        law.reset(&b.sim.q0, 0).unwrap();
-        let mut st = b.sim.stepper();
-        let mut out = CycleOutput::default();
-        let mut xs = Vec::new();
-        for k in 0..CYCLES {
-            let q = st.actual();
-            let x = b.sim.robot.forward(&q);
-            xs.push(x.translation.vector);
-            if push && (k_push..k_push + signs.len() as u64).contains(&k) {
-                let sign = signs[(k - k_push) as usize];
-                st.push(&((x.rotation * nalgebra::Vector3::x()) * (PUSH_M * sign)));
-            }
-            let input = st.input();
-            if law.step(&input, &mut out).is_err() {
-                break;
-            }
-            st.advance(&out.q_command);
-        }
-        runs.push(xs);
-    }
-    let n = runs[0].len().min(runs[1].len());
-    let d: Vec<f64> = (k_push as usize + 1..n)
-        .map(|k| (runs[0][k] - runs[1][k]).norm())
-        .collect();
-    let env: Vec<f64> = d
-        .chunks_exact(WINDOW)
-        .skip(1)
-        .map(|w| w.iter().copied().fold(0.0, f64::max))
-        .collect();
-    let valid: Vec<(usize, f64)> = env
-        .iter()
-        .copied()
-        .enumerate()
-        .take_while(|(_, e)| *e < 1e-3 && e.is_finite())
-        .filter(|(_, e)| *e > 3e-13)
-        .collect();
-    // The push excites fast modes strongly: fit ln(envelope) over the later half only.
-    let late = &valid[valid.len() / 2..];
-    if late.len() < 3 {
-        return 0.0; // gone to rounding within a few windows: fast decay
-    }
-    let n = late.len() as f64;
-    let mx = late.iter().map(|(i, _)| *i as f64).sum::<f64>() / n;
-    let my = late.iter().map(|(_, e)| e.ln()).sum::<f64>() / n;
-    let (mut sxy, mut sxx) = (0.0, 0.0);
-    for (i, e) in late {
-        sxy += (*i as f64 - mx) * (e.ln() - my);
-        sxx += (*i as f64 - mx).powi(2);
-    }
-    (sxy / sxx / WINDOW as f64).exp()
 }
 
 #[test]
