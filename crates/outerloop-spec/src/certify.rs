@@ -15,6 +15,7 @@ use outerloop::certify::{
     Certificate, DesiredModel, LawModel, LoopModel, PredictorModel, SensorTiming,
     SwitchedCertificate, certify, certify_switched, spectral_radius,
 };
+use outerloop::predict::Predictor;
 use outerloop::stability::PlantModel;
 
 use crate::cell::Cell;
@@ -200,8 +201,9 @@ fn models(
             .collect(),
     };
     let impedance = impedance_weights(spec, cfg);
+    let built = law_predictor(spec, prepared, cell, switched)?;
     for &c in &components {
-        let predictor = predictor_model(spec, prepared, cell, primary, n_d, c, switched)?;
+        let predictor = predictor_model(spec, built.as_deref(), c)?;
         for (k_q, &sensor) in joints
             .iter()
             .flat_map(|k| sensors.iter().map(move |s| (k, s)))
@@ -268,61 +270,48 @@ fn timings(cfg: &SensorConfig) -> Vec<SensorTiming> {
     }
 }
 
-/// Eq. 21: the reference's weight per component, as the law computes it.
+/// Eq. 21: the reference's weight per component ([`outerloop::laws::impedance_weight`], the
+/// law's formula).
 fn impedance_weights(spec: &LawSpec, cfg: &SensorConfig) -> [f64; 3] {
     match (spec.impedance_n_per_m, cfg) {
-        (Some(e), SensorConfig::Force(f)) => std::array::from_fn(|c| {
-            let comp = f.compliance[(c, c)];
-            if e[c] > 0.0 {
-                e[c] / (e[c] + 1.0 / comp)
-            } else {
-                0.0
-            }
-        }),
+        (Some(e), SensorConfig::Force(f)) => {
+            std::array::from_fn(|c| outerloop::laws::impedance_weight(e[c], f.compliance[(c, c)]))
+        }
         _ => [0.0; 3],
     }
 }
 
-/// The linear model of the law's predictor on component `c` (a switching law's candidates are
-/// certified apart: here it stands as hold).
-fn predictor_model(
+/// The law's predictor as built, for its linear model per component
+/// ([`Predictor::linear_model`]); `None` where it stands as hold: eq. 20's path term is an
+/// input of the loop (it predicts like hold), and a switching law's candidates are certified
+/// apart ([`certify_switched`]).
+fn law_predictor(
     spec: &LawSpec,
     prepared: &Prepared,
     cell: &Cell,
-    primary: usize,
-    n_d: usize,
-    c: usize,
     switched: bool,
+) -> Result<Option<Box<dyn Predictor>>, String> {
+    if switched || spec.predictor == PredictorKind::ReferencePath {
+        return Ok(None);
+    }
+    spec.primary_predictor(prepared, cell).map(Some)
+}
+
+/// The linear model of `predictor` (from [`law_predictor`]) on component `c`.
+fn predictor_model(
+    spec: &LawSpec,
+    predictor: Option<&dyn Predictor>,
+    c: usize,
 ) -> Result<PredictorModel, String> {
-    Ok(match spec.predictor {
-        // Eq. 20's path term is an input of the loop: it predicts like hold.
-        PredictorKind::Hold | PredictorKind::ReferencePath => PredictorModel::Hold,
-        PredictorKind::Linear => PredictorModel::Extrapolate {
-            latency_cycles: spec.latency(cell, primary),
-            k: (0..=n_d)
-                .map(|i| vec![(spec.latency(cell, primary) + i) as f64])
-                .collect(),
-        },
-        PredictorKind::Extrapolate => {
-            let e = prepared
-                .extrapolation
-                .as_ref()
-                .ok_or("eq. 19 was not prepared")?;
-            PredictorModel::Extrapolate {
-                latency_cycles: e.latency_cycles(),
-                k: e.coefficients()
-                    .iter()
-                    .map(|row| row[..e.n_p()].iter().map(|k| k[c]).collect())
-                    .collect(),
-            }
-        }
-        _ if switched => PredictorModel::Hold,
-        other => {
-            return Err(format!(
-                "predictor \"{other}\" adapts to the data and is not a fixed linear map"
-            ));
-        }
-    })
+    match predictor {
+        None => Ok(PredictorModel::Hold),
+        Some(p) => p.linear_model(c).ok_or_else(|| {
+            format!(
+                "predictor \"{}\" adapts to the data and is not a fixed linear map",
+                spec.predictor
+            )
+        }),
+    }
 }
 
 /// Certifies `spec` as built with `prepared` on `cell` and `plant`.

@@ -275,7 +275,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
                     reason: "needs a force sensor model with a compliance along that component",
                 });
             }
-            self.impedance_weight[c] = if e > 0.0 { e / (e + 1.0 / comp) } else { 0.0 };
+            self.impedance_weight[c] = impedance_weight(e, comp);
         }
         Ok(self)
     }
@@ -657,5 +657,16 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
             Status::Holding
         };
         self.pose_source_after(t_k, output) // eq. 16 stand-ins, observer
+    }
+}
+
+/// Eq. 21: the reference's weight `w = E_d/(E_d + 1/C)` of a desired elasticity `e_d` (N/m)
+/// against a sensor of compliance `compliance` (m/N); 0 without an elasticity. The law's and
+/// the certificate's one formula.
+pub fn impedance_weight(e_d: f64, compliance: f64) -> f64 {
+    if e_d > 0.0 {
+        e_d / (e_d + 1.0 / compliance)
+    } else {
+        0.0
     }
 }

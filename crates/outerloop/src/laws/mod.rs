@@ -7,7 +7,7 @@ mod pd;
 
 pub use desired::{
     DesiredPoseConfig, DesiredPoseLaw, FusionChannel, LawStats, MAX_OBSERVER_DEAD_TIME, PoseSource,
-    Smoothing,
+    Smoothing, impedance_weight,
 };
 pub use excite::ExcitationLaw;
 pub use follow::FollowReference;

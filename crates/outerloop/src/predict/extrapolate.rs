@@ -146,6 +146,16 @@ impl Predictor for Extrapolate {
     fn try_clone(&self) -> Option<Box<dyn Predictor>> {
         Some(Box::new(self.clone()))
     }
+    fn linear_model(&self, c: usize) -> Option<crate::certify::PredictorModel> {
+        Some(crate::certify::PredictorModel::Extrapolate {
+            latency_cycles: self.latency_cycles,
+            k: self
+                .k
+                .iter()
+                .map(|row| row[..self.n_p].iter().map(|k| k[c]).collect())
+                .collect(),
+        })
+    }
     fn name(&self) -> &str {
         "extrapolate"
     }

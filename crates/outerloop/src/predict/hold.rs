@@ -27,4 +27,7 @@ impl Predictor for Hold {
         out.fill(o);
         true
     }
+    fn linear_model(&self, _c: usize) -> Option<crate::certify::PredictorModel> {
+        Some(crate::certify::PredictorModel::Hold)
+    }
 }

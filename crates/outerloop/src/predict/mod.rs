@@ -80,6 +80,13 @@ pub trait Predictor: Send {
     fn uses_path(&self) -> bool {
         false
     }
+    /// This predictor on component `c` as the certificate's linear model, if it is a fixed
+    /// linear map of the observations (hold, eq. 19 and linear extrapolation); `None` for one
+    /// that adapts to the data or switches. The certificate takes its model from here, so the
+    /// model is the predictor as built, not a second copy of its arithmetic.
+    fn linear_model(&self, _c: usize) -> Option<crate::certify::PredictorModel> {
+        None
+    }
 }
 
 mod adaptive;
