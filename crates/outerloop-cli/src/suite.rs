@@ -61,6 +61,50 @@ pub fn table(rs: &[FamilyResult]) -> String {
     t
 }
 
+/// A pass's RMS error in mm, or `–` (no path, or not stable).
+fn pass_cell(l: &LawResult, v: f64) -> String {
+    if l.verdict == Verdict::Stable && v.is_finite() {
+        format!("{:.3}", v * 1e3)
+    } else {
+        "–".into()
+    }
+}
+
+/// The markdown table of the first and the later passes of the laws that differ there.
+pub fn pass_table(rs: &[FamilyResult]) -> String {
+    const LAWS: [&str; 4] = ["pd-eval", suite::RECOMMENDED, "map+ff", "oracle"];
+    let mut t = String::from("| family |");
+    for l in LAWS {
+        let _ = write!(t, " {l} first | {l} later |");
+    }
+    let _ = writeln!(t, " map+ff later / pd-eval later |");
+    let _ = writeln!(t, "|---|{}---|", "---|---|".repeat(LAWS.len()));
+    for r in rs {
+        let _ = write!(t, "| {} |", r.family);
+        let find = |name: &str| r.laws.iter().find(|l| l.law == name);
+        for name in LAWS {
+            match find(name) {
+                Some(l) => {
+                    let _ = write!(
+                        t,
+                        " {} | {} |",
+                        pass_cell(l, l.first_pass_rms_m),
+                        pass_cell(l, l.later_passes_rms_m)
+                    );
+                }
+                None => t.push_str(" – | – |"),
+            }
+        }
+        let later = |name: &str| {
+            find(name)
+                .filter(|l| l.verdict == Verdict::Stable)
+                .map_or(f64::NAN, |l| l.later_passes_rms_m)
+        };
+        let _ = writeln!(t, " {} |", ratio(later("map+ff") / later("pd-eval")));
+    }
+    t
+}
+
 /// Runs the suite and writes `out/suite.{md,csv,json,png,svg}`.
 pub fn run(out: &Path, only: Option<&[String]>) -> Result<()> {
     let started = std::time::Instant::now();
@@ -76,6 +120,8 @@ pub fn run(out: &Path, only: Option<&[String]>) -> Result<()> {
         suite::RECOMMENDED
     );
     md.push_str(&table(&rs));
+    md.push_str("\nPer pass: RMS error over the first pass over the contour (from the start-up to the reference's first reversal) and over the later passes, mm.\n\n");
+    md.push_str(&pass_table(&rs));
     md.push_str("\n| goal | measured | met |\n|---|---|---|\n");
     for g in &goals {
         let _ = writeln!(
@@ -93,7 +139,16 @@ pub fn run(out: &Path, only: Option<&[String]>) -> Result<()> {
     let mut w =
         csv::Writer::from_path(&csv_path).with_context(|| csv_path.display().to_string())?;
     w.write_record([
-        "family", "axis", "law", "rms_mm", "max_mm", "verdict", "kp", "kd",
+        "family",
+        "axis",
+        "law",
+        "rms_mm",
+        "max_mm",
+        "verdict",
+        "kp",
+        "kd",
+        "first_pass_mm",
+        "later_passes_mm",
     ])?;
     for r in &rs {
         for l in &r.laws {
@@ -109,6 +164,8 @@ pub fn run(out: &Path, only: Option<&[String]>) -> Result<()> {
                 l.verdict.as_str().to_owned(),
                 kp,
                 kd,
+                format!("{:.6}", l.first_pass_rms_m * 1e3),
+                format!("{:.6}", l.later_passes_rms_m * 1e3),
             ])?;
         }
     }

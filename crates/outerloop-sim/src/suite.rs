@@ -17,9 +17,16 @@
 //!   family's cell: how a fit carries over between shapes;
 //! - `adaptive+ff`: the recommended causal law, eq. 6 + `predictor = "adaptive"` + eq. 15, with
 //!   nothing fitted on any path;
+//! - `kalman-bank+ff`: `adaptive+ff` without its online eq. 19 candidates (certifiable);
+//! - `map+ff`: eq. 6 + `predictor = "map"` + eq. 15, the contour mapped over the reference's
+//!   path from what the sensor saw (`adaptive` where the map has nothing yet): for a task whose
+//!   contour is known to be static;
 //! - `floor`: eq. 6 + eq. 19 fitted in-sample on the evaluated instance + eq. 15, the best a
 //!   fixed linear extrapolator could do (causal, but with hindsight of the path's statistics);
 //! - `oracle`: eq. 20 with the true path + eq. 15 (not causal).
+//!
+//! Every law's error is also given per pass: over the first pass over the contour (to the
+//! reference's first reversal after the start-up) and over the later ones.
 //!
 //! The feedforward is identified once per family on its simulated cell, as `feedforward =
 //! "identify"` does. A law counts only with the verdict `stable`; any other verdict gives it an
@@ -31,8 +38,9 @@ use serde::Serialize;
 use crate::error::ScenarioError;
 use crate::laws::{FeedforwardSpec, LawKind, LawSpec, PredictorKind, Prepared, sensor_model};
 use crate::prepare::{Prepare, SimWorld};
-use crate::runner::{Summary, Verdict};
+use crate::runner::{LogRow, RunResult, Summary, Verdict};
 use crate::scenario::{Built, Scenario, ScenarioExt};
+use outerloop::reference::Reference;
 
 /// A family of scenarios: the Fig. 5 cell with one axis changed.
 #[derive(Debug, Clone, Copy)]
@@ -256,6 +264,12 @@ pub struct LawResult {
     pub verdict: Verdict,
     /// PD gains `(K_p, K_d)` where tuned.
     pub gains: Option<(f64, f64)>,
+    /// RMS error over the first pass over the contour (from the start-up to the reference's
+    /// first reversal), m; NaN for a reference without a path or a faulted run.
+    pub first_pass_rms_m: f64,
+    /// RMS error over the later passes (from that reversal on), m: where a law that learns
+    /// the contour's shape from what it saw (`map+ff`) can be better than on the first.
+    pub later_passes_rms_m: f64,
 }
 
 impl LawResult {
@@ -315,13 +329,56 @@ impl FamilyResult {
 /// The recommended causal law's name.
 pub const RECOMMENDED: &str = "adaptive+ff";
 
-fn result(law: &str, s: &Summary, gains: Option<(f64, f64)>) -> LawResult {
+fn result(law: &str, r: &RunResult, gains: Option<(f64, f64)>, passes: (f64, f64)) -> LawResult {
+    let s = &r.summary;
     LawResult {
         law: law.to_owned(),
         rms_m: s.rms_error_m,
         max_m: s.max_error_m,
         verdict: s.verdict,
         gains,
+        first_pass_rms_m: passes.0,
+        later_passes_rms_m: passes.1,
+    }
+}
+
+/// The RMS errors of `rows` over the first pass (start-up to the reference's first reversal
+/// after it) and over the later passes; NaN where a part is empty (no path, no reversal).
+fn pass_errors(scenario: &Scenario, built: &Built, rows: &[LogRow]) -> (f64, f64) {
+    let startup_ns = (scenario.metrics.startup_s * 1e9).round() as i64;
+    let path = |t: i64| built.reference.path_position(t);
+    // The first instant after the start-up at which the path coordinate turns back.
+    let mut reversal = None;
+    let mut last: Option<(f64, f64)> = None; // (coordinate, its last change)
+    for r in rows {
+        let Some(p) = path(r.t_ns) else { break };
+        if let Some((q, dq)) = last {
+            let d = p - q;
+            if r.t_ns > startup_ns && d * dq < 0.0 {
+                reversal = Some(r.t_ns);
+                break;
+            }
+            last = Some((p, if d != 0.0 { d } else { dq }));
+        } else {
+            last = Some((p, 0.0));
+        }
+    }
+    let rms = |from: i64, to: i64| {
+        let (sum, n) = rows
+            .iter()
+            .filter(|r| r.t_ns >= from && r.t_ns < to)
+            .fold((0.0, 0usize), |(s, n), r| {
+                (s + r.error_m * r.error_m, n + 1)
+            });
+        if n == 0 {
+            f64::NAN
+        } else {
+            (sum / n as f64).sqrt()
+        }
+    };
+    match reversal {
+        Some(t) => (rms(startup_ns, t), rms(t, i64::MAX)),
+        None => (f64::NAN, f64::NAN),
     }
 }
 
@@ -342,7 +399,7 @@ fn run_law(
     spec: &LawSpec,
     prepared: &Prepared,
     file: &str,
-) -> Result<Summary, ScenarioError> {
+) -> Result<RunResult, ScenarioError> {
     let world = SimWorld {
         scenario,
         sim: &built.sim,
@@ -355,7 +412,7 @@ fn run_law(
         file,
         "law",
     )?;
-    Ok(built.sim.run(law.as_mut()).summary)
+    Ok(built.sim.run(law.as_mut()))
 }
 
 /// PD gains `(K_p, K_d)` and the summary of their run.
@@ -372,7 +429,12 @@ pub fn tune_pd(s: &Scenario, settings: &Settings, file: &str) -> Result<Tuned, S
     let none = Prepared::default();
     let eval = |pts: Vec<(f64, f64)>| -> Result<Vec<Tuned>, ScenarioError> {
         pts.into_par_iter()
-            .map(|(kp, kd)| Ok(((kp, kd), run_law(s, &built, &pd(kp, kd), &none, file)?)))
+            .map(|(kp, kd)| {
+                Ok((
+                    (kp, kd),
+                    run_law(s, &built, &pd(kp, kd), &none, file)?.summary,
+                ))
+            })
             .collect()
     };
     if settings.kp.is_empty() || settings.kd.is_empty() {
@@ -488,6 +550,11 @@ pub fn run_family(
             with_ff(PredictorKind::KalmanBank),
             Box::new(|| Ok(ff.clone())),
         ),
+        (
+            "map+ff",
+            with_ff(PredictorKind::Map),
+            Box::new(|| Ok(ff.clone())),
+        ),
         ("floor", eq19.clone(), Box::new(|| fitted(&eval))),
         (
             "oracle",
@@ -500,14 +567,16 @@ pub fn run_family(
         .map(|(name, spec, prep)| {
             let prepared = prep()?;
             let gains = name.starts_with("pd").then_some((spec.kp[0], spec.kd[0]));
-            Ok(result(
-                name,
-                &run_law(&eval, &built, spec, &prepared, &file)?,
-                gains,
-            ))
+            let r = run_law(&eval, &built, spec, &prepared, &file)?;
+            let passes = pass_errors(&eval, &built, &r.rows);
+            Ok(result(name, &r, gains, passes))
         })
         .collect::<Result<_, ScenarioError>>()?;
-    laws.insert(2, result("pd-eval", &pd_eval.1, Some(pd_eval.0)));
+    // The tuned PD once more, for its rows.
+    let ((kp, kd), _) = pd_eval;
+    let r = run_law(&eval, &built, &pd(kp, kd), &none, &file)?;
+    let passes = pass_errors(&eval, &built, &r.rows);
+    laws.insert(2, result("pd-eval", &r, Some((kp, kd)), passes));
     Ok(FamilyResult {
         family: f.name.into(),
         axis: f.axis.into(),

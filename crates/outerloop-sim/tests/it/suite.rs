@@ -45,6 +45,8 @@ fn law(name: &str, rms_mm: f64, verdict: Verdict) -> LawResult {
         max_m: 2.0 * rms_mm * 1e-3,
         verdict,
         gains: None,
+        first_pass_rms_m: f64::NAN,
+        later_passes_rms_m: f64::NAN,
     }
 }
 
@@ -115,6 +117,7 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
             "eq19+ff-x",
             "adaptive+ff",
             "kalman-bank+ff",
+            "map+ff",
             "floor",
             "oracle"
         ]
@@ -143,6 +146,25 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
         "adaptive {adaptive:e} vs floor {floor:e}"
     );
     assert!(oracle < 0.5 * adaptive.min(floor), "oracle {oracle:e}");
+    // Per pass (the arc turns back after ≈ 5.7 s): every law has both; the map, with nothing
+    // ahead on the first pass, is no worse than the recommended law there (issue 31: ≤ 1.02×),
+    // and better on the later pass.
+    for l in &r.laws {
+        assert!(
+            l.first_pass_rms_m > 0.0 && l.later_passes_rms_m > 0.0,
+            "{}: {} / {}",
+            l.law,
+            l.first_pass_rms_m,
+            l.later_passes_rms_m
+        );
+    }
+    let pass = |name: &str| {
+        let l = r.laws.iter().find(|l| l.law == name).unwrap();
+        (l.first_pass_rms_m, l.later_passes_rms_m)
+    };
+    let ((a1, a2), (m1, m2)) = (pass(suite::RECOMMENDED), pass("map+ff"));
+    assert!(m1 <= 1.02 * a1, "first pass: map {m1:e}, adaptive {a1:e}");
+    assert!(m2 < 0.8 * a2, "later passes: map {m2:e}, adaptive {a2:e}");
     // The PD tuned on the evaluated instance is at least as good as the one tuned elsewhere.
     assert!(pd <= r.score("pd-fit") + 1e-12);
     // Unknown families are refused by name.
