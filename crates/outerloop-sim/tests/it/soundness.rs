@@ -234,8 +234,12 @@ fn check(points: &[Point]) {
         100.0 * uncertified as f64 / stable.max(1) as f64,
         false_stable.len()
     );
-    let mut laws: Vec<&str> = points.iter().map(|p| p.law).collect();
-    laws.dedup();
+    let mut laws: Vec<&str> = Vec::new();
+    for p in points {
+        if !laws.contains(&p.law) {
+            laws.push(p.law);
+        }
+    }
     for law in laws {
         let of = |f: &dyn Fn(&Point) -> bool| count(&|p| p.law == law && f(p));
         eprintln!(
@@ -275,4 +279,76 @@ fn no_point_the_certificate_calls_stable_grows_in_the_simulation() {
             .iter()
             .any(|p| p.delay && !p.line.contains("delay   0.0"))
     );
+}
+
+/// Every family of the accuracy suite at rest on its cable (its cycle, processing delay,
+/// noise, jitter and losses kept; the jitter and the losses make the loop time-varying, which
+/// the certificate bounds by the worse of the nominal delay and delay ± jitter and does not
+/// analyse for losses): every law the certificate calls stable on a family's cell does not
+/// grow there. The same seeds in the pushed and the unpushed run, so their difference is the
+/// push's response through the same jitter and losses.
+#[test]
+fn no_family_of_the_suite_gets_a_false_stable() {
+    let fams = outerloop_sim::suite::families();
+    let desired = |source, k_delta, predictor| LawSpec {
+        kind: LawKind::Desired,
+        source,
+        k_delta,
+        predictor,
+        ..LawSpec::default()
+    };
+    let laws = [
+        (
+            "pd",
+            LawSpec {
+                kind: LawKind::Pd,
+                ..LawSpec::default()
+            },
+        ),
+        ("eq6", desired(SourceKind::Measured, 7, PredictorKind::Hold)),
+        (
+            "eq16 k4",
+            desired(SourceKind::Commanded, 4, PredictorKind::Hold),
+        ),
+        (
+            "kalman-bank",
+            desired(SourceKind::Measured, 7, PredictorKind::KalmanBank),
+        ),
+    ];
+    let mut points = Vec::new();
+    for (i, f) in fams.iter().enumerate() {
+        let mut s = f.instance(i, outerloop_sim::suite::Role::Eval, 0.0);
+        s.duration_s = CYCLES as f64 * s.plant.cycle_ms * 1e-3 + 0.1;
+        s.environment.amplitude_m = 0.0;
+        s.reference.kind = "fixed".into();
+        s.reference.xyz_m = [1.0, 0.0, 0.5];
+        let path = format!("<suite family {}>", f.name);
+        let b = s.build(&path).unwrap();
+        let (cell, plant) = (b.sim.cell(), plant_model(&b.sim.plant));
+        let none = Prepared::default();
+        for (name, law) in &laws {
+            for kappa in [1.0, 2.0] {
+                let spec = LawSpec {
+                    kappa,
+                    name: Some((*name).into()),
+                    ..law.clone()
+                };
+                let c = certify_law(&spec, &none, &cell, plant);
+                let growth = simulated_growth(&s, &path, &spec, &none);
+                points.push(Point {
+                    law: name,
+                    line: format!(
+                        "{:12} {name:12} κ̂ {kappa:3.1}: certified {}, simulated growth {growth:.5}",
+                        f.name,
+                        c.certified()
+                    ),
+                    direct: c.certified(),
+                    margins: false,
+                    delay: false,
+                    growth,
+                });
+            }
+        }
+    }
+    check(&points);
 }
