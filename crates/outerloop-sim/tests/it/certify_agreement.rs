@@ -10,33 +10,14 @@
 //! is 1.001, 90 % lie within 0.93–1.07 and all within 0.79–1.13 (2026-12-15, least-squares
 //! feedforward of n_d = 4, one push per point: 0.997 and 0.90–1.04).
 
-use crate::push::{CYCLES, simulated_growth};
+use crate::push::{CYCLES, fig5_learned, simulated_growth};
 use outerloop_sim::certify::{certify_law, plant_model};
 use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
 use outerloop_sim::prelude::*;
-use outerloop_sim::scenario::Scenario;
-
-fn fig5() -> (Scenario, String) {
-    let path = format!(
-        "{}/../../experiments/fig5_cable.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    (Scenario::load(std::path::Path::new(&path)).unwrap(), path)
-}
 
 #[test]
 fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
-    let (base, path) = fig5();
-    // The learned parts once, on the Fig. 5 cell: feedforward and eq. 19 (fitted on another
-    // contour); every grid point uses them as artifacts.
-    let learned = base
-        .law
-        .iter()
-        .find(|l| l.display_name() == "eq19+ff")
-        .unwrap()
-        .clone();
-    let b0 = base.build(&path).unwrap();
-    let prepared = learned.prepare_on(&base, &b0.sim, &path, "law").unwrap();
+    let (base, path, prepared) = fig5_learned();
     let without_ff = Prepared {
         inner: None,
         ..prepared.clone()

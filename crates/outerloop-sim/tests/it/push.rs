@@ -5,6 +5,26 @@ use outerloop_sim::laws::{LawSpec, Prepared};
 use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::Scenario;
 
+/// The Fig. 5 experiment and its path, with the learned parts of its `eq19+ff` law prepared
+/// once on its cell (feedforward and eq. 19, fitted on another contour): every grid point uses
+/// them as artifacts.
+pub fn fig5_learned() -> (Scenario, String, Prepared) {
+    let path = format!(
+        "{}/../../experiments/fig5_cable.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let base = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let learned = base
+        .law
+        .iter()
+        .find(|l| l.display_name() == "eq19+ff")
+        .unwrap()
+        .clone();
+    let b0 = base.build(&path).unwrap();
+    let prepared = learned.prepare_on(&base, &b0.sim, &path, "law").unwrap();
+    (base, path, prepared)
+}
+
 /// The push on the flange, m: far inside the linear range.
 pub const PUSH_M: f64 = 1e-10;
 /// Cycles simulated after the start.

@@ -17,7 +17,7 @@
 //! `cargo test -p outerloop-sim --test it soundness:: -- --nocapture` prints the counts per
 //! law (with `SOUNDNESS_POINTS=1` every point, with `SOUNDNESS_NOTES=1` every certificate).
 
-use crate::push::{CYCLES, simulated_growth};
+use crate::push::{CYCLES, fig5_learned, simulated_growth};
 use outerloop_sim::certify::{certify_law, plant_margins, plant_model};
 use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
 use outerloop_sim::prelude::*;
@@ -79,28 +79,34 @@ struct Point {
     growth: f64,
 }
 
-fn laws(prepared: &Prepared) -> Vec<(&'static str, LawSpec, Prepared)> {
-    let desired = |source, k_delta, predictor| LawSpec {
+/// Eq. 1 at its default gains.
+fn pd() -> LawSpec {
+    LawSpec {
+        kind: LawKind::Pd,
+        ..LawSpec::default()
+    }
+}
+
+/// A desired-pose law with `source` (`k_delta` where it has one) and `predictor`.
+fn desired(source: SourceKind, k_delta: usize, predictor: PredictorKind) -> LawSpec {
+    LawSpec {
         kind: LawKind::Desired,
         source,
         k_delta,
         predictor,
         ..LawSpec::default()
-    };
+    }
+}
+
+/// The laws of the grid, with what each was prepared with.
+fn laws(prepared: &Prepared) -> Vec<(&'static str, LawSpec, Prepared)> {
     let hold = Prepared::default();
     let ff = Prepared {
         extrapolation: None,
         ..prepared.clone()
     };
     vec![
-        (
-            "pd",
-            LawSpec {
-                kind: LawKind::Pd,
-                ..LawSpec::default()
-            },
-            hold.clone(),
-        ),
+        ("pd", pd(), hold.clone()),
         (
             "eq6",
             desired(SourceKind::Measured, 7, PredictorKind::Hold),
@@ -138,20 +144,8 @@ fn laws(prepared: &Prepared) -> Vec<(&'static str, LawSpec, Prepared)> {
 /// law at `switched_kappas` only: each of its certificates is a small-gain bound over every
 /// candidate's loop, a second or so).
 fn grid(kappas: &[f64], unknown_ms: &[f64], switched_kappas: &[f64]) -> Vec<Point> {
-    let path = format!(
-        "{}/../../experiments/fig5_cable.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let base = Scenario::load(std::path::Path::new(&path)).unwrap();
     // The learned parts once, on the identified (nominal) cell.
-    let learned = base
-        .law
-        .iter()
-        .find(|l| l.display_name() == "eq19+ff")
-        .unwrap()
-        .clone();
-    let b0 = base.build(&path).unwrap();
-    let prepared = learned.prepare_on(&base, &b0.sim, &path, "law").unwrap();
+    let (base, path, prepared) = fig5_learned();
     let mut points = Vec::new();
     for (name, law, prep) in laws(&prepared) {
         let switched = law.predictor == PredictorKind::KalmanBank;
@@ -290,21 +284,8 @@ fn no_point_the_certificate_calls_stable_grows_in_the_simulation() {
 #[test]
 fn no_family_of_the_suite_gets_a_false_stable() {
     let fams = outerloop_sim::suite::families();
-    let desired = |source, k_delta, predictor| LawSpec {
-        kind: LawKind::Desired,
-        source,
-        k_delta,
-        predictor,
-        ..LawSpec::default()
-    };
     let laws = [
-        (
-            "pd",
-            LawSpec {
-                kind: LawKind::Pd,
-                ..LawSpec::default()
-            },
-        ),
+        ("pd", pd()),
         ("eq6", desired(SourceKind::Measured, 7, PredictorKind::Hold)),
         (
             "eq16 k4",
