@@ -67,6 +67,12 @@ predictor = "extrapolate"
 n_p = 10
 predictor_file = "predictor.toml"
 feedforward = "inner.toml"
+
+[[law]]
+kind = "desired"
+name = "kalman-bank+ff"
+predictor = "kalman-bank"
+feedforward = "inner.toml"
 "#;
 
 /// A drive config; `identified`: the following monitor uses the identified loop (else the
@@ -318,46 +324,59 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The procedure's first steps over Universal Robots' RTDE and reverse interface: the
-/// excitation completes (a finished motion, IDLE ending the script) and `identify` finds the
-/// loop the peer simulates (2·12 + 10 + 60 = 94 ms), not the driver cell's default.
-#[test]
-fn excite_and_identify_over_ur_find_the_robots_loop() {
-    let dir = std::env::temp_dir().join(format!("outerloop-procedure-ur-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(
-        dir.join("cell.toml"),
-        format!("{}{LAWS}", cell(20.0, false, None)),
-    )
-    .unwrap();
-    std::fs::write(dir.join("peer.toml"), cell(120.0, true, Some(77))).unwrap();
-    let (robot, _) = drive_config(&dir, "drive.toml", "eq6", "log.csv", false);
+/// A drive config as [`drive_config`], over Universal Robots' interface: the robot's RTDE
+/// address is returned third.
+fn ur_config(
+    dir: &Path,
+    name: &str,
+    law: &str,
+    log: &str,
+    identified: bool,
+) -> (
+    std::net::SocketAddr,
+    std::net::SocketAddr,
+    std::net::SocketAddr,
+) {
+    let (robot, sensor) = drive_config(dir, name, law, log, identified);
     let rtde = common::free_tcp();
-    let text = std::fs::read_to_string(dir.join("drive.toml")).unwrap();
+    let text = std::fs::read_to_string(dir.join(name)).unwrap();
     std::fs::write(
-        dir.join("drive.toml"),
+        dir.join(name),
         format!("protocol = \"ur\"\n{text}")
             .replace("[rsi]\n", &format!("[rsi]\nrtde_port = {}\n", rtde.port())),
     )
     .unwrap();
+    (robot, sensor, rtde)
+}
+
+/// Runs `args` of `outerloop` against the peer over UR for `cycles`, the peer's camera feeding
+/// `sensor` if given.
+fn against_ur_peer(
+    dir: &Path,
+    args: &[&str],
+    (robot, sensor, rtde): (
+        std::net::SocketAddr,
+        std::net::SocketAddr,
+        std::net::SocketAddr,
+    ),
+    with_sensor: bool,
+    cycles: u64,
+    peer_out: &str,
+) -> (Output, Output) {
     let d = bin()
-        .current_dir(&dir)
-        .args([
-            "excite",
-            "--drive",
-            "drive.toml",
-            "--out",
-            "exc",
-            "--duration-s",
-            "15",
-        ])
+        .current_dir(dir)
+        .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let p = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
-        .current_dir(&dir)
+    let sensor = if with_sensor {
+        sensor.to_string()
+    } else {
+        "none".to_owned()
+    };
+    let mut p = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
+        .current_dir(dir)
         .args([
             "peer.toml",
             "--protocol",
@@ -369,13 +388,60 @@ fn excite_and_identify_over_ur_find_the_robots_loop() {
             "--driver",
             &robot.to_string(),
             "--sensor",
-            "none",
+            &sensor,
             "--cycles",
-            "1500",
+            &cycles.to_string(),
+            "--out",
+            peer_out,
         ])
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
-    let out = ok(&d.wait_with_output().unwrap(), "excite over UR");
+    // The driver ends when the peer's program does; a driver that fails first would leave the
+    // peer waiting for its connection for ever.
+    let d = d.wait_with_output().unwrap();
+    if !d.status.success() {
+        let _ = p.kill();
+    }
+    (d, p.wait_with_output().unwrap())
+}
+
+/// The procedure over Universal Robots' RTDE and reverse interface, without the fitting run:
+/// the excitation completes (a finished motion, IDLE ending the script), `identify` finds the
+/// loop the peer simulates (2·12 + 10 + 60 = 94 ms), not the driver cell's default, and the
+/// certified `kalman-bank` + feedforward (nothing fitted on a path) drives without
+/// `--allow-uncertified`, better than half of eq. 6 + hold on the peer's plant (issue 29
+/// item 4).
+#[test]
+fn excite_identify_and_drive_the_certified_bank_over_ur() {
+    let dir = std::env::temp_dir().join(format!("outerloop-procedure-ur-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("cell.toml"),
+        format!("{}{LAWS}", cell(20.0, false, None)),
+    )
+    .unwrap();
+    std::fs::write(dir.join("peer.toml"), cell(120.0, true, Some(77))).unwrap();
+    let addrs = ur_config(&dir, "drive.toml", "eq6", "log.csv", false);
+    let (d, p) = against_ur_peer(
+        &dir,
+        &[
+            "excite",
+            "--drive",
+            "drive.toml",
+            "--out",
+            "exc",
+            "--duration-s",
+            "15",
+        ],
+        addrs,
+        false,
+        1500,
+        "exc-peer.csv",
+    );
+    let out = ok(&d, "excite over UR");
     ok(&p, "peer (UR)");
     assert!(
         out.contains("the motion is complete, robot at rest"),
@@ -387,5 +453,41 @@ fn excite_and_identify_over_ur_find_the_robots_loop() {
         "identified {mean_delay_ms} ms: {:?}",
         inner.observer
     );
+    // The certified bank with the identified feedforward, on the default contour.
+    std::fs::write(dir.join("peer.toml"), cell(120.0, true, None)).unwrap();
+    let addrs = ur_config(&dir, "drive-kb.toml", "kalman-bank+ff", "kb-log.csv", true);
+    let (d, p) = against_ur_peer(
+        &dir,
+        &["drive", "drive-kb.toml"],
+        addrs,
+        true,
+        1700,
+        "kb-peer.csv",
+    );
+    let out = ok(&d, "drive kalman-bank+ff over UR");
+    ok(&p, "peer (kalman-bank+ff over UR)");
+    assert!(!out.contains("uncertified"), "{out}");
+    let robot_rms = peer_rms(&dir.join("kb-peer.csv"));
+    let sim_text = format!("{}{LAWS}", cell(1700.0 * 0.012, true, None));
+    std::fs::write(dir.join("sim.toml"), sim_text).unwrap();
+    let s = outerloop_sim::scenario::Scenario::load(&dir.join("sim.toml")).unwrap();
+    let file = dir.join("sim.toml").display().to_string();
+    let b = s.build(&file).unwrap();
+    let sim = |name: &str| {
+        let spec = s.law.iter().find(|l| l.display_name() == name).unwrap();
+        let mut law = spec.build(&s, &b.sim, b.reference, &file, "law").unwrap();
+        b.sim.run(law.as_mut()).summary.rms_error_m
+    };
+    let (sim_kb, sim_eq6) = (sim("kalman-bank+ff"), sim("eq6"));
+    eprintln!(
+        "procedure over UR: kalman-bank+ff {:.3} mm over UR, {:.3} mm in simulation (eq. 6 + hold {:.3} mm)",
+        robot_rms * 1e3,
+        sim_kb * 1e3,
+        sim_eq6 * 1e3
+    );
+    // Measured 2026-12-24: 0.309 mm over UR, 0.265 mm in process (16 % apart, where the RSI
+    // chain's eq. 19 + ff agrees to 4 %; not explained yet, so not asserted), eq. 6 + hold
+    // 1.290 mm.
+    assert!(robot_rms < 0.5 * sim_eq6, "{robot_rms} vs eq. 6 {sim_eq6}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
