@@ -347,22 +347,21 @@ fn result(law: &str, r: &RunResult, gains: Option<(f64, f64)>, passes: (f64, f64
 fn pass_errors(scenario: &Scenario, built: &Built, rows: &[LogRow]) -> (f64, f64) {
     let startup_ns = (scenario.metrics.startup_s * 1e9).round() as i64;
     let path = |t: i64| built.reference.path_position(t);
-    // The first instant after the start-up at which the path coordinate turns back.
-    let mut reversal = None;
-    let mut last: Option<(f64, f64)> = None; // (coordinate, its last change)
-    for r in rows {
-        let Some(p) = path(r.t_ns) else { break };
-        if let Some((q, dq)) = last {
-            let d = p - q;
-            if r.t_ns > startup_ns && d * dq < 0.0 {
-                reversal = Some(r.t_ns);
-                break;
+    // The first instant after the start-up at which the path coordinate turns back: the
+    // step against the last step that moved.
+    let (mut prev, mut moved) = (None, 0.0);
+    let reversal = rows
+        .iter()
+        .map_while(|r| Some((r.t_ns, path(r.t_ns)?)))
+        .find_map(|(t, p)| {
+            let step = prev.map_or(0.0, |q| p - q);
+            prev = Some(p);
+            let turned = t > startup_ns && step * moved < 0.0;
+            if step != 0.0 {
+                moved = step;
             }
-            last = Some((p, if d != 0.0 { d } else { dq }));
-        } else {
-            last = Some((p, 0.0));
-        }
-    }
+            turned.then_some(t)
+        });
     let rms = |from: i64, to: i64| {
         let (sum, n) = rows
             .iter()

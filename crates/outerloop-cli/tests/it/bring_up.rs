@@ -116,12 +116,14 @@ capacity = 65536
     (robot, sensor)
 }
 
-/// Runs `args` of `outerloop` against the peer simulating `peer.toml` for `cycles`.
+/// Runs `args` of `outerloop` against the peer simulating `peer.toml` for `cycles`: over RSI,
+/// or over UR with the peer's RTDE server at `rtde`; the peer's camera feeds `sensor` if given.
 fn against_peer(
     dir: &Path,
     args: &[&str],
     robot: std::net::SocketAddr,
     sensor: Option<std::net::SocketAddr>,
+    rtde: Option<std::net::SocketAddr>,
     cycles: u64,
     peer_out: &str,
 ) -> (Output, Output) {
@@ -134,10 +136,16 @@ fn against_peer(
         .unwrap();
     std::thread::sleep(std::time::Duration::from_millis(400));
     let sensor = sensor.map_or("none".to_owned(), |s| s.to_string());
-    let peer = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
+    let ur = rtde.map(|a| a.to_string());
+    let ur_args = match &ur {
+        Some(a) => vec!["--protocol", "ur", "--rtde-listen", a],
+        None => Vec::new(),
+    };
+    let mut peer = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
         .current_dir(dir)
+        .arg("peer.toml")
+        .args(ur_args)
         .args([
-            "peer.toml",
             "--driver",
             &robot.to_string(),
             "--sensor",
@@ -147,9 +155,35 @@ fn against_peer(
             "--out",
             peer_out,
         ])
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
-    (drive.wait_with_output().unwrap(), peer)
+    // The driver ends when the peer does; a driver that fails first would leave a UR peer
+    // waiting for its connection for ever.
+    let drive = drive.wait_with_output().unwrap();
+    if !drive.status.success() {
+        let _ = peer.kill();
+    }
+    (drive, peer.wait_with_output().unwrap())
+}
+
+/// The RMS errors of the laws `names` of [`LAWS`] in process, on the peer's plant and the
+/// default contour for `cycles` 12 ms cycles, with the artifacts in `dir`, m.
+fn in_process(dir: &Path, cycles: u64, names: &[&str]) -> Vec<f64> {
+    let text = format!("{}{LAWS}", cell(cycles as f64 * 0.012, true, None));
+    std::fs::write(dir.join("sim.toml"), text).unwrap();
+    let s = outerloop_sim::scenario::Scenario::load(&dir.join("sim.toml")).unwrap();
+    let file = dir.join("sim.toml").display().to_string();
+    let b = s.build(&file).unwrap();
+    names
+        .iter()
+        .map(|name| {
+            let spec = s.law.iter().find(|l| l.display_name() == *name).unwrap();
+            let mut law = spec.build(&s, &b.sim, b.reference, &file, "law").unwrap();
+            b.sim.run(law.as_mut()).summary.rms_error_m
+        })
+        .collect()
 }
 
 /// `identify exc/log.csv` in `dir` (→ inner.toml): the identified loop's mean delay (dead time
@@ -216,6 +250,7 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
         ],
         robot,
         None,
+        None,
         1500,
         "exc-peer.csv",
     );
@@ -239,6 +274,7 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
         &["drive", "drive-eq6.toml"],
         robot,
         Some(sensor),
+        None,
         1700,
         "hold-peer.csv",
     );
@@ -283,6 +319,7 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
         &["drive", "drive-final.toml"],
         robot,
         Some(sensor),
+        None,
         1700,
         "final-peer.csv",
     );
@@ -297,18 +334,7 @@ fn excite_identify_fit_certify_drive_on_a_robot_that_is_not_the_default_plant() 
     let robot_rms = peer_rms(&dir.join("final-peer.csv"));
 
     // The same artifacts in process, on the peer's plant and contour.
-    let sim_text = format!("{}{LAWS}", cell(1700.0 * 0.012, true, None));
-    std::fs::write(dir.join("sim.toml"), sim_text).unwrap();
-    let s = outerloop_sim::scenario::Scenario::load(&dir.join("sim.toml")).unwrap();
-    let file = dir.join("sim.toml").display().to_string();
-    let b = s.build(&file).unwrap();
-    let spec = s
-        .law
-        .iter()
-        .find(|l| l.display_name() == "eq19+ff")
-        .unwrap();
-    let mut law = spec.build(&s, &b.sim, b.reference, &file, "law").unwrap();
-    let sim_rms = b.sim.run(law.as_mut()).summary.rms_error_m;
+    let sim_rms = in_process(&dir, 1700, &["eq19+ff"])[0];
     eprintln!(
         "procedure: identified {mean_delay_ms:.1} ms; final run {:.3} mm over RSI, {:.3} mm in simulation; {late} late",
         robot_rms * 1e3,
@@ -349,64 +375,6 @@ fn ur_config(
     (robot, sensor, rtde)
 }
 
-/// Runs `args` of `outerloop` against the peer over UR for `cycles`, the peer's camera feeding
-/// `sensor` if given.
-fn against_ur_peer(
-    dir: &Path,
-    args: &[&str],
-    (robot, sensor, rtde): (
-        std::net::SocketAddr,
-        std::net::SocketAddr,
-        std::net::SocketAddr,
-    ),
-    with_sensor: bool,
-    cycles: u64,
-    peer_out: &str,
-) -> (Output, Output) {
-    let d = bin()
-        .current_dir(dir)
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let sensor = if with_sensor {
-        sensor.to_string()
-    } else {
-        "none".to_owned()
-    };
-    let mut p = Command::new(env!("CARGO_BIN_EXE_outerloop-rsi-peer"))
-        .current_dir(dir)
-        .args([
-            "peer.toml",
-            "--protocol",
-            "ur",
-            "--rtde-listen",
-            &rtde.to_string(),
-        ])
-        .args([
-            "--driver",
-            &robot.to_string(),
-            "--sensor",
-            &sensor,
-            "--cycles",
-            &cycles.to_string(),
-            "--out",
-            peer_out,
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // The driver ends when the peer's program does; a driver that fails first would leave the
-    // peer waiting for its connection for ever.
-    let d = d.wait_with_output().unwrap();
-    if !d.status.success() {
-        let _ = p.kill();
-    }
-    (d, p.wait_with_output().unwrap())
-}
-
 /// The procedure over Universal Robots' RTDE and reverse interface, without the fitting run:
 /// the excitation completes (a finished motion, IDLE ending the script), `identify` finds the
 /// loop the peer simulates (2·12 + 10 + 60 = 94 ms), not the driver cell's default, and the
@@ -424,8 +392,8 @@ fn excite_identify_and_drive_the_certified_bank_over_ur() {
     )
     .unwrap();
     std::fs::write(dir.join("peer.toml"), cell(120.0, true, Some(77))).unwrap();
-    let addrs = ur_config(&dir, "drive.toml", "eq6", "log.csv", false);
-    let (d, p) = against_ur_peer(
+    let (robot, _, rtde) = ur_config(&dir, "drive.toml", "eq6", "log.csv", false);
+    let (d, p) = against_peer(
         &dir,
         &[
             "excite",
@@ -436,8 +404,9 @@ fn excite_identify_and_drive_the_certified_bank_over_ur() {
             "--duration-s",
             "15",
         ],
-        addrs,
-        false,
+        robot,
+        None,
+        Some(rtde),
         1500,
         "exc-peer.csv",
     );
@@ -455,30 +424,28 @@ fn excite_identify_and_drive_the_certified_bank_over_ur() {
     );
     // The certified bank with the identified feedforward, on the default contour.
     std::fs::write(dir.join("peer.toml"), cell(120.0, true, None)).unwrap();
-    let addrs = ur_config(&dir, "drive-kb.toml", "kalman-bank+ff", "kb-log.csv", true);
-    let (d, p) = against_ur_peer(
+    let (robot, sensor, rtde) =
+        ur_config(&dir, "drive-kb.toml", "kalman-bank+ff", "kb-log.csv", true);
+    let (d, p) = against_peer(
         &dir,
         &["drive", "drive-kb.toml"],
-        addrs,
-        true,
+        robot,
+        Some(sensor),
+        Some(rtde),
         1700,
         "kb-peer.csv",
     );
-    let out = ok(&d, "drive kalman-bank+ff over UR");
+    ok(&d, "drive kalman-bank+ff over UR");
     ok(&p, "peer (kalman-bank+ff over UR)");
-    assert!(!out.contains("uncertified"), "{out}");
+    // Certified before the first cycle (drive refuses an uncertified law without the flag).
+    let err = String::from_utf8_lossy(&d.stderr);
+    assert!(
+        err.contains("certificate") && err.contains("stable: loop gain"),
+        "{err}"
+    );
     let robot_rms = peer_rms(&dir.join("kb-peer.csv"));
-    let sim_text = format!("{}{LAWS}", cell(1700.0 * 0.012, true, None));
-    std::fs::write(dir.join("sim.toml"), sim_text).unwrap();
-    let s = outerloop_sim::scenario::Scenario::load(&dir.join("sim.toml")).unwrap();
-    let file = dir.join("sim.toml").display().to_string();
-    let b = s.build(&file).unwrap();
-    let sim = |name: &str| {
-        let spec = s.law.iter().find(|l| l.display_name() == name).unwrap();
-        let mut law = spec.build(&s, &b.sim, b.reference, &file, "law").unwrap();
-        b.sim.run(law.as_mut()).summary.rms_error_m
-    };
-    let (sim_kb, sim_eq6) = (sim("kalman-bank+ff"), sim("eq6"));
+    let sim = in_process(&dir, 1700, &["kalman-bank+ff", "eq6"]);
+    let (sim_kb, sim_eq6) = (sim[0], sim[1]);
     eprintln!(
         "procedure over UR: kalman-bank+ff {:.3} mm over UR, {:.3} mm in simulation (eq. 6 + hold {:.3} mm)",
         robot_rms * 1e3,

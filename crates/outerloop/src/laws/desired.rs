@@ -494,7 +494,9 @@ impl<R: Reference> DesiredPoseLaw<R> {
         let (tau, frame) = self.observation_frame(t_s, &self.sensor.object_point(&xs, &s));
         let o = self.sensor.object_coordinates(&xs, &s, &frame);
         let mut obs = Observation::at(t_s, o);
-        obs.path_m = self.reference.path_position(tau).unwrap_or(f64::NAN);
+        if self.predictor.uses_path() {
+            obs.path_m = self.reference.path_position(tau).unwrap_or(f64::NAN);
+        }
         if let Reading::Position { lookahead, .. } = reading
             && lookahead.len > 0
         {
