@@ -9,7 +9,9 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use outerloop::laws::FollowReference;
-use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::laws::{
+    DesiredSpec, FeedforwardSpec, IdentifySpec, LawSpec, PredictorKind, PredictorSpec,
+};
 use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Discard;
 use outerloop_sim::scenario::Scenario;
@@ -29,11 +31,11 @@ fn bench(c: &mut Criterion) {
             s.cycles
         })
     });
-    let mut recommended = LawSpec {
-        predictor: PredictorKind::Adaptive,
-        feedforward: FeedforwardSpec::Identify,
-        ..LawSpec::default()
-    }
+    let mut recommended = LawSpec::Desired(DesiredSpec {
+        predictor: PredictorSpec::of(PredictorKind::Adaptive),
+        feedforward: FeedforwardSpec::Identify(IdentifySpec::default()),
+        ..DesiredSpec::default()
+    })
     .build(&s, &b.sim, b.reference, "<bench>", "law")
     .unwrap();
     g.bench_function("fig5_cable_60s_adaptive_ff", |bench| {

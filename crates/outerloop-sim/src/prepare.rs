@@ -9,7 +9,9 @@ use outerloop_spec::learn::World;
 
 use crate::error::ScenarioError;
 use crate::inner::{IdentifySettings, InnerLoopParams, identify_plant};
-use crate::laws::{EnvironmentPath, LawKind, LawSpec, PredictorKind, Prepared, ScenarioReference};
+use crate::laws::{
+    DesiredSpec, EnvironmentPath, Eq19Spec, IdentifySpec, LawSpec, Prepared, ScenarioReference,
+};
 use crate::runner::Simulation;
 use crate::scenario::{Scenario, ScenarioExt};
 
@@ -23,7 +25,7 @@ pub struct SimWorld<'a> {
 }
 
 impl World for SimWorld<'_> {
-    fn identify(&self, spec: &LawSpec) -> Result<InnerLoopParams, String> {
+    fn identify(&self, spec: &IdentifySpec) -> Result<InnerLoopParams, String> {
         let sim = self.sim;
         // A compliant arm: excite with torques too, so the force term is learned.
         let settings = IdentifySettings {
@@ -39,16 +41,17 @@ impl World for SimWorld<'_> {
 
     fn fit_extrapolation(
         &self,
-        spec: &LawSpec,
+        spec: &DesiredSpec,
+        eq19: &Eq19Spec,
         model: &SensorModel,
         file: &str,
         field: &str,
     ) -> Result<(Extrapolate, String), ScenarioError> {
         Ok((
-            fit_extrapolation(spec, self.scenario, model, file, field)?,
+            fit_extrapolation(spec, eq19, self.scenario, model, file, field)?,
             format!(
                 "fitted on a simulated run (contour seed {}, {} s)",
-                spec.fit_contour_seed, spec.fit_duration_s
+                eq19.fit_contour_seed, eq19.fit_duration_s
             ),
         ))
     }
@@ -94,18 +97,20 @@ impl SimulatedCell {
 }
 
 impl World for SimulatedCell {
-    fn identify(&self, spec: &LawSpec) -> Result<InnerLoopParams, String> {
+    fn identify(&self, spec: &IdentifySpec) -> Result<InnerLoopParams, String> {
         self.world().identify(spec)
     }
 
     fn fit_extrapolation(
         &self,
-        spec: &LawSpec,
+        spec: &DesiredSpec,
+        eq19: &Eq19Spec,
         model: &SensorModel,
         file: &str,
         field: &str,
     ) -> Result<(Extrapolate, String), ScenarioError> {
-        self.world().fit_extrapolation(spec, model, file, field)
+        self.world()
+            .fit_extrapolation(spec, eq19, model, file, field)
     }
 
     fn oracle(
@@ -140,18 +145,6 @@ pub trait Prepare {
         file: &str,
         field: &str,
     ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError>;
-
-    /// Eq. 19 fitted on the run of `test` as it is (no check that it is another path than the
-    /// one evaluated: the accuracy suite's in-sample floor uses this on purpose): eq. 6 + hold
-    /// runs on it, the object observations are recomputed from its log, and `K_e` is fitted by
-    /// least squares at this law's latency, `n_p`, `n_d` and ridge.
-    fn fit_extrapolation_on(
-        &self,
-        test: &Scenario,
-        model: &SensorModel,
-        file: &str,
-        field: &str,
-    ) -> Result<Extrapolate, ScenarioError>;
 }
 
 impl Prepare for LawSpec {
@@ -177,79 +170,78 @@ impl Prepare for LawSpec {
         let world = SimWorld { scenario, sim };
         self.build_prepared(&prepared, &sim.cell(), reference, &world, file, field)
     }
+}
 
-    fn fit_extrapolation_on(
-        &self,
-        test: &Scenario,
-        model: &SensorModel,
-        file: &str,
-        field: &str,
-    ) -> Result<Extrapolate, ScenarioError> {
-        let err = |f: &str, v: String, reason: String| ScenarioError {
-            file: file.to_owned(),
-            field: format!("{field}.{f}"),
-            value: v,
-            reason,
-        };
-        let mut test = test.clone();
-        test.metrics.probe = false;
-        let built = test.build(file)?;
-        // Eq. 6 + hold, the safe first run; a robot that reports no actual pose runs it with
-        // the law's own stand-in for the pose.
-        let own = LawSpec {
-            source: self.source,
-            k_delta: self.k_delta,
-            observer_dead_time_cycles: self.observer_dead_time_cycles,
-            observer_time_constant_ms: self.observer_time_constant_ms,
-            ..LawSpec::default()
-        };
-        let mut fit_law = LawSpec {
-            kind: LawKind::Desired,
-            predictor: PredictorKind::Hold,
-            ..if test.plant.reports_actual {
-                LawSpec::default()
-            } else {
-                own
-            }
-        }
-        .build(&test, &built.sim, built.reference, file, field)?;
-        let run = built.sim.run(fit_law.as_mut());
-        // A fitting run that faulted fits on what came before the fault: say why instead.
-        if let Some(fault) = &run.summary.fault {
-            return Err(err(
-                "predictor",
-                "\"extrapolate\"".into(),
-                format!(
-                    "the fitting run (eq. 6 + hold on the test path, {} s) faulted: {fault}; give predictor_file, or a start the arm can run from (start_joints_deg)",
-                    test.duration_s
-                ),
-            ));
-        }
-        let obs =
-            observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
-        Extrapolate::fit(
-            &obs,
-            self.latency(&built.sim.cell(), model.sensor),
-            built.sim.plant.cycle_ns,
-            self.n_p,
-            self.n_d,
-            self.ridge,
-        )
-        .map_err(|e| {
-            err(
-                "n_p",
-                self.n_p.to_string(),
-                format!("fitting eq. 19 failed: {e}"),
-            )
-        })
+/// Eq. 19 fitted on the run of `test` as it is (no check that it is another path than the one
+/// evaluated: the accuracy suite's in-sample floor uses this on purpose): eq. 6 + hold runs on
+/// it, the object observations are recomputed from its log, and `K_e` is fitted by least
+/// squares at `spec`'s horizon and `eq19`'s latency, `n_p` and ridge.
+pub fn fit_extrapolation_on(
+    spec: &DesiredSpec,
+    eq19: &Eq19Spec,
+    test: &Scenario,
+    model: &SensorModel,
+    file: &str,
+    field: &str,
+) -> Result<Extrapolate, ScenarioError> {
+    let err = |f: &str, v: String, reason: String| ScenarioError {
+        file: file.to_owned(),
+        field: format!("{field}.{f}"),
+        value: v,
+        reason,
+    };
+    let mut test = test.clone();
+    test.metrics.probe = false;
+    let built = test.build(file)?;
+    // Eq. 6 + hold, the safe first run; a robot that reports no actual pose runs it with the
+    // law's own stand-in for the pose.
+    let fit_law = DesiredSpec {
+        source: if test.plant.reports_actual {
+            DesiredSpec::default().source
+        } else {
+            spec.source
+        },
+        ..DesiredSpec::default()
+    };
+    let mut fit_law =
+        LawSpec::Desired(fit_law).build(&test, &built.sim, built.reference, file, field)?;
+    let run = built.sim.run(fit_law.as_mut());
+    // A fitting run that faulted fits on what came before the fault: say why instead.
+    if let Some(fault) = &run.summary.fault {
+        return Err(err(
+            "predictor",
+            "\"extrapolate\"".into(),
+            format!(
+                "the fitting run (eq. 6 + hold on the test path, {} s) faulted: {fault}; give predictor_file, or a start the arm can run from (start_joints_deg)",
+                test.duration_s
+            ),
+        ));
     }
+    let obs = observations_from_log(&built.sim.robot, model, &run.actual_joints(), &run.samples);
+    let latency = spec.predictor.latency(&built.sim.cell(), model.sensor);
+    Extrapolate::fit(
+        &obs,
+        latency,
+        built.sim.plant.cycle_ns,
+        eq19.n_p,
+        spec.n_d,
+        eq19.ridge,
+    )
+    .map_err(|e| {
+        err(
+            "n_p",
+            eq19.n_p.to_string(),
+            format!("fitting eq. 19 failed: {e}"),
+        )
+    })
 }
 
 /// Eq. 19 fitted offline: the scenario is run with the basic desired-pose law on a test path
 /// (another contour seed), the object observations are recomputed from its log, and `K_e`
 /// is fitted by least squares.
 fn fit_extrapolation(
-    spec: &LawSpec,
+    spec: &DesiredSpec,
+    eq19: &Eq19Spec,
     scenario: &Scenario,
     model: &SensorModel,
     file: &str,
@@ -274,10 +266,10 @@ fn fit_extrapolation(
             "another seed only shifts the phase of a one-component contour of one wavelength"
                 .to_owned(),
         )
-    } else if env.contour_seed.unwrap_or(scenario.seed) == spec.fit_contour_seed {
+    } else if env.contour_seed.unwrap_or(scenario.seed) == eq19.fit_contour_seed {
         Some(format!(
             "fit_contour_seed {} is the evaluated contour's own seed",
-            spec.fit_contour_seed
+            eq19.fit_contour_seed
         ))
     } else {
         None
@@ -293,7 +285,7 @@ fn fit_extrapolation(
         });
     }
     let mut test = scenario.clone();
-    test.environment.contour_seed = Some(spec.fit_contour_seed);
-    test.duration_s = spec.fit_duration_s;
-    spec.fit_extrapolation_on(&test, model, file, field)
+    test.environment.contour_seed = Some(eq19.fit_contour_seed);
+    test.duration_s = eq19.fit_duration_s;
+    fit_extrapolation_on(spec, eq19, &test, model, file, field)
 }

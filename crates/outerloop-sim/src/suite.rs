@@ -36,7 +36,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::ScenarioError;
-use crate::laws::{FeedforwardSpec, LawKind, LawSpec, PredictorKind, Prepared, sensor_model};
+use crate::laws::{
+    DesiredSpec, Eq19Spec, FeedforwardSpec, IdentifySpec, LawSpec, PdSpec, PredictorKind,
+    PredictorSpec, Prepared, sensor_model,
+};
 use crate::prepare::{Prepare, SimWorld};
 use crate::runner::{LogRow, RunResult, Summary, Verdict};
 use crate::scenario::{Built, Scenario, ScenarioExt};
@@ -382,13 +385,12 @@ fn pass_errors(scenario: &Scenario, built: &Built, rows: &[LogRow]) -> (f64, f64
 }
 
 fn pd(kp: f64, kd: f64) -> LawSpec {
-    LawSpec {
-        kind: LawKind::Pd,
+    LawSpec::Pd(PdSpec {
         name: Some("pd".into()),
         kp: [kp; 3],
         kd: [kd; 3],
-        ..LawSpec::default()
-    }
+        ..PdSpec::default()
+    })
 }
 
 /// Runs `spec` (already prepared) on the instance `built` of `scenario`.
@@ -498,22 +500,35 @@ pub fn run_family(
         ..base
     };
     let built = eval.build(&file)?;
-    let with_ff = |predictor| LawSpec {
-        predictor,
-        feedforward: FeedforwardSpec::Identify,
-        ..LawSpec::default()
+    let with_ff_spec = |predictor| DesiredSpec {
+        predictor: PredictorSpec::of(predictor),
+        feedforward: FeedforwardSpec::Identify(IdentifySpec::default()),
+        ..DesiredSpec::default()
     };
+    let with_ff = |predictor| LawSpec::Desired(with_ff_spec(predictor));
     let ff = with_ff(PredictorKind::Hold).prepare_on(&eval, &built.sim, &file, "law")?;
     let n_d = ff.inner.as_ref().map_or(0, |p| p.n_d);
-    let eq19 = LawSpec {
+    let eq19_fields = Eq19Spec {
         n_p: 10,
-        n_d,
-        ..with_ff(PredictorKind::Extrapolate)
+        ..Eq19Spec::default()
     };
+    let eq19_spec = DesiredSpec {
+        n_d,
+        predictor: PredictorSpec::Extrapolate(eq19_fields.clone()),
+        ..with_ff_spec(PredictorKind::Extrapolate)
+    };
+    let eq19 = LawSpec::Desired(eq19_spec.clone());
     let model = sensor_model(&built.sim.cell());
     let fitted = |on: &Scenario| -> Result<Prepared, ScenarioError> {
         Ok(Prepared {
-            extrapolation: Some(eq19.fit_extrapolation_on(on, &model, &file, "law")?),
+            extrapolation: Some(crate::prepare::fit_extrapolation_on(
+                &eq19_spec,
+                &eq19_fields,
+                on,
+                &model,
+                &file,
+                "law",
+            )?),
             ..ff.clone()
         })
     };
@@ -565,7 +580,10 @@ pub fn run_family(
         .par_iter()
         .map(|(name, spec, prep)| {
             let prepared = prep()?;
-            let gains = name.starts_with("pd").then_some((spec.kp[0], spec.kd[0]));
+            let gains = match spec {
+                LawSpec::Pd(p) => Some((p.kp[0], p.kd[0])),
+                _ => None,
+            };
             let r = run_law(&eval, &built, spec, &prepared, &file)?;
             let passes = pass_errors(&eval, &built, &r.rows);
             Ok(result(name, &r, gains, passes))

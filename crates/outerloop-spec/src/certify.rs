@@ -19,7 +19,7 @@ use outerloop::predict::Predictor;
 use outerloop::stability::PlantModel;
 
 use crate::cell::Cell;
-use crate::laws::{LawKind, LawSpec, PredictorKind, Prepared};
+use crate::laws::{DesiredSpec, LawSpec, PredictorSpec, Prepared};
 use crate::plant::PlantConfig;
 use crate::sensor::SensorConfig;
 
@@ -123,14 +123,10 @@ pub fn loop_models(
 
 /// Whether `spec`'s predictor switches among candidates (certified by small gain).
 fn switches(spec: &LawSpec) -> bool {
-    spec.kind == LawKind::Desired
-        && match spec.predictor {
-            PredictorKind::Adaptive | PredictorKind::KalmanBank => true,
-            PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
-                spec.supervised()
-            }
-            _ => false,
-        }
+    spec.desired().is_some_and(|d| match &d.predictor {
+        PredictorSpec::Adaptive(_) | PredictorSpec::KalmanBank => true,
+        p => p.supervised_motion(),
+    })
 }
 
 /// [`loop_models`] with the sensed component of each; `switched`: the predictor is left to
@@ -142,7 +138,7 @@ fn models(
     plant: PlantModel,
     switched: bool,
 ) -> Result<Vec<(usize, LoopModel)>, String> {
-    let primary = spec.sensor.unwrap_or(cell.task.sensor);
+    let primary = spec.primary_sensor(cell);
     let cfg = cell
         .sensors
         .get(primary)
@@ -165,9 +161,9 @@ fn models(
         )
     };
     let mut out = Vec::new();
-    match spec.kind {
-        LawKind::Reference => return Ok(out),
-        LawKind::Pd => {
+    let spec = match spec {
+        LawSpec::Reference(_) => return Ok(out),
+        LawSpec::Pd(pd) => {
             for (&c, &sensor) in components
                 .iter()
                 .flat_map(|c| sensors.iter().map(move |s| (c, s)))
@@ -176,24 +172,24 @@ fn models(
                     c,
                     sensor,
                     LawModel::Pd {
-                        kappa: spec.kappa,
-                        kp: spec.kp[c],
-                        kd: spec.kd[c],
-                        per_cycle: spec.pd_per_cycle,
+                        kappa: pd.sensing.kappa,
+                        kp: pd.kp[c],
+                        kd: pd.kd[c],
+                        per_cycle: pd.pd_per_cycle,
                     },
                 ));
             }
             return Ok(out);
         }
-        LawKind::Desired => {}
-    }
+        LawSpec::Desired(d) => d,
+    };
     if !spec.fuse.is_empty() {
         return Err("fused sensors are not modelled".into());
     }
     if cell.task.switch.is_some() && primary == cell.task.sensor {
         return Err("a switched task is not modelled".into());
     }
-    let (source, n_d) = spec.source_and_horizon(prepared)?;
+    let (source, n_d) = spec.source_and_horizon(prepared);
     let joints: Vec<Vec<f64>> = match &prepared.inner {
         None => vec![Vec::new()],
         Some(p) => (0..6)
@@ -212,8 +208,8 @@ fn models(
                 c,
                 sensor,
                 LawModel::Desired(DesiredModel {
-                    kappa: spec.kappa,
-                    time_offset_ns: (spec.time_offset_ms * 1e6).round() as i64,
+                    kappa: spec.sensing.kappa,
+                    time_offset_ns: (spec.sensing.time_offset_ms * 1e6).round() as i64,
                     source,
                     predictor: predictor.clone(),
                     n_d,
@@ -272,7 +268,7 @@ fn timings(cfg: &SensorConfig) -> Vec<SensorTiming> {
 
 /// Eq. 21: the reference's weight per component ([`outerloop::laws::impedance_weight`], the
 /// law's formula).
-fn impedance_weights(spec: &LawSpec, cfg: &SensorConfig) -> [f64; 3] {
+fn impedance_weights(spec: &DesiredSpec, cfg: &SensorConfig) -> [f64; 3] {
     match (spec.impedance_n_per_m, cfg) {
         (Some(e), SensorConfig::Force(f)) => {
             std::array::from_fn(|c| outerloop::laws::impedance_weight(e[c], f.compliance[(c, c)]))
@@ -286,12 +282,12 @@ fn impedance_weights(spec: &LawSpec, cfg: &SensorConfig) -> [f64; 3] {
 /// input of the loop (it predicts like hold), and a switching law's candidates are certified
 /// apart ([`certify_switched`]).
 fn law_predictor(
-    spec: &LawSpec,
+    spec: &DesiredSpec,
     prepared: &Prepared,
     cell: &Cell,
     switched: bool,
 ) -> Result<Option<Box<dyn Predictor>>, String> {
-    if switched || spec.predictor == PredictorKind::ReferencePath {
+    if switched || spec.predictor == PredictorSpec::ReferencePath {
         return Ok(None);
     }
     spec.primary_predictor(prepared, cell).map(Some)
@@ -299,7 +295,7 @@ fn law_predictor(
 
 /// The linear model of `predictor` (from [`law_predictor`]) on component `c`.
 fn predictor_model(
-    spec: &LawSpec,
+    spec: &DesiredSpec,
     predictor: Option<&dyn Predictor>,
     c: usize,
 ) -> Result<PredictorModel, String> {
@@ -308,7 +304,7 @@ fn predictor_model(
         Some(p) => p.linear_model(c).ok_or_else(|| {
             format!(
                 "predictor \"{}\" adapts to the data and is not a fixed linear map",
-                spec.predictor
+                spec.predictor.kind()
             )
         }),
     }
@@ -347,7 +343,7 @@ pub fn certify_law(
             switched: None,
         };
     }
-    let t = cell.sensors[spec.sensor.unwrap_or(cell.task.sensor)].timing();
+    let t = cell.sensors[spec.primary_sensor(cell)].timing();
     let note = match (t.jitter_ns > 0, t.loss_probability > 0.0) {
         (true, true) => {
             Some("the worse of the nominal delay and delay ± jitter; lost samples not analysed")
@@ -407,11 +403,14 @@ fn certify_bank(
     only: Option<usize>,
     delay_margin: bool,
 ) -> Result<SwitchedCertificate, String> {
-    let mut predictor = spec.primary_predictor(prepared, cell)?;
+    let Some(d) = spec.desired() else {
+        return Err(format!("kind \"{}\" has no predictor", spec.kind()));
+    };
+    let mut predictor = d.primary_predictor(prepared, cell)?;
     let Some(all) = predictor.candidates_mut() else {
         return Err(format!(
             "predictor \"{}\" does not expose its candidates",
-            spec.predictor
+            d.predictor.kind()
         ));
     };
     let candidates = match only {
@@ -446,11 +445,14 @@ pub fn candidate_verdicts(
     cell: &Cell,
     plant: PlantModel,
 ) -> Result<Vec<CandidateVerdict>, String> {
-    if !switches(spec) {
-        return Err(format!("predictor \"{}\" does not switch", spec.predictor));
-    }
+    let Some(d) = spec.desired().filter(|_| switches(spec)) else {
+        return Err(match spec.predictor_kind() {
+            Some(p) => format!("predictor \"{p}\" does not switch"),
+            None => format!("kind \"{}\" has no predictor", spec.kind()),
+        });
+    };
     let models = models(spec, prepared, cell, plant, true)?;
-    let mut predictor = spec.primary_predictor(prepared, cell)?;
+    let mut predictor = d.primary_predictor(prepared, cell)?;
     let names: Vec<String> = predictor
         .candidates_mut()
         .map(|c| c.iter().map(|p| p.name().to_owned()).collect())

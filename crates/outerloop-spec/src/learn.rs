@@ -15,22 +15,23 @@ use crate::cell::Cell;
 use crate::error::ScenarioError;
 use crate::inner::InnerLoopParams;
 use crate::laws::{
-    ExtrapolationFile, FeedforwardSpec, LawKind, LawSpec, PredictorKind, Prepared,
-    ScenarioReference, sensor_model_of,
+    DesiredSpec, Eq19Spec, ExtrapolationFile, FeedforwardSpec, IdentifySpec, LawSpec,
+    PredictorSpec, Prepared, ScenarioReference, sensor_model_of,
 };
 
 /// What a law may learn from beyond the files it names.
 pub trait World {
-    /// `feedforward = "identify"`: the inner loop identified on this world's plant with `spec`'s
+    /// `feedforward = "identify"`: the inner loop identified on this world's plant with these
     /// identification settings; `Err`: why not.
-    fn identify(&self, spec: &LawSpec) -> Result<InnerLoopParams, String>;
+    fn identify(&self, settings: &IdentifySpec) -> Result<InnerLoopParams, String>;
 
     /// `predictor = "extrapolate"` without `predictor_file`: eq. 19 fitted on a run of this
-    /// world at `spec`'s latency, `n_p`, `n_d` and ridge for the sensor of `model`, and where it
-    /// came from (one line).
+    /// world at `spec`'s latency, `n_p`, `n_d` and ridge (`eq19`) for the sensor of `model`, and
+    /// where it came from (one line).
     fn fit_extrapolation(
         &self,
-        spec: &LawSpec,
+        spec: &DesiredSpec,
+        eq19: &Eq19Spec,
         model: &SensorModel,
         file: &str,
         field: &str,
@@ -60,13 +61,14 @@ impl RobotWorld {
 }
 
 impl World for RobotWorld {
-    fn identify(&self, _: &LawSpec) -> Result<InnerLoopParams, String> {
+    fn identify(&self, _: &IdentifySpec) -> Result<InnerLoopParams, String> {
         Err(Self::IDENTIFY.to_owned())
     }
 
     fn fit_extrapolation(
         &self,
-        _: &LawSpec,
+        _: &DesiredSpec,
+        _: &Eq19Spec,
         _: &SensorModel,
         file: &str,
         field: &str,
@@ -96,13 +98,25 @@ impl LawSpec {
         file: &str,
         field: &str,
     ) -> Result<Prepared, ScenarioError> {
-        if let Some((f, v, why)) = self.silent_field(cell) {
-            return Err(crate::laws::law_error(file, field, f, v, &why));
+        match self {
+            LawSpec::Desired(d) => d.prepare(cell, world, file, field),
+            _ => Ok(Prepared::default()),
         }
-        if self.kind != LawKind::Desired {
-            return Ok(Prepared::default());
-        }
-        let (_, model) = self.primary_model(cell, file, field)?;
+    }
+}
+
+impl DesiredSpec {
+    /// [`LawSpec::prepare`] of a desired-pose law.
+    fn prepare(
+        &self,
+        cell: &Cell,
+        world: &dyn World,
+        file: &str,
+        field: &str,
+    ) -> Result<Prepared, ScenarioError> {
+        self.check_on(cell)
+            .map_err(|e| crate::laws::law_error(file, field, &e.field, e.value, &e.reason))?;
+        let (_, model) = self.sensing.primary_model(cell, file, field)?;
         let inner = self.inner_loop(cell, world, file, field)?;
         let n_d = inner.as_ref().map_or(self.n_d, |p| p.n_d.max(self.n_d));
         let mut origins = Vec::new();
@@ -125,50 +139,48 @@ impl LawSpec {
                 )
             ));
         }
-        let extrapolation = if self.predictor == PredictorKind::Extrapolate {
-            let spec = LawSpec {
-                n_d,
-                ..self.clone()
-            };
-            let (e, origin, simulated) = spec.extrapolation(cell, world, &model, file, field)?;
-            origins.push(format!("eq. 19: {origin}"));
+        let PredictorSpec::Extrapolate(eq19) = &self.predictor else {
+            return Ok(Prepared {
+                inner,
+                origins,
+                simulated_files,
+                ..Prepared::default()
+            });
+        };
+        let spec = DesiredSpec {
+            n_d,
+            ..self.clone()
+        };
+        let (e, origin, simulated) = spec.extrapolation(eq19, cell, world, &model, file, field)?;
+        origins.push(format!("eq. 19: {origin}"));
+        if simulated {
+            simulated_files.push(format!("predictor_file = {origin}"));
+        }
+        let extrapolation = Some(e);
+        // Fused sensors and the switch's second sensor get eq. 19 fitted on their own samples.
+        let mut channels = Vec::new();
+        let primary = self.sensing.sensor.unwrap_or(cell.task.sensor);
+        let mut sensors: Vec<(usize, [bool; 6])> = self
+            .fuse
+            .iter()
+            .map(|&j| (j, cell.task.components))
+            .collect();
+        if let Some(w) = cell.task.switch.filter(|_| primary == cell.task.sensor) {
+            sensors.push((w.sensor, w.components));
+        }
+        for (j, components) in sensors {
+            if j >= cell.sensors.len() || channels.iter().any(|(k, _)| *k == j) {
+                continue; // refused with its field when the law is built
+            }
+            let mut model = sensor_model_of(cell, j, &components);
+            model.kappa = self.sensing.kappa;
+            let (e, origin, simulated) =
+                spec.extrapolation(eq19, cell, world, &model, file, field)?;
+            origins.push(format!("eq. 19 of sensor {j}: {origin}"));
             if simulated {
                 simulated_files.push(format!("predictor_file = {origin}"));
             }
-            Some(e)
-        } else {
-            None
-        };
-        // Fused sensors and the switch's second sensor get eq. 19 fitted on their own samples.
-        let mut channels = Vec::new();
-        if self.predictor == PredictorKind::Extrapolate {
-            let primary = self.sensor.unwrap_or(cell.task.sensor);
-            let mut sensors: Vec<(usize, [bool; 6])> = self
-                .fuse
-                .iter()
-                .map(|&j| (j, cell.task.components))
-                .collect();
-            if let Some(w) = cell.task.switch.filter(|_| primary == cell.task.sensor) {
-                sensors.push((w.sensor, w.components));
-            }
-            for (j, components) in sensors {
-                if j >= cell.sensors.len() || channels.iter().any(|(k, _)| *k == j) {
-                    continue; // refused with its field when the law is built
-                }
-                let mut model = sensor_model_of(cell, j, &components);
-                model.kappa = self.kappa;
-                let spec = LawSpec {
-                    n_d,
-                    ..self.clone()
-                };
-                let (e, origin, simulated) =
-                    spec.extrapolation(cell, world, &model, file, field)?;
-                origins.push(format!("eq. 19 of sensor {j}: {origin}"));
-                if simulated {
-                    simulated_files.push(format!("predictor_file = {origin}"));
-                }
-                channels.push((j, e));
-            }
+            channels.push((j, e));
         }
         Ok(Prepared {
             inner,
@@ -196,7 +208,7 @@ impl LawSpec {
         let cycle_ms = cell.plant.cycle_ns as f64 * 1e-6;
         match &self.feedforward {
             FeedforwardSpec::None => Ok(None),
-            FeedforwardSpec::Identify => world.identify(self).map(Some).map_err(err),
+            FeedforwardSpec::Identify(settings) => world.identify(settings).map(Some).map_err(err),
             FeedforwardSpec::File(path) => {
                 let base = std::path::Path::new(file)
                     .parent()
@@ -216,14 +228,15 @@ impl LawSpec {
     /// Eq. 19's coefficients: from `predictor_file`, or fitted by `world`.
     fn extrapolation(
         &self,
+        eq19: &Eq19Spec,
         cell: &Cell,
         world: &dyn World,
         model: &SensorModel,
         file: &str,
         field: &str,
     ) -> Result<(Extrapolate, String, bool), ScenarioError> {
-        let Some(path) = &self.predictor_file else {
-            let (e, origin) = world.fit_extrapolation(self, model, file, field)?;
+        let Some(path) = &eq19.predictor_file else {
+            let (e, origin) = world.fit_extrapolation(self, eq19, model, file, field)?;
             return Ok((e, origin, false));
         };
         let err = |reason: String| ScenarioError {
@@ -236,7 +249,7 @@ impl LawSpec {
             .parent()
             .unwrap_or(std::path::Path::new("."));
         let f = ExtrapolationFile::load(&base.join(path)).map_err(err)?;
-        if let Some(l) = self.latency_cycles
+        if let Some(l) = eq19.latency_cycles
             && l != f.latency_cycles
         {
             return Err(ScenarioError {

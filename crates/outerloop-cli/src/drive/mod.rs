@@ -90,7 +90,7 @@ impl DriveSetup {
                 )
             })?;
         // The oracle never drives, not even the peer: it reads the simulated world's truth.
-        if spec.predictor == PredictorKind::ReferencePath {
+        if spec.predictor_kind() == Some(PredictorKind::ReferencePath) {
             bail!(
                 "{}: law \"{}\": predictor = \"reference-path\" {}",
                 config.display(),
@@ -311,7 +311,7 @@ pub fn drive(config: &Path, allow_uncertified: bool, simulated: SimulatedWorld) 
         sensor: cell.task.sensor,
         force_sensors: force_sensors(&cell),
         // A law that reads no sensor is never held for want of samples (issue 27).
-        watchdog: (spec.kind == LawKind::Reference).then(SensorWatchdog::off),
+        watchdog: (spec.kind() == LawKind::Reference).then(SensorWatchdog::off),
         log_path: base.join(&cfg.log.file),
         cell: &l.file,
         inputs: run_inputs(&l, Some(spec), &cfg, base),

@@ -86,10 +86,7 @@ pub(crate) fn run_inputs(
     let cell_dir = Path::new(&l.file).parent().unwrap_or(Path::new("."));
     let mut out: Vec<PathBuf> = Vec::new();
     if let Some(s) = spec {
-        if let outerloop_spec::laws::FeedforwardSpec::File(f) = &s.feedforward {
-            out.push(cell_dir.join(f));
-        }
-        out.extend(s.predictor_file.iter().map(|f| cell_dir.join(f)));
+        out.extend(s.files().iter().map(|f| cell_dir.join(f)));
     }
     out.extend(l.scenario.robot_urdf.iter().map(|u| cell_dir.join(&u.file)));
     out.extend(l.scenario.environment.csv.iter().map(|f| cell_dir.join(f)));

@@ -172,15 +172,15 @@ fn from_start(
     let cell = built.sim.cell();
     let field = format!("law[{i}]");
     let stable = |kappa: f64| -> Result<bool> {
-        let k = LawSpec {
-            kappa,
-            ..spec.clone()
-        };
+        let mut k = spec.clone();
+        if let Some(s) = k.sensing_mut() {
+            s.kappa = kappa;
+        }
         let mut law =
             k.build_prepared(prepared, &cell, built.reference, &world, &l.file, &field)?;
         Ok(built.sim.run(law.as_mut()).summary.stable)
     };
-    let own = spec.kappa;
+    let own = spec.sensing().map_or(1.0, |s| s.kappa);
     let duration_s = short.duration_s;
     if !stable(own)? {
         return Ok(FromStart {
@@ -262,7 +262,10 @@ fn certify_from_start(l: &Loaded, each: EachLaw<'_>) -> Result<(Vec<Certified>, 
     for (i, ((c, _), p)) in prepared.iter().enumerate() {
         let spec = &l.scenario.law[i];
         starts.push(match certified_range(c) {
-            Some(r) => Some((from_start(l, i, spec, p, r)?, spec.kappa)),
+            Some(r) => Some((
+                from_start(l, i, spec, p, r)?,
+                spec.sensing().map_or(1.0, |s| s.kappa),
+            )),
             None => None,
         });
     }

@@ -55,10 +55,7 @@ fn logged_run(dir: &Path, scenario: Option<&Path>, law: Option<&str>) -> Result<
             l.scenario
                 .law
                 .iter()
-                .filter(|x| {
-                    x.kind == outerloop_sim::laws::LawKind::Desired
-                        && x.predictor == outerloop_sim::laws::PredictorKind::Hold
-                })
+                .filter(|x| x.predictor_kind() == Some(outerloop_sim::laws::PredictorKind::Hold))
                 .map(|x| x.display_name())
                 .find(|n| in_log.contains(n))
         }
@@ -222,11 +219,12 @@ pub fn fit_predictor_file(
     let model = sensor_model(&b.sim.cell());
     let obs = observations_from_log(&b.sim.robot, &model, &cycles, &samples);
     let cycle_ns = b.sim.plant.cycle_ns;
-    let latency_cycles = outerloop_sim::laws::LawSpec {
-        latency_cycles,
-        ..Default::default()
-    }
-    .latency(&b.sim.cell(), b.sim.task.sensor);
+    let latency_cycles =
+        outerloop_sim::laws::PredictorSpec::Extrapolate(outerloop_sim::laws::Eq19Spec {
+            latency_cycles,
+            ..Default::default()
+        })
+        .latency(&b.sim.cell(), b.sim.task.sensor);
     let e = Extrapolate::fit(&obs, latency_cycles, cycle_ns, n_p, n_d, ridge)
         .with_context(|| format!("{}: fitting eq. 19", dir.display()))?;
     let origin = log_origin(&log_path);

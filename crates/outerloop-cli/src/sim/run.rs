@@ -412,10 +412,7 @@ pub(crate) fn with_absolute_paths(sc: &Scenario, file: &str) -> Scenario {
         u.file = abs(&u.file);
     }
     for law in &mut sc.law {
-        if let outerloop_sim::laws::FeedforwardSpec::File(f) = &mut law.feedforward {
-            *f = abs(f);
-        }
-        if let Some(f) = law.predictor_file.as_mut() {
+        for f in law.files_mut() {
             *f = abs(f);
         }
     }

@@ -77,10 +77,10 @@ pub fn scenario_eq6(
     sim: &outerloop_sim::runner::Simulation,
     r: outerloop_sim::laws::ScenarioReference,
 ) -> Box<dyn outerloop::control::ControlLaw + Send> {
-    outerloop_sim::laws::LawSpec {
+    outerloop_sim::laws::LawSpec::Desired(outerloop_sim::laws::DesiredSpec {
         name: Some("eq6".into()),
-        ..outerloop_sim::laws::LawSpec::default()
-    }
+        ..Default::default()
+    })
     .build(s, sim, r, "<test>", "law")
     .unwrap()
 }

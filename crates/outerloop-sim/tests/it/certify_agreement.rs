@@ -10,9 +10,9 @@
 //! is 1.001, 90 % lie within 0.93–1.07 and all within 0.79–1.13 (2026-12-15, least-squares
 //! feedforward of n_d = 4, one push per point: 0.997 and 0.90–1.04).
 
-use crate::push::{CYCLES, fig5_learned, simulated_growth};
+use crate::push::{CYCLES, desired, fig5_learned, simulated_growth};
 use outerloop_sim::certify::{certify_law, plant_model};
-use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
+use outerloop_sim::laws::{LawSpec, PdSpec, PredictorKind, Prepared, SourceKind};
 use outerloop_sim::prelude::*;
 
 #[test]
@@ -22,28 +22,9 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
         inner: None,
         ..prepared.clone()
     };
-    let desired = |source: SourceKind, k_delta: usize, predictor: PredictorKind| LawSpec {
-        kind: LawKind::Desired,
-        source,
-        k_delta,
-        predictor,
-        n_p: if predictor == PredictorKind::Extrapolate {
-            10
-        } else {
-            LawSpec::default().n_p
-        },
-        ..LawSpec::default()
-    };
     let hold = Prepared::default();
     let variants: Vec<(&str, LawSpec, &Prepared)> = vec![
-        (
-            "pd",
-            LawSpec {
-                kind: LawKind::Pd,
-                ..LawSpec::default()
-            },
-            &hold,
-        ),
+        ("pd", LawSpec::Pd(PdSpec::default()), &hold),
         (
             "eq6",
             desired(SourceKind::Measured, 7, PredictorKind::Hold),
@@ -105,11 +86,8 @@ fn certificate_and_simulation_agree_on_a_grid_of_200_points() {
                 let b = s.build(&path).unwrap();
                 let plant = plant_model(&b.sim.plant);
                 for (name, spec, prep) in &variants {
-                    let spec = LawSpec {
-                        kappa,
-                        name: Some(name.to_string()),
-                        ..spec.clone()
-                    };
+                    let mut spec = spec.clone().named(name);
+                    spec.sensing_mut().unwrap().kappa = kappa;
                     let c = certify_law(&spec, prep, &b.sim.cell(), plant);
                     let Some(cert) = c.certificate else {
                         // x_d(k) without delay: the sample's instant is always newer than the

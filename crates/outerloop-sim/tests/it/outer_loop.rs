@@ -242,13 +242,16 @@ fn reference_path_with_the_true_contour_leaves_noise_level_error() {
         s.plant.accel_time_s = 0.001;
         s.sensor[0].noise_std = noise;
         let b = s.build("<test>").unwrap();
-        let spec = LawSpec {
-            predictor,
-            feedforward: outerloop_sim::laws::FeedforwardSpec::Identify,
-            identify_duration_s: 20.0,
-            identify_max_n_d: 4,
-            ..LawSpec::default()
-        };
+        let spec = LawSpec::Desired(outerloop_sim::laws::DesiredSpec {
+            predictor: outerloop_sim::laws::PredictorSpec::of(predictor),
+            feedforward: outerloop_sim::laws::FeedforwardSpec::Identify(
+                outerloop_sim::laws::IdentifySpec {
+                    identify_duration_s: 20.0,
+                    identify_max_n_d: 4,
+                },
+            ),
+            ..Default::default()
+        });
         let mut law = spec
             .build(&s, &b.sim, b.reference, "<test>", "law")
             .unwrap();
@@ -313,10 +316,10 @@ fn smoothing_removes_the_start_up_saturation() {
     s.metrics.probe = false;
     let b = s.build("<test>").unwrap();
     let run = |smoothing: bool| {
-        let spec = LawSpec {
-            smoothing,
-            ..LawSpec::default()
-        };
+        let spec = LawSpec::Desired(outerloop_sim::laws::DesiredSpec {
+            smoothing: smoothing.then(outerloop_sim::laws::SmoothingSpec::default),
+            ..Default::default()
+        });
         let mut law = spec
             .build(&s, &b.sim, b.reference, "<test>", "law")
             .unwrap();

@@ -2,7 +2,29 @@
 //! experiments' scenarios, asserting what the simulation measures — including where it
 //! disagrees with the paper (eq. 16 with k_Δ = 7; see docs/experiments.md).
 
-use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::laws::{
+    DesiredSpec, FeedforwardSpec, IdentifySpec, LawSpec, MotionSpec, OscillationSpec,
+    PredictorKind, PredictorSpec,
+};
+
+/// `law` with its desired-pose fields changed by `f`.
+fn with(law: &LawSpec, f: impl FnOnce(&mut DesiredSpec)) -> LawSpec {
+    let mut l = law.clone();
+    f(l.desired_mut().expect("a desired-pose law"));
+    l
+}
+
+/// The desired-pose law with an identified feedforward (a 20 s excitation) and `predictor`.
+fn with_ff(predictor: PredictorSpec) -> LawSpec {
+    LawSpec::Desired(DesiredSpec {
+        predictor,
+        feedforward: FeedforwardSpec::Identify(IdentifySpec {
+            identify_duration_s: 20.0,
+            ..IdentifySpec::default()
+        }),
+        ..DesiredSpec::default()
+    })
+}
 use outerloop_sim::prelude::*;
 use outerloop_sim::runner::Summary;
 use outerloop_sim::scenario::Scenario;
@@ -198,12 +220,7 @@ fn fused_cameras_beat_the_better_single_camera() {
         "{fused:?} vs {best}"
     );
     let hold = LawSpec::default();
-    let adaptive = LawSpec {
-        predictor: PredictorKind::Adaptive,
-        feedforward: FeedforwardSpec::Identify,
-        identify_duration_s: 20.0,
-        ..LawSpec::default()
-    };
+    let adaptive = with_ff(PredictorSpec::of(PredictorKind::Adaptive));
     for (name, law, each_below, mean_below) in [
         ("hold", hold, 1.02, 0.97),
         ("adaptive", adaptive, 1.02, 0.93),
@@ -212,20 +229,8 @@ fn fused_cameras_beat_the_better_single_camera() {
         for seed in 1..=6 {
             let laws = [
                 ("0", law.clone()),
-                (
-                    "1",
-                    LawSpec {
-                        sensor: Some(1),
-                        ..law.clone()
-                    },
-                ),
-                (
-                    "fused",
-                    LawSpec {
-                        fuse: vec![1],
-                        ..law.clone()
-                    },
-                ),
+                ("1", with(&law, |d| d.sensing.sensor = Some(1))),
+                ("fused", with(&law, |d| d.fuse = vec![1])),
             ];
             let s = run_variant(
                 "fusion_cameras.toml",
@@ -274,10 +279,7 @@ fn switching_hands_over_between_sensors() {
     });
     let b = sc.build(&path).unwrap();
     for ramp in [0.0, 0.5] {
-        let spec = outerloop_sim::laws::LawSpec {
-            switch_ramp_s: ramp,
-            ..sc.law[0].clone()
-        };
+        let spec = with(&sc.law[0], |d| d.switch_ramp_s = ramp);
         let mut law = spec.build(&sc, &b.sim, b.reference, &path, "law").unwrap();
         let r = b.sim.run(law.as_mut());
         let k_switch = (5.0 / 0.012) as usize;
@@ -417,9 +419,11 @@ fn pd_applied_every_cycle_with_the_paper_gains_diverges_once_per_sample_it_does_
     let (mut s, path) = load("fig5_cable.toml");
     s.duration_s = 12.0;
     s.law.retain(|l| l.display_name() == "pd");
-    let mut per_cycle = s.law[0].clone();
-    per_cycle.name = Some("pd-per-cycle".into());
-    per_cycle.pd_per_cycle = true;
+    let mut per_cycle = s.law[0].clone().named("pd-per-cycle");
+    let LawSpec::Pd(p) = &mut per_cycle else {
+        panic!("the PD law")
+    };
+    p.pd_per_cycle = true;
     s.law.push(per_cycle);
     let b = s.build(&path).unwrap();
     let r: Vec<Summary> = s
@@ -529,7 +533,7 @@ fn a_force_sensor_fused_with_a_camera_counts_only_in_contact() {
     assert!(fused < 0.95 * camera, "pressing: {fused} vs {camera}");
     // Across kinds the force sensor needs its own target; every fused sensor a noise.
     let mut t = s.clone();
-    t.law[1].fuse_desired.clear();
+    t.law[1].desired_mut().unwrap().fuse_desired.clear();
     let b = t.build(&path).unwrap();
     let e = match t.law[1].build(&t, &b.sim, b.reference, &path, "law[1]") {
         Ok(_) => panic!("accepted"),
@@ -606,18 +610,25 @@ fn a_motion_model_is_supervised_by_default() {
             .find(|l| l.display_name() == exact)
             .unwrap()
             .clone();
+        let mut d = spec.named("default");
+        let p = &mut d.desired_mut().unwrap().predictor;
+        let m = match p {
+            PredictorSpec::Conveyor(m) => m,
+            PredictorSpec::Parabola(x) => &mut x.motion,
+            PredictorSpec::Oscillation(o) => {
+                o.estimate_period = None;
+                &mut o.motion
+            }
+            _ => panic!("{file}: {exact} is no motion model"),
+        };
         assert_eq!(
-            spec.supervise,
+            m.supervise,
             Some(false),
             "{file}: {exact} is the exact model"
         );
-        let d = LawSpec {
-            name: Some("default".into()),
-            supervise: None,
-            estimate_period: None,
-            ..spec
-        };
-        assert!(d.supervised());
+        // Supervised by default: the supervised model's forgetting is the data's.
+        *m = MotionSpec::default();
+        assert!(p.supervised_motion());
         s.law.push(d);
         run_laws(&s, &path)
     };
@@ -665,10 +676,7 @@ fn run_variant(
     change(&mut s);
     s.law = laws
         .iter()
-        .map(|(name, spec)| LawSpec {
-            name: Some((*name).into()),
-            ..spec.clone()
-        })
+        .map(|(name, spec)| spec.clone().named(name))
         .collect();
     run_laws(&s, &path)
 }
@@ -677,21 +685,16 @@ fn run_variant(
 /// by −10…+10 % or drifts either way, and conveyors that slow down, reverse, stop and go.
 #[test]
 fn supervised_motion_models_hold_on_families_of_changing_motion() {
-    let ff = LawSpec {
-        feedforward: FeedforwardSpec::Identify,
-        identify_duration_s: 20.0,
-        ..LawSpec::default()
-    };
-    let linear = LawSpec {
-        predictor: PredictorKind::Linear,
-        ..ff.clone()
-    };
-    let osc = |period_s: f64, estimate_period: bool, supervise: bool| LawSpec {
-        predictor: PredictorKind::Oscillation,
-        period_s,
-        estimate_period: Some(estimate_period),
-        supervise: Some(supervise),
-        ..ff.clone()
+    let linear = with_ff(PredictorSpec::of(PredictorKind::Linear));
+    let osc = |period_s: f64, estimate_period: bool, supervise: bool| {
+        with_ff(PredictorSpec::Oscillation(OscillationSpec {
+            period_s,
+            estimate_period: Some(estimate_period),
+            motion: MotionSpec {
+                supervise: Some(supervise),
+                ..MotionSpec::default()
+            },
+        }))
     };
     // (true period, drift s/s): the model declares 2.0 s.
     for (period, drift) in [
@@ -777,11 +780,10 @@ fn supervised_motion_models_hold_on_families_of_changing_motion() {
         wrong.rms_error_m < 1.1 * lin.rms_error_m,
         "{wrong:?} vs {lin:?}"
     );
-    let conveyor = LawSpec {
-        predictor: PredictorKind::Conveyor,
+    let conveyor = with_ff(PredictorSpec::Conveyor(MotionSpec {
         supervise: Some(true),
-        ..ff.clone()
-    };
+        ..MotionSpec::default()
+    }));
     let v = |x: f64| [x, 0.0, 0.0];
     for (start, changes) in [
         (-0.03, vec![(7.0, v(-0.012)), (12.0, v(-0.025))]),

@@ -6,7 +6,9 @@
 //! reference has no path coordinate (a fixed pose over a moving part) the map never predicts
 //! and the law is `adaptive` exactly.
 
-use outerloop_sim::laws::{FeedforwardSpec, LawSpec, PredictorKind};
+use outerloop_sim::laws::{
+    DesiredSpec, FeedforwardSpec, IdentifySpec, LawSpec, PredictorKind, PredictorSpec,
+};
 use outerloop_sim::prelude::*;
 use outerloop_sim::runner::LogRow;
 use outerloop_sim::scenario::Scenario;
@@ -17,12 +19,12 @@ fn load(file: &str) -> (Scenario, String) {
 }
 
 fn law(name: &str, predictor: PredictorKind) -> LawSpec {
-    LawSpec {
+    LawSpec::Desired(DesiredSpec {
         name: Some(name.into()),
-        predictor,
-        feedforward: FeedforwardSpec::Identify,
-        ..LawSpec::default()
-    }
+        predictor: PredictorSpec::of(predictor),
+        feedforward: FeedforwardSpec::Identify(IdentifySpec::default()),
+        ..DesiredSpec::default()
+    })
 }
 
 /// The rows of each law in `laws` on `s`.

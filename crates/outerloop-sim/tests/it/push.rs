@@ -1,13 +1,28 @@
 //! The growth per cycle of a push's effect in the simulation (certify_agreement, soundness).
 
 use outerloop::control::CycleOutput;
-use outerloop_sim::laws::{LawSpec, Prepared};
+use outerloop_sim::laws::{
+    DesiredSpec, LawSpec, PredictorKind, PredictorSpec, Prepared, SourceKind, SourceSpec,
+};
 use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::Scenario;
 
 /// The Fig. 5 experiment and its path, with the learned parts of its `eq19+ff` law prepared
 /// once on its cell (feedforward and eq. 19, fitted on another contour): every grid point uses
 /// them as artifacts.
+/// A desired-pose law with `source` (`k_delta` where it has one) and `predictor`.
+pub fn desired(source: SourceKind, k_delta: usize, predictor: PredictorKind) -> LawSpec {
+    let mut source = SourceSpec::of(source);
+    if let SourceSpec::Commanded(l) | SourceSpec::Desired(l) = &mut source {
+        l.k_delta = k_delta;
+    }
+    LawSpec::Desired(DesiredSpec {
+        source,
+        predictor: PredictorSpec::of(predictor),
+        ..DesiredSpec::default()
+    })
+}
+
 pub fn fig5_learned() -> (Scenario, String, Prepared) {
     let path = format!(
         "{}/../../experiments/fig5_cable.toml",

@@ -330,11 +330,30 @@ fn scenario_reference_documents_every_field() {
     ))
     .unwrap();
     let mut s = outerloop_sim::scenario::Scenario::default();
-    s.law.push(outerloop_sim::laws::LawSpec::default());
+    // A law of every kind, source and predictor: every field of a law appears once.
+    use outerloop_sim::laws::{
+        DesiredSpec, FeedforwardSpec, LawSpec, PdSpec, PredictorKind, PredictorSpec, ReferenceSpec,
+        SourceKind, SourceSpec,
+    };
+    s.law.push(LawSpec::Pd(PdSpec::default()).named("x"));
+    s.law.push(LawSpec::Reference(ReferenceSpec::default()));
+    for p in PredictorKind::ALL {
+        s.law.push(LawSpec::Desired(DesiredSpec {
+            predictor: PredictorSpec::of(*p),
+            smoothing: Some(Default::default()),
+            feedforward: FeedforwardSpec::Identify(Default::default()),
+            ..Default::default()
+        }));
+    }
+    for k in SourceKind::ALL {
+        s.law.push(LawSpec::Desired(DesiredSpec {
+            source: SourceSpec::of(*k),
+            ..Default::default()
+        }));
+    }
     s.start_joints_deg = Some([0.0; 6]);
     s.environment.contour_seed = Some(1);
     s.environment.csv = Some("x.csv".into());
-    s.law[0].name = Some("x".into());
     s.task.switch = Some(Default::default());
     let v = toml::Value::try_from(&s).unwrap();
     let mut missing = Vec::new();
@@ -373,19 +392,15 @@ fn scenario_reference_documents_every_field() {
 /// use the built-in fit (its test path runs with the law's own pose stand-in).
 #[test]
 fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
-    use outerloop_sim::laws::{ExtrapolationFile, LawSpec, PredictorKind, SourceKind};
+    use outerloop_sim::laws::{ExtrapolationFile, LawSpec};
     let try_build = |s: &Scenario, spec: &LawSpec, file: &str| {
         let b = s.build(file).unwrap();
         spec.build(s, &b.sim, b.reference, file, "law[0]")
             .map(|_| ())
             .map_err(|e| e.to_string())
     };
-    let eq19 = LawSpec {
-        predictor: PredictorKind::Extrapolate,
-        n_p: 4,
-        fit_duration_s: 10.0,
-        ..LawSpec::default()
-    };
+    let eq19_fields = "predictor = \"extrapolate\"\nn_p = 4\n";
+    let eq19 = LawSpec::from_toml(&format!("{eq19_fields}fit_duration_s = 10.0")).unwrap();
     let mut s = Scenario::paper_cable();
     s.duration_s = 3.0;
     // One component of one wavelength: another seed only shifts the phase.
@@ -419,11 +434,10 @@ fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
     // No actual positions: the fit runs with eq. 16 too.
     let mut blind = s.clone();
     blind.plant.reports_actual = false;
-    let eq16 = LawSpec {
-        source: SourceKind::Commanded,
-        k_delta: 4,
-        ..eq19.clone()
-    };
+    let eq16 = LawSpec::from_toml(&format!(
+        "{eq19_fields}fit_duration_s = 10.0\nsource = \"commanded\"\nk_delta = 4"
+    ))
+    .unwrap();
     try_build(&blind, &eq16, "a.toml").unwrap();
     // A predictor file fitted at latency 4, and a law that says 6.
     let dir = std::env::temp_dir().join(format!("outerloop-latency-{}", std::process::id()));
@@ -438,21 +452,19 @@ fn eq19_fit_refuses_in_sample_paths_and_contradicting_latency() {
     };
     std::fs::write(dir.join("p.toml"), f.to_toml()).unwrap();
     let scenario_file = dir.join("s.toml").display().to_string();
-    let with_file = LawSpec {
-        predictor_file: Some("p.toml".into()),
-        latency_cycles: Some(6),
-        fit_duration_s: LawSpec::default().fit_duration_s,
-        ..eq19.clone()
+    let with_latency = |l: usize| {
+        LawSpec::from_toml(&format!(
+            "{eq19_fields}predictor_file = \"p.toml\"\nlatency_cycles = {l}"
+        ))
+        .unwrap()
     };
+    let with_file = with_latency(6);
     let e = try_build(&s, &with_file, &scenario_file).unwrap_err();
     assert!(
         e.contains("latency_cycles = 6") && e.contains("latency of 4 cycles"),
         "{e}"
     );
-    let agreeing = LawSpec {
-        latency_cycles: Some(4),
-        ..with_file
-    };
+    let agreeing = with_latency(4);
     try_build(&s, &agreeing, &scenario_file).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -472,7 +484,50 @@ fn fields_that_cannot_act_are_refused() {
             "predictor",
             "kind = \"pd\"",
         ),
-        ("kp = [0.5, 0.5, 0.5]", "kp", "only the PD law"),
+        ("kp = [0.5, 0.5, 0.5]", "kp", "acts only with kind = \"pd\""),
+        (
+            "kind = \"pd\"\nperiod_s = 2.0",
+            "period_s",
+            "kind = \"desired\" and predictor = \"oscillation\"",
+        ),
+        (
+            "kind = \"reference\"\nkappa = 2.0",
+            "kappa",
+            "kind = \"reference\"",
+        ),
+        ("kapa = 1.0", "kapa", "did you mean kappa"),
+        (
+            "identify_duration_s = 5.0",
+            "identify_duration_s",
+            "feedforward = \"identify\"",
+        ),
+        (
+            "predictor = \"kalman-bank\"\nlatency_cycles = 3",
+            "latency_cycles",
+            "predictor = \"linear\"",
+        ),
+        (
+            "predictor = \"conveyor\"\nsupervise = false\nlatency_cycles = 3",
+            "latency_cycles",
+            "supervised motion model",
+        ),
+        (
+            "predictor = \"extrapolate\"\npredictor_file = \"p.toml\"\nfit_duration_s = 5.0",
+            "fit_duration_s",
+            "built-in eq. 19 fit",
+        ),
+        (
+            "fuse_desired = [[0.0, 0.0, 0.0]]",
+            "fuse_desired",
+            "fused sensors",
+        ),
+        ("smoothing = 1", "smoothing", "true or false"),
+        ("predictor = \"bogus\"", "predictor", "unknown variant"),
+        (
+            "source = \"observer\"\nk_delta = 3",
+            "k_delta",
+            "source = \"commanded\"",
+        ),
         (
             "smoothing_max_speed_m_s = 0.5",
             "smoothing_max_speed_m_s",
@@ -498,15 +553,20 @@ fn fields_that_cannot_act_are_refused() {
             "forgetting",
             "supervise = false",
         ),
-        ("supervise = false", "supervise", "motion model"),
+        ("supervise = false", "supervise", "predictor = \"conveyor\""),
         ("switch_ramp_s = 1.0", "switch_ramp_s", "task.switch"),
     ] {
         let text = format!("{head}[[law]]\n{law}\n");
-        let s = Scenario::parse(&text, "f.toml").unwrap();
-        let b = s.build("f.toml").unwrap();
-        let e = match s.law[0].build(&s, &b.sim, b.reference, "f.toml", "law[0]") {
-            Ok(_) => panic!("{law}: accepted"),
+        // Refused as the file is read, or (what depends on the task) as the law is built.
+        let e = match Scenario::parse(&text, "f.toml") {
             Err(e) => e.to_string(),
+            Ok(s) => {
+                let b = s.build("f.toml").unwrap();
+                match s.law[0].build(&s, &b.sim, b.reference, "f.toml", "law[0]") {
+                    Ok(_) => panic!("{law}: accepted"),
+                    Err(e) => e.to_string(),
+                }
+            }
         };
         assert!(
             e.contains(&format!("law[0].{field}")) && e.contains(why),

@@ -17,9 +17,9 @@
 //! `cargo test -p outerloop-sim --test it soundness:: -- --nocapture` prints the counts per
 //! law (with `SOUNDNESS_POINTS=1` every point, with `SOUNDNESS_NOTES=1` every certificate).
 
-use crate::push::{CYCLES, fig5_learned, simulated_growth};
+use crate::push::{CYCLES, desired, fig5_learned, simulated_growth};
 use outerloop_sim::certify::{certify_law, plant_margins, plant_model};
-use outerloop_sim::laws::{LawKind, LawSpec, PredictorKind, Prepared, SourceKind};
+use outerloop_sim::laws::{LawSpec, PdSpec, PredictorKind, Prepared, SourceKind};
 use outerloop_sim::prelude::*;
 use outerloop_sim::scenario::Scenario;
 
@@ -81,21 +81,14 @@ struct Point {
 
 /// Eq. 1 at its default gains.
 fn pd() -> LawSpec {
-    LawSpec {
-        kind: LawKind::Pd,
-        ..LawSpec::default()
-    }
+    LawSpec::Pd(PdSpec::default())
 }
 
-/// A desired-pose law with `source` (`k_delta` where it has one) and `predictor`.
-fn desired(source: SourceKind, k_delta: usize, predictor: PredictorKind) -> LawSpec {
-    LawSpec {
-        kind: LawKind::Desired,
-        source,
-        k_delta,
-        predictor,
-        ..LawSpec::default()
-    }
+/// `law` named `name` at κ̂ `kappa`.
+fn at_kappa(law: &LawSpec, name: &str, kappa: f64) -> LawSpec {
+    let mut l = law.clone().named(name);
+    l.sensing_mut().expect("a sensor-driven law").kappa = kappa;
+    l
 }
 
 /// The laws of the grid, with what each was prepared with.
@@ -148,18 +141,14 @@ fn grid(kappas: &[f64], unknown_ms: &[f64], switched_kappas: &[f64]) -> Vec<Poin
     let (base, path, prepared) = fig5_learned();
     let mut points = Vec::new();
     for (name, law, prep) in laws(&prepared) {
-        let switched = law.predictor == PredictorKind::KalmanBank;
+        let switched = law.predictor_kind() == Some(PredictorKind::KalmanBank);
         let nb = at_rest(&base, PLANTS[0], 0.0, switched)
             .build(&path)
             .unwrap();
         let identified = plant_model(&nb.sim.plant);
         let cell = nb.sim.cell();
         for &kappa in if switched { switched_kappas } else { kappas } {
-            let spec = LawSpec {
-                kappa,
-                name: Some(name.into()),
-                ..law.clone()
-            };
+            let spec = at_kappa(&law, name, kappa);
             // What the user is shown: the certificate on the identified loop and the declared
             // sensor, with its plant and unknown-delay margins.
             let nominal = certify_law(&spec, &prep, &cell, identified);
@@ -309,11 +298,7 @@ fn no_family_of_the_suite_gets_a_false_stable() {
         let none = Prepared::default();
         for (name, law) in &laws {
             for kappa in [1.0, 2.0] {
-                let spec = LawSpec {
-                    kappa,
-                    name: Some((*name).into()),
-                    ..law.clone()
-                };
+                let spec = at_kappa(law, name, kappa);
                 let c = certify_law(&spec, &none, &cell, plant);
                 let growth = simulated_growth(&s, &path, &spec, &none);
                 points.push(Point {

@@ -97,7 +97,7 @@ fn force_sensor_certificate_puts_the_kappa_limit_where_the_simulation_finds_it()
     assert!(k_max > 3.5 && k_max < 8.0, "{c:?}");
     for (kappa, stable) in [(0.95 * k_max, true), (1.08 * k_max, false)] {
         let mut t = s.clone();
-        t.law[0].kappa = kappa;
+        t.law[0].sensing_mut().unwrap().kappa = kappa;
         let r = run(&t, &path, &["eq6-smooth"]);
         assert_eq!(r[0].stable, stable, "κ̂ {kappa} (limit {k_max}): {:?}", r[0]);
     }
@@ -124,13 +124,13 @@ fn a_run_whose_samples_never_arrive_is_target_lost() {
 #[test]
 fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
     let (base, path) = load("fig5_cable.toml");
-    let kb = |kappa: f64| outerloop_sim::laws::LawSpec {
-        name: Some("kb".into()),
-        kind: outerloop_sim::laws::LawKind::Desired,
-        predictor: outerloop_sim::laws::PredictorKind::KalmanBank,
-        feedforward: outerloop_sim::laws::FeedforwardSpec::Identify,
-        kappa,
-        ..Default::default()
+    let kb = |kappa: f64| {
+        let mut l = outerloop_sim::laws::LawSpec::from_toml(
+            "name = \"kb\"\npredictor = \"kalman-bank\"\nfeedforward = \"identify\"",
+        )
+        .unwrap();
+        l.sensing_mut().unwrap().kappa = kappa;
+        l
     };
     let mut certified = 0;
     // (delay, cycle, capture phase): at 4 ms the captures fall on cycle instants unless the
@@ -181,7 +181,7 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
     let spec = base
         .law
         .iter()
-        .find(|l| l.predictor == outerloop_sim::laws::PredictorKind::Adaptive)
+        .find(|l| l.predictor_kind() == Some(outerloop_sim::laws::PredictorKind::Adaptive))
         .unwrap();
     let prepared = spec.prepare_on(&base, &b.sim, &path, "law").unwrap();
     let c = certify_law(spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant));

@@ -40,7 +40,7 @@ pub(crate) fn law_error(
 /// What a further sensor's channel of a desired-pose law is built from.
 struct Channels<'a> {
     /// The law (its horizon set).
-    spec: &'a LawSpec,
+    spec: &'a DesiredSpec,
     prepared: &'a Prepared,
     cell: &'a Cell,
     oracle: &'a Oracle<'a>,
@@ -94,9 +94,9 @@ impl Channels<'_> {
     }
 }
 
-impl LawSpec {
+impl Sensing {
     /// The law's primary sensor and its model (κ̂ and Δt̂ applied), after checking the fields
-    /// every kind shares.
+    /// every sensor-driven kind shares.
     pub(crate) fn primary_model(
         &self,
         cell: &Cell,
@@ -127,7 +127,77 @@ impl LawSpec {
         model.time_offset_ns = (self.time_offset_ms * 1e6).round() as i64;
         Ok((primary, model))
     }
+}
 
+impl LawSpec {
+    /// Builds the law on `cell` from what [`LawSpec::prepare`] learned (no scenario: everything
+    /// learned is in `prepared`); `world` offers the oracle predictor, if it has one.
+    pub fn build_prepared(
+        &self,
+        prepared: &Prepared,
+        cell: &Cell,
+        reference: ScenarioReference,
+        world: &dyn World,
+        file: &str,
+        field: &str,
+    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
+        let err = |f: &str, v: String, reason: &str| law_error(file, field, f, v, reason);
+        let name = self.display_name();
+        let oracle = |m: &SensorModel| world.oracle(reference, m);
+        let desired = Vector3::new(
+            cell.task.desired[0],
+            cell.task.desired[1],
+            cell.task.desired[2],
+        );
+        let robot = cell.robot.clone();
+        match self {
+            LawSpec::Reference(_) => Ok(Box::new(Named(
+                name,
+                FollowReference::new(robot, reference),
+            ))),
+            LawSpec::Pd(pd) => {
+                let (primary, model) = pd.sensing.primary_model(cell, file, field)?;
+                if primary == cell.task.sensor && cell.task.switch.is_some() {
+                    return Err(err(
+                        "kind",
+                        "\"pd\"".into(),
+                        "the PD law follows one sensor and cannot switch: set its sensor = i",
+                    ));
+                }
+                for (f, v) in [("kp", pd.kp), ("kd", pd.kd)] {
+                    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                        return Err(err(f, x.to_string(), "must be finite"));
+                    }
+                }
+                let mut law = PdLaw::new(name, robot, reference, model, desired, pd.kp, pd.kd);
+                if pd.pd_per_cycle {
+                    law = law.per_cycle();
+                }
+                Ok(match cell.task.profile {
+                    Some(p) => Box::new(law.with_desired_profile(p)),
+                    None => Box::new(law),
+                })
+            }
+            LawSpec::Desired(d) => {
+                d.check_on(cell)
+                    .map_err(|e| err(&e.field, e.value, &e.reason))?;
+                let (primary, model) = d.sensing.primary_model(cell, file, field)?;
+                // The task's switch applies to laws that follow the task's sensor.
+                let switch = cell.task.switch.filter(|_| primary == cell.task.sensor);
+                d.build_desired(
+                    prepared,
+                    cell,
+                    (reference, &oracle),
+                    (primary, model),
+                    (desired, switch),
+                    (file, field),
+                )
+            }
+        }
+    }
+}
+
+impl DesiredSpec {
     /// The predictor of the primary sensor exactly as [`LawSpec::build_prepared`] builds it (at
     /// the law's horizon), for a certificate; an eq. 20 oracle is not offered (`Err`).
     pub fn primary_predictor(
@@ -136,10 +206,11 @@ impl LawSpec {
         cell: &Cell,
     ) -> Result<Box<dyn Predictor>, String> {
         let (_, model) = self
+            .sensing
             .primary_model(cell, "certificate", "law")
             .map_err(|e| e.to_string())?;
-        let (_, n_d) = self.source_and_horizon(prepared).map_err(str::to_owned)?;
-        let spec = LawSpec {
+        let (_, n_d) = self.source_and_horizon(prepared);
+        let spec = DesiredSpec {
             n_d,
             ..self.clone()
         };
@@ -155,70 +226,6 @@ impl LawSpec {
         .map_err(|e| e.to_string())
     }
 
-    /// Builds the law on `cell` from what [`LawSpec::prepare`] learned (no scenario: everything
-    /// learned is in `prepared`); `world` offers the oracle predictor, if it has one.
-    pub fn build_prepared(
-        &self,
-        prepared: &Prepared,
-        cell: &Cell,
-        reference: ScenarioReference,
-        world: &dyn World,
-        file: &str,
-        field: &str,
-    ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
-        let err = |f: &str, v: String, reason: &str| law_error(file, field, f, v, reason);
-        let name = self.display_name();
-        if let Some((f, v, why)) = self.silent_field(cell) {
-            return Err(err(f, v, &why));
-        }
-        let (primary, model) = self.primary_model(cell, file, field)?;
-        let oracle = |m: &SensorModel| world.oracle(reference, m);
-        // The task's switch applies to laws that follow the task's sensor.
-        let switch = cell.task.switch.filter(|_| primary == cell.task.sensor);
-        let desired = Vector3::new(
-            cell.task.desired[0],
-            cell.task.desired[1],
-            cell.task.desired[2],
-        );
-        let robot = cell.robot.clone();
-        match self.kind {
-            LawKind::Reference => Ok(Box::new(Named(
-                name,
-                FollowReference::new(robot, reference),
-            ))),
-            LawKind::Pd => {
-                if switch.is_some() {
-                    return Err(err(
-                        "kind",
-                        "\"pd\"".into(),
-                        "the PD law follows one sensor and cannot switch: set its sensor = i",
-                    ));
-                }
-                for (f, v) in [("kp", self.kp), ("kd", self.kd)] {
-                    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-                        return Err(err(f, x.to_string(), "must be finite"));
-                    }
-                }
-                let mut pd = PdLaw::new(name, robot, reference, model, desired, self.kp, self.kd);
-                if self.pd_per_cycle {
-                    pd = pd.per_cycle();
-                }
-                Ok(match cell.task.profile {
-                    Some(p) => Box::new(pd.with_desired_profile(p)),
-                    None => Box::new(pd),
-                })
-            }
-            LawKind::Desired => self.build_desired(
-                prepared,
-                cell,
-                (reference, &oracle),
-                (primary, model),
-                (desired, switch),
-                (file, field),
-            ),
-        }
-    }
-
     /// [`LawSpec::build_prepared`] for a desired-pose law: its predictor, fusion or switch,
     /// profile, impedance and feedforward.
     fn build_desired(
@@ -231,13 +238,14 @@ impl LawSpec {
         (file, field): (&str, &str),
     ) -> Result<Box<dyn ControlLaw + Send>, ScenarioError> {
         let err = |f: &str, v: String, reason: &str| law_error(file, field, f, v, reason);
-        let name = self.display_name();
+        let name = self
+            .name
+            .clone()
+            .unwrap_or_else(|| LawKind::Desired.to_string());
         let robot = cell.robot.clone();
         let params = prepared.inner.clone();
-        let (source, n_d) = self
-            .source_and_horizon(prepared)
-            .map_err(|why| err("source", format!("\"{}\"", self.source), why))?;
-        let spec = LawSpec {
+        let (source, n_d) = self.source_and_horizon(prepared);
+        let spec = DesiredSpec {
             n_d,
             ..self.clone()
         };
@@ -249,9 +257,9 @@ impl LawSpec {
             file,
             field,
         )?;
-        let smoothing = self.smoothing.then_some(Smoothing {
-            max_speed_m_s: self.smoothing_max_speed_m_s,
-            max_accel_m_s2: self.smoothing_max_accel_m_s2,
+        let smoothing = self.smoothing.map(|s| Smoothing {
+            max_speed_m_s: s.smoothing_max_speed_m_s,
+            max_accel_m_s2: s.smoothing_max_accel_m_s2,
         });
         let cfg = DesiredPoseConfig {
             cycle_ns: cell.plant.cycle_ns,
@@ -268,7 +276,7 @@ impl LawSpec {
             cell,
             oracle,
             primary,
-            kappa: self.kappa,
+            kappa: self.sensing.kappa,
             file,
             field,
         };
@@ -434,30 +442,23 @@ impl LawSpec {
     /// The desired-pose law's pose source and horizon `n_d` with what `prepared` holds: an
     /// identified loop model replaces the observer's declared one, and the feedforward's
     /// horizon raises `n_d`.
-    pub fn source_and_horizon(
-        &self,
-        prepared: &Prepared,
-    ) -> Result<(PoseSource, usize), &'static str> {
+    pub fn source_and_horizon(&self, prepared: &Prepared) -> (PoseSource, usize) {
         let inner = prepared.inner.as_ref();
         let source = match self.source {
-            SourceKind::Measured => PoseSource::Measured,
-            SourceKind::IgnoreStamp => PoseSource::MeasuredIgnoringStamp,
-            SourceKind::Commanded => PoseSource::Commanded {
-                k_delta: self.k_delta,
-            },
-            SourceKind::Desired => PoseSource::Desired {
-                k_delta: self.k_delta,
-            },
-            SourceKind::Observer => PoseSource::Observer(match inner {
+            SourceSpec::Measured => PoseSource::Measured,
+            SourceSpec::IgnoreStamp => PoseSource::MeasuredIgnoringStamp,
+            SourceSpec::Commanded(l) => PoseSource::Commanded { k_delta: l.k_delta },
+            SourceSpec::Desired(l) => PoseSource::Desired { k_delta: l.k_delta },
+            SourceSpec::Observer(o) => PoseSource::Observer(match inner {
                 Some(p) => p.observer.model(),
                 None => outerloop::feedforward::LagModel {
-                    dead_time_cycles: self.observer_dead_time_cycles,
-                    time_constant_s: self.observer_time_constant_ms * 1e-3,
+                    dead_time_cycles: o.observer_dead_time_cycles,
+                    time_constant_s: o.observer_time_constant_ms * 1e-3,
                     rms_error_rad: 0.0,
                 },
             }),
         };
-        Ok((source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d))))
+        (source, inner.map_or(self.n_d, |p| p.n_d.max(self.n_d)))
     }
 
     /// A motion model (conveyor, parabola, oscillation; the period estimated or not), alone or
@@ -469,14 +470,26 @@ impl LawSpec {
         err: &dyn Fn(&str, String, String) -> ScenarioError,
     ) -> Result<Box<dyn Predictor>, ScenarioError> {
         let cycle = cell.plant.cycle_ns;
-        let kind = match self.predictor {
-            PredictorKind::Conveyor => MotionKind::Conveyor,
-            PredictorKind::Parabola => MotionKind::Parabola {
-                gravity: self.gravity_m_s2,
-            },
-            _ => MotionKind::Oscillation {
-                period_s: self.period_s,
-            },
+        let (kind, m, estimating) = match &self.predictor {
+            PredictorSpec::Parabola(p) => (
+                MotionKind::Parabola {
+                    gravity: p.gravity_m_s2,
+                },
+                p.motion,
+                false,
+            ),
+            PredictorSpec::Oscillation(o) => (
+                MotionKind::Oscillation {
+                    period_s: o.period_s,
+                },
+                o.motion,
+                o.estimating_period(),
+            ),
+            p => (
+                MotionKind::Conveyor,
+                p.motion().copied().unwrap_or_default(),
+                false,
+            ),
         };
         // The noisiest measured component's variance: what the data are judged against.
         let r = object_noise_variance(cell, model);
@@ -495,27 +508,18 @@ impl LawSpec {
         let motion_err = |e: outerloop::Error| {
             err(
                 "predictor",
-                format!("\"{}\"", self.predictor),
+                format!("\"{}\"", self.predictor.kind()),
                 e.to_string(),
             )
         };
-        Ok(if self.supervised() {
-            let fallback = Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d)
-                .map_err(|e| {
-                err(
-                    "latency_cycles",
-                    self.latency(cell, model.sensor).to_string(),
-                    e.to_string(),
-                )
-            })?;
+        let latency = self.predictor.latency(cell, model.sensor);
+        Ok(if m.supervised() {
+            let fallback = Extrapolate::linear(latency, cycle, self.n_d)
+                .map_err(|e| err("latency_cycles", latency.to_string(), e.to_string()))?;
             let mut bank: Vec<Box<dyn Predictor>> = vec![Box::new(fallback)];
-            let periods: &[bool] = if self.estimating_period() {
-                &[false, true]
-            } else {
-                &[false]
-            };
+            let periods: &[bool] = if estimating { &[false, true] } else { &[false] };
             for &estimate in periods {
-                let m = motion(self.forgetting, estimate)
+                let m = motion(m.forgetting, estimate)
                     .and_then(|m| m.forgetting_from_data(r))
                     .map_err(motion_err)?;
                 bank.push(Box::new(m));
@@ -527,7 +531,7 @@ impl LawSpec {
                     .judged_at(outerloop::predict::ADAPTIVE_JUDGED),
             )
         } else {
-            Box::new(motion(self.forgetting, self.estimating_period()).map_err(motion_err)?)
+            Box::new(motion(m.forgetting, estimating).map_err(motion_err)?)
         })
     }
 
@@ -544,74 +548,58 @@ impl LawSpec {
     ) -> Result<Box<dyn Predictor>, ScenarioError> {
         let err = |f: &str, v: String, reason: String| law_error(file, field, f, v, &reason);
         let cycle = cell.plant.cycle_ns;
+        let named = format!("\"{}\"", self.predictor.kind());
+        let latency = self.predictor.latency(cell, model.sensor);
         let adaptive = || {
             outerloop::predict::adaptive(
                 object_noise_variance(cell, model),
                 model.measured,
-                self.latency(cell, model.sensor),
+                latency,
                 cycle,
                 self.n_d,
             )
-            .map_err(|e| {
-                err(
-                    "predictor",
-                    format!("\"{}\"", self.predictor),
-                    e.to_string(),
-                )
-            })
+            .map_err(|e| err("predictor", named.clone(), e.to_string()))
         };
-        Ok(match self.predictor {
-            PredictorKind::Hold => Box::new(Hold::default()),
-            PredictorKind::Linear => Box::new(
-                Extrapolate::linear(self.latency(cell, model.sensor), cycle, self.n_d).map_err(
-                    |e| {
-                        err(
-                            "latency_cycles",
-                            self.latency(cell, model.sensor).to_string(),
-                            e.to_string(),
-                        )
-                    },
-                )?,
+        Ok(match &self.predictor {
+            PredictorSpec::Hold => Box::new(Hold::default()),
+            PredictorSpec::Linear(_) => Box::new(
+                Extrapolate::linear(latency, cycle, self.n_d)
+                    .map_err(|e| err("latency_cycles", latency.to_string(), e.to_string()))?,
             ),
-            PredictorKind::Extrapolate => match extrapolation {
+            PredictorSpec::Extrapolate(_) => match extrapolation {
                 Some(e) => Box::new(e.clone()),
                 None => {
                     return Err(err(
                         "predictor",
-                        "\"extrapolate\"".into(),
+                        named,
                         "eq. 19 was not prepared for this sensor (build with LawSpec::prepare first)".into(),
                     ));
                 }
             },
-            PredictorKind::ReferencePath => oracle(model)
-                .map_err(|why| err("predictor", format!("\"{}\"", self.predictor), why))?,
-            PredictorKind::Conveyor | PredictorKind::Parabola | PredictorKind::Oscillation => {
-                self.motion_predictor(cell, model, &err)?
+            PredictorSpec::ReferencePath => {
+                oracle(model).map_err(|why| err("predictor", named.clone(), why))?
             }
+            PredictorSpec::Conveyor(_)
+            | PredictorSpec::Parabola(_)
+            | PredictorSpec::Oscillation(_) => self.motion_predictor(cell, model, &err)?,
             // Beyond the rows, or with none ahead, the recommended causal predictor.
-            PredictorKind::LookAhead => {
+            PredictorSpec::LookAhead(_) => {
                 Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
             }
-            PredictorKind::Adaptive => Box::new(adaptive()?),
-            PredictorKind::Map => Box::new(
+            PredictorSpec::Adaptive(_) => Box::new(adaptive()?),
+            PredictorSpec::Map(m) => Box::new(
                 outerloop::predict::PathMap::new(
-                    self.map_bin_m,
+                    m.map_bin_m,
                     MAP_BINS,
                     self.n_d + 1,
                     model.measured,
                     Box::new(adaptive()?),
                 )
-                .map_err(|e| err("map_bin_m", self.map_bin_m.to_string(), e.to_string()))?,
+                .map_err(|e| err("map_bin_m", m.map_bin_m.to_string(), e.to_string()))?,
             ),
-            PredictorKind::KalmanBank => Box::new(
+            PredictorSpec::KalmanBank => Box::new(
                 outerloop::predict::kalman_bank(object_noise_variance(cell, model), model.measured)
-                    .map_err(|e| {
-                        err(
-                            "predictor",
-                            format!("\"{}\"", self.predictor),
-                            e.to_string(),
-                        )
-                    })?,
+                    .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
             ),
         })
     }

@@ -88,6 +88,19 @@ impl<'a> Check<'a> {
 
 /// A TOML parse error of `text` (from `file`) as an error naming the line, the key and its value.
 pub fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ScenarioError {
+    // A field error raised inside serde (a law's field): field, value and reason.
+    let mark = crate::laws::flat::MARK;
+    if let Some(rest) = e.message().strip_prefix(mark)
+        && let [field, value, reason] = rest.splitn(3, mark).collect::<Vec<_>>()[..]
+    {
+        return ScenarioError {
+            file: file.to_owned(),
+            field: line_of(text, field)
+                .map_or_else(|| field.to_owned(), |l| format!("line {l}: {field}")),
+            value: value.to_owned(),
+            reason: reason.to_owned(),
+        };
+    }
     let line = e
         .span()
         .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
@@ -105,6 +118,16 @@ pub fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ScenarioError 
         value,
         reason: e.message().replace('\n', " "),
     }
+}
+
+/// The line (1-based) on which `path` (`law[1].period_s`: the key of the n-th `[[law]]`
+/// table) is written, when it is written as a `key = value` line there.
+fn line_of(text: &str, path: &str) -> Option<usize> {
+    let (table, key) = path.split_once('.')?;
+    let (name, index) = table.strip_suffix(']')?.split_once('[')?;
+    let index: usize = index.parse().ok()?;
+    (1..=text.lines().count())
+        .find(|&l| key_at_line(text, l).is_some_and(|(k, _)| k == format!("{name}[{index}].{key}")))
 }
 
 /// The field (`law[4].n_d`) and value written on line `line` (1-based) of a TOML text, when

@@ -54,7 +54,11 @@ pub struct Scenario {
     /// Absent: no limiter (the plant's own speed and acceleration limits only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub limits: Option<crate::safety_limits::LimitsSpec>,
-    /// Laws to run (in order).
+    /// Laws to run (in order), each a flat table ([`crate::laws::flat`]).
+    #[serde(
+        deserialize_with = "crate::laws::flat::deserialize",
+        serialize_with = "crate::laws::flat::serialize"
+    )]
     pub law: Vec<LawSpec>,
 }
 
