@@ -265,10 +265,11 @@ impl Law {
             name,
             cycle_ns,
             q0,
-            // As a TOML table: the unset (None) fields left out, so the dict is a spec again.
+            // As the flat `[[law]]` table: its fields only, the unset (None) ones left out, so
+            // the dict is a spec again.
             spec: to_py(
                 py,
-                &toml::Value::try_from(&spec).map_err(|e| err(anyhow::anyhow!("law spec: {e}")))?,
+                &toml::Value::Table(outerloop_spec::laws::flat::to_flat(&spec)),
             )?,
         })
     }

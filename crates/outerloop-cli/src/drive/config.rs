@@ -19,8 +19,8 @@ pub struct DriveConfig {
     /// The robot's protocol: `rsi` (KUKA RSI, the default) or `egm` (ABB EGM joint mode; the
     /// `[rsi]` section then gives its sockets and session settings, `sen_type` is not used and
     /// `stop_element` refused).
-    #[serde(default = "default_protocol")]
-    pub protocol: String,
+    #[serde(default)]
+    pub protocol: ProtocolName,
     /// Sockets.
     pub rsi: RsiSection,
     /// Safety limits.
@@ -245,11 +245,11 @@ pub struct RsiSection {
     /// The robot's source port (omit: learned from its first frame).
     pub robot_port: Option<u16>,
     /// IPOC unit: `auto` (detected at the handshake), `ms` (KRC) or `cycle`.
-    #[serde(default = "default_auto")]
-    pub ipoc_unit: String,
+    #[serde(default)]
+    pub ipoc_unit: IpocUnitName,
     /// What AK is relative to: `auto` (ASPos if sent, else AIPos), `ASPos` or `AIPos`.
-    #[serde(default = "default_auto")]
-    pub ak_reference: String,
+    #[serde(default)]
+    pub ak_reference: AkReferenceName,
     /// IPOC gap that starts a new session unless the robot's Delay counted it, ms.
     #[serde(default = "default_session_gap_ms")]
     pub session_gap_ms: f64,
@@ -282,13 +282,60 @@ pub(crate) fn ur_read_timeout_ms(cycle_ns: i64) -> i32 {
     ((5 * cycle_ns / 1_000_000) as i32).max(20)
 }
 
-pub(crate) fn default_protocol() -> String {
-    "rsi".to_owned()
+/// `protocol`: the robot's interface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProtocolName {
+    /// KUKA RSI.
+    #[default]
+    Rsi,
+    /// ABB EGM, joint mode.
+    Egm,
+    /// Universal Robots: RTDE and the reverse interface.
+    Ur,
 }
 
-pub(crate) fn default_auto() -> String {
-    "auto".to_owned()
+/// `rsi.ipoc_unit`: what the robot's IPOC counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IpocUnitName {
+    /// Detected at the handshake.
+    #[default]
+    Auto,
+    /// Milliseconds (a KRC).
+    Ms,
+    /// Interface cycles.
+    Cycle,
 }
+
+/// `rsi.ak_reference`: what RSI's AK correction is relative to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+pub enum AkReferenceName {
+    /// ASPos if the robot sends it, else AIPos.
+    #[default]
+    #[serde(rename = "auto")]
+    Auto,
+    /// The set-point.
+    #[serde(rename = "ASPos")]
+    AsPos,
+    /// The actual pose.
+    #[serde(rename = "AIPos")]
+    AiPos,
+}
+
+/// The names as written in drive configs.
+macro_rules! names {
+    ($t:ty { $($v:ident => $n:literal),* $(,)? }) => {
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(match self { $(<$t>::$v => $n),* })
+            }
+        }
+    };
+}
+names!(ProtocolName { Rsi => "rsi", Egm => "egm", Ur => "ur" });
+names!(IpocUnitName { Auto => "auto", Ms => "ms", Cycle => "cycle" });
+names!(AkReferenceName { Auto => "auto", AsPos => "ASPos", AiPos => "AIPos" });
 
 pub(crate) fn default_session_gap_ms() -> f64 {
     100.0

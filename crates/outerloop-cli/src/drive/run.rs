@@ -175,7 +175,7 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
         "# outerloop drive: robot {robot_name}, cell {cell}, law {law_name}, cycle {} ms",
         cycle_ns as f64 * 1e-6
     );
-    let rsi = cfg.protocol == "rsi";
+    let rsi = cfg.protocol == ProtocolName::Rsi;
     let writer = spawn_log_writer(
         (log_file, samples_file),
         rx,
@@ -439,12 +439,12 @@ pub(crate) fn robot_protocol(
     cycle_ns: i64,
 ) -> Result<(Box<dyn Protocol>, Option<std::net::TcpStream>)> {
     let mut ur_rtde: Option<std::net::TcpStream> = None;
-    let protocol: Box<dyn Protocol> = match cfg.protocol.as_str() {
-        "rsi" => Box::new(Rsi {
+    let protocol: Box<dyn Protocol> = match cfg.protocol {
+        ProtocolName::Rsi => Box::new(Rsi {
             sen_type: settings.sen_type.clone(),
             stop_element: settings.stop_element.clone(),
         }),
-        "egm" => {
+        ProtocolName::Egm => {
             if cfg.rsi.stop_element.is_some() {
                 return Err(field_err(
                     config,
@@ -455,7 +455,7 @@ pub(crate) fn robot_protocol(
             }
             Box::new(Egm::new((cycle_ns / 1_000_000) as u64))
         }
-        "ur" => {
+        ProtocolName::Ur => {
             if cfg.rsi.stop_element.is_some() {
                 return Err(field_err(
                     config,
@@ -484,14 +484,6 @@ pub(crate) fn robot_protocol(
                 recipe,
                 read_timeout_ms: ur_read_timeout_ms(cycle_ns),
             })
-        }
-        other => {
-            return Err(field_err(
-                config,
-                "protocol",
-                format!("\"{other}\""),
-                "must be \"rsi\" (KUKA), \"egm\" (ABB EGM joint mode) or \"ur\" (Universal Robots: RTDE + reverse interface)",
-            ));
         }
     };
     Ok((protocol, ur_rtde))
@@ -606,15 +598,15 @@ pub(crate) fn spawn_log_writer(
 
 /// The protocol's conventions in words, for the console.
 pub(crate) fn conventions(cfg: &DriveConfig) -> String {
-    if cfg.protocol == "egm" {
-        "ABB EGM, joint mode, absolute set-points".to_owned()
-    } else if cfg.protocol == "ur" {
-        "Universal Robots, RTDE state, reverse-interface servoj set-points".to_owned()
-    } else {
-        format!(
+    match cfg.protocol {
+        ProtocolName::Egm => "ABB EGM, joint mode, absolute set-points".to_owned(),
+        ProtocolName::Ur => {
+            "Universal Robots, RTDE state, reverse-interface servoj set-points".to_owned()
+        }
+        ProtocolName::Rsi => format!(
             "KUKA RSI, IPOC unit {}, AK reference {}",
             cfg.rsi.ipoc_unit, cfg.rsi.ak_reference
-        )
+        ),
     }
 }
 

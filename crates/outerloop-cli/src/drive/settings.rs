@@ -77,20 +77,12 @@ fn session_settings(
     s: &mut DriverSettings,
 ) -> Result<()> {
     let r = &cfg.rsi;
-    s.ipoc = match r.ipoc_unit.as_str() {
-        "auto" => IpocSetting::Auto,
-        "ms" => IpocSetting::Fixed(IpocUnit::Ms),
-        "cycle" => IpocSetting::Fixed(IpocUnit::Cycle),
-        other => {
-            return Err(field_err(
-                file,
-                "rsi.ipoc_unit",
-                format!("\"{other}\""),
-                "must be \"auto\", \"ms\" or \"cycle\"",
-            ));
-        }
+    s.ipoc = match r.ipoc_unit {
+        IpocUnitName::Auto => IpocSetting::Auto,
+        IpocUnitName::Ms => IpocSetting::Fixed(IpocUnit::Ms),
+        IpocUnitName::Cycle => IpocSetting::Fixed(IpocUnit::Cycle),
     };
-    if cfg.protocol == "egm" || cfg.protocol == "ur" {
+    if cfg.protocol != ProtocolName::Rsi {
         // EGM's clock is the header's `tm`, UR's the RTDE timestamp: milliseconds.
         if s.ipoc == IpocSetting::Fixed(IpocUnit::Cycle) {
             return Err(field_err(
@@ -103,7 +95,7 @@ fn session_settings(
         s.ipoc = IpocSetting::Fixed(IpocUnit::Ms);
     }
     // A field of another protocol is refused, not ignored.
-    if let (Some(p), false) = (r.rtde_port, cfg.protocol == "ur") {
+    if let (Some(p), false) = (r.rtde_port, cfg.protocol == ProtocolName::Ur) {
         return Err(field_err(
             file,
             "rsi.rtde_port",
@@ -114,7 +106,7 @@ fn session_settings(
             ),
         ));
     }
-    if cfg.protocol != "rsi" && r.ak_reference != "auto" {
+    if cfg.protocol != ProtocolName::Rsi && r.ak_reference != AkReferenceName::Auto {
         return Err(field_err(
             file,
             "rsi.ak_reference",
@@ -125,18 +117,10 @@ fn session_settings(
             ),
         ));
     }
-    s.ak_reference = match r.ak_reference.as_str() {
-        "auto" => AkReference::Auto,
-        "ASPos" => AkReference::Setpoint,
-        "AIPos" => AkReference::Actual,
-        other => {
-            return Err(field_err(
-                file,
-                "rsi.ak_reference",
-                format!("\"{other}\""),
-                "must be \"auto\", \"ASPos\" or \"AIPos\"",
-            ));
-        }
+    s.ak_reference = match r.ak_reference {
+        AkReferenceName::Auto => AkReference::Auto,
+        AkReferenceName::AsPos => AkReference::Setpoint,
+        AkReferenceName::AiPos => AkReference::Actual,
     };
     if !(r.session_gap_ms.is_finite()
         && r.session_gap_ms >= 2.0 * cycle_ns as f64 * 1e-6

@@ -459,9 +459,9 @@ pub fn write_outputs(l: &Loaded, out: &Path, runs: &[LawRun], plots: bool) -> Re
     std::fs::write(
         &resolved,
         format!(
-            "# The scenario of this run as resolved from {} (every default written out).\n{}",
+            "# The scenario of this run as resolved from {} (every default of a field that acts written out).\n{}",
             l.file,
-            toml::to_string(&with_absolute_paths(&l.scenario, &l.file))?
+            with_absolute_paths(&l.scenario, &l.file).to_toml()?
         ),
     )
     .with_context(|| resolved.display().to_string())?;

@@ -1330,9 +1330,16 @@ fn fk_and_ik_take_their_flags_after_the_numbers_too() {
 #[test]
 fn a_drive_builds_no_simulated_world() {
     let out = temp("no-world");
-    let head = fig5_head(5.0).replace(
-        "kind = \"contour\"\n",
-        "kind = \"contour\"\ncsv = \"not-here.csv\"\n",
+    // A CSV contour in place of the generated one (whose fields would be refused: no effect).
+    let fig5 = fig5_head(5.0);
+    let (env, sensors) = (
+        fig5.find("[environment]").unwrap(),
+        fig5.find("[[sensor]]").unwrap(),
+    );
+    let head = format!(
+        "{}[environment]\nkind = \"contour\"\ncsv = \"not-here.csv\"\n\n{}",
+        &fig5[..env],
+        &fig5[sensors..]
     );
     assert!(head.contains("not-here.csv"), "{head}");
     std::fs::write(

@@ -120,14 +120,10 @@ pub fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ScenarioError 
     }
 }
 
-/// The line (1-based) on which `path` (`law[1].period_s`: the key of the n-th `[[law]]`
-/// table) is written, when it is written as a `key = value` line there.
-fn line_of(text: &str, path: &str) -> Option<usize> {
-    let (table, key) = path.split_once('.')?;
-    let (name, index) = table.strip_suffix(']')?.split_once('[')?;
-    let index: usize = index.parse().ok()?;
-    (1..=text.lines().count())
-        .find(|&l| key_at_line(text, l).is_some_and(|(k, _)| k == format!("{name}[{index}].{key}")))
+/// The line (1-based) on which `path` (`law[1].period_s`, `environment.step_m`) is written,
+/// when it is written as a `key = value` line.
+pub(crate) fn line_of(text: &str, path: &str) -> Option<usize> {
+    (1..=text.lines().count()).find(|&l| key_at_line(text, l).is_some_and(|(k, _)| k == path))
 }
 
 /// The field (`law[4].n_d`) and value written on line `line` (1-based) of a TOML text, when

@@ -15,6 +15,7 @@ use crate::task::MetricsConfig;
 
 pub use crate::error::ScenarioError;
 
+mod acts;
 mod check;
 mod resolve;
 
@@ -490,7 +491,23 @@ pub struct Resolved {
 impl Scenario {
     /// Parses scenario text; `file` names the source in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ScenarioError> {
-        toml::from_str(text).map_err(|e| toml_error(text, file, &e))
+        let s = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
+        let doc: toml::Table = toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
+        acts::check_written(&doc, file).map_err(|mut e| {
+            if let Some(l) = check::line_of(text, &e.field) {
+                e.field = format!("line {l}: {}", e.field);
+            }
+            e
+        })?;
+        Ok(s)
+    }
+
+    /// The scenario as TOML text: every field that acts written out (defaults included), none
+    /// that does not (a fixed reference has no arc), so it parses back to the same scenario.
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        let mut doc = toml::Table::try_from(self)?;
+        acts::strip_dead(&mut doc);
+        toml::to_string(&doc)
     }
 
     /// Reads and parses a scenario file.
