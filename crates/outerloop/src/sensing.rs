@@ -215,6 +215,9 @@ pub struct Observation {
     /// The reference's path coordinate where the observation was taken, m (NaN: none; see
     /// [`crate::reference::Reference::path_position`]).
     pub path_m: f64,
+    /// The reference's path coordinate where each look-ahead point lies (at its instant), m
+    /// (NaN: none; filled for a predictor that reads the path, [`crate::predict::Predictor::uses_path`]).
+    pub ahead_path_m: [f64; MAX_LOOKAHEAD],
 }
 
 impl Observation {
@@ -227,6 +230,7 @@ impl Observation {
             ahead_t_ns: [0; MAX_LOOKAHEAD],
             ahead_o: [0.0; MAX_LOOKAHEAD],
             path_m: f64::NAN,
+            ahead_path_m: [f64::NAN; MAX_LOOKAHEAD],
         }
     }
 }

@@ -556,6 +556,9 @@ impl<R: Reference> DesiredPoseLaw<R> {
                 let p = xs.translation.vector + y * a - u * (self.sensor.kappa * rows.value_m[r]);
                 obs.ahead_t_ns[n] = t_r;
                 obs.ahead_o[n] = self.travel.frame(t_r, &x_r).coordinate(c, &p);
+                if self.predictor.uses_path() {
+                    obs.ahead_path_m[n] = self.reference.path_position(t_r).unwrap_or(f64::NAN);
+                }
                 n += 1;
             }
             (t0, d0) = (t1, d1);

@@ -16,6 +16,11 @@
 //! position outside the map) the fallback predicts. O(1) per observation and per horizon
 //! instant, nothing allocated after construction.
 //!
+//! A camera's look-ahead rows (Sect. IV-C) go into the same map, each where it lies on the
+//! path (the reference's path coordinate at the row's instant,
+//! [`Observation::ahead_path_m`]): on the first pass the map is read ahead of the tool
+//! between the rows, and after a reversal it still holds what the rows saw on the way out.
+//!
 //! For a contour that moves from pass to pass the map is wrong: it is a predictor for users
 //! who know their contour is static (the coordinates are the law's, relative to the reference:
 //! `laws/desired/frame.rs`).
@@ -84,6 +89,18 @@ impl PathMap {
         let i = x.floor();
         (x.is_finite() && i >= 0.0 && (i as usize) + 1 < self.weight.len())
             .then_some((i as usize, x - i))
+    }
+
+    /// Adds the coordinate `v` of component `c` observed at `s`, split between the two bins
+    /// around it (nothing outside the map, or at a NaN `s`).
+    fn add(&mut self, s: f64, c: usize, v: f64) {
+        let Some((i, f)) = self.locate(s) else {
+            return;
+        };
+        self.weight[i][c] += 1.0 - f;
+        self.sum[i][c] += (1.0 - f) * v;
+        self.weight[i + 1][c] += f;
+        self.sum[i + 1][c] += f * v;
     }
 
     /// The mapped coordinates at `s` and the observation weight they rest on: a local linear
@@ -164,14 +181,15 @@ impl Predictor for PathMap {
         }
         let half = (self.weight.len() / 2) as f64 * self.bin_m;
         self.origin.get_or_insert(obs.path_m - half);
-        let Some((i, f)) = self.locate(obs.path_m) else {
-            return;
-        };
-        for c in (0..3).filter(|&c| self.measured[c]) {
-            self.weight[i][c] += 1.0 - f;
-            self.sum[i][c] += (1.0 - f) * obs.o[c];
-            self.weight[i + 1][c] += f;
-            self.sum[i + 1][c] += f * obs.o[c];
+        let measured = self.measured;
+        for c in (0..3).filter(|&c| measured[c]) {
+            self.add(obs.path_m, c, obs.o[c]);
+        }
+        // Look-ahead rows: the first measured component where each row lies on the path.
+        if let Some(c) = self.measured.iter().position(|&m| m) {
+            for n in 0..obs.ahead_len {
+                self.add(obs.ahead_path_m[n], c, obs.ahead_o[n]);
+            }
         }
     }
 
@@ -204,5 +222,57 @@ impl Predictor for PathMap {
             mapped = true;
         }
         have || mapped
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::predict::Hold;
+
+    fn map() -> PathMap {
+        PathMap::new(
+            0.002,
+            1024,
+            4,
+            [true, false, false],
+            Box::new(Hold::default()),
+        )
+        .unwrap()
+    }
+
+    /// An observation at path position `s` of the contour `v(s)`, with rows at `rows` ahead.
+    fn obs(s: f64, rows: &[f64], v: impl Fn(f64) -> f64) -> Observation {
+        let mut o = Observation::at(0, [v(s), 0.0, 0.0]);
+        o.path_m = s;
+        for (n, &a) in rows.iter().enumerate() {
+            o.ahead_path_m[n] = s + a;
+            o.ahead_o[n] = v(s + a);
+            o.ahead_t_ns[n] = 1;
+        }
+        o.ahead_len = rows.len();
+        o
+    }
+
+    /// Look-ahead rows are written where they lie on the path: on the first pass the map is
+    /// read ahead of the newest observation, between the rows, as a linear contour is; without
+    /// rows there is nothing ahead to read.
+    #[test]
+    fn rows_ahead_fill_the_map_ahead_of_the_tool() {
+        let v = |s: f64| 0.01 + 0.5 * s;
+        let (mut with, mut without) = (map(), map());
+        for k in 0..10 {
+            let s = k as f64 * 0.004;
+            with.observe(&obs(s, &[0.01, 0.02, 0.03, 0.04], v));
+            without.observe(&obs(s, &[], v));
+        }
+        // The newest observation at 0.036 m; read 20 mm beyond it.
+        let (m, w) = with.read(0.056).expect("rows ahead");
+        assert!((m[0] - v(0.056)).abs() < 1e-9, "{m:?}");
+        assert!(w > 0.0);
+        assert!(without.read(0.056).is_none());
+        // Behind, both read the contour.
+        let (m, _) = without.read(0.018).unwrap();
+        assert!((m[0] - v(0.018)).abs() < 1e-9, "{m:?}");
     }
 }
