@@ -14,7 +14,7 @@ res=docs/results.md
   echo
   for s in fig5_cable fig6_cable fig6_kdelta fig6_pure_delay force_contour block_press block_impedance force_profile force_steps compliant_press compliant_impedance \
            fusion_cameras fusion_unequal fusion_camera_force fusion_contact_phase switch_camera_force moving_oscillation moving_oscillation_drift moving_conveyor \
-           moving_conveyor_steps moving_parabola lookahead static_map fig5_cable_irb120 fig5_cable_ur5e fig5_cable_irb2400 fig5_cable_m10ia fig5_cable_ur10e; do
+           moving_conveyor_steps moving_parabola lookahead static_map static_map_4ms fig5_cable_irb120 fig5_cable_ur5e fig5_cable_irb2400 fig5_cable_m10ia fig5_cable_ur10e; do
     echo "## $s"
     echo
     echo '```text'

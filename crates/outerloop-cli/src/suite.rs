@@ -72,7 +72,13 @@ fn pass_cell(l: &LawResult, v: f64) -> String {
 
 /// The markdown table of the first and the later passes of the laws that differ there.
 pub fn pass_table(rs: &[FamilyResult]) -> String {
-    const LAWS: [&str; 4] = ["pd-eval", suite::RECOMMENDED, "map+ff", "oracle"];
+    const LAWS: [&str; 5] = [
+        "pd-eval",
+        suite::RECOMMENDED,
+        "map+ff",
+        "adaptive-map+ff",
+        "oracle",
+    ];
     let mut t = String::from("| family |");
     for l in LAWS {
         let _ = write!(t, " {l} first | {l} later |");

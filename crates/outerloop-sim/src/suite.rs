@@ -21,6 +21,8 @@
 //! - `map+ff`: eq. 6 + `predictor = "map"` + eq. 15, the contour mapped over the reference's
 //!   path from what the sensor saw (`adaptive` where the map has nothing yet): for a task whose
 //!   contour is known to be static;
+//! - `adaptive-map+ff`: `adaptive+ff` with the map as one more candidate of its bank, judged
+//!   like the others (`predictor = "adaptive-map"`);
 //! - `floor`: eq. 6 + eq. 19 fitted in-sample on the evaluated instance + eq. 15, the best a
 //!   fixed linear extrapolator could do (causal, but with hindsight of the path's statistics);
 //! - `oracle`: eq. 20 with the true path + eq. 15 (not causal).
@@ -567,6 +569,11 @@ pub fn run_family(
         (
             "map+ff",
             with_ff(PredictorKind::Map),
+            Box::new(|| Ok(ff.clone())),
+        ),
+        (
+            "adaptive-map+ff",
+            with_ff(PredictorKind::AdaptiveMap),
             Box::new(|| Ok(ff.clone())),
         ),
         ("floor", eq19.clone(), Box::new(|| fitted(&eval))),

@@ -12,7 +12,7 @@ use outerloop_sim::scenario::Scenario;
 /// field exists to be spoiled.
 fn base() -> String {
     let s = Scenario::paper_cable();
-    let mut text = toml::to_string(&s).unwrap();
+    let mut text = s.to_toml().unwrap();
     text.push_str("\n[[sensor]]\nkind = \"camera\"\nmeasured = [\"x\"]\n");
     text.push_str("\n[task.switch]\nto_sensor = 1\nat_s = 5.0\nto_components = [\"x\"]\nto_desired = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n");
     text

@@ -100,3 +100,49 @@ fn without_a_path_coordinate_the_map_is_its_fallback() {
         .all(|(a, b)| a.q_command == b.q_command);
     assert!(same, "the map predicted without a path coordinate");
 }
+
+/// The map as a candidate of the supervised bank (`adaptive-map`): the same commands as
+/// `adaptive` until the supervisor first chooses the map (never on the first pass, where the
+/// map holds nothing ahead), then better on the later passes over a static contour; without a
+/// path coordinate it is `adaptive` exactly.
+#[test]
+fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
+    for seed in [None, Some(7), Some(23)] {
+        let (mut s, path) = load("fig5_cable.toml");
+        s.environment.contour_seed = seed;
+        let r = rows(
+            &s,
+            &path,
+            &[
+                law("adaptive", PredictorKind::Adaptive),
+                law("adaptive-map", PredictorKind::AdaptiveMap),
+            ],
+        );
+        let (adaptive, mapped) = (&r[0], &r[1]);
+        // The first pass: the same commands (to the reference's first reversal, ≈ 5.7 s).
+        let first = adaptive
+            .iter()
+            .zip(mapped)
+            .take_while(|(a, _)| a.t_ns < 5_000_000_000)
+            .all(|(a, m)| a.q_command == m.q_command);
+        assert!(first, "seed {seed:?}: the map was chosen on the first pass");
+        let (a, m) = (rms(adaptive, 20.0, 30.0), rms(mapped, 20.0, 30.0));
+        assert!(m < 0.9 * a, "seed {seed:?}: later passes {m} vs {a}");
+    }
+    let (mut s, path) = load("moving_conveyor.toml");
+    s.duration_s = 6.0;
+    let r = rows(
+        &s,
+        &path,
+        &[
+            law("adaptive", PredictorKind::Adaptive),
+            law("adaptive-map", PredictorKind::AdaptiveMap),
+        ],
+    );
+    assert!(
+        r[0].iter()
+            .zip(&r[1])
+            .all(|(a, b)| a.q_command == b.q_command),
+        "the map candidate predicted without a path coordinate"
+    );
+}

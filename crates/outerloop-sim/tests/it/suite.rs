@@ -118,6 +118,7 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
             "adaptive+ff",
             "kalman-bank+ff",
             "map+ff",
+            "adaptive-map+ff",
             "floor",
             "oracle"
         ]

@@ -597,6 +597,17 @@ impl DesiredSpec {
                 )
                 .map_err(|e| err("map_bin_m", m.map_bin_m.to_string(), e.to_string()))?,
             ),
+            PredictorSpec::AdaptiveMap(m) => Box::new(
+                outerloop::predict::adaptive_mapped(
+                    object_noise_variance(cell, model),
+                    model.measured,
+                    latency,
+                    cycle,
+                    self.n_d,
+                    (m.map_bin_m, MAP_BINS),
+                )
+                .map_err(|e| err("map_bin_m", m.map_bin_m.to_string(), e.to_string()))?,
+            ),
             PredictorSpec::KalmanBank => Box::new(
                 outerloop::predict::kalman_bank(object_noise_variance(cell, model), model.measured)
                     .map_err(|e| err("predictor", named.clone(), e.to_string()))?,

@@ -92,6 +92,9 @@ pub enum PredictorKind {
     /// the reference will have; `adaptive` where the map has nothing yet
     /// ([`outerloop::predict::PathMap`], bins of `map_bin_m`).
     Map,
+    /// `adaptive` with the path map as one more candidate, judged like the others
+    /// ([`outerloop::predict::adaptive_mapped`]).
+    AdaptiveMap,
 }
 
 /// `source`: where the desired-pose law takes the pose at the sensing instant from.
@@ -173,7 +176,7 @@ names!(PredictorKind {
     Hold => "hold", Linear => "linear", Extrapolate => "extrapolate",
     ReferencePath => "reference-path", Conveyor => "conveyor", Parabola => "parabola",
     Oscillation => "oscillation", LookAhead => "look-ahead", Adaptive => "adaptive",
-    KalmanBank => "kalman-bank", Map => "map",
+    KalmanBank => "kalman-bank", Map => "map", AdaptiveMap => "adaptive-map",
 });
 names!(SourceKind {
     Measured => "measured", IgnoreStamp => "ignore-stamp", Commanded => "commanded",

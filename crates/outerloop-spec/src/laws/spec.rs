@@ -326,6 +326,9 @@ pub enum PredictorSpec {
     /// the reference will have; `adaptive` where the map has nothing yet
     /// ([`outerloop::predict::PathMap`]).
     Map(MapSpec),
+    /// `adaptive` with the path map as one more candidate, judged like the others
+    /// ([`outerloop::predict::adaptive_mapped`]).
+    AdaptiveMap(MapSpec),
 }
 
 /// The grid latency of an extrapolating predictor.
@@ -491,6 +494,7 @@ impl PredictorSpec {
             PredictorSpec::Adaptive(_) => PredictorKind::Adaptive,
             PredictorSpec::KalmanBank => PredictorKind::KalmanBank,
             PredictorSpec::Map(_) => PredictorKind::Map,
+            PredictorSpec::AdaptiveMap(_) => PredictorKind::AdaptiveMap,
         }
     }
 
@@ -508,6 +512,7 @@ impl PredictorSpec {
             PredictorKind::Adaptive => PredictorSpec::Adaptive(Latency::default()),
             PredictorKind::KalmanBank => PredictorSpec::KalmanBank,
             PredictorKind::Map => PredictorSpec::Map(MapSpec::default()),
+            PredictorKind::AdaptiveMap => PredictorSpec::AdaptiveMap(MapSpec::default()),
         }
     }
 
@@ -518,7 +523,7 @@ impl PredictorSpec {
                 l.latency_cycles
             }
             PredictorSpec::Extrapolate(e) => e.latency_cycles,
-            PredictorSpec::Map(m) => m.latency_cycles,
+            PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) => m.latency_cycles,
             _ => self.motion().and_then(|m| m.latency_cycles),
         }
     }

@@ -30,6 +30,29 @@ pub fn kalman_bank(r: Coords, measured: [bool; 3]) -> Result<Supervised> {
     bank(r, measured, None)
 }
 
+/// [`adaptive`] with a map of the contour over the path as one more candidate
+/// ([`super::PathMap`] of `bins` bins of `bin_m`, holding where it has nothing), judged like
+/// the others: chosen where the contour is static and mapped, never where it moves.
+pub fn adaptive_mapped(
+    r: Coords,
+    measured: [bool; 3],
+    latency_cycles: usize,
+    cycle_ns: i64,
+    n_d: usize,
+    (bin_m, bins): (f64, usize),
+) -> Result<Supervised> {
+    let mut s = bank(r, measured, Some((latency_cycles, cycle_ns, n_d)))?;
+    let map = super::PathMap::new(
+        bin_m,
+        bins,
+        n_d + 1,
+        measured,
+        Box::new(super::Hold::default()),
+    )?;
+    s.push(Box::new(map))?;
+    Ok(s)
+}
+
 /// The Kalman candidates, and with `online = (latency, cycle, n_d)` the online eq. 19 ones.
 fn bank(r: Coords, measured: [bool; 3], online: Option<(usize, i64, usize)>) -> Result<Supervised> {
     let mut bank: Vec<Box<dyn Predictor>> = Vec::with_capacity(MAX_CANDIDATES);
@@ -79,4 +102,4 @@ pub const ADAPTIVE_WEIGHT: f64 = 0.03;
 const ADAPTIVE_FORGETTING: [f64; 2] = [0.998, 0.9998];
 
 /// Largest number of candidates a [`Supervised`] predictor judges.
-pub const MAX_CANDIDATES: usize = 16;
+pub const MAX_CANDIDATES: usize = 17;

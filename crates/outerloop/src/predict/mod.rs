@@ -103,7 +103,9 @@ mod supervised;
 mod tests;
 mod track;
 
-pub use adaptive::{ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive, kalman_bank};
+pub use adaptive::{
+    ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive, adaptive_mapped, kalman_bank,
+};
 pub use extrapolate::Extrapolate;
 pub use hold::Hold;
 pub use kalman::Kalman;

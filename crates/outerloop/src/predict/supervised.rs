@@ -51,7 +51,7 @@ impl Supervised {
             return Err(Error::InvalidValue {
                 field: "candidates",
                 value: candidates.len() as f64,
-                reason: "must be 1..=16",
+                reason: "must be 1..=MAX_CANDIDATES (17)",
             });
         }
         Ok(Supervised {
@@ -69,6 +69,19 @@ impl Supervised {
             cusum: [[0.0; 2]; 3],
             scratch: vec![[0.0; 3]],
         })
+    }
+
+    /// Adds a candidate (at most [`MAX_CANDIDATES`] in all).
+    pub fn push(&mut self, candidate: Box<dyn Predictor>) -> Result<()> {
+        if self.candidates.len() >= MAX_CANDIDATES {
+            return Err(Error::InvalidValue {
+                field: "candidates",
+                value: (self.candidates.len() + 1) as f64,
+                reason: "must be 1..=MAX_CANDIDATES (17)",
+            });
+        }
+        self.candidates.push(candidate);
+        Ok(())
     }
 
     /// Judges the predictions of `t_k + i·T` made at cycle `k` instead of those of `t_k`
@@ -146,6 +159,14 @@ impl Predictor for Supervised {
     }
     fn candidates_mut(&mut self) -> Option<&mut [Box<dyn Predictor>]> {
         Some(&mut self.candidates)
+    }
+    fn uses_path(&self) -> bool {
+        self.candidates.iter().any(|c| c.uses_path())
+    }
+    fn set_path(&mut self, path_m: &[f64]) {
+        for c in &mut self.candidates {
+            c.set_path(path_m);
+        }
     }
     fn reset(&mut self) {
         for c in &mut self.candidates {
