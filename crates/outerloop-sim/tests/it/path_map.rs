@@ -50,20 +50,42 @@ fn rms(rows: &[LogRow], from: f64, to: f64) -> f64 {
     (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt()
 }
 
+/// The rows of `adaptive` and of `other` on `file` (with `contour_seed`, if given, and
+/// `duration_s`, if given).
+fn against_adaptive(
+    file: &str,
+    seed: Option<u64>,
+    duration_s: Option<f64>,
+    other: PredictorKind,
+) -> (Vec<LogRow>, Vec<LogRow>) {
+    let (mut s, path) = load(file);
+    if seed.is_some() {
+        s.environment.contour_seed = seed;
+    }
+    if let Some(d) = duration_s {
+        s.duration_s = d;
+    }
+    let mut r = rows(
+        &s,
+        &path,
+        &[
+            law("adaptive", PredictorKind::Adaptive),
+            law("other", other),
+        ],
+    );
+    let b = r.pop().unwrap();
+    (r.pop().unwrap(), b)
+}
+
+/// Whether two runs commanded the same joints in every cycle.
+fn same_commands(a: &[LogRow], b: &[LogRow]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.q_command == y.q_command)
+}
+
 #[test]
 fn the_map_learns_a_static_contour_pass_by_pass() {
     for seed in [None, Some(7), Some(23)] {
-        let (mut s, path) = load("fig5_cable.toml");
-        s.environment.contour_seed = seed;
-        let r = rows(
-            &s,
-            &path,
-            &[
-                law("adaptive", PredictorKind::Adaptive),
-                law("map", PredictorKind::Map),
-            ],
-        );
-        let (adaptive, map) = (&r[0], &r[1]);
+        let (adaptive, map) = &against_adaptive("fig5_cable.toml", seed, None, PredictorKind::Map);
         // The first pass after the start-up (2–5 s: the map holds only what lies behind).
         let (a1, m1) = (rms(adaptive, 2.0, 5.0), rms(map, 2.0, 5.0));
         assert!(m1 <= 1.02 * a1, "seed {seed:?}: first pass {m1} vs {a1}");
@@ -84,21 +106,11 @@ fn the_map_learns_a_static_contour_pass_by_pass() {
 
 #[test]
 fn without_a_path_coordinate_the_map_is_its_fallback() {
-    let (mut s, path) = load("moving_conveyor.toml");
-    s.duration_s = 6.0;
-    let r = rows(
-        &s,
-        &path,
-        &[
-            law("adaptive", PredictorKind::Adaptive),
-            law("map", PredictorKind::Map),
-        ],
+    let (a, m) = against_adaptive("moving_conveyor.toml", None, Some(6.0), PredictorKind::Map);
+    assert!(
+        same_commands(&a, &m),
+        "the map predicted without a path coordinate"
     );
-    let same = r[0]
-        .iter()
-        .zip(&r[1])
-        .all(|(a, b)| a.q_command == b.q_command);
-    assert!(same, "the map predicted without a path coordinate");
 }
 
 /// The map as a candidate of the supervised bank (`adaptive-map`): the same commands as
@@ -108,17 +120,8 @@ fn without_a_path_coordinate_the_map_is_its_fallback() {
 #[test]
 fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
     for seed in [None, Some(7), Some(23)] {
-        let (mut s, path) = load("fig5_cable.toml");
-        s.environment.contour_seed = seed;
-        let r = rows(
-            &s,
-            &path,
-            &[
-                law("adaptive", PredictorKind::Adaptive),
-                law("adaptive-map", PredictorKind::AdaptiveMap),
-            ],
-        );
-        let (adaptive, mapped) = (&r[0], &r[1]);
+        let (adaptive, mapped) =
+            &against_adaptive("fig5_cable.toml", seed, None, PredictorKind::AdaptiveMap);
         // The first pass: the same commands (to the reference's first reversal, ≈ 5.7 s).
         let first = adaptive
             .iter()
@@ -129,20 +132,14 @@ fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
         let (a, m) = (rms(adaptive, 20.0, 30.0), rms(mapped, 20.0, 30.0));
         assert!(m < 0.9 * a, "seed {seed:?}: later passes {m} vs {a}");
     }
-    let (mut s, path) = load("moving_conveyor.toml");
-    s.duration_s = 6.0;
-    let r = rows(
-        &s,
-        &path,
-        &[
-            law("adaptive", PredictorKind::Adaptive),
-            law("adaptive-map", PredictorKind::AdaptiveMap),
-        ],
+    let (a, m) = against_adaptive(
+        "moving_conveyor.toml",
+        None,
+        Some(6.0),
+        PredictorKind::AdaptiveMap,
     );
     assert!(
-        r[0].iter()
-            .zip(&r[1])
-            .all(|(a, b)| a.q_command == b.q_command),
+        same_commands(&a, &m),
         "the map candidate predicted without a path coordinate"
     );
 }
