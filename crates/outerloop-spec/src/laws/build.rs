@@ -593,7 +593,13 @@ impl DesiredSpec {
                     MAP_BINS,
                     self.n_d + 1,
                     model.measured,
-                    Box::new(adaptive()?),
+                    // Where the map has nothing: what the look-ahead law predicts, for a camera
+                    // that sees ahead; else the recommended causal predictor.
+                    if sees_ahead(cell, model.sensor) {
+                        Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
+                    } else {
+                        Box::new(adaptive()?)
+                    },
                 )
                 .map_err(|e| err("map_bin_m", m.map_bin_m.to_string(), e.to_string()))?,
             ),
@@ -616,7 +622,13 @@ impl DesiredSpec {
     }
 }
 
-/// Bins of a path map (`predictor = "map"`): 8 m of path at the default 2 mm.
+/// Whether sensor `j` is a camera with look-ahead rows.
+fn sees_ahead(cell: &Cell, j: usize) -> bool {
+    matches!(cell.sensors.get(j), Some(SensorConfig::Camera(c)) if !c.lookahead_m.is_empty())
+}
+
+/// Bins of a path map (`predictor = "map"`, `"adaptive-map"`): 32 m of path at the default
+/// 8 mm.
 const MAP_BINS: usize = 4096;
 
 /// A law under another name.

@@ -466,7 +466,10 @@ pub struct MapSpec {
     /// Grid latency of its `adaptive` fallback, cycles (omit: from the sensor's timing).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub latency_cycles: Option<usize>,
-    /// Width of a bin of the path map, m.
+    /// Width of a bin of the path map, m (default 8 mm: two camera fields of travel at
+    /// 0.2 m/s, so that each pass puts about two observations into each bin; 2 mm, the first
+    /// default, read the bins' noise as jitter that the 4 ms feedforward amplified,
+    /// docs/experiments.md "A static contour as a map").
     pub map_bin_m: f64,
 }
 
@@ -474,7 +477,7 @@ impl Default for MapSpec {
     fn default() -> Self {
         MapSpec {
             latency_cycles: None,
-            map_bin_m: 0.002,
+            map_bin_m: 0.008,
         }
     }
 }

@@ -39,6 +39,9 @@ pub struct PathMap {
     measured: [bool; 3],
     /// The reference's path coordinate at the horizon's instants (NaN: none).
     path: Vec<f64>,
+    /// The lowest and highest path coordinate observed: the map is read only between them
+    /// (a bin holds what was seen up to a bin away, which is not yet seen there).
+    seen: Option<(f64, f64)>,
     fallback: Box<dyn Predictor>,
 }
 
@@ -79,6 +82,7 @@ impl PathMap {
             sum: vec![[0.0; 3]; bins],
             measured,
             path: vec![f64::NAN; horizon.max(1)],
+            seen: None,
             fallback,
         })
     }
@@ -97,6 +101,7 @@ impl PathMap {
         let Some((i, f)) = self.locate(s) else {
             return;
         };
+        self.seen = Some(self.seen.map_or((s, s), |(lo, hi)| (lo.min(s), hi.max(s))));
         self.weight[i][c] += 1.0 - f;
         self.sum[i][c] += (1.0 - f) * v;
         self.weight[i + 1][c] += f;
@@ -111,6 +116,10 @@ impl PathMap {
     /// it is full it keeps to the nearest (less curvature bias). `None` where it holds nothing
     /// on one side of `s`.
     fn read(&self, s: f64) -> Option<(Coords, f64)> {
+        let (lo, hi) = self.seen?;
+        if !(lo..=hi).contains(&s) {
+            return None;
+        }
         let x = (s - self.origin?) / self.bin_m;
         if !x.is_finite() || x < 0.0 || x + 1.0 >= self.weight.len() as f64 {
             return None;
@@ -166,6 +175,7 @@ impl Predictor for PathMap {
 
     fn reset(&mut self) {
         self.origin = None;
+        self.seen = None;
         for (w, s) in self.weight.iter_mut().zip(self.sum.iter_mut()) {
             *w = [0.0; 3];
             *s = [0.0; 3];
