@@ -352,6 +352,13 @@ impl Motion {
     }
 }
 
+/// A swaying contour's shift at `t` (s): `a·sin(2πt/T)`; zero without sway.
+fn sway_at(sway: Option<(Vector3<f64>, f64)>, t: f64) -> Vector3<f64> {
+    sway.map_or_else(Vector3::zeros, |(a, period_s)| {
+        a * (TAU * t / period_s).sin()
+    })
+}
+
 /// Contact of the tool tip with the environment.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Contact {
@@ -386,6 +393,10 @@ pub enum Environment {
         /// The path angles (rad, from, to) over which the wall stands; elsewhere the contour is
         /// only a line to see (a contact phase within one run).
         wall_span_rad: (f64, f64),
+        /// The part the contour lies on sways: the contour is shifted by `a·sin(2πt/T)`
+        /// (amplitude `a`, m, base frame; period `T`, s), so it is not the same from pass to
+        /// pass. `None`: it does not move.
+        sway: Option<(Vector3<f64>, f64)>,
     },
     /// A block with a plane face (Fig. 4 of the paper).
     Block {
@@ -424,9 +435,10 @@ impl Environment {
         ahead_m: f64,
     ) -> Option<Vector3<f64>> {
         match self {
-            Environment::Contour { contour, .. } => {
-                let p = tool.translation.vector + travel * ahead_m;
-                Some(contour.point(p.y.atan2(p.x)))
+            Environment::Contour { contour, sway, .. } => {
+                let d = sway_at(*sway, t);
+                let p = tool.translation.vector + travel * ahead_m - d;
+                Some(contour.point(p.y.atan2(p.x)) + d)
             }
             Environment::Block { point, .. } => Some(*point),
             Environment::Moving(m) => Some(m.position(t)),
@@ -434,13 +446,15 @@ impl Environment {
     }
 
     /// Contact of the (undeflected) tool tip at `tip` (base frame) at time `t`.
-    pub fn contact(&self, _t: f64, tip: &Vector3<f64>) -> Option<Contact> {
+    pub fn contact(&self, t: f64, tip: &Vector3<f64>) -> Option<Contact> {
         match self {
             Environment::Contour {
                 contour,
                 wall: Some((side, k)),
                 wall_span_rad: (from, to),
+                sway,
             } => {
+                let tip = &(tip - sway_at(*sway, t));
                 let phi = tip.y.atan2(tip.x);
                 if phi < *from || phi > *to {
                     return None;

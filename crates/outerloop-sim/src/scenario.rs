@@ -200,6 +200,15 @@ fn contour_environment(
         contour,
         wall,
         wall_span_rad: (e.wall_from_deg.to_radians(), e.wall_to_deg.to_radians()),
+        sway: if e.sway_m.iter().any(|&a| a != 0.0) {
+            c.finite("environment.sway_m", &e.sway_m)?;
+            Some((
+                Vector3::from(e.sway_m),
+                c.positive("environment.sway_period_s", e.sway_period_s)?,
+            ))
+        } else {
+            None
+        },
     })
 }
 

@@ -93,6 +93,8 @@ pub const RANGES: &[Range] = &[
     r("environment.phase_deg", -3600.0, 3600.0),
     r("environment.period_drift_s_per_s", -10.0, 10.0),
     r("environment.speed_changes", -86_400.0, 86_400.0),
+    r("environment.sway_m", -1.0, 1.0),
+    r("environment.sway_period_s", 0.001, 10_000.0),
     r("sensor.period_ms", 0.1, 60_000.0),
     r("sensor.phase_ms", 0.0, 86_400_000.0),
     r("sensor.delay_ms", 0.0, 60_000.0),

@@ -143,3 +143,33 @@ fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
         "the map candidate predicted without a path coordinate"
     );
 }
+
+/// A contour that is not the same from pass to pass (the part sways by 5 mm with a 7 s period,
+/// not a multiple of the passes): the map alone follows what it saw a pass ago and is far off;
+/// the supervised bank leaves the map and is `adaptive` to 2 %. The verdict on the map can say
+/// no, and says it here.
+#[test]
+fn on_a_swaying_contour_the_bank_leaves_the_map() {
+    let (mut s, path) = load("static_map.toml");
+    s.environment.sway_m = [0.005, 0.0, 0.0];
+    s.environment.sway_period_s = 7.0;
+    let r = rows(
+        &s,
+        &path,
+        &[
+            law("adaptive", PredictorKind::Adaptive),
+            law("map", PredictorKind::Map),
+            law("adaptive-map", PredictorKind::AdaptiveMap),
+        ],
+    );
+    let (a, m, am) = (
+        rms(&r[0], 2.0, 30.0),
+        rms(&r[1], 2.0, 30.0),
+        rms(&r[2], 2.0, 30.0),
+    );
+    assert!(
+        m > 3.0 * a,
+        "the map alone on a swaying contour: {m} vs {a}"
+    );
+    assert!(am < 1.02 * a, "the bank with the map: {am} vs {a}");
+}

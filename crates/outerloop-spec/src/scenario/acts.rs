@@ -122,6 +122,8 @@ const SECTIONS: &[Section] = &[
             acts("period_s", &[&[("kind", &["oscillation"])]]),
             acts("phase_deg", &[&[("kind", &["oscillation"])]]),
             acts("period_drift_s_per_s", &[&[("kind", &["oscillation"])]]),
+            acts("sway_m", &[CONTOUR]),
+            acts("sway_period_s", &[CONTOUR]),
         ],
     },
 ];

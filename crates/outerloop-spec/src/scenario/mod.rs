@@ -227,6 +227,12 @@ pub struct EnvironmentSpec {
     /// Conveyor: velocity changes `[[t_s, [vx, vy, vz]], …]` (speed changes, stops, restarts;
     /// at most 8, times increasing).
     pub speed_changes: Vec<(f64, [f64; 3])>,
+    /// Contour: the part it lies on sways by `sway_m · sin(2πt / sway_period_s)` (base frame,
+    /// m): a contour that is not the same from pass to pass (zero: it does not move).
+    #[serde(deserialize_with = "crate::exact::array")]
+    pub sway_m: [f64; 3],
+    /// Contour sway: period, s.
+    pub sway_period_s: f64,
 }
 
 impl Default for EnvironmentSpec {
@@ -257,6 +263,8 @@ impl Default for EnvironmentSpec {
             phase_deg: 0.0,
             period_drift_s_per_s: 0.0,
             speed_changes: Vec::new(),
+            sway_m: [0.0; 3],
+            sway_period_s: 10.0,
         }
     }
 }
