@@ -8,14 +8,63 @@ use std::time::{Duration, Instant};
 use outerloop_sim::limits::{MAX_CYCLES_TOTAL, RANGES};
 use outerloop_sim::scenario::Scenario;
 
-/// The Fig. 5 scenario with one `[[law]]` of every field set to something valid, so that every
-/// field exists to be spoiled.
+/// The Fig. 5 scenario with a second sensor and a switch, so that every field exists to be
+/// spoiled.
 fn base() -> String {
-    let s = Scenario::paper_cable();
+    with_extras(Scenario::paper_cable())
+}
+
+/// `s` as text, with a second camera and a task switch to it.
+fn with_extras(s: Scenario) -> String {
     let mut text = s.to_toml().unwrap();
-    text.push_str("\n[[sensor]]\nkind = \"camera\"\nmeasured = [\"x\"]\n");
+    text.push_str("\n[[sensor]]\nkind = \"camera\"\nmeasured = [\"x\"]\nnoise_std = 0.0002\n");
     text.push_str("\n[task.switch]\nto_sensor = 1\nat_s = 5.0\nto_components = [\"x\"]\nto_desired = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n");
     text
+}
+
+/// The base in which the field at `path` acts (a field written where it does not act is
+/// refused as such, before its range: the range would not be what is checked): the section's
+/// kind that reads it, and for a law's field a law that reads it.
+fn base_for(path: &str) -> String {
+    let mut s = Scenario::paper_cable();
+    let e = &mut s.environment;
+    match path {
+        "reference.xyz_m" => s.reference.kind = "fixed".into(),
+        "environment.step_m" => e.shape = "steps".into(),
+        "environment.wall_from_deg" | "environment.wall_to_deg" | "environment.stiffness_n_m" => {
+            e.wall = "outside".into()
+        }
+        "environment.point_m" | "environment.normal" => e.kind = "block".into(),
+        "environment.velocity_m_s" | "environment.speed_changes" => e.kind = "conveyor".into(),
+        "environment.gravity_m_s2" => e.kind = "parabola".into(),
+        "sensor.tip_m" | "sensor.compliance_m_per_n" | "sensor.compliance_rad_per_nm" => {
+            s.sensor[0].kind = "force".into()
+        }
+        "environment.amplitude_vec_m"
+        | "environment.period_s"
+        | "environment.phase_deg"
+        | "environment.period_drift_s_per_s" => e.kind = "oscillation".into(),
+        _ => {}
+    }
+    if let Some(field) = path.strip_prefix("law.") {
+        let fields = match field {
+            "kp" | "kd" => "kind = \"pd\"",
+            "k_delta" => "source = \"commanded\"",
+            "observer_dead_time_cycles" | "observer_time_constant_ms" => "source = \"observer\"",
+            "n_p" | "fit_duration_s" | "ridge" => "predictor = \"extrapolate\"",
+            "latency_cycles" => "predictor = \"linear\"",
+            "map_bin_m" => "predictor = \"map\"",
+            "forgetting" => "predictor = \"conveyor\"\nsupervise = false",
+            "period_s" => "predictor = \"oscillation\"",
+            "gravity_m_s2" => "predictor = \"parabola\"",
+            "smoothing_max_speed_m_s" | "smoothing_max_accel_m_s2" => "smoothing = true",
+            "identify_duration_s" | "identify_max_n_d" => "feedforward = \"identify\"",
+            "fuse" | "fuse_desired" | "fusion_aging_m_per_s" => "fuse = [1]",
+            _ => "",
+        };
+        s.law = vec![outerloop_sim::laws::LawSpec::from_toml(fields).unwrap()];
+    }
+    with_extras(s)
 }
 
 /// `key = value` written into the section of `path` (`sensor.delay_ms` → the first
@@ -159,6 +208,7 @@ fn every_numeric_field_out_of_range_is_refused_by_name() {
     let started = Instant::now();
     for r in RANGES {
         let leaf = r.path.rsplit('.').next().unwrap();
+        let base = base_for(r.path);
         for v in bad_values(r) {
             let text = with_value(&base, r.path, &written(r.path, &v));
             let t = Instant::now();
@@ -175,6 +225,8 @@ fn every_numeric_field_out_of_range_is_refused_by_name() {
                 "{} = {v}: the error does not name the field on one line: {msg}",
                 r.path
             );
+            // Refused for its value, not for where it is written.
+            assert!(!msg.contains("does nothing"), "{} = {v}: {msg}", r.path);
             assert!(
                 t.elapsed() < Duration::from_secs(2),
                 "{} = {v}: {:?}",
