@@ -75,7 +75,7 @@ pub fn check(path: &Path, kind: Kind) -> Result<u64, String> {
             special(&ft)
         };
         return Err(format!(
-            "{shown}: is {what}, not a regular file (a {} file must be a regular file)",
+            "{shown}: is {what}, not a regular file ({} files must be regular files)",
             kind.name()
         ));
     }
@@ -83,7 +83,7 @@ pub fn check(path: &Path, kind: Kind) -> Result<u64, String> {
         && meta.len() > max
     {
         return Err(format!(
-            "{shown}: {} bytes, above the bound of {} MiB for a {} file",
+            "{shown}: {} bytes, above the bound of {} MiB for {} files",
             meta.len(),
             max >> 20,
             kind.name()

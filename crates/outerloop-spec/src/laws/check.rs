@@ -20,6 +20,18 @@ impl DesiredSpec {
     /// `fuse_desired` without fused sensors.
     pub fn check(&self) -> Result<(), FieldError> {
         let fit = "acts only with the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)";
+        if let PredictorSpec::Extrapolate(Eq19Spec {
+            predictor_file: Some(f),
+            ..
+        }) = &self.predictor
+            && f.is_empty()
+        {
+            return Err(refused(
+                "predictor_file",
+                "\"\"".into(),
+                "must name a file (written by `outerloop fit-predictor`)",
+            ));
+        }
         if let PredictorSpec::Extrapolate(e) = &self.predictor
             && e.predictor_file.is_some()
         {

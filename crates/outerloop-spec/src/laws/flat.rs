@@ -161,6 +161,12 @@ fn grouped(flat: &Table) -> Result<Table, FieldError> {
             (Form::Feedforward, None) => {
                 sub.insert("kind".into(), kind("none"));
             }
+            (Form::Feedforward, Some(Value::String(s))) if s.is_empty() => {
+                return Err(wrong(
+                    &Value::String(s),
+                    "\"none\", \"identify\" or a file's path",
+                ));
+            }
             (Form::Feedforward, Some(Value::String(s))) => match s.as_str() {
                 "none" | "identify" => {
                     sub.insert("kind".into(), kind(&s));
@@ -342,6 +348,18 @@ fn edit_distance(a: &str, b: &str) -> usize {
 /// The typed law of a flat `[[law]]` table: every field read, every field acting where it is
 /// written (else refused with where it acts), the pairs within a variant checked.
 pub fn from_flat(flat: &Table) -> Result<LawSpec, FieldError> {
+    // A part's name is the grouped form's, not a field of the file (`sensing`).
+    if let Some((k, v)) = flat.iter().find(|(k, _)| {
+        GROUPS
+            .iter()
+            .any(|g| g.name == k.as_str() && g.tag != k.as_str())
+    }) {
+        return Err(FieldError {
+            field: k.clone(),
+            value: v.to_string(),
+            reason: "is not a field of a law (docs/scenarios.md lists them)".into(),
+        });
+    }
     let (spec, back) = match typed(flat) {
         Ok(x) => x,
         Err(whole) => return Err(culprit(flat, whole)),
@@ -547,6 +565,10 @@ mod tests {
         assert!(e.reason.contains("unknown variant"), "{}", e.reason);
         let e = read("kind = \"desired\"\nn_dd = 3").unwrap_err();
         assert!(e.reason.contains("did you mean n_d"), "{}", e.reason);
+        // The grouped form's part names are not fields of the file.
+        let e = read("sensing = { kappa = 2.0 }").unwrap_err();
+        assert_eq!(e.field, "sensing");
+        assert!(e.reason.contains("not a field"), "{}", e.reason);
         // Accepted: the defaults written out, and a smoothing that is off with no limits.
         assert_eq!(
             read("kind = \"desired\"\npredictor = \"hold\"\nsource = \"measured\"\nsmoothing = false\nfeedforward = \"none\"")
