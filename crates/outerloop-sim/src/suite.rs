@@ -329,7 +329,36 @@ impl FamilyResult {
     pub fn transfer(&self) -> f64 {
         self.score("eq19+ff-x") / self.score("eq19+ff")
     }
+
+    /// The law for contours passed more than once ([`STATIC_CONTOUR`]) against the PD tuned on
+    /// the evaluated instance.
+    pub fn static_r1(&self) -> f64 {
+        self.score(STATIC_CONTOUR) / self.score("pd-eval")
+    }
+
+    /// [`STATIC_CONTOUR`]'s first pass against the recommended law's: infinite where it is not
+    /// stable (or absent), 0 where only the recommended law is unstable, NaN where the
+    /// reference has no path to pass over.
+    pub fn static_first_pass(&self) -> f64 {
+        let first = |name: &str| {
+            self.laws
+                .iter()
+                .find(|l| l.law == name)
+                .filter(|l| l.verdict == Verdict::Stable)
+                .map(|l| l.first_pass_rms_m)
+        };
+        match (first(STATIC_CONTOUR), first(RECOMMENDED)) {
+            (None, _) => f64::INFINITY,
+            (Some(m), None) if m.is_nan() => f64::NAN,
+            (Some(_), None) => 0.0,
+            (Some(m), Some(a)) => m / a,
+        }
+    }
 }
+
+/// The law for a contour passed more than once: the recommended bank with the map as one more
+/// candidate (`predictor = "adaptive-map"` + eq. 15; issue 31's goals).
+pub const STATIC_CONTOUR: &str = "adaptive-map+ff";
 
 /// The recommended causal law's name.
 pub const RECOMMENDED: &str = "adaptive+ff";
@@ -670,6 +699,15 @@ pub fn goals(rs: &[FamilyResult]) -> Vec<Goal> {
     let (w1, f1) = worst(rs, FamilyResult::r1);
     let (wf, ff) = worst(rs, FamilyResult::to_floor);
     let (wt, ft) = worst(rs, FamilyResult::transfer);
+    let ms = median(rs.iter().map(FamilyResult::static_r1).collect());
+    let (ws, fs) = worst(rs, FamilyResult::static_r1);
+    // Families without a path to pass over (NaN) say nothing about a first pass.
+    let (wp, fp) = rs
+        .iter()
+        .map(|r| (r.static_first_pass(), r.family.clone()))
+        .filter(|(v, _)| !v.is_nan())
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap_or((f64::NAN, String::new()));
     vec![
         Goal {
             goal: "R1 ≤ 0.6 in the median".into(),
@@ -690,6 +728,23 @@ pub fn goals(rs: &[FamilyResult]) -> Vec<Goal> {
             goal: "eq. 19 fitted on another family within 1.2× of the same-family fit".into(),
             measured: format!("worst {wt:.2}× ({ft}); the recommended law fits nothing on a path"),
             met: wt <= 1.2,
+        },
+        Goal {
+            goal: format!("repeated passes: {STATIC_CONTOUR} ≤ 0.4× the tuned PD in the median"),
+            measured: format!("median {ms:.2}"),
+            met: ms <= 0.4,
+        },
+        Goal {
+            goal: format!("repeated passes: {STATIC_CONTOUR} ≤ 0.9× the tuned PD on every family"),
+            measured: format!("worst {ws:.2} ({fs})"),
+            met: ws <= 0.9,
+        },
+        Goal {
+            goal: format!(
+                "a single pass: {STATIC_CONTOUR} ≤ 1.02× {RECOMMENDED} (first pass) on every family"
+            ),
+            measured: format!("worst {wp:.3}× ({fp})"),
+            met: wp <= 1.02,
         },
     ]
 }

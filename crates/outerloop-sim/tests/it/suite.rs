@@ -45,8 +45,8 @@ fn law(name: &str, rms_mm: f64, verdict: Verdict) -> LawResult {
         max_m: 2.0 * rms_mm * 1e-3,
         verdict,
         gains: None,
-        first_pass_rms_m: f64::NAN,
-        later_passes_rms_m: f64::NAN,
+        first_pass_rms_m: rms_mm * 1e-3,
+        later_passes_rms_m: rms_mm * 1e-3,
     }
 }
 
@@ -60,6 +60,11 @@ fn family(name: &str, pd: f64, adaptive: f64, floor: f64, verdict: Verdict) -> F
             law("eq19+ff", floor, Verdict::Stable),
             law("eq19+ff-x", floor * 1.1, Verdict::Stable),
             law(suite::RECOMMENDED, adaptive, verdict),
+            // The map over repeated passes: 0.7× the recommended law, the same first pass.
+            LawResult {
+                first_pass_rms_m: adaptive * 1e-3,
+                ..law(suite::STATIC_CONTOUR, 0.7 * adaptive, verdict)
+            },
             law("floor", floor, Verdict::Stable),
             law("oracle", 0.1, Verdict::Stable),
         ],
@@ -77,20 +82,35 @@ fn suite_goals_can_say_no() {
         family("b", 1.0, 0.55, 0.5, Verdict::Stable),
         family("c", 1.0, 0.8, 0.7, Verdict::Stable),
     ];
-    assert_eq!(met(&good), [true, true, true, true]);
+    // The map law: 0.7 × (0.5, 0.55, 0.8) = 0.35, 0.385, 0.56 of the PD.
+    assert_eq!(met(&good), [true, true, true, true, true, true, true]);
     // One family where the PD wins: the per-family goal fails, the median still holds.
     let mut one_bad = good.clone();
     one_bad[2] = family("c", 1.0, 1.05, 1.0, Verdict::Stable);
-    assert_eq!(met(&one_bad), [true, false, true, true]);
+    assert_eq!(met(&one_bad), [true, false, true, true, true, true, true]);
     // Far from the floor.
     let mut far = good.clone();
     far[0] = family("a", 1.0, 0.5, 0.3, Verdict::Stable);
-    assert_eq!(met(&far), [true, true, false, true]);
+    assert_eq!(met(&far), [true, true, false, true, true, true, true]);
     // A limit cycle with a small RMS is not a result (and moves the median to 0.8).
     let mut cycling = good.clone();
     cycling[1] = family("b", 1.0, 0.1, 0.5, Verdict::LimitCycle);
     assert!(cycling[1].r1().is_infinite());
-    assert_eq!(met(&cycling), [false, false, false, true]);
+    assert_eq!(
+        met(&cycling),
+        [false, false, false, true, false, false, false]
+    );
+    // The map law: above 0.4× in the median, above 0.9× somewhere, a worse first pass.
+    let mut map = good.clone();
+    for f in &mut map {
+        f.laws[4].rms_m *= 1.3;
+    }
+    assert!(!met(&map)[4]);
+    map[2].laws[4].rms_m = 0.95e-3;
+    assert!(!met(&map)[5]);
+    let mut first = good.clone();
+    first[0].laws[4].first_pass_rms_m *= 1.05;
+    assert_eq!(met(&first), [true, true, true, true, true, true, false]);
 }
 
 /// On a short Fig. 5 family: the recommended law beats the PD tuned on the very instance it is
