@@ -112,6 +112,17 @@ const GROUPS: &[Group] = &[
     },
 ];
 
+impl Group {
+    /// The tag's value when it is not written.
+    fn default_tag(&self) -> Value {
+        match self.form {
+            Form::Kind(d) => Value::String(d.into()),
+            Form::Feedforward => Value::String("none".into()),
+            Form::Always | Form::Flag => Value::Boolean(false),
+        }
+    }
+}
+
 fn group_of(key: &str) -> Option<&'static Group> {
     GROUPS
         .iter()
@@ -145,8 +156,8 @@ fn grouped(flat: &Table) -> Result<Table, FieldError> {
                 continue;
             }
             (Form::Always, _) => {}
-            (Form::Kind(default), t) => {
-                sub.insert("kind".into(), t.unwrap_or_else(|| kind(default)));
+            (Form::Kind(_), t) => {
+                sub.insert("kind".into(), t.unwrap_or_else(|| g.default_tag()));
             }
             (Form::Flag, Some(Value::Boolean(true))) => {}
             (Form::Flag, t @ (Some(Value::Boolean(false)) | None)) => {
@@ -159,7 +170,7 @@ fn grouped(flat: &Table) -> Result<Table, FieldError> {
             }
             (Form::Flag, Some(v)) => return Err(wrong(&v, "true or false")),
             (Form::Feedforward, None) => {
-                sub.insert("kind".into(), kind("none"));
+                sub.insert("kind".into(), g.default_tag());
             }
             (Form::Feedforward, Some(Value::String(s))) if s.is_empty() => {
                 return Err(wrong(
@@ -271,11 +282,7 @@ fn cannot_act(key: &str, value: &Value, flat: &Table) -> String {
             .map(|t| shown(g.tag, t))
             .collect();
         if !found.is_empty() {
-            let t = flat.get(g.tag).cloned().unwrap_or(match g.form {
-                Form::Kind(d) => Value::String(d.into()),
-                Form::Feedforward => Value::String("none".into()),
-                _ => Value::Boolean(false),
-            });
+            let t = flat.get(g.tag).cloned().unwrap_or_else(|| g.default_tag());
             here = shown(g.tag, &t);
         }
     }

@@ -532,6 +532,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             return;
         };
         let dt = self.cfg.cycle_ns;
+        let with_path = self.predictor.uses_path();
         let y = xs.rotation * Vector3::y();
         let u = xs.rotation * Vector3::ith(c, 1.0);
         let start = self.reference_sensor(tau).translation.vector;
@@ -556,7 +557,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
                 let p = xs.translation.vector + y * a - u * (self.sensor.kappa * rows.value_m[r]);
                 obs.ahead_t_ns[n] = t_r;
                 obs.ahead_o[n] = self.travel.frame(t_r, &x_r).coordinate(c, &p);
-                if self.predictor.uses_path() {
+                if with_path {
                     obs.ahead_path_m[n] = self.reference.path_position(t_r).unwrap_or(f64::NAN);
                 }
                 n += 1;
