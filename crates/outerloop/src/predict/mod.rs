@@ -131,6 +131,18 @@ fn check_n_p(n_p: usize) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a bank of `n` candidates outside 1..=[`MAX_CANDIDATES`].
+fn check_candidates(n: usize) -> Result<()> {
+    if n == 0 || n > MAX_CANDIDATES {
+        return Err(Error::InvalidValue {
+            field: "candidates",
+            value: n as f64,
+            reason: "must be 1..=MAX_CANDIDATES (17)",
+        });
+    }
+    Ok(())
+}
+
 fn check_cycle(cycle_ns: i64) -> Result<()> {
     if cycle_ns <= 0 {
         return Err(Error::InvalidValue {

@@ -1,20 +1,8 @@
 //! Candidates judged by how well each predicted what the sensor later saw.
 
 use super::{Coords, MAX_CANDIDATES, Predictor};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::sensing::Observation;
-
-/// Refuses a bank of `n` candidates outside 1..=[`MAX_CANDIDATES`].
-fn check_count(n: usize) -> Result<()> {
-    if n == 0 || n > MAX_CANDIDATES {
-        return Err(Error::InvalidValue {
-            field: "candidates",
-            value: n as f64,
-            reason: "must be 1..=MAX_CANDIDATES (17)",
-        });
-    }
-    Ok(())
-}
 
 /// Predictions of the current instant a [`Supervised`] predictor remembers, cycles.
 const SUPERVISED_RING: usize = 64;
@@ -59,7 +47,7 @@ impl Supervised {
 
     /// Judges `candidates` (1 to [`MAX_CANDIDATES`], the first starts).
     pub fn new(candidates: Vec<Box<dyn Predictor>>) -> Result<Self> {
-        check_count(candidates.len())?;
+        super::check_candidates(candidates.len())?;
         Ok(Supervised {
             candidates,
             ring_t: [0; SUPERVISED_RING],
@@ -79,7 +67,7 @@ impl Supervised {
 
     /// Adds a candidate (at most [`MAX_CANDIDATES`] in all).
     pub fn push(&mut self, candidate: Box<dyn Predictor>) -> Result<()> {
-        check_count(self.candidates.len() + 1)?;
+        super::check_candidates(self.candidates.len() + 1)?;
         self.candidates.push(candidate);
         Ok(())
     }
