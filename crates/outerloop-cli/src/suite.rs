@@ -72,9 +72,10 @@ fn pass_cell(l: &LawResult, v: f64) -> String {
 
 /// The markdown table of the first and the later passes of the laws that differ there.
 pub fn pass_table(rs: &[FamilyResult]) -> String {
-    const LAWS: [&str; 5] = [
+    const LAWS: [&str; 6] = [
         "pd-eval",
         suite::RECOMMENDED,
+        "adaptive-eq19+ff",
         "map+ff",
         "adaptive-map+ff",
         "oracle",

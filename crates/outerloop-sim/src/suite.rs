@@ -16,8 +16,9 @@
 //! - `eq19+ff-x`: the same with eq. 19 fitted on the Fig. 5 contour class (harmonics) under this
 //!   family's cell: how a fit carries over between shapes;
 //! - `adaptive+ff`: the recommended causal law, eq. 6 + `predictor = "adaptive"` + eq. 15, with
-//!   nothing fitted on any path;
-//! - `kalman-bank+ff`: `adaptive+ff` without its online eq. 19 candidates (certifiable);
+//!   nothing fitted on any path (certified under switching);
+//! - `adaptive-eq19+ff`: the first recommended bank, `adaptive+ff` with eq. 19 adapted online
+//!   among its candidates (not certified): what certifying the recommended law cost;
 //! - `map+ff`: eq. 6 + `predictor = "map"` + eq. 15, the contour mapped over the reference's
 //!   path from what the sensor saw (`adaptive` where the map has nothing yet): for a task whose
 //!   contour is known to be static;
@@ -591,8 +592,8 @@ pub fn run_family(
             Box::new(|| Ok(ff.clone())),
         ),
         (
-            "kalman-bank+ff",
-            with_ff(PredictorKind::KalmanBank),
+            "adaptive-eq19+ff",
+            with_ff(PredictorKind::AdaptiveEq19),
             Box::new(|| Ok(ff.clone())),
         ),
         (

@@ -124,9 +124,9 @@ pub fn loop_models(
 /// Whether `spec`'s predictor switches among candidates (certified by small gain).
 fn switches(spec: &LawSpec) -> bool {
     spec.desired().is_some_and(|d| match &d.predictor {
-        PredictorSpec::Adaptive(_) | PredictorSpec::AdaptiveMap(_) | PredictorSpec::KalmanBank => {
-            true
-        }
+        PredictorSpec::Adaptive
+        | PredictorSpec::AdaptiveEq19(_)
+        | PredictorSpec::AdaptiveMap(_) => true,
         p => p.supervised_motion(),
     })
 }

@@ -141,6 +141,23 @@ impl DesiredModel {
     }
 }
 
+impl DesiredModel {
+    /// How much one command weighs the predicted values of the horizon, summed over them:
+    /// `(1 − w)·Σ_i |c_i|` with eq. 15's `x_c = Σ_i c_i·x̂_o(k+i)` (`c_0 = 1 − Σ K_qi`,
+    /// [`DesiredModel::command`]'s arithmetic). A predictor that weighs the observations by at
+    /// most `b` per predicted value gives commands that weigh them by at most `b` times this.
+    pub fn horizon_weight(&self) -> f64 {
+        let last = self.n_d;
+        let mut c = vec![0.0; last + 1];
+        c[0] = 1.0;
+        for (i, kq) in self.k_q.iter().enumerate() {
+            c[0] -= kq;
+            c[(i + 1).min(last)] += kq;
+        }
+        (1.0 - self.impedance_weight).abs() * c.iter().map(|v| v.abs()).sum::<f64>()
+    }
+}
+
 /// The loop cut at the command (see [`switched`]): the command of the cycle, and the
 /// observations formed, `(capture number, value)`.
 struct Open {

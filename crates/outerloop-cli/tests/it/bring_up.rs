@@ -70,8 +70,8 @@ feedforward = "inner.toml"
 
 [[law]]
 kind = "desired"
-name = "kalman-bank+ff"
-predictor = "kalman-bank"
+name = "adaptive+ff"
+predictor = "adaptive"
 feedforward = "inner.toml"
 "#;
 
@@ -378,7 +378,7 @@ fn ur_config(
 /// The procedure over Universal Robots' RTDE and reverse interface, without the fitting run:
 /// the excitation completes (a finished motion, IDLE ending the script), `identify` finds the
 /// loop the peer simulates (2·12 + 10 + 60 = 94 ms), not the driver cell's default, and the
-/// certified `kalman-bank` + feedforward (nothing fitted on a path) drives without
+/// certified, recommended `adaptive` + feedforward (nothing fitted on a path) drives without
 /// `--allow-uncertified`, better than half of eq. 6 + hold on the peer's plant (issue 29
 /// item 4).
 #[test]
@@ -424,8 +424,7 @@ fn excite_identify_and_drive_the_certified_bank_over_ur() {
     );
     // The certified bank with the identified feedforward, on the default contour.
     std::fs::write(dir.join("peer.toml"), cell(120.0, true, None)).unwrap();
-    let (robot, sensor, rtde) =
-        ur_config(&dir, "drive-kb.toml", "kalman-bank+ff", "kb-log.csv", true);
+    let (robot, sensor, rtde) = ur_config(&dir, "drive-kb.toml", "adaptive+ff", "kb-log.csv", true);
     let (d, p) = against_peer(
         &dir,
         &["drive", "drive-kb.toml"],
@@ -435,8 +434,8 @@ fn excite_identify_and_drive_the_certified_bank_over_ur() {
         1700,
         "kb-peer.csv",
     );
-    ok(&d, "drive kalman-bank+ff over UR");
-    ok(&p, "peer (kalman-bank+ff over UR)");
+    ok(&d, "drive adaptive+ff over UR");
+    ok(&p, "peer (adaptive+ff over UR)");
     // Certified before the first cycle (drive refuses an uncertified law without the flag).
     let err = String::from_utf8_lossy(&d.stderr);
     assert!(
@@ -444,10 +443,10 @@ fn excite_identify_and_drive_the_certified_bank_over_ur() {
         "{err}"
     );
     let robot_rms = peer_rms(&dir.join("kb-peer.csv"));
-    let sim = in_process(&dir, 1700, &["kalman-bank+ff", "eq6"]);
+    let sim = in_process(&dir, 1700, &["adaptive+ff", "eq6"]);
     let (sim_kb, sim_eq6) = (sim[0], sim[1]);
     eprintln!(
-        "procedure over UR: kalman-bank+ff {:.3} mm over UR, {:.3} mm in simulation (eq. 6 + hold {:.3} mm)",
+        "procedure over UR: adaptive+ff {:.3} mm over UR, {:.3} mm in simulation (eq. 6 + hold {:.3} mm)",
         robot_rms * 1e3,
         sim_kb * 1e3,
         sim_eq6 * 1e3

@@ -579,9 +579,9 @@ fn certify_checks_the_kappa_range_from_the_cells_start() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Issue 29: a switching law on the Fig. 5 cell — `adaptive` refused naming its nonlinear
-/// candidate, `kalman-bank` certified under switching in text and JSON, and `--candidates`
-/// naming the candidates that would break the bound.
+/// Issue 29: a switching law on the Fig. 5 cell — the first bank, `adaptive-eq19`, refused
+/// naming its nonlinear candidate, the recommended `adaptive` certified under switching in text
+/// and JSON, and `--candidates` naming the candidates that would break the bound.
 #[test]
 fn certify_says_which_switching_law_it_can_vouch_for_and_why() {
     let dir = temp("certify-switched");
@@ -589,7 +589,7 @@ fn certify_says_which_switching_law_it_can_vouch_for_and_why() {
     std::fs::write(
         &cell,
         format!(
-            "{}[[law]]\nkind = \"desired\"\nname = \"adaptive+ff\"\npredictor = \"adaptive\"\nfeedforward = \"identify\"\n\n[[law]]\nkind = \"desired\"\nname = \"kb+ff\"\npredictor = \"kalman-bank\"\nfeedforward = \"identify\"\n",
+            "{}[[law]]\nkind = \"desired\"\nname = \"eq19-bank+ff\"\npredictor = \"adaptive-eq19\"\nfeedforward = \"identify\"\n\n[[law]]\nkind = \"desired\"\nname = \"adaptive+ff\"\npredictor = \"adaptive\"\nfeedforward = \"identify\"\n",
             fig5_head(5.0)
         ),
     )
@@ -602,14 +602,14 @@ fn certify_says_which_switching_law_it_can_vouch_for_and_why() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let law = |name: &str| law_of(&v, name);
-    let adaptive = law("adaptive+ff");
-    assert_eq!(adaptive["stable"], false, "{adaptive}");
-    let why = adaptive["note"].as_str().unwrap_or_default();
+    let first = law("eq19-bank+ff");
+    assert_eq!(first["stable"], false, "{first}");
+    let why = first["note"].as_str().unwrap_or_default();
     assert!(
         why.contains("online-eq19") && why.contains("not linear"),
         "{why}"
     );
-    let kb = law("kb+ff");
+    let kb = law("adaptive+ff");
     assert_eq!(kb["stable"], true, "{kb}");
     let gain = kb["switched_loop_gain"].as_f64().unwrap();
     assert!(gain > 0.0 && gain < 1.0, "{kb}");
@@ -624,9 +624,15 @@ fn certify_says_which_switching_law_it_can_vouch_for_and_why() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("adaptive+ff: each candidate alone"), "{text}");
-    // Within the adaptive bank, the most aggressive white-jerk candidates break the bound.
-    let section = text.split("kb+ff: each candidate alone").next().unwrap();
+    assert!(
+        text.contains("eq19-bank+ff: each candidate alone"),
+        "{text}"
+    );
+    // Within the first bank, the most aggressive white-jerk candidates break the bound.
+    let section = text
+        .split("adaptive+ff: each candidate alone")
+        .next()
+        .unwrap();
     assert!(
         section.contains("NOT CERTIFIED") && section.contains("stable"),
         "{text}"

@@ -502,7 +502,7 @@ fn fields_that_cannot_act_are_refused() {
             "feedforward = \"identify\"",
         ),
         (
-            "predictor = \"kalman-bank\"\nlatency_cycles = 3",
+            "predictor = \"adaptive\"\nlatency_cycles = 3",
             "latency_cycles",
             "predictor = \"linear\"",
         ),

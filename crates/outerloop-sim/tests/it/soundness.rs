@@ -12,7 +12,7 @@
 //!   point's unknown delay inside its printed unknown-delay margin.
 //!
 //! Also measured: how conservative the direct certificate is (the simulated-stable points it
-//! does not certify). The switching law (`kalman-bank`) is certified by small gain under
+//! does not certify). The switching law (`adaptive`) is certified by small gain under
 //! arbitrary switching, which is sufficient only: its conservatism is the interesting number.
 //! `cargo test -p outerloop-sim --test it soundness:: -- --nocapture` prints the counts per
 //! law (with `SOUNDNESS_POINTS=1` every point, with `SOUNDNESS_NOTES=1` every certificate).
@@ -126,8 +126,8 @@ fn laws(prepared: &Prepared) -> Vec<(&'static str, LawSpec, Prepared)> {
             prepared.clone(),
         ),
         (
-            "kalman-bank+ff",
-            desired(SourceKind::Measured, 7, PredictorKind::KalmanBank),
+            "adaptive+ff",
+            desired(SourceKind::Measured, 7, PredictorKind::Adaptive),
             ff,
         ),
     ]
@@ -141,7 +141,7 @@ fn grid(kappas: &[f64], unknown_ms: &[f64], switched_kappas: &[f64]) -> Vec<Poin
     let (base, path, prepared) = fig5_learned();
     let mut points = Vec::new();
     for (name, law, prep) in laws(&prepared) {
-        let switched = law.predictor_kind() == Some(PredictorKind::KalmanBank);
+        let switched = law.predictor_kind() == Some(PredictorKind::Adaptive);
         let nb = at_rest(&base, PLANTS[0], 0.0, switched)
             .build(&path)
             .unwrap();
@@ -281,8 +281,8 @@ fn no_family_of_the_suite_gets_a_false_stable() {
             desired(SourceKind::Commanded, 4, PredictorKind::Hold),
         ),
         (
-            "kalman-bank",
-            desired(SourceKind::Measured, 7, PredictorKind::KalmanBank),
+            "adaptive",
+            desired(SourceKind::Measured, 7, PredictorKind::Adaptive),
         ),
     ];
     let mut points = Vec::new();

@@ -136,7 +136,7 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
             "eq19+ff",
             "eq19+ff-x",
             "adaptive+ff",
-            "kalman-bank+ff",
+            "adaptive-eq19+ff",
             "map+ff",
             "adaptive-map+ff",
             "floor",
@@ -156,11 +156,11 @@ fn suite_ranks_the_laws_on_the_fig5_family() {
         adaptive < 0.8 * pd,
         "adaptive {adaptive:e} vs tuned PD {pd:e}"
     );
-    // The certifiable bank keeps the recommended law's accuracy.
-    let kb = r.score("kalman-bank+ff");
+    // The certified bank keeps the accuracy of the first one (with online eq. 19).
+    let eq19 = r.score("adaptive-eq19+ff");
     assert!(
-        kb < 1.1 * adaptive,
-        "kalman-bank {kb:e} vs adaptive {adaptive:e}"
+        adaptive < 1.1 * eq19,
+        "adaptive {adaptive:e} vs adaptive-eq19 {eq19:e}"
     );
     assert!(
         adaptive < 1.25 * floor,

@@ -118,15 +118,17 @@ fn a_run_whose_samples_never_arrive_is_target_lost() {
 
 /// Issue 29: the switching law certified by small gain, checked in the simulation. On the
 /// Fig. 5 cell (and its families' axes that move the loop: the delay, the cycle), every κ̂ the
-/// certificate calls stable for `kalman-bank + ff` runs stable (probe and limit-cycle checks
-/// of the verdict), and the recommended `adaptive` bank is refused by name (its online eq. 19
-/// candidates are not linear).
+/// certificate calls stable for the recommended `adaptive + ff` runs stable (probe and
+/// limit-cycle checks of the verdict); the first bank, `adaptive-eq19`, is refused by name (its
+/// online eq. 19 candidates are not linear), and the map as a candidate is bounded for every
+/// reference motion: certified without the feedforward, refused with the identified one (whose
+/// weights of the horizon sum to ≈ 41 in absolute value).
 #[test]
 fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
     let (base, path) = load("fig5_cable.toml");
     let kb = |kappa: f64| {
         let mut l = outerloop_sim::laws::LawSpec::from_toml(
-            "name = \"kb\"\npredictor = \"kalman-bank\"\nfeedforward = \"identify\"",
+            "name = \"kb\"\npredictor = \"adaptive\"\nfeedforward = \"identify\"",
         )
         .unwrap();
         l.sensing_mut().unwrap().kappa = kappa;
@@ -176,19 +178,35 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
         }
     }
     assert_eq!(certified, 16);
-    // The recommended bank: refused, naming the candidate.
     let b = base.build(&path).unwrap();
-    let spec = base
-        .law
-        .iter()
-        .find(|l| l.predictor_kind() == Some(outerloop_sim::laws::PredictorKind::Adaptive))
-        .unwrap();
-    let prepared = spec.prepare_on(&base, &b.sim, &path, "law").unwrap();
-    let c = certify_law(spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant));
+    let certify = |law: &str| {
+        let spec = outerloop_sim::laws::LawSpec::from_toml(law).unwrap();
+        let prepared = spec.prepare_on(&base, &b.sim, &path, "law").unwrap();
+        certify_law(&spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant))
+    };
+    // The first bank: refused, naming the candidate.
+    let c = certify("name = \"a\"\npredictor = \"adaptive-eq19\"\nfeedforward = \"identify\"");
     assert!(!c.certified());
-    let note = c.note.unwrap_or_default();
+    let note = c.note.clone().unwrap_or_default();
     assert!(
         note.contains("online-eq19") && note.contains("not linear"),
         "{note}"
+    );
+    // The map bounded: without the feedforward each command weighs the observations by at
+    // most 2 (its reading) × 1, and through G (2.5 %) that is far below the Kalman
+    // candidates' probed gains; with the identified feedforward the bound says no.
+    let c = certify("name = \"m\"\npredictor = \"adaptive-map\"");
+    let k = c.switched.clone().unwrap_or_else(|| panic!("{c:?}"));
+    assert!(
+        k.stable && k.worst_candidate != "path-map",
+        "{}",
+        c.describe()
+    );
+    let c = certify("name = \"m\"\npredictor = \"adaptive-map\"\nfeedforward = \"identify\"");
+    let k = c.switched.clone().unwrap_or_else(|| panic!("{c:?}"));
+    assert!(
+        !k.stable && k.worst_candidate == "path-map",
+        "{}",
+        c.describe()
     );
 }

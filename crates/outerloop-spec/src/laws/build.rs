@@ -551,14 +551,8 @@ impl DesiredSpec {
         let named = format!("\"{}\"", self.predictor.kind());
         let latency = self.predictor.latency(cell, model.sensor);
         let adaptive = || {
-            outerloop::predict::adaptive(
-                object_noise_variance(cell, model),
-                model.measured,
-                latency,
-                cycle,
-                self.n_d,
-            )
-            .map_err(|e| err("predictor", named.clone(), e.to_string()))
+            outerloop::predict::adaptive(object_noise_variance(cell, model), model.measured)
+                .map_err(|e| err("predictor", named.clone(), e.to_string()))
         };
         Ok(match &self.predictor {
             PredictorSpec::Hold => Box::new(Hold::default()),
@@ -583,10 +577,20 @@ impl DesiredSpec {
             | PredictorSpec::Parabola(_)
             | PredictorSpec::Oscillation(_) => self.motion_predictor(cell, model, &err)?,
             // Beyond the rows, or with none ahead, the recommended causal predictor.
-            PredictorSpec::LookAhead(_) => {
+            PredictorSpec::LookAhead => {
                 Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
             }
-            PredictorSpec::Adaptive(_) => Box::new(adaptive()?),
+            PredictorSpec::Adaptive => Box::new(adaptive()?),
+            PredictorSpec::AdaptiveEq19(_) => Box::new(
+                outerloop::predict::adaptive_eq19(
+                    object_noise_variance(cell, model),
+                    model.measured,
+                    latency,
+                    cycle,
+                    self.n_d,
+                )
+                .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
+            ),
             PredictorSpec::Map(m) => Box::new(
                 outerloop::predict::PathMap::new(
                     m.map_bin_m,
@@ -607,16 +611,10 @@ impl DesiredSpec {
                 outerloop::predict::adaptive_mapped(
                     object_noise_variance(cell, model),
                     model.measured,
-                    latency,
-                    cycle,
                     self.n_d,
                     (m.map_bin_m, MAP_BINS),
                 )
                 .map_err(|e| err("map_bin_m", m.map_bin_m.to_string(), e.to_string()))?,
-            ),
-            PredictorSpec::KalmanBank => Box::new(
-                outerloop::predict::kalman_bank(object_noise_variance(cell, model), model.measured)
-                    .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
             ),
         })
     }

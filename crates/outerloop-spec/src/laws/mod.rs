@@ -85,9 +85,9 @@ pub enum PredictorKind {
     /// measured capture-to-use delay; no latency or horizon to set
     /// ([`outerloop::predict::adaptive`], [`outerloop::predict::Supervised`]).
     Adaptive,
-    /// `adaptive` without its online eq. 19 candidates: every candidate linear, so the law
-    /// can be certified under switching ([`outerloop::predict::kalman_bank`]).
-    KalmanBank,
+    /// The first recommended bank: `adaptive` with eq. 19 adapted online (not certified;
+    /// [`outerloop::predict::adaptive_eq19`]).
+    AdaptiveEq19,
     /// A static contour mapped over the reference's path coordinate, read at the positions
     /// the reference will have; `adaptive` where the map has nothing yet
     /// ([`outerloop::predict::PathMap`], bins of `map_bin_m`).
@@ -176,7 +176,7 @@ names!(PredictorKind {
     Hold => "hold", Linear => "linear", Extrapolate => "extrapolate",
     ReferencePath => "reference-path", Conveyor => "conveyor", Parabola => "parabola",
     Oscillation => "oscillation", LookAhead => "look-ahead", Adaptive => "adaptive",
-    KalmanBank => "kalman-bank", Map => "map", AdaptiveMap => "adaptive-map",
+    AdaptiveEq19 => "adaptive-eq19", Map => "map", AdaptiveMap => "adaptive-map",
 });
 names!(SourceKind {
     Measured => "measured", IgnoreStamp => "ignore-stamp", Commanded => "commanded",

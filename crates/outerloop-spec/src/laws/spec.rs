@@ -312,16 +312,17 @@ pub enum PredictorSpec {
     /// A-priori model: oscillation of known (or estimated) period.
     Oscillation(OscillationSpec),
     /// Sensors that see ahead (Sect. IV-C); `adaptive` beyond the rows.
-    LookAhead(Latency),
+    LookAhead,
     /// The recommended causal predictor: a bank of Kalman predictors (hold, smoothing, first-
     /// and second-order extrapolation over decades of noise density, aware of the sensor's
-    /// declared noise) and eq. 19 adapted online, from which the data choose online, each
-    /// judged by its error at the measured capture-to-use delay
+    /// declared noise), from which the data choose online, each judged by its error at the
+    /// measured capture-to-use delay; certified under switching
     /// ([`outerloop::predict::adaptive`], [`outerloop::predict::Supervised`]).
-    Adaptive(Latency),
-    /// `adaptive` without its online eq. 19 candidates: every candidate linear, so the law
-    /// can be certified under switching ([`outerloop::predict::kalman_bank`]).
-    KalmanBank,
+    Adaptive,
+    /// The first recommended bank: `adaptive` with eq. 19 adapted online and three more
+    /// aggressive white-jerk candidates (not certified: the online ones adapt to the data;
+    /// [`outerloop::predict::adaptive_eq19`]).
+    AdaptiveEq19(Latency),
     /// A static contour mapped over the reference's path coordinate, read at the positions
     /// the reference will have; `adaptive` where the map has nothing yet
     /// ([`outerloop::predict::PathMap`]).
@@ -459,13 +460,10 @@ impl OscillationSpec {
     }
 }
 
-/// `predictor = "map"`.
+/// `predictor = "map"`, `"adaptive-map"`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct MapSpec {
-    /// Grid latency of its `adaptive` fallback, cycles (omit: from the sensor's timing).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub latency_cycles: Option<usize>,
     /// Width of a bin of the path map, m (default 8 mm: two camera fields of travel at
     /// 0.2 m/s, so that each pass puts about two observations into each bin; 2 mm, the first
     /// default, read the bins' noise as jitter that the 4 ms feedforward amplified,
@@ -475,10 +473,7 @@ pub struct MapSpec {
 
 impl Default for MapSpec {
     fn default() -> Self {
-        MapSpec {
-            latency_cycles: None,
-            map_bin_m: 0.008,
-        }
+        MapSpec { map_bin_m: 0.008 }
     }
 }
 
@@ -493,9 +488,9 @@ impl PredictorSpec {
             PredictorSpec::Conveyor(_) => PredictorKind::Conveyor,
             PredictorSpec::Parabola(_) => PredictorKind::Parabola,
             PredictorSpec::Oscillation(_) => PredictorKind::Oscillation,
-            PredictorSpec::LookAhead(_) => PredictorKind::LookAhead,
-            PredictorSpec::Adaptive(_) => PredictorKind::Adaptive,
-            PredictorSpec::KalmanBank => PredictorKind::KalmanBank,
+            PredictorSpec::LookAhead => PredictorKind::LookAhead,
+            PredictorSpec::Adaptive => PredictorKind::Adaptive,
+            PredictorSpec::AdaptiveEq19(_) => PredictorKind::AdaptiveEq19,
             PredictorSpec::Map(_) => PredictorKind::Map,
             PredictorSpec::AdaptiveMap(_) => PredictorKind::AdaptiveMap,
         }
@@ -511,9 +506,9 @@ impl PredictorSpec {
             PredictorKind::Conveyor => PredictorSpec::Conveyor(MotionSpec::default()),
             PredictorKind::Parabola => PredictorSpec::Parabola(ParabolaSpec::default()),
             PredictorKind::Oscillation => PredictorSpec::Oscillation(OscillationSpec::default()),
-            PredictorKind::LookAhead => PredictorSpec::LookAhead(Latency::default()),
-            PredictorKind::Adaptive => PredictorSpec::Adaptive(Latency::default()),
-            PredictorKind::KalmanBank => PredictorSpec::KalmanBank,
+            PredictorKind::LookAhead => PredictorSpec::LookAhead,
+            PredictorKind::Adaptive => PredictorSpec::Adaptive,
+            PredictorKind::AdaptiveEq19 => PredictorSpec::AdaptiveEq19(Latency::default()),
             PredictorKind::Map => PredictorSpec::Map(MapSpec::default()),
             PredictorKind::AdaptiveMap => PredictorSpec::AdaptiveMap(MapSpec::default()),
         }
@@ -522,11 +517,8 @@ impl PredictorSpec {
     /// The given grid latency, if this predictor has one and it is set.
     pub fn latency_cycles(&self) -> Option<usize> {
         match self {
-            PredictorSpec::Linear(l) | PredictorSpec::LookAhead(l) | PredictorSpec::Adaptive(l) => {
-                l.latency_cycles
-            }
+            PredictorSpec::Linear(l) | PredictorSpec::AdaptiveEq19(l) => l.latency_cycles,
             PredictorSpec::Extrapolate(e) => e.latency_cycles,
-            PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) => m.latency_cycles,
             _ => self.motion().and_then(|m| m.latency_cycles),
         }
     }

@@ -239,6 +239,70 @@ impl LoopKernel {
     }
 }
 
+/// A candidate's loop as the certificate bounds it.
+enum CandidateLoop {
+    /// Probed on the law's schedule at rest ([`Composite`]).
+    Probed(Composite),
+    /// A candidate that reads the reference's path ([`Predictor::uses_path`]: its response at
+    /// rest is not its response while the reference moves) bounded by the product of its
+    /// observation weight `b` ([`Predictor::observation_gain`], for every reference motion),
+    /// each law's weight of the horizon ([`DesiredModel::horizon_weight`]) and `γ_G`.
+    Bounded(f64),
+}
+
+impl CandidateLoop {
+    /// The candidate's loop in `model`'s loop (`loop_kernel` its `G`): probed, or bounded if it
+    /// reads the path.
+    fn new(
+        model: &LoopModel,
+        loop_kernel: &LoopKernel,
+        laws: &[&DesiredModel],
+        cand: &mut dyn Predictor,
+        c: usize,
+    ) -> Result<CandidateLoop> {
+        if !cand.uses_path() {
+            return Composite::new(model, loop_kernel, laws, cand, c).map(CandidateLoop::Probed);
+        }
+        match cand.observation_gain() {
+            Some(b) if b.is_finite() && b >= 0.0 => Ok(CandidateLoop::Bounded(b)),
+            _ => Err(crate::Error::Candidate {
+                name: cand.name().to_owned(),
+                value: f64::NAN,
+                reason: "it reads the reference's path (its response at rest is not its response) and bounds no gain over the observations",
+            }),
+        }
+    }
+
+    /// The loop gain of law `l` at `κ̂·g = cg`.
+    fn gain(&self, l: usize, cg: f64, laws: &[&DesiredModel], loop_kernel: &LoopKernel) -> f64 {
+        match self {
+            CandidateLoop::Probed(k) => k.gain(l, cg),
+            CandidateLoop::Bounded(b) => {
+                b * laws[l].horizon_weight() * loop_kernel.gain(cg / loop_kernel.gain)
+            }
+        }
+    }
+}
+
+/// The worst candidate's loop gain over every law at `κ̂·g = cg`, and its index.
+fn worst_of(
+    loops: &[CandidateLoop],
+    laws: &[&DesiredModel],
+    loop_kernel: &LoopKernel,
+    cg: f64,
+) -> (f64, usize) {
+    let mut w = (0.0f64, 0usize);
+    for (j, k) in loops.iter().enumerate() {
+        for l in 0..laws.len() {
+            let v = k.gain(l, cg, laws, loop_kernel);
+            if v > w.0 {
+                w = (v, j);
+            }
+        }
+    }
+    w
+}
+
 /// `n` numbers in [−0.5, 0.5) from `seed` (xorshift; the same every run).
 fn uniform(mut seed: u64, n: usize) -> Vec<f64> {
     (0..n)
@@ -511,8 +575,8 @@ fn switched_delay_margin(
         let m = super::with_unknown_delay(first, (ms * 1e6).round() as i64);
         let lk = LoopKernel::new(&m)?;
         for cand in candidates.iter_mut() {
-            let k = Composite::new(&m, &lk, laws, cand.as_mut(), c)?;
-            if (0..laws.len()).any(|l| k.gain(l, cg) >= 1.0) {
+            let k = CandidateLoop::new(&m, &lk, laws, cand.as_mut(), c)?;
+            if (0..laws.len()).any(|l| k.gain(l, cg, laws, &lk) >= 1.0) {
                 return Ok(false);
             }
         }
@@ -568,32 +632,19 @@ pub fn certify_switched(
             "certified together only on one sensor timing, plant, κ̂, pose source and horizon",
         ));
     }
-    // A cheap test of every candidate first, so that a nonlinear one is named at once.
-    for cand in candidates.iter_mut() {
+    // A cheap test of every probed candidate first, so that a nonlinear one is named at once.
+    for cand in candidates.iter_mut().filter(|c| !c.uses_path()) {
         superposes(first, laws[0], cand.as_mut(), c)?;
     }
     let loop_kernel = LoopKernel::new(first)?;
-    let composites: Vec<(String, Composite)> = candidates
+    let names: Vec<String> = candidates.iter().map(|c| c.name().to_owned()).collect();
+    let loops: Vec<CandidateLoop> = candidates
         .iter_mut()
-        .map(|cand| {
-            let name = cand.name().to_owned();
-            Composite::new(first, &loop_kernel, &laws, cand.as_mut(), c).map(|k| (name, k))
-        })
+        .map(|cand| CandidateLoop::new(first, &loop_kernel, &laws, cand.as_mut(), c))
         .collect::<Result<_>>()?;
     let g = loop_kernel.gain;
     // The worst candidate and law at κ̂·g = cg.
-    let worst = |cg: f64| -> (f64, usize) {
-        let mut w = (0.0f64, 0usize);
-        for (j, (_, k)) in composites.iter().enumerate() {
-            for l in 0..laws.len() {
-                let v = k.gain(l, cg);
-                if v > w.0 {
-                    w = (v, j);
-                }
-            }
-        }
-        w
-    };
+    let worst = |cg: f64| worst_of(&loops, &laws, &loop_kernel, cg);
     let kappa = first.law.kappa();
     let (gain, j) = worst(kappa * g);
     let stable = gain < 1.0;
@@ -616,9 +667,9 @@ pub fn certify_switched(
         kappa_min = Some(edge(kappa, 0.0));
         kappa_max = Some(edge(kappa, 2.0 / g));
     }
-    let worst_candidate = composites[j].0.clone();
+    let worst_candidate = names[j].clone();
     let command_gain = loop_kernel.gain(kappa);
-    drop(composites);
+    drop(loops);
     // Unknown delay: the true captures earlier than their stamps say (stamps and arrivals as
     // before, so the candidates see the same schedule; only G changes): doubling from 1 ms,
     // then bisected to 10 %.

@@ -1,15 +1,31 @@
-//! The recommended causal predictor: a supervised bank of Kalman predictors and online eq. 19.
+//! The recommended causal predictor: a supervised bank of Kalman predictors (and the banks
+//! built on it: with the path map, and the first one with eq. 19 adapted online).
 
 use super::{Coords, Kalman, OnlineExtrapolate, Predictor, Supervised};
 use crate::error::Result;
 
 /// The recommended causal predictor (`predictor = "adaptive"`): a [`Supervised`] bank of
 /// random walks, white-acceleration and white-jerk [`Kalman`] models over decades of noise
-/// density (so hold, smoothing, and first- and second-order extrapolation are all candidates)
-/// and eq. 19 adapted online ([`OnlineExtrapolate`], at grid latency `latency_cycles`, `n_p =
-/// 10`), judged by their errors [`ADAPTIVE_JUDGED`] cycles ahead. `r` is the sensor's declared
-/// noise variance per component, m²; components not `measured` are held.
-pub fn adaptive(
+/// density (so hold, smoothing, and first- and second-order extrapolation are all candidates),
+/// judged by their errors [`ADAPTIVE_JUDGED`] cycles ahead. `r` is the sensor's declared noise
+/// variance per component, m²; components not `measured` are held.
+///
+/// Every candidate is linear in the observations, so the law is certified under switching
+/// ([`crate::certify::certify_switched`]). The bank was first built with two candidates of
+/// eq. 19 adapted online and three more aggressive white-jerk ones ([`adaptive_eq19`]); the
+/// online ones are not linear (no certificate covers them), the white-jerk ones of 10², 10³
+/// and 10⁴ m²/s⁵ break the small gain on the Fig. 5 cell (loop gains 1.02, 1.76, 2.60; the
+/// others ≤ 0.44) and are never chosen on the 17 families of the accuracy suite, where this
+/// bank's RMS is 0.99× that one's in the geometric mean (docs/experiments.md).
+pub fn adaptive(r: Coords, measured: [bool; 3]) -> Result<Supervised> {
+    bank(r, measured, None)
+}
+
+/// The first recommended bank (`predictor = "adaptive-eq19"`): [`adaptive`] with eq. 19
+/// adapted online ([`OnlineExtrapolate`], at grid latency `latency_cycles`, `n_p = 10`) and
+/// the white-jerk candidates of 10², 10³ and 10⁴ m²/s⁵ besides. Not certified: the online
+/// candidates adapt their coefficients to the data.
+pub fn adaptive_eq19(
     r: Coords,
     measured: [bool; 3],
     latency_cycles: usize,
@@ -19,29 +35,19 @@ pub fn adaptive(
     bank(r, measured, Some((latency_cycles, cycle_ns, n_d)))
 }
 
-/// [`adaptive`] without its online eq. 19 candidates and its three most aggressive white-jerk
-/// ones (`predictor = "kalman-bank"`): every candidate linear in the observations, so that the
-/// law can be certified under switching ([`crate::certify::certify_switched`]). The white-jerk
-/// candidates of 10², 10³ and 10⁴ m²/s⁵ break the small gain on the Fig. 5 cell (loop gains
-/// 1.02, 1.76, 2.60; the others ≤ 0.44) and are never chosen on the 17 families of the
-/// accuracy suite (docs/experiments.md), where this bank's RMS is 0.99× `adaptive`'s in the
-/// geometric mean.
-pub fn kalman_bank(r: Coords, measured: [bool; 3]) -> Result<Supervised> {
-    bank(r, measured, None)
-}
-
 /// [`adaptive`] with a map of the contour over the path as one more candidate
-/// ([`super::PathMap`] of `bins` bins of `bin_m`, holding where it has nothing), judged like
-/// the others: chosen where the contour is static and mapped, never where it moves.
+/// (`predictor = "adaptive-map"`: [`super::PathMap`] of `bins` bins of `bin_m`, holding where
+/// it has nothing), judged like the others: chosen where the contour is static and mapped,
+/// never where it moves. The map is linear in the observations but reads them where the
+/// reference is, so the certificate bounds it for every reference motion
+/// ([`super::PathMap::observation_gain`]) instead of probing it at rest.
 pub fn adaptive_mapped(
     r: Coords,
     measured: [bool; 3],
-    latency_cycles: usize,
-    cycle_ns: i64,
     n_d: usize,
     (bin_m, bins): (f64, usize),
 ) -> Result<Supervised> {
-    let mut s = bank(r, measured, Some((latency_cycles, cycle_ns, n_d)))?;
+    let mut s = adaptive(r, measured)?;
     let map = super::PathMap::new(
         bin_m,
         bins,
@@ -85,7 +91,7 @@ fn bank(r: Coords, measured: [bool; 3], online: Option<(usize, i64, usize)>) -> 
         .weighted(ADAPTIVE_WEIGHT))
 }
 
-/// The largest noise density exponent (`10^e` m²/s⁵) of [`kalman_bank`]'s white-jerk
+/// The largest noise density exponent (`10^e` m²/s⁵) of [`adaptive`]'s white-jerk
 /// candidates.
 const KALMAN_BANK_MAX_JERK_EXPONENT: i32 = 1;
 
@@ -98,7 +104,7 @@ pub const ADAPTIVE_JUDGED: usize = 2;
 /// candidates of the bank differ little and would otherwise take turns.
 pub const ADAPTIVE_WEIGHT: f64 = 0.03;
 
-/// Forgetting factors per cycle of [`adaptive`]'s online eq. 19 candidates.
+/// Forgetting factors per cycle of [`adaptive_eq19`]'s online eq. 19 candidates.
 const ADAPTIVE_FORGETTING: [f64; 2] = [0.998, 0.9998];
 
 /// Largest number of candidates a [`Supervised`] predictor judges.

@@ -27,6 +27,10 @@ impl Predictor for Hold {
         out.fill(o);
         true
     }
+    /// The newest observation: it weighs one observation by 1.
+    fn observation_gain(&self) -> Option<f64> {
+        Some(1.0)
+    }
     fn linear_model(&self, _c: usize) -> Option<crate::certify::PredictorModel> {
         Some(crate::certify::PredictorModel::Hold)
     }

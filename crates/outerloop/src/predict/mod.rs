@@ -20,7 +20,7 @@
 //! - [`Kalman`]: polynomials driven by white noise, updated at their own sensing instants.
 //! - [`OnlineExtrapolate`]: eq. (19) with its coefficients adapted online.
 //! - [`Supervised`]: candidates judged by how well each predicted what the sensor later saw;
-//!   [`adaptive`] is the recommended bank of Kalman and online eq. 19 candidates.
+//!   [`adaptive`] is the recommended bank of Kalman candidates, certified under switching.
 //! - [`PathMap`]: a static contour mapped over the reference's path coordinate, read at the
 //!   positions the reference will have (a temporal predictor where the map has nothing).
 //!
@@ -80,6 +80,14 @@ pub trait Predictor: Send {
     fn uses_path(&self) -> bool {
         false
     }
+    /// A bound, for *every* reference motion and observation schedule, on how much one
+    /// predicted value weighs the observation values: the predictor is linear in them and
+    /// `Σ_m |∂x̂(i)/∂o_m| ≤` this for every horizon instant `i` and cycle. A certificate uses it
+    /// for a predictor whose response cannot be probed at rest because it reads the reference's
+    /// path ([`PathMap`]; [`crate::certify::certify_switched`]); `None`: no such bound.
+    fn observation_gain(&self) -> Option<f64> {
+        None
+    }
     /// This predictor on component `c` as the certificate's linear model, if it is a fixed
     /// linear map of the observations (hold, eq. 19 and linear extrapolation); `None` for one
     /// that adapts to the data or switches. The certificate takes its model from here, so the
@@ -104,7 +112,7 @@ mod tests;
 mod track;
 
 pub use adaptive::{
-    ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive, adaptive_mapped, kalman_bank,
+    ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive, adaptive_eq19, adaptive_mapped,
 };
 pub use extrapolate::Extrapolate;
 pub use hold::Hold;

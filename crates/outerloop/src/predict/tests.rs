@@ -164,7 +164,7 @@ fn online_eq19_learns_what_a_fit_on_the_same_motion_finds() {
 #[test]
 fn the_adaptive_bank_chooses_by_the_data() {
     let x = [true, false, false];
-    let bank = || adaptive([4e-6; 3], x, 5, T, 8).unwrap();
+    let bank = || adaptive([4e-6; 3], x).unwrap();
     // A still object seen through 2 mm of noise: a smoothing random walk, not an
     // extrapolator (which would amplify the noise).
     let mut rng = 12345u64;
@@ -191,7 +191,10 @@ fn the_adaptive_bank_chooses_by_the_data() {
     let rms = closed_rms(&mut p, &sine, 8, 20.0);
     assert_ne!(p.current_name(), "kalman-0");
     let mut hold = Hold::default();
-    assert!(rms < 0.2 * closed_rms(&mut hold, &sine, 8, 20.0));
+    // Measured: 0.37× hold (a white-acceleration candidate). The first bank, with eq. 19
+    // adapted online and white-jerk candidates up to 10⁴ m²/s⁵, extrapolated harder (below
+    // 0.2×) — candidates the certificate cannot vouch for.
+    assert!(rms < 0.5 * closed_rms(&mut hold, &sine, 8, 20.0));
 }
 
 #[test]

@@ -247,10 +247,7 @@ pub fn laws<R: Reference + Copy + Send + 'static>(
         desired(
             rig,
             "adaptive+ff",
-            Box::new(
-                outerloop::predict::adaptive([1e-8; 3], rig.model.measured, 3, CYCLE_NS, n_d)
-                    .unwrap(),
-            ),
+            Box::new(outerloop::predict::adaptive([1e-8; 3], rig.model.measured).unwrap()),
             m,
             n_d,
             false,
