@@ -7,8 +7,10 @@
 //! the linear model cannot represent is named, and such a law is *not certified*: fused and
 //! switched sensors, look-ahead, a compliant arm. A predictor that switches among candidates
 //! (`adaptive`, a supervised motion model) is certified by small gain under arbitrary switching
-//! ([`outerloop::certify::certify_switched`]) when every candidate is linear; the shipped banks
-//! hold a nonlinear one (online eq. 19, the motion model), which the certificate names. A force sensor is analysed in contact: its loop gain is its compliance in series with
+//! ([`outerloop::certify::certify_switched`]) when every candidate is linear (the recommended
+//! `adaptive`; a path map in the bank is bounded instead of probed); `adaptive-eq19` and the
+//! supervised motion models hold a nonlinear one (online eq. 19, the motion model), which the
+//! certificate names. A force sensor is analysed in contact: its loop gain is its compliance in series with
 //! the environment's stiffness, `C / (C + 1/k)` (the scenario's block or wall).
 
 use outerloop::certify::{
@@ -304,10 +306,17 @@ fn predictor_model(
     match predictor {
         None => Ok(PredictorModel::Hold),
         Some(p) => p.linear_model(c).ok_or_else(|| {
-            format!(
-                "predictor \"{}\" adapts to the data and is not a fixed linear map",
-                spec.predictor.kind()
-            )
+            if p.uses_path() {
+                format!(
+                    "predictor \"{}\" reads the reference's path (its response at rest is not its response), which only a switching bank's bound covers (\"adaptive-map\")",
+                    spec.predictor.kind()
+                )
+            } else {
+                format!(
+                    "predictor \"{}\" adapts to the data and is not a fixed linear map",
+                    spec.predictor.kind()
+                )
+            }
         }),
     }
 }

@@ -66,15 +66,26 @@ fn runs(s: &Scenario, path: &str, deaf: bool) -> Vec<(String, Verdict, f64, f64)
             let mut law: Box<dyn ControlLaw + Send> = if deaf { Box::new(Deaf(law)) } else { law };
             let r = b.sim.run(law.as_mut()).summary;
             let limited = r.limited_cycles.expect("limits in the loop") as f64 / r.cycles as f64;
-            // Only certified laws are held to stability (the adaptive one is not certified).
-            if cert.certified() || spec.display_name() == "adaptive+ff" {
-                assert!(
-                    r.limit_stop.is_none() || deaf,
-                    "{}: {:?}",
-                    r.law,
-                    r.limit_stop
-                );
-            }
+            // Only certified laws are held to stability (all of these are).
+            assert!(
+                cert.certified(),
+                "{}: {}",
+                spec.display_name(),
+                cert.describe()
+            );
+            eprintln!(
+                "{}: {} {:.3} mm, {:.0} % of the cycles limited",
+                path.rsplit('/').next().unwrap_or(path),
+                r.law,
+                r.rms_error_m * 1e3,
+                100.0 * limited
+            );
+            assert!(
+                r.limit_stop.is_none() || deaf,
+                "{}: {:?}",
+                r.law,
+                r.limit_stop
+            );
             (r.law, r.verdict, r.rms_error_m, limited)
         })
         .collect()

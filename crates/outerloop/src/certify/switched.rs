@@ -48,6 +48,17 @@
 //!   online and the motion models are not, and a bank with one is not certified by this
 //!   argument (it would need the adapted coefficients projected onto a set whose every member
 //!   passes, which the online estimator does not do).
+//! - A candidate that reads the reference's path ([`Predictor::uses_path`]: the path map) is
+//!   not probed — at rest its response is not its response — but bounded, for every reference
+//!   motion: it is linear in the observation values with weights that depend on where they
+//!   were taken, and it states ([`Predictor::observation_gain`], enforced by the map's reading)
+//!   that each predicted value weighs them by at most `b` in absolute sum. A command then
+//!   weighs them by at most `b·(1 − w)·Σ_i |c_i|` (eq. 15's weights of the horizon,
+//!   [`DesiredModel::horizon_weight`]), and every observation weighs the past commands by at
+//!   most `γ_G` (`G`'s row sum, measured as below), so the candidate's row sums are at most the
+//!   product. The bound is taken on the candidate's word for `b` (the map's own test checks it
+//!   on random data) and is loose where the feedforward's gains alternate: a smooth horizon
+//!   cancels them, the product does not.
 //! - The responses are measured from the middle of a finite window (4 s, doubled up to
 //!   [`MAX_PROBE_S`]) to its end; the window is long enough when the same commands one period
 //!   later answer the same (the sum of the differences below 1e-6 of a row sum: settled, and

@@ -19,8 +19,8 @@ const SUPERVISED_RING: usize = 64;
 ///
 /// Two uses: an a-priori [`MotionModel`](super::MotionModel) supervised by linear extrapolation
 /// (it hands over when the motion is not what the model assumes), and `predictor = "adaptive"`, a bank of
-/// [`Kalman`](super::Kalman) predictors and online eq. 19 ([`adaptive`](super::adaptive)) from
-/// which the data choose.
+/// [`Kalman`](super::Kalman) predictors ([`adaptive`](super::adaptive); with online eq. 19
+/// besides, [`adaptive_eq19`](super::adaptive_eq19)) from which the data choose.
 pub struct Supervised {
     candidates: Vec<Box<dyn Predictor>>,
     ring_t: [i64; SUPERVISED_RING],
