@@ -4,8 +4,9 @@
 //! Per sensed component (and, with a feedforward, per joint: the gains are diagonal and the
 //! model takes one joint's gains), and with sensor jitter per delay (the nominal one and both
 //! ends of its range), one [`LoopModel`]; a law's certificate is that of its worst model. What
-//! the linear model cannot represent is named, and such a law is *not certified*: fused and
-//! switched sensors, look-ahead, a compliant arm. A predictor that switches among candidates
+//! the linear model cannot represent is named, and such a law is *not certified*: look-ahead, a
+//! compliant arm. Fused and switched sensors are certified as a blend ([`certify_blend`]: the
+//! largest of the sensors' small-gain loop gains, under any convex weights). A predictor that switches among candidates
 //! (`adaptive`, a supervised motion model) is certified by small gain under arbitrary switching
 //! ([`outerloop::certify::certify_switched`]) when every candidate is linear (the recommended
 //! `adaptive`; a path map in the bank is bounded instead of probed); `adaptive-eq19` and the
@@ -134,7 +135,8 @@ fn switches(spec: &LawSpec) -> bool {
 }
 
 /// [`loop_models`] with the sensed component of each; `switched`: the predictor is left to
-/// [`certify_switched`] (modelled as hold here).
+/// [`certify_switched`] (modelled as hold here). Fused and switched sensors are refused here
+/// (their law is certified by [`certify_blend`]).
 fn models(
     spec: &LawSpec,
     prepared: &Prepared,
@@ -143,13 +145,46 @@ fn models(
     switched: bool,
 ) -> Result<Vec<(usize, LoopModel)>, String> {
     let primary = spec.primary_sensor(cell);
+    if let Some(d) = spec.desired() {
+        if !d.fuse.is_empty() {
+            return Err("fused sensors are not modelled".into());
+        }
+        if cell.task.switch.is_some() && primary == cell.task.sensor {
+            return Err("a switched task is not modelled".into());
+        }
+    }
+    let through = BlendedSensor {
+        index: primary,
+        components: cell.task.components,
+        primary: true,
+    };
+    sensor_models(spec, prepared, cell, plant, switched, &through)
+}
+
+/// One sensor of a law's loop: its index, its counted components, and whether it is the law's
+/// primary sensor (only the primary's instant is shifted by `time_offset_ms`).
+struct BlendedSensor {
+    index: usize,
+    components: [bool; 6],
+    primary: bool,
+}
+
+/// The loop models of `spec` through `sensor` alone (see [`models`]).
+fn sensor_models(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    plant: PlantModel,
+    switched: bool,
+    through: &BlendedSensor,
+) -> Result<Vec<(usize, LoopModel)>, String> {
     let cfg = cell
         .sensors
-        .get(primary)
-        .ok_or_else(|| format!("no sensor {primary}"))?;
+        .get(through.index)
+        .ok_or_else(|| format!("no sensor {}", through.index))?;
     let gains = loop_gains(cfg, cell)?;
     let sensors = timings(cfg);
-    let components: Vec<usize> = (0..3).filter(|&c| cell.task.components[c]).collect();
+    let components: Vec<usize> = (0..3).filter(|&c| through.components[c]).collect();
     // Component `c`'s loop with `law`, the sensor at its timing `sensor` and its gain.
     let model = |c: usize, sensor: SensorTiming, law: LawModel| {
         (
@@ -187,12 +222,6 @@ fn models(
         }
         LawSpec::Desired(d) => d,
     };
-    if !spec.fuse.is_empty() {
-        return Err("fused sensors are not modelled".into());
-    }
-    if cell.task.switch.is_some() && primary == cell.task.sensor {
-        return Err("a switched task is not modelled".into());
-    }
     let (source, n_d) = spec.source_and_horizon(prepared);
     let joints: Vec<Vec<f64>> = match &prepared.inner {
         None => vec![Vec::new()],
@@ -213,7 +242,11 @@ fn models(
                 sensor,
                 LawModel::Desired(DesiredModel {
                     kappa: spec.sensing.kappa,
-                    time_offset_ns: (spec.sensing.time_offset_ms * 1e6).round() as i64,
+                    time_offset_ns: if through.primary {
+                        (spec.sensing.time_offset_ms * 1e6).round() as i64
+                    } else {
+                        0
+                    },
                     source,
                     predictor: predictor.clone(),
                     n_d,
@@ -335,6 +368,20 @@ pub fn certify_law(
         note: Some(note),
         switched: None,
     };
+    if let Some(sensors) = blended_sensors(spec, cell) {
+        return match certify_blend(spec, prepared, cell, plant, &sensors, true) {
+            Ok(c) => LawCertificate {
+                law,
+                certificate: None,
+                note: Some(format!(
+                    "{} sensors blended: the largest of their loop gains, under any weights",
+                    sensors.len()
+                )),
+                switched: Some(c),
+            },
+            Err(why) => refused(law, format!("not certified as a blend of sensors: {why}")),
+        };
+    }
     let switched = switches(spec);
     let models = match models(spec, prepared, cell, plant, switched) {
         Ok(m) => m,
@@ -417,12 +464,35 @@ fn certify_bank(
     let Some(d) = spec.desired() else {
         return Err(format!("kind \"{}\" has no predictor", spec.kind()));
     };
-    let mut predictor = d.primary_predictor(prepared, cell)?;
-    let Some(all) = predictor.candidates_mut() else {
-        return Err(format!(
-            "predictor \"{}\" does not expose its candidates",
-            d.predictor.kind()
-        ));
+    let predictor = d.primary_predictor(prepared, cell)?;
+    certify_candidates(predictor, models, only, delay_margin, false).map_err(|e| {
+        e.unwrap_or_else(|| {
+            format!(
+                "predictor \"{}\" does not expose its candidates",
+                d.predictor.kind()
+            )
+        })
+    })
+}
+
+/// [`certify_bank`] with the predictor as built; `alone`: a predictor that does not switch is
+/// its own only candidate (a sensor of a blend). `Err(None)`: it does not switch and not
+/// `alone`.
+fn certify_candidates(
+    mut predictor: Box<dyn Predictor>,
+    models: &[(usize, LoopModel)],
+    only: Option<usize>,
+    delay_margin: bool,
+    alone: bool,
+) -> Result<SwitchedCertificate, Option<String>> {
+    let mut own = Vec::new();
+    let all: &mut [Box<dyn Predictor>] = if predictor.candidates_mut().is_some() {
+        predictor.candidates_mut().expect("checked")
+    } else if alone {
+        own.push(predictor);
+        &mut own
+    } else {
+        return Err(None);
     };
     let candidates = match only {
         Some(j) => &mut all[j..=j],
@@ -436,13 +506,101 @@ fn certify_bank(
             .partition(|(cc, m)| *cc == c && m.sensor.delay_ns == first.sensor.delay_ns);
         rest = others;
         let group: Vec<LoopModel> = group.into_iter().map(|(_, m)| m.clone()).collect();
-        let cert =
-            certify_switched(&group, candidates, c, delay_margin).map_err(|e| e.to_string())?;
+        let cert = certify_switched(&group, candidates, c, delay_margin)
+            .map_err(|e| Some(e.to_string()))?;
         if worst.as_ref().is_none_or(|w| cert.loop_gain > w.loop_gain) {
             worst = Some(cert);
         }
     }
-    worst.ok_or_else(|| "no sensed component".to_owned())
+    worst.ok_or_else(|| Some("no sensed component".to_owned()))
+}
+
+/// The sensors whose targets a desired-pose law blends with its primary's — fused ones (`fuse`)
+/// or the one its task switches to — each with its counted components; `None` for a law of
+/// one sensor.
+fn blended_sensors(spec: &LawSpec, cell: &Cell) -> Option<Vec<BlendedSensor>> {
+    let d = spec.desired()?;
+    let primary = spec.primary_sensor(cell);
+    let others: Vec<(usize, [bool; 6])> = if !d.fuse.is_empty() {
+        d.fuse.iter().map(|&j| (j, cell.task.components)).collect()
+    } else {
+        match &cell.task.switch {
+            Some(w) if primary == cell.task.sensor => vec![(w.sensor, w.components)],
+            _ => return None,
+        }
+    };
+    Some(
+        std::iter::once((primary, cell.task.components, true))
+            .chain(others.into_iter().map(|(j, c)| (j, c, false)))
+            .map(|(index, components, primary)| BlendedSensor {
+                index,
+                components,
+                primary,
+            })
+            .collect(),
+    )
+}
+
+/// The certificate of a law that blends several sensors' targets (fusion, or a task's switch
+/// with its ramp), by small gain: per component and horizon instant the law's target is a
+/// weighted mean of the sensors' predictions (weights ≥ 0 summing to 1, from their declared
+/// noise, whether each has data and is in contact, or the switch's ramp; a sensor that does
+/// not measure a component stands for the reference there, an input), so each cycle's command
+/// is a convex combination of the commands through each sensor's loop, and the loop gain is at
+/// most the largest of the sensors' (each certified with its own predictor's candidates,
+/// [`certify_switched`]) — for *any* weights over time, if they are the same for every instant
+/// of the horizon. Fusion weights that age (`fusion_aging_m_per_s`) differ between instants and
+/// are refused. Jointly: the largest loop gain, the κ̂ range every sensor's loop keeps, the
+/// smallest unknown-delay margin. A force sensor is analysed in contact, as alone.
+fn certify_blend(
+    spec: &LawSpec,
+    prepared: &Prepared,
+    cell: &Cell,
+    plant: PlantModel,
+    sensors: &[BlendedSensor],
+    delay_margin: bool,
+) -> Result<SwitchedCertificate, String> {
+    let Some(d) = spec.desired() else {
+        return Err(format!("kind \"{}\" blends no sensors", spec.kind()));
+    };
+    if d.fusion_aging_m_per_s.is_some_and(|a| a != 0.0) {
+        return Err("fusion weights that age (fusion_aging_m_per_s) differ from one horizon instant to the next, which the blend's bound does not cover".into());
+    }
+    let mut joint: Option<SwitchedCertificate> = None;
+    for through in sensors {
+        let models = sensor_models(spec, prepared, cell, plant, true, through)?;
+        let predictor = d.sensor_predictor(prepared, cell, through.index, &through.components)?;
+        let c = certify_candidates(predictor, &models, None, delay_margin, true)
+            .map_err(|e| format!("sensor {}: {}", through.index, e.unwrap_or_default()))?;
+        let c = SwitchedCertificate {
+            worst_candidate: format!("sensor {}: {}", through.index, c.worst_candidate),
+            ..c
+        };
+        joint = Some(match joint {
+            None => c,
+            Some(j) => {
+                let both = |a: Option<f64>, b: Option<f64>, f: fn(f64, f64) -> f64| {
+                    a.zip(b).map(|(a, b)| f(a, b))
+                };
+                let stable = j.stable && c.stable;
+                let (worst, other) = if c.loop_gain > j.loop_gain {
+                    (c, j)
+                } else {
+                    (j, c)
+                };
+                SwitchedCertificate {
+                    command_gain: worst.command_gain.max(other.command_gain),
+                    kappa_min: both(worst.kappa_min, other.kappa_min, f64::max).filter(|_| stable),
+                    kappa_max: both(worst.kappa_max, other.kappa_max, f64::min).filter(|_| stable),
+                    delay_margin_ms: both(worst.delay_margin_ms, other.delay_margin_ms, f64::min)
+                        .filter(|_| stable),
+                    stable,
+                    ..worst
+                }
+            }
+        });
+    }
+    joint.ok_or_else(|| "no sensor".to_owned())
 }
 
 /// A candidate's name and its certificate alone (or why there is none).
@@ -524,7 +682,11 @@ pub fn plant_margins(
     plant: PlantModel,
 ) -> Option<PlantMargins> {
     let switched = switches(spec);
+    let blended = blended_sensors(spec, cell);
     let stable = |p: PlantModel| -> bool {
+        if let Some(sensors) = &blended {
+            return certify_blend(spec, prepared, cell, p, sensors, false).is_ok_and(|c| c.stable);
+        }
         match models(spec, prepared, cell, p, switched) {
             // An open loop (the observations independent of the motion) is stable whatever
             // the candidates; otherwise the whole certificate.

@@ -318,3 +318,83 @@ fn no_family_of_the_suite_gets_a_false_stable() {
     }
     check(&points);
 }
+
+/// Fused and switched sensors certified as a blend (the largest of the sensors' small-gain
+/// loop gains, under any convex weights): at rest on each file's cell, every κ̂ the
+/// certificate vouches for (both ends and the configured one) is stable in the simulation; the
+/// certificate can say no (κ̂ beyond its range: not certified) and refuses fusion weights that
+/// age over the horizon.
+#[test]
+fn blended_sensors_are_stable_wherever_their_certificate_says_so() {
+    let mut checked = 0;
+    for (file, name) in [
+        ("fusion_cameras.toml", "fused"),
+        ("fusion_unequal.toml", "fused-linear"),
+        ("fusion_camera_force.toml", "camera+force"),
+        ("switch_camera_force.toml", "blended-1s"),
+    ] {
+        let path = format!("{}/../../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+        let mut s = Scenario::load(std::path::Path::new(&path)).unwrap();
+        s.duration_s = CYCLES as f64 * s.plant.cycle_ms * 1e-3 + 0.1;
+        s.environment.amplitude_m = 0.0;
+        for c in &mut s.sensor {
+            c.jitter_ms = 0.0;
+        }
+        let spec = s
+            .law
+            .iter()
+            .find(|l| l.display_name() == name)
+            .unwrap()
+            .clone();
+        let b = s.build(&path).unwrap();
+        let prepared = spec.prepare_on(&s, &b.sim, &path, "law").unwrap();
+        let cert = |kappa: f64| {
+            let l = at_kappa(&spec, name, kappa);
+            (
+                certify_law(&l, &prepared, &b.sim.cell(), plant_model(&b.sim.plant)),
+                l,
+            )
+        };
+        let (c, _) = cert(1.0);
+        let k = c
+            .switched
+            .clone()
+            .unwrap_or_else(|| panic!("{file}: {c:?}"));
+        assert!(k.stable, "{file}: {}", c.describe());
+        let (lo, hi) = (k.kappa_min.unwrap(), k.kappa_max.unwrap());
+        for kappa in [lo.max(0.05) * 1.01, 1.0, hi * 0.99] {
+            let (c, l) = cert(kappa);
+            assert!(c.certified(), "{file} κ̂ {kappa}: {}", c.describe());
+            let g = simulated_growth(&s, &path, &l, &prepared);
+            eprintln!("{file} {name}: κ̂ {kappa:.3} certified, growth {g:.5}");
+            assert!(
+                g < GROWS,
+                "{file}: κ̂ {kappa} certified in [{lo}, {hi}], growth {g}"
+            );
+            checked += 1;
+        }
+        let (c, _) = cert(hi * 1.05);
+        assert!(
+            !c.certified(),
+            "{file}: κ̂ beyond the range: {}",
+            c.describe()
+        );
+    }
+    assert_eq!(checked, 12);
+    // Aging weights differ over the horizon: refused, by name.
+    let path = format!(
+        "{}/../../experiments/fusion_unequal.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let s = Scenario::load(std::path::Path::new(&path)).unwrap();
+    let spec = s
+        .law
+        .iter()
+        .find(|l| l.display_name() == "fused-hold-aging")
+        .unwrap();
+    let b = s.build(&path).unwrap();
+    let prepared = spec.prepare_on(&s, &b.sim, &path, "law").unwrap();
+    let c = certify_law(spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant));
+    assert!(!c.certified());
+    assert!(c.note.unwrap_or_default().contains("fusion_aging_m_per_s"));
+}

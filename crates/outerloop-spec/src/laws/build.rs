@@ -205,25 +205,44 @@ impl DesiredSpec {
         prepared: &Prepared,
         cell: &Cell,
     ) -> Result<Box<dyn Predictor>, String> {
-        let (_, model) = self
+        let (primary, _) = self
             .sensing
             .primary_model(cell, "certificate", "law")
             .map_err(|e| e.to_string())?;
+        self.sensor_predictor(prepared, cell, primary, &cell.task.components)
+    }
+
+    /// The predictor of sensor `j` (the primary, a fused sensor, or the one a task switches to,
+    /// with its counted `components`) exactly as the law builds it, for a certificate.
+    pub fn sensor_predictor(
+        &self,
+        prepared: &Prepared,
+        cell: &Cell,
+        j: usize,
+        components: &[bool; 6],
+    ) -> Result<Box<dyn Predictor>, String> {
+        let (primary, primary_model) = self
+            .sensing
+            .primary_model(cell, "certificate", "law")
+            .map_err(|e| e.to_string())?;
+        let (model, extrapolation) = if j == primary {
+            (primary_model, prepared.extrapolation.as_ref())
+        } else {
+            if j >= cell.sensors.len() {
+                return Err(format!("no sensor {j}"));
+            }
+            let mut m = sensor_model_of(cell, j, components);
+            m.kappa = self.sensing.kappa;
+            (m, prepared.channel(j))
+        };
         let (_, n_d) = self.source_and_horizon(prepared);
         let spec = DesiredSpec {
             n_d,
             ..self.clone()
         };
         let oracle = |_: &SensorModel| Err("the oracle is not certified".to_owned());
-        spec.predictor(
-            prepared.extrapolation.as_ref(),
-            cell,
-            &oracle,
-            &model,
-            "certificate",
-            "law",
-        )
-        .map_err(|e| e.to_string())
+        spec.predictor(extrapolation, cell, &oracle, &model, "certificate", "law")
+            .map_err(|e| e.to_string())
     }
 
     /// [`LawSpec::build_prepared`] for a desired-pose law: its predictor, fusion or switch,
