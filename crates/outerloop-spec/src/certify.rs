@@ -465,7 +465,8 @@ fn certify_bank(
         return Err(format!("kind \"{}\" has no predictor", spec.kind()));
     };
     let predictor = d.primary_predictor(prepared, cell)?;
-    certify_candidates(predictor, models, only, delay_margin, false).map_err(|e| {
+    let ahead = crate::laws::sees_ahead(cell, spec.primary_sensor(cell));
+    certify_candidates(predictor, models, only, delay_margin, false, ahead).map_err(|e| {
         e.unwrap_or_else(|| {
             format!(
                 "predictor \"{}\" does not expose its candidates",
@@ -476,14 +477,15 @@ fn certify_bank(
 }
 
 /// [`certify_bank`] with the predictor as built; `alone`: a predictor that does not switch is
-/// its own only candidate (a sensor of a blend). `Err(None)`: it does not switch and not
-/// `alone`.
+/// its own only candidate (a sensor of a blend); `ahead`: the sensor is a camera with
+/// look-ahead rows. `Err(None)`: it does not switch and not `alone`.
 fn certify_candidates(
     mut predictor: Box<dyn Predictor>,
     models: &[(usize, LoopModel)],
     only: Option<usize>,
     delay_margin: bool,
     alone: bool,
+    ahead: bool,
 ) -> Result<SwitchedCertificate, Option<String>> {
     let mut own = Vec::new();
     let all: &mut [Box<dyn Predictor>] = if predictor.candidates_mut().is_some() {
@@ -494,6 +496,13 @@ fn certify_candidates(
     } else {
         return Err(None);
     };
+    // A path map writes the rows where they lie; the certificate's G covers the observations
+    // of the sensor's own field only.
+    if ahead && all.iter().any(|c| c.uses_path()) {
+        return Err(Some(
+            "the camera's look-ahead rows go into the path map, and how they depend on the robot's motion is not modelled".into(),
+        ));
+    }
     let candidates = match only {
         Some(j) => &mut all[j..=j],
         None => all,
@@ -570,7 +579,8 @@ fn certify_blend(
     for through in sensors {
         let models = sensor_models(spec, prepared, cell, plant, true, through)?;
         let predictor = d.sensor_predictor(prepared, cell, through.index, &through.components)?;
-        let c = certify_candidates(predictor, &models, None, delay_margin, true)
+        let ahead = crate::laws::sees_ahead(cell, through.index);
+        let c = certify_candidates(predictor, &models, None, delay_margin, true, ahead)
             .map_err(|e| format!("sensor {}: {}", through.index, e.unwrap_or_default()))?;
         let c = SwitchedCertificate {
             worst_candidate: format!("sensor {}: {}", through.index, c.worst_candidate),

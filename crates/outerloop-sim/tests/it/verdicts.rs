@@ -209,4 +209,15 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
         "{}",
         c.describe()
     );
+    // A camera that sees ahead writes its rows into the map, through a coupling the
+    // certificate does not model: refused, even without the feedforward.
+    let (la, la_path) = load("lookahead.toml");
+    let b = la.build(&la_path).unwrap();
+    let spec =
+        outerloop_sim::laws::LawSpec::from_toml("name = \"m\"\npredictor = \"adaptive-map\"")
+            .unwrap();
+    let prepared = spec.prepare_on(&la, &b.sim, &la_path, "law").unwrap();
+    let c = certify_law(&spec, &prepared, &b.sim.cell(), plant_model(&b.sim.plant));
+    assert!(!c.certified(), "{}", c.describe());
+    assert!(c.note.unwrap_or_default().contains("look-ahead rows"));
 }

@@ -640,7 +640,7 @@ impl DesiredSpec {
 }
 
 /// Whether sensor `j` is a camera with look-ahead rows.
-fn sees_ahead(cell: &Cell, j: usize) -> bool {
+pub(crate) fn sees_ahead(cell: &Cell, j: usize) -> bool {
     matches!(cell.sensors.get(j), Some(SensorConfig::Camera(c)) if !c.lookahead_m.is_empty())
 }
 

@@ -12,6 +12,7 @@ use crate::inner::InnerLoopParams;
 
 mod build;
 pub(crate) use build::law_error;
+pub(crate) use build::sees_ahead;
 mod check;
 pub mod flat;
 mod sensors;
