@@ -6,7 +6,7 @@
 //! modules are re-exported here under their old paths.
 
 pub use outerloop_spec::{
-    artifact, certify, error, exact, input, limits, robots, safety_limits, time,
+    artifact, certify, error, exact, input, limits, map_file, robots, safety_limits, time,
 };
 
 pub mod env;

@@ -262,7 +262,18 @@ impl Simulation {
     /// `sink` as the run goes, and returns the summary. Besides the sink it keeps 56 bytes per
     /// cycle (what the summary needs).
     pub fn run_into(&self, law: &mut dyn ControlLaw, sink: &mut dyn RunSink) -> Summary {
+        self.run_keeping_map(law, sink).0
+    }
+
+    /// [`Simulation::run_into`], and what the law's path map held at the end of the nominal
+    /// run (before the probe run), to save for the next run on the same part.
+    pub fn run_keeping_map(
+        &self,
+        law: &mut dyn ControlLaw,
+        sink: &mut dyn RunSink,
+    ) -> (Summary, Option<outerloop::predict::MapState>) {
         let nominal = self.run_once(law, None, Some(sink));
+        let map = law.map_state();
         let mut probe_ratio = None;
         if self.metrics.probe && nominal.fault.is_none() {
             let k_probe = (self.metrics.startup_ns / self.plant.cycle_ns).max(1) as u64;
@@ -281,7 +292,7 @@ impl Simulation {
         {
             summary = self.summarize(law.name(), &nominal, probe_ratio, true);
         }
-        summary
+        (summary, map)
     }
 
     /// Whether `law` diverges or keeps a disturbance once the plant's speed and acceleration

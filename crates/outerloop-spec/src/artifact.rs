@@ -45,6 +45,20 @@ impl Provenance {
     }
 }
 
+/// Reads the artifact file `path` as TOML into `T` and checks it with `validate`; every error
+/// names the file (and, for a parse error, the line).
+pub fn load<T: serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+    validate: impl Fn(&T) -> Result<(), String>,
+) -> Result<T, String> {
+    let text = crate::input::read_text(path, crate::input::Kind::Artifact)?;
+    let f: T = toml::from_str(&text).map_err(|e| {
+        crate::scenario::toml_error(&text, &path.display().to_string(), &e).to_string()
+    })?;
+    validate(&f).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(f)
+}
+
 /// The current time, UTC, as `YYYY-MM-DDTHH:MM:SSZ`.
 pub fn utc_now() -> String {
     let s = std::time::SystemTime::now()

@@ -161,15 +161,10 @@ impl InnerLoopParams {
 
     /// Reads a parameter file; errors name the file and the problem.
     pub fn load(path: &Path) -> Result<Self, String> {
-        let text = crate::input::read_text(path, crate::input::Kind::Artifact)?;
-        let p: InnerLoopParams = toml::from_str(&text).map_err(|e| {
-            crate::scenario::toml_error(&text, &path.display().to_string(), &e).to_string()
-        })?;
-        p.validate()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        p.feedforward()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(p)
+        crate::artifact::load(path, |p: &InnerLoopParams| {
+            p.validate()?;
+            p.feedforward().map(|_| ()).map_err(|e| e.to_string())
+        })
     }
 
     /// Every field within its range, named when not (a tampered file is refused: a NaN cycle

@@ -139,11 +139,17 @@ impl DesiredSpec {
                 )
             ));
         }
+        let map = self.saved_map(file, field)?;
+        if let Some((_, origin)) = &map {
+            origins.push(format!("path map: {origin}"));
+        }
+        let map = map.map(|(m, _)| m);
         let PredictorSpec::Extrapolate(eq19) = &self.predictor else {
             return Ok(Prepared {
                 inner,
                 origins,
                 simulated_files,
+                map,
                 ..Prepared::default()
             });
         };
@@ -188,6 +194,7 @@ impl DesiredSpec {
             channels,
             origins,
             simulated_files,
+            map,
         })
     }
 
@@ -226,6 +233,42 @@ impl DesiredSpec {
     }
 
     /// Eq. 19's coefficients: from `predictor_file`, or fitted by `world`.
+    /// The map named by `map_file` (relative to the scenario's folder) and where it came from.
+    fn saved_map(
+        &self,
+        file: &str,
+        field: &str,
+    ) -> Result<Option<(outerloop::predict::MapState, String)>, ScenarioError> {
+        let (PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m)) = &self.predictor else {
+            return Ok(None);
+        };
+        let Some(path) = &m.map_file else {
+            return Ok(None);
+        };
+        let base = std::path::Path::new(file)
+            .parent()
+            .unwrap_or(std::path::Path::new("."));
+        let f =
+            crate::map_file::MapFile::load(&base.join(path)).map_err(|reason| ScenarioError {
+                file: file.to_owned(),
+                field: format!("{field}.map_file"),
+                value: format!("\"{path}\""),
+                reason,
+            })?;
+        if f.bin_m != m.map_bin_m {
+            return Err(ScenarioError {
+                file: file.to_owned(),
+                field: format!("{field}.map_file"),
+                value: format!("\"{path}\""),
+                reason: format!(
+                    "its bins are {} m wide, the law's map_bin_m is {} m",
+                    f.bin_m, m.map_bin_m
+                ),
+            });
+        }
+        Ok(Some((f.state(), f.provenance.describe())))
+    }
+
     fn extrapolation(
         &self,
         eq19: &Eq19Spec,

@@ -18,6 +18,7 @@ pub mod input;
 pub mod laws;
 pub mod learn;
 pub mod limits;
+pub mod map_file;
 pub mod plant;
 pub mod predictor_file;
 pub mod robots;

@@ -48,13 +48,7 @@ impl ExtrapolationFile {
 
     /// Reads a file; errors name the file.
     pub fn load(path: &std::path::Path) -> Result<Self, String> {
-        let text = crate::input::read_text(path, crate::input::Kind::Artifact)?;
-        let f: Self = toml::from_str(&text).map_err(|e| {
-            crate::scenario::toml_error(&text, &path.display().to_string(), &e).to_string()
-        })?;
-        f.validate()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(f)
+        crate::artifact::load(path, Self::validate)
     }
 
     /// Every field within its range (a tampered file is refused by name: a NaN cycle passed

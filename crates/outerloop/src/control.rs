@@ -136,4 +136,10 @@ pub trait ControlLaw {
     fn sent(&mut self, q_sent: &Joints, t_ns: i64) {
         let _ = (q_sent, t_ns);
     }
+
+    /// What a path map in the law's predictor holds ([`crate::predict::MapState`]), to save
+    /// after a run for the next one on the same part; `None` for a law without a map.
+    fn map_state(&self) -> Option<crate::predict::MapState> {
+        None
+    }
 }

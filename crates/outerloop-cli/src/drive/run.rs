@@ -27,19 +27,24 @@ use super::*;
 /// Creates the drive log and its samples file, refusing by name (`log.file`) a path that is an
 /// input of the run (the config, the cell), a directory, or in a folder that does not exist,
 /// before anything waits for a robot.
+/// The input of the run that `path` names, if it names one.
+fn input_at<'a>(path: &Path, inputs: &[&'a Path]) -> Option<&'a Path> {
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    inputs.iter().copied().find(|i| same(path, i))
+}
+
 pub(crate) fn open_logs(
     config: &Path,
     log: &Path,
     samples: &Path,
     inputs: &[&Path],
 ) -> Result<(std::fs::File, std::fs::File)> {
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
     let create = |path: &Path| -> Result<std::fs::File> {
         let shown = path.display();
-        if let Some(input) = inputs.iter().find(|i| same(path, i)) {
+        if let Some(input) = input_at(path, inputs) {
             return Err(field_err(
                 config,
                 "log.file",
@@ -147,6 +152,21 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     all.extend(inputs.iter().map(PathBuf::as_path));
     let samples_path = log_path.with_extension("samples.csv");
     let (log_file, samples_file) = open_logs(config, &log_path, &samples_path, &all)?;
+    // A path map is saved beside the log after the run; never over an input (a law's
+    // map_file of the last run).
+    let map_path = log_path.with_extension("map.toml");
+    if let Some(input) = input_at(&map_path, &all) {
+        return Err(field_err(
+            config,
+            "log.file",
+            log_path.display(),
+            &format!(
+                "the path map saved beside it, {}, is an input of this run ({}); it would be overwritten: name the log otherwise",
+                map_path.display(),
+                input.display()
+            ),
+        ));
+    }
     let (settings, band_text) = driver_settings(config, base, cfg, scenario_cycle_ns, band)?;
     if let Some(b) = band_text {
         eprintln!("outerloop drive: following band {b}");
@@ -226,6 +246,25 @@ pub(crate) fn run_law(r: RunSpec<'_>) -> Result<Outcome> {
     let totals = end_report(&mut w, &core, &why, (cycles, events, overflow), &ros2_lines)?;
     w.flush()?;
     println!("{totals}; log {}", log_path.display());
+    if let Some(m) = core.law().map_state() {
+        let provenance = outerloop_spec::artifact::Provenance {
+            tool: format!("outerloop drive {}", env!("CARGO_PKG_VERSION")),
+            source: log_path.display().to_string(),
+            source_kind: "robot".into(),
+            robot: Some(robot_name.clone()),
+            cycle_ms: cycle_ns as f64 * 1e-6,
+            rows: cycles as usize,
+            residual: None,
+            created_utc: outerloop_spec::artifact::utc_now(),
+        };
+        let f = outerloop_spec::map_file::MapFile::from_state(&m, provenance);
+        std::fs::write(&map_path, f.to_toml()).with_context(|| map_path.display().to_string())?;
+        println!(
+            "outerloop drive: the path map ({} bins) saved to {} (a law's map_file for the next run on the same part)",
+            m.bins.len(),
+            map_path.display()
+        );
+    }
     outcome(end, &why, &core)
 }
 

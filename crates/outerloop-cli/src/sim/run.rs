@@ -233,16 +233,19 @@ fn run_specs(
             };
             let mut csv = CsvSink::new(&spec.display_name(), create(&log)?, create(&samples)?);
             let mut keeper = PlotKeeper::new(cycles);
-            let summary = match rows.as_mut() {
+            let (summary, map) = match rows.as_mut() {
                 Some(r) => built
                     .sim
-                    .run_into(law.as_mut(), &mut Tee(&mut csv, &mut Tee(&mut keeper, r))),
+                    .run_keeping_map(law.as_mut(), &mut Tee(&mut csv, &mut Tee(&mut keeper, r))),
                 None => built
                     .sim
-                    .run_into(law.as_mut(), &mut Tee(&mut csv, &mut keeper)),
+                    .run_keeping_map(law.as_mut(), &mut Tee(&mut csv, &mut keeper)),
             };
             csv.finish()
                 .with_context(|| format!("{} / {}", log.display(), samples.display()))?;
+            if let Some(m) = map {
+                save_map(l, out, &spec.display_name(), &m, summary.cycles as usize)?;
+            }
             let (plot, saturated) = keeper.finish();
             Ok(LawRun {
                 summary,
@@ -443,6 +446,47 @@ pub fn sensor_unit(s: &Scenario) -> String {
         Some(then) if then != first => format!("{first}_then_{then}"),
         _ => first.to_owned(),
     }
+}
+
+/// The file a run writes law `name`'s path map to: `map-<name>.toml` in `out` (characters
+/// other than letters, digits, `+`, `-`, `.` and `_` written as `_`).
+pub fn map_path(out: &Path, name: &str) -> std::path::PathBuf {
+    let safe: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "+-._".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    out.join(format!("map-{safe}.toml"))
+}
+
+/// Writes the path map of law `name` after its nominal run, with its provenance, for a later
+/// run's `map_file`.
+fn save_map(
+    l: &Loaded,
+    out: &Path,
+    name: &str,
+    map: &outerloop::predict::MapState,
+    cycles: usize,
+) -> Result<()> {
+    let s = &l.scenario;
+    let provenance = outerloop_sim::artifact::Provenance {
+        tool: format!("outerloop run {}", env!("CARGO_PKG_VERSION")),
+        source: format!("{}, law {name}", l.file),
+        source_kind: "simulation".into(),
+        robot: Some(s.robot.clone()),
+        cycle_ms: s.plant.cycle_ms,
+        rows: cycles,
+        residual: None,
+        created_utc: outerloop_sim::artifact::utc_now(),
+    };
+    let f = outerloop_sim::map_file::MapFile::from_state(map, provenance);
+    let path = map_path(out, name);
+    std::fs::write(&path, f.to_toml()).with_context(|| path.display().to_string())
 }
 
 /// Writes log.csv, summary.json and the plots into `out`.

@@ -1528,3 +1528,65 @@ fn limits_that_shape_most_cycles_are_said_by_run_and_certify() {
         assert_eq!(noted, !limits.is_empty(), "{name}");
     }
 }
+
+/// Issue 31 item 5: `outerloop run` saves the path map of each law that holds one beside its
+/// log (`map-<law>.toml`, with its provenance), and a law's `map_file` reads it back on the
+/// next run.
+#[test]
+fn run_saves_the_path_map_and_the_next_run_reads_it() {
+    let dir = temp("map-save");
+    let text = std::fs::read_to_string(format!(
+        "{}/../../experiments/static_map.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap()
+    .replace("duration_s = 30.0", "duration_s = 8.0");
+    assert!(text.contains("duration_s = 8.0"));
+    std::fs::write(dir.join("cell.toml"), &text).unwrap();
+    let o = bin()
+        .args(["run", "cell.toml", "--out", "first"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let saved = std::fs::read_to_string(dir.join("first/map-map+ff.toml")).unwrap();
+    assert!(
+        saved.contains("[provenance]") && saved.contains("tool = \"outerloop run"),
+        "{saved}"
+    );
+    // Only a law with a map writes one.
+    assert!(!dir.join("first/map-adaptive+ff.toml").exists());
+    std::fs::write(
+        dir.join("cell.toml"),
+        text.replacen(
+            "\npredictor = \"map\"",
+            "\npredictor = \"map\"\nmap_file = \"first/map-map+ff.toml\"",
+            1,
+        ),
+    )
+    .unwrap();
+    let o = bin()
+        .args(["run", "cell.toml", "--out", "second"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A map_file on a predictor without a map: refused where it acts.
+    std::fs::write(
+        dir.join("cell.toml"),
+        text.replacen(
+            "\npredictor = \"adaptive\"",
+            "\npredictor = \"adaptive\"\nmap_file = \"first/map-map+ff.toml\"",
+            1,
+        ),
+    )
+    .unwrap();
+    let o = bin()
+        .args(["run", "cell.toml", "--out", "third"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("map_file"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

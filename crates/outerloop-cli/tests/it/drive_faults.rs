@@ -759,3 +759,54 @@ fn the_following_band_passes_an_ideal_robot_and_stops_one_slower_than_declared()
         r.stderr()
     );
 }
+
+/// Issue 31 item 5: a law with a path map saves it beside its log after a drive
+/// (`<log stem>.map.toml`, provenance from the robot's run), and the next run's `map_file` may
+/// name it; a log whose map would overwrite an input of the run is refused before any socket.
+#[test]
+fn drive_saves_the_path_map_beside_its_log() {
+    let dir = temp("map");
+    let head = common::fig5_head(6.0);
+    std::fs::write(
+        dir.join("cell.toml"),
+        format!("{head}[[law]]\nkind = \"desired\"\nname = \"eq6\"\n\n[[law]]\nkind = \"desired\"\nname = \"mapped\"\npredictor = \"adaptive-map\"\n"),
+    )
+    .unwrap();
+    let to_mapped = |t: String| t.replace("law = \"eq6\"", "law = \"mapped\"");
+    let (drive, robot) = start_drive(&dir, "", &to_mapped);
+    let p = peer(&dir, robot, &["--cycles", "450"]);
+    let peer = p.wait_with_output().unwrap();
+    let drive = drive.wait_with_output().unwrap();
+    assert!(
+        peer.status.success(),
+        "{}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    let out = String::from_utf8_lossy(&drive.stdout);
+    assert!(
+        out.contains("path map"),
+        "{out}\n{}",
+        String::from_utf8_lossy(&drive.stderr)
+    );
+    let saved = std::fs::read_to_string(dir.join("drive-log.map.toml")).unwrap();
+    assert!(
+        saved.contains("tool = \"outerloop drive")
+            && saved.contains("source_kind = \"robot\"")
+            && saved.contains("[[bin]]"),
+        "{saved}"
+    );
+    // The next run reads it: its map would be saved over its own input, refused at once.
+    std::fs::write(
+        dir.join("cell.toml"),
+        format!("{head}[[law]]\nkind = \"desired\"\nname = \"mapped\"\npredictor = \"adaptive-map\"\nmap_file = \"drive-log.map.toml\"\n"),
+    )
+    .unwrap();
+    let (drive, _) = start_drive(&dir, "", &to_mapped);
+    let drive = drive.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&drive.stderr);
+    assert!(
+        !drive.status.success() && err.contains("log.file") && err.contains("input of this run"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -490,6 +490,11 @@ impl DriverCore {
         &self.out
     }
 
+    /// The law (what it holds after the run: its path map, [`ControlLaw::map_state`]).
+    pub fn law(&self) -> &(dyn ControlLaw + Send) {
+        self.law.as_ref()
+    }
+
     /// The stop cause, the first time it is asked after the monitor stopped (for the console).
     /// After it, once: the #RELATIVE hold that braking revealed ([`DriverCore::holds_increments`]).
     pub fn take_stop_cause(&mut self) -> Option<Cause> {

@@ -173,3 +173,121 @@ fn on_a_swaying_contour_the_bank_leaves_the_map() {
     );
     assert!(am < 1.02 * a, "the bank with the map: {am} vs {a}");
 }
+
+/// Issue 31 item 5: the map saved after a run (what `outerloop run` and `drive` write) starts
+/// the next run on the same part — the same contour, other camera noise (`seed = 2`,
+/// `contour_seed` kept) — from what the first saw: its first pass is below half of the first
+/// run's and of `adaptive`'s, and the whole run below the first run's. A file that does not
+/// fit the law (other bins) or is tampered with is refused naming the field.
+#[test]
+fn a_saved_map_starts_the_next_run_on_the_same_part() {
+    let (s, path) = load("static_map.toml");
+    let b = s.build(&path).unwrap();
+    let spec = law("map", PredictorKind::Map);
+    let mut l = spec.build(&s, &b.sim, b.reference, &path, "law").unwrap();
+    let (first, map) = b
+        .sim
+        .run_keeping_map(l.as_mut(), &mut outerloop_sim::runner::Discard);
+    assert!(first.stable);
+    let map = map.expect("the map law holds a map after its run");
+    let dir = std::env::temp_dir().join(format!("outerloop-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = outerloop_sim::map_file::MapFile::from_state(
+        &map,
+        outerloop_sim::artifact::Provenance {
+            tool: "test".into(),
+            source: path.clone(),
+            source_kind: "simulation".into(),
+            robot: None,
+            cycle_ms: 12.0,
+            rows: first.cycles as usize,
+            residual: None,
+            created_utc: "2026-12-24T00:00:00Z".into(),
+        },
+    );
+    let saved = dir.join("map.toml");
+    std::fs::write(&saved, file.to_toml()).unwrap();
+    // The next run: the same part, other noise.
+    let (mut next, _) = load("static_map.toml");
+    next.seed = 2;
+    next.environment.contour_seed = Some(s.environment.contour_seed.unwrap_or(s.seed));
+    let loaded = |bin_m: f64| {
+        let mut l = law("map, loaded", PredictorKind::Map);
+        if let LawSpec::Desired(d) = &mut l
+            && let PredictorSpec::Map(m) = &mut d.predictor
+        {
+            m.map_file = Some(saved.display().to_string());
+            m.map_bin_m = bin_m;
+        }
+        l
+    };
+    let r = rows(
+        &next,
+        &path,
+        &[
+            law("adaptive", PredictorKind::Adaptive),
+            law("map", PredictorKind::Map),
+            loaded(0.008),
+        ],
+    );
+    let (a1, m1, l1) = (
+        rms(&r[0], 2.0, 5.0),
+        rms(&r[1], 2.0, 5.0),
+        rms(&r[2], 2.0, 5.0),
+    );
+    eprintln!("first pass: adaptive {a1:e}, map {m1:e}, loaded map {l1:e}");
+    assert!(l1 < 0.5 * m1 && l1 < 0.5 * a1, "{l1} vs {m1}, {a1}");
+    let (m, l) = (rms(&r[1], 2.0, 30.0), rms(&r[2], 2.0, 30.0));
+    assert!(l < m, "over the run: loaded {l} vs {m}");
+    // Another bin width: refused, naming the file and both widths.
+    let b2 = next.build(&path).unwrap();
+    let e = loaded(0.004)
+        .prepare_on(&next, &b2.sim, &path, "law")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("map_file") && e.contains("0.008") && e.contains("0.004"),
+        "{e}"
+    );
+    // Tampered files: each refused naming what is wrong.
+    let text = file.to_toml();
+    let first_bin = format!("index = {}", map.bins[0].0);
+    // The first line starting with `key` replaced by `line`.
+    let with_line = |key: &str, line: &str| {
+        let at = text.find(key).unwrap();
+        let end = at + text[at..].find('\n').unwrap();
+        format!("{}{line}{}", &text[..at], &text[end..])
+    };
+    for (bad, expect) in [
+        (
+            with_line("weight = [", "weight = [-1.0, 0.0, 0.0]"),
+            "weight",
+        ),
+        (with_line("mean = [", "mean = [nan, 0.0, 0.0]"), "mean"),
+        (text.replacen(&first_bin, "index = 4096", 1), "index"),
+        (
+            text.replacen(&first_bin, &format!("index = {}", map.bins[1].0), 1),
+            "twice",
+        ),
+        (text.replacen("bin_m = 0.008", "bin_m = -1.0", 1), "bin_m"),
+        (
+            text.replacen("[provenance]", "[provenance]\nextra = 1", 1),
+            "extra",
+        ),
+        (
+            text.split("[provenance]").next().unwrap().to_owned(),
+            "provenance",
+        ),
+    ] {
+        std::fs::write(&saved, &bad).unwrap();
+        let e = loaded(0.008)
+            .prepare_on(&next, &b2.sim, &path, "law")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("map_file") && e.contains(expect),
+            "{expect}: {e}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

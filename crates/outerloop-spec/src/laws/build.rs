@@ -268,7 +268,7 @@ impl DesiredSpec {
             n_d,
             ..self.clone()
         };
-        let predictor = spec.predictor(
+        let mut predictor = spec.predictor(
             prepared.extrapolation.as_ref(),
             cell,
             &oracle,
@@ -276,6 +276,18 @@ impl DesiredSpec {
             file,
             field,
         )?;
+        if let Some(m) = &prepared.map {
+            let loaded = predictor
+                .load_map(m)
+                .map_err(|e| err("map_file", "…".into(), &e.to_string()))?;
+            if !loaded {
+                return Err(err(
+                    "map_file",
+                    "…".into(),
+                    "the law's predictor holds no path map",
+                ));
+            }
+        }
         let smoothing = self.smoothing.map(|s| Smoothing {
             max_speed_m_s: s.smoothing_max_speed_m_s,
             max_accel_m_s2: s.smoothing_max_accel_m_s2,
@@ -670,5 +682,8 @@ impl<L: ControlLaw> ControlLaw for Named<L> {
     }
     fn sent(&mut self, q_sent: &outerloop::kinematics::Joints, t_ns: i64) {
         self.1.sent(q_sent, t_ns)
+    }
+    fn map_state(&self) -> Option<outerloop::predict::MapState> {
+        self.1.map_state()
     }
 }

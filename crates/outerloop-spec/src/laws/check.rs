@@ -32,6 +32,15 @@ impl DesiredSpec {
                 "must name a file (written by `outerloop fit-predictor`)",
             ));
         }
+        if let PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) = &self.predictor
+            && m.map_file.as_ref().is_some_and(|f| f.is_empty())
+        {
+            return Err(refused(
+                "map_file",
+                "\"\"".into(),
+                "must name a file (a map saved by `outerloop run` or `drive`)",
+            ));
+        }
         if let PredictorSpec::Extrapolate(e) = &self.predictor
             && e.predictor_file.is_some()
         {

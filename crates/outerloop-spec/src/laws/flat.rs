@@ -88,6 +88,7 @@ const GROUPS: &[Group] = &[
             "ridge",
             "predictor_file",
             "map_bin_m",
+            "map_file",
             "forgetting",
             "supervise",
             "period_s",
@@ -530,6 +531,7 @@ mod tests {
             for k in g.keys {
                 let v = match *k {
                     "predictor_file" => Value::String("p.toml".into()),
+                    "map_file" => Value::String("m.toml".into()),
                     "supervise" | "estimate_period" => Value::Boolean(true),
                     "gravity_m_s2" => Value::Array(vec![Value::Float(0.0); 3]),
                     "k_delta"

@@ -208,6 +208,8 @@ pub struct Prepared {
     /// The files among them whose provenance says they were fitted on a simulation (`drive`
     /// refuses them unless its config says `simulated_artifacts = true`).
     pub simulated_files: Vec<String>,
+    /// The path map a run starts from (`map_file`).
+    pub map: Option<outerloop::predict::MapState>,
 }
 
 impl Prepared {

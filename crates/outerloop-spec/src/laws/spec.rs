@@ -461,7 +461,7 @@ impl OscillationSpec {
 }
 
 /// `predictor = "map"`, `"adaptive-map"`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct MapSpec {
     /// Width of a bin of the path map, m (default 8 mm: two camera fields of travel at
@@ -469,11 +469,19 @@ pub struct MapSpec {
     /// default, read the bins' noise as jitter that the 4 ms feedforward amplified,
     /// docs/experiments.md "A static contour as a map").
     pub map_bin_m: f64,
+    /// A map saved by an earlier run on the same part and reference path (`outerloop run`
+    /// writes `map-<law>.toml` into its output folder, `drive` `<log stem>.map.toml` beside its
+    /// log): every run of the law starts from it (omit: from an empty map).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map_file: Option<String>,
 }
 
 impl Default for MapSpec {
     fn default() -> Self {
-        MapSpec { map_bin_m: 0.008 }
+        MapSpec {
+            map_bin_m: 0.008,
+            map_file: None,
+        }
     }
 }
 
@@ -663,12 +671,18 @@ impl LawSpec {
         if let FeedforwardSpec::File(f) = &mut d.feedforward {
             out.push(f);
         }
-        if let PredictorSpec::Extrapolate(Eq19Spec {
-            predictor_file: Some(f),
-            ..
-        }) = &mut d.predictor
-        {
-            out.push(f);
+        match &mut d.predictor {
+            PredictorSpec::Extrapolate(Eq19Spec {
+                predictor_file: Some(f),
+                ..
+            })
+            | PredictorSpec::Map(MapSpec {
+                map_file: Some(f), ..
+            })
+            | PredictorSpec::AdaptiveMap(MapSpec {
+                map_file: Some(f), ..
+            }) => out.push(f),
+            _ => {}
         }
         out
     }

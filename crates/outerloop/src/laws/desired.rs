@@ -607,6 +607,10 @@ impl<R: Reference + Send> ControlLaw for DesiredPoseLaw<R> {
         &self.name
     }
 
+    fn map_state(&self) -> Option<crate::predict::MapState> {
+        self.predictor.map_state()
+    }
+
     fn reset(&mut self, q0: &Joints, t0_ns: i64) -> Result<()> {
         self.history.clear();
         self.x_ref_t0 = None;

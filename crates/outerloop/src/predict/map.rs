@@ -29,6 +29,20 @@ use super::{Coords, Predictor};
 use crate::error::{Error, Result};
 use crate::sensing::Observation;
 
+/// What a [`PathMap`] has seen, to keep after a run and start the next run on the same part
+/// from ([`PathMap::state`], [`PathMap::start_from`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapState {
+    /// Width of a bin, m.
+    pub bin_m: f64,
+    /// Path coordinate of bin 0, m.
+    pub origin_m: f64,
+    /// The lowest and highest path coordinate observed, m.
+    pub seen_m: (f64, f64),
+    /// The bins holding anything: `(index, observation weight, weighted mean)` per component.
+    pub bins: Vec<(usize, Coords, Coords)>,
+}
+
 /// A static contour mapped over the path coordinate, with a temporal fallback.
 pub struct PathMap {
     bin_m: f64,
@@ -43,6 +57,8 @@ pub struct PathMap {
     /// (a bin holds what was seen up to a bin away, which is not yet seen there).
     seen: Option<(f64, f64)>,
     fallback: Box<dyn Predictor>,
+    /// What a run starts from (a map saved by an earlier run on the same part).
+    prior: Option<MapState>,
 }
 
 impl PathMap {
@@ -90,7 +106,64 @@ impl PathMap {
             path: vec![f64::NAN; horizon.max(1)],
             seen: None,
             fallback,
+            prior: None,
         })
+    }
+
+    /// What the map holds, `None` before it has seen anything.
+    pub fn state(&self) -> Option<MapState> {
+        let (origin_m, seen_m) = (self.origin?, self.seen?);
+        let bins = (0..self.weight.len())
+            .filter(|&b| self.weight[b].iter().any(|w| *w > 0.0))
+            .map(|b| {
+                let (w, s) = (self.weight[b], self.sum[b]);
+                let mean = std::array::from_fn(|c| if w[c] > 0.0 { s[c] / w[c] } else { 0.0 });
+                (b, w, mean)
+            })
+            .collect();
+        Some(MapState {
+            bin_m: self.bin_m,
+            origin_m,
+            seen_m,
+            bins,
+        })
+    }
+
+    /// Every run from now on starts from `prior` (a [`PathMap::state`] of an earlier run on
+    /// the same part and reference path): refused unless its bins are this map's width, its
+    /// indices within the map and its numbers finite (weights not negative).
+    pub fn start_from(&mut self, prior: MapState) -> Result<()> {
+        let bad = |field: &'static str, value: f64, reason: &'static str| {
+            Err(Error::InvalidValue {
+                field,
+                value,
+                reason,
+            })
+        };
+        if prior.bin_m != self.bin_m {
+            return bad("map bin_m", prior.bin_m, "must be the law's map_bin_m");
+        }
+        if !prior.origin_m.is_finite() {
+            return bad("map origin_m", prior.origin_m, "must be finite");
+        }
+        let (lo, hi) = prior.seen_m;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return bad("map seen_m", lo, "must be finite, lowest first");
+        }
+        for (b, w, m) in &prior.bins {
+            if *b >= self.weight.len() {
+                return bad("map bin index", *b as f64, "beyond the map's bins");
+            }
+            if let Some(v) = w.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                return bad("map weight", *v, "must be finite and not negative");
+            }
+            if let Some(v) = m.iter().find(|v| !v.is_finite()) {
+                return bad("map mean", *v, "must be finite");
+            }
+        }
+        self.prior = Some(prior);
+        self.reset();
+        Ok(())
     }
 
     /// The bin below `s` and the fraction towards the next, if both are in the map.
@@ -203,6 +276,22 @@ impl Predictor for PathMap {
         }
         self.path.fill(f64::NAN);
         self.fallback.reset();
+        if let Some(p) = &self.prior {
+            self.origin = Some(p.origin_m);
+            self.seen = Some(p.seen_m);
+            for &(b, w, m) in &p.bins {
+                self.weight[b] = w;
+                self.sum[b] = std::array::from_fn(|c| w[c] * m[c]);
+            }
+        }
+    }
+
+    fn map_state(&self) -> Option<MapState> {
+        self.state()
+    }
+
+    fn load_map(&mut self, prior: &MapState) -> Result<bool> {
+        self.start_from(prior.clone()).map(|()| true)
     }
 
     fn observe(&mut self, obs: &Observation) {
@@ -350,6 +439,35 @@ mod tests {
         // The readings do weigh more than one observation's worth (the bound is not vacuous);
         // measured 1.28 at most here, also without the cap: the bound of 2 is loose by half.
         assert!(worst > 1.0, "{worst}");
+    }
+
+    /// A map's state started from is what every run begins with (reset keeps it), reads as
+    /// the map it came from, and a state that does not fit is refused.
+    #[test]
+    fn a_map_starts_every_run_from_its_prior() {
+        let v = |s: f64| 0.01 + 0.5 * s;
+        let mut first = map();
+        for k in 0..20 {
+            first.observe(&obs(k as f64 * 0.003, &[], v));
+        }
+        let state = first.state().unwrap();
+        let mut next = map();
+        assert!(next.state().is_none());
+        next.start_from(state.clone()).unwrap();
+        next.reset();
+        let (a, _) = first.read(0.02).unwrap();
+        let (b, _) = next.read(0.02).unwrap();
+        assert!((a[0] - b[0]).abs() < 1e-15, "{a:?} vs {b:?}");
+        assert_eq!(next.state().unwrap().bins.len(), state.bins.len());
+        let mut other = state.clone();
+        other.bin_m = 0.004;
+        assert!(map().start_from(other).is_err());
+        let mut other = state.clone();
+        other.bins[0].0 = 5000;
+        assert!(map().start_from(other).is_err());
+        let mut other = state;
+        other.bins[0].1[0] = -1.0;
+        assert!(map().start_from(other).is_err());
     }
 
     /// Look-ahead rows are written where they lie on the path: on the first pass the map is

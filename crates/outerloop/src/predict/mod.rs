@@ -88,6 +88,17 @@ pub trait Predictor: Send {
     fn observation_gain(&self) -> Option<f64> {
         None
     }
+    /// What a path map in this predictor holds after a run ([`PathMap::state`]; a bank's from
+    /// its map candidate), to save for the next run on the same part; `None` without a map.
+    fn map_state(&self) -> Option<MapState> {
+        None
+    }
+    /// Starts every run of a path map in this predictor from `prior` ([`PathMap::start_from`]);
+    /// `Ok(false)` for a predictor without a map.
+    fn load_map(&mut self, prior: &MapState) -> Result<bool> {
+        let _ = prior;
+        Ok(false)
+    }
     /// This predictor on component `c` as the certificate's linear model, if it is a fixed
     /// linear map of the observations (hold, eq. 19 and linear extrapolation); `None` for one
     /// that adapts to the data or switches. The certificate takes its model from here, so the
@@ -118,7 +129,7 @@ pub use extrapolate::Extrapolate;
 pub use hold::Hold;
 pub use kalman::Kalman;
 pub use lookahead::LookAheadPredictor;
-pub use map::PathMap;
+pub use map::{MapState, PathMap};
 pub use motion::{MotionKind, MotionModel};
 pub use online::OnlineExtrapolate;
 pub use reference_path::{KnownPath, ReferencePath};

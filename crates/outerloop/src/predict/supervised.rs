@@ -151,6 +151,17 @@ impl Predictor for Supervised {
     fn uses_path(&self) -> bool {
         self.candidates.iter().any(|c| c.uses_path())
     }
+    fn map_state(&self) -> Option<super::MapState> {
+        self.candidates.iter().find_map(|c| c.map_state())
+    }
+    fn load_map(&mut self, prior: &super::MapState) -> crate::Result<bool> {
+        for c in &mut self.candidates {
+            if c.load_map(prior)? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
     fn set_path(&mut self, path_m: &[f64]) {
         for c in &mut self.candidates {
             c.set_path(path_m);
