@@ -142,6 +142,8 @@ pub struct DesiredPoseLaw<R> {
     /// The reference's path coordinate at the horizon's instants (NaN: none).
     path: Vec<f64>,
     travel: Travel,
+    /// The reference sensor's poses by instant ([`frame::PoseCache`]).
+    poses: std::cell::RefCell<frame::PoseCache>,
     ref_coords: Vec<Coords>,
     q_future: Vec<Joints>,
     last_q: Joints,
@@ -222,6 +224,7 @@ impl<R: Reference> DesiredPoseLaw<R> {
             frames: vec![AxisFrame::of_sensor(&Pose::identity()); cfg.n_d + 1],
             path: vec![f64::NAN; cfg.n_d + 1],
             travel: Travel::new(capacity + cfg.n_d + 2),
+            poses: std::cell::RefCell::new(frame::PoseCache::new()),
             ref_coords: vec![[0.0; 3]; cfg.n_d + 1],
             q_future: vec![[0.0; DOF]; cfg.n_d + 1],
             last_q: [0.0; DOF],

@@ -129,10 +129,43 @@ fn carry(from: &Pose, to: &Pose, rho: &[f64; 3]) -> [f64; 3] {
     })
 }
 
+/// Reference sensor poses by instant, for [`DesiredPoseLaw::observation_frame`]'s scan:
+/// consecutive observations search overlapping windows of the cycle grid (a 20 ms camera on a
+/// 12 ms cycle meets the same grid offset every third field, 5 cycles on), so most of a
+/// window's poses were computed for an earlier observation. Direct-mapped by instant, the
+/// slots allocated once; a pose is the same number whether computed now or before, so results
+/// do not change (the scan was a quarter of a simulated run's time, docs in README).
+pub(super) struct PoseCache {
+    slots: Box<[(i64, Pose)]>,
+}
+
+impl PoseCache {
+    /// Slots (a power of two): more than a scan's window at the shortest cycle in use.
+    const SLOTS: usize = 1 << 10;
+
+    pub(super) fn new() -> Self {
+        PoseCache {
+            slots: vec![(i64::MIN, Pose::identity()); Self::SLOTS].into_boxed_slice(),
+        }
+    }
+
+    /// The pose at `t`, from the slot if it holds that instant, else `f()` kept there.
+    fn get(&mut self, t: i64, f: impl FnOnce() -> Pose) -> Pose {
+        let i = ((t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 54) as usize;
+        let slot = &mut self.slots[i];
+        if slot.0 != t || t == i64::MIN {
+            *slot = (t, f());
+        }
+        slot.1
+    }
+}
+
 impl<R: Reference> DesiredPoseLaw<R> {
     /// The reference sensor frame at `t_ns`.
     pub(super) fn reference_sensor(&self, t_ns: i64) -> Pose {
-        self.reference.pose(t_ns) * self.sensor.mount
+        self.poses
+            .borrow_mut()
+            .get(t_ns, || self.reference.pose(t_ns) * self.sensor.mount)
     }
 
     /// The reference instant `τ` of an observation at `t_s` of the object point `p_o` (module
@@ -142,10 +175,12 @@ impl<R: Reference> DesiredPoseLaw<R> {
         let x0 = self.reference_sensor(t_s);
         // The object point's offset from the reference sensor at `t`, across the measured axes
         // of the reference at `t_s` (along them the offset is what the sensor measures).
+        let axes: [Option<Vector3<f64>>; 3] = std::array::from_fn(|i| {
+            self.sensor.measured[i].then(|| x0.rotation * Vector3::ith(i, 1.0))
+        });
         let across = |x: &Pose| {
             let mut w = p_o - x.translation.vector;
-            for i in (0..3).filter(|&i| self.sensor.measured[i]) {
-                let u = x0.rotation * Vector3::ith(i, 1.0);
+            for u in axes.iter().flatten() {
                 w -= u * u.dot(&w);
             }
             w
