@@ -25,6 +25,9 @@ pub struct LawRun {
     pub saturated: Vec<f64>,
     /// With [`Keep::Rows`]: every row of the log and every sample delivered, in order.
     pub rows: Option<Rows>,
+    /// The file the law's path map was saved to (written into the output folder), if it has
+    /// one.
+    pub map: Option<std::path::PathBuf>,
 }
 
 /// A run's log in memory: the rows of `log.csv` and the samples of `samples.csv`.
@@ -223,6 +226,7 @@ fn run_specs(
                     plot: Vec::new(),
                     saturated: Vec::new(),
                     rows,
+                    map: None,
                 });
             };
             let [log, samples] = parts(out, *i);
@@ -243,15 +247,23 @@ fn run_specs(
             };
             csv.finish()
                 .with_context(|| format!("{} / {}", log.display(), samples.display()))?;
-            if let Some(m) = map {
-                save_map(l, out, &spec.display_name(), &m, summary.cycles as usize)?;
-            }
+            let map = match map {
+                Some(m) => Some(save_map(
+                    l,
+                    out,
+                    &spec.display_name(),
+                    &m,
+                    summary.cycles as usize,
+                )?),
+                None => None,
+            };
             let (plot, saturated) = keeper.finish();
             Ok(LawRun {
                 summary,
                 plot,
                 saturated,
                 rows,
+                map,
             })
         })
         .collect();
@@ -465,14 +477,14 @@ pub fn map_path(out: &Path, name: &str) -> std::path::PathBuf {
 }
 
 /// Writes the path map of law `name` after its nominal run, with its provenance, for a later
-/// run's `map_file`.
+/// run's `map_file`; the file written.
 fn save_map(
     l: &Loaded,
     out: &Path,
     name: &str,
     map: &outerloop::predict::MapState,
     cycles: usize,
-) -> Result<()> {
+) -> Result<std::path::PathBuf> {
     let s = &l.scenario;
     let provenance = outerloop_sim::artifact::Provenance {
         tool: format!("outerloop run {}", env!("CARGO_PKG_VERSION")),
@@ -486,7 +498,8 @@ fn save_map(
     };
     let f = outerloop_sim::map_file::MapFile::from_state(map, provenance);
     let path = map_path(out, name);
-    std::fs::write(&path, f.to_toml()).with_context(|| path.display().to_string())
+    std::fs::write(&path, f.to_toml()).with_context(|| path.display().to_string())?;
+    Ok(path)
 }
 
 /// Writes log.csv, summary.json and the plots into `out`.
@@ -612,13 +625,23 @@ pub fn run(
     );
     print_table(&summaries);
     write_outputs(&l, out, &runs, plots)?;
+    let maps: Vec<String> = runs
+        .iter()
+        .filter_map(|r| r.map.as_ref()?.file_name())
+        .map(|f| f.to_string_lossy().into_owned())
+        .collect();
     println!(
-        "wrote {}/log.csv, samples.csv, summary.json{}",
+        "wrote {}/log.csv, samples.csv, summary.json{}{}",
         out.display(),
         if plots {
             ", errors.png, errors.svg"
         } else {
             ""
+        },
+        if maps.is_empty() {
+            String::new()
+        } else {
+            format!(" and the path maps {} (a law's map_file)", maps.join(", "))
         }
     );
     Ok(())
