@@ -528,16 +528,11 @@ fn certify_candidates(
 /// or the one its task switches to — each with its counted components; `None` for a law of
 /// one sensor.
 fn blended_sensors(spec: &LawSpec, cell: &Cell) -> Option<Vec<BlendedSensor>> {
-    let d = spec.desired()?;
+    let others = spec.desired()?.further_sensors(cell);
+    if others.is_empty() {
+        return None;
+    }
     let primary = spec.primary_sensor(cell);
-    let others: Vec<(usize, [bool; 6])> = if !d.fuse.is_empty() {
-        d.fuse.iter().map(|&j| (j, cell.task.components)).collect()
-    } else {
-        match &cell.task.switch {
-            Some(w) if primary == cell.task.sensor => vec![(w.sensor, w.components)],
-            _ => return None,
-        }
-    };
     Some(
         std::iter::once((primary, cell.task.components, true))
             .chain(others.into_iter().map(|(j, c)| (j, c, false)))

@@ -165,16 +165,7 @@ impl DesiredSpec {
         let extrapolation = Some(e);
         // Fused sensors and the switch's second sensor get eq. 19 fitted on their own samples.
         let mut channels = Vec::new();
-        let primary = self.sensing.sensor.unwrap_or(cell.task.sensor);
-        let mut sensors: Vec<(usize, [bool; 6])> = self
-            .fuse
-            .iter()
-            .map(|&j| (j, cell.task.components))
-            .collect();
-        if let Some(w) = cell.task.switch.filter(|_| primary == cell.task.sensor) {
-            sensors.push((w.sensor, w.components));
-        }
-        for (j, components) in sensors {
+        for (j, components) in self.further_sensors(cell) {
             if j >= cell.sensors.len() || channels.iter().any(|(k, _)| *k == j) {
                 continue; // refused with its field when the law is built
             }
@@ -233,6 +224,22 @@ impl DesiredSpec {
     }
 
     /// Eq. 19's coefficients: from `predictor_file`, or fitted by `world`.
+    /// The sensors whose targets the law blends with its primary's, each with its counted
+    /// components: the fused ones (`fuse`) and the one the task switches to (when the law's
+    /// primary is the task's sensor).
+    pub fn further_sensors(&self, cell: &Cell) -> Vec<(usize, [bool; 6])> {
+        let primary = self.sensing.sensor.unwrap_or(cell.task.sensor);
+        let mut sensors: Vec<(usize, [bool; 6])> = self
+            .fuse
+            .iter()
+            .map(|&j| (j, cell.task.components))
+            .collect();
+        if let Some(w) = cell.task.switch.filter(|_| primary == cell.task.sensor) {
+            sensors.push((w.sensor, w.components));
+        }
+        sensors
+    }
+
     /// The map named by `map_file` (relative to the scenario's folder) and where it came from.
     fn saved_map(
         &self,

@@ -6,7 +6,7 @@
 use outerloop::predict::MapState;
 use serde::{Deserialize, Serialize};
 
-/// Most bins a map file may hold (the law's map has 4096).
+/// Bins of a law's path map, and so the most a map file may hold.
 pub const MAX_BINS: usize = 4096;
 
 /// A map on disk.
@@ -81,41 +81,8 @@ impl MapFile {
         if !(self.bin_m.is_finite() && self.bin_m > 0.0 && self.bin_m <= 1.0) {
             return Err(format!("bin_m = {}: must be in (0, 1] m", self.bin_m));
         }
-        if !self.origin_m.is_finite() {
-            return Err(format!("origin_m = {}: must be finite", self.origin_m));
-        }
-        let [lo, hi] = self.seen_m;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(format!(
-                "seen_m = [{lo}, {hi}]: must be finite, the lowest first"
-            ));
-        }
-        if self.bin.len() > MAX_BINS {
-            return Err(format!("{} bins: at most {MAX_BINS}", self.bin.len()));
-        }
-        let mut seen = std::collections::BTreeSet::new();
-        for (i, b) in self.bin.iter().enumerate() {
-            if b.index >= MAX_BINS {
-                return Err(format!(
-                    "bin[{i}].index = {}: must be below {MAX_BINS}",
-                    b.index
-                ));
-            }
-            if !seen.insert(b.index) {
-                return Err(format!("bin[{i}].index = {}: given twice", b.index));
-            }
-            if let Some(v) = b.weight.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
-                return Err(format!(
-                    "bin[{i}].weight holds {v}: weights must be finite and not negative"
-                ));
-            }
-            if let Some(v) = b.mean.iter().find(|v| !(v.is_finite() && v.abs() <= 10.0)) {
-                return Err(format!(
-                    "bin[{i}].mean holds {v}: object coordinates must be finite, within 10 m"
-                ));
-            }
-        }
-        Ok(())
+        // The contents: the map's own check (a law's map has MAX_BINS bins).
+        self.state().check(MAX_BINS).map_err(|e| e.to_string())
     }
 
     /// The file's text.

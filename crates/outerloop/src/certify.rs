@@ -139,9 +139,7 @@ impl DesiredModel {
         }
         (xc, x0)
     }
-}
 
-impl DesiredModel {
     /// How much one command weighs the predicted values of the horizon, summed over them:
     /// `(1 − w)·Σ_i |c_i|` with eq. 15's `x_c = Σ_i c_i·x̂_o(k+i)` (`c_0 = 1 − Σ K_qi`,
     /// [`DesiredModel::command`]'s arithmetic). A predictor that weighs the observations by at

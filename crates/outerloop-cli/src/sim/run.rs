@@ -462,7 +462,7 @@ pub fn sensor_unit(s: &Scenario) -> String {
 
 /// The file a run writes law `name`'s path map to: `map-<name>.toml` in `out` (characters
 /// other than letters, digits, `+`, `-`, `.` and `_` written as `_`).
-pub fn map_path(out: &Path, name: &str) -> std::path::PathBuf {
+fn map_path(out: &Path, name: &str) -> std::path::PathBuf {
     let safe: String = name
         .chars()
         .map(|c| {

@@ -277,13 +277,18 @@ impl DesiredSpec {
             field,
         )?;
         if let Some(m) = &prepared.map {
+            let named = match &self.predictor {
+                PredictorSpec::Map(s) | PredictorSpec::AdaptiveMap(s) => s.map_file.as_deref(),
+                _ => None,
+            };
+            let value = format!("\"{}\"", named.unwrap_or_default());
             let loaded = predictor
                 .load_map(m)
-                .map_err(|e| err("map_file", "…".into(), &e.to_string()))?;
+                .map_err(|e| err("map_file", value.clone(), &e.to_string()))?;
             if !loaded {
                 return Err(err(
                     "map_file",
-                    "…".into(),
+                    value,
                     "the law's predictor holds no path map",
                 ));
             }
@@ -657,8 +662,8 @@ pub(crate) fn sees_ahead(cell: &Cell, j: usize) -> bool {
 }
 
 /// Bins of a path map (`predictor = "map"`, `"adaptive-map"`): 32 m of path at the default
-/// 8 mm.
-const MAP_BINS: usize = 4096;
+/// 8 mm; a saved map holds at most as many.
+const MAP_BINS: usize = crate::map_file::MAX_BINS;
 
 /// A law under another name.
 pub(crate) struct Named<L>(String, L);

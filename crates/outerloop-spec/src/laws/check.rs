@@ -20,25 +20,25 @@ impl DesiredSpec {
     /// `fuse_desired` without fused sensors.
     pub fn check(&self) -> Result<(), FieldError> {
         let fit = "acts only with the built-in eq. 19 fit (predictor = \"extrapolate\" without predictor_file)";
-        if let PredictorSpec::Extrapolate(Eq19Spec {
-            predictor_file: Some(f),
-            ..
-        }) = &self.predictor
+        // A predictor's file named empty (it would resolve to the scenario's folder).
+        let file = match &self.predictor {
+            PredictorSpec::Extrapolate(e) => e
+                .predictor_file
+                .as_ref()
+                .map(|f| (f, "predictor_file", "written by `outerloop fit-predictor`")),
+            PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) => m
+                .map_file
+                .as_ref()
+                .map(|f| (f, "map_file", "a map saved by `outerloop run` or `drive`")),
+            _ => None,
+        };
+        if let Some((f, field, made_by)) = file
             && f.is_empty()
         {
             return Err(refused(
-                "predictor_file",
+                field,
                 "\"\"".into(),
-                "must name a file (written by `outerloop fit-predictor`)",
-            ));
-        }
-        if let PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) = &self.predictor
-            && m.map_file.as_ref().is_some_and(|f| f.is_empty())
-        {
-            return Err(refused(
-                "map_file",
-                "\"\"".into(),
-                "must name a file (a map saved by `outerloop run` or `drive`)",
+                format!("must name a file ({made_by})"),
             ));
         }
         if let PredictorSpec::Extrapolate(e) = &self.predictor

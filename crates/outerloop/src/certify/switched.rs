@@ -257,8 +257,9 @@ enum CandidateLoop {
     /// A candidate that reads the reference's path ([`Predictor::uses_path`]: its response at
     /// rest is not its response while the reference moves) bounded by the product of its
     /// observation weight `b` ([`Predictor::observation_gain`], for every reference motion),
-    /// each law's weight of the horizon ([`DesiredModel::horizon_weight`]) and `γ_G`.
-    Bounded(f64),
+    /// each law's weight of the horizon ([`DesiredModel::horizon_weight`]) and `γ_G`: per law,
+    /// the first two.
+    Bounded(Vec<f64>),
 }
 
 impl CandidateLoop {
@@ -275,7 +276,9 @@ impl CandidateLoop {
             return Composite::new(model, loop_kernel, laws, cand, c).map(CandidateLoop::Probed);
         }
         match cand.observation_gain() {
-            Some(b) if b.is_finite() && b >= 0.0 => Ok(CandidateLoop::Bounded(b)),
+            Some(b) if b.is_finite() && b >= 0.0 => Ok(CandidateLoop::Bounded(
+                laws.iter().map(|l| b * l.horizon_weight()).collect(),
+            )),
             _ => Err(crate::Error::Candidate {
                 name: cand.name().to_owned(),
                 value: f64::NAN,
@@ -285,27 +288,25 @@ impl CandidateLoop {
     }
 
     /// The loop gain of law `l` at `κ̂·g = cg`.
-    fn gain(&self, l: usize, cg: f64, laws: &[&DesiredModel], loop_kernel: &LoopKernel) -> f64 {
+    fn gain(&self, l: usize, cg: f64, loop_kernel: &LoopKernel) -> f64 {
         match self {
             CandidateLoop::Probed(k) => k.gain(l, cg),
-            CandidateLoop::Bounded(b) => {
-                b * laws[l].horizon_weight() * loop_kernel.gain(cg / loop_kernel.gain)
-            }
+            CandidateLoop::Bounded(per_law) => per_law[l] * loop_kernel.gain(cg / loop_kernel.gain),
         }
     }
 }
 
-/// The worst candidate's loop gain over every law at `κ̂·g = cg`, and its index.
+/// The worst candidate's loop gain over the `laws` laws at `κ̂·g = cg`, and its index.
 fn worst_of(
     loops: &[CandidateLoop],
-    laws: &[&DesiredModel],
+    laws: usize,
     loop_kernel: &LoopKernel,
     cg: f64,
 ) -> (f64, usize) {
     let mut w = (0.0f64, 0usize);
     for (j, k) in loops.iter().enumerate() {
-        for l in 0..laws.len() {
-            let v = k.gain(l, cg, laws, loop_kernel);
+        for l in 0..laws {
+            let v = k.gain(l, cg, loop_kernel);
             if v > w.0 {
                 w = (v, j);
             }
@@ -587,7 +588,7 @@ fn switched_delay_margin(
         let lk = LoopKernel::new(&m)?;
         for cand in candidates.iter_mut() {
             let k = CandidateLoop::new(&m, &lk, laws, cand.as_mut(), c)?;
-            if (0..laws.len()).any(|l| k.gain(l, cg, laws, &lk) >= 1.0) {
+            if (0..laws.len()).any(|l| k.gain(l, cg, &lk) >= 1.0) {
                 return Ok(false);
             }
         }
@@ -655,7 +656,7 @@ pub fn certify_switched(
         .collect::<Result<_>>()?;
     let g = loop_kernel.gain;
     // The worst candidate and law at κ̂·g = cg.
-    let worst = |cg: f64| worst_of(&loops, &laws, &loop_kernel, cg);
+    let worst = |cg: f64| worst_of(&loops, laws.len(), &loop_kernel, cg);
     let kappa = first.law.kappa();
     let (gain, j) = worst(kappa * g);
     let stable = gain < 1.0;

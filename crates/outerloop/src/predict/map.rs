@@ -43,6 +43,53 @@ pub struct MapState {
     pub bins: Vec<(usize, Coords, Coords)>,
 }
 
+impl MapState {
+    /// Whether it can be the contents of a map of `bins` bins: the origin and the observed
+    /// range finite (the lowest first), the bins in rising index order within the map (none
+    /// twice), their weights finite and not negative, their means finite within 10 m.
+    pub fn check(&self, bins: usize) -> Result<()> {
+        let bad = |field: &'static str, value: f64, reason: &'static str| {
+            Err(Error::InvalidValue {
+                field,
+                value,
+                reason,
+            })
+        };
+        if !self.origin_m.is_finite() {
+            return bad("map origin_m", self.origin_m, "must be finite");
+        }
+        let (lo, hi) = self.seen_m;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return bad("map seen_m", lo, "must be finite, lowest first");
+        }
+        let mut last = None;
+        for (b, w, m) in &self.bins {
+            if *b >= bins {
+                return bad("map bin index", *b as f64, "beyond the map's bins");
+            }
+            if last.is_some_and(|l| *b <= l) {
+                return bad(
+                    "map bin index",
+                    *b as f64,
+                    "the bins must come in rising index order, none given twice",
+                );
+            }
+            last = Some(*b);
+            if let Some(v) = w.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                return bad("map weight", *v, "must be finite and not negative");
+            }
+            if let Some(v) = m.iter().find(|v| !(v.is_finite() && v.abs() <= 10.0)) {
+                return bad(
+                    "map mean",
+                    *v,
+                    "object coordinates must be finite, within 10 m",
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A static contour mapped over the path coordinate, with a temporal fallback.
 pub struct PathMap {
     bin_m: f64,
@@ -130,37 +177,17 @@ impl PathMap {
     }
 
     /// Every run from now on starts from `prior` (a [`PathMap::state`] of an earlier run on
-    /// the same part and reference path): refused unless its bins are this map's width, its
-    /// indices within the map and its numbers finite (weights not negative).
+    /// the same part and reference path): refused unless its bins are this map's width and it
+    /// passes [`MapState::check`] for this map.
     pub fn start_from(&mut self, prior: MapState) -> Result<()> {
-        let bad = |field: &'static str, value: f64, reason: &'static str| {
-            Err(Error::InvalidValue {
-                field,
-                value,
-                reason,
-            })
-        };
         if prior.bin_m != self.bin_m {
-            return bad("map bin_m", prior.bin_m, "must be the law's map_bin_m");
+            return Err(Error::InvalidValue {
+                field: "map bin_m",
+                value: prior.bin_m,
+                reason: "must be the law's map_bin_m",
+            });
         }
-        if !prior.origin_m.is_finite() {
-            return bad("map origin_m", prior.origin_m, "must be finite");
-        }
-        let (lo, hi) = prior.seen_m;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return bad("map seen_m", lo, "must be finite, lowest first");
-        }
-        for (b, w, m) in &prior.bins {
-            if *b >= self.weight.len() {
-                return bad("map bin index", *b as f64, "beyond the map's bins");
-            }
-            if let Some(v) = w.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
-                return bad("map weight", *v, "must be finite and not negative");
-            }
-            if let Some(v) = m.iter().find(|v| !v.is_finite()) {
-                return bad("map mean", *v, "must be finite");
-            }
-        }
+        prior.check(self.weight.len())?;
         self.prior = Some(prior);
         self.reset();
         Ok(())
@@ -211,13 +238,16 @@ impl PathMap {
             for r in 1..=Self::MAX_HALF_WIDTH {
                 let (mut s0, mut s1, mut s2, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0, 0.0);
                 let (mut behind, mut ahead) = (0.0, 0.0);
-                for j in (i0 - r as i64 + 1)..=(i0 + r as i64) {
+                // Each bin's kernel weight and offset, for the fit's weights below.
+                let mut kernel = [(0.0, 0.0); 2 * Self::MAX_HALF_WIDTH];
+                for (n, j) in ((i0 - r as i64 + 1)..=(i0 + r as i64)).enumerate() {
                     let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len()) else {
                         continue;
                     };
                     let d = j as f64 - x;
                     let k = (1.0 - d.abs() / r as f64).max(0.0);
                     let (w, sum) = (k * self.weight[b][c], k * self.sum[b][c]);
+                    kernel[n] = (w, d);
                     if d <= 0.0 {
                         behind += w;
                     } else {
@@ -236,15 +266,7 @@ impl PathMap {
                     // The fit weighs bin j's mean by k_j·w_j·(s2 − s1·d_j)/det (summing to 1);
                     // a fit that weighs them by more than MAX_READ_GAIN in all is not used
                     // (the certificate's bound, [`PathMap::observation_gain`]).
-                    let mut l1 = 0.0;
-                    for j in (i0 - r as i64 + 1)..=(i0 + r as i64) {
-                        if let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len())
-                        {
-                            let d = j as f64 - x;
-                            let k = (1.0 - d.abs() / r as f64).max(0.0);
-                            l1 += (k * self.weight[b][c] * (s2 - s1 * d)).abs();
-                        }
-                    }
+                    let l1: f64 = kernel.iter().map(|(w, d)| (w * (s2 - s1 * d)).abs()).sum();
                     if l1 > Self::MAX_READ_GAIN * det {
                         continue;
                     }
