@@ -129,6 +129,11 @@ fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
             .take_while(|(a, _)| a.t_ns < 5_000_000_000)
             .all(|(a, m)| a.q_command == m.q_command);
         assert!(first, "seed {seed:?}: the map was chosen on the first pass");
+        // The start of the second pass (the reversal at ≈ 5.7 s): the map is judged only on
+        // what it reads itself, from the reversal on, not on its fallback's first pass, so it
+        // takes over at once (0.21–0.37× here; judged on its fallback too, 0.52–0.96×).
+        let (a, m) = (rms(adaptive, 6.0, 8.0), rms(mapped, 6.0, 8.0));
+        assert!(m < 0.7 * a, "seed {seed:?}: second pass {m} vs {a}");
         let (a, m) = (rms(adaptive, 20.0, 30.0), rms(mapped, 20.0, 30.0));
         assert!(m < 0.9 * a, "seed {seed:?}: later passes {m} vs {a}");
     }
@@ -146,8 +151,10 @@ fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
 
 /// A contour that is not the same from pass to pass (the part sways by 5 mm with a 7 s period,
 /// not a multiple of the passes): the map alone follows what it saw a pass ago and is far off;
-/// the supervised bank leaves the map and is `adaptive` to 2 %. The verdict on the map can say
-/// no, and says it here.
+/// the supervised bank leaves the map and stays within 6 % of `adaptive` (measured 3.7 %: it
+/// takes the map just after each reversal, where the spots were seen a moment ago and agree,
+/// and leaves it as they age; ≤ 5.3 % over 1–20 mm of sway, docs/experiments.md). The verdict
+/// on the map can say no, and says it here.
 #[test]
 fn on_a_swaying_contour_the_bank_leaves_the_map() {
     let (mut s, path) = load("static_map.toml");
@@ -171,7 +178,8 @@ fn on_a_swaying_contour_the_bank_leaves_the_map() {
         m > 3.0 * a,
         "the map alone on a swaying contour: {m} vs {a}"
     );
-    assert!(am < 1.02 * a, "the bank with the map: {am} vs {a}");
+    assert!(am < 1.06 * a, "the bank with the map: {am} vs {a}");
+    assert!(am < 0.2 * m, "the bank follows the map: {am} vs {m}");
 }
 
 /// Issue 31 item 5: the map saved after a run (what `outerloop run` and `drive` write) starts

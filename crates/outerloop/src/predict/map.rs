@@ -100,6 +100,8 @@ pub struct PathMap {
     measured: [bool; 3],
     /// The reference's path coordinate at the horizon's instants (NaN: none).
     path: Vec<f64>,
+    /// Whether the last prediction of each horizon instant read the map.
+    mapped: Vec<bool>,
     /// The lowest and highest path coordinate observed: the map is read only between them
     /// (a bin holds what was seen up to a bin away, which is not yet seen there).
     seen: Option<(f64, f64)>,
@@ -151,6 +153,7 @@ impl PathMap {
             sum: vec![[0.0; 3]; bins],
             measured,
             path: vec![f64::NAN; horizon.max(1)],
+            mapped: vec![false; horizon.max(1)],
             seen: None,
             fallback,
             prior: None,
@@ -297,6 +300,7 @@ impl Predictor for PathMap {
             *s = [0.0; 3];
         }
         self.path.fill(f64::NAN);
+        self.mapped.fill(false);
         self.fallback.reset();
         if let Some(p) = &self.prior {
             self.origin = Some(p.origin_m);
@@ -339,6 +343,10 @@ impl Predictor for PathMap {
         true
     }
 
+    fn own_prediction(&self, i: usize) -> bool {
+        self.mapped.get(i).copied().unwrap_or(false)
+    }
+
     /// Each predicted value blends the fallback's and a reading of the map (weights in [0, 1]
     /// that depend on where observations were taken, not on their values): at most the larger
     /// of the fallback's bound and [`PathMap::MAX_READ_GAIN`]; none without the fallback's.
@@ -357,10 +365,14 @@ impl Predictor for PathMap {
     fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
         let have = self.fallback.predict(t0_ns, dt_ns, out);
         let mut mapped = false;
+        self.mapped.fill(false);
         for (i, o) in out.iter_mut().enumerate() {
             let Some((m, w)) = self.path.get(i).and_then(|&s| self.read(s)) else {
                 continue;
             };
+            if let Some(f) = self.mapped.get_mut(i) {
+                *f = true;
+            }
             // Without a temporal prediction yet the map stands alone.
             let a = if have {
                 (w / Self::FULL_WEIGHT).min(1.0)

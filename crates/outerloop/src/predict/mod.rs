@@ -80,6 +80,12 @@ pub trait Predictor: Send {
     fn uses_path(&self) -> bool {
         false
     }
+    /// Whether the last prediction of horizon instant `i` came from this predictor's own model
+    /// rather than from a fallback inside it (a [`PathMap`]: read from the map, not where it
+    /// has nothing). A [`Supervised`] bank judges a candidate only on its own predictions.
+    fn own_prediction(&self, _i: usize) -> bool {
+        true
+    }
     /// A bound, for *every* reference motion and observation schedule, on how much one
     /// predicted value weighs the observation values: the predictor is linear in them and
     /// `Σ_m |∂x̂(i)/∂o_m| ≤` this for every horizon instant `i` and cycle. A certificate uses it

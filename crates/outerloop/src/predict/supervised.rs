@@ -15,7 +15,11 @@ const SUPERVISED_RING: usize = 64;
 /// when its mean square exceeds [`Supervised::HAND_OVER`] times the best's. It starts on the
 /// first candidate. The horizon judged is the one the law needs most: from the newest
 /// observation to the current instant, the sensing delay as it is (with its jitter and losses).
-/// Only the candidate in use predicts the whole horizon. Allocation-free after construction.
+/// Only the candidate in use predicts the whole horizon. A candidate that reads the path (a
+/// [`PathMap`](super::PathMap)) is judged only where it read its map
+/// ([`Predictor::own_prediction`]), not on its fallback's answers where it has none (the first
+/// pass): its mean square starts at its first error of its own and it may take over after
+/// [`Supervised::WARM_UP`] of them. Allocation-free after construction.
 ///
 /// Two uses: an a-priori [`MotionModel`](super::MotionModel) supervised by linear extrapolation
 /// (it hands over when the motion is not what the model assumes), and `predictor = "adaptive"`, a bank of
@@ -28,6 +32,8 @@ pub struct Supervised {
     head: usize,
     len: usize,
     ms: [f64; MAX_CANDIDATES],
+    /// Errors judged of each candidate that reads the path (judged only where it read its map).
+    own: [usize; MAX_CANDIDATES],
     judged: usize,
     current: usize,
     judged_index: usize,
@@ -55,6 +61,7 @@ impl Supervised {
             head: 0,
             len: 0,
             ms: [0.0; MAX_CANDIDATES],
+            own: [0; MAX_CANDIDATES],
             judged: 0,
             current: 0,
             judged_index: 0,
@@ -174,6 +181,7 @@ impl Predictor for Supervised {
         self.len = 0;
         self.head = 0;
         self.ms = [0.0; MAX_CANDIDATES];
+        self.own = [0; MAX_CANDIDATES];
         self.judged = 0;
         self.current = 0;
         self.cusum = [[0.0; 2]; 3];
@@ -205,19 +213,32 @@ impl Predictor for Supervised {
             for i in 0..self.candidates.len() {
                 let sq = square(error(i));
                 if sq.is_finite() {
-                    let weight = if first { 1.0 } else { self.weight };
+                    // A candidate that reads the path is silent where it has no map (the first
+                    // pass): its mean square starts at its first error, not from zero.
+                    let path = self.candidates[i].uses_path();
+                    let weight = if first || (path && self.own[i] == 0) {
+                        1.0
+                    } else {
+                        self.weight
+                    };
                     self.ms[i] += weight * (sq - self.ms[i]);
+                    self.own[i] += usize::from(path);
                 }
             }
             self.judged += 1;
             if self.judged >= Self::WARM_UP {
                 let n = self.candidates.len();
-                let best = (0..n).fold(
-                    self.current,
-                    |b, i| {
-                        if self.ms[i] < self.ms[b] { i } else { b }
-                    },
-                );
+                // A candidate that reads the path may take over once it has been judged
+                // WARM_UP times on its own predictions.
+                let eligible =
+                    |i: usize| !self.candidates[i].uses_path() || self.own[i] >= Self::WARM_UP;
+                let best = (0..n).fold(self.current, |b, i| {
+                    if eligible(i) && self.ms[i] < self.ms[b] {
+                        i
+                    } else {
+                        b
+                    }
+                });
                 if fired && self.current != 0 {
                     // Its mean square restarts from the error that gave it away.
                     self.ms[cur] = self.ms[cur].max(sq_cur);
@@ -236,6 +257,7 @@ impl Predictor for Supervised {
     fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
         let head = self.head;
         let mut any = false;
+        let mut current_has = false;
         let j = self.judged_index;
         for i in 0..self.candidates.len() {
             let judged = if i != self.current {
@@ -250,13 +272,16 @@ impl Predictor for Supervised {
                 out.copy_from_slice(&self.scratch[..n]);
                 ok.then(|| self.scratch[j])
             };
-            self.ring[head][i] = judged.unwrap_or([f64::NAN; 3]);
+            // Judged only on its own predictions (not a path map's fallback).
+            let own = self.candidates[i].own_prediction(j);
+            self.ring[head][i] = judged.filter(|_| own).unwrap_or([f64::NAN; 3]);
             any |= judged.is_some();
+            current_has |= i == self.current && judged.is_some();
         }
         self.ring_t[head] = t0_ns + j as i64 * dt_ns;
         self.head = (head + 1) % SUPERVISED_RING;
         self.len = (self.len + 1).min(SUPERVISED_RING);
-        if self.ring[head][self.current][0].is_nan() && any {
+        if !current_has && any {
             // The candidate in use has nothing yet: the first that has predicts.
             for i in 0..self.candidates.len() {
                 if i != self.current && self.candidates[i].predict(t0_ns, dt_ns, out) {

@@ -611,3 +611,82 @@ fn kalman_predicts_one_instant_as_its_horizon_holds_it() {
         }
     }
 }
+
+/// A candidate that reads the path is judged only on its own predictions: silent (its
+/// fallback's answer) where it has no map, it takes over only after [`Supervised::WARM_UP`]
+/// errors of its own, from the first of them — and never if it is worse where it speaks.
+#[test]
+fn a_path_candidate_is_judged_only_where_it_reads_its_map() {
+    /// Exact from `from_ns` on (its "map"), a wrong constant before (its "fallback").
+    struct Mapped {
+        from_ns: i64,
+        bias: f64,
+        own: bool,
+    }
+    impl Predictor for Mapped {
+        fn name(&self) -> &str {
+            "mapped"
+        }
+        fn reset(&mut self) {}
+        fn observe(&mut self, _obs: &Observation) {}
+        fn predict(&mut self, t0_ns: i64, dt_ns: i64, out: &mut [Coords]) -> bool {
+            self.own = t0_ns >= self.from_ns;
+            for (i, o) in out.iter_mut().enumerate() {
+                let t = (t0_ns + i as i64 * dt_ns) as f64 * 1e-9;
+                *o = if self.own {
+                    [(2.0 * t).sin() + self.bias, 0.0, 0.0]
+                } else {
+                    [5.0, 0.0, 0.0]
+                };
+            }
+            true
+        }
+        fn uses_path(&self) -> bool {
+            true
+        }
+        fn own_prediction(&self, _i: usize) -> bool {
+            self.own
+        }
+    }
+    let bank = |bias: f64| {
+        let mut s = adaptive([1e-8; 3], [true, false, false]).unwrap();
+        s.push(Box::new(Mapped {
+            from_ns: 4_000_000_000,
+            bias,
+            own: false,
+        }))
+        .unwrap();
+        s
+    };
+    let mut out = [[0.0; 3]; 9];
+    let run = |s: &mut Supervised, out: &mut [Coords], until_s: f64| {
+        let mut took = None;
+        for k in 0..(until_s * 1e9 / T as f64) as i64 {
+            let t = k * T;
+            if k % 5 == 0 && k >= 3 {
+                let ts = t - 3 * T;
+                s.observe(&Observation::at(
+                    ts,
+                    [(2.0 * ts as f64 * 1e-9).sin(), 0.0, 0.0],
+                ));
+            }
+            s.predict(t, T, out);
+            if took.is_none() && s.current_name() == "mapped" {
+                took = Some(t);
+            }
+        }
+        took
+    };
+    // Exact where it speaks: chosen at its WARM_UP-th error of its own (observations 60 ms
+    // apart, the first judged ≈ 0.1 s after it speaks), although its fallback's errors before
+    // were 5 m (judged on those too, its mean square would take minutes to come down).
+    let mut s = bank(0.0);
+    let took = run(&mut s, &mut out, 8.0).expect("the map was never chosen");
+    assert!(
+        (4_000_000_000..4_800_000_000).contains(&took),
+        "chosen at {took} ns"
+    );
+    // 2 cm off where it speaks: never chosen.
+    let mut s = bank(0.02);
+    assert_eq!(run(&mut s, &mut out, 8.0), None);
+}
