@@ -633,6 +633,7 @@ impl DesiredSpec {
                     MAP_BINS,
                     self.n_d + 1,
                     model.measured,
+                    object_noise_variance(cell, model),
                     // Where the map has nothing: what the look-ahead law predicts, for a camera
                     // that sees ahead; else the recommended causal predictor.
                     if sees_ahead(cell, model.sensor) {

@@ -53,6 +53,7 @@ pub fn adaptive_mapped(
         bins,
         n_d + 1,
         measured,
+        r,
         Box::new(super::Hold::default()),
     )?;
     s.push(Box::new(map))?;

@@ -9,8 +9,10 @@
 //! each holding the weighted mean of the coordinates observed around it (an observation at
 //! `s` is split between the two bins around it, weights `1 − f` and `f`). The prediction at a
 //! horizon instant is a local linear fit of the bins around the reference's `s` there (one to
-//! [`PathMap::MAX_HALF_WIDTH`] bins each side, wider where the map is thin, only between data
-//! on both sides), blended with the temporal `fallback`'s by the observation weight the fit
+//! [`PathMap::MAX_HALF_WIDTH`] bins each side, only between data on both sides: wider where
+//! the map is thin, and as wide as the sensor's declared noise allows where it is full — the
+//! intersection of confidence intervals, [`PathMap::ICI_GAMMA`]), blended with the temporal
+//! `fallback`'s by the observation weight the fit
 //! rests on (the map alone from [`PathMap::FULL_WEIGHT`] on: the desired values do not jump
 //! where the map begins); elsewhere (the first pass, a reference without a path coordinate, a
 //! position outside the map) the fallback predicts. O(1) per observation and per horizon
@@ -97,6 +99,11 @@ pub struct PathMap {
     origin: Option<f64>,
     weight: Vec<Coords>,
     sum: Vec<Coords>,
+    /// Each bin's sum of squared observation weights (a bin mean's variance is the noise
+    /// variance times this over the weight squared).
+    square: Vec<Coords>,
+    /// The observations' noise variance per component, m² (the sensor's declared noise).
+    noise_var: Coords,
     measured: [bool; 3],
     /// The reference's path coordinate at the horizon's instants (NaN: none).
     path: Vec<f64>,
@@ -116,20 +123,26 @@ impl PathMap {
     pub const FULL_WEIGHT: f64 = 2.0;
     /// Widest half-width of the reading's kernel, bins.
     pub const MAX_HALF_WIDTH: usize = 3;
+    /// Half-width of the ICI rule's confidence intervals, standard deviations of the fit.
+    pub const ICI_GAMMA: f64 = 2.0;
     /// The most a reading of the map weighs the observations, summed over them (a local linear
     /// fit weighs the bins' means by weights summing to 1, some negative where the data lie
     /// unevenly; each mean weighs its observations by positive weights summing to 1). Fits above
     /// it are not used. The largest measured on the accuracy suite's 17 families and the
-    /// static-contour experiments was 1.31: the cap never bound there.
+    /// static-contour experiments was 1.31 (1.44 with a camera's look-ahead rows in the map):
+    /// the cap never bound there.
     pub const MAX_READ_GAIN: f64 = 2.0;
 
     /// A map of `bins` bins of `bin_m` over the path, predicting up to `horizon` instants, for
-    /// the `measured` components; `fallback` predicts where the map has nothing.
+    /// the `measured` components observed with noise variance `noise_var` (m², the sensor's
+    /// declared noise: it sets how widely the map smooths); `fallback` predicts where the map
+    /// has nothing.
     pub fn new(
         bin_m: f64,
         bins: usize,
         horizon: usize,
         measured: [bool; 3],
+        noise_var: Coords,
         fallback: Box<dyn Predictor>,
     ) -> Result<Self> {
         if !(bin_m.is_finite() && bin_m > 0.0) {
@@ -137,6 +150,13 @@ impl PathMap {
                 field: "map_bin_m",
                 value: bin_m,
                 reason: "must be positive",
+            });
+        }
+        if let Some(v) = noise_var.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            return Err(Error::InvalidValue {
+                field: "map noise variance",
+                value: *v,
+                reason: "must be finite and not negative",
             });
         }
         if bins < 2 {
@@ -151,6 +171,8 @@ impl PathMap {
             origin: None,
             weight: vec![[0.0; 3]; bins],
             sum: vec![[0.0; 3]; bins],
+            square: vec![[0.0; 3]; bins],
+            noise_var,
             measured,
             path: vec![f64::NAN; horizon.max(1)],
             mapped: vec![false; horizon.max(1)],
@@ -213,17 +235,23 @@ impl PathMap {
         self.seen = Some(self.seen.map_or((s, s), |(lo, hi)| (lo.min(s), hi.max(s))));
         self.weight[i][c] += 1.0 - f;
         self.sum[i][c] += (1.0 - f) * v;
+        self.square[i][c] += (1.0 - f) * (1.0 - f);
         self.weight[i + 1][c] += f;
         self.sum[i + 1][c] += f * v;
+        self.square[i + 1][c] += f * f;
     }
 
     /// The mapped coordinates at `s` and the observation weight they rest on: a local linear
     /// fit of the bins' means around `s` (bin `j` sits at `origin + j·h`) under a triangular
-    /// kernel of half-width `R` bins, `R` growing from 1 (the interpolation between the two
-    /// bins around `s`) up to [`PathMap::MAX_HALF_WIDTH`] until the kernel holds
-    /// [`PathMap::FULL_WEIGHT`]: where the map is thin it averages more bins (less noise), where
-    /// it is full it keeps to the nearest (less curvature bias). `None` where it holds nothing
-    /// on one side of `s`.
+    /// kernel of half-width `R` bins, `R` chosen by the intersection of confidence intervals
+    /// (Katkovnik's ICI rule) from the declared noise: the fits for `R = 1` (the interpolation
+    /// between the two bins around `s`), 2, … up to [`PathMap::MAX_HALF_WIDTH`] each give an
+    /// interval `a_R ± Γ·σ_R` (`σ_R` the fit's standard deviation from the noise variance and
+    /// the bins' weights, `Γ` = [`PathMap::ICI_GAMMA`]); the widest `R` whose interval still
+    /// meets all the narrower ones is read. Where the contour is smooth for its noise the map
+    /// averages widely (a smooth reading, which the feedforward does not amplify), at a corner
+    /// or a step the wide fits leave the narrow ones' intervals and it keeps to the nearest
+    /// bins. `None` where it holds nothing on one side of `s`.
     fn read(&self, s: f64) -> Option<(Coords, f64)> {
         let (lo, hi) = self.seen?;
         if !(lo..=hi).contains(&s) {
@@ -238,11 +266,14 @@ impl PathMap {
         let mut held = f64::INFINITY;
         for c in (0..3).filter(|&c| self.measured[c]) {
             let mut fit = None;
+            // The intersection of the confidence intervals of the fits so far.
+            let (mut lower, mut upper) = (f64::NEG_INFINITY, f64::INFINITY);
             for r in 1..=Self::MAX_HALF_WIDTH {
                 let (mut s0, mut s1, mut s2, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0, 0.0);
                 let (mut behind, mut ahead) = (0.0, 0.0);
-                // Each bin's kernel weight and offset, for the fit's weights below.
-                let mut kernel = [(0.0, 0.0); 2 * Self::MAX_HALF_WIDTH];
+                // Each bin's kernel weight and offset and its kernel² × squared weights, for
+                // the fit's weights and variance below.
+                let mut kernel = [(0.0, 0.0, 0.0); 2 * Self::MAX_HALF_WIDTH];
                 for (n, j) in ((i0 - r as i64 + 1)..=(i0 + r as i64)).enumerate() {
                     let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len()) else {
                         continue;
@@ -250,7 +281,7 @@ impl PathMap {
                     let d = j as f64 - x;
                     let k = (1.0 - d.abs() / r as f64).max(0.0);
                     let (w, sum) = (k * self.weight[b][c], k * self.sum[b][c]);
-                    kernel[n] = (w, d);
+                    kernel[n] = (w, d, k * k * self.square[b][c]);
                     if d <= 0.0 {
                         behind += w;
                     } else {
@@ -269,14 +300,35 @@ impl PathMap {
                     // The fit weighs bin j's mean by k_j·w_j·(s2 − s1·d_j)/det (summing to 1);
                     // a fit that weighs them by more than MAX_READ_GAIN in all is not used
                     // (the certificate's bound, [`PathMap::observation_gain`]).
-                    let l1: f64 = kernel.iter().map(|(w, d)| (w * (s2 - s1 * d)).abs()).sum();
+                    let l1: f64 = kernel
+                        .iter()
+                        .map(|(w, d, _)| (w * (s2 - s1 * d)).abs())
+                        .sum();
                     if l1 > Self::MAX_READ_GAIN * det {
                         continue;
                     }
-                    fit = Some(((s2 * t0 - s1 * t1) / det, s0));
-                    if s0 >= Self::FULL_WEIGHT {
+                    let a = (s2 * t0 - s1 * t1) / det;
+                    // Its variance: each observation's weight in it is k_j·α·(s2 − s1·d_j)/det.
+                    let var: f64 = kernel
+                        .iter()
+                        .map(|(_, d, q)| (s2 - s1 * d).powi(2) * q)
+                        .sum::<f64>()
+                        * self.noise_var[c]
+                        / (det * det);
+                    // Where the map is thin it widens at least until it holds FULL_WEIGHT
+                    // (the widest thin fit is read if none holds that much); from there on
+                    // the intervals decide.
+                    if s0 < Self::FULL_WEIGHT {
+                        fit = Some((a, s0));
+                        continue;
+                    }
+                    let half = Self::ICI_GAMMA * var.sqrt();
+                    lower = lower.max(a - half);
+                    upper = upper.min(a + half);
+                    if lower > upper {
                         break;
                     }
+                    fit = Some((a, s0));
                 }
             }
             let (a, w) = fit?;
@@ -295,10 +347,9 @@ impl Predictor for PathMap {
     fn reset(&mut self) {
         self.origin = None;
         self.seen = None;
-        for (w, s) in self.weight.iter_mut().zip(self.sum.iter_mut()) {
-            *w = [0.0; 3];
-            *s = [0.0; 3];
-        }
+        self.weight.fill([0.0; 3]);
+        self.sum.fill([0.0; 3]);
+        self.square.fill([0.0; 3]);
         self.path.fill(f64::NAN);
         self.mapped.fill(false);
         self.fallback.reset();
@@ -308,6 +359,9 @@ impl Predictor for PathMap {
             for &(b, w, m) in &p.bins {
                 self.weight[b] = w;
                 self.sum[b] = std::array::from_fn(|c| w[c] * m[c]);
+                // A saved map keeps the weights, not their squares: taken as whole
+                // observations (which overstates a split bin's variance by at most 2×).
+                self.square[b] = w;
             }
         }
     }
@@ -348,8 +402,10 @@ impl Predictor for PathMap {
     }
 
     /// Each predicted value blends the fallback's and a reading of the map (weights in [0, 1]
-    /// that depend on where observations were taken, not on their values): at most the larger
-    /// of the fallback's bound and [`PathMap::MAX_READ_GAIN`]; none without the fallback's.
+    /// that depend on where observations were taken), the reading one of up to
+    /// [`PathMap::MAX_HALF_WIDTH`] linear fits (which one, the ICI rule chooses from the
+    /// values: a switch among linear maps, each bounded): at most the larger of the fallback's
+    /// bound and [`PathMap::MAX_READ_GAIN`]; none without the fallback's.
     fn observation_gain(&self) -> Option<f64> {
         self.fallback
             .observation_gain()
@@ -399,6 +455,7 @@ mod tests {
             1024,
             4,
             [true, false, false],
+            [4e-8; 3],
             Box::new(Hold::default()),
         )
         .unwrap()
@@ -417,11 +474,14 @@ mod tests {
         o
     }
 
-    /// The bound the certificate takes on the map's word ([`PathMap::observation_gain`]):
-    /// every predicted value is linear in the observation values and weighs them by at most
-    /// the bound in absolute sum, for any sequence of positions (a random walk along the path
-    /// with reversals, thin and dense stretches) and any horizon positions. Each observation's
-    /// weight is measured as the prediction with that observation 1 and the others 0.
+    /// The bound the certificate takes on the map's word ([`PathMap::observation_gain`]): for
+    /// any sequence of positions (a random walk along the path with reversals, thin and dense
+    /// stretches), any horizon positions and any values, no predicted value exceeds the bound
+    /// times the largest observation (the ℓ∞ gain), and each observation alone (1, the others
+    /// 0) is weighed by at most the bound in absolute sum. The reading is linear for a given
+    /// choice of kernel widths; the ICI rule chooses them from the values, so linearity is
+    /// checked where the choice does not change (impulses and values far below the noise,
+    /// where it keeps the widest).
     #[test]
     fn every_reading_weighs_the_observations_by_at_most_its_bound() {
         let mut seed = 0x1234_5678_9abc_def1u64;
@@ -457,21 +517,36 @@ mod tests {
                 assert!(m.predict(0, 1, &mut out));
                 out.map(|o| o[0])
             };
+            // Each observation's weight, with impulses far below the noise (the widest fits the
+            // data allow, as for the small values below).
             let weights: Vec<[f64; 4]> = (0..n)
-                .map(|j| predict(&|m| if m == j { 1.0 } else { 0.0 }))
+                .map(|j| predict(&|m| if m == j { 1e-9 } else { 0.0 }).map(|w| w * 1e9))
                 .collect();
             let values: Vec<f64> = (0..n).map(|_| uniform() - 0.5).collect();
             let got = predict(&|m| values[m]);
+            let largest = values.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            // Far below the noise (0.2 mm), where the choice of widths is the same for the
+            // impulses and the values: linear.
+            let small = predict(&|m| values[m] * 1e-9);
             for i in 0..4 {
                 let sum: f64 = weights.iter().map(|w| w[i].abs()).sum();
                 worst = worst.max(sum);
                 assert!(sum <= bound + 1e-9, "horizon {i}: weights {sum}");
+                assert!(
+                    got[i].abs() <= bound * largest + 1e-12,
+                    "horizon {i}: {}",
+                    got[i]
+                );
                 let linear: f64 = weights.iter().zip(&values).map(|(w, v)| w[i] * v).sum();
-                assert!((got[i] - linear).abs() < 1e-9, "{} vs {linear}", got[i]);
+                assert!(
+                    (small[i] - 1e-9 * linear).abs() < 1e-18,
+                    "{} vs {linear}",
+                    small[i]
+                );
             }
         }
         // The readings do weigh more than one observation's worth (the bound is not vacuous);
-        // measured 1.28 at most here, also without the cap: the bound of 2 is loose by half.
+        // measured 1.46 at most here (1.28 before the ICI rule widened the fits).
         assert!(worst > 1.0, "{worst}");
     }
 

@@ -220,6 +220,7 @@ pub fn laws<R: Reference + Copy + Send + 'static>(
                     4096,
                     n_d + 1,
                     rig.model.measured,
+                    [1e-8; 3],
                     Box::new(Hold::default()),
                 )
                 .unwrap(),
