@@ -339,7 +339,9 @@ fn predictor_model(
     match predictor {
         None => Ok(PredictorModel::Hold),
         Some(p) => p.linear_model(c).ok_or_else(|| {
-            if p.uses_path() {
+            if spec.predictor == PredictorSpec::LookAhead {
+                "predictor \"look-ahead\" reads the camera's rows where the robot's motion takes them (pooled, and into the path map), which the linear model does not hold".into()
+            } else if p.uses_path() {
                 format!(
                     "predictor \"{}\" reads the reference's path (its response at rest is not its response), which only a switching bank's bound covers (\"adaptive-map\")",
                     spec.predictor.kind()

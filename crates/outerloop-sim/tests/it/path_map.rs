@@ -299,3 +299,47 @@ fn a_saved_map_starts_the_next_run_on_the_same_part() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 31 item 3: the look-ahead law writes its camera's rows into the path map and reads
+/// them from it where the contour is static. With rows on one side only (after each reversal
+/// every row lies behind the tool) the map keeps what the rows saw on the way out: below half
+/// of `adaptive` (measured 0.25×; the pooled rows of the recent fields alone were 0.83×). On
+/// a part that sways between passes the map is wrong, and the law's supervisor keeps to the
+/// recent rows: far below the map alone (measured 0.13×).
+#[test]
+fn the_look_ahead_law_reads_its_rows_from_the_map_where_the_contour_is_static() {
+    let ahead_only = |name: &str, p: PredictorKind| {
+        let mut l = law(name, p);
+        if let LawSpec::Desired(d) = &mut l {
+            d.sensing.sensor = Some(1);
+        }
+        l
+    };
+    // The RMS after the start-up of two laws on the look-ahead cell with `sway_m` of sway.
+    let pair = |sway_m: f64, laws: [LawSpec; 2]| {
+        let (mut s, path) = load("lookahead.toml");
+        s.environment.sway_m = [sway_m, 0.0, 0.0];
+        s.environment.sway_period_s = 7.0;
+        let r = rows(&s, &path, &laws);
+        (rms(&r[0], 2.0, 30.0), rms(&r[1], 2.0, 30.0))
+    };
+    let (a, la) = pair(
+        0.0,
+        [
+            law("adaptive", PredictorKind::Adaptive),
+            ahead_only("look-ahead", PredictorKind::LookAhead),
+        ],
+    );
+    assert!(la < 0.5 * a, "static: look-ahead {la} vs adaptive {a}");
+    let (la, m) = pair(
+        0.005,
+        [
+            ahead_only("look-ahead", PredictorKind::LookAhead),
+            ahead_only("map", PredictorKind::Map),
+        ],
+    );
+    assert!(
+        la < 0.25 * m,
+        "swaying: look-ahead {la} vs the map alone {m}"
+    );
+}

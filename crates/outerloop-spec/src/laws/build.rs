@@ -613,9 +613,15 @@ impl DesiredSpec {
             | PredictorSpec::Parabola(_)
             | PredictorSpec::Oscillation(_) => self.motion_predictor(cell, model, &err)?,
             // Beyond the rows, or with none ahead, the recommended causal predictor.
-            PredictorSpec::LookAhead => {
-                Box::new(LookAheadPredictor::new(Some(Box::new(adaptive()?))))
-            }
+            PredictorSpec::LookAhead => Box::new(
+                outerloop::predict::look_ahead_mapped(
+                    object_noise_variance(cell, model),
+                    model.measured,
+                    self.n_d,
+                    (MapSpec::default().map_bin_m, MAP_BINS),
+                )
+                .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
+            ),
             PredictorSpec::Adaptive => Box::new(adaptive()?),
             PredictorSpec::AdaptiveEq19(_) => Box::new(
                 outerloop::predict::adaptive_eq19(

@@ -1,7 +1,7 @@
 //! The recommended causal predictor: a supervised bank of Kalman predictors (and the banks
 //! built on it: with the path map, and the first one with eq. 19 adapted online).
 
-use super::{Coords, Kalman, OnlineExtrapolate, Predictor, Supervised};
+use super::{Coords, Hold, Kalman, LookAheadPredictor, OnlineExtrapolate, Predictor, Supervised};
 use crate::error::Result;
 
 /// The recommended causal predictor (`predictor = "adaptive"`): a [`Supervised`] bank of
@@ -48,16 +48,32 @@ pub fn adaptive_mapped(
     (bin_m, bins): (f64, usize),
 ) -> Result<Supervised> {
     let mut s = adaptive(r, measured)?;
-    let map = super::PathMap::new(
-        bin_m,
-        bins,
-        n_d + 1,
-        measured,
-        r,
-        Box::new(super::Hold::default()),
-    )?;
+    let map = super::PathMap::new(bin_m, bins, n_d + 1, measured, r, Box::new(Hold::default()))?;
     s.push(Box::new(map))?;
     Ok(s)
+}
+
+/// Sect. IV-C with the rows in the map (`predictor = "look-ahead"`): a [`Supervised`] choice
+/// between the pooled rows of the recent fields ([`LookAheadPredictor`], beyond them
+/// [`adaptive`]) and a [`super::PathMap`] of `bins` bins of `bin_m` into which every row is
+/// written where it lies on the path (the pooled rows where it has nothing), judged like the
+/// bank's candidates: on a static contour the map, which keeps what the rows saw through a
+/// reversal and over every pass, on a contour that moves between passes the recent rows.
+pub fn look_ahead_mapped(
+    r: Coords,
+    measured: [bool; 3],
+    n_d: usize,
+    (bin_m, bins): (f64, usize),
+) -> Result<Supervised> {
+    let pooled = || -> Result<Box<dyn Predictor>> {
+        Ok(Box::new(LookAheadPredictor::new(Some(Box::new(adaptive(
+            r, measured,
+        )?)))))
+    };
+    let map = super::PathMap::new(bin_m, bins, n_d + 1, measured, r, pooled()?)?;
+    Ok(Supervised::new(vec![pooled()?, Box::new(map)])?
+        .judged_at(ADAPTIVE_JUDGED)
+        .weighted(ADAPTIVE_WEIGHT))
 }
 
 /// The Kalman candidates, and with `online = (latency, cycle, n_d)` the online eq. 19 ones.

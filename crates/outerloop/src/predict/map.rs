@@ -123,6 +123,9 @@ impl PathMap {
     pub const FULL_WEIGHT: f64 = 2.0;
     /// Widest half-width of the reading's kernel, bins.
     pub const MAX_HALF_WIDTH: usize = 3;
+    /// The farthest past the edge of what has been seen that the map reads a horizon instant
+    /// from which the reference turns back into the map, bins (its fit at the edge continued).
+    pub const MAX_BEYOND: f64 = 1.0;
     /// Half-width of the ICI rule's confidence intervals, standard deviations of the fit.
     pub const ICI_GAMMA: f64 = 2.0;
     /// The most a reading of the map weighs the observations, summed over them (a local linear
@@ -252,7 +255,10 @@ impl PathMap {
     /// averages widely (a smooth reading, which the feedforward does not amplify), at a corner
     /// or a step the wide fits leave the narrow ones' intervals and it keeps to the nearest
     /// bins. `None` where it holds nothing on one side of `s`.
-    fn read(&self, s: f64) -> Option<(Coords, f64)> {
+    ///
+    /// `beyond` (bins) evaluates the fit that far from `s` (the edge of what has been seen, for
+    /// a reference that turns back just past it: [`PathMap::MAX_BEYOND`]); 0 reads at `s`.
+    fn read(&self, s: f64, beyond: f64) -> Option<(Coords, f64)> {
         let (lo, hi) = self.seen?;
         if !(lo..=hi).contains(&s) {
             return None;
@@ -297,21 +303,20 @@ impl PathMap {
                 // edge of what has been seen, on the first pass, the fallback predicts).
                 let det = s0 * s2 - s1 * s1;
                 if behind > 0.0 && ahead > 0.0 && det > 1e-12 * s0 * s0 {
-                    // The fit weighs bin j's mean by k_j·w_j·(s2 − s1·d_j)/det (summing to 1);
-                    // a fit that weighs them by more than MAX_READ_GAIN in all is not used
-                    // (the certificate's bound, [`PathMap::observation_gain`]).
-                    let l1: f64 = kernel
-                        .iter()
-                        .map(|(w, d, _)| (w * (s2 - s1 * d)).abs())
-                        .sum();
+                    // The fit weighs bin j's mean by k_j·w_j·g(d_j)/det (summing to 1), at
+                    // `beyond` = e bins from `s` g(d) = s2 − s1·d + e·(s0·d − s1); a fit that
+                    // weighs them by more than MAX_READ_GAIN in all is not used (the
+                    // certificate's bound, [`PathMap::observation_gain`]).
+                    let g = |d: f64| s2 - s1 * d + beyond * (s0 * d - s1);
+                    let l1: f64 = kernel.iter().map(|(w, d, _)| (w * g(*d)).abs()).sum();
                     if l1 > Self::MAX_READ_GAIN * det {
                         continue;
                     }
-                    let a = (s2 * t0 - s1 * t1) / det;
-                    // Its variance: each observation's weight in it is k_j·α·(s2 − s1·d_j)/det.
+                    let a = (s2 * t0 - s1 * t1 + beyond * (s0 * t1 - s1 * t0)) / det;
+                    // Its variance: each observation's weight in it is k_j·α·g(d_j)/det.
                     let var: f64 = kernel
                         .iter()
-                        .map(|(_, d, q)| (s2 - s1 * d).powi(2) * q)
+                        .map(|(_, d, q)| g(*d).powi(2) * q)
                         .sum::<f64>()
                         * self.noise_var[c]
                         / (det * det);
@@ -422,8 +427,22 @@ impl Predictor for PathMap {
         let have = self.fallback.predict(t0_ns, dt_ns, out);
         let mut mapped = false;
         self.mapped.fill(false);
-        for (i, o) in out.iter_mut().enumerate() {
-            let Some((m, w)) = self.path.get(i).and_then(|&s| self.read(s)) else {
+        // Whether a later instant of the horizon lies within what has been seen: then an
+        // instant just past its edge is where the reference turns back (a reversal at the
+        // path's end), not new ground, and the map reads it as its fit at the edge continues.
+        let mut returns = false;
+        for (i, o) in out.iter_mut().enumerate().rev() {
+            let s = self.path.get(i).copied().unwrap_or(f64::NAN);
+            let mut reading = self.read(s, 0.0);
+            if let (None, true, Some((lo, hi))) = (reading, returns, self.seen) {
+                let edge = s.clamp(lo, hi);
+                let beyond = (s - edge) / self.bin_m;
+                if beyond.abs() <= Self::MAX_BEYOND {
+                    reading = self.read(edge, beyond);
+                }
+            }
+            returns |= self.seen.is_some_and(|(lo, hi)| (lo..=hi).contains(&s));
+            let Some((m, w)) = reading else {
                 continue;
             };
             if let Some(f) = self.mapped.get_mut(i) {
@@ -564,8 +583,8 @@ mod tests {
         assert!(next.state().is_none());
         next.start_from(state.clone()).unwrap();
         next.reset();
-        let (a, _) = first.read(0.02).unwrap();
-        let (b, _) = next.read(0.02).unwrap();
+        let (a, _) = first.read(0.02, 0.0).unwrap();
+        let (b, _) = next.read(0.02, 0.0).unwrap();
         assert!((a[0] - b[0]).abs() < 1e-15, "{a:?} vs {b:?}");
         assert_eq!(next.state().unwrap().bins.len(), state.bins.len());
         let mut other = state.clone();
@@ -592,12 +611,12 @@ mod tests {
             without.observe(&obs(s, &[], v));
         }
         // The newest observation at 0.036 m; read 20 mm beyond it.
-        let (m, w) = with.read(0.056).expect("rows ahead");
+        let (m, w) = with.read(0.056, 0.0).expect("rows ahead");
         assert!((m[0] - v(0.056)).abs() < 1e-9, "{m:?}");
         assert!(w > 0.0);
-        assert!(without.read(0.056).is_none());
+        assert!(without.read(0.056, 0.0).is_none());
         // Behind, both read the contour.
-        let (m, _) = without.read(0.018).unwrap();
+        let (m, _) = without.read(0.018, 0.0).unwrap();
         assert!((m[0] - v(0.018)).abs() < 1e-9, "{m:?}");
     }
 }

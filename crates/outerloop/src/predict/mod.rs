@@ -130,6 +130,7 @@ mod track;
 
 pub use adaptive::{
     ADAPTIVE_JUDGED, ADAPTIVE_WEIGHT, MAX_CANDIDATES, adaptive, adaptive_eq19, adaptive_mapped,
+    look_ahead_mapped,
 };
 pub use extrapolate::Extrapolate;
 pub use hold::Hold;
