@@ -339,7 +339,7 @@ fn predictor_model(
     match predictor {
         None => Ok(PredictorModel::Hold),
         Some(p) => p.linear_model(c).ok_or_else(|| {
-            if spec.predictor == PredictorSpec::LookAhead {
+            if matches!(spec.predictor, PredictorSpec::LookAhead(_)) {
                 "predictor \"look-ahead\" reads the camera's rows where the robot's motion takes them (pooled, and into the path map), which the linear model does not hold".into()
             } else if p.uses_path() {
                 format!(

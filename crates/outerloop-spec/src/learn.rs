@@ -246,7 +246,9 @@ impl DesiredSpec {
         file: &str,
         field: &str,
     ) -> Result<Option<(outerloop::predict::MapState, String)>, ScenarioError> {
-        let (PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m)) = &self.predictor else {
+        let (PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) | PredictorSpec::LookAhead(m)) =
+            &self.predictor
+        else {
             return Ok(None);
         };
         let Some(path) = &m.map_file else {

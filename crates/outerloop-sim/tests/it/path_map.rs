@@ -153,7 +153,7 @@ fn the_supervised_bank_takes_the_map_only_where_it_predicts_better() {
 /// not a multiple of the passes): the map alone follows what it saw a pass ago and is far off;
 /// the supervised bank leaves the map and stays within 6 % of `adaptive` (measured 3.7 %: it
 /// takes the map just after each reversal, where the spots were seen a moment ago and agree,
-/// and leaves it as they age; ≤ 5.3 % over 1–20 mm of sway, docs/experiments.md). The verdict
+/// and leaves it as they age; ≤ 5.1 % over 1–20 mm of sway, docs/experiments.md). The verdict
 /// on the map can say no, and says it here.
 #[test]
 fn on_a_swaying_contour_the_bank_leaves_the_map() {

@@ -278,7 +278,9 @@ impl DesiredSpec {
         )?;
         if let Some(m) = &prepared.map {
             let named = match &self.predictor {
-                PredictorSpec::Map(s) | PredictorSpec::AdaptiveMap(s) => s.map_file.as_deref(),
+                PredictorSpec::Map(s)
+                | PredictorSpec::AdaptiveMap(s)
+                | PredictorSpec::LookAhead(s) => s.map_file.as_deref(),
                 _ => None,
             };
             let value = format!("\"{}\"", named.unwrap_or_default());
@@ -613,14 +615,14 @@ impl DesiredSpec {
             | PredictorSpec::Parabola(_)
             | PredictorSpec::Oscillation(_) => self.motion_predictor(cell, model, &err)?,
             // Beyond the rows, or with none ahead, the recommended causal predictor.
-            PredictorSpec::LookAhead => Box::new(
+            PredictorSpec::LookAhead(m) => Box::new(
                 outerloop::predict::look_ahead_mapped(
                     object_noise_variance(cell, model),
                     model.measured,
                     self.n_d,
-                    (MapSpec::default().map_bin_m, MAP_BINS),
+                    (m.map_bin_m, MAP_BINS),
                 )
-                .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
+                .map_err(|e| err("map_bin_m", m.map_bin_m.to_string(), e.to_string()))?,
             ),
             PredictorSpec::Adaptive => Box::new(adaptive()?),
             PredictorSpec::AdaptiveEq19(_) => Box::new(

@@ -311,8 +311,11 @@ pub enum PredictorSpec {
     Parabola(ParabolaSpec),
     /// A-priori model: oscillation of known (or estimated) period.
     Oscillation(OscillationSpec),
-    /// Sensors that see ahead (Sect. IV-C); `adaptive` beyond the rows.
-    LookAhead,
+    /// Sensors that see ahead (Sect. IV-C): the rows of the recent fields pooled, and every row
+    /// in a path map of `map_bin_m` bins (which `map_file` can start from), a supervisor
+    /// choosing between the two; `adaptive` beyond the rows
+    /// ([`outerloop::predict::look_ahead_mapped`]).
+    LookAhead(MapSpec),
     /// The recommended causal predictor: a bank of Kalman predictors (hold, smoothing, first-
     /// and second-order extrapolation over decades of noise density, aware of the sensor's
     /// declared noise), from which the data choose online, each judged by its error at the
@@ -464,7 +467,7 @@ impl OscillationSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct MapSpec {
-    /// Width of a bin of the path map, m (default 8 mm: two camera fields of travel at
+    /// Width of a bin of the path map (`map`, `adaptive-map`, `look-ahead`), m (default 8 mm: two camera fields of travel at
     /// 0.2 m/s, so that each pass puts about two observations into each bin; 2 mm, the first
     /// default, read the bins' noise as jitter that the 4 ms feedforward amplified,
     /// docs/experiments.md "A static contour as a map").
@@ -496,7 +499,7 @@ impl PredictorSpec {
             PredictorSpec::Conveyor(_) => PredictorKind::Conveyor,
             PredictorSpec::Parabola(_) => PredictorKind::Parabola,
             PredictorSpec::Oscillation(_) => PredictorKind::Oscillation,
-            PredictorSpec::LookAhead => PredictorKind::LookAhead,
+            PredictorSpec::LookAhead(_) => PredictorKind::LookAhead,
             PredictorSpec::Adaptive => PredictorKind::Adaptive,
             PredictorSpec::AdaptiveEq19(_) => PredictorKind::AdaptiveEq19,
             PredictorSpec::Map(_) => PredictorKind::Map,
@@ -514,7 +517,7 @@ impl PredictorSpec {
             PredictorKind::Conveyor => PredictorSpec::Conveyor(MotionSpec::default()),
             PredictorKind::Parabola => PredictorSpec::Parabola(ParabolaSpec::default()),
             PredictorKind::Oscillation => PredictorSpec::Oscillation(OscillationSpec::default()),
-            PredictorKind::LookAhead => PredictorSpec::LookAhead,
+            PredictorKind::LookAhead => PredictorSpec::LookAhead(MapSpec::default()),
             PredictorKind::Adaptive => PredictorSpec::Adaptive,
             PredictorKind::AdaptiveEq19 => PredictorSpec::AdaptiveEq19(Latency::default()),
             PredictorKind::Map => PredictorSpec::Map(MapSpec::default()),
@@ -680,6 +683,9 @@ impl LawSpec {
                 map_file: Some(f), ..
             })
             | PredictorSpec::AdaptiveMap(MapSpec {
+                map_file: Some(f), ..
+            })
+            | PredictorSpec::LookAhead(MapSpec {
                 map_file: Some(f), ..
             }) => out.push(f),
             _ => {}
