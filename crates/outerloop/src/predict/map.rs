@@ -268,36 +268,44 @@ impl PathMap {
             return None;
         }
         let i0 = x.floor() as i64;
+        const N: usize = 2 * PathMap::MAX_HALF_WIDTH;
         let mut o = [0.0; 3];
         let mut held = f64::INFINITY;
         for c in (0..3).filter(|&c| self.measured[c]) {
+            // The bins the widest kernel reaches, loaded once: bin `i0 − MAX + 1 + n` at offset
+            // `d[n]` from `s`, its weight, weighted sum and squared weights (zero outside).
+            let (mut d, mut bw, mut bs, mut bq) = ([0.0; N], [0.0; N], [0.0; N], [0.0; N]);
+            for n in 0..N {
+                let j = i0 - Self::MAX_HALF_WIDTH as i64 + 1 + n as i64;
+                d[n] = j as f64 - x;
+                if let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len()) {
+                    (bw[n], bs[n], bq[n]) = (self.weight[b][c], self.sum[b][c], self.square[b][c]);
+                }
+            }
             let mut fit = None;
             // The intersection of the confidence intervals of the fits so far.
             let (mut lower, mut upper) = (f64::NEG_INFINITY, f64::INFINITY);
             for r in 1..=Self::MAX_HALF_WIDTH {
                 let (mut s0, mut s1, mut s2, mut t0, mut t1) = (0.0, 0.0, 0.0, 0.0, 0.0);
                 let (mut behind, mut ahead) = (0.0, 0.0);
-                // Each bin's kernel weight and offset and its kernel² × squared weights, for
-                // the fit's weights and variance below.
-                let mut kernel = [(0.0, 0.0, 0.0); 2 * Self::MAX_HALF_WIDTH];
-                for (n, j) in ((i0 - r as i64 + 1)..=(i0 + r as i64)).enumerate() {
-                    let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len()) else {
-                        continue;
-                    };
-                    let d = j as f64 - x;
-                    let k = (1.0 - d.abs() / r as f64).max(0.0);
-                    let (w, sum) = (k * self.weight[b][c], k * self.sum[b][c]);
-                    kernel[n] = (w, d, k * k * self.square[b][c]);
-                    if d <= 0.0 {
+                // Each bin's kernel weight and its kernel² × squared weights, for the fit's
+                // weights and variance below.
+                let span = (Self::MAX_HALF_WIDTH - r)..(Self::MAX_HALF_WIDTH + r);
+                let (mut kw, mut kq) = ([0.0; N], [0.0; N]);
+                for n in span.clone() {
+                    let k = (1.0 - d[n].abs() / r as f64).max(0.0);
+                    let (w, sum) = (k * bw[n], k * bs[n]);
+                    (kw[n], kq[n]) = (w, k * k * bq[n]);
+                    if d[n] <= 0.0 {
                         behind += w;
                     } else {
                         ahead += w;
                     }
                     s0 += w;
-                    s1 += w * d;
-                    s2 += w * d * d;
+                    s1 += w * d[n];
+                    s2 += w * d[n] * d[n];
                     t0 += sum;
-                    t1 += sum * d;
+                    t1 += sum * d[n];
                 }
                 // Data on both sides of `s`: the map interpolates, never extrapolates (at the
                 // edge of what has been seen, on the first pass, the fallback predicts).
@@ -306,20 +314,19 @@ impl PathMap {
                     // The fit weighs bin j's mean by k_j·w_j·g(d_j)/det (summing to 1), at
                     // `beyond` = e bins from `s` g(d) = s2 − s1·d + e·(s0·d − s1); a fit that
                     // weighs them by more than MAX_READ_GAIN in all is not used (the
-                    // certificate's bound, [`PathMap::observation_gain`]).
-                    let g = |d: f64| s2 - s1 * d + beyond * (s0 * d - s1);
-                    let l1: f64 = kernel.iter().map(|(w, d, _)| (w * g(*d)).abs()).sum();
+                    // certificate's bound, [`PathMap::observation_gain`]). Its variance: each
+                    // observation's weight in it is k_j·α·g(d_j)/det.
+                    let (mut l1, mut var) = (0.0, 0.0);
+                    for n in span {
+                        let g = s2 - s1 * d[n] + beyond * (s0 * d[n] - s1);
+                        l1 += (kw[n] * g).abs();
+                        var += g.powi(2) * kq[n];
+                    }
                     if l1 > Self::MAX_READ_GAIN * det {
                         continue;
                     }
                     let a = (s2 * t0 - s1 * t1 + beyond * (s0 * t1 - s1 * t0)) / det;
-                    // Its variance: each observation's weight in it is k_j·α·g(d_j)/det.
-                    let var: f64 = kernel
-                        .iter()
-                        .map(|(_, d, q)| g(*d).powi(2) * q)
-                        .sum::<f64>()
-                        * self.noise_var[c]
-                        / (det * det);
+                    let var = var * self.noise_var[c] / (det * det);
                     // Where the map is thin it widens at least until it holds FULL_WEIGHT
                     // (the widest thin fit is read if none holds that much); from there on
                     // the intervals decide.
