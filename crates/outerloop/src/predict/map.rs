@@ -12,10 +12,12 @@
 //! [`PathMap::MAX_HALF_WIDTH`] bins each side, only between data on both sides: wider where
 //! the map is thin, and as wide as the sensor's declared noise allows where it is full — the
 //! intersection of confidence intervals, [`PathMap::ICI_GAMMA`]), blended with the temporal
-//! `fallback`'s by the observation weight the fit
-//! rests on (the map alone from [`PathMap::FULL_WEIGHT`] on: the desired values do not jump
-//! where the map begins); elsewhere (the first pass, a reference without a path coordinate, a
-//! position outside the map) the fallback predicts. O(1) per observation and per horizon
+//! `fallback`'s by the observation weight the fit rests on (the map alone from
+//! [`PathMap::FULL_WEIGHT`] on: the desired values do not jump where the map begins);
+//! elsewhere (the first pass, a reference without a path coordinate, a position outside the
+//! map) the fallback predicts — except up to [`PathMap::MAX_BEYOND`] past the edge of what has
+//! been seen where the same horizon comes back into the map (a reversal at the path's end),
+//! which reads the edge's fit continued. O(1) per observation and per horizon
 //! instant, nothing allocated after construction.
 //!
 //! A camera's look-ahead rows (Sect. IV-C) go into the same map, each where it lies on the
