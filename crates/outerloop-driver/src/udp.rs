@@ -62,7 +62,7 @@ pub struct UdpConfig {
     /// port's frames then go through the session check of any restart. `None`: never (as with
     /// a configured `robot_port`).
     pub new_port_after: Option<Duration>,
-    /// Address sensor processes send [`SensorMessage`]s to (`None`: no sensor socket).
+    /// Address sensor processes send [`crate::sensors::ols1::SensorMessage`]s to (`None`: no sensor socket).
     pub sensor_listen: Option<SocketAddr>,
     /// Robot silence after which the loop ends (counted from the last answered frame).
     pub silence: Duration,

@@ -5,7 +5,7 @@
 //! model takes one joint's gains), and with sensor jitter per delay (the nominal one and both
 //! ends of its range), one [`LoopModel`]; a law's certificate is that of its worst model. What
 //! the linear model cannot represent is named, and such a law is *not certified*: look-ahead, a
-//! compliant arm. Fused and switched sensors are certified as a blend ([`certify_blend`]: the
+//! compliant arm. Fused and switched sensors are certified as a blend (`certify_blend`: the
 //! largest of the sensors' small-gain loop gains, under any convex weights). A predictor that switches among candidates
 //! (`adaptive`, a supervised motion model) is certified by small gain under arbitrary switching
 //! ([`outerloop::certify::certify_switched`]) when every candidate is linear (the recommended

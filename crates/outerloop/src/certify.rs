@@ -37,7 +37,7 @@
 //! Not modelled (reported by callers as not certifiable): jitter and lost samples (the nominal
 //! timing is analysed), saturation, the motion models and look-ahead (nonlinear or
 //! data-dependent), fusion and switching. A predictor that switches among linear candidates is
-//! certified by [`certify_switched`] (small gain under arbitrary switching, [`switched`]).
+//! certified by [`certify_switched`] (small gain under arbitrary switching, module `switched`).
 
 mod engine;
 mod switched;

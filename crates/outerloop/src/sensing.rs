@@ -166,7 +166,7 @@ impl SensorModel {
 /// soon as the axis turns. The desired-pose law takes them in the *reference* sensor frame of
 /// the instant (origin at the reference sensor position, `rho` the reference's own travel
 /// along its axes), so that they depend on the object and the task only (module docs of
-/// [`crate::laws::desired`]).
+/// [`crate::laws::DesiredPoseLaw`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AxisFrame {
     /// The frame's axes (columns of the rotation), base frame.

@@ -19,7 +19,7 @@ use crate::plot::{self, Series};
 pub struct LawRun {
     /// The law's summary.
     pub summary: Summary,
-    /// Every row, or of longer runs the largest error of each [`PLOT_POINTS`]th of the run.
+    /// Every row, or of longer runs the largest error of each `PLOT_POINTS`th of the run.
     pub plot: Vec<PlotRow>,
     /// Times of the saturated cycles (of longer runs, of the buckets with one), s.
     pub saturated: Vec<f64>,

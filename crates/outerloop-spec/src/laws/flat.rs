@@ -4,7 +4,7 @@
 //! Reading is two steps. First a syntactic one: each field is put under the part of the law
 //! it belongs to — the pose source's fields under `source`, the predictor's under
 //! `predictor`, the excitation under `feedforward`, the smoothing limits under `smoothing`,
-//! κ̂/Δt̂/the sensor under `sensing` ([`GROUPS`] lists which field is whose, not where it may
+//! κ̂/Δt̂/the sensor under `sensing` (`GROUPS` lists which field is whose, not where it may
 //! act). Then serde reads the grouped table into the types, where each kind, source and
 //! predictor carries only its own fields. Whether a field can act is the types' answer: a
 //! field the typed law does not keep (written back, it is missing) is refused, and where it

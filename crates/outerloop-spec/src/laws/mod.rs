@@ -1,6 +1,6 @@
-//! Laws from scenario files: `[[law]]` tables turned into [`ControlLaw`]s on a [`Cell`]. What
+//! Laws from scenario files: `[[law]]` tables turned into [`outerloop::control::ControlLaw`]s on a [`crate::cell::Cell`]. What
 //! only a simulation can offer a law (the eq. 20 oracle, identification and eq. 19's fit on
-//! the simulated cell) comes through a [`World`]; a robot's world offers none of it.
+//! the simulated cell) comes through a [`crate::learn::World`]; a robot's world offers none of it.
 
 use outerloop::Pose;
 use outerloop::geometry::pose_from_xyz_abc;
