@@ -1556,13 +1556,16 @@ fn run_saves_the_path_map_and_the_next_run_reads_it() {
     );
     // Only a law with a map writes one.
     assert!(!dir.join("first/map-adaptive+ff.toml").exists());
+    // The next run reads it, into the map law and into a look-ahead law (whose rows go into
+    // a map of the same bins), and saves the look-ahead law's map in turn.
+    let look_ahead = "\n[[law]]\nkind = \"desired\"\nname = \"la\"\npredictor = \"look-ahead\"\nmap_file = \"first/map-map+ff.toml\"\n";
     std::fs::write(
         dir.join("cell.toml"),
         text.replacen(
             "\npredictor = \"map\"",
             "\npredictor = \"map\"\nmap_file = \"first/map-map+ff.toml\"",
             1,
-        ),
+        ) + look_ahead,
     )
     .unwrap();
     let o = bin()
@@ -1571,6 +1574,7 @@ fn run_saves_the_path_map_and_the_next_run_reads_it() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.join("second/map-la.toml").exists());
     // A map_file on a predictor without a map: refused where it acts.
     std::fs::write(
         dir.join("cell.toml"),
@@ -1587,6 +1591,9 @@ fn run_saves_the_path_map_and_the_next_run_reads_it() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("map_file"), "{err}");
+    assert!(
+        !o.status.success() && err.contains("map_file") && err.contains("look-ahead"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
