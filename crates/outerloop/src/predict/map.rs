@@ -578,6 +578,66 @@ mod tests {
         assert!(worst > 1.0, "{worst}");
     }
 
+    /// The smoother's choice can go both ways (issue 31 item 1): on a smooth contour seen
+    /// through noise the reading averages beyond the two bins around it, and next to a step
+    /// it keeps to the nearest bins. Measured here: smooth 0.026 mm RMS (the narrowest fit
+    /// that holds FULL_WEIGHT, `ICI_GAMMA` = 0: 0.036 mm); 12 mm from the step 0.07 and
+    /// 0.03 mm off (the widest fit, `ICI_GAMMA` → ∞: 0.77 mm, the step smeared over 24 mm).
+    #[test]
+    fn the_smoother_widens_on_noise_and_narrows_at_a_step() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut gauss = move || {
+            // Sum of 12 uniforms − 6: unit variance.
+            (0..12)
+                .map(|_| {
+                    seed ^= seed << 13;
+                    seed ^= seed >> 7;
+                    seed ^= seed << 17;
+                    (seed >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .sum::<f64>()
+                - 6.0
+        };
+        let sigma = 2e-4;
+        let fill = |v: &dyn Fn(f64) -> f64, noise: f64, gauss: &mut dyn FnMut() -> f64| {
+            let mut m = PathMap::new(
+                0.008,
+                1024,
+                1,
+                [true, false, false],
+                [sigma * sigma; 3],
+                Box::new(Hold::default()),
+            )
+            .unwrap();
+            // Five passes over 0.4 m, an observation every 4 mm, each pass shifted by 0.8 mm.
+            for pass in 0..5 {
+                for k in 0..100 {
+                    let s = k as f64 * 0.004 + pass as f64 * 0.0008;
+                    let n = noise * gauss();
+                    m.observe(&obs(s, &[], |s| v(s) + n));
+                }
+            }
+            m
+        };
+        // Smooth: a gentle arc, 0.2 mm of noise.
+        let arc = |s: f64| 0.01 * (s / 0.4 * std::f64::consts::PI).sin();
+        let m = fill(&arc, sigma, &mut gauss);
+        let e: Vec<f64> = (0..300)
+            .map(|k| 0.05 + k as f64 * 0.001)
+            .map(|s| m.read(s, 0.0).unwrap().0[0] - arc(s))
+            .collect();
+        let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+        assert!(rms < 3.1e-5, "smooth: {rms:e}");
+        // A 5 mm step at 0.2 m, the same noise: 12 mm from it (1.5 bins) the reading is
+        // within 10 % of the step of the truth.
+        let step = |s: f64| if s < 0.2 { 0.0 } else { 0.005 };
+        let m = fill(&step, sigma, &mut gauss);
+        for s in [0.188, 0.212] {
+            let err = (m.read(s, 0.0).unwrap().0[0] - step(s)).abs();
+            assert!(err < 0.1 * 0.005, "{s}: {err:e}");
+        }
+    }
+
     /// A map's state started from is what every run begins with (reset keeps it), reads as
     /// the map it came from, and a state that does not fit is refused.
     #[test]
