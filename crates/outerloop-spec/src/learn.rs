@@ -246,9 +246,7 @@ impl DesiredSpec {
         file: &str,
         field: &str,
     ) -> Result<Option<(outerloop::predict::MapState, String)>, ScenarioError> {
-        let (PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) | PredictorSpec::LookAhead(m)) =
-            &self.predictor
-        else {
+        let Some(m) = self.predictor.map() else {
             return Ok(None);
         };
         let Some(path) = &m.map_file else {

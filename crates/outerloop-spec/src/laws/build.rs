@@ -277,12 +277,7 @@ impl DesiredSpec {
             field,
         )?;
         if let Some(m) = &prepared.map {
-            let named = match &self.predictor {
-                PredictorSpec::Map(s)
-                | PredictorSpec::AdaptiveMap(s)
-                | PredictorSpec::LookAhead(s) => s.map_file.as_deref(),
-                _ => None,
-            };
+            let named = self.predictor.map().and_then(|s| s.map_file.as_deref());
             let value = format!("\"{}\"", named.unwrap_or_default());
             let loaded = predictor
                 .load_map(m)
@@ -588,8 +583,10 @@ impl DesiredSpec {
         let cycle = cell.plant.cycle_ns;
         let named = format!("\"{}\"", self.predictor.kind());
         let latency = self.predictor.latency(cell, model.sensor);
+        // The sensor's declared noise, the Kalman candidates' and the path map's.
+        let r = object_noise_variance(cell, model);
         let adaptive = || {
-            outerloop::predict::adaptive(object_noise_variance(cell, model), model.measured)
+            outerloop::predict::adaptive(r, model.measured)
                 .map_err(|e| err("predictor", named.clone(), e.to_string()))
         };
         Ok(match &self.predictor {
@@ -614,10 +611,11 @@ impl DesiredSpec {
             PredictorSpec::Conveyor(_)
             | PredictorSpec::Parabola(_)
             | PredictorSpec::Oscillation(_) => self.motion_predictor(cell, model, &err)?,
-            // Beyond the rows, or with none ahead, the recommended causal predictor.
+            // The pooled rows and the rows in a path map, supervised; beyond the rows, or with
+            // none ahead, the recommended causal predictor.
             PredictorSpec::LookAhead(m) => Box::new(
                 outerloop::predict::look_ahead_mapped(
-                    object_noise_variance(cell, model),
+                    r,
                     model.measured,
                     self.n_d,
                     (m.map_bin_m, MAP_BINS),
@@ -626,14 +624,8 @@ impl DesiredSpec {
             ),
             PredictorSpec::Adaptive => Box::new(adaptive()?),
             PredictorSpec::AdaptiveEq19(_) => Box::new(
-                outerloop::predict::adaptive_eq19(
-                    object_noise_variance(cell, model),
-                    model.measured,
-                    latency,
-                    cycle,
-                    self.n_d,
-                )
-                .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
+                outerloop::predict::adaptive_eq19(r, model.measured, latency, cycle, self.n_d)
+                    .map_err(|e| err("predictor", named.clone(), e.to_string()))?,
             ),
             PredictorSpec::Map(m) => Box::new(
                 outerloop::predict::PathMap::new(
@@ -641,7 +633,7 @@ impl DesiredSpec {
                     MAP_BINS,
                     self.n_d + 1,
                     model.measured,
-                    object_noise_variance(cell, model),
+                    r,
                     // Where the map has nothing: what the look-ahead law predicts, for a camera
                     // that sees ahead; else the recommended causal predictor.
                     if sees_ahead(cell, model.sensor) {
@@ -654,7 +646,7 @@ impl DesiredSpec {
             ),
             PredictorSpec::AdaptiveMap(m) => Box::new(
                 outerloop::predict::adaptive_mapped(
-                    object_noise_variance(cell, model),
+                    r,
                     model.measured,
                     self.n_d,
                     (m.map_bin_m, MAP_BINS),

@@ -26,12 +26,10 @@ impl DesiredSpec {
                 .predictor_file
                 .as_ref()
                 .map(|f| (f, "predictor_file", "written by `outerloop fit-predictor`")),
-            PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) | PredictorSpec::LookAhead(m) => {
-                m.map_file
-                    .as_ref()
-                    .map(|f| (f, "map_file", "a map saved by `outerloop run` or `drive`"))
-            }
-            _ => None,
+            p => p
+                .map()
+                .and_then(|m| m.map_file.as_ref())
+                .map(|f| (f, "map_file", "a map saved by `outerloop run` or `drive`")),
         };
         if let Some((f, field, made_by)) = file
             && f.is_empty()

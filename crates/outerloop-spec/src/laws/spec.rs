@@ -489,6 +489,27 @@ impl Default for MapSpec {
 }
 
 impl PredictorSpec {
+    /// The path map's settings of a predictor that holds one (`map`, `adaptive-map`,
+    /// `look-ahead`).
+    pub fn map(&self) -> Option<&MapSpec> {
+        match self {
+            PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) | PredictorSpec::LookAhead(m) => {
+                Some(m)
+            }
+            _ => None,
+        }
+    }
+
+    /// [`PredictorSpec::map`], to rewrite.
+    pub fn map_mut(&mut self) -> Option<&mut MapSpec> {
+        match self {
+            PredictorSpec::Map(m) | PredictorSpec::AdaptiveMap(m) | PredictorSpec::LookAhead(m) => {
+                Some(m)
+            }
+            _ => None,
+        }
+    }
+
     /// Its name.
     pub fn kind(&self) -> PredictorKind {
         match self {
@@ -674,22 +695,11 @@ impl LawSpec {
         if let FeedforwardSpec::File(f) = &mut d.feedforward {
             out.push(f);
         }
-        match &mut d.predictor {
-            PredictorSpec::Extrapolate(Eq19Spec {
-                predictor_file: Some(f),
-                ..
-            })
-            | PredictorSpec::Map(MapSpec {
-                map_file: Some(f), ..
-            })
-            | PredictorSpec::AdaptiveMap(MapSpec {
-                map_file: Some(f), ..
-            })
-            | PredictorSpec::LookAhead(MapSpec {
-                map_file: Some(f), ..
-            }) => out.push(f),
-            _ => {}
-        }
+        let file = match &mut d.predictor {
+            PredictorSpec::Extrapolate(e) => e.predictor_file.as_mut(),
+            p => p.map_mut().and_then(|m| m.map_file.as_mut()),
+        };
+        out.extend(file);
         out
     }
 

@@ -374,7 +374,8 @@ impl Predictor for PathMap {
                 self.weight[b] = w;
                 self.sum[b] = std::array::from_fn(|c| w[c] * m[c]);
                 // A saved map keeps the weights, not their squares: taken as whole
-                // observations (which overstates a split bin's variance by at most 2×).
+                // observations, which overstates a bin's variance (by 1.5× for observations
+                // that fall evenly between the bins, more where they fall near one).
                 self.square[b] = w;
             }
         }
@@ -489,6 +490,14 @@ mod tests {
         .unwrap()
     }
 
+    /// Uniform in [0, 1) from a xorshift state.
+    fn uniform(seed: &mut u64) -> f64 {
+        *seed ^= *seed << 13;
+        *seed ^= *seed >> 7;
+        *seed ^= *seed << 17;
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
     /// An observation at path position `s` of the contour `v(s)`, with rows at `rows` ahead.
     fn obs(s: f64, rows: &[f64], v: impl Fn(f64) -> f64) -> Observation {
         let mut o = Observation::at(0, [v(s), 0.0, 0.0]);
@@ -513,12 +522,7 @@ mod tests {
     #[test]
     fn every_reading_weighs_the_observations_by_at_most_its_bound() {
         let mut seed = 0x1234_5678_9abc_def1u64;
-        let mut uniform = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut uniform = move || uniform(&mut seed);
         let bound = map().observation_gain().unwrap();
         assert_eq!(bound, PathMap::MAX_READ_GAIN);
         let mut worst = 0.0f64;
@@ -586,18 +590,8 @@ mod tests {
     #[test]
     fn the_smoother_widens_on_noise_and_narrows_at_a_step() {
         let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut gauss = move || {
-            // Sum of 12 uniforms − 6: unit variance.
-            (0..12)
-                .map(|_| {
-                    seed ^= seed << 13;
-                    seed ^= seed >> 7;
-                    seed ^= seed << 17;
-                    (seed >> 11) as f64 / (1u64 << 53) as f64
-                })
-                .sum::<f64>()
-                - 6.0
-        };
+        // Sum of 12 uniforms − 6: unit variance.
+        let mut gauss = move || (0..12).map(|_| uniform(&mut seed)).sum::<f64>() - 6.0;
         let sigma = 2e-4;
         let fill = |v: &dyn Fn(f64) -> f64, noise: f64, gauss: &mut dyn FnMut() -> f64| {
             let mut m = PathMap::new(
