@@ -134,6 +134,7 @@ pub const RANGES: &[Range] = &[
     r("law.fit_duration_s", 1.0, 3600.0),
     r("law.ridge", 0.0, 1000.0),
     pos("law.map_bin_m", 1.0),
+    r("law.map_command_limit", 2.0, 1e6),
     pos("law.forgetting", 1.0),
     pos("law.period_s", 10_000.0),
     r("law.gravity_m_s2", -100.0, 100.0),

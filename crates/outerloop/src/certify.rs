@@ -145,15 +145,26 @@ impl DesiredModel {
     /// [`DesiredModel::command`]'s arithmetic). A predictor that weighs the observations by at
     /// most `b` per predicted value gives commands that weigh them by at most `b` times this.
     pub fn horizon_weight(&self) -> f64 {
-        let last = self.n_d;
-        let mut c = vec![0.0; last + 1];
-        c[0] = 1.0;
-        for (i, kq) in self.k_q.iter().enumerate() {
-            c[0] -= kq;
-            c[(i + 1).min(last)] += kq;
-        }
-        (1.0 - self.impedance_weight).abs() * c.iter().map(|v| v.abs()).sum::<f64>()
+        (1.0 - self.impedance_weight).abs()
+            * horizon_coefficients(&self.k_q, self.n_d)
+                .iter()
+                .map(|v| v.abs())
+                .sum::<f64>()
     }
+}
+
+/// Eq. 15 as weights of the horizon: `x_c = Σ_i c_i·x_d(k+i)` for `i = 0..=n_d` with
+/// `c_0 = 1 − Σ K_qi` and `c_i = K_qi` (gains past the horizon on its last instant, as
+/// [`DesiredModel::command`] and [`crate::feedforward::JointFeedforward`] read them); the
+/// weights sum to 1. `k_q` one joint's gains `K_q1, K_q2, …` (empty: `c = (1, 0, …)`).
+pub fn horizon_coefficients(k_q: &[f64], n_d: usize) -> Vec<f64> {
+    let mut c = vec![0.0; n_d + 1];
+    c[0] = 1.0;
+    for (i, kq) in k_q.iter().enumerate() {
+        c[0] -= kq;
+        c[(i + 1).min(n_d)] += kq;
+    }
+    c
 }
 
 /// The loop cut at the command (see [`switched`]): the command of the cycle, and the

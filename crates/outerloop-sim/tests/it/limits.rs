@@ -54,6 +54,7 @@ fn base_for(path: &str) -> String {
             "n_p" | "fit_duration_s" | "ridge" => "predictor = \"extrapolate\"",
             "latency_cycles" => "predictor = \"linear\"",
             "map_bin_m" => "predictor = \"map\"",
+            "map_command_limit" => "predictor = \"adaptive-map\"\nfeedforward = \"identify\"",
             "forgetting" => "predictor = \"conveyor\"\nsupervise = false",
             "period_s" => "predictor = \"oscillation\"",
             "gravity_m_s2" => "predictor = \"parabola\"",

@@ -555,6 +555,22 @@ fn fields_that_cannot_act_are_refused() {
         ),
         ("supervise = false", "supervise", "predictor = \"conveyor\""),
         ("switch_ramp_s = 1.0", "switch_ramp_s", "task.switch"),
+        // The limit on the map's commands acts where the certificate bounds them.
+        (
+            "predictor = \"map\"\nfeedforward = \"identify\"\nmap_command_limit = 8.0",
+            "map_command_limit",
+            "predictor = \"adaptive-map\" and a feedforward",
+        ),
+        (
+            "predictor = \"adaptive-map\"\nmap_command_limit = 8.0",
+            "map_command_limit",
+            "predictor = \"adaptive-map\" and a feedforward",
+        ),
+        (
+            "predictor = \"adaptive\"\nmap_command_limit = 8.0",
+            "map_command_limit",
+            "predictor = \"look-ahead\"",
+        ),
     ] {
         let text = format!("{head}[[law]]\n{law}\n");
         // Refused as the file is read, or (what depends on the task) as the law is built.

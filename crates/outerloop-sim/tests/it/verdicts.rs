@@ -194,7 +194,10 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
     );
     // The map bounded: without the feedforward each command weighs the observations by at
     // most 2 (its reading) × 1, and through G (2.5 %) that is far below the Kalman
-    // candidates' probed gains; with the identified feedforward the bound says no.
+    // candidates' probed gains; with the identified feedforward the map keeps each command
+    // within map_command_limit (default 4), so the map is again not the worst candidate and
+    // the bank keeps adaptive+ff's κ̂ range. Without a working limit (1000) the bound, 2 ×
+    // the horizon's Σ|c_i|, says no.
     let c = certify("name = \"m\"\npredictor = \"adaptive-map\"");
     let k = c.switched.clone().unwrap_or_else(|| panic!("{c:?}"));
     assert!(
@@ -205,10 +208,37 @@ fn the_certified_switching_law_runs_stable_wherever_the_certificate_says_so() {
     let c = certify("name = \"m\"\npredictor = \"adaptive-map\"\nfeedforward = \"identify\"");
     let k = c.switched.clone().unwrap_or_else(|| panic!("{c:?}"));
     assert!(
-        !k.stable && k.worst_candidate == "path-map",
+        k.stable && k.worst_candidate != "path-map",
         "{}",
         c.describe()
     );
+    let recommended = certify("name = \"a\"\npredictor = \"adaptive\"\nfeedforward = \"identify\"");
+    let r = recommended.switched.clone().unwrap();
+    assert_eq!((k.kappa_min, k.kappa_max), (r.kappa_min, r.kappa_max));
+    let c = certify(
+        "name = \"m\"\npredictor = \"adaptive-map\"\nfeedforward = \"identify\"\nmap_command_limit = 1000.0",
+    );
+    let unlimited = c.switched.clone().unwrap_or_else(|| panic!("{c:?}"));
+    assert!(
+        !unlimited.stable && unlimited.worst_candidate == "path-map",
+        "{}",
+        c.describe()
+    );
+    // And the certified map law runs stable at the ends of its certified range, over passes
+    // where the map is read (the Fig. 5 cell reverses every ≈ 5.7 s).
+    let (lo, hi) = (k.kappa_min.unwrap(), k.kappa_max.unwrap());
+    for kappa in [lo * 1.01, hi * 0.99] {
+        let mut t = base.clone();
+        t.duration_s = 20.0;
+        let mut l = outerloop_sim::laws::LawSpec::from_toml(
+            "name = \"m\"\npredictor = \"adaptive-map\"\nfeedforward = \"identify\"",
+        )
+        .unwrap();
+        l.sensing_mut().unwrap().kappa = kappa;
+        t.law = vec![l];
+        let r = run(&t, &path, &["m"]);
+        assert!(r[0].stable, "κ̂ {kappa} in [{lo}, {hi}]: {:?}", r[0].verdict);
+    }
     // A camera that sees ahead writes its rows into the map, through a coupling the
     // certificate does not model: refused, even without the feedforward.
     let (la, la_path) = load("lookahead.toml");

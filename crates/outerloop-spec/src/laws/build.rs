@@ -79,8 +79,8 @@ impl Channels<'_> {
                 cell,
                 self.oracle,
                 &model,
-                self.file,
-                self.field,
+                self.prepared,
+                (self.file, self.field),
             )?,
             variance_m2: noise_variance(cell, j),
             desired: Vector3::new(desired[0], desired[1], desired[2]),
@@ -241,8 +241,15 @@ impl DesiredSpec {
             ..self.clone()
         };
         let oracle = |_: &SensorModel| Err("the oracle is not certified".to_owned());
-        spec.predictor(extrapolation, cell, &oracle, &model, "certificate", "law")
-            .map_err(|e| e.to_string())
+        spec.predictor(
+            extrapolation,
+            cell,
+            &oracle,
+            &model,
+            prepared,
+            ("certificate", "law"),
+        )
+        .map_err(|e| e.to_string())
     }
 
     /// [`LawSpec::build_prepared`] for a desired-pose law: its predictor, fusion or switch,
@@ -273,8 +280,8 @@ impl DesiredSpec {
             cell,
             &oracle,
             &model,
-            file,
-            field,
+            prepared,
+            (file, field),
         )?;
         if let Some(m) = &prepared.map {
             let named = self.predictor.map().and_then(|s| s.map_file.as_deref());
@@ -569,8 +576,42 @@ impl DesiredSpec {
     }
 
     /// The predictor; `extrapolation` is the prepared eq. 19 of this sensor, `oracle` the
-    /// world's eq. 20 oracle for a sensor model.
+    /// world's eq. 20 oracle for a sensor model. With the prepared feedforward's gains, a path
+    /// map whose commands can be bounded keeps each joint's command weight within
+    /// `map_command_limit` ([`Predictor::limit_command_gain`]).
     fn predictor(
+        &self,
+        extrapolation: Option<&Extrapolate>,
+        cell: &Cell,
+        oracle: &Oracle<'_>,
+        model: &SensorModel,
+        prepared: &Prepared,
+        (file, field): (&str, &str),
+    ) -> Result<Box<dyn Predictor>, ScenarioError> {
+        let mut p = self.unlimited_predictor(extrapolation, cell, oracle, model, file, field)?;
+        if let (Some(m), Some(inner)) = (self.predictor.map(), &prepared.inner) {
+            let rows: Vec<Vec<f64>> = (0..6)
+                .map(|j| {
+                    let k: Vec<f64> = inner.k_q.iter().map(|row| row[j]).collect();
+                    outerloop::certify::horizon_coefficients(&k, self.n_d)
+                })
+                .collect();
+            p.limit_command_gain(&rows, m.map_command_limit)
+                .map_err(|e| {
+                    law_error(
+                        file,
+                        field,
+                        "map_command_limit",
+                        m.map_command_limit.to_string(),
+                        &e.to_string(),
+                    )
+                })?;
+        }
+        Ok(p)
+    }
+
+    /// [`DesiredSpec::predictor`] before any limit on a path map's commands.
+    fn unlimited_predictor(
         &self,
         extrapolation: Option<&Extrapolate>,
         cell: &Cell,

@@ -58,6 +58,20 @@ impl DesiredSpec {
                 return Err(refused("ridge", e.ridge.to_string(), fit));
             }
         }
+        // The limit acts where the map's commands can be bounded: a map that holds where it has
+        // nothing (not `map` or `look-ahead`, whose fallbacks bound nothing), with a
+        // feedforward (without one a command is the current prediction).
+        if let Some(m) = self.predictor.map()
+            && m.map_command_limit != MapSpec::default().map_command_limit
+            && !(matches!(self.predictor, PredictorSpec::AdaptiveMap(_))
+                && self.feedforward != FeedforwardSpec::None)
+        {
+            return Err(refused(
+                "map_command_limit",
+                m.map_command_limit.to_string(),
+                "acts only with predictor = \"adaptive-map\" and a feedforward (the map whose commands the certificate bounds)",
+            ));
+        }
         if let Some(m) = self.predictor.motion() {
             if !m.supervised()
                 && let Some(l) = m.latency_cycles

@@ -89,6 +89,7 @@ const GROUPS: &[Group] = &[
             "predictor_file",
             "map_bin_m",
             "map_file",
+            "map_command_limit",
             "forgetting",
             "supervise",
             "period_s",

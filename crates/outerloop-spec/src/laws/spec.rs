@@ -477,6 +477,13 @@ pub struct MapSpec {
     /// log): every run of the law starts from it (omit: from an empty map).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub map_file: Option<String>,
+    /// With a feedforward, where the map's commands can be bounded (`adaptive-map`, whose map
+    /// holds where it has nothing): the most one command weighs the observations through the
+    /// map, summed over them (eq. 15's weights of the horizon applied to the map's readings;
+    /// in a cycle whose readings would weigh them more the map flattens its horizon towards
+    /// its current reading). The certificate's bound on the map is this times the command →
+    /// observation gain.
+    pub map_command_limit: f64,
 }
 
 impl Default for MapSpec {
@@ -484,6 +491,7 @@ impl Default for MapSpec {
         MapSpec {
             map_bin_m: 0.008,
             map_file: None,
+            map_command_limit: 4.0,
         }
     }
 }

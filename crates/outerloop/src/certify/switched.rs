@@ -275,11 +275,17 @@ impl CandidateLoop {
         if !cand.uses_path() {
             return Composite::new(model, loop_kernel, laws, cand, c).map(CandidateLoop::Probed);
         }
-        match cand.observation_gain() {
-            Some(b) if b.is_finite() && b >= 0.0 => Ok(CandidateLoop::Bounded(
-                laws.iter().map(|l| b * l.horizon_weight()).collect(),
-            )),
-            _ => Err(crate::Error::Candidate {
+        let bounds: Option<Vec<f64>> = laws
+            .iter()
+            .map(|l| {
+                cand.command_gain(&super::horizon_coefficients(&l.k_q, l.n_d))
+                    .filter(|b| b.is_finite() && *b >= 0.0)
+                    .map(|b| b * (1.0 - l.impedance_weight).abs())
+            })
+            .collect();
+        match bounds {
+            Some(b) => Ok(CandidateLoop::Bounded(b)),
+            None => Err(crate::Error::Candidate {
                 name: cand.name().to_owned(),
                 value: f64::NAN,
                 reason: "it reads the reference's path (its response at rest is not its response) and bounds no gain over the observations",

@@ -31,6 +31,10 @@ impl Predictor for Hold {
     fn observation_gain(&self) -> Option<f64> {
         Some(1.0)
     }
+    /// One value for every instant: `Σ_i c_i` times it.
+    fn command_gain(&self, c: &[f64]) -> Option<f64> {
+        Some(c.iter().sum::<f64>().abs())
+    }
     fn linear_model(&self, _c: usize) -> Option<crate::certify::PredictorModel> {
         Some(crate::certify::PredictorModel::Hold)
     }

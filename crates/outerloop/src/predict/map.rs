@@ -94,6 +94,53 @@ impl MapState {
     }
 }
 
+/// Half the bins the widest reading reaches.
+const SPAN: usize = 2 * PathMap::MAX_HALF_WIDTH;
+
+/// How one reading of a component weighs the bins' means: bin `first + n` by `w[n]`.
+#[derive(Debug, Clone, Copy, Default)]
+struct Kernel {
+    first: i64,
+    w: [f64; SPAN],
+}
+
+/// Eq. 15's weights of the horizon whose command weight a map limits
+/// ([`Predictor::limit_command_gain`]), with what it needs to do so without allocating.
+struct CommandLimit {
+    /// One row per joint (distinct rows only), each `horizon` long.
+    rows: Vec<Vec<f64>>,
+    /// The limit, at least the map's [`Predictor::observation_gain`] (checked).
+    limit: f64,
+    /// Per horizon instant and component: the kernel of the last reading.
+    kernels: Vec<[Kernel; 3]>,
+    /// Per horizon instant: the map's share of the prediction (0 where the fallback's).
+    blend: Vec<f64>,
+    /// A row's weights of the fallback's predictions, `c_i·(1 − blend_i)`.
+    fallback_row: Vec<f64>,
+    /// A row's weights of the horizon instants at the level tried, and the fit's coefficients
+    /// on the basis.
+    level: Vec<f64>,
+    values: Vec<f64>,
+    /// Per row: the weight at the finer level and at the coarser level tried.
+    finer: Vec<f64>,
+    coarse: Vec<f64>,
+    /// The degrees of the coarser levels ([`DEGREES`] below the horizon's length).
+    degrees: Vec<usize>,
+    /// An orthonormal basis of the polynomials `t, t², …` over the instants `1..n`
+    /// (`t = i/(n − 1)`), one column after the other.
+    basis: Vec<f64>,
+    /// Per row and level, the row's weights of the coarsened horizon's instants.
+    coefficients: Vec<f64>,
+    /// A row's combined weight of each bin's mean (zero between uses), and the bins touched.
+    acc: Vec<f64>,
+    touched: Vec<usize>,
+    /// Cycles whose horizon was smoothed, the cycles limited, and the largest weight of a
+    /// command before the limit ([`PathMap::limit_report`]).
+    smoothed: u64,
+    cycles: u64,
+    peak: f64,
+}
+
 /// A static contour mapped over the path coordinate, with a temporal fallback.
 pub struct PathMap {
     bin_m: f64,
@@ -117,6 +164,8 @@ pub struct PathMap {
     fallback: Box<dyn Predictor>,
     /// What a run starts from (a map saved by an earlier run on the same part).
     prior: Option<MapState>,
+    /// The limit on the command's weight of the observations, if one was set.
+    command_limit: Option<CommandLimit>,
 }
 
 impl PathMap {
@@ -184,7 +233,18 @@ impl PathMap {
             seen: None,
             fallback,
             prior: None,
+            command_limit: None,
         })
+    }
+
+    /// With a command limit ([`Predictor::limit_command_gain`]), over the cycles since it was
+    /// set: how many smoothed the horizon to keep within it, out of how many predicted the
+    /// whole horizon, and the largest weight of a command before the limit. `None` without a
+    /// limit.
+    pub fn limit_report(&self) -> Option<(u64, u64, f64)> {
+        self.command_limit
+            .as_ref()
+            .map(|l| (l.smoothed, l.cycles, l.peak))
     }
 
     /// What the map holds, `None` before it has seen anything.
@@ -260,7 +320,9 @@ impl PathMap {
     ///
     /// `beyond` (bins) evaluates the fit that far from `s` (the edge of what has been seen, for
     /// a reference that turns back just past it: [`PathMap::MAX_BEYOND`]); 0 reads at `s`.
-    fn read(&self, s: f64, beyond: f64) -> Option<(Coords, f64)> {
+    ///
+    /// `kernel[c]` receives how the reading of component `c` weighs the bins' means.
+    fn read(&self, s: f64, beyond: f64, kernel: &mut [Kernel; 3]) -> Option<(Coords, f64)> {
         let (lo, hi) = self.seen?;
         if !(lo..=hi).contains(&s) {
             return None;
@@ -270,7 +332,7 @@ impl PathMap {
             return None;
         }
         let i0 = x.floor() as i64;
-        const N: usize = 2 * PathMap::MAX_HALF_WIDTH;
+        const N: usize = SPAN;
         let mut o = [0.0; 3];
         let mut held = f64::INFINITY;
         for c in (0..3).filter(|&c| self.measured[c]) {
@@ -285,6 +347,8 @@ impl PathMap {
                 }
             }
             let mut fit = None;
+            // The chosen fit's weights of the bins' means, times its `det`.
+            let (mut chosen, mut chosen_det) = ([0.0; N], 1.0);
             // The intersection of the confidence intervals of the fits so far.
             let (mut lower, mut upper) = (f64::NEG_INFINITY, f64::INFINITY);
             for r in 1..=Self::MAX_HALF_WIDTH {
@@ -318,10 +382,11 @@ impl PathMap {
                     // weighs them by more than MAX_READ_GAIN in all is not used (the
                     // certificate's bound, [`PathMap::observation_gain`]). Its variance: each
                     // observation's weight in it is k_j·α·g(d_j)/det.
-                    let (mut l1, mut var) = (0.0, 0.0);
+                    let (mut l1, mut var, mut kg) = (0.0, 0.0, [0.0; N]);
                     for n in span {
                         let g = s2 - s1 * d[n] + beyond * (s0 * d[n] - s1);
-                        l1 += (kw[n] * g).abs();
+                        kg[n] = kw[n] * g;
+                        l1 += kg[n].abs();
                         var += g.powi(2) * kq[n];
                     }
                     if l1 > Self::MAX_READ_GAIN * det {
@@ -334,6 +399,7 @@ impl PathMap {
                     // the intervals decide.
                     if s0 < Self::FULL_WEIGHT {
                         fit = Some((a, s0));
+                        (chosen, chosen_det) = (kg, det);
                         continue;
                     }
                     let half = Self::ICI_GAMMA * var.sqrt();
@@ -343,9 +409,14 @@ impl PathMap {
                         break;
                     }
                     fit = Some((a, s0));
+                    (chosen, chosen_det) = (kg, det);
                 }
             }
             let (a, w) = fit?;
+            kernel[c] = Kernel {
+                first: i0 - Self::MAX_HALF_WIDTH as i64 + 1,
+                w: chosen.map(|v| v / chosen_det),
+            };
             o[c] = a;
             held = held.min(w);
         }
@@ -441,17 +512,25 @@ impl Predictor for PathMap {
         // instant just past its edge is where the reference turns back (a reversal at the
         // path's end), not new ground, and the map reads it as its fit at the edge continues.
         let mut returns = false;
+        // A limit on the command's weight applies to a whole horizon (the command is formed
+        // from it), not to a prediction of one instant for the supervisor.
+        let whole = out.len() == self.path.len();
+        let mut kernel = [Kernel::default(); 3];
         for (i, o) in out.iter_mut().enumerate().rev() {
             let s = self.path.get(i).copied().unwrap_or(f64::NAN);
-            let mut reading = self.read(s, 0.0);
+            let mut reading = self.read(s, 0.0, &mut kernel);
             if let (None, true, Some((lo, hi))) = (reading, returns, self.seen) {
                 let edge = s.clamp(lo, hi);
                 let beyond = (s - edge) / self.bin_m;
                 if beyond.abs() <= Self::MAX_BEYOND {
-                    reading = self.read(edge, beyond);
+                    reading = self.read(edge, beyond, &mut kernel);
                 }
             }
             returns |= self.seen.is_some_and(|(lo, hi)| (lo..=hi).contains(&s));
+            if let Some(l) = self.command_limit.as_mut().filter(|_| whole) {
+                l.blend[i] = 0.0;
+                l.kernels[i] = kernel;
+            }
             let Some((m, w)) = reading else {
                 continue;
             };
@@ -467,9 +546,268 @@ impl Predictor for PathMap {
             for c in 0..3 {
                 o[c] += a * (m[c] - o[c]);
             }
+            if let Some(l) = self.command_limit.as_mut().filter(|_| whole) {
+                l.blend[i] = a;
+            }
             mapped = true;
         }
+        if whole && (have || mapped) {
+            self.limit_horizon(out);
+        }
         have || mapped
+    }
+
+    fn command_gain(&self, c: &[f64]) -> Option<f64> {
+        let plain = self.observation_gain()? * c.iter().map(|v| v.abs()).sum::<f64>();
+        Some(match &self.command_limit {
+            Some(l) if l.rows.iter().any(|r| r.as_slice() == c) => plain.min(l.limit),
+            _ => plain,
+        })
+    }
+
+    /// Takes the limit where the map can bound its commands: its fallback bounds its own
+    /// predictions ([`Predictor::observation_gain`]; else no limit makes a bound, and none is
+    /// taken). Refused: a row of another length than the horizon, one that does not sum to 1,
+    /// or a limit below the map's observation gain (what the current prediction alone may
+    /// weigh: no horizon would meet it) or not finite.
+    fn limit_command_gain(&mut self, rows: &[Vec<f64>], limit: f64) -> Result<bool> {
+        let bad = |field: &'static str, value: f64, reason: &'static str| {
+            Err(Error::InvalidValue {
+                field,
+                value,
+                reason,
+            })
+        };
+        if !limit.is_finite() {
+            return bad("map command limit", limit, "must be finite");
+        }
+        let n = self.path.len();
+        for r in rows {
+            if r.len() != n {
+                return bad(
+                    "map command weights",
+                    r.len() as f64,
+                    "one weight per horizon instant",
+                );
+            }
+            let sum: f64 = r.iter().sum();
+            if !((sum - 1.0).abs() <= 1e-9 && r.iter().all(|v| v.is_finite())) {
+                return bad(
+                    "map command weights",
+                    sum,
+                    "eq. 15's weights of the horizon sum to 1",
+                );
+            }
+        }
+        let Some(own) = self.observation_gain() else {
+            return Ok(false);
+        };
+        if limit < own {
+            return Err(Error::InvalidValue {
+                field: "map command limit",
+                value: limit,
+                reason: "must be at least what one reading of the map weighs the observations (2, PathMap::MAX_READ_GAIN): below it no horizon meets the limit",
+            });
+        }
+        let mut distinct: Vec<Vec<f64>> = Vec::new();
+        for r in rows {
+            if !distinct.contains(r) {
+                distinct.push(r.clone());
+            }
+        }
+        let (degrees, basis, coefficients) = coarsening(&distinct, n);
+        self.command_limit = Some(CommandLimit {
+            degrees,
+            basis,
+            coefficients,
+            finer: vec![0.0; distinct.len()],
+            coarse: vec![0.0; distinct.len()],
+            rows: distinct,
+            limit,
+            kernels: vec![[Kernel::default(); 3]; n],
+            blend: vec![0.0; n],
+            fallback_row: vec![0.0; n],
+            level: vec![0.0; n],
+            values: vec![0.0; DEGREES[0]],
+            acc: vec![0.0; self.weight.len()],
+            touched: Vec::with_capacity(n * SPAN),
+            smoothed: 0,
+            cycles: 0,
+            peak: 0.0,
+        });
+        Ok(true)
+    }
+}
+
+impl PathMap {
+    /// The command limit at run time. Per measured component and row `c` of eq. 15's weights,
+    /// the weight `W` with which the command `Σ_i c_i·x̂(k+i)` rests on the observations is
+    /// bounded from this cycle's readings: the fallback's share through its own
+    /// [`Predictor::command_gain`] of the weights `c_i·(1 − a_i)`, each bin's mean by
+    /// `|Σ_i c_i·a_i·K_i(b)|` (a bin's mean weighs its observations by positive weights summing
+    /// to 1). Where the largest exceeds the limit `L`, the horizon is smoothed: replaced by its
+    /// least-squares fit by a polynomial through the current value, of the highest degree in
+    /// [`DEGREES`] whose command is within `L` (the command of the fitted horizon `T_d·x̂` is
+    /// `(T_dᵀ·c)·x̂`, another weighting of the same predictions, summing to 1, and a smooth one:
+    /// eq. 15's alternating gains cancel on a polynomial of low degree), blended with the next
+    /// finer fit (or the horizon itself) so that the weight is `L` (a convex blend of two
+    /// commands weighs the observations at most by the blend of their weights). Degree 0 holds
+    /// the current value, which weighs them at most by the map's observation gain, below `L`:
+    /// a level always fits. What the fits are made of is fixed by the rows and the horizon
+    /// (computed once, [`coarsening`]); per cycle only their weights and the fit itself.
+    fn limit_horizon(&mut self, out: &mut [Coords]) {
+        let Some(mut l) = self.command_limit.take() else {
+            return;
+        };
+        l.cycles += 1;
+        let n = out.len();
+        let mut smoothed = false;
+        for c in (0..3).filter(|&c| self.measured[c]) {
+            // The horizon as predicted.
+            for r in 0..l.rows.len() {
+                l.level[..n].copy_from_slice(&l.rows[r][..n]);
+                l.finer[r] = l.weight_of(&*self.fallback, c, n);
+                l.peak = l.peak.max(l.finer[r]);
+            }
+            if l.finer.iter().all(|&w| w <= l.limit) {
+                continue;
+            }
+            for level in 0..l.degrees.len() {
+                for r in 0..l.rows.len() {
+                    let o = (r * l.degrees.len() + level) * n;
+                    let (lv, coefs) = (&mut l.level, &l.coefficients);
+                    lv[..n].copy_from_slice(&coefs[o..o + n]);
+                    l.coarse[r] = l.weight_of(&*self.fallback, c, n);
+                }
+                let peak = l.coarse.iter().copied().fold(0.0, f64::max);
+                if peak > l.limit && l.degrees[level] > 0 {
+                    l.finer.copy_from_slice(&l.coarse);
+                    continue;
+                }
+                // The blend `λ` of the finer level that keeps every row within L.
+                let mut lambda = 1.0f64;
+                for r in 0..l.rows.len() {
+                    let (wc, wf) = (l.coarse[r], l.finer[r]);
+                    if wf > l.limit {
+                        lambda = lambda.min(((l.limit - wc) / (wf - wc)).clamp(0.0, 1.0));
+                    }
+                }
+                let coarse_d = l.degrees[level];
+                let fine_d = if level == 0 {
+                    usize::MAX
+                } else {
+                    l.degrees[level - 1]
+                };
+                let x0 = out[0][c];
+                // The projections' coefficients on the orthonormal basis (nested by degree).
+                let m = n - 1;
+                let dmax = l.basis.len() / m.max(1);
+                for (jb, a) in l.values[..dmax].iter_mut().enumerate() {
+                    let u = &l.basis[jb * m..(jb + 1) * m];
+                    *a = (1..n).map(|i| u[i - 1] * (out[i][c] - x0)).sum();
+                }
+                for i in 1..n {
+                    let proj = |d: usize| -> f64 {
+                        (0..d.min(dmax))
+                            .map(|jb| l.values[jb] * l.basis[jb * m + i - 1])
+                            .sum::<f64>()
+                    };
+                    let coarse = x0 + proj(coarse_d);
+                    let fine = if fine_d == usize::MAX {
+                        out[i][c]
+                    } else {
+                        x0 + proj(fine_d)
+                    };
+                    out[i][c] = coarse + lambda * (fine - coarse);
+                }
+                smoothed = true;
+                break;
+            }
+        }
+        l.smoothed += u64::from(smoothed);
+        self.command_limit = Some(l);
+    }
+}
+
+/// The polynomial degrees a limited horizon is smoothed to, in order (its least-squares fit
+/// through the current value by a polynomial of that degree, over the instants after it; 0:
+/// the current value held). Those not below the horizon's length less one are skipped.
+const DEGREES: [usize; 7] = [8, 6, 4, 3, 2, 1, 0];
+
+/// The coarsening of a horizon of `n` instants for `rows`: the degrees used, the orthonormal
+/// basis (columns of `n − 1`), and per row and degree the weights `T_dᵀ·c` of the horizon's
+/// instants in the command of the coarsened horizon `T_d·x̂` (summing to 1).
+fn coarsening(rows: &[Vec<f64>], n: usize) -> (Vec<usize>, Vec<f64>, Vec<f64>) {
+    let m = n.saturating_sub(1);
+    let degrees: Vec<usize> = DEGREES
+        .iter()
+        .copied()
+        .filter(|&d| d < m || d == 0)
+        .collect();
+    let dmax = degrees.first().copied().unwrap_or(0);
+    let mut basis = vec![0.0; dmax * m];
+    for j in 0..dmax {
+        let mut u: Vec<f64> = (1..n)
+            .map(|i| (i as f64 / m as f64).powi(j as i32 + 1))
+            .collect();
+        for k in 0..j {
+            let prev = &basis[k * m..(k + 1) * m];
+            let dot: f64 = u.iter().zip(prev).map(|(a, b)| a * b).sum();
+            for (a, b) in u.iter_mut().zip(prev) {
+                *a -= dot * b;
+            }
+        }
+        let norm = u.iter().map(|a| a * a).sum::<f64>().sqrt();
+        for (dst, a) in basis[j * m..(j + 1) * m].iter_mut().zip(&u) {
+            *dst = a / norm;
+        }
+    }
+    let mut coefficients = Vec::with_capacity(rows.len() * degrees.len() * n);
+    for row in rows {
+        for &d in &degrees {
+            let mut t = vec![0.0; n];
+            for j in 0..d {
+                let u = &basis[j * m..(j + 1) * m];
+                let dot: f64 = (1..n).map(|i| u[i - 1] * row[i]).sum();
+                for i in 1..n {
+                    t[i] += dot * u[i - 1];
+                }
+            }
+            t[0] = 1.0 - t[1..].iter().sum::<f64>();
+            coefficients.extend_from_slice(&t);
+        }
+    }
+    (degrees, basis, coefficients)
+}
+
+impl CommandLimit {
+    /// The weight of the observations, summed over them, in the command `Σ_i level_i·x̂(k+i)`
+    /// of component `c`: the fallback's share through its command gain, the bins' by their
+    /// combined weights.
+    fn weight_of(&mut self, fallback: &dyn Predictor, c: usize, n: usize) -> f64 {
+        for i in 0..n {
+            self.fallback_row[i] = self.level[i] * (1.0 - self.blend[i]);
+        }
+        let mut total = fallback
+            .command_gain(&self.fallback_row[..n])
+            .unwrap_or(f64::INFINITY);
+        for i in (0..n).filter(|&i| self.blend[i] > 0.0 && self.level[i] != 0.0) {
+            let k = &self.kernels[i][c];
+            let f = self.level[i] * self.blend[i];
+            for (m, w) in k.w.iter().enumerate() {
+                let b = k.first + m as i64;
+                if *w != 0.0 && b >= 0 && (b as usize) < self.acc.len() {
+                    self.acc[b as usize] += f * w;
+                    self.touched.push(b as usize);
+                }
+            }
+        }
+        for &b in &self.touched {
+            total += self.acc[b].abs();
+            self.acc[b] = 0.0;
+        }
+        self.touched.clear();
+        total
     }
 }
 
@@ -496,6 +834,27 @@ mod tests {
         *seed ^= *seed >> 7;
         *seed ^= *seed << 17;
         (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// `n` path positions of a random walk from 0: steps of `(u − back)·step`, `u` uniform in
+    /// [0, 1) (so a share `back` of them turn back).
+    fn walk(uniform: &mut dyn FnMut() -> f64, n: usize, back: f64, step: f64) -> Vec<f64> {
+        let mut s = 0.0;
+        (0..n)
+            .map(|_| {
+                s += (uniform() - back) * step;
+                s
+            })
+            .collect()
+    }
+
+    /// Observation `j` of value `v(j)` at `positions[j]`, into `m`.
+    fn observe_at(m: &mut PathMap, positions: &[f64], v: &dyn Fn(usize) -> f64) {
+        for (j, &p) in positions.iter().enumerate() {
+            let mut o = Observation::at(j as i64, [v(j), 0.0, 0.0]);
+            o.path_m = p;
+            m.observe(&o);
+        }
     }
 
     /// An observation at path position `s` of the contour `v(s)`, with rows at `rows` ahead.
@@ -528,22 +887,13 @@ mod tests {
         let mut worst = 0.0f64;
         for _ in 0..400 {
             let n = 2 + (uniform() * 56.0) as usize;
-            let mut s = 0.0;
-            let positions: Vec<f64> = (0..n)
-                .map(|_| {
-                    s += (uniform() - 0.4) * 0.006;
-                    s
-                })
-                .collect();
+            let positions = walk(&mut uniform, n, 0.4, 0.006);
+            let s = positions[n - 1];
             let horizon: Vec<f64> = (0..4).map(|_| s + (uniform() - 0.5) * 0.03).collect();
             // The predictions with observation values `v`.
             let predict = |v: &dyn Fn(usize) -> f64| {
                 let mut m = map();
-                for (j, &p) in positions.iter().enumerate() {
-                    let mut o = Observation::at(j as i64, [v(j), 0.0, 0.0]);
-                    o.path_m = p;
-                    m.observe(&o);
-                }
+                observe_at(&mut m, &positions, v);
                 m.set_path(&horizon);
                 let mut out = [[0.0; 3]; 4];
                 assert!(m.predict(0, 1, &mut out));
@@ -582,6 +932,87 @@ mod tests {
         assert!(worst > 1.0, "{worst}");
     }
 
+    /// The limit on a command's weight ([`Predictor::limit_command_gain`], issue 31 item 5):
+    /// with eq. 15's weights of a lagging loop's inverse (alternating, `Σ|c_i|` = 39, one joint's
+    /// identified on the Fig. 5 cell, rounded), over random observation sequences and horizons that
+    /// cross 0.1 to 2.5 bins per cycle, forwards or back, the command `Σ_i c_i·x̂(k+i)` weighs
+    /// the observations — each one's weight measured by an impulse — by at most the limit
+    /// (what the certificate takes, [`Predictor::command_gain`]). The limit is not idle: the
+    /// same configurations without it weigh them by more, up to several times the limit; and
+    /// where they do not, the limit changes no prediction.
+    #[test]
+    fn a_limited_map_keeps_every_command_within_its_limit() {
+        const C: [f64; 15] = [
+            4.4, -8.4, -1.7, 4.1, 4.6, 1.6, -1.6, -2.8, -1.7, 0.5, 2.1, 1.7, -0.5, -2.4, 1.1,
+        ];
+        let limit = 4.0;
+        let mut seed = 0x0dd_ba11_cafe_f00du64;
+        let mut uniform = move || uniform(&mut seed);
+        let new_map = |limited: bool| {
+            let mut m = PathMap::new(
+                0.002,
+                1024,
+                C.len(),
+                [true, false, false],
+                [4e-8; 3],
+                Box::new(Hold::default()),
+            )
+            .unwrap();
+            if limited {
+                assert!(m.limit_command_gain(&[C.to_vec()], limit).unwrap());
+            }
+            m
+        };
+        assert_eq!(new_map(true).command_gain(&C), Some(limit));
+        let plain = PathMap::MAX_READ_GAIN * C.iter().map(|c| c.abs()).sum::<f64>();
+        assert_eq!(new_map(false).command_gain(&C), Some(plain));
+        let (mut exceeded, mut within, mut worst_free) = (0, 0, 0.0f64);
+        for _ in 0..200 {
+            let n = 4 + (uniform() * 60.0) as usize;
+            let positions = walk(&mut uniform, n, 0.3, 0.008);
+            let s = positions[n - 1];
+            let speed = (0.1 + 2.4 * uniform()) * 0.002 * if uniform() < 0.3 { -1.0 } else { 1.0 };
+            let start = s + (uniform() - 0.5) * 0.02;
+            let horizon: Vec<f64> = (0..C.len()).map(|i| start + speed * i as f64).collect();
+            // The horizon, its command for observation values `v`, and whether the limit
+            // smoothed it.
+            let predict = |limited: bool, v: &dyn Fn(usize) -> f64| {
+                let mut m = new_map(limited);
+                observe_at(&mut m, &positions, v);
+                m.set_path(&horizon);
+                let mut out = [[0.0; 3]; C.len()];
+                assert!(m.predict(0, 1, &mut out));
+                let command: f64 = C.iter().zip(&out).map(|(c, o)| c * o[0]).sum();
+                let smoothed = m.limit_report().is_some_and(|(s, _, _)| s > 0);
+                (out.map(|o| o[0]), command, smoothed)
+            };
+            let weight = |limited: bool| -> f64 {
+                (0..n)
+                    .map(|j| predict(limited, &|m| if m == j { 1e-9 } else { 0.0 }).1 * 1e9)
+                    .map(f64::abs)
+                    .sum()
+            };
+            let (limited, free) = (weight(true), weight(false));
+            assert!(limited <= limit + 1e-6, "{limited} > {limit} (free {free})");
+            worst_free = worst_free.max(free);
+            // Values far below the noise, where the smoother chooses its fits as for the
+            // impulses (above it the choice, and with it the weight, depends on the values).
+            let values: Vec<f64> = (0..n).map(|_| (uniform() - 0.5) * 1e-9).collect();
+            let (with, without) = (
+                predict(true, &|m| values[m]),
+                predict(false, &|m| values[m]),
+            );
+            if with.2 {
+                exceeded += 1;
+            } else {
+                within += 1;
+                assert_eq!(with, without);
+            }
+        }
+        assert!(exceeded >= 20 && within >= 20, "{exceeded} {within}");
+        assert!(worst_free > 2.0 * limit, "{worst_free}");
+    }
+
     /// The smoother's choice can go both ways (issue 31 item 1): on a smooth contour seen
     /// through noise the reading averages beyond the two bins around it, and next to a step
     /// it keeps to the nearest bins. Measured here: smooth 0.026 mm RMS (the narrowest fit
@@ -618,7 +1049,7 @@ mod tests {
         let m = fill(&arc, sigma, &mut gauss);
         let e: Vec<f64> = (0..300)
             .map(|k| 0.05 + k as f64 * 0.001)
-            .map(|s| m.read(s, 0.0).unwrap().0[0] - arc(s))
+            .map(|s| m.read(s, 0.0, &mut Default::default()).unwrap().0[0] - arc(s))
             .collect();
         let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
         assert!(rms < 3.1e-5, "smooth: {rms:e}");
@@ -627,7 +1058,7 @@ mod tests {
         let step = |s: f64| if s < 0.2 { 0.0 } else { 0.005 };
         let m = fill(&step, sigma, &mut gauss);
         for s in [0.188, 0.212] {
-            let err = (m.read(s, 0.0).unwrap().0[0] - step(s)).abs();
+            let err = (m.read(s, 0.0, &mut Default::default()).unwrap().0[0] - step(s)).abs();
             assert!(err < 0.1 * 0.005, "{s}: {err:e}");
         }
     }
@@ -646,8 +1077,8 @@ mod tests {
         assert!(next.state().is_none());
         next.start_from(state.clone()).unwrap();
         next.reset();
-        let (a, _) = first.read(0.02, 0.0).unwrap();
-        let (b, _) = next.read(0.02, 0.0).unwrap();
+        let (a, _) = first.read(0.02, 0.0, &mut Default::default()).unwrap();
+        let (b, _) = next.read(0.02, 0.0, &mut Default::default()).unwrap();
         assert!((a[0] - b[0]).abs() < 1e-15, "{a:?} vs {b:?}");
         assert_eq!(next.state().unwrap().bins.len(), state.bins.len());
         let mut other = state.clone();
@@ -674,12 +1105,14 @@ mod tests {
             without.observe(&obs(s, &[], v));
         }
         // The newest observation at 0.036 m; read 20 mm beyond it.
-        let (m, w) = with.read(0.056, 0.0).expect("rows ahead");
+        let (m, w) = with
+            .read(0.056, 0.0, &mut Default::default())
+            .expect("rows ahead");
         assert!((m[0] - v(0.056)).abs() < 1e-9, "{m:?}");
         assert!(w > 0.0);
-        assert!(without.read(0.056, 0.0).is_none());
+        assert!(without.read(0.056, 0.0, &mut Default::default()).is_none());
         // Behind, both read the contour.
-        let (m, _) = without.read(0.018, 0.0).unwrap();
+        let (m, _) = without.read(0.018, 0.0, &mut Default::default()).unwrap();
         assert!((m[0] - v(0.018)).abs() < 1e-9, "{m:?}");
     }
 }

@@ -94,6 +94,26 @@ pub trait Predictor: Send {
     fn observation_gain(&self) -> Option<f64> {
         None
     }
+    /// A bound, for every reference motion and observation schedule, on how much a command
+    /// formed from the predicted horizon as `Σ_i c_i·x̂(k+i)` (eq. 15's weights of the
+    /// horizon, `c`, [`crate::certify::DesiredModel::horizon_coefficients`]) weighs the
+    /// observation values, summed over them: [`Predictor::observation_gain`] times `Σ_i |c_i|`
+    /// unless the predictor knows better (a hold predicts one value for every instant:
+    /// `|Σ_i c_i|`; a [`PathMap`] that limits its horizon for these weights,
+    /// [`Predictor::limit_command_gain`]: its limit). `None`: no such bound.
+    fn command_gain(&self, c: &[f64]) -> Option<f64> {
+        self.observation_gain()
+            .map(|b| b * c.iter().map(|v| v.abs()).sum::<f64>())
+    }
+    /// From now on, keep [`Predictor::command_gain`] of every row of `rows` (eq. 15's weights
+    /// of the horizon, one row per joint, each summing to 1) at most `limit` by limiting the
+    /// predicted horizon at run time, where this predictor can ([`PathMap`]: it flattens its
+    /// horizon towards its current reading in a cycle whose weights would exceed it; a
+    /// supervised bank passes it to its candidates). Returns whether any predictor took it.
+    fn limit_command_gain(&mut self, rows: &[Vec<f64>], limit: f64) -> Result<bool> {
+        let _ = (rows, limit);
+        Ok(false)
+    }
     /// What a path map in this predictor holds after a run ([`PathMap::state`]; a bank's from
     /// its map candidate), to save for the next run on the same part; `None` without a map.
     fn map_state(&self) -> Option<MapState> {

@@ -155,6 +155,13 @@ impl Predictor for Supervised {
     fn candidates_mut(&mut self) -> Option<&mut [Box<dyn Predictor>]> {
         Some(&mut self.candidates)
     }
+    fn limit_command_gain(&mut self, rows: &[Vec<f64>], limit: f64) -> Result<bool> {
+        let mut any = false;
+        for c in &mut self.candidates {
+            any |= c.limit_command_gain(rows, limit)?;
+        }
+        Ok(any)
+    }
     fn uses_path(&self) -> bool {
         self.candidates.iter().any(|c| c.uses_path())
     }

@@ -256,6 +256,24 @@ pub fn laws<R: Reference + Copy + Send + 'static>(
         .with_feedforward(Box::new(feedforward(n_d)))
         .unwrap(),
     ));
+    // The bank with the path map, its commands limited for the feedforward's weights (the
+    // certified map law, `predictor = "adaptive-map"` with a feedforward).
+    let mut bank =
+        outerloop::predict::adaptive_mapped([1e-8; 3], rig.model.measured, n_d, (0.002, 4096))
+            .unwrap();
+    let ff = feedforward(n_d);
+    let rows: Vec<Vec<f64>> = (0..DOF)
+        .map(|j| {
+            let k: Vec<f64> = ff.gains().k_q.iter().map(|row| row[j]).collect();
+            outerloop::certify::horizon_coefficients(&k, n_d)
+        })
+        .collect();
+    assert!(bank.limit_command_gain(&rows, 4.0).unwrap());
+    v.push(Box::new(
+        desired(rig, "adaptive-map+ff", Box::new(bank), m, n_d, false)
+            .with_feedforward(Box::new(ff))
+            .unwrap(),
+    ));
     // The force term fed desired contact torques (a force sensor model; the rig's readings pass
     // through it as positions).
     let force_model = SensorModel {
