@@ -94,7 +94,8 @@ impl MapState {
     }
 }
 
-/// Half the bins the widest reading reaches.
+/// The bins the widest reading reaches ([`PathMap::MAX_HALF_WIDTH`] on each side of its
+/// position).
 const SPAN: usize = 2 * PathMap::MAX_HALF_WIDTH;
 
 /// How one reading of a component weighs the bins' means: bin `first + n` by `w[n]`.
@@ -543,13 +544,31 @@ impl Predictor for PathMap {
             } else {
                 1.0
             };
-            for c in 0..3 {
-                o[c] += a * (m[c] - o[c]);
+            if have {
+                for c in 0..3 {
+                    o[c] += a * (m[c] - o[c]);
+                }
+            } else {
+                *o = m;
             }
             if let Some(l) = self.command_limit.as_mut().filter(|_| whole) {
                 l.blend[i] = a;
             }
             mapped = true;
+        }
+        if mapped && !have {
+            // A loaded map before the first observation: the instants it does not hold take
+            // its nearest reading before them (after them where none is before), not what the
+            // buffer held.
+            let first = self.mapped.iter().position(|&m| m).unwrap_or(0);
+            let mut last = out[first];
+            for (i, o) in out.iter_mut().enumerate() {
+                if self.mapped.get(i).copied().unwrap_or(false) {
+                    last = *o;
+                } else {
+                    *o = last;
+                }
+            }
         }
         if whole && (have || mapped) {
             self.limit_horizon(out);
@@ -606,7 +625,7 @@ impl Predictor for PathMap {
             return Err(Error::InvalidValue {
                 field: "map command limit",
                 value: limit,
-                reason: "must be at least what one reading of the map weighs the observations (2, PathMap::MAX_READ_GAIN): below it no horizon meets the limit",
+                reason: "must be at least what the map's current prediction alone may weigh the observations (its observation gain, 2 with a hold where it has nothing): below it no horizon meets the limit",
             });
         }
         let mut distinct: Vec<Vec<f64>> = Vec::new();
@@ -1090,6 +1109,32 @@ mod tests {
         let mut other = state;
         other.bins[0].1[0] = -1.0;
         assert!(map().start_from(other).is_err());
+    }
+
+    /// A map loaded from an earlier run predicts before the first observation (its fallback
+    /// has nothing yet): every instant of the horizon, those past what it holds from its
+    /// nearest reading — none is left as the buffer held it.
+    #[test]
+    fn a_loaded_map_predicts_the_whole_horizon_before_the_first_observation() {
+        let v = |s: f64| 0.01 + 0.5 * s;
+        let mut first = map();
+        for k in 0..20 {
+            first.observe(&obs(k as f64 * 0.003, &[], v));
+        }
+        let mut next = map();
+        next.start_from(first.state().unwrap()).unwrap();
+        // Two instants in the map, two past its end (0.057 m).
+        next.set_path(&[0.04, 0.05, 0.07, 0.08]);
+        let mut out = [[f64::NAN; 3]; 4];
+        assert!(next.predict(0, 1, &mut out));
+        let (last, _) = next.read(0.05, 0.0, &mut Default::default()).unwrap();
+        assert!((out[0][0] - v(0.04)).abs() < 1e-9, "{out:?}");
+        assert_eq!(out[2][0], last[0]);
+        assert_eq!(out[3][0], last[0]);
+        assert!(!next.own_prediction(2) && next.own_prediction(1));
+        // Nothing mapped and nothing observed: nothing to predict.
+        next.set_path(&[0.2; 4]);
+        assert!(!next.predict(0, 1, &mut out));
     }
 
     /// Look-ahead rows are written where they lie on the path: on the first pass the map is
