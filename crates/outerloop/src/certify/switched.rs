@@ -52,13 +52,16 @@
 //!   not probed — at rest its response is not its response — but bounded, for every reference
 //!   motion: it is linear in the observation values with weights that depend on where they
 //!   were taken, and it states ([`Predictor::observation_gain`], enforced by the map's reading)
-//!   that each predicted value weighs them by at most `b` in absolute sum. A command then
-//!   weighs them by at most `b·(1 − w)·Σ_i |c_i|` (eq. 15's weights of the horizon,
-//!   [`DesiredModel::horizon_weight`]), and every observation weighs the past commands by at
-//!   most `γ_G` (`G`'s row sum, measured as below), so the candidate's row sums are at most the
-//!   product. The bound is taken on the candidate's word for `b` (the map's own test checks it
-//!   on random data) and is loose where the feedforward's gains alternate: a smooth horizon
-//!   cancels them, the product does not.
+//!   how much a command formed from its horizon by eq. 15's weights `c_i`
+//!   ([`super::horizon_coefficients`]) weighs them in absolute sum, for every cycle
+//!   ([`Predictor::command_gain`]): `b·Σ_i |c_i|` for one whose every predicted value weighs
+//!   them by at most `b` ([`Predictor::observation_gain`]), the limit for a map that keeps its
+//!   commands within one at run time ([`Predictor::limit_command_gain`]: eq. 15's alternating
+//!   gains, which the product does not see cancel, are checked by the map on its readings each
+//!   cycle, and its horizon smoothed where they would not). Times `(1 − w)` (eq. 21), and
+//!   every observation weighs the past commands by at most `γ_G` (`G`'s row sum, measured as
+//!   below), so the candidate's row sums are at most the product. The bound is taken on the
+//!   candidate's word (the map's own tests check it on random data, by impulses).
 //! - The responses are measured from the middle of a finite window (4 s, doubled up to
 //!   [`MAX_PROBE_S`]) to its end; the window is long enough when the same commands one period
 //!   later answer the same (the sum of the differences below 1e-6 of a row sum: settled, and
@@ -256,9 +259,8 @@ enum CandidateLoop {
     Probed(Composite),
     /// A candidate that reads the reference's path ([`Predictor::uses_path`]: its response at
     /// rest is not its response while the reference moves) bounded by the product of its
-    /// observation weight `b` ([`Predictor::observation_gain`], for every reference motion),
-    /// each law's weight of the horizon ([`DesiredModel::horizon_weight`]) and `γ_G`: per law,
-    /// the first two.
+    /// command weight for each law's eq. 15 weights ([`Predictor::command_gain`], for every
+    /// reference motion, times eq. 21's `1 − w`) and `γ_G`: per law, the first.
     Bounded(Vec<f64>),
 }
 

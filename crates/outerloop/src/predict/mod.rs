@@ -96,7 +96,7 @@ pub trait Predictor: Send {
     }
     /// A bound, for every reference motion and observation schedule, on how much a command
     /// formed from the predicted horizon as `Σ_i c_i·x̂(k+i)` (eq. 15's weights of the
-    /// horizon, `c`, [`crate::certify::DesiredModel::horizon_coefficients`]) weighs the
+    /// horizon, `c`, [`crate::certify::horizon_coefficients`]) weighs the
     /// observation values, summed over them: [`Predictor::observation_gain`] times `Σ_i |c_i|`
     /// unless the predictor knows better (a hold predicts one value for every instant:
     /// `|Σ_i c_i|`; a [`PathMap`] that limits its horizon for these weights,
