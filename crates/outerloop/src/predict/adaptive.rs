@@ -40,7 +40,8 @@ pub fn adaptive_eq19(
 /// it has nothing), judged like the others: chosen where the contour is static and mapped,
 /// never where it moves. The map is linear in the observations but reads them where the
 /// reference is, so the certificate bounds it for every reference motion
-/// ([`super::PathMap::observation_gain`]) instead of probing it at rest.
+/// ([`super::PathMap::observation_gain`]; with a feedforward, the weight it keeps each command
+/// within, [`Predictor::limit_command_gain`]) instead of probing it at rest.
 pub fn adaptive_mapped(
     r: Coords,
     measured: [bool; 3],
