@@ -225,9 +225,7 @@ fn sensor_models(
     let (source, n_d) = spec.source_and_horizon(prepared);
     let joints: Vec<Vec<f64>> = match &prepared.inner {
         None => vec![Vec::new()],
-        Some(p) => (0..6)
-            .map(|j| p.k_q.iter().map(|row| row[j]).collect())
-            .collect(),
+        Some(p) => p.joint_k_q(),
     };
     let impedance = impedance_weights(spec, cfg);
     let built = law_predictor(spec, prepared, cell, switched)?;

@@ -90,6 +90,13 @@ pub struct FitStats {
 }
 
 impl InnerLoopParams {
+    /// Each joint's gains `K_q1, K_q2, …` (one column of `k_q` per joint).
+    pub fn joint_k_q(&self) -> Vec<Vec<f64>> {
+        (0..outerloop::kinematics::DOF)
+            .map(|j| self.k_q.iter().map(|row| row[j]).collect())
+            .collect()
+    }
+
     /// Fits everything from a log at cycle `cycle_s`.
     pub fn fit(
         log: &LoopLog<'_>,

@@ -590,11 +590,10 @@ impl DesiredSpec {
     ) -> Result<Box<dyn Predictor>, ScenarioError> {
         let mut p = self.unlimited_predictor(extrapolation, cell, oracle, model, file, field)?;
         if let (Some(m), Some(inner)) = (self.predictor.map(), &prepared.inner) {
-            let rows: Vec<Vec<f64>> = (0..6)
-                .map(|j| {
-                    let k: Vec<f64> = inner.k_q.iter().map(|row| row[j]).collect();
-                    outerloop::certify::horizon_coefficients(&k, self.n_d)
-                })
+            let rows: Vec<Vec<f64>> = inner
+                .joint_k_q()
+                .iter()
+                .map(|k| outerloop::certify::horizon_coefficients(k, self.n_d))
                 .collect();
             p.limit_command_gain(&rows, m.map_command_limit)
                 .map_err(|e| {

@@ -480,9 +480,9 @@ pub struct MapSpec {
     /// With a feedforward, where the map's commands can be bounded (`adaptive-map`, whose map
     /// holds where it has nothing): the most one command weighs the observations through the
     /// map, summed over them (eq. 15's weights of the horizon applied to the map's readings;
-    /// in a cycle whose readings would weigh them more the map flattens its horizon towards
-    /// its current reading). The certificate's bound on the map is this times the command →
-    /// observation gain.
+    /// in a cycle whose readings would weigh them more the map smooths its horizon, a
+    /// polynomial fit through its current reading, until they do). The certificate's bound on
+    /// the map is this times the command → observation gain.
     pub map_command_limit: f64,
 }
 

@@ -333,14 +333,14 @@ impl PathMap {
             return None;
         }
         let i0 = x.floor() as i64;
-        const N: usize = SPAN;
         let mut o = [0.0; 3];
         let mut held = f64::INFINITY;
         for c in (0..3).filter(|&c| self.measured[c]) {
             // The bins the widest kernel reaches, loaded once: bin `i0 − MAX + 1 + n` at offset
             // `d[n]` from `s`, its weight, weighted sum and squared weights (zero outside).
-            let (mut d, mut bw, mut bs, mut bq) = ([0.0; N], [0.0; N], [0.0; N], [0.0; N]);
-            for n in 0..N {
+            let (mut d, mut bw, mut bs, mut bq) =
+                ([0.0; SPAN], [0.0; SPAN], [0.0; SPAN], [0.0; SPAN]);
+            for n in 0..SPAN {
                 let j = i0 - Self::MAX_HALF_WIDTH as i64 + 1 + n as i64;
                 d[n] = j as f64 - x;
                 if let Some(b) = usize::try_from(j).ok().filter(|&b| b < self.weight.len()) {
@@ -349,7 +349,7 @@ impl PathMap {
             }
             let mut fit = None;
             // The chosen fit's weights of the bins' means, times its `det`.
-            let (mut chosen, mut chosen_det) = ([0.0; N], 1.0);
+            let (mut chosen, mut chosen_det) = ([0.0; SPAN], 1.0);
             // The intersection of the confidence intervals of the fits so far.
             let (mut lower, mut upper) = (f64::NEG_INFINITY, f64::INFINITY);
             for r in 1..=Self::MAX_HALF_WIDTH {
@@ -358,7 +358,7 @@ impl PathMap {
                 // Each bin's kernel weight and its kernel² × squared weights, for the fit's
                 // weights and variance below.
                 let span = (Self::MAX_HALF_WIDTH - r)..(Self::MAX_HALF_WIDTH + r);
-                let (mut kw, mut kq) = ([0.0; N], [0.0; N]);
+                let (mut kw, mut kq) = ([0.0; SPAN], [0.0; SPAN]);
                 for n in span.clone() {
                     let k = (1.0 - d[n].abs() / r as f64).max(0.0);
                     let (w, sum) = (k * bw[n], k * bs[n]);
@@ -383,7 +383,7 @@ impl PathMap {
                     // weighs them by more than MAX_READ_GAIN in all is not used (the
                     // certificate's bound, [`PathMap::observation_gain`]). Its variance: each
                     // observation's weight in it is k_j·α·g(d_j)/det.
-                    let (mut l1, mut var, mut kg) = (0.0, 0.0, [0.0; N]);
+                    let (mut l1, mut var, mut kg) = (0.0, 0.0, [0.0; SPAN]);
                     for n in span {
                         let g = s2 - s1 * d[n] + beyond * (s0 * d[n] - s1);
                         kg[n] = kw[n] * g;
